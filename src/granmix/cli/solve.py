@@ -1,0 +1,71 @@
+"""``granmix solve``: solve the model on a θ grid and write CSV or JSON."""
+
+from __future__ import annotations
+
+from .. import io
+from ..solvers import METHODS, solve
+from .common import (add_model_arguments, add_theta_arguments, model_from_args,
+                     theta_from_args, warn)
+
+#: Method-specific options: (flag, option name passed to the solver, type, help).
+METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
+    ("--rtol", "rtol", float, "moments/qmom: relative tolerance of the ODE integration"),
+]
+
+
+def add_parser(sub):
+    from . import HelpFormatter
+
+    p = sub.add_parser(
+        "solve", formatter_class=HelpFormatter,
+        help="solve the mixing model and print C0, C1, S, Cavg, ... against theta",
+        description="Solve the cluster-kinetics model of McCoy & Madras (2005) on a grid of\n"
+                    "dimensionless times and write the moments and mixing measures.\n"
+                    "Columns: theta, C0 (scaled cluster number), C1 (intensity of segregation),\n"
+                    "S (mixing effectiveness), Cavg (scale of segregation, particles per\n"
+                    "cluster), Cavg_norm (Cavg/Cavg_0), and C2 where it is defined.")
+    add_model_arguments(p)
+    add_theta_arguments(p)
+    g = p.add_argument_group("method")
+    g.add_argument("--method", choices=("auto", *METHODS), default="auto",
+                   help="auto: closed form where it exists (nu=0, lam in {0,1}), else the "
+                        "moment ODEs (nu, lam in {0,1}), else qmom")
+    for flag, dest, typ, text in METHOD_OPTIONS:
+        g.add_argument(flag, dest=f"opt_{dest}", type=typ, default=None, help=text)
+    o = p.add_argument_group("output")
+    o.add_argument("--format", choices=("csv", "json"), default="csv",
+                   help="csv: one row per theta at full precision; json: columns and metadata")
+    o.add_argument("-o", "--output", metavar="FILE", default=None,
+                   help="write to FILE (atomically) instead of stdout")
+    return p
+
+
+def run(args) -> int:
+    model = model_from_args(args)
+    theta = theta_from_args(args)
+    options = {dest: getattr(args, f"opt_{dest}") for _, dest, _, _ in METHOD_OPTIONS
+               if getattr(args, f"opt_{dest}") is not None}
+    result = solve(model, theta, method=args.method, **options)
+    if args.format == "csv":
+        text = io.table_to_csv(result.columns())
+    else:
+        text = io.to_json({"metadata": result.metadata(json_safe=True),
+                           "columns": result.columns()})
+    io.emit(text, args.output)
+    report_limits(result)
+    return 0
+
+
+def report_limits(result) -> None:
+    """Warn on stderr about a validity horizon, a dispersal or an early stop."""
+    if result.stopped_at is not None:
+        n_req = len(result.theta_requested) if result.theta_requested is not None else 0
+        warn(f"{result.status} at theta = {result.stopped_at:.6g}; "
+             f"{n_req - len(result.theta)} row(s) past it omitted. {result.message}".strip())
+    if result.dispersal_time is not None:
+        warn(f"all cluster mass dispersed at theta = {result.dispersal_time:.10g} "
+             "(continuous model, lam = 0, C1_0 < 1); C1 = 0 after it")
+    if result.horizon is not None and result.theta[-1] > result.horizon:
+        warn(f"validity horizon at theta = {result.horizon:.6g}: the mean cluster size Cavg "
+             "falls below one particle there, and later rows describe clusters lighter than "
+             "one particle")

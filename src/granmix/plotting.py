@@ -1,0 +1,51 @@
+"""Shared figure style. matplotlib is imported only here and in :mod:`granmix.paper`."""
+
+from __future__ import annotations
+
+LABELS = {
+    "theta": r"dimensionless time $\theta$",
+    "C0": r"scaled cluster number $C^{(0)}$",
+    "C1": r"intensity of segregation $C^{(1)}$",
+    "S": r"mixing effectiveness $S$",
+    "Cavg": r"scale of segregation $C^{avg}$",
+    "Cavg_norm": r"normalized scale of segregation $C^{avg}/C^{avg}_0$",
+}
+
+
+def pyplot():
+    """matplotlib.pyplot with a non-interactive backend."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_result(result, axes=None, label=None, quantities=("C0", "Cavg_norm", "C1")):
+    """Plot quantities of a :class:`~granmix.result.MixingResult` against θ on log axes.
+
+    A dot marks the validity horizon (mean cluster size below one particle).
+    """
+    plt = pyplot()
+    if axes is None:
+        _, axes = plt.subplots(1, len(quantities), figsize=(4.2 * len(quantities), 3.6),
+                               constrained_layout=True)
+    axes = list(axes) if hasattr(axes, "__len__") else [axes]
+    theta = result.theta
+    pos = theta > 0
+    cols = result.columns()
+    for ax, q in zip(axes, quantities, strict=False):
+        y = cols[q]
+        keep = pos & (y > 0)
+        (line,) = ax.loglog(theta[keep], y[keep], label=label)
+        if result.horizon is not None and result.horizon > 0:
+            import numpy as np
+
+            yh = np.interp(np.log(result.horizon), np.log(theta[keep]), np.log(y[keep]))
+            ax.plot([result.horizon], [np.exp(yh)], "o", color=line.get_color(), ms=4)
+        ax.set_xlabel(LABELS["theta"])
+        ax.set_ylabel(LABELS.get(q, q))
+    if label is not None:
+        axes[0].legend(fontsize="small")
+    return axes

@@ -1,0 +1,268 @@
+r"""Closed-form solutions for ν = 0 and λ ∈ {0, 1} (Eqs. 28-33 of McCoy & Madras 2005).
+
+With ν = 0, Eq. 23 is the logistic equation, independent of λ and of :math:`C^{(1)}`. With
+:math:`b = (N-1)\beta` (0 without breakage) and :math:`\alpha` (0 without aggregation), its
+solution (Eq. 30) is written as
+
+.. math::
+
+   C^{(0)}(\theta) = \frac{C^{(0)}_0}{e^{-b\theta} + \alpha C^{(0)}_0\,\varphi(b,\theta)},
+   \qquad \varphi(b, \theta) = \frac{1 - e^{-b\theta}}{b} \;(\to \theta \text{ as } b\to 0),
+
+which never overflows and stays finite as α → 0 or β → 0. Its integral is
+
+.. math::
+
+   I(\theta) = \int_0^\theta C^{(0)} = \frac{1}{\alpha}\ln\bigl(1 + \alpha E\bigr),\qquad
+   E = C^{(0)}_0\,\frac{e^{b\theta}-1}{b},
+
+evaluated in log space for large bθ and as E for α → 0.
+
+Eq. 24 with the mass balance :math:`S = C^{(1)}_0 - C^{(1)}` (Eq. 26) reads
+:math:`dC^{(1)}/d\theta = (a - C^{(1)})\,C^{(\lambda)}`, :math:`a = C^{(1)}_0 - 1`.
+
+* λ = 0: :math:`C^{(1)} = a + e^{-I(\theta)}`; for :math:`C^{(1)}_0 = 1` this is Eq. 32,
+  :math:`C^{(1)} = [1 + \alpha C^{(0)}_0(e^{b\theta}-1)/b]^{-1/\alpha}`. For
+  :math:`C^{(1)}_0 < 1` the mass reaches zero at the finite dispersal time where
+  :math:`I = -\ln(1 - C^{(1)}_0)`; for :math:`C^{(1)}_0 > 1` it levels off at a.
+* λ = 1: the logistic equation :math:`dC^{(1)}/d\theta = (a - C^{(1)})C^{(1)}`, so
+
+  .. math::
+
+     C^{(1)}(\theta) = \frac{C^{(1)}_0}{e^{-a\theta} + C^{(1)}_0\,\varphi(a,\theta)},
+
+  which is Eq. 28, :math:`1/(1+\theta)`, for :math:`C^{(1)}_0 = 1`, and Eq. 29 gives S.
+
+With attachment switched off, :math:`dC^{(1)}/d\theta = -C^{(\lambda)}`:
+:math:`C^{(1)} = C^{(1)}_0 - I` (λ = 0) or :math:`C^{(1)}_0 e^{-\theta}` (λ = 1). With
+detachment off, :math:`C^{(1)}` stays at :math:`C^{(1)}_0`.
+
+:math:`C^{(2)}` has no closed form; where requested it is integrated from its linear
+equation (NOTES.md) with these closed-form coefficients, in log variables.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..model import MixingModel
+from ..result import DISPERSED, SUCCESS, MixingResult
+from .base import Solver
+
+_LOG_HUGE = 700.0
+
+
+def phi(rate: float, theta: np.ndarray) -> np.ndarray:
+    r""":math:`\varphi(r,\theta) = (1 - e^{-r\theta})/r`, equal to θ at r = 0."""
+    theta = np.asarray(theta, dtype=float)
+    if rate == 0:
+        return theta.copy()
+    return -np.expm1(-rate * theta) / rate
+
+
+def cluster_number(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`C^{(0)}(\theta)` for ν = 0: Eq. 30 in overflow-free form."""
+    theta = np.asarray(theta, dtype=float)
+    b, a, c00 = model.beta_eff, model.alpha_eff, model.c00
+    return c00 / (np.exp(-b * theta) + a * c00 * phi(b, theta))
+
+
+def cluster_number_integral(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`I(\theta) = \int_0^\theta C^{(0)}\,d\theta'` for ν = 0 (log of Eq. 32)."""
+    theta = np.asarray(theta, dtype=float)
+    b, a, c00 = model.beta_eff, model.alpha_eff, model.c00
+    # log E = log c00 + log((e^{bθ} - 1)/b), computed without overflow
+    with np.errstate(divide="ignore"):
+        if b == 0:
+            log_e = np.log(c00) + np.log(theta)
+        else:
+            bt = b * theta
+            log_e = np.log(c00) - np.log(b) + np.where(
+                bt > 30, bt + np.log(-np.expm1(-np.maximum(bt, 30))),
+                np.log(np.expm1(np.minimum(bt, 30))))
+    if a == 0:
+        return np.exp(np.minimum(log_e, _LOG_HUGE)) * np.where(log_e > _LOG_HUGE, np.inf, 1.0)
+    log_ae = np.log(a) + log_e
+    small = log_ae < 30
+    ae = np.exp(np.minimum(log_ae, 30))
+    # log1p(aE)/a, accurate for tiny aE (then ~ E) and for huge aE (log form)
+    out = np.where(small, np.log1p(ae) / a,
+                   (log_ae + np.log1p(np.exp(-np.maximum(log_ae, 30)))) / a)
+    return np.where(theta == 0, 0.0, out)
+
+
+def dispersal_integral(model: MixingModel) -> float | None:
+    r"""Value of :math:`I = \int C^{(0)}` at which :math:`C^{(1)}` reaches 0 (λ = 0), or None.
+
+    :math:`-\ln(1 - C^{(1)}_0)` with attachment, :math:`C^{(1)}_0` without; None when the
+    mass never reaches zero (:math:`C^{(1)}_0 \ge 1`, or detachment off).
+    """
+    if not model.detachment:
+        return None
+    if not model.attachment:
+        return model.c10
+    if model.c10 < 1.0:
+        return -math.log1p(-model.c10)
+    return None
+
+
+def mass_from_integral(model: MixingModel, integral) -> np.ndarray:
+    r""":math:`C^{(1)}` for λ = 0 as a function of :math:`I = \int C^{(0)}`, clipped at 0.
+
+    :math:`a + e^{-I}` with attachment, written near dispersal as
+    :math:`(1 - C^{(1)}_0)\,\mathrm{expm1}(I_d - I)` to keep its relative accuracy;
+    :math:`C^{(1)}_0 - I` without attachment; :math:`C^{(1)}_0` without detachment.
+    """
+    integral = np.asarray(integral, dtype=float)
+    if not model.detachment:
+        return np.full_like(integral, model.c10)
+    if not model.attachment:
+        return np.maximum(model.c10 - integral, 0.0)
+    a = model.c10 - 1.0
+    if a < 0:
+        i_d = dispersal_integral(model)
+        return np.maximum((1.0 - model.c10) * np.expm1(np.maximum(i_d - integral, 0.0)), 0.0)
+    return a + np.exp(-integral)
+
+
+def mass_logistic(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`C^{(1)}(\theta)` for λ = 1 (Eq. 28 generalised to any :math:`C^{(1)}_0`)."""
+    theta = np.asarray(theta, dtype=float)
+    y0 = model.c10
+    if not model.detachment:
+        return np.full_like(theta, y0)
+    if not model.attachment:
+        return y0 * np.exp(-theta)
+    a = y0 - 1.0
+    if a >= 0:
+        return y0 / (np.exp(-a * theta) + y0 * phi(a, theta))
+    # a < 0: C1 = y0 e^{aθ} / (1 + (y0/|a|)(1 - e^{aθ})), no overflow
+    r = -a
+    return y0 * np.exp(-r * theta) / (1.0 + (y0 / r) * (-np.expm1(-r * theta)))
+
+
+def dispersal_time(model: MixingModel) -> float | None:
+    r"""Finite θ where :math:`C^{(1)} = 0` (ν = 0, λ = 0), inverting :math:`I(\theta) = I_d`."""
+    i_d = dispersal_integral(model)
+    if i_d is None:
+        return None
+    a, b, c00 = model.alpha_eff, model.beta_eff, model.c00
+    e = math.expm1(a * i_d) / a if a > 0 else i_d  # E at dispersal
+    if math.isinf(e):
+        return math.inf
+    x = e / c00  # (e^{bθ} - 1)/b
+    return math.log1p(b * x) / b if b > 0 else x
+
+
+class AnalyticSolver(Solver):
+    """Closed forms of Eqs. 28-32 for ν = 0, λ ∈ {0, 1}, with C2 from its linear equation."""
+
+    name = "analytic"
+    options = {"second_moment": True, "rtol": 1e-12}
+
+    def supports(self, model: MixingModel) -> str | None:
+        if model.nu != 0:
+            return f"closed forms need nu = 0 (got nu = {model.nu:g}); use moments or qmom"
+        if model.lam not in (0.0, 1.0):
+            return (f"closed forms need lam in {{0, 1}} (got lam = {model.lam:g}); "
+                    "use qmom for fractional exponents")
+        return None
+
+    def _solve(self, model, theta, second_moment, rtol):
+        C0 = cluster_number(model, theta)
+        t_disp = None
+        status, message = SUCCESS, "closed form (Eqs. 28-32)"
+        if model.lam == 0:
+            C1 = mass_from_integral(model, cluster_number_integral(model, theta))
+            t_disp = dispersal_time(model)
+        else:
+            C1 = mass_logistic(model, theta)
+        if t_disp is not None and math.isfinite(t_disp):
+            gone = theta >= t_disp
+            C0, C1 = np.where(gone, 0.0, C0), np.where(gone, 0.0, C1)
+            if np.any(gone):
+                status = DISPERSED
+                message = f"cluster mass reached zero at theta = {t_disp:.12g}"
+        else:
+            t_disp = None
+        C2 = None
+        counters = {}
+        if second_moment:
+            C2, counters = second_moment_linear(model, theta, t_disp, rtol)
+        return MixingResult(theta=theta, C0=C0, C1=C1, C2=C2, model=model, method=self.name,
+                            status=status, message=message, dispersal_time=t_disp,
+                            horizon=horizon_closed_form(model, theta, t_disp),
+                            settings={"second_moment": second_moment, "rtol": rtol},
+                            counters=counters)
+
+
+def second_moment_rate(model: MixingModel, C0, C1, C2):
+    r"""Right side of the :math:`C^{(2)}` equation (ν = 0), divided by :math:`C^{(2)}`.
+
+    .. math::
+
+       \frac{dC^{(2)}}{d\theta} = a_t S\,(2C^{(1+\lambda)} + C^{(\lambda)})
+         + d_t (C^{(\lambda)} - 2C^{(1+\lambda)}) + 2\alpha (C^{(1)})^2
+         + \beta (g(2) - 1) C^{(2)}
+
+    (Eq. 19 made dimensionless; :math:`a_t`, :math:`d_t` are 1 or 0 as attachment and
+    detachment are on).
+    """
+    S = model.c10 - C1
+    c_lam, c_lam1 = (C0, C1) if model.lam == 0 else (C1, C2)
+    att = S if model.attachment else 0.0
+    det = 1.0 if model.detachment else 0.0
+    forcing = att * (2 * c_lam1 + c_lam) + det * (c_lam - 2 * c_lam1) + 2 * model.alpha_eff * C1 ** 2
+    kb = model.beta * (model.g(2) - 1.0) if model.breakage else 0.0
+    return forcing / C2 + kb
+
+
+def second_moment_linear(model, theta, t_disp, rtol):
+    """Integrate ln C2 with closed-form C0, C1 (ν = 0); zero after dispersal."""
+    t_end = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
+    c20 = model.c10 ** 2 / model.c00
+    out = np.zeros_like(theta)
+    if t_end <= 0:
+        out[theta == 0] = c20
+        return out, {"nfev_C2": 0}
+
+    def rhs(t, w):
+        C0 = cluster_number(model, t)
+        C1 = mass_logistic(model, t) if model.lam == 1 else mass_from_integral(
+            model, cluster_number_integral(model, t))
+        return [second_moment_rate(model, C0, C1, math.exp(w[0]))]
+
+    inside = theta <= t_end
+    sol = solve_ivp(rhs, (0.0, t_end), [math.log(c20)], method="LSODA", rtol=rtol,
+                    atol=rtol, t_eval=theta[inside], dense_output=False)
+    if not sol.success:  # pragma: no cover - numerical failure is reported, not hidden
+        raise RuntimeError(f"C2 integration failed: {sol.message}")
+    out[inside] = np.exp(sol.y[0])
+    if t_disp is not None:
+        out[theta >= t_disp] = 0.0
+    return out, {"nfev_C2": int(sol.nfev)}
+
+
+def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:
+    """First θ on the grid's span where C1 = C0 (Cavg = 1), refined by Brent's method."""
+    from scipy.optimize import brentq
+
+    def gap(t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        C1 = (mass_logistic(model, t) if model.lam == 1 else
+              mass_from_integral(model, cluster_number_integral(model, t)))
+        return C1 - cluster_number(model, t)
+
+    t_hi = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
+    pts = np.unique(np.concatenate([[0.0], theta[theta < t_hi], [t_hi]]))
+    vals = gap(pts)
+    neg = np.nonzero(vals < 0)[0]
+    if neg.size == 0:
+        return None
+    k = int(neg[0])
+    if k == 0:
+        return 0.0
+    return float(brentq(lambda t: gap(t)[0], pts[k - 1], pts[k], xtol=1e-13, rtol=1e-14))

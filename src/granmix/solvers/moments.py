@@ -1,0 +1,174 @@
+r"""Moment ODEs for ν, λ ∈ {0, 1} (Eqs. 23, 24, 27, 34-36 of McCoy & Madras 2005).
+
+The equations
+
+.. math::
+
+   \frac{dC^{(0)}}{d\theta} = (N-1)\beta\,C^{(\nu)} - \alpha (C^{(0)})^2 \quad(23),\qquad
+   \frac{dC^{(1)}}{d\theta} = (S - 1)\,C^{(\lambda)} \quad(24),\qquad
+   S = C^{(1)}_0 - C^{(1)} \quad(26)
+
+close for ν, λ ∈ {0, 1}, since :math:`C^{(\nu)}` and :math:`C^{(\lambda)}` are then
+:math:`C^{(0)}` or :math:`C^{(1)}`. For ν = 1, λ = 1 this is Eq. 34 with Eq. 28; for ν = 1,
+λ = 0 it is Eqs. 35-36. For ν = 0 the second moment closes as well (NOTES.md):
+
+.. math::
+
+   \frac{dC^{(2)}}{d\theta} = (1+S)\,C^{(\lambda)} + 2(S-1)\,C^{(1+\lambda)}
+     + 2\alpha (C^{(1)})^2 + \beta (g(2) - 1)\,C^{(2)} .
+
+Numerics
+--------
+To keep relative accuracy down to values of 1e-300, the state is integrated in variables
+whose absolute error is the relative error of the moments:
+
+* :math:`y = \ln C^{(0)}`;
+* λ = 1: :math:`z = \ln C^{(1)}`, with :math:`dz/d\theta = S - 1`;
+* λ = 0: :math:`I = \int_0^\theta C^{(0)}`, since :math:`d\ln(C^{(1)} - a)/d\theta = -C^{(0)}`
+  gives :math:`C^{(1)} = a + e^{-I}` exactly (:math:`a = C^{(1)}_0 - 1`); a finite dispersal
+  (:math:`C^{(1)}_0 < 1`) is then the event :math:`I = -\ln(1 - C^{(1)}_0)`;
+* ν = 0: :math:`w = \ln C^{(2)}`.
+
+LSODA (stiff/non-stiff switching) integrates them with rtol = atol = 1e-12 by default. The
+validity horizon (:math:`C^{avg} = 1`) and the dispersal time are located by event
+detection. After a dispersal, :math:`C^{(0)} = C^{(1)} = C^{(2)} = 0`: no mass, no clusters.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..errors import ParameterError
+from ..model import MixingModel
+from ..result import DISPERSED, SUCCESS, MixingResult
+from .analytic import dispersal_integral, mass_from_integral, second_moment_rate
+from .base import Solver
+
+
+class MomentSystem:
+    """The transformed moment ODEs of one model: state layout, right side and events."""
+
+    def __init__(self, model: MixingModel):
+        self.model = model
+        self.b = model.beta_eff
+        self.a = model.alpha_eff
+        self.has_c2 = model.nu == 0
+        self.i_disp = dispersal_integral(model) if model.lam == 0 else None
+
+    def initial_state(self) -> np.ndarray:
+        m = self.model
+        second = 0.0 if m.lam == 0 else math.log(m.c10)
+        state = [math.log(m.c00), second]
+        if self.has_c2:
+            state.append(math.log(m.c10 ** 2 / m.c00))
+        return np.array(state)
+
+    def moments(self, state: np.ndarray):
+        """(C0, C1, C2 or None) of states with shape (n_state,) or (n_state, n_points)."""
+        C0 = np.exp(state[0])
+        if self.model.lam == 0:
+            C1 = mass_from_integral(self.model, state[1])
+        else:
+            C1 = np.exp(state[1])
+        C2 = np.exp(state[2]) if self.has_c2 else None
+        return C0, C1, C2
+
+    def rhs(self, t, state):
+        m = self.model
+        C0, C1, C2 = self.moments(state)
+        c_nu = C0 if m.nu == 0 else C1
+        dy = self.b * c_nu / C0 - self.a * C0
+        if m.lam == 0:
+            d1 = C0  # dI/dθ
+        else:
+            att = (m.c10 - C1) if m.attachment else 0.0
+            d1 = att - (1.0 if m.detachment else 0.0)  # d ln C1/dθ = S - 1
+        out = [dy, d1]
+        if self.has_c2:
+            out.append(second_moment_rate(m, C0, C1, C2))
+        return out
+
+    def horizon_event(self):
+        def event(t, state):
+            C0, C1, _ = self.moments(state)
+            return float(C1 - C0)
+
+        event.terminal = False
+        event.direction = -1
+        return event
+
+    def dispersal_event(self):
+        i_d = self.i_disp
+
+        def event(t, state):
+            return float(i_d - state[1])
+
+        event.terminal = True
+        event.direction = -1
+        return event
+
+
+class MomentSolver(Solver):
+    """Integrates Eqs. 23-27 (and C2 for ν = 0) for ν, λ ∈ {0, 1}."""
+
+    name = "moments"
+    options = {"rtol": 1e-12, "atol": 1e-12, "integrator": "LSODA"}
+
+    def supports(self, model: MixingModel) -> str | None:
+        if model.nu not in (0.0, 1.0) or model.lam not in (0.0, 1.0):
+            return (f"the moment equations close only for nu, lam in {{0, 1}} "
+                    f"(got nu = {model.nu:g}, lam = {model.lam:g}); use method qmom")
+        return None
+
+    def _solve(self, model, theta, rtol, atol, integrator):
+        if not (0 < rtol < 1e-2) or not (0 < atol < 1e-2):
+            raise ParameterError(f"rtol and atol must lie in (0, 0.01), got {rtol}, {atol}")
+        system = MomentSystem(model)
+        events = [system.horizon_event()]
+        if system.i_disp is not None:
+            events.append(system.dispersal_event())
+        t_end = float(theta[-1])
+        state0 = system.initial_state()
+        n = len(state0)
+        states = np.empty((n, theta.size))
+        nfev = njev = 0
+        horizon = t_disp = None
+        if t_end > 0:
+            sol = solve_ivp(system.rhs, (0.0, t_end), state0, method=integrator, rtol=rtol,
+                            atol=atol, dense_output=True, events=events)
+            if sol.status == -1:
+                raise RuntimeError(f"moment integration failed: {sol.message}")
+            nfev, njev = int(sol.nfev), int(getattr(sol, "njev", 0))
+            if sol.t_events[0].size:
+                horizon = float(sol.t_events[0][0])
+            if len(events) > 1 and sol.t_events[1].size:
+                t_disp = float(sol.t_events[1][0])
+            t_stop = float(sol.t[-1])
+            inside = theta <= t_stop
+            states[:, inside] = sol.sol(theta[inside])
+            states[:, ~inside] = sol.y[:, -1:]
+        else:
+            states[:] = state0[:, None]
+        C0, C1, C2 = system.moments(states)
+        C0 = np.array(C0, dtype=float)
+        C1 = np.array(C1, dtype=float)
+        if C2 is not None:
+            C2 = np.array(C2, dtype=float)
+        status, message = SUCCESS, f"{integrator} rtol={rtol:g} atol={atol:g}"
+        if t_disp is not None:
+            gone = theta >= t_disp
+            for arr in (C0, C1, C2):
+                if arr is not None:
+                    arr[gone] = 0.0
+            status = DISPERSED
+            message = f"cluster mass reached zero at theta = {t_disp:.12g}"
+        if horizon is None and C1[0] < C0[0]:
+            horizon = 0.0
+        return MixingResult(theta=theta, C0=C0, C1=C1, C2=C2, model=model, method=self.name,
+                            status=status, message=message, horizon=horizon,
+                            dispersal_time=t_disp,
+                            settings={"rtol": rtol, "atol": atol, "integrator": integrator},
+                            counters={"nfev": nfev, "njev": njev})

@@ -1,0 +1,19 @@
+"""Shared test configuration: slow tests run only with --runslow or GRANMIX_SLOW=1."""
+
+import os
+
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", default=False,
+                     help="also run tests marked slow")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--runslow") or os.environ.get("GRANMIX_SLOW") == "1":
+        return
+    skip = pytest.mark.skip(reason="slow: run with --runslow or GRANMIX_SLOW=1")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
