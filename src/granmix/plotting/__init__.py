@@ -1,4 +1,8 @@
-"""Shared figure style. matplotlib is imported only here and in :mod:`granmix.paper`."""
+"""Figures. matplotlib is imported only in this package and in :mod:`granmix.paper`.
+
+The shared style and result plot live here; each feature keeps its figures in a module of
+its own (``plotting.distribution``, ``plotting.fit``, ``plotting.particles``).
+"""
 
 from __future__ import annotations
 
