@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from .. import io
 from ..solvers import METHODS, solve
-from .common import (add_model_arguments, add_theta_arguments, model_from_args,
-                     theta_from_args, warn)
+from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args, warn
 
 #: Method-specific options: (flag, option name passed to the solver, type, help).
 METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
     ("--rtol", "rtol", float, "moments/qmom: relative tolerance of the ODE integration"),
+    ("--nodes", "nodes", int, "qmom: number K of quadrature nodes (2K moments tracked; "
+                              "default 4); the result also carries the K vs K+1 difference "
+                              "as C0_err, C1_err"),
 ]
 
 

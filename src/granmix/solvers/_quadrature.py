@@ -1,0 +1,142 @@
+r"""Gauss quadrature from moments: Wheeler's algorithm with a noise-aware node count.
+
+Given the moments :math:`m_0, \dots, m_{2K-1}` of a non-negative measure, Wheeler's
+algorithm (Wheeler 1974; Marchisio & Fox 2005, J. Aerosol Sci. 36:43) computes the
+recurrence coefficients :math:`a_0..a_{K-1}` and :math:`b_1..b_{K-1}` of the measure's
+orthogonal polynomials, :math:`p_{k+1}(x) = (x - a_k)p_k(x) - b_k p_{k-1}(x)`. The K Gauss
+nodes are the eigenvalues of the Jacobi matrix (diagonal :math:`a_k`, off-diagonal
+:math:`\sqrt{b_k}`) and the weights :math:`m_0 v_{0i}^2` come from its first eigenvector
+components (Golub & Welsch 1969).
+
+Realizability
+-------------
+The moments belong to a measure on :math:`[0, \infty)` with at least K points of support
+exactly when every :math:`b_k > 0` and every Gauss node is > 0 (the Hankel matrices of
+:math:`m_{i+j}` and :math:`m_{i+j+1}` are then positive definite). Two things can go wrong:
+
+* **degenerate**: :math:`b_k` is zero to within the noise of the moments (a measure with
+  fewer than K points, such as the single cluster size of Eq. 13). Then only the first k
+  nodes are used: they reproduce :math:`m_0..m_{2k-1}` exactly. The noise is bounded by a
+  running error bound: the same recursion run on absolute values, times the relative
+  error ``delta`` of the moments;
+* **unrealizable**: some :math:`b_k` is negative beyond that noise, or a node is negative.
+  No distribution on sizes >= 0 has these moments.
+
+The moments passed in should be scaled to O(1) (mean size 1): the caller divides by
+:math:`m_0 s^n` with s the mean size, so moments spanning :math:`10^{\pm 40}` are handled.
+
+All functions are compiled with numba (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+#: ``flag`` values returned by :func:`gauss_from_moments`.
+REALIZABLE = 0
+NEGATIVE_B = 1
+NEGATIVE_NODE = 2
+NOT_FINITE = 3
+
+
+@numba.njit(cache=True)
+def wheeler(m, k_max, delta):
+    """Recurrence coefficients of the moments ``m[0..2*k_max-1]``.
+
+    Parameters
+    ----------
+    m : ndarray
+        Moments, ``len(m) >= 2 * k_max``, m[0] > 0.
+    k_max : int
+        Largest number of nodes wanted.
+    delta : float
+        Relative error of the moments; :math:`b_k` within the propagated noise counts as 0.
+
+    Returns
+    -------
+    a, b : ndarray
+        ``a[0..k-1]``, ``b[1..k-1]`` (``b[0]`` is m[0]).
+    k : int
+        Number of nodes the moments support (<= k_max).
+    flag : int
+        :data:`REALIZABLE` or :data:`NEGATIVE_B`.
+    """
+    n = 2 * k_max
+    a = np.zeros(k_max)
+    b = np.zeros(k_max)
+    sig = np.zeros((k_max + 1, n))
+    err = np.zeros((k_max + 1, n))
+    for col in range(n):
+        sig[1, col] = m[col]
+        err[1, col] = abs(m[col])
+    a[0] = m[1] / m[0]
+    b[0] = m[0]
+    for k in range(1, k_max):
+        for col in range(k, n - k):
+            sig[k + 1, col] = (sig[k, col + 1] - a[k - 1] * sig[k, col]
+                               - (b[k - 1] * sig[k - 1, col] if k > 1 else 0.0))
+            err[k + 1, col] = (err[k, col + 1] + abs(a[k - 1]) * err[k, col]
+                               + (b[k - 1] * err[k - 1, col] if k > 1 else 0.0))
+        noise = delta * err[k + 1, k]
+        skk = sig[k + 1, k]
+        if skk < -noise:
+            return a, b, k, NEGATIVE_B
+        if skk <= noise:
+            return a, b, k, REALIZABLE
+        a[k] = sig[k + 1, k + 1] / skk - sig[k, k] / sig[k, k - 1]
+        b[k] = skk / sig[k, k - 1]
+    return a, b, k_max, REALIZABLE
+
+
+@numba.njit(cache=True)
+def gauss_from_moments(m, k_max, delta):
+    """Gauss nodes and weights of the moments ``m`` (scaled to O(1)), at most ``k_max`` nodes.
+
+    Returns
+    -------
+    nodes, weights : ndarray
+        Length ``k``: the nodes supported by the moments (see :func:`wheeler`).
+    flag : int
+        :data:`REALIZABLE`, :data:`NEGATIVE_B`, :data:`NEGATIVE_NODE` or :data:`NOT_FINITE`.
+    """
+    for i in range(2 * k_max):
+        if not np.isfinite(m[i]):
+            return np.array([1.0]), np.array([max(m[0], 0.0)]), NOT_FINITE
+    a, b, k, flag = wheeler(m, k_max, delta)
+    if k == 1:
+        nodes = np.array([a[0]])
+        weights = np.array([m[0]])
+    else:
+        jac = np.zeros((k, k))
+        for i in range(k):
+            jac[i, i] = a[i]
+        for i in range(1, k):
+            r = np.sqrt(b[i])
+            jac[i, i - 1] = r
+            jac[i - 1, i] = r
+        vals, vecs = np.linalg.eigh(jac)
+        nodes = vals
+        weights = m[0] * vecs[0, :] ** 2
+    if flag == REALIZABLE:
+        for i in range(k):
+            if not np.isfinite(nodes[i]) or not np.isfinite(weights[i]):
+                return nodes, weights, NOT_FINITE
+        if nodes.min() < 0.0:
+            flag = NEGATIVE_NODE
+    return nodes, weights, flag
+
+
+def gauss_quadrature(moments, k_max: int | None = None, delta: float = 1e-13):
+    """Python entry: Gauss nodes, weights and flag of raw (unscaled) moments.
+
+    The moments are scaled by :math:`m_0` and the mean :math:`s = m_1/m_0` before the
+    inversion, and the nodes scaled back. Used by tests and diagnostics.
+    """
+    m = np.asarray(moments, dtype=float)
+    if k_max is None:
+        k_max = m.size // 2
+    s = m[1] / m[0]
+    scaled = m[: 2 * k_max] / (m[0] * s ** np.arange(2 * k_max))
+    nodes, weights, flag = gauss_from_moments(scaled, int(k_max), float(delta))
+    return nodes * s, weights * m[0], int(flag)

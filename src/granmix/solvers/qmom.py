@@ -1,0 +1,404 @@
+r"""Quadrature method of moments for any real mass exponents ν, λ >= 0.
+
+The moment equations of McCoy & Madras (2005) close only for ν, λ ∈ {0, 1}. For other
+exponents (λ = 2/3 for detachment at the cluster surface, 0 < ν < 1) this solver tracks the
+integer moments :math:`C^{(0)}, \dots, C^{(2K-1)}` of the continuous model and closes their
+equations with a K-node Gauss quadrature rebuilt from them at every evaluation
+(McGraw 1997; Marchisio & Fox 2005).
+
+The moment equations
+--------------------
+Eq. 11 of McCoy & Madras (2005) in dimensionless form (Eq. 22; NOTES.md), with sizes
+:math:`\xi = x/x_m` and the mass balance :math:`S = C^{(1)}_0 - C^{(1)}` (Eq. 26), is
+
+.. math::
+
+   \frac{dC^{(n)}}{d\theta} = S\int[(\xi+1)^n - \xi^n]\,\xi^\lambda c\,d\xi
+     + \int[(\xi-1)^n - \xi^n]\,\xi^\lambda c\,d\xi
+     - 2\alpha C^{(0)} C^{(n)} + \alpha\sum_{j=0}^n \binom{n}{j} C^{(n-j)} C^{(j)}
+     + \beta\,[g(n) - 1]\,C^{(n+\nu)} ,
+
+where :math:`g(n)` is the kernel moment of Eq. 12 (either kernel,
+:meth:`~granmix.model.MixingModel.g`). With the quadrature
+:math:`c(\xi) \approx \sum_i w_i\,\delta(\xi - \xi_i)`, every integral becomes a sum over
+the nodes: the attachment and detachment shifts are expanded as
+:math:`(\xi\pm1)^n - \xi^n = \sum_{j<n}\binom{n}{j}(\pm1)^{n-j}\xi^j`, so that they and the
+breakage term need the moments :math:`C^{(j+\lambda)}` and :math:`C^{(n+\nu)}`, and
+
+.. math::
+
+   C^{(p)} \approx \sum_{i=1}^{K} w_i\,\xi_i^p .
+
+Where p is an integer below 2K the Gauss rule reproduces the tracked moment exactly, and the
+tracked value itself is used. Hence for ν, λ ∈ {0, 1} the equations for :math:`C^{(0)}` and
+:math:`C^{(1)}` (Eqs. 23, 24) are the exact moment equations, and so is the one for
+:math:`C^{(2)}` when ν = 0; only the top moments of ν = 1 use the quadrature.
+
+Numerics
+--------
+* **Scaling.** The state is :math:`y_n = \ln C^{(n)}`; the quadrature is built from the
+  normalised moments :math:`\mu_n = C^{(n)}/(C^{(0)} s^n)` with the mean size
+  :math:`s = C^{(1)}/C^{(0)}`, which are O(1) while the :math:`C^{(n)}` span
+  :math:`10^{\pm 40}` and more (:mod:`._quadrature`, Wheeler's algorithm).
+* **Adaptive node count.** The initial state of Eq. 13 is one cluster size: a one-node
+  measure, whose Hankel matrices are singular. The inversion uses as many nodes as the
+  moments support above their noise (a running error bound scaled by the integration
+  tolerance), so the solve starts with one node and gains nodes as the population spreads.
+* **Integrator.** LSODA (stiff/non-stiff switching) in :math:`y`, stepped one step at a
+  time with at most ``max_steps`` steps; the dense output gives the requested θ.
+* **Horizon.** After each step the solver checks (i) :math:`C^{avg} = C^{(1)}/C^{(0)} \ge 1`
+  and (ii) that the moments are realizable by a distribution on sizes >= 0: every
+  recurrence coefficient :math:`b_k > 0` and every node > 0. The first θ where either fails
+  (located by root finding on the dense output) ends the solve: the result holds the rows
+  up to it, with status :data:`~granmix.result.STOPPED_CAVG` or
+  :data:`~granmix.result.STOPPED_UNREALIZABLE`, and ``horizon = stopped_at`` = that θ.
+* **Error estimate.** With ``error_estimate=True`` (default) the model is solved again
+  with K + 1 nodes; ``extra["C0_err"]`` and ``extra["C1_err"]`` are the absolute
+  differences on the rows both runs cover (and the K - 1 difference on rows only the
+  K-node run reaches, when K >= 2; such rows are counted in ``counters``).
+
+Notes
+-----
+The continuous model lets detachment act on clusters lighter than one particle (NOTES.md):
+the exact moments then drift towards those of a distribution reaching negative sizes, which
+is why the realizability horizon exists even where every term is exact (ν = λ = 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from scipy.integrate import LSODA
+from scipy.optimize import brentq
+from scipy.special import comb
+
+from .. import result as _result
+from ..errors import ParameterError
+from ..model import MixingModel, check_int, check_real
+from ..result import STOPPED_CAVG, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
+from ._quadrature import NEGATIVE_B, NEGATIVE_NODE, NOT_FINITE, REALIZABLE, gauss_from_moments
+from .base import Solver
+
+#: Largest |ln C^(n)| before the state counts as overflowing.
+_LOG_LIMIT = 690.0
+#: Largest node count accepted (the Hankel inversion loses digits fast beyond it).
+MAX_NODES = 12
+
+_FLAG_TEXT = {NEGATIVE_B: "a recurrence coefficient b_k became negative",
+              NEGATIVE_NODE: "a quadrature node became negative (mass at sizes below zero)",
+              NOT_FINITE: "the moments are not finite"}
+
+
+@numba.njit(cache=True)
+def _scaled_moments(y):
+    """:math:`\\mu_n = C^{(n)}/(C^{(0)} s^n)` from :math:`y_n = \\ln C^{(n)}`."""
+    n_track = y.size
+    ls = y[1] - y[0]
+    mu = np.empty(n_track)
+    for n in range(n_track):
+        mu[n] = math.exp(min(max(y[n] - y[0] - n * ls, -_LOG_LIMIT), _LOG_LIMIT))
+    return mu
+
+
+@numba.njit(cache=True)
+def _moment(p, mu, nodes, weights):
+    """Normalised moment of real order p: tracked if p is an integer < 2K, else quadrature."""
+    ip = int(p)
+    if p == ip and ip < mu.size:
+        return mu[ip]
+    total = 0.0
+    for i in range(nodes.size):
+        u = nodes[i] if nodes[i] > 0.0 else 0.0
+        total += weights[i] * u ** p
+    return total
+
+
+@numba.njit(cache=True)
+def _inversion(y, k_max, delta):
+    """Nodes (in units of the mean size), weights (sum 1) and flag of the state y."""
+    mu = _scaled_moments(y)
+    nodes, weights, flag = gauss_from_moments(mu, k_max, delta)
+    return mu, nodes, weights, flag
+
+
+@numba.njit(cache=True)
+def _rates(y, k_max, lam, nu, alpha, breakage, c10, attach, detach, delta, binom, out):
+    r"""Right side :math:`d\ln C^{(n)}/d\theta` of the QMOM system (see module docstring).
+
+    ``breakage[n]`` is :math:`\beta(g(n)-1)`; ``attach``/``detach`` are 1.0 or 0.0.
+    Writes ``out`` and returns the node count and the realizability flag.
+    """
+    n_track = y.size
+    mu, nodes, weights, flag = _inversion(y, k_max, delta)
+    ls = y[1] - y[0]
+    c0 = math.exp(min(max(y[0], -_LOG_LIMIT), _LOG_LIMIT))
+    c1 = math.exp(min(max(y[1], -_LOG_LIMIT), _LOG_LIMIT))
+    h = math.exp(-min(max(ls, -_LOG_LIMIT), _LOG_LIMIT))  # 1/s: one particle in mean sizes
+    s_lam = math.exp(lam * min(max(ls, -_LOG_LIMIT), _LOG_LIMIT))
+    s_nu = math.exp(nu * min(max(ls, -_LOG_LIMIT), _LOG_LIMIT))
+    S = c10 - c1
+    att = S * attach
+    # n = 0: Eq. 23
+    out[0] = breakage[0] * s_nu * _moment(nu, mu, nodes, weights) - alpha * c0
+    for n in range(1, n_track):
+        shift = 0.0
+        hp = 1.0
+        for j in range(n - 1, -1, -1):
+            hp *= h
+            sign = 1.0 if (n - j) % 2 == 0 else -1.0
+            shift += binom[n, j] * hp * (att + detach * sign) * _moment(j + lam, mu, nodes,
+                                                                        weights)
+        agg = 0.0
+        for j in range(1, n):
+            agg += binom[n, j] * mu[j] * mu[n - j]
+        rate = s_lam * shift + alpha * c0 * agg
+        rate += breakage[n] * s_nu * _moment(n + nu, mu, nodes, weights)
+        out[n] = rate / mu[n]
+    return nodes.size, flag
+
+
+class QMOMSystem:
+    """The QMOM right side of one model with K nodes: state layout, rates, checks."""
+
+    def __init__(self, model: MixingModel, nodes: int, rtol: float):
+        self.model = model
+        self.k = nodes
+        n = 2 * nodes
+        self.n_track = n
+        self.binom = np.array([[comb(i, j) for j in range(n)] for i in range(n)], dtype=float)
+        if model.breakage:
+            self.breakage = model.beta * (np.asarray(model.g(np.arange(n, dtype=float)),
+                                                     dtype=float) - 1.0)
+        else:
+            self.breakage = np.zeros(n)
+        self.breakage[1] = 0.0  # g(1) = 1 exactly: breakage conserves mass
+        self.alpha = model.alpha_eff
+        self.attach = 1.0 if model.attachment else 0.0
+        self.detach = 1.0 if model.detachment else 0.0
+        # relative noise of the moments: integration error, not only rounding
+        self.delta = max(10.0 * rtol, 1e-13)
+        self.nfev = 0
+        self._out = np.zeros(n)
+
+    def initial_state(self) -> np.ndarray:
+        """:math:`\\ln C^{(n)}_0` of one cluster size :math:`C^{avg}_0` (Eq. 13)."""
+        m = self.model
+        y = math.log(m.c10) + (np.arange(self.n_track) - 1.0) * math.log(m.cavg0)
+        y[0] = math.log(m.c00)
+        y[1] = math.log(m.c10)
+        return y
+
+    def rhs(self, t, y):
+        self.nfev += 1
+        m = self.model
+        _rates(y, self.k, m.lam, m.nu, self.alpha, self.breakage, m.c10, self.attach,
+               self.detach, self.delta, self.binom, self._out)
+        return self._out.copy()
+
+    def check(self, y) -> tuple[int, int, float]:
+        """(flag, nodes used, smallest node in particles) of a state."""
+        if not np.all(np.isfinite(y)):
+            return NOT_FINITE, 0, math.nan
+        _, nodes, _, flag = _inversion(y, self.k, self.delta)
+        return int(flag), int(nodes.size), float(nodes.min() * math.exp(y[1] - y[0]))
+
+    def moments(self, states: np.ndarray):
+        """C0, C1 and (K >= 2) C2 of states with shape (n_track, n_points)."""
+        C = np.exp(states[:3]).copy()
+        return C[0], C[1], (C[2] if self.n_track > 2 else None)
+
+
+def _locate(fun, t0, t1, *, xtol):
+    """First t in (t0, t1] where the predicate ``fun`` turns False (bisection)."""
+    lo, hi = t0, t1
+    while hi - lo > xtol * max(1.0, abs(hi)):
+        mid = 0.5 * (lo + hi)
+        if fun(mid):
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def _locate_stop(system, dense, t_old, t_new, *, cavg_ok, overflow, flag):
+    """The earliest limit met inside the step (t_old, t_new]: (theta, status, message)."""
+    candidates = []
+    if not cavg_ok:
+        tc = brentq(lambda t: float(dense(t)[1] - dense(t)[0]), t_old, t_new,
+                    xtol=1e-14 * max(1.0, t_new), rtol=1e-14)
+        candidates.append((tc, STOPPED_CAVG, "mean cluster size C1/C0 fell below one "
+                                             f"particle at theta = {tc:.6g}"))
+    if overflow:
+        tc = _locate(lambda t: bool(np.all(np.abs(dense(t)) <= _LOG_LIMIT)),
+                     t_old, t_new, xtol=1e-12)
+        candidates.append((tc, getattr(_result, "STOPPED_OVERFLOW", STOPPED_UNREALIZABLE),
+                           f"a moment left the floating-point range at theta = {tc:.6g}"))
+    elif flag != REALIZABLE:
+        tc = _locate(lambda t: system.check(dense(t))[0] == REALIZABLE, t_old, t_new,
+                     xtol=1e-12)
+        f2, _, _ = system.check(dense(tc))
+        why = _FLAG_TEXT.get(f2, _FLAG_TEXT.get(flag, "realizability check failed"))
+        candidates.append((tc, STOPPED_UNREALIZABLE,
+                           f"moments stop being realizable at theta = {tc:.6g}: {why} "
+                           f"(K = {system.k})"))
+    return min(candidates, key=lambda c: c[0])
+
+
+def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int):
+    """Step LSODA over the grid; stop at the horizon. Returns a dict of raw outputs."""
+    y0 = system.initial_state()
+    n = y0.size
+    states = np.empty((n, theta.size))
+    filled = 0
+    stop = None  # (theta, status, message)
+    steps = 0
+    if system.model.cavg0 < 1.0:
+        stop = (0.0, STOPPED_CAVG, f"C_avg_0 = {system.model.cavg0:g} is below one particle")
+    t_end = float(theta[-1])
+    while filled < theta.size and theta[filled] <= 0.0:
+        states[:, filled] = y0
+        filled += 1
+    if stop is None and t_end > 0.0:
+        solver = LSODA(system.rhs, 0.0, y0, t_end, rtol=rtol, atol=rtol)
+        while solver.status == "running":
+            t_old = solver.t
+            if steps >= max_steps:
+                flag, k_used, umin = system.check(solver.y)
+                stop = (float(t_old), STOPPED_UNREALIZABLE,
+                        f"integrator work limit of {max_steps} steps reached at theta = "
+                        f"{t_old:.6g} ({k_used} node(s), smallest node {umin:.3g} particles): "
+                        "the moments are close to unrealizable")
+                break
+            try:
+                msg = solver.step()
+            except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError,
+                    ValueError) as exc:
+                stop = (float(t_old), STOPPED_UNREALIZABLE,
+                        f"quadrature inversion failed at theta = {t_old:.6g}: {exc}")
+                break
+            steps += 1
+            if solver.status == "failed":
+                flag, k_used, umin = system.check(solver.y)
+                stop = (float(t_old), STOPPED_UNREALIZABLE,
+                        f"LSODA failed at theta = {t_old:.6g} ({msg}); {k_used} node(s), "
+                        f"smallest node {umin:.3g} particles")
+                break
+            t_new = float(solver.t)
+            y_new = solver.y
+            dense = None
+            bad_overflow = bool(np.any(np.abs(y_new) > _LOG_LIMIT) or
+                                not np.all(np.isfinite(y_new)))
+            flag, _, _ = system.check(y_new) if not bad_overflow else (NOT_FINITE, 0, 0.0)
+            cavg_ok = y_new[1] >= y_new[0]
+            if bad_overflow or flag != REALIZABLE or not cavg_ok:
+                dense = solver.dense_output()
+                stop = _locate_stop(system, dense, t_old, t_new, cavg_ok=cavg_ok,
+                                    overflow=bad_overflow, flag=flag)
+            # fill requested rows up to t_new (or the stop)
+            t_lim = t_new if stop is None else stop[0]
+            j = filled
+            while j < theta.size and theta[j] <= t_lim:
+                j += 1
+            if j > filled:
+                if dense is None:
+                    dense = solver.dense_output()
+                states[:, filled:j] = dense(theta[filled:j]).reshape(n, -1)
+                filled = j
+            if stop is not None:
+                break
+    return {"states": states[:, :filled], "filled": filled, "stop": stop, "steps": steps}
+
+
+class QMOMSolver(Solver):
+    """Quadrature method of moments: any real ν, λ >= 0 (Eq. 11 closed by Gauss quadrature).
+
+    Options
+    -------
+    nodes : int
+        K, the number of quadrature nodes (2K moments are tracked). Default 4, chosen by
+        the convergence study of :mod:`granmix.studies.qmom_convergence`.
+    rtol : float
+        Tolerance of LSODA on :math:`\\ln C^{(n)}` (relative error of the moments).
+    error_estimate : bool
+        Also solve with K + 1 nodes and put the differences in ``extra``.
+    max_steps : int
+        Cap on integrator steps; the solve stops with a message when it is reached.
+    """
+
+    name = "qmom"
+    options = {"nodes": 4, "rtol": 1e-10, "error_estimate": True, "max_steps": 20000}
+
+    def supports(self, model: MixingModel) -> str | None:
+        return None
+
+    def _solve(self, model, theta, nodes, rtol, error_estimate, max_steps):
+        k = check_int("nodes", nodes, minimum=1)
+        if k > MAX_NODES:
+            raise ParameterError(f"nodes must be <= {MAX_NODES}, got {k}")
+        rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
+        if not rtol < 1e-2:
+            raise ParameterError(f"rtol must lie in (0, 0.01), got {rtol:g}")
+        if rtol < 1e-13:
+            raise ParameterError(f"rtol must be >= 1e-13 for qmom, got {rtol:g}")
+        max_steps = check_int("max_steps", max_steps, minimum=1)
+        if not isinstance(error_estimate, bool):
+            raise ParameterError(f"error_estimate must be True or False, got {error_estimate!r}")
+        res = self._run(model, theta, k, rtol, max_steps)
+        if error_estimate:
+            self._add_error_estimate(res, model, theta, k, rtol, max_steps)
+        return res
+
+    def _run(self, model, theta, k, rtol, max_steps) -> MixingResult:
+        system = QMOMSystem(model, k, rtol)
+        raw = integrate(system, theta, rtol, max_steps)
+        states = raw["states"]
+        filled = raw["filled"]
+        if k >= 2:
+            C0, C1, C2 = system.moments(states)
+        else:
+            C0, C1 = np.exp(states[0]).copy(), np.exp(states[1]).copy()
+            C2 = None
+        at_start = theta[:filled] == 0.0  # the initial state exactly, without exp(log) rounding
+        C0[at_start], C1[at_start] = model.c00, model.c10
+        if C2 is not None:
+            C2[at_start] = model.c10 ** 2 / model.c00
+        used = np.array([system.check(states[:, i])[1] for i in range(filled)], dtype=float)
+        stop = raw["stop"]
+        settings = {"nodes": k, "rtol": rtol, "integrator": "LSODA",
+                    "moment_noise": system.delta}
+        counters = {"nfev": system.nfev, "steps": raw["steps"]}
+        kw = {}
+        if stop is not None:
+            t_stop, status, message = stop
+            kw = {"stopped_at": t_stop, "horizon": t_stop, "status": status,
+                  "message": message, "theta_requested": theta}
+        else:
+            kw = {"status": SUCCESS, "message": f"QMOM, K = {k} nodes, LSODA rtol={rtol:g}"}
+        return MixingResult(theta=theta[:filled], C0=C0, C1=C1, C2=C2, model=model,
+                            method=self.name, settings=settings, counters=counters,
+                            extra={"nodes_used": used}, **kw)
+
+    def _add_error_estimate(self, res, model, theta, k, rtol, max_steps):
+        """``C0_err``, ``C1_err``: |K - (K+1)| where both exist, else |K - (K-1)|."""
+        n = res.theta.size
+        err0 = np.zeros(n)
+        err1 = np.zeros(n)
+        have = np.zeros(n, dtype=bool)
+        for other in (k + 1, k - 1):
+            if other < 1 or other > MAX_NODES or have.all():
+                continue
+            ref = self._run(model, theta, other, rtol, max_steps)
+            m = min(ref.theta.size, n)
+            rows = np.arange(n) < m
+            todo = rows & ~have
+            err0[todo] = np.abs(res.C0[todo] - ref.C0[:m][todo[:m]])
+            err1[todo] = np.abs(res.C1[todo] - ref.C1[:m][todo[:m]])
+            if other == k - 1:
+                res.counters["error_rows_from_k_minus_1"] = int(todo.sum())
+            have |= rows
+        res.counters["error_rows_without_estimate"] = int((~have).sum())
+        res.extra["C0_err"] = err0
+        res.extra["C1_err"] = err1
+        res.settings["error_estimate"] = f"K={k} vs K={k + 1}"
