@@ -1,0 +1,88 @@
+"""``granmix fit``: fit the model to a measured mixing curve and rank the rate laws."""
+
+from __future__ import annotations
+
+import sys
+
+DESCRIPTION = """\
+Fit the cluster-kinetics model of McCoy & Madras (2005) to a measured mixing curve and
+tell which mass dependence of the rates fits (the paper's Table 1 cases by default).
+
+For each candidate nu:lam it fits the time scale tau (t = tau * theta), alpha and
+beta_eff = (N-1) beta, with C0_0 fixed from --c00 or --lump-size (or fitted with --fit-c00).
+It ranks the candidates by AIC and BIC, next to the exponential mixing curve
+M(t) = 1 - (1 - M0) exp(-k t), and prints estimates with standard errors, what the data
+cannot identify, and the tail slope of the data against Table 1.
+
+DATA.csv has a header row; '#' lines are comments; extra columns are ignored, so the
+output of `granmix particles` works directly. Quantities (one column each, named like the
+quantity, or QUANTITY=COLUMN):
+  S          mixing effectiveness (0 -> 1)
+  intensity  intensity of segregation 1 - S
+  scale      normalized scale of segregation Cavg/Cavg_0 (1 -> 0)
+  clusters   scaled cluster number C0 (tracer clusters per tracer particle)
+Quantities measured on the same run are fitted jointly (--quantity S,scale). The fit
+works in log space (log intensity, log scale). S slightly above 1 (intensity <= 0, or
+below 2 sigma) is noise around full mixing: such points are kept as upper limits
+(censored), not refused. S outside [-0.2, 1.2], NaN and negative times are refused.
+
+examples:
+  granmix fit curve.csv --lump-size 1000
+  granmix fit series.csv --quantity S,scale --json fit.json --plot fit.png
+  granmix fit curve.csv --sigma-column dS --cases 0:0,0:1,0.5:0.667
+"""
+
+
+def add_parser(sub):
+    from . import HelpFormatter
+
+    p = sub.add_parser("fit", formatter_class=HelpFormatter, description=DESCRIPTION,
+                       help="fit measured mixing curves and rank the rate laws (nu, lam)")
+    p.add_argument("data", metavar="DATA.csv", help="CSV file with the measured series")
+    g = p.add_argument_group("data")
+    g.add_argument("--quantity", default="S", metavar="Q[,Q...]",
+                   help="measured quantities, comma-separated, from S, intensity, scale, "
+                        "clusters; Q=COLUMN reads Q from another column")
+    g.add_argument("--time-column", default="t", metavar="NAME",
+                   help="name of the time column (any unit; tau is in the same unit)")
+    g.add_argument("--sigma-column", default=None, metavar="NAME[,NAME...]",
+                   help="absolute standard deviation of each measured value: one column per "
+                        "quantity, in the order of --quantity (default: estimated from the "
+                        "residuals, as a common relative noise)")
+    m = p.add_argument_group("model")
+    m.add_argument("--cases", default="0:0,0:1,1:0,1:1", metavar="NU:LAM[,...]",
+                   help="candidate exponents nu:lam (breakage ~ x^nu, attachment/detachment "
+                        "~ x^lam); fractional ones use the QMOM solver")
+    c = m.add_mutually_exclusive_group()
+    c.add_argument("--c00", type=float, default=None,
+                   help="initial scaled cluster number C0_0 = 1/(tracer particles in the "
+                        "initial lump) [default: 1e-4, the paper's value]")
+    c.add_argument("--lump-size", type=float, default=None, metavar="PARTICLES",
+                   help="tracer particles in the initial lump (sets C0_0 = 1/PARTICLES)")
+    m.add_argument("--fit-c00", action="store_true",
+                   help="fit C0_0 too (from the --c00/--lump-size value); from S and scale "
+                        "alone this makes every integer case exactly degenerate, which the "
+                        "report names")
+    m.add_argument("--rtol", type=float, default=1e-9,
+                   help="tolerance of the moment ODEs / QMOM during the fit")
+    o = p.add_argument_group("output")
+    o.add_argument("--json", metavar="FILE", default=None,
+                   help="write everything (best, indistinguishable, cases, baseline, "
+                        "predictions, residuals) as JSON, atomically")
+    o.add_argument("--plot", metavar="FILE", default=None,
+                   help="figure of data, fits and residuals (format from the extension: "
+                        ".png, .pdf, .svg)")
+    o.add_argument("--quiet", action="store_true", help="do not print the table")
+    return p
+
+
+def run(args) -> int:
+    from ..fit import run as fit_run
+
+    report = fit_run(args.data, quantity=args.quantity, time_column=args.time_column,
+                     sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
+                     lump_size=args.lump_size, fit_c00=args.fit_c00, rtol=args.rtol,
+                     json_path=args.json, plot_path=args.plot)
+    if not args.quiet:
+        sys.stdout.write(report.to_text())
+    return 0

@@ -1,0 +1,144 @@
+r"""Fit the model to measured mixing curves, and tell which rate law fits.
+
+McCoy & Madras (2005) propose fitting experimental mixing curves to determine the rate
+coefficients, and using the long-time behaviour (Table 1) to tell the mass dependence of the
+rates apart. :func:`fit` does both: for each candidate (ν, λ) it fits the time scale τ
+(:math:`t = \tau\theta`, Eq. 22), α and :math:`(N-1)\beta` (and optionally
+:math:`C^{(0)}_0`) to one or more measured quantities, ranks the candidates by AIC and BIC
+against each other and against the exponential mixing curve
+:math:`M(t) = 1 - (1 - M_0)e^{-kt}`, reports standard errors, correlations and what the data
+cannot identify, and compares the tail slope of the data with Table 1.
+
+>>> from granmix import fit as gf                                         # doctest: +SKIP
+>>> series = gf.read_series("curve.csv", "S,scale")                      # doctest: +SKIP
+>>> report = gf.fit(series, c00=1e-3)                                    # doctest: +SKIP
+>>> print(report.to_text())                                              # doctest: +SKIP
+
+Notes
+-----
+* :math:`C^{(1)}_0 = 1`: the lump is all tracer, and S = 1 − C^{(1)}.
+* Only :math:`(N-1)\beta` enters Eqs. 23-24: N and β are not separately identifiable from S,
+  the scale of segregation or the cluster number. The fit uses N = 2 and reports
+  ``beta_eff`` = (N−1)β.
+* Predictions come from :func:`granmix.solve`: the closed forms (ν = 0), the moment ODEs
+  (ν = 1) or QMOM (fractional ν, λ). Where a solver stops early (QMOM past the horizon where
+  clusters fall below one particle), later points are predicted as the last computed value
+  (a flat tail the data penalise), with a warning; they are not dropped, so that every case
+  is ranked on the same points.
+* Censored points (S above 1, intensities at or below zero or below 2σ) are upper limits:
+  see :mod:`granmix.fit.data`.
+"""
+
+from __future__ import annotations
+
+import os
+
+from ..errors import ParameterError
+from ..model import check_real
+from .cases import DEFAULT_CASES, DEGENERACIES, case_label, parse_cases, predict, qmom_available
+from .core import BaselineFit, CaseFit, Estimate, fit_baseline, fit_case, tail_comparison
+from .data import QUANTITIES, MeasuredSeries, read_series, series_from_arrays
+from .report import FitReport
+
+#: C0_0 used when neither c00 nor lump_size is given (the paper's 1e-4).
+DEFAULT_C00 = 1e-4
+
+
+def initial_cluster_number(c00: float | None = None, lump_size: float | None = None) -> float:
+    """:math:`C^{(0)}_0` from ``c00`` or from the lump size (one over its tracer particles)."""
+    if c00 is not None and lump_size is not None:
+        raise ParameterError("give --c00 or --lump-size, not both")
+    if lump_size is not None:
+        n = check_real("lump-size", lump_size, minimum=1.0)
+        return 1.0 / n
+    if c00 is None:
+        return DEFAULT_C00
+    c = check_real("c00", c00, minimum=0.0, strict=True)
+    if c > 1:
+        raise ParameterError(f"c00 = {c:g} > 1 means lumps of less than one particle")
+    return c
+
+
+def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None,
+        lump_size: float | None = None, fit_c00: bool = False, rtol: float = 1e-9,
+        n_starts: int = 3, progress: bool | None = None) -> FitReport:
+    r"""Fit each candidate (ν, λ) to ``series`` and rank them.
+
+    Parameters
+    ----------
+    series : MeasuredSeries
+        From :func:`read_series` or :func:`series_from_arrays`.
+    cases : sequence of (nu, lam) or str
+        Candidates, e.g. ``"0:0,0:1,1:0,1:1"`` (the default, Table 1's cases). Fractional
+        exponents use the QMOM solver.
+    c00 : float, optional
+        :math:`C^{(0)}_0`, one over the tracer particles in the initial lump (Eq. 25);
+        fixed unless ``fit_c00``, then the starting value. Default 1e-4.
+    lump_size : float, optional
+        Tracer particles in the initial lump; sets c00 = 1/lump_size.
+    fit_c00 : bool
+        Fit :math:`C^{(0)}_0` too (see :data:`granmix.fit.cases.DEGENERACIES`).
+    rtol : float
+        Tolerance of the moment ODEs / QMOM during the fit.
+    n_starts : int
+        Local fits per case, from the best starting points of a grid scan.
+    progress : bool, optional
+        tqdm progress bar on stderr (None: only on a terminal).
+
+    Returns
+    -------
+    FitReport
+    """
+    from tqdm.auto import tqdm
+
+    if isinstance(cases, str):
+        cases = parse_cases(cases)
+    else:
+        cases = parse_cases(list(cases))
+    c00 = initial_cluster_number(c00, lump_size)
+    rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
+    if not rtol < 1e-3:
+        raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
+    fits = []
+    bar = tqdm(cases, desc="granmix fit", unit="case", disable=(None if progress is None
+                                                                   else not progress),
+               leave=False)
+    for nu, lam in bar:
+        bar.set_postfix_str(case_label(nu, lam))
+        fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, rtol=rtol,
+                             n_starts=n_starts))
+    bar.close()
+    return FitReport(series=series, cases=fits, baseline=fit_baseline(series))
+
+
+def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
+        sigma_columns=None, cases="0:0,0:1,1:0,1:1", c00: float | None = None,
+        lump_size: float | None = None, fit_c00: bool = False, rtol: float = 1e-9,
+        json_path=None, plot_path=None, progress: bool | None = None) -> FitReport:
+    """Read ``path``, fit, and write the JSON report and the figure if asked: ``granmix fit``.
+
+    Returns the :class:`FitReport`; its :meth:`~FitReport.to_text` is the terminal table.
+    Both files are written atomically, after every fit succeeded.
+    """
+    from .. import io
+
+    cases = parse_cases(cases)
+    series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns)
+    report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, rtol=rtol,
+                 progress=progress)
+    if c00 is None and lump_size is None:
+        report.notes.append(f"c00 = {DEFAULT_C00:g} (the paper's value) was used; give --c00 "
+                            "or --lump-size for your lump")
+    if json_path is not None:
+        io.atomic_write_text(json_path, io.to_json(report.to_dict()))
+    if plot_path is not None:
+        from ..plotting.fit import plot_fit
+
+        plot_fit(report, plot_path)
+    return report
+
+
+__all__ = ["fit", "run", "fit_case", "fit_baseline", "read_series", "series_from_arrays",
+           "parse_cases", "predict", "tail_comparison", "initial_cluster_number",
+           "MeasuredSeries", "FitReport", "CaseFit", "BaselineFit", "Estimate",
+           "DEFAULT_CASES", "DEGENERACIES", "QUANTITIES", "qmom_available"]

@@ -1,0 +1,192 @@
+r"""Candidate rate laws (ν, λ), their predictions, and what the data can identify.
+
+Each candidate is a pair of mass exponents: breakage :math:`k_b \propto x^\nu` and
+attachment/detachment :math:`k_{g,d} \propto x^\lambda` (Eq. 8). Its free parameters are the
+time scale :math:`\tau` (:math:`t = \tau\theta`, Eq. 22), :math:`\alpha`,
+:math:`(N-1)\beta` (``beta_eff``) and optionally :math:`C^{(0)}_0`; the initial mass
+:math:`C^{(1)}_0 = 1` (the whole lump is tracer).
+
+Only :math:`(N-1)\beta` enters Eqs. 23-24, so N and β are not separately identifiable from
+S, the scale of segregation or the cluster number: the fit uses N = 2 internally and reports
+``beta_eff``.
+
+Exact degeneracies
+------------------
+With :math:`C^{(1)}_0 = 1`, Eq. 24 reads :math:`dC^{(1)}/d\theta = -C^{(1)}C^{(\lambda)}`.
+
+* λ = 1 (any ν): :math:`C^{(1)} = 1/(1+\theta)` (Eq. 28), whatever α, β, N and
+  :math:`C^{(0)}_0`. From S (or the intensity) alone only τ is identifiable.
+* With :math:`C^{(0)}_0` free, substituting :math:`C^{(0)} = kC'^{(0)}` and, for λ = 0,
+  :math:`\theta = \theta'/k` into Eqs. 23-24 leaves them unchanged under the maps of
+  :data:`DEGENERACIES`; S and :math:`C^{avg}/C^{avg}_0 = C^{(1)}C^{(0)}_0/C^{(0)}` are
+  invariant, the cluster number :math:`C^{(0)}` is not (it scales by k). So these hold
+  unless ``clusters`` is measured.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..model import MixingModel
+from ..solvers import get_solver, solve
+from .data import model_value
+
+#: The four integer cases of the paper (Table 1), as (ν, λ).
+DEFAULT_CASES = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0))
+
+#: Fitted parameter names, in vector order.
+PARAMETERS = ("tau", "alpha", "beta_eff", "c00")
+
+#: Exact invariances with C0_0 free (integer cases; S and scale only): the exponents of k
+#: in the map p -> k^e p, the map as text, and the combinations that stay identifiable.
+DEGENERACIES = {
+    (0.0, 0.0): ({"tau": 1, "beta_eff": 1, "c00": 1},
+                 "(tau, beta_eff, c00) -> (k tau, k beta_eff, k c00)",
+                 {"alpha": {"alpha": 1}, "beta_eff/tau": {"beta_eff": 1, "tau": -1},
+                  "c00/tau": {"c00": 1, "tau": -1}}),
+    (1.0, 0.0): ({"tau": 1, "beta_eff": 2, "c00": 1},
+                 "(tau, beta_eff, c00) -> (k tau, k^2 beta_eff, k c00)",
+                 {"alpha": {"alpha": 1}, "beta_eff/tau^2": {"beta_eff": 1, "tau": -2},
+                  "c00/tau": {"c00": 1, "tau": -1}}),
+    (0.0, 1.0): ({"alpha": -1, "c00": 1},
+                 "(alpha, c00) -> (alpha/k, k c00)",
+                 {"tau": {"tau": 1}, "beta_eff": {"beta_eff": 1},
+                  "alpha*c00": {"alpha": 1, "c00": 1}}),
+    (1.0, 1.0): ({"alpha": -1, "beta_eff": 1, "c00": 1},
+                 "(alpha, beta_eff, c00) -> (alpha/k, k beta_eff, k c00)",
+                 {"tau": {"tau": 1}, "alpha*beta_eff": {"alpha": 1, "beta_eff": 1},
+                  "alpha*c00": {"alpha": 1, "c00": 1}}),
+}
+
+
+def parse_cases(text) -> list[tuple[float, float]]:
+    """``"0:0,0:1,0.5:0.667"`` → [(0.0, 0.0), (0.0, 1.0), (0.5, 0.667)], validated."""
+    items = text.split(",") if isinstance(text, str) else list(text)
+    out = []
+    for item in items:
+        if isinstance(item, str):
+            item = item.strip()
+            if not item:
+                continue
+            nu_s, sep, lam_s = item.partition(":")
+            if not sep:
+                raise ParameterError(f"--cases takes nu:lam pairs such as 0:1, got {item!r}")
+            try:
+                nu, lam = float(nu_s), float(lam_s)
+            except ValueError:
+                raise ParameterError(f"--cases: {item!r} is not a pair of numbers nu:lam") \
+                    from None
+        else:
+            nu, lam = (float(v) for v in item)
+        for name, v in (("nu", nu), ("lam", lam)):
+            if not math.isfinite(v) or v < 0:
+                raise ParameterError(f"--cases: {name} must be a finite number >= 0, got {v}")
+        if (nu, lam) in out:
+            raise ParameterError(f"--cases: case {nu:g}:{lam:g} given twice")
+        out.append((nu, lam))
+    if not out:
+        raise ParameterError("--cases needs at least one nu:lam pair")
+    return out
+
+
+def is_integer_case(nu: float, lam: float) -> bool:
+    return nu in (0.0, 1.0) and lam in (0.0, 1.0)
+
+
+def case_label(nu: float, lam: float) -> str:
+    return f"{nu:g}:{lam:g}"
+
+
+def qmom_available() -> bool:
+    """True when the quadrature method of moments (``method="qmom"``) is installed."""
+    try:
+        get_solver("qmom")
+    except ParameterError:
+        return False
+    return True
+
+
+def method_for(nu: float, lam: float) -> str:
+    """Closed forms for ν = 0, λ ∈ {0, 1}; moment ODEs for ν = 1; QMOM otherwise."""
+    if nu == 0 and lam in (0.0, 1.0):
+        return "analytic"
+    if is_integer_case(nu, lam):
+        return "moments"
+    if not qmom_available():
+        raise ParameterError(f"case {case_label(nu, lam)} needs the quadrature method of moments "
+                             "(method qmom), which is not available in this build; "
+                             "use integer cases (nu, lam in {0, 1})")
+    return "qmom"
+
+
+def solver_options(method: str, rtol: float) -> dict:
+    """Solver options used while fitting: no C2 for the closed forms, ``rtol`` otherwise."""
+    if method == "analytic":
+        return {"second_moment": False}
+    declared = get_solver(method).options
+    return {k: rtol for k in ("rtol", "atol") if k in declared}
+
+
+def structural_parameters(nu: float, lam: float, quantities, fit_c00: bool) -> tuple[list, list]:
+    """(free, absent): the parameters that enter the fitted quantities, and those that do not.
+
+    For λ = 1 and only S or the intensity measured, :math:`C^{(1)} = 1/(1+\\theta)`
+    (Eq. 28) and only τ enters.
+    """
+    names = ["tau", "alpha", "beta_eff"] + (["c00"] if fit_c00 else [])
+    if lam == 1.0 and set(quantities) <= {"S", "intensity"}:
+        return ["tau"], [n for n in names if n != "tau"]
+    return names, []
+
+
+def exact_degeneracy(nu: float, lam: float, quantities, free) -> tuple | None:
+    """The exact invariance of :data:`DEGENERACIES` that applies, or None.
+
+    It applies to integer cases with :math:`C^{(0)}_0` among the free parameters and no
+    measured cluster number.
+    """
+    if "c00" not in free or "clusters" in quantities or not is_integer_case(nu, lam):
+        return None
+    exps, text, combos = DEGENERACIES[(nu, lam)]
+    if not set(exps) <= set(free):
+        return None
+    return exps, text, combos
+
+
+@dataclass
+class Prediction:
+    """Model values z of each quantity at the data times, and how many were held."""
+
+    z: dict[str, np.ndarray]
+    held: int = 0
+    stopped_at: float | None = None
+    status: str = "success"
+
+
+def predict(nu: float, lam: float, values: dict[str, float], t: np.ndarray, quantities,
+            method: str, options: dict) -> Prediction:
+    r"""Solve the case at times ``t`` (θ = t/τ) and return the fitted variables.
+
+    ``values`` holds tau, alpha, beta_eff and c00. Where a solver stops before the last
+    θ (QMOM past its horizon, a moment overflow), the points after the stop are predicted
+    as the last computed value and counted in ``held``.
+    """
+    model = MixingModel(alpha=values["alpha"], beta=values["beta_eff"], daughters=2, nu=nu,
+                        lam=lam, c00=values["c00"], c10=1.0)
+    theta = np.asarray(t, dtype=float) / values["tau"]
+    result = solve(model, theta, method=method, **options)
+    n = len(result.theta)
+    if n == 0:
+        raise ParameterError("the solver returned no rows")
+    z = {}
+    for q in quantities:
+        v = np.asarray(model_value(q, result), dtype=float)
+        if n < theta.size:
+            v = np.concatenate([v, np.full(theta.size - n, v[-1])])
+        z[q] = v
+    return Prediction(z=z, held=theta.size - n, stopped_at=result.stopped_at,
+                      status=result.status)

@@ -1,0 +1,85 @@
+"""Figure of a fit: data, each candidate's fitted curve and the baseline, and residuals."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import pyplot
+
+YLABELS = {
+    "S": r"intensity of segregation $1 - S$",
+    "intensity": r"intensity of segregation $C^{(1)}$",
+    "scale": r"scale of segregation $C^{avg}/C^{avg}_0$",
+    "clusters": r"scaled cluster number $C^{(0)}$",
+}
+
+
+def plot_fit(report, path=None, *, figsize=None):
+    """Plot a :class:`~granmix.fit.FitReport`: one column per quantity, fits above, residuals
+    below.
+
+    Data are drawn as the fitted variable z (1 − S for S) on log axes; censored points as
+    open down-triangles at their upper limit. Each case's curve is labelled with its ΔAIC,
+    the best one drawn thickest; the exponential baseline is dashed. Residuals are the
+    weighted log-space residuals the fit minimised.
+
+    Parameters
+    ----------
+    report : FitReport
+    path : path-like, optional
+        Save the figure there (atomically) and close it; otherwise return it.
+    """
+    from ..io import atomic_path
+
+    plt = pyplot()
+    series = report.series
+    q_n = len(series.channels)
+    fig, axes = plt.subplots(2, q_n, figsize=figsize or (4.8 * q_n, 5.6), sharex="col",
+                             squeeze=False, gridspec_kw={"height_ratios": [3, 1.3]},
+                             constrained_layout=True)
+    t = series.t
+    pos = t > 0
+    order = sorted(report.cases, key=lambda c: c.criteria.aic)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j, ch in enumerate(series.channels):
+        ax, axr = axes[0, j], axes[1, j]
+        ok = pos & ~ch.censored
+        ax.plot(t[ok], ch.z[ok], "o", ms=3.5, color="0.25", label="data", zorder=5)
+        cen = pos & ch.censored
+        if np.any(cen):
+            ax.plot(t[cen], ch.limit[cen], "v", ms=4.5, mfc="none", color="0.25",
+                    label="censored (upper limit)", zorder=5)
+        for i, c in enumerate(order):
+            col = colors[i % len(colors)]
+            best = c is report.best
+            z = c.z[ch.quantity]
+            keep = pos & (z > 0)
+            ax.plot(t[keep], z[keep], "-", lw=2.2 if best else 1.2, color=col,
+                    label=f"{c.label} (dAIC {report.delta_aic(c):.3g})" + (" best" if best else ""))
+            axr.plot(t[pos], c.residuals[ch.quantity][pos], "-" if best else ":", lw=1.0,
+                     color=col, marker=".", ms=2.5 if best else 0)
+        b = report.baseline
+        zb = b.z[ch.quantity]
+        keep = pos & (zb > 0)
+        ax.plot(t[keep], zb[keep], "--", lw=1.2, color="0.5",
+                label=f"exponential (dAIC {b.criteria.aic - report.best.criteria.aic:.3g})")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_ylabel(YLABELS[ch.quantity])
+        title = ch.quantity if ch.column == ch.quantity else f"{ch.quantity} (column {ch.column})"
+        ax.set_title(title, fontsize="medium")
+        axr.axhline(0.0, color="0.6", lw=0.8)
+        axr.set_xscale("log")
+        axr.set_xlabel(f"time {series.time_column}")
+        axr.set_ylabel("residual of ln z" + (" / s" if series.has_sigma else ""))
+        if j == 0:
+            ax.legend(fontsize="x-small", loc="lower left")
+    fig.suptitle(f"{series.source}: best nu = {report.best.nu:g}, lam = {report.best.lam:g}",
+                 fontsize="medium")
+    if path is None:
+        return fig
+    suffix = str(path).rsplit(".", 1)[-1].lower() if "." in str(path) else "png"
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=suffix, dpi=150)
+    plt.close(fig)
+    return None
