@@ -53,11 +53,16 @@ def normalized_scale_of_segregation(C0, C1, cavg0: float):
 
 
 def polydispersity(C0, C1, C2):
-    """:math:`C^{(2)}C^{(0)}/(C^{(1)})^2` (1 for a single size); 0 where C1 = 0."""
+    """:math:`C^{(2)}C^{(0)}/(C^{(1)})^2` (1 for a single size); 0 where C1 = 0.
+
+    It can exceed the float range (inf) when C1 has decayed by hundreds of decades while
+    C0 and C2 have not: far past the validity horizon of the continuous model.
+    """
     C1 = np.asarray(C1, dtype=float)
     num = np.asarray(C2, dtype=float) * np.asarray(C0, dtype=float)
     out = np.zeros(np.broadcast(num, C1).shape)
-    np.divide(num, C1 * C1, out=out, where=C1 > 0)
+    with np.errstate(over="ignore"):
+        np.divide(num / np.where(C1 > 0, C1, 1.0), C1, out=out, where=C1 > 0)
     return out
 
 

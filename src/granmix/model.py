@@ -274,7 +274,7 @@ class DimensionalModel:
         )
 
     def time(self, theta):
-        """Physical time [s] of dimensionless θ: :math:`t = \\theta/(\\kappa_d x_m^\\lambda)` (Eq. 39)."""
+        """Physical time [s] of θ: :math:`t = \\theta/(\\kappa_d x_m^\\lambda)` (Eq. 39)."""
         return theta / self.rate_scale
 
     def theta(self, t):
@@ -282,8 +282,8 @@ class DimensionalModel:
         return t * self.rate_scale
 
     def cluster_number_concentration(self, C0):
-        """Clusters per volume [1/m³]: :math:`c^{(0)} = C^{(0)} m_f^{(0)} = C^{(0)}\\kappa_d/\\kappa_g`
-        (Eq. 38, corrected)."""
+        """Clusters per volume [1/m³]: :math:`c^{(0)} = C^{(0)} m_f^{(0)}
+        = C^{(0)}\\kappa_d/\\kappa_g` (Eq. 38, corrected)."""
         return C0 * self.free_particles_final
 
     def cluster_mass_concentration(self, C1):

@@ -34,6 +34,9 @@ DISPERSED = "dispersed"
 STOPPED_CAVG = "stopped: mean cluster size below one particle"
 #: The solver stopped early where its moments stopped being realizable.
 STOPPED_UNREALIZABLE = "stopped: moments no longer realizable"
+#: The solver stopped where a moment left the floating-point range (C0 grows without bound
+#: when clusters break and never aggregate, alpha = 0).
+STOPPED_OVERFLOW = "stopped: a moment exceeds the floating-point range"
 
 
 @dataclass
@@ -70,6 +73,8 @@ class MixingResult:
         Cluster size distribution ``C_i(θ)`` (dims ``theta``, ``size``) where there is one.
     extra : dict
         Further columns of the same length as ``theta`` (ensemble bands, error estimates).
+    trajectories : xarray.Dataset or None
+        Per-run trajectories of a stochastic method (dims ``run``, ``theta``), on request.
     """
 
     theta: np.ndarray
@@ -88,6 +93,7 @@ class MixingResult:
     counters: dict[str, Any] = field(default_factory=dict)
     distribution: Any = None
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    trajectories: Any = None
 
     def __post_init__(self):
         self.theta = np.asarray(self.theta, dtype=float)

@@ -50,7 +50,7 @@ from scipy.integrate import solve_ivp
 
 from ..model import MixingModel
 from ..result import DISPERSED, SUCCESS, MixingResult
-from .base import Solver
+from .base import Solver, truncate_overflow
 
 _LOG_HUGE = 700.0
 
@@ -63,11 +63,19 @@ def phi(rate: float, theta: np.ndarray) -> np.ndarray:
     return -np.expm1(-rate * theta) / rate
 
 
-def cluster_number(model: MixingModel, theta) -> np.ndarray:
-    r""":math:`C^{(0)}(\theta)` for ν = 0: Eq. 30 in overflow-free form."""
+def log_cluster_number(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`\ln C^{(0)}(\theta)` for ν = 0: Eq. 30 in overflow-free form."""
     theta = np.asarray(theta, dtype=float)
     b, a, c00 = model.beta_eff, model.alpha_eff, model.c00
-    return c00 / (np.exp(-b * theta) + a * c00 * phi(b, theta))
+    if a == 0:  # C0 = c00 e^{bθ}: no aggregation balances breakage
+        return math.log(c00) + b * theta
+    return math.log(c00) - np.log(np.exp(-b * theta) + a * c00 * phi(b, theta))
+
+
+def cluster_number(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`C^{(0)}(\theta)` for ν = 0 (Eq. 30); inf past the float range when α = 0."""
+    with np.errstate(over="ignore"):
+        return np.exp(log_cluster_number(model, theta))
 
 
 def cluster_number_integral(model: MixingModel, theta) -> np.ndarray:
@@ -109,39 +117,61 @@ def dispersal_integral(model: MixingModel) -> float | None:
     return None
 
 
-def mass_from_integral(model: MixingModel, integral) -> np.ndarray:
-    r""":math:`C^{(1)}` for λ = 0 as a function of :math:`I = \int C^{(0)}`, clipped at 0.
+def log_mass_from_integral(model: MixingModel, integral) -> np.ndarray:
+    r""":math:`\ln C^{(1)}` for λ = 0 as a function of :math:`I = \int C^{(0)}`.
 
-    :math:`a + e^{-I}` with attachment, written near dispersal as
-    :math:`(1 - C^{(1)}_0)\,\mathrm{expm1}(I_d - I)` to keep its relative accuracy;
+    :math:`C^{(1)} = a + e^{-I}` with attachment (so :math:`\ln C^{(1)} = -I` exactly for
+    :math:`C^{(1)}_0 = 1`), written near dispersal (a < 0) as
+    :math:`(1 - C^{(1)}_0)\,\mathrm{expm1}(I_d - I)` to keep its accuracy;
     :math:`C^{(1)}_0 - I` without attachment; :math:`C^{(1)}_0` without detachment.
+    -inf once the mass is gone.
     """
     integral = np.asarray(integral, dtype=float)
-    if not model.detachment:
-        return np.full_like(integral, model.c10)
-    if not model.attachment:
-        return np.maximum(model.c10 - integral, 0.0)
-    a = model.c10 - 1.0
-    if a < 0:
-        i_d = dispersal_integral(model)
-        return np.maximum((1.0 - model.c10) * np.expm1(np.maximum(i_d - integral, 0.0)), 0.0)
-    return a + np.exp(-integral)
+    with np.errstate(divide="ignore"):
+        if not model.detachment:
+            return np.full_like(integral, math.log(model.c10))
+        if not model.attachment:
+            return np.log(np.maximum(model.c10 - integral, 0.0))
+        a = model.c10 - 1.0
+        if a == 0:
+            return -integral
+        if a < 0:
+            i_d = dispersal_integral(model)
+            return math.log1p(-model.c10) + np.log(np.expm1(np.maximum(i_d - integral, 0.0)))
+        return np.log(a + np.exp(-integral))
 
 
-def mass_logistic(model: MixingModel, theta) -> np.ndarray:
-    r""":math:`C^{(1)}(\theta)` for λ = 1 (Eq. 28 generalised to any :math:`C^{(1)}_0`)."""
+def mass_from_integral(model: MixingModel, integral) -> np.ndarray:
+    r""":math:`C^{(1)}` for λ = 0 from :math:`I = \int C^{(0)}` (:func:`log_mass_from_integral`)."""
+    return np.exp(log_mass_from_integral(model, integral))
+
+
+def log_mass_logistic(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`\ln C^{(1)}(\theta)` for λ = 1 (Eq. 28 generalised to any :math:`C^{(1)}_0`)."""
     theta = np.asarray(theta, dtype=float)
     y0 = model.c10
     if not model.detachment:
-        return np.full_like(theta, y0)
+        return np.full_like(theta, math.log(y0))
     if not model.attachment:
-        return y0 * np.exp(-theta)
+        return math.log(y0) - theta
     a = y0 - 1.0
     if a >= 0:
-        return y0 / (np.exp(-a * theta) + y0 * phi(a, theta))
+        return math.log(y0) - np.log(np.exp(-a * theta) + y0 * phi(a, theta))
     # a < 0: C1 = y0 e^{aθ} / (1 + (y0/|a|)(1 - e^{aθ})), no overflow
     r = -a
-    return y0 * np.exp(-r * theta) / (1.0 + (y0 / r) * (-np.expm1(-r * theta)))
+    return math.log(y0) - r * theta - np.log1p((y0 / r) * (-np.expm1(-r * theta)))
+
+
+def mass_logistic(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`C^{(1)}(\theta)` for λ = 1 (Eqs. 28, 29 for :math:`C^{(1)}_0 = 1`)."""
+    return np.exp(log_mass_logistic(model, theta))
+
+
+def log_mass(model: MixingModel, theta) -> np.ndarray:
+    r""":math:`\ln C^{(1)}(\theta)` for ν = 0, λ ∈ {0, 1}: Eq. 32 or Eq. 28, generalised."""
+    if model.lam == 1:
+        return log_mass_logistic(model, theta)
+    return log_mass_from_integral(model, cluster_number_integral(model, theta))
 
 
 def dispersal_time(model: MixingModel) -> float | None:
@@ -161,7 +191,7 @@ class AnalyticSolver(Solver):
     """Closed forms of Eqs. 28-32 for ν = 0, λ ∈ {0, 1}, with C2 from its linear equation."""
 
     name = "analytic"
-    options = {"second_moment": True, "rtol": 1e-12}
+    options = {"second_moment": True, "rtol": 1e-13}
 
     def supports(self, model: MixingModel) -> str | None:
         if model.nu != 0:
@@ -173,13 +203,9 @@ class AnalyticSolver(Solver):
 
     def _solve(self, model, theta, second_moment, rtol):
         C0 = cluster_number(model, theta)
-        t_disp = None
         status, message = SUCCESS, "closed form (Eqs. 28-32)"
-        if model.lam == 0:
-            C1 = mass_from_integral(model, cluster_number_integral(model, theta))
-            t_disp = dispersal_time(model)
-        else:
-            C1 = mass_logistic(model, theta)
+        C1 = np.exp(log_mass(model, theta))
+        t_disp = dispersal_time(model) if model.lam == 0 else None
         if t_disp is not None and math.isfinite(t_disp):
             gone = theta >= t_disp
             C0, C1 = np.where(gone, 0.0, C0), np.where(gone, 0.0, C1)
@@ -188,19 +214,19 @@ class AnalyticSolver(Solver):
                 message = f"cluster mass reached zero at theta = {t_disp:.12g}"
         else:
             t_disp = None
-        C2 = None
+        fields = truncate_overflow(dict(theta=theta, C0=C0, C1=C1, status=status,
+                                        message=message))
         counters = {}
         if second_moment:
-            C2, counters = second_moment_linear(model, theta, t_disp, rtol)
-        return MixingResult(theta=theta, C0=C0, C1=C1, C2=C2, model=model, method=self.name,
-                            status=status, message=message, dispersal_time=t_disp,
-                            horizon=horizon_closed_form(model, theta, t_disp),
+            fields["C2"], counters = second_moment_linear(model, fields["theta"], t_disp, rtol)
+        return MixingResult(**fields, model=model, method=self.name, dispersal_time=t_disp,
+                            horizon=horizon_closed_form(model, fields["theta"], t_disp),
                             settings={"second_moment": second_moment, "rtol": rtol},
                             counters=counters)
 
 
-def second_moment_rate(model: MixingModel, C0, C1, C2):
-    r"""Right side of the :math:`C^{(2)}` equation (ν = 0), divided by :math:`C^{(2)}`.
+def second_moment_log_rate(model: MixingModel, log_c0, log_c1, log_c2):
+    r""":math:`d\ln C^{(2)}/d\theta` for ν = 0, from the logs of the moments.
 
     .. math::
 
@@ -208,16 +234,20 @@ def second_moment_rate(model: MixingModel, C0, C1, C2):
          + d_t (C^{(\lambda)} - 2C^{(1+\lambda)}) + 2\alpha (C^{(1)})^2
          + \beta (g(2) - 1) C^{(2)}
 
-    (Eq. 19 made dimensionless; :math:`a_t`, :math:`d_t` are 1 or 0 as attachment and
-    detachment are on).
+    (Eq. 19 made dimensionless, NOTES.md; :math:`a_t`, :math:`d_t` are 1 or 0 as attachment
+    and detachment are on). Each term is divided by :math:`C^{(2)}` in log space, so that the
+    rate stays finite when the moments themselves underflow.
     """
-    S = model.c10 - C1
-    c_lam, c_lam1 = (C0, C1) if model.lam == 0 else (C1, C2)
-    att = S if model.attachment else 0.0
-    det = 1.0 if model.detachment else 0.0
-    forcing = att * (2 * c_lam1 + c_lam) + det * (c_lam - 2 * c_lam1) + 2 * model.alpha_eff * C1 ** 2
+    with np.errstate(over="ignore", under="ignore"):
+        S = model.c10 - np.exp(log_c1)
+        att = S if model.attachment else 0.0
+        det = 1.0 if model.detachment else 0.0
+        lam_over_c2 = np.exp((log_c0 if model.lam == 0 else log_c1) - log_c2)
+        # C^(1+λ)/C2: C1/C2 for λ = 0, exactly 1 for λ = 1
+        lam1_over_c2 = np.exp(log_c1 - log_c2) if model.lam == 0 else 1.0
+        agg = 2 * model.alpha_eff * np.exp(2 * log_c1 - log_c2)
     kb = model.beta * (model.g(2) - 1.0) if model.breakage else 0.0
-    return forcing / C2 + kb
+    return ((att + det) * lam_over_c2 + 2 * (att - det) * lam1_over_c2 + agg + kb)
 
 
 def second_moment_linear(model, theta, t_disp, rtol):
@@ -230,17 +260,17 @@ def second_moment_linear(model, theta, t_disp, rtol):
         return out, {"nfev_C2": 0}
 
     def rhs(t, w):
-        C0 = cluster_number(model, t)
-        C1 = mass_logistic(model, t) if model.lam == 1 else mass_from_integral(
-            model, cluster_number_integral(model, t))
-        return [second_moment_rate(model, C0, C1, math.exp(w[0]))]
+        return [second_moment_log_rate(model, log_cluster_number(model, t),
+                                       log_mass(model, t), w[0])]
 
     inside = theta <= t_end
     sol = solve_ivp(rhs, (0.0, t_end), [math.log(c20)], method="LSODA", rtol=rtol,
                     atol=rtol, t_eval=theta[inside], dense_output=False)
     if not sol.success:  # pragma: no cover - numerical failure is reported, not hidden
         raise RuntimeError(f"C2 integration failed: {sol.message}")
-    out[inside] = np.exp(sol.y[0])
+    with np.errstate(over="ignore", under="ignore"):
+        out[inside] = np.exp(sol.y[0])
+    out[theta == 0] = c20
     if t_disp is not None:
         out[theta >= t_disp] = 0.0
     return out, {"nfev_C2": int(sol.nfev)}
@@ -252,9 +282,10 @@ def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:
 
     def gap(t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        C1 = (mass_logistic(model, t) if model.lam == 1 else
-              mass_from_integral(model, cluster_number_integral(model, t)))
-        return C1 - cluster_number(model, t)
+        return log_mass(model, t) - log_cluster_number(model, t)
+
+    def mass_at(t):
+        return float(np.exp(log_mass(model, np.atleast_1d(float(t)))[0]))
 
     t_hi = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
     pts = np.unique(np.concatenate([[0.0], theta[theta < t_hi], [t_hi]]))
@@ -265,4 +296,8 @@ def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:
     k = int(neg[0])
     if k == 0:
         return 0.0
-    return float(brentq(lambda t: gap(t)[0], pts[k - 1], pts[k], xtol=1e-13, rtol=1e-14))
+    lo, hi = pts[k - 1], pts[k]
+    if not np.isfinite(vals[k]):  # mass gone at hi (dispersal): C1 - C0 changes sign
+        return float(brentq(lambda t: float(mass_at(t) - np.exp(log_cluster_number(model, t))),
+                            lo, hi, xtol=1e-13, rtol=1e-14))
+    return float(brentq(lambda t: gap(t)[0], lo, hi, xtol=1e-13, rtol=1e-14))

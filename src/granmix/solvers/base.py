@@ -70,6 +70,42 @@ def theta_grid(theta_max: float, points: int, *, log: bool = False,
     return np.concatenate([[0.0], np.geomspace(tmin, tmax, n)])
 
 
+def overflow_rows(*columns) -> int:
+    """Number of leading rows in which every column is finite (columns may be None)."""
+    n = None
+    for col in columns:
+        if col is None:
+            continue
+        bad = np.nonzero(~np.isfinite(col) | (np.abs(col) > 1e300))[0]
+        k = int(bad[0]) if bad.size else len(col)
+        n = k if n is None else min(n, k)
+    return 0 if n is None else n
+
+
+def truncate_overflow(fields: dict) -> dict:
+    """Cut a result's fields before the first row where C0, C1 or C2 overflows.
+
+    ``fields`` are MixingResult keyword arguments (theta, C0, C1, C2, ...). Returns them with
+    the rows past the overflow removed and the status set to STOPPED_OVERFLOW.
+    """
+    from ..result import STOPPED_OVERFLOW
+
+    theta = fields["theta"]
+    n = overflow_rows(fields["C0"], fields["C1"], fields.get("C2"))
+    if n == len(theta):
+        return fields
+    if n == 0:
+        raise ParameterError("the moments overflow the floating-point range at the first theta")
+    out = dict(fields)
+    for key in ("theta", "C0", "C1", "C2"):
+        if out.get(key) is not None:
+            out[key] = np.asarray(out[key])[:n]
+    out.update(status=STOPPED_OVERFLOW, stopped_at=float(theta[n]), theta_requested=theta,
+               message=f"C0 exceeds 1e300 by theta = {theta[n]:.6g} (no aggregation to "
+                       "balance breakage)")
+    return out
+
+
 class Solver:
     """Base class of the solvers; see the module docstring for the contract."""
 

@@ -29,7 +29,8 @@ whose absolute error is the relative error of the moments:
   (:math:`C^{(1)}_0 < 1`) is then the event :math:`I = -\ln(1 - C^{(1)}_0)`;
 * ν = 0: :math:`w = \ln C^{(2)}`.
 
-LSODA (stiff/non-stiff switching) integrates them with rtol = atol = 1e-12 by default. The
+LSODA (stiff/non-stiff switching) integrates them with rtol = 3e-14, atol = 1e-14 by default (so
+that C1 near a finite dispersal time is right to ~1e-15 absolute). The
 validity horizon (:math:`C^{avg} = 1`) and the dispersal time are located by event
 detection. After a dispersal, :math:`C^{(0)} = C^{(1)} = C^{(2)} = 0`: no mass, no clusters.
 """
@@ -44,8 +45,8 @@ from scipy.integrate import solve_ivp
 from ..errors import ParameterError
 from ..model import MixingModel
 from ..result import DISPERSED, SUCCESS, MixingResult
-from .analytic import dispersal_integral, mass_from_integral, second_moment_rate
-from .base import Solver
+from .analytic import dispersal_integral, log_mass_from_integral, second_moment_log_rate
+from .base import Solver, truncate_overflow
 
 
 class MomentSystem:
@@ -66,35 +67,46 @@ class MomentSystem:
             state.append(math.log(m.c10 ** 2 / m.c00))
         return np.array(state)
 
+    def log_moments(self, state: np.ndarray):
+        """(ln C0, ln C1, ln C2 or None) of states, shape (n_state,) or (n_state, n_points)."""
+        log_c1 = (log_mass_from_integral(self.model, state[1]) if self.model.lam == 0
+                  else state[1])
+        return state[0], log_c1, (state[2] if self.has_c2 else None)
+
     def moments(self, state: np.ndarray):
         """(C0, C1, C2 or None) of states with shape (n_state,) or (n_state, n_points)."""
-        C0 = np.exp(state[0])
-        if self.model.lam == 0:
-            C1 = mass_from_integral(self.model, state[1])
-        else:
-            C1 = np.exp(state[1])
-        C2 = np.exp(state[2]) if self.has_c2 else None
-        return C0, C1, C2
+        with np.errstate(over="ignore", under="ignore"):
+            return tuple(None if v is None else np.exp(v) for v in self.log_moments(state))
 
     def rhs(self, t, state):
         m = self.model
-        C0, C1, C2 = self.moments(state)
-        c_nu = C0 if m.nu == 0 else C1
-        dy = self.b * c_nu / C0 - self.a * C0
+        log_c0, log_c1, log_c2 = self.log_moments(state)
+        with np.errstate(over="ignore", under="ignore"):
+            C0, C1 = math.exp(log_c0), math.exp(log_c1)
+            # d ln C0/dθ = b C^(ν)/C0 - α C0 (Eq. 23)
+            dy = self.b * (1.0 if m.nu == 0 else math.exp(log_c1 - log_c0)) - self.a * C0
         if m.lam == 0:
             d1 = C0  # dI/dθ
         else:
             att = (m.c10 - C1) if m.attachment else 0.0
-            d1 = att - (1.0 if m.detachment else 0.0)  # d ln C1/dθ = S - 1
+            d1 = att - (1.0 if m.detachment else 0.0)  # d ln C1/dθ = S - 1 (Eq. 24)
         out = [dy, d1]
         if self.has_c2:
-            out.append(second_moment_rate(m, C0, C1, C2))
+            out.append(float(second_moment_log_rate(m, log_c0, log_c1, log_c2)))
         return out
 
+    def overflow_event(self):
+        def event(t, state):  # ln C0 reaching ln(1e300): C0 leaves the float range
+            return float(690.0 - state[0])
+
+        event.terminal = True
+        event.direction = -1
+        return event
+
     def horizon_event(self):
-        def event(t, state):
-            C0, C1, _ = self.moments(state)
-            return float(C1 - C0)
+        def event(t, state):  # sign of ln(C1/C0), bounded so that C1 -> 0 stays finite
+            log_c0, log_c1, _ = self.log_moments(state)
+            return math.tanh(float(log_c1 - log_c0))
 
         event.terminal = False
         event.direction = -1
@@ -115,7 +127,7 @@ class MomentSolver(Solver):
     """Integrates Eqs. 23-27 (and C2 for ν = 0) for ν, λ ∈ {0, 1}."""
 
     name = "moments"
-    options = {"rtol": 1e-12, "atol": 1e-12, "integrator": "LSODA"}
+    options = {"rtol": 3e-14, "atol": 1e-14, "integrator": "LSODA"}
 
     def supports(self, model: MixingModel) -> str | None:
         if model.nu not in (0.0, 1.0) or model.lam not in (0.0, 1.0):
@@ -124,10 +136,11 @@ class MomentSolver(Solver):
         return None
 
     def _solve(self, model, theta, rtol, atol, integrator):
-        if not (0 < rtol < 1e-2) or not (0 < atol < 1e-2):
-            raise ParameterError(f"rtol and atol must lie in (0, 0.01), got {rtol}, {atol}")
+        if not (2.3e-14 <= rtol < 1e-2) or not (0 < atol < 1e-2):
+            raise ParameterError(f"rtol must lie in [2.3e-14, 0.01) and atol in (0, 0.01), "
+                                 f"got {rtol}, {atol}")
         system = MomentSystem(model)
-        events = [system.horizon_event()]
+        events = [system.horizon_event(), system.overflow_event()]
         if system.i_disp is not None:
             events.append(system.dispersal_event())
         t_end = float(theta[-1])
@@ -144,15 +157,18 @@ class MomentSolver(Solver):
             nfev, njev = int(sol.nfev), int(getattr(sol, "njev", 0))
             if sol.t_events[0].size:
                 horizon = float(sol.t_events[0][0])
-            if len(events) > 1 and sol.t_events[1].size:
-                t_disp = float(sol.t_events[1][0])
+            if len(events) > 2 and sol.t_events[2].size:
+                t_disp = float(sol.t_events[2][0])
             t_stop = float(sol.t[-1])
             inside = theta <= t_stop
             states[:, inside] = sol.sol(theta[inside])
             states[:, ~inside] = sol.y[:, -1:]
+            if sol.t_events[1].size:  # overflow: mark the rows past it for truncation
+                states[0, ~inside] = np.inf
         else:
             states[:] = state0[:, None]
-        C0, C1, C2 = system.moments(states)
+        with np.errstate(over="ignore"):
+            C0, C1, C2 = system.moments(states)
         C0 = np.array(C0, dtype=float)
         C1 = np.array(C1, dtype=float)
         if C2 is not None:
@@ -167,8 +183,9 @@ class MomentSolver(Solver):
             message = f"cluster mass reached zero at theta = {t_disp:.12g}"
         if horizon is None and C1[0] < C0[0]:
             horizon = 0.0
-        return MixingResult(theta=theta, C0=C0, C1=C1, C2=C2, model=model, method=self.name,
-                            status=status, message=message, horizon=horizon,
+        fields = truncate_overflow(dict(theta=theta, C0=C0, C1=C1, C2=C2, status=status,
+                                        message=message))
+        return MixingResult(**fields, model=model, method=self.name, horizon=horizon,
                             dispersal_time=t_disp,
                             settings={"rtol": rtol, "atol": atol, "integrator": integrator},
                             counters={"nfev": nfev, "njev": njev})
