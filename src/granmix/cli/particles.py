@@ -1,0 +1,107 @@
+"""``granmix particles``: tracer clusters in DEM snapshots -> the paper's measures over time."""
+
+from __future__ import annotations
+
+from ..errors import ParameterError
+from .common import warn
+
+DESCRIPTION = """\
+Measure the tracer clusters in particle snapshots (LAMMPS/LIGGGHTS text dumps, plain or .gz,
+one or many snapshots per file, or CSV tables with id,type,x,y,z,radius and step or t) and
+write the mixing measures of McCoy & Madras (2005) over time as CSV.
+
+Two particles touch when their centre distance is below F (r_i + r_j); a cluster is a
+connected group of touching tracers, a single is a tracer touching no other tracer.
+Periodic box directions ('pp' in ITEM: BOX BOUNDS) are honoured. Each snapshot is also
+measured after randomly relabelling as many particles as there are tracers (the
+random-mixture baseline), and Lacey's index and Danckwerts' intensity of segregation are
+computed on a grid of cubic cells.
+
+Columns: step, t, n_particles, n_tracer, n_clusters, frac_single, frac_in_clusters,
+mean_cluster_size, largest_cluster, frac_single_random, mean_cluster_size_random,
+n_clusters_random, lacey, danckwerts, and the model quantities
+  S            = frac_single / frac_single_random   (mixing effectiveness, ~1 when mixed)
+  intensity    = 1 - S                              (intensity of segregation C1)
+  scale        = mean_cluster_size / first value    (Cavg/Cavg_0)
+  scale_excess = (mean_cluster_size - random) / (the same in the first snapshot)
+  clusters     = n_clusters / n_tracer              (scaled cluster number C0)
+so that `granmix fit series.csv --quantity S,scale` fits the model to the output.
+
+example:
+  granmix particles 'post/dump*.liggghts' --tracer-type 2 --dt 2e-5 -o series.csv \\
+      --netcdf sizes.nc --figure particles.png
+  granmix fit series.csv --quantity S,scale
+"""
+
+
+def _types(text: str) -> list[int]:
+    try:
+        out = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ParameterError(f"--tracer-type must be integers like 2 or 2,3; got {text!r}") \
+            from None
+    if not out:
+        raise ParameterError("--tracer-type needs at least one type")
+    return out
+
+
+def add_parser(sub):
+    from . import HelpFormatter
+
+    p = sub.add_parser(
+        "particles", formatter_class=HelpFormatter, description=DESCRIPTION,
+        help="measure tracer clusters in DEM snapshots (LIGGGHTS/LAMMPS dumps, CSV) over time")
+    p.add_argument("files", nargs="+", metavar="FILE",
+                   help="dump files, CSV tables, glob patterns (quote them) or folders")
+    p.add_argument("--tracer-type", "-T", required=True, metavar="T[,T2...]",
+                   help="particle type(s) that are tracers")
+    g = p.add_argument_group("analysis")
+    g.add_argument("--dt", type=float, default=None, metavar="SECONDS",
+                   help="time per timestep; t = (step - first step) x dt. Without it t is the "
+                        "files' own time if they have one (ITEM: TIME, a table's t), else "
+                        "in timesteps")
+    g.add_argument("--time-origin", type=float, default=None, metavar="STEP",
+                   help="step (or time, for files with their own time) at which t = 0; "
+                        "default: the first snapshot (the model's initial state)")
+    g.add_argument("--contact-factor", "-F", type=float, default=1.05, metavar="F",
+                   help="particles touch when their centre distance is below F (r_i + r_j)")
+    g.add_argument("--relabels", "-R", type=int, default=1, metavar="R",
+                   help="random relabellings per snapshot for the random-mixture baseline "
+                        "(more: less noise in S)")
+    g.add_argument("--seed", type=int, default=0,
+                   help="seed of the random relabellings")
+    g.add_argument("--cell", type=float, default=None, metavar="SIZE",
+                   help="edge of the cubic grid cells for the Lacey and Danckwerts indices "
+                        "[length unit of the files] (default: 3 mean particle diameters, "
+                        "about 30 particles per cell in a dense bed)")
+    g.add_argument("--min-cell-count", type=int, default=1, metavar="N",
+                   help="leave grid cells with fewer particles out of the indices")
+    g.add_argument("--radius", type=float, default=None,
+                   help="radius of every particle, for files without a radius or diameter "
+                        "column")
+    o = p.add_argument_group("output (all files are written, or none)")
+    o.add_argument("-o", "--output", metavar="FILE", default=None,
+                   help="CSV time series (default: stdout)")
+    o.add_argument("--netcdf", metavar="FILE", default=None,
+                   help="cluster size distributions over time, NetCDF: cluster_count(step, "
+                        "size) and its random baseline cluster_count_random")
+    o.add_argument("--figure", metavar="FILE", default=None,
+                   help="summary figure (.png, .pdf, .svg): measures and baselines against "
+                        "time, size distributions, one snapshot coloured by cluster")
+    o.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (it is shown on a terminal only anyway)")
+    return p
+
+
+def run(args) -> int:
+    from ..particles import run_particles
+
+    series = run_particles(
+        args.files, _types(args.tracer_type), output=args.output, netcdf=args.netcdf,
+        figure=args.figure, dt=args.dt, contact_factor=args.contact_factor,
+        relabels=args.relabels, seed=args.seed, cell=args.cell,
+        min_cell_count=args.min_cell_count, radius=args.radius,
+        time_origin=args.time_origin, progress=not args.no_progress)
+    for note in series.notes:
+        warn(note)
+    return 0

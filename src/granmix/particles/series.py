@@ -1,0 +1,428 @@
+"""The time-series driver: snapshots in, the paper's mixing measures over time out.
+
+:func:`analyze_particles` reads every snapshot, measures its tracer clusters, the random
+baseline and the grid indices, and returns a :class:`ParticleSeries` (the CSV table of
+:data:`COLUMNS`, the cluster size distributions as an :class:`xarray.Dataset`, and what the
+figure needs). :func:`run_particles` is the one function ``granmix particles`` calls: it also
+writes the outputs, all of them or none.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import io
+from ..errors import GranmixError, InputFileError, ParameterError
+from .clusters import ClusterStatistics, ContactGraph, random_relabellings
+from .indices import default_cell, grid_indices
+from .readers import Snapshot, expand_paths, read_snapshots
+
+#: Columns of the CSV time series, with their meaning (also in the package docstring).
+COLUMNS = {
+    "step": "timestep of the snapshot (for a table with only t: its index in time order)",
+    "t": "time since the first snapshot: (step - first step) x dt, or the file's own time",
+    "n_particles": "particles in the snapshot",
+    "n_tracer": "tracer particles (types given by --tracer-type)",
+    "n_clusters": "tracer clusters of two or more tracers",
+    "frac_single": "fraction of tracers touching no other tracer (mixing effectiveness)",
+    "frac_in_clusters": "fraction of tracers in clusters, 1 - frac_single (intensity of "
+                        "segregation C1)",
+    "mean_cluster_size": "tracers per cluster of >= 2, singles excluded (scale of segregation "
+                         "Cavg; 0 when no cluster is left)",
+    "largest_cluster": "tracers in the largest cluster",
+    "frac_single_random": "frac_single of a random mixture: mean over the relabellings",
+    "mean_cluster_size_random": "mean_cluster_size of a random mixture (mean over relabellings)",
+    "n_clusters_random": "n_clusters of a random mixture (mean over relabellings)",
+    "lacey": "Lacey's mixing index on the grid (0 segregated, about 1 random)",
+    "danckwerts": "Danckwerts' intensity of segregation on the grid (1 segregated, near 0 "
+                  "random)",
+    "S": "mixing effectiveness relative to a random mixture, frac_single / frac_single_random "
+         "(0 for a compact lump, about 1 at full mixing; noise can take it above 1)",
+    "intensity": "1 - S: intensity of segregation C1 relative to a random mixture",
+    "scale": "mean_cluster_size / its value in the first snapshot: Cavg/Cavg_0",
+    "scale_excess": "(mean_cluster_size - mean_cluster_size_random) / (the same in the first "
+                    "snapshot): tends to 0 at full mixing (can go slightly below)",
+    "clusters": "n_clusters / n_tracer: the scaled cluster number C0 (clusters per tracer)",
+}
+
+#: How the columns map onto the model's quantities, for ``granmix fit --quantity``.
+FIT_QUANTITIES = {"S": "S", "intensity": "intensity", "scale": "scale", "clusters": "clusters"}
+
+
+@dataclass
+class SnapshotView:
+    """What the figure draws of one snapshot: tracer positions and cluster labels, and a
+    sample of the other particles."""
+
+    step: int
+    tracer_positions: np.ndarray   # (n_tracer, 3)
+    labels: np.ndarray             # cluster label of each tracer
+    sizes: np.ndarray              # tracers with each label
+    bulk_positions: np.ndarray
+
+
+@dataclass
+class ParticleSeries:
+    """Mixing measures of a series of snapshots.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per snapshot, ordered in time, with the columns of :data:`COLUMNS`.
+    distribution : xarray.Dataset
+        ``cluster_count(step, size)``: clusters of each size (singles are size 1) and
+        ``cluster_count_random(step, size)``, its mean over the random relabellings, with
+        the coordinate ``t``. ``size`` lists only the sizes that occur.
+    views : dict
+        :class:`SnapshotView` by step, for the figure (a few snapshots only).
+    settings : dict
+        The analysis options as used.
+    notes : list of str
+        Remarks for the user (e.g. that t is in timesteps because no dt was given).
+    """
+
+    table: object
+    distribution: object
+    views: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+    def to_csv(self) -> str:
+        """The table as CSV text, floats at full precision."""
+        return io.table_to_csv({c: self.table[c].to_numpy() for c in self.table.columns})
+
+    def to_netcdf(self, path) -> None:
+        """Write :attr:`distribution` to a NetCDF file (atomically; NetCDF3 via scipy)."""
+        with io.atomic_path(path) as tmp:
+            self.distribution.to_netcdf(tmp, engine="scipy")
+
+    def plot(self, path=None):
+        """The summary figure (see :func:`granmix.plotting.particles.plot_series`)."""
+        from ..plotting.particles import plot_series
+
+        return plot_series(self, path)
+
+
+def _tracer_mask(snap: Snapshot, tracer_types) -> np.ndarray:
+    mask = np.isin(snap.types, np.asarray(tracer_types, dtype=np.int64))
+    if not mask.any():
+        present = ", ".join(str(t) for t in np.unique(snap.types)[:10])
+        raise InputFileError(f"{snap.source}:{snap.line}: no particle of tracer type "
+                             f"{','.join(map(str, tracer_types))} in the snapshot at step "
+                             f"{snap.step} (types present: {present or 'none'})")
+    if mask.all():
+        raise InputFileError(f"{snap.source}:{snap.line}: every particle of the snapshot at "
+                             f"step {snap.step} is a tracer; there is no bulk to mix into")
+    return mask
+
+
+def analyze_snapshot(snap: Snapshot, tracer_types, *, contact_factor: float = 1.05,
+                     relabels: int = 1, seed: int = 0, cell: float | None = None,
+                     min_cell_count: int = 1, strategy: str = "auto"):
+    """Cluster statistics, random baseline and grid indices of one snapshot.
+
+    The random relabellings use the generator ``numpy.random.default_rng([seed, step])``,
+    so the result of a snapshot does not depend on the other files or their order.
+
+    Returns
+    -------
+    row : dict
+        The per-snapshot columns of :data:`COLUMNS` (those not normalised by the series).
+    stats : ClusterStatistics
+        Of the true tracers.
+    random : list of ClusterStatistics
+        One per relabelling.
+    labels : ndarray
+        Cluster label of each tracer (index order).
+    mask : ndarray of bool
+        The tracer mask.
+    """
+    mask = _tracer_mask(snap, tracer_types)
+    n_tracer = int(mask.sum())
+    graph = ContactGraph(snap.positions, snap.radius, contact_factor, snap.box_lo,
+                         snap.box_length, snap.periodic, strategy=strategy,
+                         labelled=n_tracer * (1 + relabels))
+    labels, sizes = graph.clusters(mask)
+    stats = ClusterStatistics.from_sizes(sizes)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(snap.step) & 0xFFFFFFFF])
+    rand = random_relabellings(graph, n_tracer, relabels, rng)
+    grid = grid_indices(snap.positions, mask, cell if cell is not None else default_cell(
+        snap.radius), snap.box_lo, snap.box_length, snap.periodic, min_count=min_cell_count)
+    row = {
+        "step": int(snap.step),
+        "n_particles": snap.n,
+        "n_tracer": n_tracer,
+        "n_clusters": stats.n_clusters,
+        "frac_single": stats.frac_single,
+        "frac_in_clusters": stats.frac_in_clusters,
+        "mean_cluster_size": stats.mean_cluster_size,
+        "largest_cluster": stats.largest_cluster,
+        "frac_single_random": float(np.mean([s.frac_single for s in rand])),
+        "mean_cluster_size_random": float(np.mean([s.mean_cluster_size for s in rand])),
+        "n_clusters_random": float(np.mean([s.n_clusters for s in rand])),
+        "lacey": grid.lacey,
+        "danckwerts": grid.danckwerts,
+    }
+    return row, stats, rand, labels, mask
+
+
+def _view(snap: Snapshot, mask, labels, rng, max_bulk: int = 4000) -> SnapshotView:
+    bulk = np.flatnonzero(~mask)
+    if bulk.size > max_bulk:
+        bulk = np.sort(rng.choice(bulk, size=max_bulk, replace=False))
+    return SnapshotView(step=int(snap.step),
+                        tracer_positions=snap.positions[mask].astype(np.float32),
+                        labels=labels.astype(np.int32), sizes=np.bincount(labels),
+                        bulk_positions=snap.positions[bulk].astype(np.float32))
+
+
+def _time_columns(rows, dt, time_origin):
+    steps = np.array([r["step"] for r in rows], dtype=np.int64)
+    times = [r.pop("_time") for r in rows]
+    notes = []
+    if dt is not None:
+        origin = steps[0] if time_origin is None else time_origin
+        t = (steps - origin) * float(dt)
+    elif all(v is not None for v in times):
+        tt = np.array(times, dtype=float)
+        t = tt - (tt[0] if time_origin is None else time_origin)
+    else:
+        origin = steps[0] if time_origin is None else time_origin
+        t = (steps - origin).astype(float)
+        notes.append("no --dt given: t is in timesteps")
+    if np.any(t < 0):
+        raise ParameterError("the time origin lies after the first snapshot (t < 0)")
+    return t, notes
+
+
+def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
+                      dt: float | None = None, contact_factor: float = 1.05,
+                      relabels: int = 1, seed: int = 0, cell: float | None = None,
+                      min_cell_count: int = 1, radius: float | None = None,
+                      time_origin: float | None = None, strategy: str = "auto",
+                      progress: bool = True) -> ParticleSeries:
+    """Measure tracer clusters in every snapshot of ``files`` and build the time series.
+
+    Parameters
+    ----------
+    files : iterable of path-like
+        Dump files, CSV tables, glob patterns or folders (:func:`~.readers.expand_paths`);
+        plain or gzip. Snapshots are ordered by timestep (by ``t`` for tables with only t).
+    tracer_type : int or sequence of int
+        Particle type(s) that are tracers.
+    dt : float, optional
+        Time per timestep [s]. Without it, t is the file's own time where every snapshot has
+        one (``ITEM: TIME``, a table's ``t``), else in timesteps.
+    contact_factor : float
+        Two particles touch when their centre distance is below ``F (r_i + r_j)``.
+    relabels : int
+        Random relabellings per snapshot for the random-mixture baseline (>= 1).
+    seed : int
+        Seed of the relabellings.
+    cell : float, optional
+        Grid cell edge for the Lacey and Danckwerts indices [length]; default 3 mean particle
+        diameters (:data:`~.indices.CELL_DIAMETERS`).
+    min_cell_count : int
+        Grid cells with fewer particles are left out of the indices.
+    radius : float, optional
+        Radius of all particles, for files without a radius or diameter column.
+    time_origin : float, optional
+        Step (with dt or without a time in the files) or time at which t = 0; default the
+        first snapshot, which is then the model's initial state θ = 0.
+    strategy : {"auto", "all", "subset"}
+        Contact search (:data:`~.clusters.STRATEGIES`); all give the same clusters.
+    progress : bool
+        Show a progress bar over the snapshots on stderr (only on a terminal).
+
+    Returns
+    -------
+    ParticleSeries
+
+    Notes
+    -----
+    S, intensity, scale and scale_excess are normalised by the random baseline and by the
+    first snapshot; see :data:`COLUMNS`. A first snapshot without any cluster of two or more
+    tracers (already mixed) leaves scale undefined and is refused.
+    """
+    import pandas as pd
+    import xarray as xr
+    from tqdm import tqdm
+
+    tracer_types = [int(tracer_type)] if np.ndim(tracer_type) == 0 else [
+        int(t) for t in tracer_type]
+    if not tracer_types:
+        raise ParameterError("give at least one tracer type")
+    if dt is not None and not (np.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt must be > 0, got {dt!r}")
+    if not (np.isfinite(contact_factor) and contact_factor > 0):
+        raise ParameterError(f"contact factor must be > 0, got {contact_factor!r}")
+    if int(relabels) != relabels or relabels < 1:
+        raise ParameterError(f"relabels must be an integer >= 1, got {relabels!r}")
+    if cell is not None and not (np.isfinite(cell) and cell > 0):
+        raise ParameterError(f"cell must be > 0, got {cell!r}")
+    if min_cell_count < 1:
+        raise ParameterError(f"min cell count must be >= 1, got {min_cell_count!r}")
+    paths = expand_paths(files)
+    rows, counts, counts_random, views = [], [], [], []
+    seen: dict[float, str] = {}
+    view_rng = np.random.default_rng(seed)
+    bar = tqdm(total=len(paths), unit="snapshot", desc="particles",
+               disable=None if progress else True, leave=False)
+    kept_points = 0
+    try:
+        for path in paths:
+            snaps = read_snapshots(path, radius=radius)
+            if len(snaps) > 1:
+                bar.total += len(snaps) - 1
+                bar.refresh()
+            for snap in snaps:
+                if snap.step_is_rank and dt is not None:
+                    raise ParameterError(f"{snap.source}: the table has a t column and no step "
+                                         "column; --dt applies to steps, drop it")
+                key = (snap.time if snap.step_is_rank or (snap.time is not None and dt is None)
+                       else snap.step)
+                if key in seen:
+                    what = (f"time {key:g}" if snap.step_is_rank or key is snap.time
+                            else f"step {snap.step}")
+                    raise InputFileError(f"{snap.source}:{snap.line}: {what} appears twice "
+                                         f"(also in {seen[key]})")
+                seen[key] = snap.source
+                row, stats, rand, labels, mask = analyze_snapshot(
+                    snap, tracer_types, contact_factor=contact_factor, relabels=relabels,
+                    seed=seed, cell=cell, min_cell_count=min_cell_count, strategy=strategy)
+                row["_time"] = snap.time
+                row["_order"] = key
+                row["_rank"] = snap.step_is_rank
+                rows.append(row)
+                counts.append(stats.size_counts)
+                mean_rand = np.zeros(max(s.size_counts.size for s in rand))
+                for s in rand:
+                    mean_rand[:s.size_counts.size] += s.size_counts
+                counts_random.append(mean_rand / len(rand))
+                if kept_points < 2_000_000:
+                    v = _view(snap, mask, labels, view_rng)
+                    kept_points += v.tracer_positions.shape[0] + v.bulk_positions.shape[0]
+                    views.append(v)
+                else:
+                    views.append(None)
+                bar.update(1)
+    finally:
+        bar.close()
+    order = np.argsort([r["_order"] for r in rows], kind="stable")
+    rows = [rows[k] for k in order]
+    counts = [counts[k] for k in order]
+    counts_random = [counts_random[k] for k in order]
+    views = [views[k] for k in order]
+    for k, r in enumerate(rows):
+        r.pop("_order")
+        if r.pop("_rank"):
+            r["step"] = k
+    t, notes = _time_columns(rows, dt, time_origin)
+    table = pd.DataFrame(rows)
+    table.insert(1, "t", t)
+    first = table.iloc[0]
+    if first["n_clusters"] == 0:
+        raise GranmixError(f"the first snapshot (step {int(first['step'])}) has no tracer "
+                           "cluster of two or more tracers, so the scale of segregation "
+                           "cannot be normalised by it; start the series at an unmixed state")
+    zero_random = np.nonzero(table["frac_single_random"].to_numpy() == 0)[0]
+    if zero_random.size:
+        raise GranmixError(f"no random relabelling at step {int(table['step'][zero_random[0]])}"
+                           " has a single tracer, so S = frac_single/frac_single_random is "
+                           "undefined; use more --relabels (or fewer tracers)")
+    table["S"] = table["frac_single"] / table["frac_single_random"]
+    table["intensity"] = 1.0 - table["S"]
+    table["scale"] = table["mean_cluster_size"] / first["mean_cluster_size"]
+    excess0 = first["mean_cluster_size"] - first["mean_cluster_size_random"]
+    if not excess0 > 0:
+        raise GranmixError(f"the first snapshot (step {int(first['step'])}) is no more "
+                           "clustered than a random mixture (mean cluster size "
+                           f"{first['mean_cluster_size']:.4g} vs random "
+                           f"{first['mean_cluster_size_random']:.4g}); scale_excess is "
+                           "undefined")
+    table["scale_excess"] = (table["mean_cluster_size"]
+                             - table["mean_cluster_size_random"]) / excess0
+    table["clusters"] = table["n_clusters"] / table["n_tracer"]
+    table = table[list(COLUMNS)]
+
+    # size distributions, on the sizes that occur
+    width = max(max(c.size for c in counts), max(c.size for c in counts_random))
+    dense = np.zeros((len(counts), width), dtype=np.int64)
+    dense_r = np.zeros((len(counts), width))
+    for k, (c, cr) in enumerate(zip(counts, counts_random, strict=True)):
+        dense[k, :c.size] = c
+        dense_r[k, :cr.size] = cr
+    occurs = np.flatnonzero((dense.sum(axis=0) > 0) | (dense_r.sum(axis=0) > 0))
+    occurs = occurs[occurs >= 1]
+    steps = table["step"].to_numpy()
+    step_dtype = np.int32 if np.abs(steps).max(initial=0) < 2**31 else np.float64
+    ds = xr.Dataset(
+        {"cluster_count": (("step", "size"), dense[:, occurs].astype(np.int32),
+                           {"long_name": "number of tracer clusters of each size "
+                                         "(size 1: single tracers)"}),
+         "cluster_count_random": (("step", "size"), dense_r[:, occurs],
+                                  {"long_name": "mean number of clusters of each size over "
+                                                "the random relabellings"})},
+        coords={"step": ("step", steps.astype(step_dtype), {"long_name": "timestep"}),
+                "size": ("size", occurs.astype(np.int32),
+                         {"long_name": "tracers per cluster"}),
+                "t": ("step", table["t"].to_numpy(), {"long_name": COLUMNS["t"]})},
+        attrs={"title": "tracer cluster size distributions (granmix particles)",
+               "tracer_types": ",".join(map(str, tracer_types)),
+               "contact_factor": float(contact_factor), "relabels": int(relabels),
+               "seed": int(seed)})
+    settings = {"tracer_types": tracer_types, "dt": dt, "contact_factor": contact_factor,
+                "relabels": int(relabels), "seed": int(seed), "cell": cell,
+                "min_cell_count": int(min_cell_count), "files": [str(p) for p in paths]}
+    chosen = _figure_steps(table, views)
+    return ParticleSeries(table=table.reset_index(drop=True), distribution=ds,
+                          views={int(steps[k]): views[k] for k in chosen},
+                          settings=settings, notes=notes)
+
+
+def _figure_steps(table, views) -> list[int]:
+    """Rows whose snapshot the figure draws: the one halfway in S between first and last."""
+    S = table["S"].to_numpy()
+    target = 0.5 * (S[0] + S[-1])
+    avail = [k for k, v in enumerate(views) if v is not None]
+    if not avail:
+        return []
+    best = min(avail, key=lambda k: (abs(S[k] - target), k))
+    return [best]
+
+
+def run_particles(files, tracer_type, *, output=None, netcdf=None, figure=None,
+                  **options) -> ParticleSeries:
+    """Analyse ``files`` (:func:`analyze_particles`) and write the outputs, all or none.
+
+    Parameters
+    ----------
+    output : path-like or None
+        CSV time series (:data:`COLUMNS`); stdout when None or ``-``.
+    netcdf : path-like, optional
+        Cluster size distributions over time.
+    figure : path-like, optional
+        Summary figure (PNG, PDF or SVG by suffix).
+    **options
+        Passed to :func:`analyze_particles`.
+    """
+    series = analyze_particles(files, tracer_type, **options)
+    csv_text = series.to_csv()
+    with contextlib.ExitStack() as stack:
+        if output is not None and str(output) != "-":
+            tmp_csv = stack.enter_context(io.atomic_path(output))
+            tmp_csv.write_text(csv_text)
+        if netcdf is not None:
+            tmp_nc = stack.enter_context(io.atomic_path(netcdf))
+            series.distribution.to_netcdf(tmp_nc, engine="scipy")
+        if figure is not None:
+            tmp_fig = stack.enter_context(io.atomic_path(figure))
+            series.plot(tmp_fig)
+    if output is None or str(output) == "-":
+        io.emit(csv_text, None)
+    return series
