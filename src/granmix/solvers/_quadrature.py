@@ -90,6 +90,73 @@ def wheeler(m, k_max, delta):
 
 
 @numba.njit(cache=True)
+def golub_welsch(a, b, k):
+    """Eigenvalues and squared first eigenvector components of the k x k Jacobi matrix.
+
+    The Jacobi matrix has diagonal ``a[0..k-1]`` and off-diagonal ``sqrt(b[1..k-1])``.
+    Implicit QL with Wilkinson shifts (tqli of Numerical Recipes), tracking only the first
+    row of the eigenvector matrix (Golub & Welsch 1969). Returns (nodes, v0^2, ok).
+    """
+    d = np.empty(k)
+    e = np.zeros(k)
+    z = np.zeros(k)
+    for i in range(k):
+        d[i] = a[i]
+    for i in range(k - 1):
+        e[i] = np.sqrt(b[i + 1])
+    z[0] = 1.0
+    for l in range(k):
+        iters = 0
+        while True:
+            m = l
+            while m < k - 1:
+                dd = abs(d[m]) + abs(d[m + 1])
+                if abs(e[m]) <= 2.2e-16 * dd:
+                    break
+                m += 1
+            if m == l:
+                break
+            iters += 1
+            if iters > 60:
+                return d, z * z, False
+            g = (d[l + 1] - d[l]) / (2.0 * e[l])
+            r = np.hypot(g, 1.0)
+            g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
+            s = 1.0
+            c = 1.0
+            p = 0.0
+            i = m - 1
+            early = False
+            while i >= l:
+                f = s * e[i]
+                bb = c * e[i]
+                r = np.hypot(f, g)
+                e[i + 1] = r
+                if r == 0.0:
+                    d[i + 1] -= p
+                    e[m] = 0.0
+                    early = True
+                    break
+                s = f / r
+                c = g / r
+                g = d[i + 1] - p
+                r = (d[i] - g) * s + 2.0 * c * bb
+                p = s * r
+                d[i + 1] = g + p
+                g = c * r - bb
+                f = z[i + 1]
+                z[i + 1] = s * z[i] + c * f
+                z[i] = c * z[i] - s * f
+                i -= 1
+            if early:
+                continue
+            d[l] -= p
+            e[l] = g
+            e[m] = 0.0
+    return d, z * z, True
+
+
+@numba.njit(cache=True)
 def gauss_from_moments(m, k_max, delta):
     """Gauss nodes and weights of the moments ``m`` (scaled to O(1)), at most ``k_max`` nodes.
 
@@ -104,10 +171,14 @@ def gauss_from_moments(m, k_max, delta):
         if not np.isfinite(m[i]):
             return np.array([1.0]), np.array([max(m[0], 0.0)]), NOT_FINITE
     a, b, k, flag = wheeler(m, k_max, delta)
+    ok = True
     if k == 1:
         nodes = np.array([a[0]])
         weights = np.array([m[0]])
     else:
+        nodes, v0sq, ok = golub_welsch(a, b, k)
+        weights = m[0] * v0sq
+    if k > 1 and not ok:
         jac = np.zeros((k, k))
         for i in range(k):
             jac[i, i] = a[i]
@@ -139,4 +210,5 @@ def gauss_quadrature(moments, k_max: int | None = None, delta: float = 1e-13):
     s = m[1] / m[0]
     scaled = m[: 2 * k_max] / (m[0] * s ** np.arange(2 * k_max))
     nodes, weights, flag = gauss_from_moments(scaled, int(k_max), float(delta))
-    return nodes * s, weights * m[0], int(flag)
+    order = np.argsort(nodes)
+    return nodes[order] * s, weights[order] * m[0], int(flag)

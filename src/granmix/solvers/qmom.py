@@ -103,16 +103,31 @@ def _scaled_moments(y):
 
 
 @numba.njit(cache=True)
-def _moment(p, mu, nodes, weights):
-    """Normalised moment of real order p: tracked if p is an integer < 2K, else quadrature."""
-    ip = int(p)
-    if p == ip and ip < mu.size:
-        return mu[ip]
-    total = 0.0
+def _shifted_moments(p, mu, nodes, weights, count):
+    r"""Normalised moments of orders p, p+1, ..., p+count-1.
+
+    Orders that are integers below 2K are the tracked moments (which the Gauss rule
+    reproduces exactly); the others are quadrature sums :math:`\sum_i w_i u_i^{p+j}`.
+    """
+    out = np.empty(count)
+    integer = p == int(p)
+    base = np.empty(nodes.size)
     for i in range(nodes.size):
         u = nodes[i] if nodes[i] > 0.0 else 0.0
-        total += weights[i] * u ** p
-    return total
+        base[i] = weights[i] * u ** p
+    for j in range(count):
+        order = int(p) + j
+        if integer and order < mu.size:
+            out[j] = mu[order]
+        else:
+            total = 0.0
+            for i in range(nodes.size):
+                total += base[i]
+            out[j] = total
+        for i in range(nodes.size):
+            u = nodes[i] if nodes[i] > 0.0 else 0.0
+            base[i] *= u
+    return out
 
 
 @numba.njit(cache=True)
@@ -124,12 +139,15 @@ def _inversion(y, k_max, delta):
 
 
 @numba.njit(cache=True)
-def _rates(y, k_max, lam, nu, alpha, breakage, c10, attach, detach, delta, binom, out):
+def _rates(y, k_max, params, breakage, binom):
     r"""Right side :math:`d\ln C^{(n)}/d\theta` of the QMOM system (see module docstring).
 
-    ``breakage[n]`` is :math:`\beta(g(n)-1)`; ``attach``/``detach`` are 1.0 or 0.0.
-    Writes ``out`` and returns the node count and the realizability flag.
+    ``params`` is (λ, ν, α, :math:`C^{(1)}_0`, attachment on, detachment on, moment noise);
+    ``breakage[n]`` is :math:`\beta(g(n)-1)`.
     """
+    lam, nu, alpha, c10, attach, detach, delta = (params[0], params[1], params[2], params[3],
+                                                  params[4], params[5], params[6])
+    out = np.empty(y.size)
     n_track = y.size
     mu, nodes, weights, flag = _inversion(y, k_max, delta)
     ls = y[1] - y[0]
@@ -140,23 +158,24 @@ def _rates(y, k_max, lam, nu, alpha, breakage, c10, attach, detach, delta, binom
     s_nu = math.exp(nu * min(max(ls, -_LOG_LIMIT), _LOG_LIMIT))
     S = c10 - c1
     att = S * attach
+    m_lam = _shifted_moments(lam, mu, nodes, weights, n_track)  # mu_(j+lam)
+    m_nu = _shifted_moments(nu, mu, nodes, weights, n_track)  # mu_(n+nu)
     # n = 0: Eq. 23
-    out[0] = breakage[0] * s_nu * _moment(nu, mu, nodes, weights) - alpha * c0
+    out[0] = breakage[0] * s_nu * m_nu[0] - alpha * c0
     for n in range(1, n_track):
         shift = 0.0
         hp = 1.0
         for j in range(n - 1, -1, -1):
             hp *= h
             sign = 1.0 if (n - j) % 2 == 0 else -1.0
-            shift += binom[n, j] * hp * (att + detach * sign) * _moment(j + lam, mu, nodes,
-                                                                        weights)
+            shift += binom[n, j] * hp * (att + detach * sign) * m_lam[j]
         agg = 0.0
         for j in range(1, n):
             agg += binom[n, j] * mu[j] * mu[n - j]
         rate = s_lam * shift + alpha * c0 * agg
-        rate += breakage[n] * s_nu * _moment(n + nu, mu, nodes, weights)
+        rate += breakage[n] * s_nu * m_nu[n]
         out[n] = rate / mu[n]
-    return nodes.size, flag
+    return out
 
 
 class QMOMSystem:
@@ -174,13 +193,12 @@ class QMOMSystem:
         else:
             self.breakage = np.zeros(n)
         self.breakage[1] = 0.0  # g(1) = 1 exactly: breakage conserves mass
-        self.alpha = model.alpha_eff
-        self.attach = 1.0 if model.attachment else 0.0
-        self.detach = 1.0 if model.detachment else 0.0
         # relative noise of the moments: integration error, not only rounding
         self.delta = max(10.0 * rtol, 1e-13)
+        self.params = np.array([model.lam, model.nu, model.alpha_eff, model.c10,
+                                1.0 if model.attachment else 0.0,
+                                1.0 if model.detachment else 0.0, self.delta])
         self.nfev = 0
-        self._out = np.zeros(n)
 
     def initial_state(self) -> np.ndarray:
         """:math:`\\ln C^{(n)}_0` of one cluster size :math:`C^{avg}_0` (Eq. 13)."""
@@ -192,10 +210,7 @@ class QMOMSystem:
 
     def rhs(self, t, y):
         self.nfev += 1
-        m = self.model
-        _rates(y, self.k, m.lam, m.nu, self.alpha, self.breakage, m.c10, self.attach,
-               self.detach, self.delta, self.binom, self._out)
-        return self._out.copy()
+        return _rates(y, self.k, self.params, self.breakage, self.binom)
 
     def check(self, y) -> tuple[int, int, float]:
         """(flag, nodes used, smallest node in particles) of a state."""
