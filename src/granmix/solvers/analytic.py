@@ -48,6 +48,7 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..errors import ParameterError
 from ..model import MixingModel
 from ..result import DISPERSED, SUCCESS, MixingResult
 from .base import Solver, truncate_overflow
@@ -202,6 +203,8 @@ class AnalyticSolver(Solver):
         return None
 
     def _solve(self, model, theta, second_moment, rtol):
+        if not 2.3e-14 <= rtol < 1e-2:
+            raise ParameterError(f"rtol must lie in [2.3e-14, 0.01), got {rtol}")
         C0 = cluster_number(model, theta)
         status, message = SUCCESS, "closed form (Eqs. 28-32)"
         C1 = np.exp(log_mass(model, theta))
