@@ -36,6 +36,20 @@ def printed_eq30_eq32(theta, alpha=10.0, b=0.05, c00=1e-4):
     return c0, c1
 
 
+def raw_moment_solve(m: MixingModel, grid):
+    """Baseline: RK45 on the raw (C0, C1) of Eqs. 23 and 27."""
+    b, a, nu, lam = m.beta_eff, m.alpha, m.nu, m.lam
+
+    def rhs(t, y):
+        c0, c1 = y
+        c_nu = c0 if nu == 0 else c1
+        c_lam = c0 if lam == 0 else c1
+        return [b * c_nu - a * c0 ** 2, -c1 * c_lam]
+
+    return solve_ivp(rhs, (0, grid[-1]), [m.c00, m.c10], method="RK45", rtol=1e-8, atol=1e-12,
+                     t_eval=grid)
+
+
 def main() -> str:
     model = MixingModel(nu=0, lam=0, alpha=10, beta=0.05, daughters=2)
     n = 100_000
@@ -48,19 +62,8 @@ def main() -> str:
     grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 200)])
     for nu, lam in ((1, 0), (1, 1), (0, 0)):
         m = model.with_(nu=nu, lam=lam)
-        b = m.beta_eff
-
-        def raw():
-            def rhs(t, y):
-                c0, c1 = y
-                c_nu = c0 if nu == 0 else c1
-                c_lam = c0 if lam == 0 else c1
-                return [b * c_nu - m.alpha * c0 ** 2, -c1 * c_lam]
-            solve_ivp(rhs, (0, grid[-1]), [1e-4, 1.0], method="RK45", rtol=1e-8, atol=1e-12,
-                      t_eval=grid)
-
         t_m = median_time(lambda m=m: granmix.solve(m, grid, method="moments"))
-        t_r = median_time(raw)
+        t_r = median_time(lambda m=m: raw_moment_solve(m, grid))
         rows.append(f"| moment ODEs ν={nu}, λ={lam}, θ to 1e4, 201 points | {t_m * 1e3:.1f} ms "
                     f"| {t_r * 1e3:.1f} ms | {t_m / t_r:.2f} |")
     return "\n".join([
