@@ -212,6 +212,8 @@ def _parse_block(block: bytes, names: list[str], wanted: list[str], source: str,
                 break
             except (ValueError, pd.errors.ParserError):
                 vals = None
+    if sep == "," and vals is not None and block.count(b",") != n_expected * (len(names) - 1):
+        vals = None   # some row has more (or fewer) fields than the header
     if vals is None or vals.shape[0] != n_expected or not np.isfinite(vals).all():
         _diagnose(block, names, wanted, source, first_line, n_expected, sep)
         raise InputFileError(f"{source}:{first_line}: could not parse the particle rows")
@@ -283,7 +285,7 @@ def _columns_to_arrays(vals: np.ndarray, spec: dict, source: str, first_line: in
     bad = np.nonzero(types != types_f)[0]
     if bad.size:
         raise InputFileError(f"{source}:{first_line + int(bad[0])}: particle type "
-                             f"{types_f[bad[0]]!r} is not an integer")
+                             f"{float(types_f[bad[0]])!r} is not an integer")
     positions = np.column_stack([col[c] for c in spec["pos"][0]])
     if spec["pos"][1]:
         positions = box_lo + positions * (box_hi - box_lo)
@@ -295,8 +297,9 @@ def _columns_to_arrays(vals: np.ndarray, spec: dict, source: str, first_line: in
         r = col[spec["rad"][0]] * spec["rad"][1]
         bad = np.nonzero(~(r > 0))[0]
         if bad.size:
-            raise InputFileError(f"{source}:{first_line + int(bad[0])}: particle "
-                                 f"{spec['rad'][0]} {col[spec['rad'][0]][bad[0]]!r} is not > 0")
+            name = spec["rad"][0]
+            raise InputFileError(f"{source}:{first_line + int(bad[0])}: particle {name} "
+                                 f"{float(col[name][bad[0]])!r} is not > 0")
     ids = col["id"].astype(np.int64) if "id" in col else np.arange(types.shape[0])
     return ids, types, np.ascontiguousarray(positions), r
 

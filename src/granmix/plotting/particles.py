@@ -76,7 +76,7 @@ def plot_series(series, path=None, times: int = 4):
     for k in picks:
         counts = ds["cluster_count"].isel(step=k).to_numpy()
         keep = counts > 0
-        (line,) = a_d.loglog(sizes[keep], counts[keep], "o-", ms=3,
+        (line,) = a_d.loglog(sizes[keep], counts[keep], "o", ms=4,
                              label=f"t = {float(ds['t'][k]):.3g}")
         rnd = ds["cluster_count_random"].isel(step=k).to_numpy()
         keep = rnd > 0
