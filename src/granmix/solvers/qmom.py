@@ -54,14 +54,23 @@ Numerics
   :data:`~granmix.result.STOPPED_UNREALIZABLE`, and ``horizon = stopped_at`` = that θ.
 * **Error estimate.** With ``error_estimate=True`` (default) the model is solved again
   with K + 1 nodes; ``extra["C0_err"]`` and ``extra["C1_err"]`` are the absolute
-  differences on the rows both runs cover (and the K - 1 difference on rows only the
-  K-node run reaches, when K >= 2; such rows are counted in ``counters``).
+  differences on the rows both runs cover (the K - 1 difference on rows only the K-node
+  run reaches, when K >= 2; the value itself where neither reaches; such rows are counted
+  in ``counters``). The convergence in K is algebraic for fractional λ (below), so the
+  K vs K + 1 difference is an estimate of the error's size, not a bound.
 
 Notes
 -----
 The continuous model lets detachment act on clusters lighter than one particle (NOTES.md):
 the exact moments then drift towards those of a distribution reaching negative sizes, which
 is why the realizability horizon exists even where every term is exact (ν = λ = 0).
+
+For fractional λ the Gauss rule converges only algebraically in K: :math:`\xi^\lambda` is
+not smooth at ξ = 0, and the continuous model keeps mass near (and at) zero size. Against an
+exact master equation on integer sizes (``tests/test_qmom.py``) the error of
+:math:`C^{(1)}` falls roughly as :math:`K^{-2}` to :math:`K^{-3}`, and the K vs K + 1
+difference is about a third to a half of the true error. The breakage term with
+fractional ν, on a population of sizes >= one particle, converges much faster.
 """
 
 from __future__ import annotations
@@ -396,7 +405,10 @@ class QMOMSolver(Solver):
                             extra={"nodes_used": used}, **kw)
 
     def _add_error_estimate(self, res, model, theta, k, rtol, max_steps):
-        """``C0_err``, ``C1_err``: |K - (K+1)| where both exist, else |K - (K-1)|."""
+        """``C0_err``, ``C1_err``: |K - (K+1)| where both exist, else |K - (K-1)|.
+
+        Rows that neither comparison run reaches get the value itself (no digit verified).
+        """
         n = res.theta.size
         err0 = np.zeros(n)
         err1 = np.zeros(n)
@@ -413,6 +425,9 @@ class QMOMSolver(Solver):
             if other == k - 1:
                 res.counters["error_rows_from_k_minus_1"] = int(todo.sum())
             have |= rows
+        # rows that no comparison run reaches: no digit is verified, the error is the value
+        err0[~have] = res.C0[~have]
+        err1[~have] = res.C1[~have]
         res.counters["error_rows_without_estimate"] = int((~have).sum())
         res.extra["C0_err"] = err0
         res.extra["C1_err"] = err1

@@ -11,10 +11,11 @@ Figure 2 families of McCoy & Madras (2005) (α = 10, N = 2, random binary breaka
 * the wall time of one solve (no error estimate).
 
 The default node count of :class:`~granmix.solvers.qmom.QMOMSolver` (K = 4) is the smallest
-K whose change to K + 1 stays below 2 % on every family at the probe times while one solve
-takes well under 100 ms; larger K converge further (algebraically: :math:`\xi^{2/3}` is not
-smooth at ξ = 0, where the continuous model keeps clusters lighter than one particle) but
-cost more and lose digits in the Hankel inversion from K ≈ 8 on.
+K whose change to K + 1 stays below 5 % for both :math:`C^{(1)}` and :math:`C^{avg}` on every
+family at the probe times (measured: 2.7 % and 4.9 %), with one solve well under 100 ms.
+Larger K converge further, but only algebraically (:math:`\xi^{2/3}` is not smooth at
+ξ = 0, where the continuous model keeps clusters lighter than one particle), cost more, and
+from K ≈ 7 the Hankel inversion loses enough digits to make the integrator crawl.
 
 Run ``python -m granmix.studies.qmom_convergence`` to print the tables.
 """
