@@ -124,11 +124,15 @@ def method_for(nu: float, lam: float) -> str:
 
 
 def solver_options(method: str, rtol: float) -> dict:
-    """Solver options used while fitting: no C2 for the closed forms, ``rtol`` otherwise."""
+    """Solver options used while fitting: no C2 for the closed forms, ``rtol`` otherwise
+    (and no error-estimate rerun for QMOM)."""
     if method == "analytic":
         return {"second_moment": False}
     declared = get_solver(method).options
-    return {k: rtol for k in ("rtol", "atol") if k in declared}
+    out = {k: rtol for k in ("rtol", "atol") if k in declared}
+    if "error_estimate" in declared:  # QMOM's K+1-node rerun: not needed for a fit
+        out["error_estimate"] = False
+    return out
 
 
 def structural_parameters(nu: float, lam: float, quantities, fit_c00: bool) -> tuple[list, list]:

@@ -394,7 +394,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
                          SCAN_GRIDS.get(method, SCAN_GRIDS["qmom"]))
     def local_fit(x0, budget):
         return least_squares(obj, np.clip(x0, lo + 1e-9, hi - 1e-9), jac=obj.jacobian,
-                             bounds=(lo, hi), method="trf", x_scale=1.0, ftol=1e-13,
+                             bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-13,
                              xtol=1e-11, gtol=1e-13, max_nfev=budget)
 
     # probe every start briefly, then polish the best probe

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..model import MixingModel
 from ..solvers import solve
-from .cases import method_for
+from .cases import method_for, solver_options
 from .data import model_value, series_from_arrays
 
 
@@ -37,7 +37,7 @@ def synthetic_series(nu: float, lam: float, *, tau: float, alpha: float, beta_ef
     model = MixingModel(alpha=alpha, beta=beta_eff, daughters=2, nu=nu, lam=lam, c00=c00,
                         c10=1.0)
     method = method_for(nu, lam)
-    opts = {"second_moment": False} if method == "analytic" else {"rtol": rtol, "atol": rtol}
+    opts = solver_options(method, rtol)
     t = np.asarray(t, dtype=float)
     res = solve(model, t / tau, method=method, **opts)
     if len(res.theta) < t.size:
@@ -50,3 +50,48 @@ def synthetic_series(nu: float, lam: float, *, tau: float, alpha: float, beta_ef
             z = z * np.exp(noise * rng.standard_normal(z.size))
         values[q] = 1.0 - z if q == "S" else z
     return series_from_arrays(t, values, source=f"synthetic {nu:g}:{lam:g}")
+
+
+#: The paper's base case (α = 10, N = 2, β = 0.05, C0_0 = 1e-4), with τ = 2 time units.
+BASE_TRUTH = {"tau": 2.0, "alpha": 10.0, "beta_eff": 0.05, "c00": 1e-4}
+#: Default design: 100 times from θ = 0.5 to 500, before the validity horizon.
+BASE_TIMES = np.geomspace(1.0, 1000.0, 100)
+
+
+def coverage_study(nu: float, lam: float, *, trials: int = 50, noise: float = 0.05,
+                   quantities=("S", "scale"), truth=None, t=None, seed: int = 0,
+                   rtol: float = 1e-9, progress: bool | None = None) -> dict:
+    """How often the true values lie within 2 standard errors, over seeded noisy trials.
+
+    Each trial draws :func:`synthetic_series` with relative noise ``noise`` and fits the
+    generating case alone (:func:`granmix.fit.fit_case`).
+
+    Returns
+    -------
+    dict
+        ``coverage`` (fraction of trials within 2 se, per parameter), ``trials``,
+        ``z_scores`` (per parameter, (estimate - truth)/se per trial) and ``seconds``.
+    """
+    import time
+
+    from tqdm.auto import tqdm
+
+    from .core import fit_case
+
+    truth = dict(BASE_TRUTH if truth is None else truth)
+    t = BASE_TIMES if t is None else np.asarray(t, dtype=float)
+    inside: dict[str, list[bool]] = {}
+    zs: dict[str, list[float]] = {}
+    t0 = time.perf_counter()
+    bar = tqdm(range(trials), desc=f"coverage {nu:g}:{lam:g}", leave=False,
+               disable=None if progress is None else not progress)
+    for k in bar:
+        s = synthetic_series(nu, lam, t=t, quantities=quantities, noise=noise,
+                             seed=seed + k, **truth)
+        f = fit_case(s, nu, lam, c00=truth["c00"], rtol=rtol)
+        for name, est in f.params.items():
+            z = (est.value - truth[name]) / est.stderr if est.stderr > 0 else np.inf
+            zs.setdefault(name, []).append(float(z))
+            inside.setdefault(name, []).append(bool(abs(z) <= 2.0))
+    return {"coverage": {n: float(np.mean(v)) for n, v in inside.items()}, "trials": trials,
+            "z_scores": zs, "seconds": time.perf_counter() - t0}
