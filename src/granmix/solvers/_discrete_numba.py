@@ -1,0 +1,153 @@
+r"""Compiled loops of the discrete solver: fragment counts of integer breakage on a size grid.
+
+A cluster of i particles that breaks splits its particles multinomially over N parts with
+Dirichlet probabilities, so each part's count is beta-binomial (binomial for N equal
+fragments). :func:`fragment_column` computes, for one parent size, the expected number of
+fragments of every size j and places them on the grid pivots with the fixed-pivot rule
+(a fragment of size j between pivots x_l <= j <= x_{l+1} goes to x_l with weight
+(x_{l+1} - j)/(x_{l+1} - x_l) and to x_{l+1} with the rest), which conserves fragment number
+and mass. The loop over j is the one place where a compiled loop is needed: a parent of
+10^6 particles has 10^6 possible fragment sizes.
+
+The probabilities are computed from the mean by the ratio recurrence of the beta-binomial
+(no under- or overflow of factorials), normalised, and rescaled so that the fragments of a
+parent of i particles hold exactly i particles.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _betabinom_into(i, a, b, weight, out):
+    """Add ``weight`` x BetaBinomial(j; i, a, b), j = 0..i, to ``out`` (length i + 1).
+
+    ``a = inf`` is not used here; equal fragments call :func:`_binom_into`.
+    """
+    n = i + 1
+    tmp = np.empty(n)
+    j0 = int(i * a / (a + b))
+    if j0 > i:
+        j0 = i
+    tmp[j0] = 1.0
+    # upward: p(j+1)/p(j) = (i-j)(j+a) / ((j+1)(i-j-1+b))
+    for j in range(j0, i):
+        tmp[j + 1] = tmp[j] * (i - j) * (j + a) / ((j + 1.0) * (i - j - 1.0 + b))
+    # downward: p(j-1)/p(j) = j (i-j+b) / ((i-j+1)(j-1+a))
+    for j in range(j0, 0, -1):
+        tmp[j - 1] = tmp[j] * j * (i - j + b) / ((i - j + 1.0) * (j - 1.0 + a))
+    total = 0.0
+    for j in range(n):
+        total += tmp[j]
+    scale = weight / total
+    for j in range(n):
+        out[j] += tmp[j] * scale
+
+
+@njit(cache=True)
+def _binom_into(i, p, weight, out):
+    """Add ``weight`` x Binomial(j; i, p), j = 0..i, to ``out``."""
+    n = i + 1
+    tmp = np.empty(n)
+    j0 = int(i * p)
+    tmp[j0] = 1.0
+    r = p / (1.0 - p)
+    for j in range(j0, i):
+        tmp[j + 1] = tmp[j] * (i - j) / (j + 1.0) * r
+    for j in range(j0, 0, -1):
+        tmp[j - 1] = tmp[j] * j / ((i - j + 1.0) * r)
+    total = 0.0
+    for j in range(n):
+        total += tmp[j]
+    scale = weight / total
+    for j in range(n):
+        out[j] += tmp[j] * scale
+
+
+@njit(cache=True)
+def part_counts(i, family, N, q):
+    """Expected number of parts holding j particles, j = 0..i, for a parent of i particles.
+
+    ``family`` 0: power-law product kernel, Dirichlet(q, ..., q) (q = inf: equal fragments);
+    1: power-law sum kernel, Dirichlet(q, 1, ..., 1). The j >= 1 entries are rescaled so that
+    sum_j j p_j = i to rounding (the mass of the parent).
+    """
+    out = np.zeros(i + 1)
+    if family == 0:
+        if math.isinf(q):
+            _binom_into(i, 1.0 / N, float(N), out)
+        else:
+            _betabinom_into(i, q, q * (N - 1), float(N), out)
+    else:
+        _betabinom_into(i, q, N - 1.0, 1.0, out)
+        _betabinom_into(i, 1.0, q + N - 2.0, N - 1.0, out)
+    mass = 0.0
+    for j in range(1, i + 1):
+        mass += j * out[j]
+    fix = i / mass
+    for j in range(1, i + 1):
+        out[j] *= fix
+    return out
+
+
+@njit(cache=True)
+def fragment_column(i, pivots, family, N, q, col):
+    """Fixed-pivot fragment numbers of one parent of i particles, added into ``col``.
+
+    ``pivots`` are the grid's integer sizes (increasing, starting at 2). Returns the
+    expected number of free particles (parts of one particle). Empty parts vanish.
+    """
+    p = part_counts(i, family, N, q)
+    free = p[1] if i >= 1 else 0.0
+    K = pivots.shape[0]
+    lo = 0
+    for j in range(2, i + 1):
+        while lo + 1 < K and pivots[lo + 1] <= j:
+            lo += 1
+        pj = p[j]
+        if pivots[lo] == j or lo + 1 >= K:
+            col[lo] += pj
+        else:
+            w = (pivots[lo + 1] - j) / (pivots[lo + 1] - pivots[lo])
+            col[lo] += pj * w
+            col[lo + 1] += pj * (1.0 - w)
+    return free
+
+
+@njit(cache=True)
+def fragment_matrix(pivots, family, N, q):
+    """Fragment matrix F[l, k] (fragments placed at pivot l per break of a cluster at pivot k)
+    and the free particles per break, for every pivot of the grid."""
+    K = pivots.shape[0]
+    F = np.zeros((K, K))
+    free = np.zeros(K)
+    col = np.zeros(K)
+    for k in range(K):
+        col[:] = 0.0
+        free[k] = fragment_column(pivots[k], pivots, family, N, q, col)
+        F[:, k] = col
+    return F, free
+
+
+@njit(cache=True)
+def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, out):
+    """Fixed-pivot aggregation rates of the listed pairs, added into ``out``.
+
+    Pair p joins pivots pk[p] <= pl[p] at rate pcoef[p] C_k C_l (2α for distinct pivots,
+    α for a pivot with itself); the aggregate goes to pivots pt[p] and pt1[p] with weights
+    pw[p] and 1 - pw[p].
+    """
+    for p in range(pk.shape[0]):
+        k = pk[p]
+        l = pl[p]
+        r = pcoef[p] * C[k] * C[l]
+        if r == 0.0:
+            continue
+        out[pt[p]] += r * pw[p]
+        out[pt1[p]] += r * (1.0 - pw[p])
+        out[k] -= r
+        out[l] -= r

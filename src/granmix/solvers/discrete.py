@@ -1,0 +1,567 @@
+r"""The particle-resolved model: a population balance over integer cluster sizes.
+
+The moment equations (Eqs. 23-27 of McCoy & Madras 2005) treat cluster mass as continuous.
+This solver follows the exact integer-size counterpart of Eqs. 3-4 and 9: clusters hold
+i >= 2 whole particles, free particles are counted apart, and the full size distribution
+:math:`C_i(\theta)` is computed.
+
+The model (dimensionless, Eq. 22)
+---------------------------------
+:math:`C_i` is the scaled number concentration of clusters of i >= 2 particles
+(:math:`c_i/m_f^{(0)}`) and S that of free particles (:math:`m^{(0)}/m_f^{(0)}`). All rates
+are per cluster of i particles and per unit θ:
+
+* **detachment** i → (i−1) + one free particle, at rate :math:`i^\lambda` (from
+  :math:`\kappa_d x^\lambda/\kappa_d x_m^\lambda`); a cluster of 2 gives two free particles;
+* **attachment** i + free particle → i+1, at rate :math:`i^\lambda S` (from
+  :math:`\kappa_g x^\lambda m^{(0)}/\kappa_d x_m^\lambda`, with
+  :math:`m_f^{(0)} = \kappa_d/\kappa_g`);
+  free particles do not pair up into new clusters;
+* **aggregation** i + j → i+j with the rates of Eq. 9, a constant kernel 2α per unordered
+  pair of clusters:
+
+  .. math::
+
+     \Bigl(\frac{dC_k}{d\theta}\Bigr)_{agg} = \alpha \sum_{i+j=k} C_i C_j - 2\alpha C_k C^{(0)},
+
+  so that aggregation alone gives :math:`dC^{(0)}/d\theta = -\alpha (C^{(0)})^2` (Eq. 23);
+* **breakage** at rate :math:`\beta i^\nu`: the i particles are split multinomially over N
+  parts with probabilities drawn from Dirichlet(q, ..., q) (power-law product kernel, Eq. 5a)
+  or Dirichlet(q, 1, ..., 1) (power-law sum kernel, Eq. 5b); empty parts vanish, parts of one
+  particle are free particles, and a split that leaves all i particles in one part changes
+  nothing. Each part's count is beta-binomial, so with :math:`p_j(i)` the expected number of
+  parts holding j particles (:meth:`~granmix.kernels.FragmentationKernel.part_count_pmf`)
+
+  .. math::
+
+     \Bigl(\frac{dC_j}{d\theta}\Bigr)_{br} = -\beta j^\nu C_j
+       + \beta\sum_{i \ge j} i^\nu p_j(i)\,C_i,
+     \qquad
+     \Bigl(\frac{dS}{d\theta}\Bigr)_{br} = \beta \sum_i i^\nu p_1(i)\,C_i ;
+
+* **mass balance** :math:`S + \sum_{i\ge2} i\,C_i = C^{(1)}_0` (Eq. 26). S is integrated from
+  its own rate equation (the discrete Eq. 10) and the balance is checked, not imposed.
+
+Initially all :math:`C^{(0)}_0` clusters hold :math:`C^{(1)}_0/C^{(0)}_0` particles (Eq. 13),
+which must be an integer. Each process can be switched off with the model's switches.
+For large clusters the model approaches the continuous Eqs. 3-4: :math:`\sum_j p_j(i) = N`
+counts empty parts and free particles too, so breakage adds fewer than N − 1 clusters for
+small parents, and a cluster of 2 particles that loses one is gone, whereas the continuous
+model conserves its cluster number under detachment.
+
+Numerics
+--------
+``mode="full"`` solves one equation per integer size 2..``max_size``: the reference. The
+default ``mode="sectional"`` keeps the integer classes up to ``exact_max`` and uses geometric
+sections above it (``sections_per_doubling`` pivots per factor of two, integer pivots, the
+initial size a pivot), so that clusters of 10^6 particles take a few hundred classes:
+
+* every event's products are placed on the pivots with the fixed-pivot rule (Kumar &
+  Ramkrishna 1996): a product of size v between pivots :math:`x_l \le v \le x_{l+1}` goes to
+  both with weights that conserve number and mass. This covers fragments and aggregates;
+  aggregates larger than the top pivot are not formed (the pair's rate is zero), so number
+  and mass are conserved exactly, and the suppressed share is reported;
+* the ±1 shifts of detachment and attachment are the same rule applied to v = x ∓ 1: from a
+  pivot with neighbours a distance Δ away, a fraction 1/Δ of the clusters moves to the
+  neighbour per event, which changes the section's mass by exactly one particle per event.
+  On the exact classes (Δ = 1) this is the exact shift; in the sections it is number- and
+  mass-conserving upwinding, whose only error is extra spreading of the sizes, and it
+  vanishes as the sections are refined.
+
+The stiff system (rates up to :math:`\beta\,i_{max}^\nu` and :math:`i_{max}^\lambda`) is
+integrated by scipy's BDF with the exact dense Jacobian. Tiny negative values of the
+integration error (below the absolute tolerance) are set to zero in the output; a larger
+negative value is an error, never returned.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from threadpoolctl import threadpool_limits
+
+from ..errors import ParameterError
+from ..model import MixingModel, check_int, check_real
+from ..result import SUCCESS, MixingResult
+from .base import Solver
+
+MODES = ("sectional", "full")
+#: Default number of classes of the sectional mode that resolve every integer size.
+DEFAULT_EXACT_MAX = 32
+#: Default number of section pivots per factor of two in size.
+DEFAULT_SECTIONS_PER_DOUBLING = 16
+#: Default largest size, as a multiple of the initial cluster size.
+DEFAULT_MAX_SIZE_FACTOR = 64
+#: Share of C1_0 in the grid's top octave above which the result carries a warning.
+TAIL_WARNING = 1e-6
+
+
+def initial_cluster_size(model: MixingModel) -> int:
+    r"""The initial cluster size :math:`C^{(1)}_0/C^{(0)}_0` (Eq. 13), an integer >= 2.
+
+    Raises
+    ------
+    ParameterError
+        When the ratio is not an integer (to 1e-9 relative) or is below 2.
+    """
+    n0 = model.c10 / model.c00
+    r = round(n0)
+    if not math.isfinite(n0) or abs(n0 - r) > 1e-9 * max(1.0, n0):
+        raise ParameterError(
+            f"the discrete model needs whole initial clusters: C1_0/C0_0 = {n0:.12g} "
+            "is not an integer")
+    if r < 2:
+        raise ParameterError(f"the initial cluster size C1_0/C0_0 = {r} must be >= 2 particles")
+    return int(r)
+
+
+@dataclass(frozen=True)
+class SizeGrid:
+    """Integer pivot sizes of the discrete solver: exact classes, then geometric sections.
+
+    Attributes
+    ----------
+    pivots : ndarray of int64
+        Increasing cluster sizes, starting at 2.
+    n_exact : int
+        Number of leading pivots that are the consecutive integers 2, 3, ...
+    """
+
+    pivots: np.ndarray
+    n_exact: int
+
+    @property
+    def size(self) -> int:
+        return int(self.pivots.size)
+
+    @property
+    def is_exact(self) -> bool:
+        """True when every integer size up to the top is a class (no sections)."""
+        return self.n_exact == self.size
+
+    @property
+    def widths(self) -> np.ndarray:
+        """Number of integer sizes each pivot stands for: (x_{k+1} - x_{k-1})/2 (1 if exact)."""
+        x = self.pivots.astype(float)
+        lo = np.concatenate([[x[0] - 1.0], x[:-1]])
+        hi = np.concatenate([x[1:], [x[-1] + 1.0]])
+        return (hi - lo) / 2.0
+
+    def index(self, size: int) -> int:
+        """Position of ``size`` among the pivots (it must be one)."""
+        k = int(np.searchsorted(self.pivots, size))
+        if k >= self.size or self.pivots[k] != size:
+            raise ParameterError(f"size {size} is not a pivot of the grid")
+        return k
+
+
+def _geometric_integers(lo: int, hi: int, per_doubling: int) -> np.ndarray:
+    """Integers from lo to hi (both included), geometric with about ``per_doubling`` per octave."""
+    if hi <= lo:
+        return np.array([lo], dtype=np.int64)
+    steps = max(1, math.ceil(per_doubling * math.log2(hi / lo)))
+    vals = np.rint(lo * (hi / lo) ** (np.arange(steps + 1) / steps)).astype(np.int64)
+    vals[0], vals[-1] = lo, hi
+    return np.unique(vals)
+
+
+def make_grid(initial_size: int, *, mode: str = "sectional", exact_max: int = DEFAULT_EXACT_MAX,
+              sections_per_doubling: int = DEFAULT_SECTIONS_PER_DOUBLING,
+              max_size: int | None = None) -> SizeGrid:
+    """The pivot grid of the discrete solver.
+
+    Parameters
+    ----------
+    initial_size : int
+        Initial cluster size; always a pivot.
+    mode : {"sectional", "full"}
+        ``"full"``: every integer 2..max_size. ``"sectional"``: integers 2..exact_max, then
+        geometric sections anchored at exact_max, the initial size and max_size.
+    exact_max : int
+        Largest size resolved exactly in sectional mode (>= 2).
+    sections_per_doubling : int
+        Section pivots per factor of two above exact_max (>= 1).
+    max_size : int, optional
+        Largest cluster size represented; default 64 x initial_size. Must be >= initial_size.
+    """
+    if mode not in MODES:
+        raise ParameterError(f"invalid mode {mode!r}: choose {' or '.join(MODES)}")
+    n0 = check_int("initial cluster size", initial_size, minimum=2)
+    top = DEFAULT_MAX_SIZE_FACTOR * n0 if max_size is None else check_int(
+        "max_size", max_size, minimum=2)
+    if top < n0:
+        raise ParameterError(f"max_size ({top}) must be >= the initial cluster size ({n0})")
+    if mode == "full":
+        pivots = np.arange(2, top + 1, dtype=np.int64)
+        return SizeGrid(pivots, pivots.size)
+    m = check_int("exact_max", exact_max, minimum=2)
+    s = check_int("sections_per_doubling", sections_per_doubling, minimum=1)
+    m = min(m, top)
+    parts = [np.arange(2, m + 1, dtype=np.int64)]
+    if n0 > m:
+        parts.append(_geometric_integers(m, n0, s))
+    parts.append(_geometric_integers(max(m, n0), top, s))
+    pivots = np.unique(np.concatenate(parts))
+    n_exact = int(np.argmax(np.diff(pivots) > 1)) + 1 if np.any(np.diff(pivots) > 1) \
+        else pivots.size
+    return SizeGrid(pivots, n_exact)
+
+
+@lru_cache(maxsize=16)
+def _fragments_cached(pivots_bytes: bytes, family: int, N: int, q: float):
+    from ._discrete_numba import fragment_matrix
+
+    pivots = np.frombuffer(pivots_bytes, dtype=np.int64)
+    F, free = fragment_matrix(pivots, family, N, q)
+    F.setflags(write=False)
+    free.setflags(write=False)
+    return F, free
+
+
+def fragment_operator(grid: SizeGrid, model: MixingModel):
+    """Fragments placed on the grid per break of a cluster at each pivot, and free particles.
+
+    Returns ``(F, free)``: ``F[l, k]`` is the expected number of fragments put on pivot l
+    (fixed-pivot rule) when a cluster at pivot k breaks, including the unchanged outcome on
+    the diagonal; ``free[k]`` the expected number of single particles. For every k,
+    :math:`\\sum_l x_l F_{lk} + free_k = x_k` (mass). Cached per grid and kernel.
+    """
+    kern = model.fragmentation_kernel
+    family = 0 if kern.family == "product" else 1
+    return _fragments_cached(np.ascontiguousarray(grid.pivots, dtype=np.int64).tobytes(),
+                             family, int(kern.N), float(kern.q))
+
+
+class DiscreteSystem:
+    """The discretised population balance of one model on one grid: right side and Jacobian.
+
+    The state is ``y = [C_0, ..., C_{K-1}, S]`` with ``C_k`` the number concentration at
+    pivot k (clusters of exactly ``pivots[k]`` particles on exact classes).
+    """
+
+    def __init__(self, model: MixingModel, grid: SizeGrid):
+        self.model = model
+        self.grid = grid
+        x = grid.pivots.astype(float)
+        self.x = x
+        K = x.size
+        self.K = K
+        lam, nu = model.lam, model.nu
+        # --- detachment and attachment: the ±1 shifts (see drift_weights) ---------------
+        self.det_on = model.detachment
+        self.att_on = model.attachment
+        self.G = x ** lam
+        self.d_lo = np.concatenate([[1.0], np.diff(x)])   # to the pivot below (or size 1)
+        self.d_hi = np.concatenate([np.diff(x), [np.inf]])  # to the pivot above
+        # --- breakage -------------------------------------------------------------------
+        self.brk_on = model.breakage and model.beta > 0
+        if self.brk_on:
+            F, free = fragment_operator(grid, model)
+            rate = model.beta * x ** nu
+            self.brk = (F - np.eye(K)) * rate[None, :]
+            self.brk_free = free * rate
+        else:
+            self.brk = None
+            self.brk_free = np.zeros(K)
+        # --- aggregation: constant kernel 2α per unordered pair -------------------------
+        self.alpha = model.alpha_eff
+        self.agg_on = self.alpha > 0
+        self.fft_agg = grid.is_exact and K > 1500
+        if self.agg_on and not self.fft_agg:
+            self._build_pairs()
+
+    # --- detachment and attachment -------------------------------------------------------
+    def drift_weights(self, S):
+        r"""Rates (per cluster) of moving one pivot up and one pivot down, and their S-derivatives.
+
+        An event shifts a cluster at pivot x by ±1: detachment at rate :math:`x^\lambda`,
+        attachment at rate :math:`S x^\lambda`. Over the pivots the shift becomes moves to the
+        neighbours, a distance :math:`\Delta_\pm` away, at rates :math:`w_\pm` chosen so that
+        the moves have the events' mean :math:`m = (S - 1)x^\lambda` (cluster mass, hence
+        the mass balance, exactly) and, where the weights stay non-negative, their variance
+        :math:`V = (1 + S)x^\lambda`:
+
+        .. math::
+
+           w_+ = \frac{V + m\Delta_-}{\Delta_+(\Delta_+ + \Delta_-)},\qquad
+           w_- = \frac{V - m\Delta_+}{\Delta_-(\Delta_+ + \Delta_-)} .
+
+        On exact classes (:math:`\Delta_\pm = 1`) these are the events themselves,
+        :math:`w_+ = S x^\lambda`, :math:`w_- = x^\lambda`. In wide sections, where matching
+        V would need a negative weight, the move is upwind (:math:`w = |m|/\Delta`),
+        number- and mass-conserving with extra spread. Matching V where it can matters when
+        S is near 1: attachment and detachment then nearly cancel, and moving them apart
+        (each upwind) would spread the sizes by a random walk of section width.
+        From the smallest class (2 particles) the move down is the cluster's dissolution.
+        """
+        a = 1.0 if self.att_on else 0.0
+        d = 1.0 if self.det_on else 0.0
+        G, lo = self.G, self.d_lo
+        top = np.isinf(self.d_hi)
+        hi = np.where(top, 1.0, self.d_hi)  # placeholder at the top, where w+ = 0
+        m, V = (a * S - d) * G, (a * S + d) * G
+        dm = dV = a * G
+        up = np.where(top, 0.0, (V + m * lo) / (hi * (hi + lo)))
+        dup = np.where(top, 0.0, (dV + dm * lo) / (hi * (hi + lo)))
+        down = np.where(top, -m / lo, (V - m * hi) / (lo * (hi + lo)))
+        ddown = np.where(top, -dm / lo, (dV - dm * hi) / (lo * (hi + lo)))
+        clip = up < 0  # variance not reachable: upwind down
+        up, dup = np.where(clip, 0.0, up), np.where(clip, 0.0, dup)
+        down, ddown = np.where(clip, -m / lo, down), np.where(clip, -dm / lo, ddown)
+        clip = down < 0  # upwind up (blocked at the top)
+        up = np.where(clip, np.where(top, 0.0, m / hi), up)
+        dup = np.where(clip, np.where(top, 0.0, dm / hi), dup)
+        down, ddown = np.where(clip, 0.0, down), np.where(clip, 0.0, ddown)
+        return up, down, dup, ddown
+
+    def _drift_free(self, up, down):
+        """Free particles made per unit C_k by the moves: mass moved down minus mass moved up
+        (a cluster of 2 that moves down dissolves: both its particles become free)."""
+        hi = np.where(np.isinf(self.d_hi), 0.0, self.d_hi)
+        free = down * self.d_lo - up * hi
+        free[0] += down[0]  # the remnant single particle of a dissolved pair
+        return free
+
+    # --- aggregation ------------------------------------------------------------------------
+    def _build_pairs(self):
+        x = self.x
+        K = self.K
+        kk, ll = np.triu_indices(K)
+        v = x[kk] + x[ll]
+        ok = v <= x[-1]
+        kk, ll, v = kk[ok], ll[ok], v[ok]
+        t = np.searchsorted(x, v, side="right") - 1
+        exact = x[t] == v
+        t1 = np.minimum(t + 1, K - 1)
+        w = np.where(exact, 1.0, (x[t1] - v) / np.where(exact, 1.0, x[t1] - x[t]))
+        coef = np.where(kk == ll, self.alpha, 2.0 * self.alpha)
+        self.pk, self.pl, self.pt, self.pt1 = kk, ll, t, t1
+        self.pw, self.pcoef = w, coef
+        self.pself = kk == ll
+        # pairs whose product would pass the top pivot: not formed (reported)
+        kx, lx = np.triu_indices(K)
+        self.excluded = np.zeros((K, K), dtype=bool)
+        bad = ~((x[kx] + x[lx]) <= x[-1])
+        self.excluded[kx[bad], lx[bad]] = True
+        self.excluded[lx[bad], kx[bad]] = True
+
+    def _allowed_sum(self, C):
+        """For each k, the sum of C_j over the partners j whose aggregate fits the grid."""
+        if self.fft_agg:
+            # sizes x_k = k + 2: partner j allowed when x_k + x_j <= x_top
+            top = int(self.x[-1])
+            csum = np.concatenate([[0.0], np.cumsum(C)])
+            limit = np.clip(top - self.grid.pivots - 1, 0, self.K)  # number of allowed j
+            return csum[limit]
+        return C.sum() - self.excluded @ C
+
+    def aggregation_rate(self, C):
+        """Aggregation part of dC/dθ (number- and mass-conserving fixed-pivot convolution)."""
+        K = self.K
+        if self.fft_agg:
+            conv = np.convolve(C, C)  # index m <-> size m + 4
+            gain = np.zeros(K)
+            # size v = k + 2 gets conv[v - 4] = conv[k - 2]
+            gain[2:] = self.alpha * conv[:K - 2]
+            return gain - 2.0 * self.alpha * C * self._allowed_sum(C)
+        from ._discrete_numba import aggregation_rate
+
+        out = np.zeros(K)
+        aggregation_rate(np.ascontiguousarray(C), self.pk, self.pl, self.pt, self.pt1,
+                         self.pw, self.pcoef, out)
+        return out
+
+    def aggregation_jacobian(self, C):
+        K = self.K
+        if self.fft_agg:
+            idx = np.arange(K)
+            diff = idx[:, None] - idx[None, :] - 2  # index of partner size (v - x_i) - 2
+            J = np.where(diff >= 0, 2.0 * self.alpha * C[np.clip(diff, 0, K - 1)], 0.0)
+            top = int(self.x[-1])
+            allowed = (self.x[:, None] + self.x[None, :]) <= top
+            J -= 2.0 * self.alpha * C[:, None] * allowed
+            J[idx, idx] -= 2.0 * self.alpha * self._allowed_sum(C)
+            return J
+        a = self.pcoef * C[self.pl]  # d r / d C_k (for k != l)
+        b = self.pcoef * C[self.pk]  # d r / d C_l
+        a = np.where(self.pself, 2.0 * self.pcoef * C[self.pk], a)
+        rows, cols, vals = [], [], []
+        for row, sign in ((self.pt, self.pw), (self.pt1, 1.0 - self.pw),
+                          (self.pk, -1.0), (self.pl, -1.0)):
+            rows += [row, row]
+            cols += [self.pk, self.pl]
+            s = np.broadcast_to(sign, a.shape)
+            vals += [s * a, np.where(self.pself, 0.0, s * b)]
+        rows = np.concatenate(rows)
+        cols = np.concatenate(cols)
+        vals = np.concatenate(vals)
+        return np.bincount(rows * K + cols, vals, minlength=K * K).reshape(K, K)
+
+    # --- the whole right side -------------------------------------------------------------
+    def initial_state(self, initial_size: int) -> np.ndarray:
+        y = np.zeros(self.K + 1)
+        y[self.grid.index(initial_size)] = self.model.c00
+        return y
+
+    def rhs(self, t, y):
+        C, S = y[:-1], y[-1]
+        dC = np.zeros(self.K)
+        dS = 0.0
+        if self.det_on or self.att_on:
+            up, down, _, _ = self.drift_weights(S)
+            dC -= (up + down) * C
+            dC[1:] += (up * C)[:-1]
+            dC[:-1] += (down * C)[1:]
+            dS += self._drift_free(up, down) @ C
+        if self.brk_on:
+            dC += self.brk @ C
+            dS += self.brk_free @ C
+        if self.agg_on:
+            dC += self.aggregation_rate(C)
+        return np.concatenate([dC, [dS]])
+
+    def jac(self, t, y):
+        C, S = y[:-1], y[-1]
+        K = self.K
+        J = np.zeros((K + 1, K + 1))
+        idx = np.arange(K)
+        if self.det_on or self.att_on:
+            up, down, dup, ddown = self.drift_weights(S)
+            J[idx, idx] -= up + down
+            J[idx[1:], idx[:-1]] += up[:-1]
+            J[idx[:-1], idx[1:]] += down[1:]
+            J[K, :K] += self._drift_free(up, down)
+            J[:K, K] -= (dup + ddown) * C
+            J[1:K, K] += (dup * C)[:-1]
+            J[:K - 1, K] += (ddown * C)[1:]
+            J[K, K] += self._drift_free(dup, ddown) @ C
+        if self.brk_on:
+            J[:K, :K] += self.brk
+            J[K, :K] += self.brk_free
+        if self.agg_on:
+            J[:K, :K] += self.aggregation_jacobian(C)
+        return J
+
+    def top_octave_mass(self, C) -> float:
+        """Cluster mass in the top octave of the grid (sizes above max_size/2), over C1_0.
+
+        Aggregates that would pass the top are not formed and attachment is blocked there,
+        so this share should stay small: raise ``max_size`` when it does not.
+        """
+        top = self.x > self.x[-1] / 2.0
+        return (C[..., top] @ self.x[top]) / self.model.c10
+
+
+class DiscreteSolver(Solver):
+    """Integer-size population balance, fully discrete or with geometric sections.
+
+    Options
+    -------
+    mode : {"sectional", "full"}
+        ``"full"``: one class per integer size 2..max_size (the reference). ``"sectional"``
+        (default): exact classes up to ``exact_max``, geometric sections above.
+    exact_max : int
+        Largest size resolved exactly in sectional mode (default 32).
+    sections_per_doubling : int
+        Section pivots per factor of two in size (default 16).
+    max_size : int
+        Largest cluster size on the grid (default 64 x the initial size; in full mode
+        choose it, since every size up to it is a class).
+    rtol, atol : float
+        Tolerances of the BDF integration; atol is relative to C0_0 (for C) and C1_0 (for S).
+    integrator : str
+        A stiff method of :func:`scipy.integrate.solve_ivp` that uses the Jacobian
+        ("BDF", "Radau" or "LSODA").
+    """
+
+    name = "discrete"
+    options = {"mode": "sectional", "exact_max": DEFAULT_EXACT_MAX,
+               "sections_per_doubling": DEFAULT_SECTIONS_PER_DOUBLING, "max_size": None,
+               "rtol": 1e-8, "atol": 1e-12, "integrator": "BDF"}
+
+    def supports(self, model: MixingModel) -> str | None:
+        try:
+            initial_cluster_size(model)
+        except ParameterError as exc:
+            return str(exc)
+        return None
+
+    def _solve(self, model, theta, mode, exact_max, sections_per_doubling, max_size, rtol,
+               atol, integrator):
+        rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
+        atol = check_real("atol", atol, minimum=0.0, strict=True)
+        if not (rtol < 1e-2 and atol < 1e-2):
+            raise ParameterError(f"rtol and atol must lie in (0, 0.01), got {rtol}, {atol}")
+        if integrator not in ("BDF", "Radau", "LSODA"):
+            raise ParameterError(f"integrator must be BDF, Radau or LSODA, got {integrator!r}")
+        n0 = initial_cluster_size(model)
+        grid = make_grid(n0, mode=mode, exact_max=exact_max,
+                         sections_per_doubling=sections_per_doubling, max_size=max_size)
+        system = DiscreteSystem(model, grid)
+        y0 = system.initial_state(n0)
+        atol_vec = np.full(grid.size + 1, atol * model.c00)
+        atol_vec[-1] = atol * model.c10
+        t_end = float(theta[-1])
+        nfev = njev = nlu = 0
+        if t_end > 0:
+            # dense LU and mat-vecs of a few hundred: one BLAS thread is faster than many
+            with threadpool_limits(limits=1, user_api="blas"):
+                sol = solve_ivp(system.rhs, (0.0, t_end), y0, method=integrator,
+                                jac=system.jac, rtol=rtol, atol=atol_vec, t_eval=theta)
+            if sol.status != 0:
+                raise RuntimeError(f"discrete integration failed: {sol.message}")
+            Y = sol.y
+            nfev, njev, nlu = int(sol.nfev), int(sol.njev), int(sol.nlu)
+        else:
+            Y = np.repeat(y0[:, None], theta.size, axis=1)
+        C = Y[:-1].T.copy()
+        S_int = Y[-1].copy()
+        neg = C < 0
+        if np.any(neg):
+            worst = float(-C.min())
+            if worst > 1e3 * atol * model.c00:
+                raise RuntimeError(f"discrete integration went negative ({-worst:.3g}); "
+                                   "tighten rtol/atol")
+            C[neg] = 0.0
+        x = system.x
+        C0 = C.sum(axis=1)
+        C1 = C @ x
+        C2 = C @ (x * x)
+        defect = float(np.max(np.abs(S_int + C1 - model.c10)))
+        tail = float(np.max(system.top_octave_mass(C))) if grid.size > 1 else 0.0
+        settings = {"mode": mode, "exact_max": int(min(exact_max, grid.pivots[-1])),
+                    "sections_per_doubling": int(sections_per_doubling),
+                    "max_size": int(grid.pivots[-1]), "rtol": rtol, "atol": atol,
+                    "integrator": integrator}
+        counters = {"classes": grid.size, "exact_classes": grid.n_exact, "nfev": nfev,
+                    "njev": njev, "nlu": nlu, "mass_defect": defect,
+                    "top_octave_mass": tail}
+        message = (f"{mode}: {grid.size} classes ({grid.n_exact} exact) up to size "
+                   f"{int(grid.pivots[-1])}; {integrator} rtol={rtol:g}")
+        if tail > TAIL_WARNING:
+            message += (f"; warning: up to {tail:.2g} of the mass sat in the top octave of "
+                        "the grid (sizes above max_size/2): raise max_size")
+        return MixingResult(theta=theta, C0=C0, C1=C1, C2=C2, model=model, method=self.name,
+                            status=SUCCESS, message=message, settings=settings,
+                            counters=counters, distribution=_distribution(theta, grid, C),
+                            extra={"S_free": S_int})
+
+
+def _distribution(theta, grid: SizeGrid, C):
+    """The size distribution as an xarray DataArray (dims theta, size)."""
+    import xarray as xr
+
+    return xr.DataArray(
+        C, dims=("theta", "size"),
+        coords={"theta": theta, "size": grid.pivots.astype(np.int32),
+                "width": ("size", grid.widths)},
+        name="C", attrs={
+            "long_name": "scaled number concentration of clusters of each size",
+            "description": "C_i = c_i/m_f: clusters of exactly `size` particles on exact "
+                           "classes; on sections, the clusters represented by the pivot "
+                           "(about `width` integer sizes). Free particles are S.",
+            "exact_classes": int(grid.n_exact)})
