@@ -16,6 +16,48 @@ LABELS = {
 }
 
 
+#: Shared rc settings of granmix's figures (sizes in points).
+STYLE = {
+    "font.size": 9.0,
+    "axes.titlesize": 9.5,
+    "axes.labelsize": 9.0,
+    "legend.fontsize": 7.5,
+    "legend.frameon": False,
+    "lines.linewidth": 1.4,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "svg.hashsalt": "granmix",  # stable SVG ids: two runs give the same file
+    "svg.fonttype": "none",  # text as text: smaller, faster SVG files
+}
+
+
+def style():
+    """A context manager applying :data:`STYLE` (``with style(): ...``)."""
+    import matplotlib
+
+    return matplotlib.rc_context(STYLE)
+
+
+def save_figure(fig, stem, formats=("png", "svg"), dpi: int = 110) -> dict:
+    """Save ``fig`` as ``stem.<fmt>`` for each format, atomically and reproducibly.
+
+    Dates are left out of the files' metadata, so two runs write identical files.
+    Returns ``{fmt: path}``.
+    """
+    from pathlib import Path
+
+    from ..io import atomic_path
+
+    out = {}
+    for fmt in formats:
+        path = Path(f"{stem}.{fmt}")
+        meta = {"Date": None} if fmt in ("svg", "pdf") else {"Software": None}
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=fmt, dpi=dpi, metadata=meta)
+        out[fmt] = path
+    return out
+
+
 def pyplot():
     """matplotlib.pyplot with a non-interactive backend."""
     import matplotlib

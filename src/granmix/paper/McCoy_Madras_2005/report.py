@@ -1,0 +1,281 @@
+"""Tables and report of the reproduction: table1.csv, table1.md, index.html, summary.json.
+
+Every writer takes the :class:`~.simulation.PaperRun` of :func:`.simulation.run` and writes
+one file atomically (:func:`granmix.io.atomic_write_text`). The HTML report is
+self-contained: the figures are embedded as base64 PNG, and nothing is read from outside the
+package (the typo list is :data:`.settings.TYPOS`).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from ... import io
+from . import settings as S
+from .figures import panel_caption
+
+QUANTITY_TEXT = {"C0": "C^(0)", "C1": "C^(1)", "Cavg_norm": "C^avg/C^avg_0"}
+KIND_TEXT = {"power": "exponent", "exp_rate": "decay rate", "limit": "limit"}
+
+HORIZON_NOTE = (
+    "A dot on each curve marks its validity horizon, the θ where the mean cluster size "
+    "C^avg = C^(1)/C^(0) falls below one particle. The moment equations treat cluster mass "
+    "as continuous, so past that point they describe clusters lighter than one particle: the "
+    "model no longer describes whole particles, and the paper's remark that the discrete "
+    "nature of granular systems places an upper limit on θ applies there.")
+
+TABLE1_NOTE = (
+    "The laws of Table 1 are properties of the moment equations, reached only far past the "
+    "validity horizon (θ ≈ 190-1140 at the base parameters): the local slope of C^(1) for "
+    "ν = 1, λ = 0 is still about −1.95 at θ = 10³. They are therefore measured over "
+    "θ ∈ [10⁴, 10⁶] (power laws, least-squares slope of ln y on ln θ) and θ ∈ [10⁴, 10⁵] "
+    "(exponentials, slope of ln y on θ; the values underflow beyond), with limits read at the "
+    "end of the window. This range lies beyond the point where clusters hold whole particles.")
+
+
+def versions() -> dict:
+    """Versions of Python and of the packages the reproduction used."""
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for name in ("granmix", "numpy", "scipy", "matplotlib", "pandas", "tqdm"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:  # pragma: no cover - all are dependencies
+            out[name] = None
+    return out
+
+
+def parameters() -> dict:
+    """The run's parameter data (from :mod:`.settings`), JSON-ready."""
+    return {
+        "base": dict(S.BASE),
+        "families": {name: {"nu": f.nu, "lam": f.lam, "fixed": f.fixed,
+                            "curves": list(f.curves), "method": f.method,
+                            "fractional_method": f.fractional_method, "note": f.note}
+                     for name, f in S.FAMILIES.items()},
+        "figures": {key: {"number": f.number, "caption": f.caption,
+                          "extension": f.extension,
+                          "panels": [{"letter": p.letter, "family": p.family,
+                                      "quantity": p.quantity, "xscale": p.xscale,
+                                      "yscale": p.yscale, "theta_min": p.theta_min,
+                                      "theta_max": p.theta_max, "ylim": p.ylim,
+                                      "points": p.points} for p in f.panels]}
+                    for key, f in S.FIGURES.items()},
+        "table1": {"cases": [list(c) for c in S.TABLE1_CASES],
+                   "windows": dict(S.TABLE1_WINDOWS), "tolerance": dict(S.TABLE1_TOLERANCE),
+                   "grid": dict(S.TABLE1_GRID), "method": "moments"},
+        "claims": {k: v for k, v in S.CLAIMS.items()},
+    }
+
+
+# --- Table 1 ----------------------------------------------------------------------------
+def table1_csv(run) -> str:
+    """``nu,lam,quantity,kind,theory,measured`` at full precision."""
+    rows = run.table1
+    return io.table_to_csv({
+        "nu": np.array([r.nu for r in rows]), "lam": np.array([r.lam for r in rows]),
+        "quantity": [r.quantity for r in rows], "kind": [r.kind for r in rows],
+        "theory": np.array([r.theory for r in rows]),
+        "measured": np.array([r.measured for r in rows])})
+
+
+def table1_markdown(run) -> str:
+    """Table 1 for people: the law, its value and the measurement, one row per cell."""
+    lines = ["# Table 1 of McCoy & Madras (2005), measured by granmix", "",
+             "Long-time laws at the base parameters (N = 2, α = 10, β = 0.05, "
+             "C0_0 = 1e-4, C1_0 = 1), measured from the moment ODE solution.", "",
+             "| ν | λ | quantity | law | kind | theory | measured | window (θ) | error | "
+             "pass |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in run.table1:
+        err = f"{r.error:.2g}" + (" (abs)" if r.kind == "power" else " (rel)")
+        lines.append(f"| {r.nu:g} | {r.lam:g} | {QUANTITY_TEXT[r.quantity]} | {r.law} | "
+                     f"{KIND_TEXT[r.kind]} | {r.theory:.6g} | {r.measured:.6g} | "
+                     f"[{r.window[0]:g}, {r.window[1]:g}] | {err} | "
+                     f"{'yes' if r.passed else 'NO'} |")
+    lines += ["", TABLE1_NOTE, ""]
+    return "\n".join(lines)
+
+
+# --- HTML ---------------------------------------------------------------------------------
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1300px;
+margin:1.5em auto;padding:0 1em;color:#222;line-height:1.45}
+h1{font-size:1.5em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.9em}
+td,th{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:top}
+th{background:#f3f3f3}.pass{color:#0a6a0a;font-weight:bold}.fail{color:#b00;font-weight:bold}
+figure{margin:1em 0}figure img{max-width:100%;border:1px solid #eee}
+figcaption{font-size:.9em;color:#333}.note{background:#f7f7e8;padding:.5em .8em;
+border-left:4px solid #cc9}code{background:#f3f3f3;padding:0 .2em}
+details{margin:.3em 0}summary{cursor:pointer}
+"""
+
+
+def _e(x) -> str:
+    return html.escape(str(x))
+
+
+def _verdict(ok: bool) -> str:
+    return '<span class="pass">PASS</span>' if ok else '<span class="fail">FAIL</span>'
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list):
+        return ", ".join(_fmt(x) for x in v)
+    if v is None:
+        return "—"
+    return str(v)
+
+
+def _rows_table(rows: list[dict]) -> str:
+    if not rows:
+        return ""
+    keys = list(rows[0])
+    head = "".join(f"<th>{_e(k)}</th>" for k in keys)
+    body = "".join("<tr>" + "".join(f"<td>{_e(_fmt(r.get(k)))}</td>" for k in keys) + "</tr>"
+                   for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _figure_html(run, key, files, out_dir) -> str:
+    spec = S.FIGURES[key]
+    name = ("Figure " if not spec.extension else "Extension ") + spec.number
+    skipped = run.figure_skipped(key)
+    if skipped:
+        return (f"<h3>{_e(name)}</h3><p class='note'>Not drawn: {_e(skipped)}</p>")
+    png = Path(out_dir) / f"{key}.png"
+    data = base64.b64encode(png.read_bytes()).decode("ascii")
+    panels = "<br>".join(_e(panel_caption(p)) for p in spec.panels)
+    links = " · ".join(f'<a href="{_e(Path(p).name)}">{fmt.upper()}</a>'
+                       for fmt, p in files.get(key, {}).items())
+    stops = [f"{c.label.replace('$', '')} stopped at θ = {c.stopped_at:.4g} ({c.status})"
+             for fam in spec.families for c in run.families[fam].curves
+             if c.stopped_at is not None]
+    stop_text = ("<br>× marks where a solver stopped before the end of its grid: "
+                 + _e("; ".join(stops)) + ".") if stops else ""
+    return (f"<h3>{_e(name)}</h3><figure><img alt='{_e(name)}' "
+            f"src='data:image/png;base64,{data}'><figcaption><b>{_e(name)}.</b> "
+            f"{_e(spec.caption)}<br>{panels}<br>● {_e(HORIZON_NOTE)}{stop_text}<br>Files: "
+            f"{links}</figcaption></figure>")
+
+
+def _table1_html(run) -> str:
+    cases = S.TABLE1_CASES
+    head = "".join(f"<th>ν = {nu:g}, λ = {lam:g}</th>" for nu, lam in cases)
+    body = ""
+    for q in ("C0", "C1", "Cavg_norm"):
+        cells = ""
+        for nu, lam in cases:
+            r = next(r for r in run.table1 if (r.nu, r.lam, r.quantity) == (nu, lam, q))
+            cells += (f"<td>{_e(r.law)}<br>theory {KIND_TEXT[r.kind]} {r.theory:.6g}<br>"
+                      f"measured {r.measured:.6g}<br>{_verdict(r.passed)} "
+                      f"(error {r.error:.2g})</td>")
+        body += f"<tr><th>{_e(QUANTITY_TEXT[q])}</th>{cells}</tr>"
+    hz = "".join(f"<tr><td>{_e(k)}</td><td>{v:.6g}</td></tr>"
+                 for k, v in run.horizons.items() if v is not None)
+    return (f"<table><tr><th></th>{head}</tr>{body}</table><p class='note'>{_e(TABLE1_NOTE)}"
+            f"</p><p>Validity horizons of these solutions (C^avg = 1):</p>"
+            f"<table><tr><th>case</th><th>θ</th></tr>{hz}</table>")
+
+
+def _parameters_html() -> str:
+    rows = ""
+    for fig in S.FIGURES.values():
+        for p in fig.panels:
+            fam = S.FAMILIES[p.family]
+            values = "; ".join(fam.label(c, tex=False) for c in fam.curves)
+            rows += (f"<tr><td>{_e(fig.number)}{_e(p.letter)}</td><td>{_e(p.family)}</td>"
+                     f"<td>{_e(QUANTITY_TEXT[p.quantity])}</td><td>{_e(fam.describe_fixed())}"
+                     f"</td><td>{_e(values)}</td><td>{_e(p.axes_text)}, θ ≤ {p.theta_max:g}"
+                     f"</td></tr>")
+    base = ", ".join(f"{S.SYMBOLS[k]} = {v:g}" for k, v in S.BASE.items())
+    return (f"<p>Base parameters: {_e(base)}; fragmentation kernel: power-law product, "
+            f"q = 1 (only (N−1)β enters C^(0) and C^(1)). Methods: closed forms "
+            f"(Eqs. 28-33) for ν = 0, the moment ODEs (Eqs. 23-27, 34-36; LSODA in log "
+            f"variables, rtol = atol = 1e-12) for ν = 1 and for Table 1, the quadrature "
+            f"method of moments for λ = 2/3.</p><table><tr><th>panel</th><th>family</th>"
+            f"<th>quantity</th><th>fixed</th><th>curves</th><th>axes</th></tr>{rows}</table>")
+
+
+def _claims_html(run) -> str:
+    rows = ""
+    for c in run.claims:
+        rows += (f"<tr><td>{_verdict(c.passed)}</td><td>{_e(c.source)}</td><td>"
+                 f"<i>{_e(c.claim)}</i></td><td>{_e(c.summary)}<details><summary>"
+                 f"{len(c.rows)} measurements</summary>{_rows_table(c.rows)}</details>"
+                 f"</td></tr>")
+    return ("<table><tr><th>verdict</th><th>where</th><th>the paper says</th>"
+            f"<th>granmix measures</th></tr>{rows}</table>")
+
+
+def _typos_html() -> str:
+    rows = "".join(f"<tr><td>{_e(w)}</td><td>{_e(p)}</td><td>{_e(c)}</td><td>{_e(r)}</td></tr>"
+                   for w, p, c, r in S.TYPOS)
+    return ("<p>Where the printed paper (as extracted) has typos; granmix follows the "
+            "derivations.</p><table><tr><th>where</th><th>printed</th><th>correct</th>"
+            f"<th>why</th></tr>{rows}</table>")
+
+
+def index_html(run, files: dict, out_dir, timings: dict) -> str:
+    """The self-contained HTML report."""
+    n_t1 = sum(r.passed for r in run.table1)
+    n_cl = sum(c.passed for c in run.claims)
+    ver = versions()
+    figs = "".join(_figure_html(run, key, files, out_dir) for key in run.figures)
+    tim = ", ".join(f"{k} {v:.1f} s" for k, v in timings.items())
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>granmix: McCoy &amp; Madras (2005)
+reproduced</title><style>{_CSS}</style></head><body>
+<h1>Cluster kinetics of granular mixing — the paper reproduced</h1>
+<p>{_e(S.CITATION)}: Figures 2-6 and Table 1 recomputed by granmix {_e(ver['granmix'])}
+from its own solvers, with the claims of the text checked.
+Table 1: {n_t1} of {len(run.table1)} cells within tolerance.
+Claims: {n_cl} of {len(run.claims)} borne out.</p>
+<p class="note">{_e(HORIZON_NOTE)}</p>
+<h2>Figures</h2>{figs}
+<h2>Table 1: long-time behaviour</h2>{_table1_html(run)}
+<h2>Claims of the text, checked</h2>{_claims_html(run)}
+<h2>Parameters</h2>{_parameters_html()}
+<h2>Typos in the printed paper</h2>{_typos_html()}
+<h2>This run</h2><p>Versions: {_e(', '.join(f'{k} {v}' for k, v in ver.items()))}.
+Timings: {_e(tim)}. Files: <a href="table1.csv">table1.csv</a>,
+<a href="table1.md">table1.md</a>, <a href="summary.json">summary.json</a>.</p>
+</body></html>
+"""
+
+
+def summary(run, files: dict, timings: dict) -> dict:
+    """The run's parameters, package versions, timings and numbers (JSON-ready)."""
+    return {"source": S.SOURCE, "citation": S.CITATION, "versions": versions(),
+            "parameters": parameters(), "timings_s": timings,
+            "files": sorted(Path(p).name for v in files.values() for p in v.values())
+            + ["index.html", "summary.json", "table1.csv", "table1.md"],
+            "passed": {"table1": all(r.passed for r in run.table1),
+                       "claims": {c.key: c.passed for c in run.claims}},
+            "numbers": run.numbers()}
+
+
+def write_tables(run, out_dir) -> None:
+    """table1.csv and table1.md."""
+    out = Path(out_dir)
+    io.atomic_write_text(out / "table1.csv", table1_csv(run))
+    io.atomic_write_text(out / "table1.md", table1_markdown(run))
+
+
+def write_report(run, files: dict, out_dir, timings: dict) -> dict:
+    """index.html and summary.json; returns the summary."""
+    out = Path(out_dir)
+    io.atomic_write_text(out / "index.html", index_html(run, files, out, timings))
+    summ = summary(run, files, timings)
+    io.atomic_write_text(out / "summary.json", io.to_json(summ))
+    return summ
