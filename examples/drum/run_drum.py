@@ -12,8 +12,9 @@ and ``log.liggghts``, then
 * ``series.csv``  -- ``granmix particles 'post/dump*.liggghts' --tracer-type 2 --dt DT``:
   the tracer-cluster measures per snapshot (S, scale, Lacey, ...);
 * ``sizes.nc`` and ``particles.png`` -- size distributions and the summary figure;
-* ``fit.json`` and ``fit.png`` -- ``granmix fit series.csv --quantity S,scale``: the rate
-  laws of McCoy & Madras (2005) ranked against the measured curves.
+* ``fit.json`` and ``fit.png`` -- ``granmix fit series.csv --quantity S,scale --lump-size
+  M`` (M = tracers in the initial lump): the rate laws of McCoy & Madras (2005) ranked
+  against the measured curves.
 """
 
 from __future__ import annotations
@@ -94,8 +95,13 @@ def main(argv=None) -> int:
          "--relabels", args.relabels, "-o", "series.csv", "--netcdf", "sizes.nc",
          "--figure", "particles.png", "--no-progress"], cwd=out)
     if not args.no_fit:
-        run([*granmix, "fit", "series.csv", "--quantity", "S,scale", "--json", "fit.json",
-             "--plot", "fit.png"], cwd=out)
+        # the initial lump: tracers per cluster in the first snapshot (C0_0 = 1/lump size)
+        with open(out / "series.csv") as fh:
+            header = fh.readline().strip().split(",")
+            first = dict(zip(header, fh.readline().strip().split(","), strict=True))
+        lump = round(float(first["mean_cluster_size"]))
+        run([*granmix, "fit", "series.csv", "--quantity", "S,scale", "--lump-size", lump,
+             "--json", "fit.json", "--plot", "fit.png"], cwd=out)
     print(f"results in {out}")
     return 0
 
