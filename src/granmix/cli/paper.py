@@ -24,6 +24,9 @@ def add_parser(sub):
     p.add_argument("--figures", metavar="KEYS", default=None,
                    help="comma-separated subset of figures to draw, e.g. fig2,fig5 "
                         "(default: all; Table 1 and the checks always run)")
+    p.add_argument("--no-checks", action="store_true",
+                   help="skip the checks of the claims of the paper's text (about half the "
+                        "run time); figures and Table 1 are still made")
     p.add_argument("--dpi", type=int, default=110, help="resolution of the PNG figures")
     p.add_argument("--no-svg", action="store_true", help="write PNG figures only")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no closing line")
@@ -35,13 +38,14 @@ def run(args) -> int:
 
     figures = None if args.figures is None else [k.strip() for k in args.figures.split(",")
                                                   if k.strip()]
-    summary = reproduce(args.out, figures=figures, dpi=args.dpi,
+    summary = reproduce(args.out, figures=figures, claims=not args.no_checks, dpi=args.dpi,
                         formats=("png",) if args.no_svg else ("png", "svg"),
                         progress=False if args.quiet else None)
     if not args.quiet:
         claims = summary["passed"]["claims"]
         table1 = "within tolerance" if summary["passed"]["table1"] else "OUT OF TOLERANCE"
         print(f"granmix paper: wrote {args.out}/index.html in "
-              f"{summary['timings_s']['total']:.1f} s; Table 1 {table1}; claims borne out: "
-              f"{sum(claims.values())} of {len(claims)}", file=sys.stderr)
+              f"{summary['timings_s']['total']:.1f} s; Table 1 {table1}"
+              + (f"; claims borne out: {sum(claims.values())} of {len(claims)}" if claims
+                 else ""), file=sys.stderr)
     return 0

@@ -24,7 +24,7 @@ from .simulation import PaperRun, check_figures, run, steps
 __all__ = ["reproduce", "run", "steps", "settings", "PaperRun"]
 
 
-def reproduce(out="results/paper", *, figures=None, dpi: int = 110,
+def reproduce(out="results/paper", *, figures=None, claims: bool = True, dpi: int = 110,
               formats=("png", "svg"), progress: bool | None = None) -> dict:
     """Recompute the paper and write its figures, Table 1 and the report into ``out``.
 
@@ -36,6 +36,8 @@ def reproduce(out="results/paper", *, figures=None, dpi: int = 110,
         ``summary.json``. Each file is written atomically.
     figures : iterable of str, optional
         Keys of :data:`.settings.FIGURES` (default: all).
+    claims : bool
+        Check the claims of the paper's text (:mod:`.claims`; most of the compute time).
     dpi : int
         Resolution of the PNG files.
     formats : tuple of str
@@ -68,7 +70,7 @@ def reproduce(out="results/paper", *, figures=None, dpi: int = 110,
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise GranmixError(f"cannot create output directory {out}: {exc.strerror}") from None
-    total = steps(keys) + len(keys) + 1
+    total = steps(keys, claims=claims) + len(keys) + 1
     disable = None if progress is None else not progress
     timings = {}
     t_start = time.perf_counter()
@@ -79,7 +81,7 @@ def reproduce(out="results/paper", *, figures=None, dpi: int = 110,
             bar.update(1)
 
         t0 = time.perf_counter()
-        result = run(keys, progress=tick)
+        result = run(keys, claims=claims, progress=tick)
         timings["compute"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         files = figures_mod.save_figures(result, out, dpi=dpi, formats=formats, tick=tick)

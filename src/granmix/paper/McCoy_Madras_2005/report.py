@@ -208,6 +208,8 @@ def _parameters_html() -> str:
 
 
 def _claims_html(run) -> str:
+    if not run.claims:
+        return "<p>Not checked in this run (<code>claims=False</code>).</p>"
     rows = ""
     for c in run.claims:
         rows += (f"<tr><td>{_verdict(c.passed)}</td><td>{_e(c.source)}</td><td>"
@@ -233,6 +235,8 @@ def index_html(run, files: dict, out_dir, timings: dict) -> str:
     ver = versions()
     figs = "".join(_figure_html(run, key, files, out_dir) for key in run.figures)
     tim = ", ".join(f"{k} {v:.1f} s" for k, v in timings.items())
+    claims_text = (f"Claims of the text: {n_cl} of {len(run.claims)} borne out."
+                   if run.claims else "The claims of the text were not checked in this run.")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>granmix: McCoy &amp; Madras (2005)
 reproduced</title><style>{_CSS}</style></head><body>
@@ -240,7 +244,7 @@ reproduced</title><style>{_CSS}</style></head><body>
 <p>{_e(S.CITATION)}: Figures 2-6 and Table 1 recomputed by granmix {_e(ver['granmix'])}
 from its own solvers, with the claims of the text checked.
 Table 1: {n_t1} of {len(run.table1)} cells within tolerance.
-Claims: {n_cl} of {len(run.claims)} borne out.</p>
+{claims_text}</p>
 <p class="note">{_e(HORIZON_NOTE)}</p>
 <h2>Figures</h2>{figs}
 <h2>Table 1: long-time behaviour</h2>{_table1_html(run)}
