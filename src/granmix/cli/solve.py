@@ -12,6 +12,19 @@ METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
     ("--nodes", "nodes", int, "qmom: number K of quadrature nodes (2K moments tracked; "
                               "default 4); the result also carries the K vs K+1 difference "
                               "as C0_err, C1_err"),
+    ("--particles", "particles", float, "kmc: tracer particles P of the simulated batch "
+                                        "(default 1e6); system size Omega = P/C1_0, and P must "
+                                        "be a multiple of the initial cluster size C1_0/C0_0"),
+    ("--runs", "runs", int, "kmc: independent runs R of the ensemble (default 10); the columns "
+                            "are ensemble means, with _lo/_hi (2.5/97.5 %% quantiles across "
+                            "runs) and _sem (standard error of the mean) beside each"),
+    ("--seed", "seed", int, "kmc: seed of the ensemble; the same seed gives the same numbers "
+                            "(default: fresh entropy, shown in the JSON metadata)"),
+    ("--workers", "workers", int, "kmc: processes to spread the runs over (default: one per "
+                                  "core)"),
+    ("--trajectories", "trajectories", str, "kmc: also write each run's trajectory to this "
+                                            "file (.nc: NetCDF, else CSV with columns run, "
+                                            "theta, C0, C1, S, Cavg, Cavg_norm)"),
 ]
 
 

@@ -286,6 +286,20 @@ def draw_split(i, n_parts, family, q, parts, probs, suffix, rng):
 
 
 @njit(cache=True, error_model="numpy")
+def sample_splits(i, draws, n_parts, family, q, rng, split_seed):
+    """``draws`` splits of a cluster of i particles, as an array (draws, N) (for tests)."""
+    seed(split_seed)
+    out = np.empty((draws, n_parts), dtype=np.int64)
+    parts = np.empty(n_parts, dtype=np.int64)
+    probs = np.empty(n_parts)
+    suffix = np.empty(n_parts)
+    for d in range(draws):
+        draw_split(i, n_parts, family, q, parts, probs, suffix, rng)
+        out[d] = parts
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def channel_rates(sz, start, istate, omega, det_on, att_on, alpha, beta,
                   w_lam, w_nu, lam_uniform, nu_uniform):
     """Majorant rates of detachment, attachment, aggregation, breakage, and the bounds."""

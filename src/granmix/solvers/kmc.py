@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -291,7 +292,10 @@ def _pool(spec, theta, seeds, workers, bar):
     clusters = np.zeros((runs, theta.size), dtype=np.int64)
     free = np.zeros((runs, theta.size), dtype=np.int64)
     counters = np.zeros((runs, len(RUN_COUNTERS)))
-    ctx = multiprocessing.get_context("spawn")
+    # fork reuses this process's compiled kernels (no import in each worker); Python 3.12+
+    # deprecates forking a process that has threads, so there the workers are spawned
+    method = "fork" if sys.version_info < (3, 12) and os.name == "posix" else "spawn"
+    ctx = multiprocessing.get_context(method)
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
         futures = {ex.submit(_simulate_batch, spec, theta, seeds[a:b]): (a, b)
                    for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a}
@@ -413,7 +417,11 @@ class KMCSolver(Solver):
                progress):
         system = System.of(model, particles)
         runs = check_int("runs", runs, minimum=1)
-        if seed is not None:
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            if seed < 0:  # exact for entropies beyond 2^53 (check_int goes through float)
+                raise ParameterError(f"seed must be an integer >= 0, got {seed}")
+            seed = int(seed)
+        elif seed is not None:
             seed = check_int("seed", seed, minimum=0)
         if workers is None:
             workers = min(runs, os.cpu_count() or 1)
