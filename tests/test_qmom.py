@@ -62,7 +62,7 @@ def test_random_binary_moments_become_unrealizable():
     res = qmom(model, nodes=4)
     assert res.status == STOPPED_UNREALIZABLE
     assert 700 < res.stopped_at < 950
-    assert "negative" in res.message
+    assert "node reached zero or negative size" in res.message
     assert 3 < res.Cavg[-1] < 10
     assert res.horizon == res.stopped_at
     assert len(res.theta_requested) == GRID.size

@@ -19,19 +19,30 @@ exactly when every :math:`b_k > 0` and every Gauss node is > 0 (the Hankel matri
   nodes are used: they reproduce :math:`m_0..m_{2k-1}` exactly. The noise is bounded by a
   running error bound: the same recursion run on absolute values, times the relative
   error ``delta`` of the moments;
-* **unrealizable**: some :math:`b_k` is negative beyond that noise, or a node is negative.
-  No distribution on sizes >= 0 has these moments.
+* **unrealizable**: some :math:`b_k` is negative beyond that noise, or a node is negative
+  or closer to zero than :math:`\sqrt{\delta}` times the mean (near the boundary of the
+  moment space a node is determined only to about the square root of the moments' noise,
+  so the moments cannot tell it from a negative one). No distribution on sizes >= 0 has
+  these moments.
 
 The moments passed in should be scaled to O(1) (mean size 1): the caller divides by
 :math:`m_0 s^n` with s the mean size, so moments spanning :math:`10^{\pm 40}` are handled.
 
-All functions are compiled with numba (``cache=True``).
+The compiled right side of the QMOM equations (:func:`qmom_rates`, documented in
+:mod:`.qmom`) lives here too: numba's cache keys each function on its own file's contents,
+so a compiled caller in another module would keep a stale copy of these functions after
+they change. All functions are compiled with numba (``cache=True``).
 """
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
+
+#: Largest |ln C^(n)| of a QMOM state before it counts as overflowing.
+LOG_LIMIT = 690.0
 
 #: ``flag`` values returned by :func:`gauss_from_moments`.
 REALIZABLE = 0
@@ -193,9 +204,99 @@ def gauss_from_moments(m, k_max, delta):
         for i in range(k):
             if not np.isfinite(nodes[i]) or not np.isfinite(weights[i]):
                 return nodes, weights, NOT_FINITE
-        if nodes.min() < 0.0:
+        # a node within the moments' noise of zero size is on the boundary of the moment
+        # space; there, nodes are known only to about sqrt(noise): count it as lost
+        if nodes.min() < np.sqrt(delta) * abs(a[0]):
             flag = NEGATIVE_NODE
     return nodes, weights, flag
+
+
+@numba.njit(cache=True)
+def _scaled_moments(y):
+    """:math:`\\mu_n = C^{(n)}/(C^{(0)} s^n)` from :math:`y_n = \\ln C^{(n)}`."""
+    n_track = y.size
+    ls = y[1] - y[0]
+    mu = np.empty(n_track)
+    for n in range(n_track):
+        mu[n] = math.exp(min(max(y[n] - y[0] - n * ls, -LOG_LIMIT), LOG_LIMIT))
+    return mu
+
+
+@numba.njit(cache=True)
+def _shifted_moments(p, mu, nodes, weights, count):
+    r"""Normalised moments of orders p, p+1, ..., p+count-1.
+
+    Orders that are integers below 2K are the tracked moments (which the Gauss rule
+    reproduces exactly); the others are quadrature sums :math:`\sum_i w_i u_i^{p+j}`.
+    """
+    out = np.empty(count)
+    integer = p == int(p)
+    base = np.empty(nodes.size)
+    for i in range(nodes.size):
+        u = nodes[i] if nodes[i] > 0.0 else 0.0
+        base[i] = weights[i] * u ** p
+    for j in range(count):
+        order = int(p) + j
+        if integer and order < mu.size:
+            out[j] = mu[order]
+        else:
+            total = 0.0
+            for i in range(nodes.size):
+                total += base[i]
+            out[j] = total
+        for i in range(nodes.size):
+            u = nodes[i] if nodes[i] > 0.0 else 0.0
+            base[i] *= u
+    return out
+
+
+@numba.njit(cache=True)
+def qmom_inversion(y, k_max, delta):
+    """Nodes (in units of the mean size), weights (sum 1) and flag of the state y."""
+    mu = _scaled_moments(y)
+    nodes, weights, flag = gauss_from_moments(mu, k_max, delta)
+    return mu, nodes, weights, flag
+
+
+@numba.njit(cache=True)
+def qmom_rates(y, k_max, params, breakage, binom):
+    r"""Right side :math:`d\ln C^{(n)}/d\theta` of the QMOM system (see :mod:`.qmom`).
+
+    ``params`` is (λ, ν, α, :math:`C^{(1)}_0`, attachment on, detachment on, moment noise);
+    ``breakage[n]`` is :math:`\beta(g(n)-1)`.
+    """
+    lam, nu, alpha, c10, attach, detach, delta = (params[0], params[1], params[2], params[3],
+                                                  params[4], params[5], params[6])
+    out = np.empty(y.size)
+    n_track = y.size
+    mu, nodes, weights, flag = qmom_inversion(y, k_max, delta)
+    ls = y[1] - y[0]
+    c0 = math.exp(min(max(y[0], -LOG_LIMIT), LOG_LIMIT))
+    c1 = math.exp(min(max(y[1], -LOG_LIMIT), LOG_LIMIT))
+    h = math.exp(-min(max(ls, -LOG_LIMIT), LOG_LIMIT))  # 1/s: one particle in mean sizes
+    s_lam = math.exp(lam * min(max(ls, -LOG_LIMIT), LOG_LIMIT))
+    s_nu = math.exp(nu * min(max(ls, -LOG_LIMIT), LOG_LIMIT))
+    S = c10 - c1
+    att = S * attach
+    m_lam = _shifted_moments(lam, mu, nodes, weights, n_track)  # mu_(j+lam)
+    m_nu = _shifted_moments(nu, mu, nodes, weights, n_track)  # mu_(n+nu)
+    # n = 0: Eq. 23
+    out[0] = breakage[0] * s_nu * m_nu[0] - alpha * c0
+    for n in range(1, n_track):
+        shift = 0.0
+        hp = 1.0
+        for j in range(n - 1, -1, -1):
+            hp *= h
+            sign = 1.0 if (n - j) % 2 == 0 else -1.0
+            shift += binom[n, j] * hp * (att + detach * sign) * m_lam[j]
+        agg = 0.0
+        for j in range(1, n):
+            agg += binom[n, j] * mu[j] * mu[n - j]
+        rate = s_lam * shift + alpha * c0 * agg
+        rate += breakage[n] * s_nu * m_nu[n]
+        out[n] = rate / mu[n]
+    return out
+
 
 
 def gauss_quadrature(moments, k_max: int | None = None, delta: float = 1e-13):

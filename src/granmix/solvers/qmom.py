@@ -77,114 +77,31 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from scipy.integrate import LSODA
 from scipy.optimize import brentq
 from scipy.special import comb
 
-from .. import result as _result
 from ..errors import ParameterError
 from ..model import MixingModel, check_int, check_real
-from ..result import STOPPED_CAVG, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
-from ._quadrature import NEGATIVE_B, NEGATIVE_NODE, NOT_FINITE, REALIZABLE, gauss_from_moments
+from ..result import STOPPED_CAVG, STOPPED_OVERFLOW, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
+from ._quadrature import (
+    LOG_LIMIT,
+    NEGATIVE_B,
+    NEGATIVE_NODE,
+    NOT_FINITE,
+    REALIZABLE,
+    qmom_inversion,
+    qmom_rates,
+)
 from .base import Solver
 
-#: Largest |ln C^(n)| before the state counts as overflowing.
-_LOG_LIMIT = 690.0
 #: Largest node count accepted (the Hankel inversion loses digits fast beyond it).
 MAX_NODES = 12
 
 _FLAG_TEXT = {NEGATIVE_B: "a recurrence coefficient b_k became negative",
-              NEGATIVE_NODE: "a quadrature node became negative (mass at sizes below zero)",
+              NEGATIVE_NODE: "a quadrature node reached zero or negative size",
               NOT_FINITE: "the moments are not finite"}
-
-
-@numba.njit(cache=True)
-def _scaled_moments(y):
-    """:math:`\\mu_n = C^{(n)}/(C^{(0)} s^n)` from :math:`y_n = \\ln C^{(n)}`."""
-    n_track = y.size
-    ls = y[1] - y[0]
-    mu = np.empty(n_track)
-    for n in range(n_track):
-        mu[n] = math.exp(min(max(y[n] - y[0] - n * ls, -_LOG_LIMIT), _LOG_LIMIT))
-    return mu
-
-
-@numba.njit(cache=True)
-def _shifted_moments(p, mu, nodes, weights, count):
-    r"""Normalised moments of orders p, p+1, ..., p+count-1.
-
-    Orders that are integers below 2K are the tracked moments (which the Gauss rule
-    reproduces exactly); the others are quadrature sums :math:`\sum_i w_i u_i^{p+j}`.
-    """
-    out = np.empty(count)
-    integer = p == int(p)
-    base = np.empty(nodes.size)
-    for i in range(nodes.size):
-        u = nodes[i] if nodes[i] > 0.0 else 0.0
-        base[i] = weights[i] * u ** p
-    for j in range(count):
-        order = int(p) + j
-        if integer and order < mu.size:
-            out[j] = mu[order]
-        else:
-            total = 0.0
-            for i in range(nodes.size):
-                total += base[i]
-            out[j] = total
-        for i in range(nodes.size):
-            u = nodes[i] if nodes[i] > 0.0 else 0.0
-            base[i] *= u
-    return out
-
-
-@numba.njit(cache=True)
-def _inversion(y, k_max, delta):
-    """Nodes (in units of the mean size), weights (sum 1) and flag of the state y."""
-    mu = _scaled_moments(y)
-    nodes, weights, flag = gauss_from_moments(mu, k_max, delta)
-    return mu, nodes, weights, flag
-
-
-@numba.njit(cache=True)
-def _rates(y, k_max, params, breakage, binom):
-    r"""Right side :math:`d\ln C^{(n)}/d\theta` of the QMOM system (see module docstring).
-
-    ``params`` is (λ, ν, α, :math:`C^{(1)}_0`, attachment on, detachment on, moment noise);
-    ``breakage[n]`` is :math:`\beta(g(n)-1)`.
-    """
-    lam, nu, alpha, c10, attach, detach, delta = (params[0], params[1], params[2], params[3],
-                                                  params[4], params[5], params[6])
-    out = np.empty(y.size)
-    n_track = y.size
-    mu, nodes, weights, flag = _inversion(y, k_max, delta)
-    ls = y[1] - y[0]
-    c0 = math.exp(min(max(y[0], -_LOG_LIMIT), _LOG_LIMIT))
-    c1 = math.exp(min(max(y[1], -_LOG_LIMIT), _LOG_LIMIT))
-    h = math.exp(-min(max(ls, -_LOG_LIMIT), _LOG_LIMIT))  # 1/s: one particle in mean sizes
-    s_lam = math.exp(lam * min(max(ls, -_LOG_LIMIT), _LOG_LIMIT))
-    s_nu = math.exp(nu * min(max(ls, -_LOG_LIMIT), _LOG_LIMIT))
-    S = c10 - c1
-    att = S * attach
-    m_lam = _shifted_moments(lam, mu, nodes, weights, n_track)  # mu_(j+lam)
-    m_nu = _shifted_moments(nu, mu, nodes, weights, n_track)  # mu_(n+nu)
-    # n = 0: Eq. 23
-    out[0] = breakage[0] * s_nu * m_nu[0] - alpha * c0
-    for n in range(1, n_track):
-        shift = 0.0
-        hp = 1.0
-        for j in range(n - 1, -1, -1):
-            hp *= h
-            sign = 1.0 if (n - j) % 2 == 0 else -1.0
-            shift += binom[n, j] * hp * (att + detach * sign) * m_lam[j]
-        agg = 0.0
-        for j in range(1, n):
-            agg += binom[n, j] * mu[j] * mu[n - j]
-        rate = s_lam * shift + alpha * c0 * agg
-        rate += breakage[n] * s_nu * m_nu[n]
-        out[n] = rate / mu[n]
-    return out
 
 
 class QMOMSystem:
@@ -219,13 +136,13 @@ class QMOMSystem:
 
     def rhs(self, t, y):
         self.nfev += 1
-        return _rates(y, self.k, self.params, self.breakage, self.binom)
+        return qmom_rates(y, self.k, self.params, self.breakage, self.binom)
 
     def check(self, y) -> tuple[int, int, float]:
         """(flag, nodes used, smallest node in particles) of a state."""
         if not np.all(np.isfinite(y)):
             return NOT_FINITE, 0, math.nan
-        _, nodes, _, flag = _inversion(y, self.k, self.delta)
+        _, nodes, _, flag = qmom_inversion(y, self.k, self.delta)
         return int(flag), int(nodes.size), float(nodes.min() * math.exp(y[1] - y[0]))
 
     def moments(self, states: np.ndarray):
@@ -255,9 +172,9 @@ def _locate_stop(system, dense, t_old, t_new, *, cavg_ok, overflow, flag):
         candidates.append((tc, STOPPED_CAVG, "mean cluster size C1/C0 fell below one "
                                              f"particle at theta = {tc:.6g}"))
     if overflow:
-        tc = _locate(lambda t: bool(np.all(np.abs(dense(t)) <= _LOG_LIMIT)),
+        tc = _locate(lambda t: bool(np.all(np.abs(dense(t)) <= LOG_LIMIT)),
                      t_old, t_new, xtol=1e-12)
-        candidates.append((tc, getattr(_result, "STOPPED_OVERFLOW", STOPPED_UNREALIZABLE),
+        candidates.append((tc, STOPPED_OVERFLOW,
                            f"a moment left the floating-point range at theta = {tc:.6g}"))
     elif flag != REALIZABLE:
         tc = _locate(lambda t: system.check(dense(t))[0] == REALIZABLE, t_old, t_new,
@@ -312,7 +229,7 @@ def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int
             t_new = float(solver.t)
             y_new = solver.y
             dense = None
-            bad_overflow = bool(np.any(np.abs(y_new) > _LOG_LIMIT) or
+            bad_overflow = bool(np.any(np.abs(y_new) > LOG_LIMIT) or
                                 not np.all(np.isfinite(y_new)))
             flag, _, _ = system.check(y_new) if not bad_overflow else (NOT_FINITE, 0, 0.0)
             cavg_ok = y_new[1] >= y_new[0]
