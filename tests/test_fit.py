@@ -231,14 +231,18 @@ def test_fractional_case_through_qmom_noise_free():
 
 @qmom
 def test_points_past_the_qmom_horizon_are_held_with_a_warning():
-    t = np.geomspace(1.0, 2000.0, 60)  # theta up to 1000: past the horizon near theta = 970
+    t = np.geomspace(1.0, 3000.0, 40)  # theta up to 1500: past the horizon near theta = 970
     model = granmix.MixingModel(nu=0.5, lam=2 / 3, alpha=10, beta=0.05, c00=1e-4)
     res = granmix.solve(model, t / 2.0, method="qmom")
     assert res.stopped_at is not None
     n = len(res.theta)
-    held_scale = np.concatenate([res.Cavg_norm, np.full(t.size - n, res.Cavg_norm[-1])])
-    s = gf.series_from_arrays(t, {"scale": held_scale})
+
+    def hold(v):
+        return np.concatenate([v, np.full(t.size - n, v[-1])])
+
+    s = gf.series_from_arrays(t, {"intensity": hold(res.C1), "scale": hold(res.Cavg_norm)})
     f = gf.fit_case(s, 0.5, 2 / 3, c00=1e-4)
-    assert f.held > 0
+    assert f.held == t.size - n > 0
     assert any("predicted as the last computed value" in w for w in f.warnings)
-    assert f.params["tau"].value == pytest.approx(2.0, rel=1e-3)
+    for name, true in [("tau", 2.0), ("alpha", 10.0), ("beta_eff", 0.05)]:
+        assert f.params[name].value == pytest.approx(true, rel=1e-4)

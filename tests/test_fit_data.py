@@ -69,8 +69,13 @@ def test_bad_sigma_and_quantity_options(tmp_path):
         parse_quantities("S,intensity")
     with pytest.raises(InputFileError, match="cannot read"):
         read_series(tmp_path / "missing.csv", "S")
+    with pytest.raises(InputFileError, match="below -0.2"):
+        series_from_arrays([0, 1], {"scale": [1.0, -0.3]})
     with pytest.raises(InputFileError, match="negative"):
-        series_from_arrays([0, 1], {"scale": [1.0, -0.1]})
+        series_from_arrays([0, 1], {"clusters": [1e-3, -1e-4]})
+    # a scale just below 0 (random-baseline corrected) is noise around 0: censored
+    ok = series_from_arrays([0, 1, 2], {"scale": [1.0, 0.3, -0.01]})
+    assert ok.channels[0].censored.tolist() == [False, False, True]
 
 
 def test_fewer_points_than_parameters_is_refused():

@@ -61,7 +61,7 @@ def initial_cluster_number(c00: float | None = None, lump_size: float | None = N
 
 def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None,
         lump_size: float | None = None, fit_c00: bool = False, rtol: float = 1e-9,
-        n_starts: int = 3, progress: bool | None = None) -> FitReport:
+        n_starts: int | None = None, progress: bool | None = None) -> FitReport:
     r"""Fit each candidate (ν, λ) to ``series`` and rank them.
 
     Parameters
@@ -80,8 +80,9 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
         Fit :math:`C^{(0)}_0` too (see :data:`granmix.fit.cases.DEGENERACIES`).
     rtol : float
         Tolerance of the moment ODEs / QMOM during the fit.
-    n_starts : int
-        Local fits per case, from the best starting points of a grid scan.
+    n_starts : int, optional
+        Probe fits per case, from the best starting points of a grid scan (default 3 for
+        the closed forms, 2 for the ODE solvers).
     progress : bool, optional
         tqdm progress bar on stderr (None: only on a terminal).
 

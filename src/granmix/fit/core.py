@@ -11,7 +11,9 @@ interpolation in :math:`\ln\theta` (no further solves). Short local fits (a few
 evaluations) start from the best few grid points, and the lowest of them is polished to
 convergence.
 
-Uncertainties come from the Jacobian :math:`J` (central differences in x) at the optimum:
+Uncertainties come from the Jacobian :math:`J` at the optimum (central differences in x for
+the closed forms, forward differences of step :math:`3\sqrt{\mathrm{rtol}}` for the ODE
+solvers):
 :math:`\mathrm{Cov}(x) = s^2 (J^TJ)^+`, with :math:`s^2` the residual variance
 :math:`\mathrm{RSS}/(n - k)` when no sigma column is given and 1 otherwise, and
 :math:`\mathrm{se}(p) = p\,\mathrm{se}(x)` (delta method). Directions that the data do not
@@ -346,7 +348,7 @@ def _direction_text(names, v) -> str:
 
 
 def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
-             fit_c00: bool = False, rtol: float = 1e-9, n_starts: int = 3,
+             fit_c00: bool = False, rtol: float = 1e-9, n_starts: int | None = None,
              max_nfev: int = 60) -> CaseFit:
     r"""Fit one candidate (ν, λ) to a measured series.
 
@@ -362,8 +364,9 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
         Fit :math:`C^{(0)}_0` too.
     rtol : float
         Relative (and absolute) tolerance of the moment ODEs or QMOM during the fit.
-    n_starts : int
-        Local fits started from the best points of the scan.
+    n_starts : int, optional
+        Probe fits started from the best points of the scan (default 3 for the closed
+        forms, 2 where each solve integrates ODEs).
     max_nfev : int
         Residual evaluations per local fit.
 
@@ -372,6 +375,8 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     CaseFit
     """
     method = method_for(nu, lam)
+    if n_starts is None:
+        n_starts = 3 if method == "analytic" else 2
     options = solver_options(method, rtol)
     scan_options = solver_options(method, max(rtol, 1e-6))
     quantities = series.quantities
@@ -413,7 +418,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
 
     # --- uncertainties -----------------------------------------------------------------
     warnings = []
-    J = obj.jacobian(x, central=True)
+    J = obj.jacobian(x, central=method == "analytic")
     null = None
     if degeneracy:
         e = np.array([degeneracy[0].get(name, 0.0) for name in free], dtype=float)

@@ -34,8 +34,8 @@ only that the true :math:`z` lies below some level :math:`L`. It is kept as an u
   estimated from the residuals (relative noise of a common size).
 
 A measured S below −0.2 or above 1.2 (an intensity outside [−0.2, 1.2]) is not noise around
-full mixing, and is refused; so are NaN, negative times and negative scales or cluster
-numbers.
+full mixing, and is refused; so are NaN, negative times, scales below −0.2 (a scale in
+[−0.2, 0] is censored like an intensity) and negative cluster numbers.
 """
 
 from __future__ import annotations
@@ -59,6 +59,9 @@ QUANTITIES = {
 
 #: Range of measured S (and of 1 − intensity) accepted as noise around [0, 1].
 S_RANGE = (-0.2, 1.2)
+#: Lowest measured scale of segregation accepted as noise around 0 (e.g. the random-baseline
+#: corrected ``scale_excess`` of ``granmix particles``).
+SCALE_FLOOR = -0.2
 
 
 def model_value(quantity: str, result) -> np.ndarray:
@@ -217,11 +220,14 @@ def _check_values(quantity: str, column: str, values: np.ndarray, where: str) ->
                 f"{where}: column {column!r} ({quantity}) = {values[k]:g} at data row {k + 1} is "
                 f"far outside [0, 1] (accepted as noise: [{lo:g}, {hi:g}])")
     else:
-        neg = np.nonzero(values < 0)[0]
+        floor = SCALE_FLOOR if quantity == "scale" else 0.0
+        neg = np.nonzero(values < floor)[0]
         if neg.size:
             k = int(neg[0])
+            what = (f"below {floor:g} (values in [{floor:g}, 0] are accepted as noise around 0)"
+                    if floor else "negative")
             raise InputFileError(f"{where}: column {column!r} ({quantity}) = {values[k]:g} at "
-                                 f"data row {k + 1} is negative")
+                                 f"data row {k + 1} is {what}")
     return values
 
 

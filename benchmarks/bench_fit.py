@@ -1,0 +1,130 @@
+"""Benchmark of ``granmix fit``: speed per case, noise-free recovery, model selection and the
+50-trial coverage study of the standard errors (issue 7).
+
+Speed targets: one moment-model case (nu = 1) on 100 points under 2 s; one QMOM case under
+30 s. The baseline is one solve of the same case at the solver's default tolerance on the
+same grid, measured in the same process: the ratio says how many solves a fit costs.
+
+Run: ``.venv/bin/python benchmarks/run_all.py fit`` (``GRANMIX_BENCH_QUICK=1`` for 10 trials
+instead of 50).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+
+import numpy as np
+
+import granmix
+from granmix import fit as gf
+from granmix.fit.synthetic import BASE_TIMES, BASE_TRUTH, coverage_study, synthetic_series
+
+CASES = [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]
+REPEATS = 3
+
+
+def _median_time(fn, repeats=REPEATS):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def speed() -> list[str]:
+    rows = ["| case | method | quantities | points | fit [s] | one solve [s] | ratio |",
+            "|---|---|---|---|---|---|---|"]
+    designs = [((1.0, 0.0), ("S",)), ((1.0, 1.0), ("S",)), ((1.0, 0.0), ("S", "scale")),
+               ((1.0, 1.0), ("S", "scale")), ((0.0, 0.0), ("S", "scale")),
+               ((0.0, 1.0), ("S", "scale"))]
+    if gf.qmom_available():
+        designs += [((0.5, 2 / 3), ("S", "scale")), ((0.0, 2 / 3), ("S", "scale"))]
+    for case, qs in designs:
+        s = synthetic_series(*case, t=BASE_TIMES, quantities=qs, noise=0.05, seed=1,
+                             **BASE_TRUTH)
+        f = gf.fit_case(s, *case, c00=BASE_TRUTH["c00"])  # warm-up (numba, imports)
+        t_fit = _median_time(lambda s=s, case=case: gf.fit_case(s, *case, c00=1e-4))
+        model = granmix.MixingModel(nu=case[0], lam=case[1], alpha=10, beta=0.05, c00=1e-4)
+        method = f.method
+        t_solve = _median_time(lambda m=model, method=method: granmix.solve(
+            m, BASE_TIMES / 2.0, method=method), repeats=5)
+        rows.append(f"| {case[0]:g}:{case[1]:.3g} | {method} | {','.join(qs)} | "
+                    f"{len(BASE_TIMES)} | {t_fit:.2f} | {t_solve:.4f} | {t_fit / t_solve:.0f} |")
+    return rows
+
+
+def recovery() -> list[str]:
+    rows = ["| case | quantities | max relative error (noise-free) |", "|---|---|---|"]
+    for case in CASES:
+        s = synthetic_series(*case, t=BASE_TIMES, quantities=("intensity", "scale"),
+                             **BASE_TRUTH)
+        f = gf.fit_case(s, *case, c00=1e-4)
+        err = max(abs(e.value / BASE_TRUTH[n] - 1) for n, e in f.params.items())
+        rows.append(f"| {case[0]:g}:{case[1]:g} | intensity,scale | {err:.1e} |")
+    return rows
+
+
+def selection(trials: int) -> list[str]:
+    rows = ["| generating case | trials | generating case best | best with dAIC > 10 over all "
+            "others | median smallest dAIC |", "|---|---|---|---|---|"]
+    for case in CASES:
+        wins = clear = 0
+        margins = []
+        for k in range(trials):
+            s = synthetic_series(*case, t=BASE_TIMES, quantities=("S", "scale"), noise=0.05,
+                                 seed=100 + k, **BASE_TRUTH)
+            r = gf.fit(s, CASES, c00=1e-4, progress=False)
+            others = [r.delta_aic(c) for c in r.cases if c is not r.best]
+            if (r.best.nu, r.best.lam) == case:
+                wins += 1
+                clear += min(others) > 10
+                margins.append(min(others))
+        med = f"{statistics.median(margins):.0f}" if margins else "-"
+        rows.append(f"| {case[0]:g}:{case[1]:g} | {trials} | {wins} | {clear} | {med} |")
+    # S alone, lambda = 1: identical predictions
+    s = synthetic_series(0.0, 1.0, t=BASE_TIMES, quantities=("S",), noise=0.05, seed=3,
+                         **BASE_TRUTH)
+    r = gf.fit(s, CASES, c00=1e-4, progress=False)
+    ind = ", ".join(f"{d['nu']:g}:{d['lam']:g}"
+                    + (" (identical)" if d["identical_predictions"] else "")
+                    for d in r.indistinguishable)
+    rows.append("")
+    rows.append(f"S alone from 0:1: best {r.best.label}, indistinguishable: {ind or 'none'}")
+    return rows
+
+
+def coverage(trials: int) -> list[str]:
+    rows = ["| case | trials | within 2 se: tau | alpha | beta_eff | sd of z (tau, alpha, "
+            "beta_eff) | time [s] |", "|---|---|---|---|---|---|---|"]
+    for case in CASES:
+        r = coverage_study(*case, trials=trials)
+        c = r["coverage"]
+        sd = ", ".join(f"{np.std(r['z_scores'][n]):.2f}" for n in ("tau", "alpha", "beta_eff"))
+        rows.append(f"| {case[0]:g}:{case[1]:g} | {trials} | {c['tau']:.2f} | {c['alpha']:.2f} "
+                    f"| {c['beta_eff']:.2f} | {sd} | {r['seconds']:.0f} |")
+    return rows
+
+
+def main() -> str:
+    quick = os.environ.get("GRANMIX_BENCH_QUICK") == "1"
+    trials = 10 if quick else 50
+    out = ["## granmix fit (issue 7)", "",
+           "Design: the paper's base case (alpha = 10, (N-1) beta = 0.05, C0_0 = 1e-4) with "
+           "tau = 2, 100 times geometric in t = 1..1000 (theta = 0.5..500, before the validity "
+           "horizon), 5 % log-normal noise on 1 - S and on the scale; fits at rtol 1e-9. "
+           "Medians of 3 runs.", "", "### Speed", ""]
+    out += speed()
+    out += ["", "### Noise-free recovery", ""] + recovery()
+    out += ["", f"### Model selection ({trials // 5 if not quick else 2} seeded trials per "
+            "case, S and scale, all four cases fitted)", ""]
+    out += selection(max(trials // 5, 2))
+    out += ["", f"### Coverage of the standard errors ({trials} seeded trials per case)", ""]
+    out += coverage(trials)
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    print(main())
