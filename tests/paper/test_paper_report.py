@@ -33,6 +33,8 @@ def test_files_written_and_not_empty(two_runs):
         names |= {f"{key}.png", f"{key}.svg"}
     for name in names:
         assert (out / name).stat().st_size > 0, name
+        if name.endswith(".svg"):
+            assert b"<svg" in (out / name).read_bytes()[:2000]
     assert set(summary["files"]) == names
     assert not list(out.glob(".*"))  # no temporary files left behind
 

@@ -142,14 +142,14 @@ def test_figures_are_drawn_from_the_data(family_run):
 
 
 def test_every_figure_file_is_written(family_run, tmp_path):
-    files = figures.save_figures(family_run, tmp_path, dpi=30)
+    # PNG only here; test_paper_report checks SVG files, the slow CLI test all of them
+    files = figures.save_figures(family_run, tmp_path, dpi=30, formats=("png",))
     drawn = [k for k in S.FIGURES if not family_run.figure_skipped(k)]
     assert sorted(files) == sorted(drawn)
     assert set(S.FIGURES) - set(drawn) <= {"fig_lam23"}
     for key in drawn:
-        png, svg = tmp_path / f"{key}.png", tmp_path / f"{key}.svg"
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-        assert svg.stat().st_size > 1000 and b"<svg" in svg.read_bytes()[:2000]
+        png = tmp_path / f"{key}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 1000
 
 
 def test_extension_matches_integer_cases_where_it_must(family_run):

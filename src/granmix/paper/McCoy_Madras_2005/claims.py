@@ -72,7 +72,7 @@ def _fig5_solutions(family: str) -> tuple:
     """
     fam = S.FAMILIES[family]
     theta = _grid(1e-3, 1e6, 1201)
-    return tuple(solve(fam.model(curve), theta, method="moments") for curve in fam.curves)
+    return tuple(solve_quick(fam.model(curve), theta, method="moments") for curve in fam.curves)
 
 
 def fig5a_maximum() -> Claim:
@@ -144,7 +144,7 @@ def lambda1_independent() -> Claim:
                 for n in c["daughters"]:
                     m = MixingModel(**{**S.BASE, "alpha": a, "beta": b, "daughters": n,
                                        "nu": nu, "lam": 1.0})
-                    res = solve_quick(m, theta)
+                    res = solve(m, theta)  # the solvers' own accuracy: rtol 3e-14
                     dev = float(np.max(np.abs(res.C1 / exact - 1.0)))
                     worst = max(worst, dev)
                     rows.append({"case": f"ν = {nu:g}, α = {a:g}, β = {b:g}, N = {n}",
@@ -283,7 +283,7 @@ def final_cluster_number() -> Claim:
     rows, worst = [], 0.0
     for curve in (*fam.curves, *c["extra"]):
         m = fam.model(curve)
-        res = solve(m, theta, method="moments")
+        res = solve_quick(m, theta, method="moments")
         theory = (m.daughters - 1) * m.beta / m.alpha
         err = abs(float(res.C0[-1]) / theory - 1.0)
         worst = max(worst, err)
@@ -293,7 +293,7 @@ def final_cluster_number() -> Claim:
     # the dimensional form (N-1)(k_b/k_a)(kappa_g/kappa_d): c0_f = C0_f m_f (Eqs. 20, 38)
     dim = DimensionalModel(kappa_d=2.0, kappa_g=5e-3, kappa_b=0.3, k_a=0.8, x_m=1.0,
                            cluster_number=0.1, cluster_mass=4000.0, daughters=3)
-    res = solve(dim.to_dimensionless(), theta * 10, method="moments")
+    res = solve_quick(dim.to_dimensionless(), theta * 10, method="moments")
     c0f = float(dim.cluster_number_concentration(res.C0[-1]))
     err_dim = abs(c0f / dim.final_cluster_number() - 1.0)
     worst = max(worst, err_dim)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from ...model import MixingModel
 from ...solvers import choose_method, solve
+from .settings import SOLVER_OPTIONS
 
 
 def solve_quick(model: MixingModel, theta, method: str = "auto"):
-    """:func:`granmix.solve` without the second moment where that is optional (closed forms).
+    """:func:`granmix.solve` with the options of :data:`.settings.SOLVER_OPTIONS`.
 
-    The figures and checks need only C0 and C1.
+    The figures and checks need only C0 and C1, to plotting accuracy.
     """
     name = choose_method(model) if method == "auto" else method
-    options = {"second_moment": False} if name == "analytic" else {}
-    return solve(model, theta, method=name, **options)
+    return solve(model, theta, method=name, **SOLVER_OPTIONS.get(name, {}))

@@ -165,7 +165,9 @@ def _figure_html(run, key, files, out_dir) -> str:
                  + _e("; ".join(stops)) + ".") if stops else ""
     return (f"<h3>{_e(name)}</h3><figure><img alt='{_e(name)}' "
             f"src='data:image/png;base64,{data}'><figcaption><b>{_e(name)}.</b> "
-            f"{_e(spec.caption)}<br>{panels}<br>● {_e(HORIZON_NOTE)}{stop_text}<br>Files: "
+            f"{_e(spec.caption)}<br>{panels}<br>● validity horizon: the mean cluster size "
+            f"C^avg falls below one particle; past it the moment model no longer describes "
+            f"whole particles.{stop_text}<br>Files: "
             f"{links}</figcaption></figure>")
 
 

@@ -290,6 +290,12 @@ FIGURES: MappingProxyType = MappingProxyType({f.key: f for f in (
            extension=True),
 )})
 
+#: Solver options of the figures and the claim checks, by method: plots and slopes need
+#: rtol 1e-10, not the moment solver's default 3e-14 (4x fewer steps), and only C0 and C1
+#: (no C2 from the closed forms). Table 1 uses each solver's defaults.
+SOLVER_OPTIONS = MappingProxyType({"moments": {"rtol": 1e-10, "atol": 1e-10},
+                                   "analytic": {"second_moment": False}})
+
 # --- Table 1 ----------------------------------------------------------------------------
 #: The (ν, λ) cases of Table 1, in the paper's column order.
 TABLE1_CASES = ((0.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, 0.0))
