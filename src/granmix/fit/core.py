@@ -30,6 +30,7 @@ with sigma, :math:`\chi^2 + 2k` and :math:`\chi^2 + k\ln n`. RSS is floored at
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,13 +84,16 @@ class Estimate:
 
 @dataclass
 class Criteria:
-    """Goodness of fit: RSS (χ² with sigma), AIC, BIC, n points, k effective parameters."""
+    """Goodness of fit: RSS (χ² with sigma), AIC, BIC, n points, k effective parameters and
+    the residual standard deviation."""
 
     rss: float
     aic: float
     bic: float
     n_points: int
     k: int
+    #: sqrt(RSS/(n_resolved - k)): the relative noise (no sigma) or sqrt(χ²/dof) (sigma).
+    residual_sd: float = math.nan
 
 
 def information_criteria(rss: float, n: int, k: int, has_sigma: bool) -> Criteria:
@@ -193,13 +197,25 @@ class _Objective:
         v.setdefault("beta_eff", 1.0)
         return v
 
-    def predict(self, x, times) -> dict[str, np.ndarray] | None:
+    def predict(self, x, times, *, record: list | None = None) -> dict[str, np.ndarray] | None:
+        """Model values at ``times``, or None where the solver fails.
+
+        While fitting, a solver warning counts as a failure (the step is rejected); with
+        ``record`` (the final evaluation) warnings are collected there instead.
+        """
         try:
-            pred = predict(self.nu, self.lam, self.values(x), times, self.series.quantities,
-                           self.method, self.options)
+            with warnings.catch_warnings(record=record is not None) as caught:
+                if record is None:
+                    warnings.simplefilter("error")
+                else:
+                    warnings.simplefilter("always")
+                pred = predict(self.nu, self.lam, self.values(x), times, self.series.quantities,
+                               self.method, self.options)
         except (GranmixError, RuntimeError, FloatingPointError, ZeroDivisionError,
-                OverflowError, ValueError):
+                OverflowError, ValueError, Warning):
             return None
+        if record is not None:
+            record.extend(str(w.message).splitlines()[0] for w in caught)
         self.nfev += 1
         self.held, self.stopped_at = pred.held, pred.stopped_at
         return pred.z
@@ -234,8 +250,8 @@ class _Objective:
     def __call__(self, x) -> np.ndarray:
         return self._pair(x)[0]
 
-    def at_times(self, x, times) -> dict[str, np.ndarray] | None:
-        return self.predict(x, times)
+    def at_times(self, x, times, record: list | None = None) -> dict[str, np.ndarray] | None:
+        return self.predict(x, times, record=record)
 
     def jacobian(self, x, central: bool = False) -> np.ndarray:
         """d residuals / d x by forward (or central) differences; τ from the cached shift.
@@ -294,9 +310,11 @@ def scan_starts(obj: _Objective, start_values: dict, n_best: int, scan_options: 
         for b in betas:
             vals = dict(start_values, alpha=a, beta_eff=b, tau=1.0)
             try:
-                pred = predict(obj.nu, obj.lam, vals, SCAN_THETA, series.quantities, obj.method,
-                               scan_options)
-            except (GranmixError, RuntimeError, FloatingPointError, ValueError):
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error")
+                    pred = predict(obj.nu, obj.lam, vals, SCAN_THETA, series.quantities,
+                                   obj.method, scan_options)
+            except (GranmixError, RuntimeError, FloatingPointError, ValueError, Warning):
                 continue
             logz = {q: np.log(np.maximum(v, 1e-300)) for q, v in pred.z.items()}
             for tau in taus:
@@ -392,6 +410,11 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     if n <= n_free:
         raise ParameterError(f"{series.source}: {n} data points but {n_free} parameters to fit "
                              f"for case {case_label(nu, lam)}; need more points than parameters")
+    n_resolved = n - series.n_censored
+    if n_resolved <= n_free:
+        raise ParameterError(f"{series.source}: only {n_resolved} resolved (uncensored) points "
+                             f"for {n_free} parameters in case {case_label(nu, lam)}; need "
+                             "more points than parameters")
     h = 1e-7 if method == "analytic" else max(3.0 * math.sqrt(rtol), 1e-6)
     obj = _Objective(series, nu, lam, free, {"c00": c00}, method, options, h)
     lo, hi = _bounds(free, float(series.t.max()))
@@ -408,7 +431,8 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     best = local_fit(x_best, max_nfev)
     x = best.x
     values = obj.values(x)
-    z_fit = obj.at_times(x, series.t)
+    solver_warnings: list[str] = []
+    z_fit = obj.at_times(x, series.t, record=solver_warnings)
     if z_fit is None:
         raise ParameterError(f"case {case_label(nu, lam)}: the solver fails at the best fit")
     held, stopped_at = obj.held, obj.stopped_at
@@ -417,23 +441,23 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     crit = information_criteria(rss, n, k_eff, series.has_sigma)
 
     # --- uncertainties -----------------------------------------------------------------
-    warnings = []
+    case_warnings = [f"solver warning at the best fit: {w}" for w in dict.fromkeys(solver_warnings)]
     J = obj.jacobian(x, central=method == "analytic")
     null = None
     if degeneracy:
         e = np.array([degeneracy[0].get(name, 0.0) for name in free], dtype=float)
         null = e / np.linalg.norm(e)
     cov, undetermined, v_drop = _covariance(J, null)
-    n_resolved = n - series.n_censored
     dof = n_resolved - k_eff
+    crit.residual_sd = math.sqrt(rss / dof) if dof > 0 else math.nan
     if series.has_sigma:
         s2 = 1.0
     elif dof > 0:
         s2 = rss / dof
     else:
         s2 = math.inf
-        warnings.append(f"only {n_resolved} resolved points for {k_eff} parameters: no "
-                        "residual variance, standard errors are unknown")
+        case_warnings.append(f"only {n_resolved} resolved points for {k_eff} parameters: no "
+                             "residual variance, standard errors are unknown")
     var = np.diag(cov) * s2
     se_log = np.where(undetermined, np.inf, np.sqrt(np.maximum(var, 0.0)))
     params = {name: Estimate(values[name], float(values[name] * se_log[j]))
@@ -448,10 +472,10 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
 
     # --- what the data cannot tell -------------------------------------------------------
     if absent:
-        warnings.append(f"{', '.join(absent)} do not enter {'/'.join(quantities)} for lam = 1 "
-                        "(C1 = 1/(1 + theta) whatever nu, alpha, beta and N, Eq. 28): not "
-                        "identifiable, not fitted; measure the scale of segregation or the "
-                        "cluster number")
+        case_warnings.append(f"{', '.join(absent)} do not enter {'/'.join(quantities)} for lam = 1 "
+                             "(C1 = 1/(1 + theta) whatever nu, alpha, beta and N, Eq. 28): not "
+                             "identifiable, not fitted; measure the scale of segregation or the "
+                             "cluster number")
     deg_out = None
     if degeneracy:
         exps, text, combos = degeneracy
@@ -463,36 +487,37 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
             combo_est[cname] = Estimate(val, val * sw)
         deg_out = {"transform": text, "exponents": exps, "exact": True,
                    "identified": {k: v.to_dict() for k, v in combo_est.items()}}
-        warnings.append(f"exact degeneracy with c00 free: {text} leaves "
-                        f"{'/'.join(quantities)} unchanged; only {', '.join(combos)} are "
-                        "identified (measure the cluster number to fix c00)")
+        case_warnings.append(f"exact degeneracy with c00 free: {text} leaves "
+                             f"{'/'.join(quantities)} unchanged; only {', '.join(combos)} are "
+                             "identified (measure the cluster number to fix c00)")
     for v in v_drop:
         if null is not None and abs(v @ null) > 0.5:
             continue
-        warnings.append(f"the data do not determine the combination {_direction_text(free, v)}")
+        case_warnings.append("the data do not determine the combination "
+                             f"{_direction_text(free, v)}")
     for i in range(n_free):
         for j in range(i + 1, n_free):
             if np.isfinite(corr[i, j]) and abs(corr[i, j]) > 0.95:
-                warnings.append(f"{free[i]} and {free[j]} are strongly correlated "
-                                f"(r = {corr[i, j]:+.3f}): the data fix mainly a combination")
+                case_warnings.append(f"{free[i]} and {free[j]} are strongly correlated "
+                                     f"(r = {corr[i, j]:+.3f}): the data fix mainly a combination")
     for j, name in enumerate(free):
         if math.isfinite(se_log[j]) and se_log[j] > 0.5:
-            warnings.append(f"{name} is poorly determined (relative standard error "
-                            f"{100 * se_log[j]:.0f}%)")
+            case_warnings.append(f"{name} is poorly determined (relative standard error "
+                                 f"{100 * se_log[j]:.0f}%)")
         if x[j] <= lo[j] + 1e-6 or x[j] >= hi[j] - 1e-6:
             side = "lower" if x[j] <= lo[j] + 1e-6 else "upper"
-            warnings.append(f"{name} = {values[name]:.3g} is at its {side} bound: the data only "
-                            "bound it")
+            case_warnings.append(f"{name} = {values[name]:.3g} is at its {side} bound: the "
+                                 "data only bound it")
     if held:
-        warnings.append(f"{held} point(s) past the solver's stop at theta = {stopped_at:.4g} "
-                        "are predicted as the last computed value")
+        case_warnings.append(f"{held} point(s) past the solver's stop at theta = {stopped_at:.4g} "
+                             "are predicted as the last computed value")
     if not best.success:
-        warnings.append(f"least squares did not converge: {best.message}")
+        case_warnings.append(f"least squares did not converge: {best.message}")
 
     fit = CaseFit(nu=nu, lam=lam, method=method, params=params,
                   fixed={k: (float(v) if k != "daughters" else v) for k, v in fixed.items()},
                   not_identifiable=absent, criteria=crit, correlation=corr,
-                  z=z_fit, residuals=_split(series, r), degeneracy=deg_out, warnings=warnings,
+                  z=z_fit, residuals=_split(series, r), degeneracy=deg_out, warnings=case_warnings,
                   success=bool(best.success), message=str(best.message), nfev=obj.nfev,
                   starts=len(starts), held=held, c00_input=c00)
     fit.tail = tail_comparison(series, fit)
@@ -636,4 +661,6 @@ def fit_baseline(series: MeasuredSeries) -> BaselineFit:
             params[n0] = Estimate(z0, z0 * se[2 * i])
         params[nk] = Estimate(float(x[2 * i + 1]), float(se[2 * i + 1]))
     crit = information_criteria(rss, n, 2 * q_n, series.has_sigma)
+    if n_resolved > 2 * q_n:
+        crit.residual_sd = math.sqrt(rss / (n_resolved - 2 * q_n))
     return BaselineFit(params=params, criteria=crit, z=z_of(x), residuals=_split(series, r))

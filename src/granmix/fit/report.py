@@ -101,6 +101,7 @@ class FitReport:
         d = {"nu": c.nu, "lam": c.lam, "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
              "n_points": crit.n_points, "params": {k: v.to_dict() for k, v in c.params.items()},
              "fixed": c.fixed, "delta_aic": self.delta_aic(c), "k": crit.k,
+             "residual_sd": crit.residual_sd, "n_censored": self.series.n_censored,
              "method": c.method, "not_identifiable": c.not_identifiable,
              "degeneracy": c.degeneracy,
              "correlation": {"names": names,
@@ -118,7 +119,7 @@ class FitReport:
         b = self.baseline
         crit = b.criteria
         d = {"formula": b.formula, "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
-             "n_points": crit.n_points, "k": crit.k,
+             "n_points": crit.n_points, "k": crit.k, "residual_sd": crit.residual_sd,
              "params": {k: v.to_dict() for k, v in b.params.items()},
              "delta_aic": crit.aic - self.best.criteria.aic}
         if arrays:
@@ -132,14 +133,14 @@ class FitReport:
         s = self.series
         params = ["tau", "alpha", "beta_eff"] + (
             ["c00"] if any("c00" in c.params for c in self.cases) else [])
-        head = ["case", "method", "k", "AIC", "dAIC", "BIC", "RSS"] + params + [
+        head = ["case", "method", "k", "AIC", "dAIC", "BIC", "RSS", "s"] + params + [
             f"tail {q}" for q in s.quantities]
         rows = []
         order = sorted(self.cases, key=lambda c: c.criteria.aic)
         for c in order:
             crit = c.criteria
             row = [c.label, c.method, str(crit.k), _g(crit.aic), _g(self.delta_aic(c), 3),
-                   _g(crit.bic), _g(crit.rss, 4)]
+                   _g(crit.bic), _g(crit.rss, 4), _g(crit.residual_sd, 3)]
             for p in params:
                 if p in c.params:
                     row.append(_pm(c.params[p].value, c.params[p].stderr))
@@ -152,7 +153,8 @@ class FitReport:
         b = self.baseline
         crit = b.criteria
         brow = ["exp", "baseline", str(crit.k), _g(crit.aic),
-                _g(crit.aic - self.best.criteria.aic, 3), _g(crit.bic), _g(crit.rss, 4)]
+                _g(crit.aic - self.best.criteria.aic, 3), _g(crit.bic), _g(crit.rss, 4),
+                _g(crit.residual_sd, 3)]
         brow += ["; ".join(f"{k} = {_pm(v.value, v.stderr)}" for k, v in b.params.items())]
         brow += [""] * (len(head) - len(brow))
         rows.append(brow)
@@ -164,8 +166,10 @@ class FitReport:
                  "  ".join("-" * w for w in widths)]
         for r in rows[:-1]:
             lines.append("  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip())
-        lines.append("  ".join(v.ljust(w) for v, w in zip(brow[:7], widths[:7], strict=True))
-                     + "  " + brow[7])
+        lines.append("  ".join(v.ljust(w) for v, w in zip(brow[:8], widths[:8], strict=True))
+                     + "  " + brow[8])
+        lines.append("  (s: residual standard deviation of ln z, the relative noise; with sigma, "
+                     "sqrt(chi2/dof))")
         lines.append("  (tail: log-log slope d ln z/d ln t of the data over the last decade, "
                      "or its rate 1/t, vs Table 1's law for the case; z = 1 - S for S)")
         lines.append("")
