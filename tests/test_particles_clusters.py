@@ -195,6 +195,16 @@ def test_random_baseline_on_ring_matches_closed_form():
     assert all(s.n_tracer == int(p * N) for s in rand)
 
 
+def test_union_find_matches_scipy_connected_components():
+    from granmix.particles.clusters import _components, components_scipy
+
+    rng = np.random.default_rng(9)
+    for m, e in ((1, 0), (50, 0), (500, 300), (2000, 2500), (3000, 9000)):
+        a, b = rng.integers(0, m, e), rng.integers(0, m, e)
+        ours, ref = _components(m, a, b), components_scipy(m, a, b)
+        np.testing.assert_array_equal(ours, ref)
+
+
 def test_statistics_and_errors():
     st = ClusterStatistics.from_sizes([1, 1, 2, 5])
     assert (st.n_tracer, st.n_single, st.n_clusters, st.largest_cluster) == (9, 2, 2, 5)

@@ -8,10 +8,12 @@ is a *single* (a free monomer of McCoy & Madras (2005), Eq. 1).
 
 Contacts are found with :class:`scipy.spatial.cKDTree` (``boxsize`` makes periodic
 directions toroidal), queried at the largest cutoff :math:`2 F r_{max}` and filtered pair by
-pair by :math:`F (r_i + r_j)` when the radii differ; the components come from
-:func:`scipy.sparse.csgraph.connected_components`. With many random relabellings the graph
-of all particles is built once and masked per labelling; with few, a tree of each
-labelling's tracers alone is cheaper (:data:`STRATEGIES`).
+pair by :math:`F (r_i + r_j)` when the radii differ. The components come from a numba
+union-find on the edge list (:mod:`._union_find`; the tests check it against
+:func:`scipy.sparse.csgraph.connected_components`, which needs a sparse matrix first and is
+slower). With many random relabellings the graph of all particles is built once and masked
+per labelling; with few, a tree of each labelling's tracers alone is cheaper
+(:data:`STRATEGIES`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
 from ..metrics import scale_of_segregation
+from ._union_find import component_labels
 
 
 def wrap_positions(positions, box_lo, box_length, periodic) -> np.ndarray:
@@ -43,7 +46,8 @@ def wrap_positions(positions, box_lo, box_length, periodic) -> np.ndarray:
 
 def contact_pairs(x, radius, contact_factor: float, box_length=None, periodic=None
                   ) -> np.ndarray:
-    """Pairs i < j with :math:`|x_i - x_j| < F (r_i + r_j)` (minimum image where periodic).
+    """Pairs (i, j), i != j, each once, with :math:`|x_i - x_j| < F (r_i + r_j)` (minimum
+    image where periodic).
 
     ``x`` must already be wrapped into ``[0, L)`` along the periodic directions
     (:func:`wrap_positions`). Queries a KD-tree at the largest cutoff :math:`2 F r_{max}`,
@@ -57,8 +61,14 @@ def contact_pairs(x, radius, contact_factor: float, box_length=None, periodic=No
     boxsize = np.where(per, box_length, 0.0) if per.any() else None
     rmax = float(r.max())
     cutoff = 2.0 * contact_factor * rmax
-    tree = cKDTree(x, boxsize=boxsize, balanced_tree=False, compact_nodes=False)
-    pairs = tree.query_pairs(cutoff, output_type="ndarray").astype(np.int64, copy=False)
+    # visit the points in a coarse spatial order: the tree walk then touches memory in
+    # order (about 30 % faster for 10^6 particles)
+    cells = np.floor((x - x.min(axis=0)) / (4.0 * cutoff)).astype(np.int64)
+    ncell = cells.max(axis=0) + 1
+    order = np.argsort((cells[:, 0] * ncell[1] + cells[:, 1]) * ncell[2] + cells[:, 2],
+                       kind="stable")
+    tree = cKDTree(x[order], boxsize=boxsize, balanced_tree=False, compact_nodes=False)
+    pairs = order[tree.query_pairs(cutoff, output_type="ndarray")]
     if pairs.size and float(r.min()) != rmax:
         i, j = pairs[:, 0], pairs[:, 1]
         d = x[i] - x[j]
@@ -71,6 +81,13 @@ def contact_pairs(x, radius, contact_factor: float, box_length=None, periodic=No
 
 
 def _components(m: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Component labels of nodes 0..m-1 joined by the edges (a, b) (numba union-find)."""
+    return component_labels(m, np.ascontiguousarray(a, dtype=np.int64),
+                            np.ascontiguousarray(b, dtype=np.int64))
+
+
+def components_scipy(m: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The same with :func:`scipy.sparse.csgraph.connected_components` (reference)."""
     graph = coo_matrix((np.ones(a.size, dtype=np.int8), (a, b)), shape=(m, m)).tocsr()
     _, labels = connected_components(graph, directed=False)
     return labels.astype(np.int64, copy=False)
@@ -78,7 +95,8 @@ def _components(m: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 #: How :class:`ContactGraph` finds contacts: "all" builds the graph of every particle once
 #: and masks it per labelling; "subset" builds a KD-tree of each labelling's tracers only;
-#: "auto" picks "subset" when the labellings together hold fewer particles than the bed.
+#: "auto" picks "subset" when the labellings together hold fewer than 1.5 times the
+#: particles of the bed (measured in benchmarks/bench_particles.py).
 STRATEGIES = ("auto", "all", "subset")
 
 
@@ -132,13 +150,15 @@ class ContactGraph:
         self.x = wrap_positions(pos, lo, self.box_length, self.periodic)
         self.radius = r
         if strategy == "auto":
-            strategy = "subset" if (labelled is not None and labelled < self.n) else "all"
+            strategy = ("subset" if (labelled is not None and labelled < 1.5 * self.n)
+                        else "all")
         self.strategy = strategy
         self._pairs = None
 
     @property
     def pairs(self) -> np.ndarray:
-        """All touching pairs i < j of the snapshot, shape (m, 2) (computed on first use)."""
+        """All touching pairs of the snapshot, each once, shape (m, 2) (computed on first
+        use)."""
         if self._pairs is None:
             self._pairs = contact_pairs(self.x, self.radius, self.contact_factor,
                                         self.box_length, self.periodic)

@@ -429,9 +429,10 @@ def parse_dump(data: bytes, source: str = "<dump>", *, radius: float | None = No
             start = cur.pos
             nxt = data.find(b"\nITEM:", start - 1) if start > 0 else data.find(b"ITEM:")
             end = len(data) if nxt < 0 else nxt + 1
-            block = data[start:end]
-            stripped = block.rstrip()
-            n_lines = stripped.count(b"\n") + 1 if stripped else 0
+            stop = end
+            while stop > start and data[stop - 1] in b" \t\r\n":
+                stop -= 1
+            n_lines = data.count(b"\n", start, stop) + 1 if stop > start else 0
             if n_lines < n_atoms:
                 raise InputFileError(
                     f"{source}:{lineno + n_lines + 1}: truncated snapshot at step {step}: "
@@ -440,8 +441,8 @@ def parse_dump(data: bytes, source: str = "<dump>", *, radius: float | None = No
                 raise InputFileError(
                     f"{source}:{lineno + n_atoms + 1}: snapshot at step {step} has "
                     f"{n_lines} rows, more than NUMBER OF ATOMS = {n_atoms}")
-            block = stripped + b"\n" if stripped else b""
-            vals = _parse_block(block, names, spec["wanted"], source, lineno + 1, n_atoms, " ")
+            vals = _parse_block(data[start:stop], names, spec["wanted"], source, lineno + 1,
+                                n_atoms, " ")
             lo, hi, periodic = box
             ids, types, positions, r = _columns_to_arrays(vals, spec, source, lineno + 1,
                                                           radius, lo, hi)
@@ -450,9 +451,7 @@ def parse_dump(data: bytes, source: str = "<dump>", *, radius: float | None = No
                                   periodic=periodic.copy(), time=time, source=source,
                                   line=start_line))
             cur.pos = end
-            cur.lineno = lineno + n_lines
-            # skip blank lines counted in the block tail
-            cur.lineno += block_tail_lines(data[start:end])
+            cur.lineno = lineno + data.count(b"\n", start, end)   # rows and blank lines
             step = n_atoms = time = None
             box = None
         else:
@@ -463,13 +462,6 @@ def parse_dump(data: bytes, source: str = "<dump>", *, radius: float | None = No
     if not snaps:
         raise InputFileError(f"{source}: no snapshot (no ITEM: ATOMS block)")
     return snaps
-
-
-def block_tail_lines(block: bytes) -> int:
-    """Number of blank lines after the last non-blank row of ``block``."""
-    stripped = block.rstrip()
-    tail = block[len(stripped):]
-    return max(tail.count(b"\n") - 1, 0)
 
 
 # --- CSV tables -----------------------------------------------------------------------------

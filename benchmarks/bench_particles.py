@@ -1,0 +1,152 @@
+"""Speed of ``granmix particles``: dump parsing, cluster analysis of 10^6 particles, and a
+series of 200 snapshots of 2000 particles.
+
+Targets (issue 8): parsing at >= 10^6 rows/s; the cluster analysis of one snapshot of 10^6
+particles with one random relabelling in < 2 s (parsing excluded); 200 snapshots of 2000
+particles, relabellings included, in < 10 s. Baselines measured in the same process: a
+Python loop over lines for parsing, and the other contact-search strategy for clusters.
+
+Run: ``.venv/bin/python benchmarks/run_all.py particles``.
+"""
+
+from __future__ import annotations
+
+import io
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granmix.particles import analyze_particles, grid_indices, parse_dump
+from granmix.particles.clusters import ContactGraph, random_relabellings
+
+COLUMNS = "id type x y z vx vy vz radius"
+
+
+def median_time(fn, repeats=3):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def lattice(kind: str, target: int, seed=0):
+    """Jittered simple cubic (coordination 6) or fcc (12) lattice, nearest distance 1."""
+    rng = np.random.default_rng(seed)
+    if kind == "sc":
+        n = round(target ** (1 / 3))
+        g = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        pos = g.astype(float)
+    else:
+        n = round((target / 4) ** (1 / 3))
+        g = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+        pos = (g[:, None, :] + basis[None]).reshape(-1, 3) * np.sqrt(2)
+    return pos + rng.normal(0, 0.01, pos.shape)
+
+
+def dump_bytes(pos, types, step=0, radius=0.5) -> bytes:
+    n = len(pos)
+    df = pd.DataFrame({"id": np.arange(1, n + 1), "type": types, "x": pos[:, 0],
+                       "y": pos[:, 1], "z": pos[:, 2], "vx": 0.0, "vy": 0.0, "vz": 0.0,
+                       "radius": radius})
+    lo, hi = pos.min(axis=0) - 1, pos.max(axis=0) + 1
+    head = (f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS ff ff ff\n"
+            + "".join(f"{a:.6g} {b:.6g}\n" for a, b in zip(lo, hi, strict=True))
+            + f"ITEM: ATOMS {COLUMNS} \n")
+    body = df.to_csv(sep=" ", header=False, index=False, float_format="%.6g",
+                     lineterminator=" \n")
+    return head.encode() + body.encode()
+
+
+def python_loop_parse(data: bytes):
+    """Baseline: split and convert line by line in Python."""
+    lines = io.BytesIO(data).read().decode().split("\n")
+    rows = []
+    for line in lines[9:]:
+        if line.strip():
+            tok = line.split()
+            rows.append((int(tok[1]), float(tok[2]), float(tok[3]), float(tok[4]),
+                         float(tok[8])))
+    return np.array(rows)
+
+
+def bench_parse(out):
+    rng = np.random.default_rng(0)
+    n = 1_000_000
+    pos = lattice("sc", n)
+    data = dump_bytes(pos, rng.integers(1, 3, len(pos)))
+    rows = len(pos)
+    t = median_time(lambda: parse_dump(data, "bench"))
+    small = dump_bytes(pos[:200_000], rng.integers(1, 3, 200_000))
+    tb = median_time(lambda: python_loop_parse(small), repeats=1) * rows / 200_000
+    out.append(f"| parse 10^6-row dump ({COLUMNS}, {len(data) / 1e6:.0f} MB) | "
+               f"{t:.3f} s | {rows / t / 1e6:.2f} M rows/s | Python loop: {tb:.2f} s "
+               f"(x{tb / t:.1f}) |")
+
+
+def bench_clusters(out):
+    rng = np.random.default_rng(1)
+    for kind, frac in (("sc", 0.2), ("fcc", 0.2), ("fcc", 0.5)):
+        pos = lattice(kind, 1_000_000)
+        n = len(pos)
+        r = np.full(n, 0.5)
+        tracer = rng.random(n) < frac
+        k = int(tracer.sum())
+
+        def run(strategy):
+            g = ContactGraph(pos, r, 1.05, strategy=strategy, labelled=2 * k)
+            g.clusters(tracer)
+            random_relabellings(g, k, 1, np.random.default_rng(2))
+            return g.strategy
+
+        used = run("auto")
+        t_auto = median_time(lambda: run("auto"))
+        other = "all" if used == "subset" else "subset"
+        t_other = median_time(lambda: run(other), repeats=1)
+        out.append(f"| clusters + 1 relabelling, {n:,} particles ({kind}, "
+                   f"{frac:.0%} tracers; auto = {used}) | {t_auto:.2f} s | "
+                   f"{n / t_auto / 1e6:.2f} M particles/s | {other}: {t_other:.2f} s "
+                   f"(x{t_other / t_auto:.1f}) |")
+    pos = lattice("sc", 1_000_000)
+    tracer = rng.random(len(pos)) < 0.2
+    t = median_time(lambda: grid_indices(pos, tracer, 3.0))
+    out.append(f"| Lacey + Danckwerts on the grid, {len(pos):,} particles | {t:.2f} s | "
+               f"{len(pos) / t / 1e6:.2f} M particles/s | |")
+
+
+def bench_series(out):
+    rng = np.random.default_rng(3)
+    pos = lattice("sc", 2000)
+    n = len(pos)
+    with tempfile.TemporaryDirectory() as d:
+        for s in range(200):
+            types = np.where(rng.random(n) < 0.2, 2, 1)
+            jitter = pos + rng.normal(0, 0.01, pos.shape)
+            (Path(d) / f"dump{s:04d}.txt").write_bytes(dump_bytes(jitter, types, step=s * 100))
+        res = {}
+        for relabels in (1, 10):
+            res[relabels] = median_time(lambda r=relabels: analyze_particles(
+                [d], 2, dt=1e-5, relabels=r, progress=False, cell=3.0), repeats=3)
+    out.append(f"| 200 snapshots x {n} particles, files read, 10 relabellings | "
+               f"{res[10]:.2f} s | {200 / res[10]:.0f} snapshots/s | 1 relabelling: "
+               f"{res[1]:.2f} s |")
+
+
+def main() -> str:
+    out = ["## granmix particles", "",
+           "| measurement | median | rate | baseline in the same run |",
+           "|---|---|---|---|"]
+    bench_parse(out)
+    bench_clusters(out)
+    bench_series(out)
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    print(main())
