@@ -221,3 +221,27 @@ def test_statistics_and_errors():
     g = ContactGraph(pos, np.full(27, 0.5))
     with pytest.raises(ParameterError, match="relabels"):
         random_relabellings(g, 5, 0, np.random.default_rng(0))
+
+
+def test_random_singles_on_real_drum_match_degree_formula():
+    """For uniform random labelling of k of N particles, a particle with z contacts is a
+    single tracer with probability (k/N) prod_{j<z} (N-k-j)/(N-1-j), so
+    E[frac_single] = mean_i prod_{j<z_i} (N-k-j)/(N-1-j): exact, from the contact degrees
+    alone. Checked on a LIGGGHTS drum snapshot, where walls and the free surface make the
+    degrees uneven. (At 20 % tracers this gives about a third single tracers.)"""
+    from test_particles_readers import DATA
+
+    from granmix.particles import read_snapshots
+
+    s = read_snapshots(DATA / "drum.dump.gz")[-1]
+    g = ContactGraph(s.positions, s.radius, 1.05, strategy="all")
+    z = np.bincount(g.pairs.ravel(), minlength=s.n)
+    N = s.n
+    for p in (0.1, 0.2):
+        k = int(p * N)
+        expected = np.mean([np.prod([(N - k - j) / (N - 1 - j) for j in range(zi)])
+                            for zi in z])
+        rand = random_relabellings(g, k, 300, np.random.default_rng(4))
+        fs = np.array([r.frac_single for r in rand])
+        assert abs(fs.mean() - expected) < 4 * fs.std(ddof=1) / np.sqrt(fs.size)
+    assert 0.3 < expected < 0.45
