@@ -8,7 +8,8 @@ from .common import add_model_arguments, add_theta_arguments, model_from_args, t
 
 #: Method-specific options: (flag, option name passed to the solver, type, help).
 METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
-    ("--rtol", "rtol", float, "moments/qmom: relative tolerance of the ODE integration"),
+    ("--rtol", "rtol", float, "moments/qmom/discrete: relative tolerance of the ODE "
+                               "integration"),
     ("--nodes", "nodes", int, "qmom: number K of quadrature nodes (2K moments tracked; "
                               "default 4); the result also carries the K vs K+1 difference "
                               "as C0_err, C1_err"),
@@ -25,6 +26,16 @@ METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
     ("--trajectories", "trajectories", str, "kmc: also write each run's trajectory to this "
                                             "file (.nc: NetCDF, else CSV with columns run, "
                                             "theta, C0, C1, S, Cavg, Cavg_norm)"),
+    ("--mode", "mode", str, "discrete: 'sectional' (default: exact integer classes up to "
+                            "--exact-max, geometric sections above) or 'full' (one class per "
+                            "integer size up to --max-size; the reference, slow above ~2000)"),
+    ("--exact-max", "exact_max", int, "discrete: largest cluster size resolved exactly in "
+                                      "sectional mode (default 32)"),
+    ("--sections-per-doubling", "sections_per_doubling", int,
+     "discrete: section pivots per factor of two in size above --exact-max (default 16; "
+     "the error falls about as its square)"),
+    ("--max-size", "max_size", int, "discrete: largest cluster size on the grid (default 64 x "
+                                    "the initial size C1_0/C0_0, which must be an integer)"),
 ]
 
 
