@@ -26,13 +26,24 @@ from granmix.particles.clusters import ContactGraph, random_relabellings
 COLUMNS = "id type x y z vx vy vz radius"
 
 
+#: CPU seconds of this process per repeat, beside the wall-clock times (see main()).
+CPU: list[float] = []
+
+
 def median_time(fn, repeats=3):
-    times = []
+    """Median wall-clock time of ``fn()``; the median CPU time goes to :data:`CPU`."""
+    times, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    CPU.append(statistics.median(cpu))
     return statistics.median(times)
+
+
+def cpu() -> str:
+    return f"{CPU[-1]:.2f} s"
 
 
 def lattice(kind: str, target: int, seed=0):
@@ -83,11 +94,20 @@ def bench_parse(out):
     data = dump_bytes(pos, rng.integers(1, 3, len(pos)))
     rows = len(pos)
     t = median_time(lambda: parse_dump(data, "bench"))
+    c = CPU[-1]
     small = dump_bytes(pos[:200_000], rng.integers(1, 3, 200_000))
     tb = median_time(lambda: python_loop_parse(small), repeats=1) * rows / 200_000
     out.append(f"| parse 10^6-row dump ({COLUMNS}, {len(data) / 1e6:.0f} MB) | "
-               f"{t:.3f} s | {rows / t / 1e6:.2f} M rows/s | Python loop: {tb:.2f} s "
-               f"(x{tb / t:.1f}) |")
+               f"{t:.2f} s | {c:.2f} s | {rows / c / 1e6:.2f} M rows/s | Python loop: "
+               f"{tb:.2f} s (x{tb / t:.1f}) |")
+
+
+def clusters_once(pos, r, tracer, k, strategy) -> str:
+    """Clusters of the tracers and of one random relabelling; returns the strategy used."""
+    g = ContactGraph(pos, r, 1.05, strategy=strategy, labelled=2 * k)
+    g.clusters(tracer)
+    random_relabellings(g, k, 1, np.random.default_rng(2))
+    return g.strategy
 
 
 def bench_clusters(out):
@@ -99,25 +119,21 @@ def bench_clusters(out):
         tracer = rng.random(n) < frac
         k = int(tracer.sum())
 
-        def run(strategy):
-            g = ContactGraph(pos, r, 1.05, strategy=strategy, labelled=2 * k)
-            g.clusters(tracer)
-            random_relabellings(g, k, 1, np.random.default_rng(2))
-            return g.strategy
-
-        used = run("auto")
-        t_auto = median_time(lambda: run("auto"))
+        args = (pos, r, tracer, k)
+        used = clusters_once(*args, "auto")
+        t_auto = median_time(lambda a=args: clusters_once(*a, "auto"))
+        c = CPU[-1]
         other = "all" if used == "subset" else "subset"
-        t_other = median_time(lambda: run(other), repeats=1)
+        t_other = median_time(lambda a=args, o=other: clusters_once(*a, o), repeats=1)
         out.append(f"| clusters + 1 relabelling, {n:,} particles ({kind}, "
-                   f"{frac:.0%} tracers; auto = {used}) | {t_auto:.2f} s | "
-                   f"{n / t_auto / 1e6:.2f} M particles/s | {other}: {t_other:.2f} s "
+                   f"{frac:.0%} tracers; auto = {used}) | {t_auto:.2f} s | {c:.2f} s | "
+                   f"{n / c / 1e6:.2f} M particles/s | {other}: {t_other:.2f} s "
                    f"(x{t_other / t_auto:.1f}) |")
     pos = lattice("sc", 1_000_000)
     tracer = rng.random(len(pos)) < 0.2
     t = median_time(lambda: grid_indices(pos, tracer, 3.0))
     out.append(f"| Lacey + Danckwerts on the grid, {len(pos):,} particles | {t:.2f} s | "
-               f"{len(pos) / t / 1e6:.2f} M particles/s | |")
+               f"{cpu()} | {len(pos) / CPU[-1] / 1e6:.2f} M particles/s | |")
 
 
 def bench_series(out):
@@ -131,17 +147,20 @@ def bench_series(out):
             (Path(d) / f"dump{s:04d}.txt").write_bytes(dump_bytes(jitter, types, step=s * 100))
         res = {}
         for relabels in (1, 10):
-            res[relabels] = median_time(lambda r=relabels: analyze_particles(
-                [d], 2, dt=1e-5, relabels=r, progress=False, cell=3.0), repeats=3)
+            res[relabels] = (median_time(lambda r=relabels: analyze_particles(
+                [d], 2, dt=1e-5, relabels=r, progress=False, cell=3.0), repeats=3), CPU[-1])
+    (t10, c10), (t1, _) = res[10], res[1]
     out.append(f"| 200 snapshots x {n} particles, files read, 10 relabellings | "
-               f"{res[10]:.2f} s | {200 / res[10]:.0f} snapshots/s | 1 relabelling: "
-               f"{res[1]:.2f} s |")
+               f"{t10:.2f} s | {c10:.2f} s | {200 / c10:.0f} snapshots/s | 1 relabelling: "
+               f"{t1:.2f} s |")
 
 
 def main() -> str:
     out = ["## granmix particles", "",
-           "| measurement | median | rate | baseline in the same run |",
-           "|---|---|---|---|"]
+           "Wall-clock and CPU seconds of this process (medians of 3); on a shared machine"
+           " the CPU time is what the code costs, and the rates use it.", "",
+           "| measurement | wall | CPU | rate | baseline in the same run (wall) |",
+           "|---|---|---|---|---|"]
     bench_parse(out)
     bench_clusters(out)
     bench_series(out)
