@@ -175,3 +175,31 @@ def test_unavailable_fractional_method_skips_the_family():
     fam = S.Family("tmp", 0.0, 0.0, {}, ({"lam": 0.5},), fractional_method="no-such-method")
     fr = simulation.solve_family(fam, np.linspace(0, 10, 5))
     assert fr.skipped and "no-such-method" in fr.skipped and fr.curves == []
+
+
+def test_typo_list_eq9_equal_fragment_term():
+    """The corrected equal-fragment birth term N^2 k (Nx)^nu c(Nx) conserves mass, the printed
+    N k (xN)^nu c(x) does not (checked by quadrature on a test density)."""
+    from scipy.integrate import quad
+
+    assert any(w.startswith("Eq. 9") for w, *_ in S.TYPOS)
+    N, nu = 3, 0.5
+    c = lambda x: x * math.exp(-x)  # noqa: E731
+    loss = quad(lambda x: x * x ** nu * c(x), 0, math.inf)[0]  # mass broken per unit time
+    corrected = quad(lambda x: x * N ** 2 * (N * x) ** nu * c(N * x), 0, math.inf)[0]
+    printed = quad(lambda x: x * N * (N * x) ** nu * c(x), 0, math.inf)[0]
+    assert corrected == pytest.approx(loss, rel=1e-10)
+    assert abs(printed / loss - 1) > 0.5
+    # and the fragment number: N fragments per break
+    n_loss = quad(lambda x: x ** nu * c(x), 0, math.inf)[0]
+    n_born = quad(lambda x: N ** 2 * (N * x) ** nu * c(N * x), 0, math.inf)[0]
+    assert n_born == pytest.approx(N * n_loss, rel=1e-10)
+
+
+def test_typo_table_is_complete_and_self_contained():
+    wheres = [w for w, *_ in S.TYPOS]
+    for must in ("Eq. 5a", "Eq. 10", "Eq. 11", "Eq. 17", "Eq. 21", "Eq. 24", "Eq. 38",
+                 "Table 1 title", "Figs. 3c, 3d"):
+        assert must in wheres
+    assert wheres.count("Eq. 22") == 2  # alpha and beta
+    assert all(len(row) == 4 and all(row) for row in S.TYPOS)
