@@ -93,13 +93,14 @@ def fig5a_maximum() -> Claim:
         rows.append({"case": fam.label(curve, tex=False), "theta_peak": peak,
                      "C0_peak": float(res.C0[k]), "slope_before": rise,
                      "slope_after": fall, "passed": good})
+    peaks = [r["theta_peak"] for r in rows]
     rises = [r["slope_before"] for r in rows]
     falls = [r["slope_after"] for r in rows]
     return Claim(
         "fig5a_maximum",
         "For ν = 1 and λ = 0, the number concentration reaches a maximum with power law "
         "dependency on either side of the maximum.", "Results, Fig. 5a", ok,
-        f"maximum at θ = {rows[0]['theta_peak']:.3g}-{rows[-1]['theta_peak']:.3g}; slope "
+        f"maximum at θ = {min(peaks):.3g}-{max(peaks):.3g}; slope "
         f"before (θ_max/100..θ_max/10) {min(rises):+.3f}..{max(rises):+.3f} (C0 ≈ (N−1)βθ, "
         f"+1); after (θ in [{c['after'][0]:g}, {c['after'][1]:g}]) "
         f"{min(falls):+.4f}..{max(falls):+.4f} (Table 1: −1)", rows)
