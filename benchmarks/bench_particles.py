@@ -21,7 +21,12 @@ import numpy as np
 import pandas as pd
 
 from granmix.particles import analyze_particles, grid_indices, parse_dump
-from granmix.particles.clusters import ContactGraph, random_relabellings
+from granmix.particles.clusters import (
+    ContactGraph,
+    _components,
+    components_scipy,
+    random_relabellings,
+)
 
 COLUMNS = "id type x y z vx vy vz radius"
 
@@ -129,6 +134,17 @@ def bench_clusters(out):
                    f"{frac:.0%} tracers; auto = {used}) | {t_auto:.2f} s | {c:.2f} s | "
                    f"{n / c / 1e6:.2f} M particles/s | {other}: {t_other:.2f} s "
                    f"(x{t_other / t_auto:.1f}) |")
+        if kind == "fcc" and frac == 0.5:
+            g = ContactGraph(pos, r, 1.05, strategy="all")
+            p = g.pairs[tracer[g.pairs[:, 0]] & tracer[g.pairs[:, 1]]]
+            local = np.cumsum(tracer) - 1
+            a, b = local[p[:, 0]], local[p[:, 1]]
+            edges = (k, a, b)
+            t_uf = median_time(lambda e=edges: _components(*e))
+            t_sp = median_time(lambda e=edges: components_scipy(*e))
+            out.append(f"| connected components, {k:,} tracers, {len(a):,} contacts (numba "
+                       f"union-find) | {t_uf:.3f} s | {cpu()} | | scipy csgraph: "
+                       f"{t_sp:.3f} s (x{t_sp / t_uf:.1f}) |")
     pos = lattice("sc", 1_000_000)
     tracer = rng.random(len(pos)) < 0.2
     t = median_time(lambda: grid_indices(pos, tracer, 3.0))

@@ -91,3 +91,5 @@ def test_errors():
     pos = np.column_stack([np.arange(5.0), np.zeros(5), np.zeros(5)])
     with pytest.raises(ParameterError, match="no tracer"):
         grid_indices(pos, [0, 0, 0, 0, 0], 1.0)
+    with pytest.raises(ParameterError, match="single particle"):
+        grid_indices(pos, [1, 0, 0, 0, 0], 0.5)

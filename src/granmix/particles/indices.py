@@ -124,7 +124,10 @@ def grid_indices(positions, is_tracer, cell: float, box_lo=None, box_length=None
         raise ParameterError("the cells used hold no tracer (or only tracers)")
     c = t_k / n_k
     var = float(np.sum(n_k * (c - p) ** 2)) / N
+    if K == N:
+        raise ParameterError(f"every grid cell holds a single particle (cell {cell:g}); "
+                             "use a larger cell size")
     var_random = s0 * (K - 1) / (N - 1)
-    lacey = (s0 - var) / (s0 - var_random) if s0 > var_random else 1.0
+    lacey = (s0 - var) / (s0 - var_random)
     return GridIndices(lacey=float(lacey), danckwerts=var / s0, variance=var, n_cells=K,
                        cell=float(cell))

@@ -142,6 +142,15 @@ def analyze_snapshot(snap: Snapshot, tracer_types, *, contact_factor: float = 1.
     mask : ndarray of bool
         The tracer mask.
     """
+    try:
+        return _analyze_snapshot(snap, tracer_types, contact_factor, relabels, seed, cell,
+                                 min_cell_count, strategy)
+    except ParameterError as exc:   # say which snapshot could not be analysed
+        raise ParameterError(f"{snap.source}:{snap.line} (step {snap.step}): {exc}") from None
+
+
+def _analyze_snapshot(snap, tracer_types, contact_factor, relabels, seed, cell,
+                      min_cell_count, strategy):
     mask = _tracer_mask(snap, tracer_types)
     n_tracer = int(mask.sum())
     graph = ContactGraph(snap.positions, snap.radius, contact_factor, snap.box_lo,
