@@ -118,8 +118,10 @@ def test_numba_and_convolution_aggregation_agree():
     m = only("aggregation", alpha=2.0, c00=0.01)
     g = make_grid(100, mode="full", max_size=250)
     pairs = DiscreteSystem(m, g)
+    pairs.fft_agg = False
+    pairs._build_pairs()
     conv = DiscreteSystem(m, g)
-    conv.fft_agg = True
+    assert conv.fft_agg
     C = rng.random(g.size)
     np.testing.assert_allclose(conv.aggregation_rate(C), pairs.aggregation_rate(C),
                                rtol=1e-10, atol=1e-12)
@@ -246,7 +248,7 @@ def test_sectional_agrees_with_full_mode_cavg1000_and_converges():
 
 def test_mass_conserved_in_the_paper_case():
     m = MixingModel(nu=1, lam=0, alpha=10, beta=0.05, daughters=2, c00=1e-3)
-    r = solve(m, np.geomspace(1e-2, 1e3, 12), method="discrete")
+    r = solve(m, np.geomspace(1e-2, 1e3, 12), method="discrete", max_size=8000)
     assert r.counters["mass_defect"] < 1e-10
     np.testing.assert_allclose(r.distribution.sum("size").values, r.C0, rtol=1e-12)
 

@@ -77,6 +77,7 @@ negative value is an error, never returned.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -243,8 +244,9 @@ class DiscreteSystem:
     pivot k (clusters of exactly ``pivots[k]`` particles on exact classes).
     """
 
-    def __init__(self, model: MixingModel, grid: SizeGrid):
+    def __init__(self, model: MixingModel, grid: SizeGrid, antidiffusion: bool = True):
         self.model = model
+        self.antidiffusion = bool(antidiffusion) and not grid.is_exact
         self.grid = grid
         x = grid.pivots.astype(float)
         self.x = x
@@ -270,7 +272,7 @@ class DiscreteSystem:
         # --- aggregation: constant kernel 2α per unordered pair -------------------------
         self.alpha = model.alpha_eff
         self.agg_on = self.alpha > 0
-        self.fft_agg = grid.is_exact and K > 1500
+        self.fft_agg = grid.is_exact  # direct convolution (np.convolve) on consecutive sizes
         if self.agg_on and not self.fft_agg:
             self._build_pairs()
 
@@ -309,14 +311,79 @@ class DiscreteSystem:
         dup = np.where(top, 0.0, (dV + dm * lo) / (hi * (hi + lo)))
         down = np.where(top, -m / lo, (V - m * hi) / (lo * (hi + lo)))
         ddown = np.where(top, -dm / lo, (dV - dm * hi) / (lo * (hi + lo)))
-        clip = up < 0  # variance not reachable: upwind down
+        # where matching V needs a negative weight, move upwind and keep the missing
+        # (negative) weight as the coefficient of a limited anti-diffusive transfer
+        clip = up < 0
+        anti_dn = np.where(clip, -up, 0.0)
+        danti_dn = np.where(clip, -dup, 0.0)
         up, dup = np.where(clip, 0.0, up), np.where(clip, 0.0, dup)
         down, ddown = np.where(clip, -m / lo, down), np.where(clip, -dm / lo, ddown)
-        clip = down < 0  # upwind up (blocked at the top)
+        clip = down < 0
+        anti_up = np.where(clip & ~top, -down, 0.0)
+        danti_up = np.where(clip & ~top, -ddown, 0.0)
         up = np.where(clip, np.where(top, 0.0, m / hi), up)
         dup = np.where(clip, np.where(top, 0.0, dm / hi), dup)
         down, ddown = np.where(clip, 0.0, down), np.where(clip, 0.0, ddown)
-        return up, down, dup, ddown
+        if not self.antidiffusion:
+            anti_dn = danti_dn = anti_up = danti_up = np.zeros_like(up)
+        return up, down, dup, ddown, (anti_dn, danti_dn, anti_up, danti_up)
+
+    def _antidiffusion(self, C, anti, jac=None):
+        r"""The limited anti-diffusive transfers of wide sections, added to dC/dθ (or to J).
+
+        Where detachment outweighs attachment so much that the three-point weights would
+        need :math:`w_+ = -a < 0` at pivot k, the clusters move upwind and a transfer
+        :math:`T = a\,H(C_k, C_{k+1})`, :math:`H = C_kC_{k+1}/(C_k+C_{k+1})`, goes from
+        pivot k+1 to k, with :math:`(\Delta_+/\Delta_-)T` less moved down from k. This keeps
+        number and mass exactly and the variance of the shifts where the distribution is
+        smooth (H ≈ C_k when C_{k+1} ≫ C_k), and, since T <= a C_{k+1} and the reduced move
+        down stays >= 0, it cannot make a concentration negative. The mirror image
+        serves attachment-dominated drift (S > 1).
+        """
+        anti_dn, danti_dn, anti_up, danti_up = anti
+        K = self.K
+        Cp = np.maximum(C, 0.0)
+        lo_c, hi_c = Cp[:-1], Cp[1:]
+        tot = lo_c + hi_c
+        with np.errstate(invalid="ignore", divide="ignore"):
+            H = np.where(tot > 0, lo_c * hi_c / tot, 0.0)
+            dH_lo = np.where(tot > 0, (hi_c / tot) ** 2, 0.0)
+            dH_hi = np.where(tot > 0, (lo_c / tot) ** 2, 0.0)
+        finite_hi = np.where(np.isinf(self.d_hi), 0.0, self.d_hi)
+        # down-drift: pair (k, k+1), coefficient at pivot k
+        a = anti_dn[:-1]
+        rho = finite_hi[:-1] / self.d_lo[:-1]
+        # up-drift: pair (k-1, k), coefficient at pivot k
+        b = anti_up[1:]
+        rho_u = self.d_lo[1:] / np.where(finite_hi[1:] > 0, finite_hi[1:], 1.0)
+        if jac is None:
+            out = np.zeros(K)
+            T = a * H
+            out[:-1] += (1.0 + rho) * T
+            out[1:] -= T
+            out[:-2] -= (rho * T)[1:]
+            Tu = b * H
+            out[1:] += (1.0 + rho_u) * Tu
+            out[:-1] -= Tu
+            out[2:] -= (rho_u * Tu)[:-1]
+            return out
+        J = jac
+        n = K - 1
+        k = np.arange(n)
+        for coef, rows_shift in (((1.0 + rho), 0), (-np.ones(n), 1), (-rho, -1)):
+            rows = k + rows_shift
+            ok = (rows >= 0) & (rows < K)
+            np.add.at(J, (rows[ok], k[ok]), (coef * a * dH_lo)[ok])
+            np.add.at(J, (rows[ok], k[ok] + 1), (coef * a * dH_hi)[ok])
+            np.add.at(J, (rows[ok], np.full(ok.sum(), K)), (coef * danti_dn[:-1] * H)[ok])
+        # up-drift pairs (k-1, k) = (k', k'+1) with coefficient at k'+1
+        for coef, rows_shift in (((1.0 + rho_u), 1), (-np.ones(n), 0), (-rho_u, 2)):
+            rows = k + rows_shift
+            ok = (rows >= 0) & (rows < K)
+            np.add.at(J, (rows[ok], k[ok]), (coef * b * dH_lo)[ok])
+            np.add.at(J, (rows[ok], k[ok] + 1), (coef * b * dH_hi)[ok])
+            np.add.at(J, (rows[ok], np.full(ok.sum(), K)), (coef * danti_up[1:] * H)[ok])
+        return J
 
     def _drift_free(self, up, down):
         """Free particles made per unit C_k by the moves: mass moved down minus mass moved up
@@ -412,11 +479,13 @@ class DiscreteSystem:
         dC = np.zeros(self.K)
         dS = 0.0
         if self.det_on or self.att_on:
-            up, down, _, _ = self.drift_weights(S)
+            up, down, _, _, anti = self.drift_weights(S)
             dC -= (up + down) * C
             dC[1:] += (up * C)[:-1]
             dC[:-1] += (down * C)[1:]
             dS += self._drift_free(up, down) @ C
+            if self.antidiffusion:
+                dC += self._antidiffusion(C, anti)
         if self.brk_on:
             dC += self.brk @ C
             dS += self.brk_free @ C
@@ -430,7 +499,7 @@ class DiscreteSystem:
         J = np.zeros((K + 1, K + 1))
         idx = np.arange(K)
         if self.det_on or self.att_on:
-            up, down, dup, ddown = self.drift_weights(S)
+            up, down, dup, ddown, anti = self.drift_weights(S)
             J[idx, idx] -= up + down
             J[idx[1:], idx[:-1]] += up[:-1]
             J[idx[:-1], idx[1:]] += down[1:]
@@ -439,6 +508,8 @@ class DiscreteSystem:
             J[1:K, K] += (dup * C)[:-1]
             J[:K - 1, K] += (ddown * C)[1:]
             J[K, K] += self._drift_free(dup, ddown) @ C
+            if self.antidiffusion:
+                self._antidiffusion(C, anti, jac=J)
         if self.brk_on:
             J[:K, :K] += self.brk
             J[K, :K] += self.brk_free
@@ -476,12 +547,14 @@ class DiscreteSolver(Solver):
     integrator : str
         A stiff method of :func:`scipy.integrate.solve_ivp` that uses the Jacobian
         ("BDF", "Radau" or "LSODA").
+    progress : bool
+        Show a tqdm bar on stderr (progress in log θ; hidden when stderr is not a terminal).
     """
 
     name = "discrete"
     options = {"mode": "sectional", "exact_max": DEFAULT_EXACT_MAX,
                "sections_per_doubling": DEFAULT_SECTIONS_PER_DOUBLING, "max_size": None,
-               "rtol": 1e-8, "atol": 1e-12, "integrator": "BDF"}
+               "rtol": 1e-8, "atol": 1e-12, "integrator": "BDF", "progress": False}
 
     def supports(self, model: MixingModel) -> str | None:
         try:
@@ -491,7 +564,7 @@ class DiscreteSolver(Solver):
         return None
 
     def _solve(self, model, theta, mode, exact_max, sections_per_doubling, max_size, rtol,
-               atol, integrator):
+               atol, integrator, progress):
         rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
         atol = check_real("atol", atol, minimum=0.0, strict=True)
         if not (rtol < 1e-2 and atol < 1e-2):
@@ -509,8 +582,9 @@ class DiscreteSolver(Solver):
         nfev = njev = nlu = 0
         if t_end > 0:
             # dense LU and mat-vecs of a few hundred: one BLAS thread is faster than many
-            with threadpool_limits(limits=1, user_api="blas"):
-                sol = solve_ivp(system.rhs, (0.0, t_end), y0, method=integrator,
+            with threadpool_limits(limits=1, user_api="blas"), _progress(progress, t_end) as bar:
+                rhs = system.rhs if bar is None else bar.wrap(system.rhs)
+                sol = solve_ivp(rhs, (0.0, t_end), y0, method=integrator,
                                 jac=system.jac, rtol=rtol, atol=atol_vec, t_eval=theta)
             if sol.status != 0:
                 raise RuntimeError(f"discrete integration failed: {sol.message}")
@@ -549,6 +623,41 @@ class DiscreteSolver(Solver):
                             status=SUCCESS, message=message, settings=settings,
                             counters=counters, distribution=_distribution(theta, grid, C),
                             extra={"S_free": S_int})
+
+
+class _LogThetaBar:
+    """A tqdm bar advanced by the integrator's θ, on a log scale from 1e-3 to θ_end."""
+
+    def __init__(self, t_end):
+        from tqdm import tqdm
+
+        self.lo = math.log(min(1e-3, t_end))
+        self.span = math.log(t_end) - self.lo
+        self.bar = tqdm(total=1000, desc="discrete", unit="‰", disable=None, leave=False)
+        self.done = 0
+
+    def wrap(self, rhs):
+        def wrapped(t, y):
+            if t > 0:
+                pos = int(1000 * min(max((math.log(t) - self.lo) / self.span, 0.0), 1.0))
+                if pos > self.done:
+                    self.bar.update(pos - self.done)
+                    self.done = pos
+            return rhs(t, y)
+
+        return wrapped
+
+
+@contextmanager
+def _progress(enabled, t_end):
+    if not enabled:
+        yield None
+        return
+    bar = _LogThetaBar(t_end)
+    try:
+        yield bar
+    finally:
+        bar.bar.close()
 
 
 def _distribution(theta, grid: SizeGrid, C):

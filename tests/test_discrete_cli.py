@@ -1,0 +1,68 @@
+"""``granmix distribution`` and ``granmix solve --method discrete``: files, figure, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granmix.cli import main
+from granmix.distribution import read_distribution, write_distribution
+from granmix.errors import InputFileError
+from granmix.model import MixingModel
+
+
+def test_distribution_command_writes_netcdf_and_figure(tmp_path, capsys):
+    nc, png = tmp_path / "d.nc", tmp_path / "d.png"
+    rc = main(["distribution", "--nu", "1", "--lam", "0", "--c00", "0.01", "--theta-max", "50",
+               "--points", "6", "--exact-max", "16", "--sections-per-doubling", "8", "--max-size", "400",
+               "-o", str(nc), "--figure", str(png)])
+    assert rc == 0
+    ds = read_distribution(nc)
+    dist = ds["distribution"]
+    assert dist.dims == ("theta", "size")
+    np.testing.assert_allclose(dist.sum("size").values, ds["C0"].values, rtol=1e-12)
+    np.testing.assert_allclose((dist * dist["size"]).sum("size").values, ds["C1"].values,
+                               rtol=1e-12)
+    assert ds.attrs["method"] == "discrete" and ds.attrs["setting_mode"] == "sectional"
+    assert png.stat().st_size > 10_000
+    assert "wrote" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.nc", "d.png"]  # no temp files
+
+
+def test_distribution_command_refuses_fractional_clusters(tmp_path, capsys):
+    out = tmp_path / "x.nc"
+    rc = main(["distribution", "--c00", "0.3", "--theta-max", "1", "-o", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "not an integer" in err and "Traceback" not in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_solve_method_discrete_options(capsys):
+    rc = main(["solve", "--method", "discrete", "--c00", "0.02", "--theta", "0,1,10",
+               "--mode", "full", "--max-size", "200", "--format", "csv"])
+    assert rc == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("theta,C0,C1,S,Cavg")
+    assert len(lines) == 4
+    rc = main(["solve", "--method", "discrete", "--c00", "0.02", "--theta", "0,1",
+               "--sections-per-doubling", "0"])
+    assert rc == 2
+
+
+def test_full_and_sectional_files_agree_when_sections_are_fine(tmp_path):
+    m = MixingModel(nu=0, lam=1, c00=0.05)
+    theta = [0.0, 1.0, 10.0]
+    a = write_distribution(m, theta, output=tmp_path / "a.nc", mode="full", max_size=80)
+    b = write_distribution(m, theta, output=tmp_path / "b.nc", exact_max=80, max_size=80)
+    np.testing.assert_allclose(read_distribution(tmp_path / "a.nc")["distribution"].values,
+                               read_distribution(tmp_path / "b.nc")["distribution"].values,
+                               rtol=1e-12, atol=1e-20)
+    assert a.counters["classes"] == b.counters["classes"] == 79
+
+
+def test_read_distribution_rejects_other_files(tmp_path):
+    bad = tmp_path / "bad.nc"
+    bad.write_text("not netcdf\n")
+    with pytest.raises(InputFileError, match="bad.nc"):
+        read_distribution(bad)
