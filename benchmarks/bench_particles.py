@@ -141,9 +141,10 @@ def bench_clusters(out):
             a, b = local[p[:, 0]], local[p[:, 1]]
             edges = (k, a, b)
             t_uf = median_time(lambda e=edges: _components(*e))
+            c_uf = CPU[-1]
             t_sp = median_time(lambda e=edges: components_scipy(*e))
             out.append(f"| connected components, {k:,} tracers, {len(a):,} contacts (numba "
-                       f"union-find) | {t_uf:.3f} s | {cpu()} | | scipy csgraph: "
+                       f"union-find) | {t_uf:.3f} s | {c_uf:.3f} s | | scipy csgraph: "
                        f"{t_sp:.3f} s (x{t_sp / t_uf:.1f}) |")
     pos = lattice("sc", 1_000_000)
     tracer = rng.random(len(pos)) < 0.2
