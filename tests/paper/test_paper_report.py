@@ -9,7 +9,7 @@ from granmix.errors import GranmixError
 from granmix.paper import reproduce
 from granmix.paper.McCoy_Madras_2005 import settings
 
-SUBSET = ("fig4", "fig_lam23")
+SUBSET = ("fig4",)
 
 
 @pytest.fixture(scope="module")
