@@ -359,6 +359,23 @@ def _covariance(J: np.ndarray, null: np.ndarray | None):
     return cov, undetermined, v_drop
 
 
+def _combination_text(cov2: np.ndarray, name_i: str, name_j: str) -> str:
+    """The well-determined combination p_j p_i^e of two correlated log-parameters.
+
+    It is orthogonal to the poorly determined direction v (the covariance's leading
+    eigenvector): ln p_j - (v_j/v_i) ln p_i.
+    """
+    _, vecs = np.linalg.eigh(cov2)
+    v = vecs[:, -1]
+    if abs(v[0]) < 1e-12:
+        return f"{name_i}"
+    e = -v[1] / v[0]
+    if abs(e) < 0.05:
+        return name_j
+    op = "*" if e > 0 else "/"
+    return f"{name_j}{op}{name_i}^{abs(e):.2g}"
+
+
 def _direction_text(names, v) -> str:
     v = v / np.max(np.abs(v))
     terms = [f"{c:+.2g} ln {n}" for n, c in zip(names, v, strict=True) if abs(c) > 0.05]
@@ -420,10 +437,11 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     lo, hi = _bounds(free, float(series.t.max()))
     starts = scan_starts(obj, start_values, n_starts, scan_options,
                          SCAN_GRIDS.get(method, SCAN_GRIDS["qmom"]))
+
     def local_fit(x0, budget):
         return least_squares(obj, np.clip(x0, lo + 1e-9, hi - 1e-9), jac=obj.jacobian,
-                             bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-13,
-                             xtol=1e-11, gtol=1e-13, max_nfev=budget)
+                             bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-6,
+                             xtol=1e-10, gtol=1e-13, max_nfev=budget)
 
     # probe every start briefly, then polish the best probe
     probes = [local_fit(x0, PROBE_NFEV) for x0 in starts] if len(starts) > 1 else []
@@ -449,15 +467,8 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
         null = e / np.linalg.norm(e)
     cov, undetermined, v_drop = _covariance(J, null)
     dof = n_resolved - k_eff
-    crit.residual_sd = math.sqrt(rss / dof) if dof > 0 else math.nan
-    if series.has_sigma:
-        s2 = 1.0
-    elif dof > 0:
-        s2 = rss / dof
-    else:
-        s2 = math.inf
-        case_warnings.append(f"only {n_resolved} resolved points for {k_eff} parameters: no "
-                             "residual variance, standard errors are unknown")
+    crit.residual_sd = math.sqrt(rss / dof)  # dof > 0: checked above
+    s2 = 1.0 if series.has_sigma else rss / dof
     var = np.diag(cov) * s2
     se_log = np.where(undetermined, np.inf, np.sqrt(np.maximum(var, 0.0)))
     params = {name: Estimate(values[name], float(values[name] * se_log[j]))
@@ -483,7 +494,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
         for cname, cexp in combos.items():
             w = np.array([cexp.get(name, 0.0) for name in free])
             val = float(math.exp(w @ x))
-            sw = float(math.sqrt(max(w @ cov @ w, 0.0) * s2)) if math.isfinite(s2) else math.inf
+            sw = float(math.sqrt(max(w @ cov @ w, 0.0) * s2))
             combo_est[cname] = Estimate(val, val * sw)
         deg_out = {"transform": text, "exponents": exps, "exact": True,
                    "identified": {k: v.to_dict() for k, v in combo_est.items()}}
@@ -498,8 +509,9 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     for i in range(n_free):
         for j in range(i + 1, n_free):
             if np.isfinite(corr[i, j]) and abs(corr[i, j]) > 0.95:
+                combo = _combination_text(cov[np.ix_([i, j], [i, j])], free[i], free[j])
                 case_warnings.append(f"{free[i]} and {free[j]} are strongly correlated "
-                                     f"(r = {corr[i, j]:+.3f}): the data fix mainly a combination")
+                                     f"(r = {corr[i, j]:+.3f}): the data fix mainly {combo}")
     for j, name in enumerate(free):
         if math.isfinite(se_log[j]) and se_log[j] > 0.5:
             case_warnings.append(f"{name} is poorly determined (relative standard error "

@@ -175,6 +175,13 @@ class FitReport:
         lines.append("")
         best = self.best
         lines.append(f"best: nu = {best.nu:g}, lam = {best.lam:g} (lowest AIC)")
+        names = list(best.params)
+        pairs = [f"{names[i]}-{names[j]} "
+                 + (f"{best.correlation[i, j]:+.3f}" if math.isfinite(best.correlation[i, j])
+                    else "undetermined")
+                 for i in range(len(names)) for j in range(i + 1, len(names))]
+        if pairs:
+            lines.append("correlations of its estimates: " + ", ".join(pairs))
         if self.indistinguishable:
             parts = []
             for d in self.indistinguishable:
