@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granmix.particles import analyze_particles, grid_indices, parse_dump
+from granmix.particles import analyze_particles, grid_indices, parse_dump, parse_table
 from granmix.particles.clusters import (
     ContactGraph,
     _components,
@@ -100,11 +100,20 @@ def bench_parse(out):
     rows = len(pos)
     t = median_time(lambda: parse_dump(data, "bench"))
     c = CPU[-1]
+    table = pd.DataFrame({"step": np.repeat([0, 100], rows // 2 + 1)[:rows],
+                          "id": np.arange(rows), "type": rng.integers(1, 3, rows),
+                          "x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "radius": 0.5}
+                         ).to_csv(index=False, float_format="%.6g").encode()
+    tt = median_time(lambda: parse_table(table, "bench.csv"))
+    ct = CPU[-1]
     small = dump_bytes(pos[:200_000], rng.integers(1, 3, 200_000))
     tb = median_time(lambda: python_loop_parse(small), repeats=1) * rows / 200_000
     out.append(f"| parse 10^6-row dump ({COLUMNS}, {len(data) / 1e6:.0f} MB) | "
                f"{t:.2f} s | {c:.2f} s | {rows / c / 1e6:.2f} M rows/s | Python loop: "
                f"{tb:.2f} s (x{tb / t:.1f}) |")
+    out.append(f"| parse 10^6-row CSV table (step,id,type,x,y,z,radius; 2 snapshots, "
+               f"{len(table) / 1e6:.0f} MB) | {tt:.2f} s | {ct:.2f} s | "
+               f"{rows / ct / 1e6:.2f} M rows/s | |")
 
 
 def clusters_once(pos, r, tracer, k, strategy) -> str:
