@@ -64,6 +64,28 @@ def test_fit_c00_free_and_lump_size(tmp_path, capsys):
     assert case["degeneracy"]["identified"]["c00/tau"]["value"] == pytest.approx(5e-5, rel=1e-6)
 
 
+def test_sigma_column_and_S_above_one_are_censored_not_refused(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    t = np.geomspace(1.0, 1e5, 60)
+    S_true = 1.0 - 1.0 / (1.0 + t / 2.0)  # Eq. 28, tau = 2
+    sigma = np.full(t.size, 1e-3)
+    S = S_true + sigma * rng.standard_normal(t.size)  # absolute noise: S > 1 near the end
+    assert np.any(S > 1.0)
+    p = tmp_path / "abs.csv"
+    rows = "".join(f"{a:.17g},{b:.17g},{c:.17g}\n" for a, b, c in zip(t, S, sigma, strict=True))
+    p.write_text("time,S,dS\n" + rows)
+    out = tmp_path / "f.json"
+    code = main(["fit", str(p), "--time-column", "time", "--sigma-column", "dS",
+                 "--cases", "0:1,0:0", "--json", str(out)])
+    assert code == 0
+    assert "censored point(s)); sigma given" in capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert d["data"]["n_censored"] >= np.count_nonzero(S > 1.0)
+    assert d["best"] == {"nu": 0.0, "lam": 1.0}
+    tau = d["cases"][0]["params"]["tau"]
+    assert abs(tau["value"] - 2.0) < 3 * tau["stderr"]
+
+
 @pytest.mark.parametrize("rows, match", [
     ("2000,nan,0.1,0.5\n", "NaN"),
     ("-5,0.5,0.1,0.5\n", "negative"),
