@@ -193,7 +193,7 @@ def test_cli_bad_input_writes_nothing(tmp_path, capsys):
     assert "--tracer-type" in err
     shutil.copy(tmp_path / "dump1.txt", tmp_path / "dump9.txt")
     err = _cli_error(capsys, [tmp_path / "dump*.txt", "-T", "2"], out)
-    assert "step 2000 appears twice" in err
+    assert "dump9.txt:1: step 2000 appears twice (also in " in err and "dump1.txt:1)" in err
     err = _cli_error(capsys, [tmp_path / "dump4.txt", "-T", "2", "--dt", "-1"], out)
     assert "dt must be > 0" in err
     assert out.read_text() == "previous\n"

@@ -278,7 +278,6 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
         raise ParameterError(f"min cell count must be >= 1, got {min_cell_count!r}")
     paths = expand_paths(files)
     rows, counts, counts_random, views = [], [], [], []
-    seen: dict[float, str] = {}
     view_rng = np.random.default_rng(seed)
     bar = tqdm(total=len(paths), unit="snapshot", desc="particles",
                disable=None if progress else True, leave=False)
@@ -293,20 +292,12 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
                 if snap.step_is_rank and dt is not None:
                     raise ParameterError(f"{snap.source}: the table has a t column and no step "
                                          "column; --dt applies to steps, drop it")
-                key = (snap.time if snap.step_is_rank or (snap.time is not None and dt is None)
-                       else snap.step)
-                if key in seen:
-                    what = (f"time {key:g}" if snap.step_is_rank or key is snap.time
-                            else f"step {snap.step}")
-                    raise InputFileError(f"{snap.source}:{snap.line}: {what} appears twice "
-                                         f"(also in {seen[key]})")
-                seen[key] = snap.source
                 row, stats, rand, labels, mask = analyze_snapshot(
                     snap, tracer_types, contact_factor=contact_factor, relabels=relabels,
                     seed=seed, cell=cell, min_cell_count=min_cell_count, strategy=strategy)
                 row["_time"] = snap.time
-                row["_order"] = key
                 row["_rank"] = snap.step_is_rank
+                row["_where"] = (snap.source, snap.line)
                 rows.append(row)
                 counts.append(stats.size_counts)
                 mean_rand = np.zeros(max(s.size_counts.size for s in rand))
@@ -322,13 +313,13 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
                 bar.update(1)
     finally:
         bar.close()
-    order = np.argsort([r["_order"] for r in rows], kind="stable")
+    order = _time_order(rows, dt)
     rows = [rows[k] for k in order]
     counts = [counts[k] for k in order]
     counts_random = [counts_random[k] for k in order]
     views = [views[k] for k in order]
     for k, r in enumerate(rows):
-        r.pop("_order")
+        r.pop("_where")
         if r.pop("_rank"):
             r["step"] = k
     t, notes = _time_columns(rows, dt, time_origin)
@@ -392,6 +383,25 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
     return ParticleSeries(table=table.reset_index(drop=True), distribution=ds,
                           views={int(steps[k]): views[k] for k in chosen},
                           settings=settings, notes=notes)
+
+
+def _time_order(rows, dt) -> np.ndarray:
+    """Order of the snapshots: by their own time when every one has it and no dt is given,
+    else by timestep. A repeated step (or time) is an error naming both places."""
+    use_time = dt is None and all(r["_time"] is not None for r in rows)
+    if any(r["_rank"] for r in rows) and not use_time:
+        raise ParameterError("a table with a t column but no step column cannot be combined "
+                             "with snapshots that have no time")
+    key = np.array([r["_time"] if use_time else r["step"] for r in rows], dtype=float)
+    order = np.argsort(key, kind="stable")
+    same = np.flatnonzero(np.diff(key[order]) == 0)
+    if same.size:
+        first, second = rows[order[same[0]]], rows[order[same[0] + 1]]
+        what = f"time {first['_time']:g}" if use_time else f"step {first['step']}"
+        src, line = second["_where"]
+        raise InputFileError(f"{src}:{line}: {what} appears twice (also in "
+                             f"{first['_where'][0]}:{first['_where'][1]})")
+    return order
 
 
 def _figure_steps(table, views) -> list[int]:
