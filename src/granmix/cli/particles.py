@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 from ..errors import ParameterError
 from .common import warn
 
@@ -54,15 +56,15 @@ def add_parser(sub):
     p.add_argument("files", nargs="+", metavar="FILE",
                    help="dump files, CSV tables, glob patterns (quote them) or folders")
     p.add_argument("--tracer-type", "-T", required=True, metavar="T[,T2...]",
-                   help="particle type(s) that are tracers")
+                   default=argparse.SUPPRESS, help="particle type(s) that are tracers")
     g = p.add_argument_group("analysis")
     g.add_argument("--dt", type=float, default=None, metavar="SECONDS",
-                   help="time per timestep; t = (step - first step) x dt. Without it t is the "
+                   help="time per timestep; t = (step - first step) x dt. None: t is the "
                         "files' own time if they have one (ITEM: TIME, a table's t), else "
                         "in timesteps")
     g.add_argument("--time-origin", type=float, default=None, metavar="STEP",
                    help="step (or time, for files with their own time) at which t = 0; "
-                        "default: the first snapshot (the model's initial state)")
+                        "None: the first snapshot (the model's initial state)")
     g.add_argument("--contact-factor", "-F", type=float, default=1.05, metavar="F",
                    help="particles touch when their centre distance is below F (r_i + r_j)")
     g.add_argument("--relabels", "-R", type=int, default=1, metavar="R",
@@ -72,8 +74,8 @@ def add_parser(sub):
                    help="seed of the random relabellings")
     g.add_argument("--cell", type=float, default=None, metavar="SIZE",
                    help="edge of the cubic grid cells for the Lacey and Danckwerts indices "
-                        "[length unit of the files] (default: 3 mean particle diameters, "
-                        "about 30 particles per cell in a dense bed)")
+                        "[length unit of the files]; None: 3 mean particle diameters, "
+                        "about 30 particles per cell in a dense bed")
     g.add_argument("--min-cell-count", type=int, default=1, metavar="N",
                    help="leave grid cells with fewer particles out of the indices")
     g.add_argument("--radius", type=float, default=None,
@@ -81,7 +83,7 @@ def add_parser(sub):
                         "column")
     o = p.add_argument_group("output (all files are written, or none)")
     o.add_argument("-o", "--output", metavar="FILE", default=None,
-                   help="CSV time series (default: stdout)")
+                   help="CSV time series; None: stdout")
     o.add_argument("--netcdf", metavar="FILE", default=None,
                    help="cluster size distributions over time, NetCDF: cluster_count(step, "
                         "size) and its random baseline cluster_count_random")

@@ -158,7 +158,7 @@ def expand_paths(patterns: Iterable[str | os.PathLike]) -> list[Path]:
 
 def is_dump(data: bytes) -> bool:
     """True if the first non-blank line starts with ``ITEM:`` (a LAMMPS/LIGGGHTS dump)."""
-    return data.lstrip()[:5] == b"ITEM:"
+    return data[:4096].lstrip()[:5] == b"ITEM:"
 
 
 def read_snapshots(path: str | os.PathLike, *, radius: float | None = None) -> list[Snapshot]:
