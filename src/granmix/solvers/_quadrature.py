@@ -19,11 +19,10 @@ exactly when every :math:`b_k > 0` and every Gauss node is > 0 (the Hankel matri
   nodes are used: they reproduce :math:`m_0..m_{2k-1}` exactly. The noise is bounded by a
   running error bound: the same recursion run on absolute values, times the relative
   error ``delta`` of the moments;
-* **unrealizable**: some :math:`b_k` is negative beyond that noise, or a node is negative
-  or closer to zero than :math:`\sqrt{\delta}` times the mean (near the boundary of the
-  moment space a node is determined only to about the square root of the moments' noise,
-  so the moments cannot tell it from a negative one). No distribution on sizes >= 0 has
-  these moments.
+* **unrealizable**: some :math:`b_k` is clearly negative (beyond 100 times that noise and
+  beyond 1e-6 of its scale), or a node is negative
+  (or within 10 ``delta`` times the mean of zero, where the moments cannot tell it from a
+  negative one). No distribution on sizes >= 0 has these moments.
 
 The moments passed in should be scaled to O(1) (mean size 1): the caller divides by
 :math:`m_0 s^n` with s the mean size, so moments spanning :math:`10^{\pm 40}` are handled.
@@ -43,6 +42,11 @@ import numpy as np
 
 #: Largest |ln C^(n)| of a QMOM state before it counts as overflowing.
 LOG_LIMIT = 690.0
+#: A quadrature node lighter than this many particles has reached zero size. The continuous
+#: model lets detachment push mass to sizes <= 0; a node approaching 0 does so
+#: asymptotically in the moment representation, and without this floor the integrator would
+#: crawl towards the boundary of realizability instead of stopping there.
+ZERO_SIZE = 1e-6
 
 #: ``flag`` values returned by :func:`gauss_from_moments`.
 REALIZABLE = 0
@@ -52,7 +56,7 @@ NOT_FINITE = 3
 
 
 @numba.njit(cache=True)
-def wheeler(m, k_max, delta):
+def wheeler(m, k_max, delta, k_trusted=1):
     """Recurrence coefficients of the moments ``m[0..2*k_max-1]``.
 
     Parameters
@@ -63,6 +67,9 @@ def wheeler(m, k_max, delta):
         Largest number of nodes wanted.
     delta : float
         Relative error of the moments; :math:`b_k` within the propagated noise counts as 0.
+    k_trusted : int
+        Node count already established: for k < k_trusted any :math:`b_k > 0` is kept; the
+        noise threshold decides only whether more nodes are supported (see :mod:`.qmom`).
 
     Returns
     -------
@@ -91,9 +98,11 @@ def wheeler(m, k_max, delta):
                                + (b[k - 1] * err[k - 1, col] if k > 1 else 0.0))
         noise = delta * err[k + 1, k]
         skk = sig[k + 1, k]
-        if skk < -noise:
+        # clearly negative: beyond the noise with a wide margin, and beyond 1e-6 of the
+        # scale (a near-degenerate set evolved with fewer nodes can dip just below zero)
+        if skk < -max(100.0 * noise, 1e-6 * err[k + 1, k]):
             return a, b, k, NEGATIVE_B
-        if skk <= noise:
+        if skk <= (noise if k >= k_trusted else 0.0):
             return a, b, k, REALIZABLE
         a[k] = sig[k + 1, k + 1] / skk - sig[k, k] / sig[k, k - 1]
         b[k] = skk / sig[k, k - 1]
@@ -168,7 +177,7 @@ def golub_welsch(a, b, k):
 
 
 @numba.njit(cache=True)
-def gauss_from_moments(m, k_max, delta):
+def gauss_from_moments(m, k_max, delta, k_trusted=1):
     """Gauss nodes and weights of the moments ``m`` (scaled to O(1)), at most ``k_max`` nodes.
 
     Returns
@@ -181,7 +190,7 @@ def gauss_from_moments(m, k_max, delta):
     for i in range(2 * k_max):
         if not np.isfinite(m[i]):
             return np.array([1.0]), np.array([max(m[0], 0.0)]), NOT_FINITE
-    a, b, k, flag = wheeler(m, k_max, delta)
+    a, b, k, flag = wheeler(m, k_max, delta, k_trusted)
     ok = True
     if k == 1:
         nodes = np.array([a[0]])
@@ -204,22 +213,32 @@ def gauss_from_moments(m, k_max, delta):
         for i in range(k):
             if not np.isfinite(nodes[i]) or not np.isfinite(weights[i]):
                 return nodes, weights, NOT_FINITE
-        # a node within the moments' noise of zero size is on the boundary of the moment
-        # space; there, nodes are known only to about sqrt(noise): count it as lost
-        if nodes.min() < np.sqrt(delta) * abs(a[0]):
+        # a node within the moments' noise of zero size is on the boundary: count it as lost
+        if nodes.min() < 10.0 * delta * abs(a[0]):
             flag = NEGATIVE_NODE
     return nodes, weights, flag
 
 
 @numba.njit(cache=True)
-def _scaled_moments(y):
-    """:math:`\\mu_n = C^{(n)}/(C^{(0)} s^n)` from :math:`y_n = \\ln C^{(n)}`."""
-    n_track = y.size
-    ls = y[1] - y[0]
-    mu = np.empty(n_track)
-    for n in range(n_track):
-        mu[n] = math.exp(min(max(y[n] - y[0] - n * ls, -LOG_LIMIT), LOG_LIMIT))
+def _scaled_moments(z):
+    r""":math:`\mu_n = C^{(n)}/(C^{(0)} s^n)` from the QMOM state z.
+
+    The state is :math:`z_0 = \ln C^{(0)}`, :math:`z_1 = \ln C^{(1)}` and
+    :math:`z_n = \ln\mu_n` for n >= 2, so :math:`\mu_0 = \mu_1 = 1`.
+    """
+    mu = np.ones(z.size)
+    for n in range(2, z.size):
+        mu[n] = math.exp(min(max(z[n], -LOG_LIMIT), LOG_LIMIT))
     return mu
+
+
+@numba.njit(cache=True)
+def moment_noise(z, delta):
+    """Relative noise of the μ_n: the integrator's error on ln μ_n, delta (1 + max |z_n|)."""
+    big = 0.0
+    for n in range(2, z.size):
+        big = max(big, abs(z[n]))
+    return delta * (1.0 + big)
 
 
 @numba.njit(cache=True)
@@ -251,25 +270,37 @@ def _shifted_moments(p, mu, nodes, weights, count):
 
 
 @numba.njit(cache=True)
-def qmom_inversion(y, k_max, delta):
-    """Nodes (in units of the mean size), weights (sum 1) and flag of the state y."""
-    mu = _scaled_moments(y)
-    nodes, weights, flag = gauss_from_moments(mu, k_max, delta)
+def qmom_inversion(z, k_max, delta, k_trusted):
+    """Nodes (in units of the mean size), weights (sum 1) and flag of the state z.
+
+    A node lighter than :data:`ZERO_SIZE` particles counts as having reached zero size
+    (flag :data:`NEGATIVE_NODE`).
+    """
+    mu = _scaled_moments(z)
+    nodes, weights, flag = gauss_from_moments(mu, k_max, moment_noise(z, delta), k_trusted)
+    if flag == REALIZABLE and nodes.min() * math.exp(z[1] - z[0]) < ZERO_SIZE:
+        flag = NEGATIVE_NODE
     return mu, nodes, weights, flag
 
 
 @numba.njit(cache=True)
 def qmom_rates(y, k_max, params, breakage, binom):
-    r"""Right side :math:`d\ln C^{(n)}/d\theta` of the QMOM system (see :mod:`.qmom`).
+    r"""Right side of the QMOM system (see :mod:`.qmom`) for the state z of
+    :func:`_scaled_moments`: :math:`d\ln C^{(n)}/d\theta` is computed first, then
+    :math:`dz_n/d\theta = d\ln C^{(n)}/d\theta - d\ln C^{(0)}/d\theta
+    - n\,(d\ln C^{(1)}/d\theta - d\ln C^{(0)}/d\theta)` for n >= 2.
 
-    ``params`` is (λ, ν, α, :math:`C^{(1)}_0`, attachment on, detachment on, moment noise);
+    ``params`` is (λ, ν, α, :math:`C^{(1)}_0`, attachment on, detachment on, moment noise,
+    trusted node count);
     ``breakage[n]`` is :math:`\beta(g(n)-1)`.
     """
     lam, nu, alpha, c10, attach, detach, delta = (params[0], params[1], params[2], params[3],
                                                   params[4], params[5], params[6])
+    k_trusted = int(params[7])
     out = np.empty(y.size)
     n_track = y.size
-    mu, nodes, weights, flag = qmom_inversion(y, k_max, delta)
+    # the right side uses the trusted node count: it changes only between steps
+    mu, nodes, weights, flag = qmom_inversion(y, min(k_trusted, k_max), delta, k_trusted)
     ls = y[1] - y[0]
     c0 = math.exp(min(max(y[0], -LOG_LIMIT), LOG_LIMIT))
     c1 = math.exp(min(max(y[1], -LOG_LIMIT), LOG_LIMIT))
@@ -295,6 +326,9 @@ def qmom_rates(y, k_max, params, breakage, binom):
         rate = s_lam * shift + alpha * c0 * agg
         rate += breakage[n] * s_nu * m_nu[n]
         out[n] = rate / mu[n]
+    d_ls = out[1] - out[0]
+    for n in range(2, n_track):
+        out[n] -= out[0] + n * d_ls
     return out
 
 

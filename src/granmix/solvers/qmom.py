@@ -36,14 +36,17 @@ tracked value itself is used. Hence for ν, λ ∈ {0, 1} the equations for :mat
 
 Numerics
 --------
-* **Scaling.** The state is :math:`y_n = \ln C^{(n)}`; the quadrature is built from the
-  normalised moments :math:`\mu_n = C^{(n)}/(C^{(0)} s^n)` with the mean size
-  :math:`s = C^{(1)}/C^{(0)}`, which are O(1) while the :math:`C^{(n)}` span
-  :math:`10^{\pm 40}` and more (:mod:`._quadrature`, Wheeler's algorithm).
+* **Scaling.** The state is :math:`\ln C^{(0)}`, :math:`\ln C^{(1)}` and
+  :math:`\ln\mu_n` (n >= 2) of the normalised moments :math:`\mu_n = C^{(n)}/(C^{(0)} s^n)`
+  with the mean size :math:`s = C^{(1)}/C^{(0)}`. The :math:`\mu_n` are O(1)-O(n!) while
+  the :math:`C^{(n)}` span :math:`10^{\pm 40}` and more, so the integrator's error control
+  acts on their relative errors, and Wheeler's algorithm (:mod:`._quadrature`) works on
+  them directly.
 * **Adaptive node count.** The initial state of Eq. 13 is one cluster size: a one-node
-  measure, whose Hankel matrices are singular. The inversion uses as many nodes as the
-  moments support above their noise (a running error bound scaled by the integration
-  tolerance), so the solve starts with one node and gains nodes as the population spreads.
+  measure, whose Hankel matrices are singular. After each accepted step the driver counts
+  the nodes the moments support above their noise (a running error bound scaled by the
+  integration tolerance) and from then on the right side uses that many: the solve starts
+  with one node and gains nodes as the population spreads, never flickering between counts.
 * **Integrator.** LSODA (stiff/non-stiff switching) in :math:`y`, stepped one step at a
   time with at most ``max_steps`` steps; the dense output gives the requested θ.
 * **Horizon.** After each step the solver checks (i) :math:`C^{avg} = C^{(1)}/C^{(0)} \ge 1`
@@ -123,32 +126,66 @@ class QMOMSystem:
         self.delta = max(10.0 * rtol, 1e-13)
         self.params = np.array([model.lam, model.nu, model.alpha_eff, model.c10,
                                 1.0 if model.attachment else 0.0,
-                                1.0 if model.detachment else 0.0, self.delta])
+                                1.0 if model.detachment else 0.0, self.delta, 1.0])
+        self.trust_margin = 100.0
         self.nfev = 0
 
     def initial_state(self) -> np.ndarray:
-        """:math:`\\ln C^{(n)}_0` of one cluster size :math:`C^{avg}_0` (Eq. 13)."""
+        """One cluster size :math:`C^{avg}_0` (Eq. 13): ln C0_0, ln C1_0 and ln μ_n = 0."""
         m = self.model
-        y = math.log(m.c10) + (np.arange(self.n_track) - 1.0) * math.log(m.cavg0)
-        y[0] = math.log(m.c00)
-        y[1] = math.log(m.c10)
-        return y
+        z = np.zeros(self.n_track)
+        z[0] = math.log(m.c00)
+        z[1] = math.log(m.c10)
+        return z
 
     def rhs(self, t, y):
         self.nfev += 1
         return qmom_rates(y, self.k, self.params, self.breakage, self.binom)
 
+    def trust(self, k: int) -> None:
+        """Use k nodes from now on (k were supported above the noise at an accepted step).
+
+        The right side builds only the trusted number of nodes, which grows between steps.
+        Were the count decided at every evaluation, a node whose recurrence coefficient sits
+        near the noise level would be dropped and re-added from one evaluation to the next,
+        and the integrator would crawl over the jumps of the quadrature error.
+        """
+        if k > self.params[7]:
+            self.params[7] = float(k)
+
+    def supported_nodes(self, y) -> int:
+        """Nodes the state supports with every new :math:`b_k` above ``trust_margin`` times
+        the noise, so that a node joins only once its position is well determined."""
+        _, nodes, _, _ = qmom_inversion(y, self.k, self.delta * self.trust_margin,
+                                        int(self.params[7]))
+        return int(nodes.size)
+
     def check(self, y) -> tuple[int, int, float]:
         """(flag, nodes used, smallest node in particles) of a state."""
         if not np.all(np.isfinite(y)):
             return NOT_FINITE, 0, math.nan
-        _, nodes, _, flag = qmom_inversion(y, self.k, self.delta)
+        _, nodes, _, flag = qmom_inversion(y, self.k, self.delta, int(self.params[7]))
         return int(flag), int(nodes.size), float(nodes.min() * math.exp(y[1] - y[0]))
 
     def moments(self, states: np.ndarray):
         """C0, C1 and (K >= 2) C2 of states with shape (n_track, n_points)."""
-        C = np.exp(states[:3]).copy()
-        return C[0], C[1], (C[2] if self.n_track > 2 else None)
+        return (np.exp(states[0]), np.exp(states[1]),
+                np.exp(self.log_c2(states)) if self.n_track > 2 else None)
+
+    @staticmethod
+    def log_c2(states):
+        r""":math:`\ln C^{(2)} = \ln C^{(0)} + 2\ln s + \ln\mu_2`."""
+        return 2.0 * states[1] - states[0] + states[2]
+
+    def overflows(self, state) -> bool:
+        """True when a tracked moment leaves the floating-point range (or is not finite)."""
+        if not np.all(np.isfinite(state)):
+            return True
+        logs = [state[0], state[1]]
+        if self.n_track > 2:
+            logs.append(self.log_c2(state))
+        return bool(np.max(np.abs(logs)) > LOG_LIMIT or np.max(np.abs(state[2:]), initial=0.0)
+                    > LOG_LIMIT)
 
 
 def _locate(fun, t0, t1, *, xtol):
@@ -172,8 +209,7 @@ def _locate_stop(system, dense, t_old, t_new, *, cavg_ok, overflow, flag):
         candidates.append((tc, STOPPED_CAVG, "mean cluster size C1/C0 fell below one "
                                              f"particle at theta = {tc:.6g}"))
     if overflow:
-        tc = _locate(lambda t: bool(np.all(np.abs(dense(t)) <= LOG_LIMIT)),
-                     t_old, t_new, xtol=1e-12)
+        tc = _locate(lambda t: not system.overflows(dense(t)), t_old, t_new, xtol=1e-12)
         candidates.append((tc, STOPPED_OVERFLOW,
                            f"a moment left the floating-point range at theta = {tc:.6g}"))
     elif flag != REALIZABLE:
@@ -198,8 +234,10 @@ def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int
     if system.model.cavg0 < 1.0:
         stop = (0.0, STOPPED_CAVG, f"C_avg_0 = {system.model.cavg0:g} is below one particle")
     t_end = float(theta[-1])
+    used = np.zeros(theta.size)  # nodes the quadrature had at each row
     while filled < theta.size and theta[filled] <= 0.0:
         states[:, filled] = y0
+        used[filled] = 1
         filled += 1
     if stop is None and t_end > 0.0:
         solver = LSODA(system.rhs, 0.0, y0, t_end, rtol=rtol, atol=rtol)
@@ -229,10 +267,11 @@ def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int
             t_new = float(solver.t)
             y_new = solver.y
             dense = None
-            bad_overflow = bool(np.any(np.abs(y_new) > LOG_LIMIT) or
-                                not np.all(np.isfinite(y_new)))
-            flag, _, _ = system.check(y_new) if not bad_overflow else (NOT_FINITE, 0, 0.0)
+            bad_overflow = system.overflows(y_new)
+            flag, k_new, _ = system.check(y_new) if not bad_overflow else (NOT_FINITE, 0, 0.0)
             cavg_ok = y_new[1] >= y_new[0]
+            if flag == REALIZABLE and k_new > system.params[7]:
+                system.trust(system.supported_nodes(y_new))
             if bad_overflow or flag != REALIZABLE or not cavg_ok:
                 dense = solver.dense_output()
                 stop = _locate_stop(system, dense, t_old, t_new, cavg_ok=cavg_ok,
@@ -246,10 +285,13 @@ def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int
                 if dense is None:
                     dense = solver.dense_output()
                 states[:, filled:j] = dense(theta[filled:j]).reshape(n, -1)
+                for i in range(filled, j):
+                    used[i] = system.check(states[:, i])[1]
                 filled = j
             if stop is not None:
                 break
-    return {"states": states[:, :filled], "filled": filled, "stop": stop, "steps": steps}
+    return {"states": states[:, :filled], "filled": filled, "stop": stop, "steps": steps,
+            "nodes_used": used[:filled]}
 
 
 class QMOMSolver(Solver):
@@ -305,7 +347,7 @@ class QMOMSolver(Solver):
         C0[at_start], C1[at_start] = model.c00, model.c10
         if C2 is not None:
             C2[at_start] = model.c10 ** 2 / model.c00
-        used = np.array([system.check(states[:, i])[1] for i in range(filled)], dtype=float)
+        used = raw["nodes_used"]
         stop = raw["stop"]
         settings = {"nodes": k, "rtol": rtol, "integrator": "LSODA",
                     "moment_noise": system.delta}
