@@ -47,8 +47,8 @@ def add_parser(sub):
                    help="name of the time column (any unit; tau is in the same unit)")
     g.add_argument("--sigma-column", default=None, metavar="NAME[,NAME...]",
                    help="absolute standard deviation of each measured value: one column per "
-                        "quantity, in the order of --quantity (default: estimated from the "
-                        "residuals, as a common relative noise)")
+                        "quantity, in the order of --quantity (default: each quantity's "
+                        "relative noise level is estimated from the residuals)")
     m = p.add_argument_group("model")
     m.add_argument("--cases", default="0:0,0:1,1:0,1:1", metavar="NU:LAM[,...]",
                    help="candidate exponents nu:lam (breakage ~ x^nu, attachment/detachment "

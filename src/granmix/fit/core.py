@@ -20,11 +20,18 @@ solvers):
 determine (singular values below 1e-6 of the largest, and the exact invariances of
 :data:`~granmix.fit.cases.DEGENERACIES`) get an infinite standard error (``null`` in JSON).
 
-Information criteria, with n residuals and k effective parameters (the fitted ones minus
-exact invariances): without sigma, :math:`\mathrm{AIC} = n\ln(\mathrm{RSS}/n) + 2(k+1)` and
-:math:`\mathrm{BIC} = n\ln(\mathrm{RSS}/n) + (k+1)\ln n` (the +1 is the noise variance);
-with sigma, :math:`\chi^2 + 2k` and :math:`\chi^2 + k\ln n`. RSS is floored at
-:math:`n\,(10^{-15})^2` so that noise-free data give finite values.
+Without sigma each measured quantity q has its own unknown noise level :math:`s_q` (in log
+space: a relative error): with several quantities the fit is repeated with residuals
+weighted by :math:`1/s_q` estimated from the previous fit, until the weights settle
+(feasible weighted least squares).
+
+Information criteria, with :math:`n_q` residuals per quantity (n in all) and k effective
+parameters (the fitted ones minus exact invariances): without sigma,
+:math:`\mathrm{AIC} = \sum_q n_q\ln(\mathrm{RSS}_q/n_q) + 2(k+Q)` and
+:math:`\mathrm{BIC} = \sum_q n_q\ln(\mathrm{RSS}_q/n_q) + (k+Q)\ln n` (the Q noise
+variances count as parameters); with sigma, :math:`\chi^2 + 2k` and
+:math:`\chi^2 + k\ln n`. Each :math:`\mathrm{RSS}_q` is floored at
+:math:`n_q\,(10^{-15})^2` so that noise-free data give finite values.
 """
 
 from __future__ import annotations
@@ -69,6 +76,8 @@ RANK_TOL = 1e-6
 _RSS_FLOOR = 1e-30
 #: Residual evaluations of each probe fit before the best probe is polished.
 PROBE_NFEV = 4
+#: Rounds of reweighting by each quantity's noise level (several quantities, no sigma).
+REWEIGHT_ROUNDS = 3
 
 
 @dataclass
@@ -94,14 +103,24 @@ class Criteria:
     k: int
     #: sqrt(RSS/(n_resolved - k)): the relative noise (no sigma) or sqrt(χ²/dof) (sigma).
     residual_sd: float = math.nan
+    #: The same per measured quantity (its share k/Q of the parameters).
+    residual_sd_by_quantity: dict = field(default_factory=dict)
 
 
-def information_criteria(rss: float, n: int, k: int, has_sigma: bool) -> Criteria:
-    """AIC and BIC of a least-squares fit (see the module docstring)."""
+def information_criteria(rss_q, n_q, k: int, has_sigma: bool) -> Criteria:
+    """AIC and BIC of a least-squares fit (see the module docstring).
+
+    ``rss_q`` and ``n_q`` are the residual sums of squares and point counts of each measured
+    quantity; without sigma each quantity has its own unknown noise variance.
+    """
+    rss_q = [float(v) for v in np.atleast_1d(rss_q)]
+    n_q = [int(v) for v in np.atleast_1d(n_q)]
+    rss, n = sum(rss_q), sum(n_q)
     if has_sigma:
         return Criteria(rss, rss + 2 * k, rss + k * math.log(n), n, k)
-    ll = n * math.log(max(rss, n * _RSS_FLOOR) / n)
-    return Criteria(rss, ll + 2 * (k + 1), ll + (k + 1) * math.log(n), n, k)
+    ll = sum(m * math.log(max(r, m * _RSS_FLOOR) / m) for r, m in zip(rss_q, n_q, strict=True))
+    k_all = k + len(n_q)
+    return Criteria(rss, ll + 2 * k_all, ll + k_all * math.log(n), n, k)
 
 
 @dataclass
@@ -189,6 +208,14 @@ class _Objective:
         self.nfev = 0
         self.held = 0
         self.stopped_at = None
+        self.weights = np.ones(len(series.channels))
+        self._row_weights = np.ones(self.n)
+
+    def set_weights(self, weights) -> None:
+        """Per-quantity weights 1/s_q of the residuals (their noise levels, in log space)."""
+        self.weights = np.asarray(weights, dtype=float)
+        self._row_weights = np.repeat(self.weights, len(self.series.t))
+        self._cache.clear()
 
     def values(self, x) -> dict[str, float]:
         v = dict(self.fixed)
@@ -223,7 +250,7 @@ class _Objective:
     def _residuals_of(self, z) -> np.ndarray:
         if z is None:
             return np.full(self.n, FAIL_RESIDUAL)
-        r = self.series.residuals(z)
+        r = self.series.residuals(z) * self._row_weights
         return r if np.all(np.isfinite(r)) else np.full(self.n, FAIL_RESIDUAL)
 
     def _pair(self, x):
@@ -447,6 +474,20 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     probes = [local_fit(x0, PROBE_NFEV) for x0 in starts] if len(starts) > 1 else []
     x_best = min(probes, key=lambda r: r.cost).x if probes else starts[0]
     best = local_fit(x_best, max_nfev)
+    q_n = len(series.channels)
+    if not series.has_sigma and q_n > 1:
+        # each quantity its own noise level: reweight by 1/s_q and refit (a few rounds)
+        for _ in range(REWEIGHT_ROUNDS):
+            z_now = obj.at_times(best.x, series.t)
+            if z_now is None:
+                break
+            s_q = _channel_sd(series, series.residuals(z_now), k_eff)
+            w_new = 1.0 / s_q
+            change = np.max(np.abs(w_new / obj.weights - 1.0))
+            obj.set_weights(w_new)
+            best = local_fit(best.x, max_nfev)
+            if change < 0.02:
+                break
     x = best.x
     values = obj.values(x)
     solver_warnings: list[str] = []
@@ -455,8 +496,10 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
         raise ParameterError(f"case {case_label(nu, lam)}: the solver fails at the best fit")
     held, stopped_at = obj.held, obj.stopped_at
     r = series.residuals(z_fit)
-    rss = float(r @ r)
-    crit = information_criteria(rss, n, k_eff, series.has_sigma)
+    m = len(series.t)
+    rss_q = [float(r[i * m:(i + 1) * m] @ r[i * m:(i + 1) * m]) for i in range(q_n)]
+    rss = sum(rss_q)
+    crit = information_criteria(rss_q, [m] * q_n, k_eff, series.has_sigma)
 
     # --- uncertainties -----------------------------------------------------------------
     case_warnings = [f"solver warning at the best fit: {w}" for w in dict.fromkeys(solver_warnings)]
@@ -468,7 +511,11 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     cov, undetermined, v_drop = _covariance(J, null)
     dof = n_resolved - k_eff
     crit.residual_sd = math.sqrt(rss / dof)  # dof > 0: checked above
-    s2 = 1.0 if series.has_sigma else rss / dof
+    crit.residual_sd_by_quantity = dict(zip(series.quantities,
+                                            (float(v) for v in _channel_sd(series, r, k_eff)),
+                                            strict=True))
+    rw = r * obj._row_weights  # the residuals the fit minimised (J is of these)
+    s2 = 1.0 if series.has_sigma else float(rw @ rw) / dof
     var = np.diag(cov) * s2
     se_log = np.where(undetermined, np.inf, np.sqrt(np.maximum(var, 0.0)))
     params = {name: Estimate(values[name], float(values[name] * se_log[j]))
@@ -534,6 +581,18 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
                   starts=len(starts), held=held, c00_input=c00)
     fit.tail = tail_comparison(series, fit)
     return fit
+
+
+def _channel_sd(series: MeasuredSeries, r: np.ndarray, k: int) -> np.ndarray:
+    """Residual standard deviation of each quantity, sharing the k parameters among them."""
+    m = len(series.t)
+    q_n = len(series.channels)
+    out = []
+    for i, c in enumerate(series.channels):
+        ri = r[i * m:(i + 1) * m]
+        dof = max(m - c.n_censored - k / q_n, 1.0)
+        out.append(max(math.sqrt(float(ri @ ri) / dof), 1e-15))
+    return np.array(out)
 
 
 def _split(series: MeasuredSeries, r: np.ndarray) -> dict[str, np.ndarray]:
@@ -659,9 +718,9 @@ def fit_baseline(series: MeasuredSeries) -> BaselineFit:
     rss = float(r @ r)
     J = jac(x)
     n_resolved = n - series.n_censored
-    s2 = 1.0 if series.has_sigma else (rss / (n_resolved - 2 * q_n)
-                                       if n_resolved > 2 * q_n else math.inf)
-    cov = np.linalg.pinv(J.T @ J) * s2
+    # the quantities' parameters are separate: each has its own noise level
+    s_q = np.ones(q_n) if series.has_sigma else _channel_sd(series, r, 2 * q_n)
+    cov = np.linalg.pinv(J.T @ J) * np.repeat(s_q ** 2, 2)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     params = {}
     for i, c in enumerate(series.channels):
@@ -672,7 +731,10 @@ def fit_baseline(series: MeasuredSeries) -> BaselineFit:
         else:
             params[n0] = Estimate(z0, z0 * se[2 * i])
         params[nk] = Estimate(float(x[2 * i + 1]), float(se[2 * i + 1]))
-    crit = information_criteria(rss, n, 2 * q_n, series.has_sigma)
+    rss_q = [float(r[i * m:(i + 1) * m] @ r[i * m:(i + 1) * m]) for i in range(q_n)]
+    crit = information_criteria(rss_q, [m] * q_n, 2 * q_n, series.has_sigma)
     if n_resolved > 2 * q_n:
         crit.residual_sd = math.sqrt(rss / (n_resolved - 2 * q_n))
+    crit.residual_sd_by_quantity = dict(zip(series.quantities, (float(v) for v in s_q),
+                                            strict=True))
     return BaselineFit(params=params, criteria=crit, z=z_of(x), residuals=_split(series, r))

@@ -30,8 +30,9 @@ only that the true :math:`z` lies below some level :math:`L`. It is kept as an u
   :math:`L = \max(z, 0) + 2\sigma`, and a resolved point has the log-space standard
   deviation :math:`s = \sigma/z` (delta method).
 * Without one, a point with :math:`z \le 0` is censored at the smallest positive :math:`z`
-  of that quantity, and all points share one unknown log-space standard deviation,
-  estimated from the residuals (relative noise of a common size).
+  of that quantity, and the points of each quantity share one unknown log-space standard
+  deviation (a relative noise level), estimated from the residuals
+  (:mod:`granmix.fit.core`).
 
 A measured S below −0.2 or above 1.2 (an intensity outside [−0.2, 1.2]) is not noise around
 full mixing, and is refused; so are NaN, negative times, scales below −0.2 (a scale in

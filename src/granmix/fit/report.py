@@ -101,7 +101,9 @@ class FitReport:
         d = {"nu": c.nu, "lam": c.lam, "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
              "n_points": crit.n_points, "params": {k: v.to_dict() for k, v in c.params.items()},
              "fixed": c.fixed, "delta_aic": self.delta_aic(c), "k": crit.k,
-             "residual_sd": crit.residual_sd, "n_censored": self.series.n_censored,
+             "residual_sd": crit.residual_sd,
+             "residual_sd_by_quantity": crit.residual_sd_by_quantity,
+             "n_censored": self.series.n_censored,
              "method": c.method, "not_identifiable": c.not_identifiable,
              "degeneracy": c.degeneracy,
              "correlation": {"names": names,
@@ -120,6 +122,7 @@ class FitReport:
         crit = b.criteria
         d = {"formula": b.formula, "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
              "n_points": crit.n_points, "k": crit.k, "residual_sd": crit.residual_sd,
+             "residual_sd_by_quantity": crit.residual_sd_by_quantity,
              "params": {k: v.to_dict() for k, v in b.params.items()},
              "delta_aic": crit.aic - self.best.criteria.aic}
         if arrays:
@@ -161,7 +164,8 @@ class FitReport:
         widths = [max(len(r[i]) for r in [head] + rows[:-1]) for i in range(len(head))]
         lines = [f"granmix fit: {s.source}: {', '.join(s.quantities)} at {len(s.t)} times "
                  f"({s.n_censored} censored point(s)); "
-                 f"{'sigma given' if s.has_sigma else 'sigma estimated from the residuals'}",
+                 + ("sigma given" if s.has_sigma
+                    else "noise of each quantity estimated from the residuals"),
                  "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)),
                  "  ".join("-" * w for w in widths)]
         for r in rows[:-1]:
