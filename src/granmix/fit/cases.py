@@ -21,6 +21,13 @@ With :math:`C^{(1)}_0 = 1`, Eq. 24 reads :math:`dC^{(1)}/d\theta = -C^{(1)}C^{(\
   :data:`DEGENERACIES`; S and :math:`C^{avg}/C^{avg}_0 = C^{(1)}C^{(0)}_0/C^{(0)}` are
   invariant, the cluster number :math:`C^{(0)}` is not (it scales by k). So these hold
   unless ``clusters`` is measured.
+* Where the initial cluster number is negligible next to the clusters breakage makes, the
+  same maps hold approximately with :math:`C^{(0)}_0` fixed; the fit then reports the two
+  parameters as strongly correlated and names the combination the data fix (for ν = 1,
+  λ = 0 from S alone: ``beta_eff/tau^2``).
+* For fractional ν or λ the attachment and detachment terms, :math:`(\xi \pm 1)^n - \xi^n`,
+  break the scaling; no exact invariance is known, and near ones are found numerically
+  (small singular values of the Jacobian, :mod:`granmix.fit.core`).
 """
 
 from __future__ import annotations
