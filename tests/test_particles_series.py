@@ -217,6 +217,9 @@ def test_table_input_with_t_column(tmp_path):
     assert s.table["n_clusters"].iloc[0] == 1
     with pytest.raises(GranmixError, match="--dt applies to steps"):
         analyze_particles([tmp_path / "table.csv"], 2, dt=0.1, progress=False)
+    write_series(tmp_path, gz_multi=False)
+    with pytest.raises(GranmixError, match="cannot be combined with snapshots that have no"):
+        analyze_particles([tmp_path / "table.csv", tmp_path / "dump0.txt"], 2, progress=False)
 
 
 def test_real_drum_snapshots():
