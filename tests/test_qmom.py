@@ -362,3 +362,29 @@ def test_cli_nodes_option_validated(capsys):
                      "--theta", "0,1"])
     _, err = capsys.readouterr()
     assert code == 2 and "nodes" in err
+
+
+def test_cli_help_lists_nodes(capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["solve", "--help"])
+    assert "--nodes" in capsys.readouterr().out
+
+
+# --- the convergence study behind the default K ------------------------------------------
+def test_convergence_study_rows_and_tables():
+    from granmix.studies.qmom_convergence import family_table, run_family, summary_table
+
+    rows = run_family(0.5, 0.25, nodes=(2, 3, 4))
+    assert [r["K"] for r in rows] == [2, 3, 4]
+    assert rows[0]["dC1"] > rows[1]["dC1"] > 0 and "dC1" not in rows[2]
+    assert all(r["limit"] == "Cavg<1" for r in rows)
+    assert "| 3 |" in summary_table(rows)
+    assert "| 0.5 | 0.25 |" in family_table(rows, k=3)
+
+
+@pytest.mark.slow
+def test_convergence_study_full():
+    from granmix.studies.qmom_convergence import main
+
+    text = main()
+    assert text.count("Cavg<1") == 12 and "| 6 |" in text

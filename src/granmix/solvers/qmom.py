@@ -99,8 +99,9 @@ from ._quadrature import (
 )
 from .base import Solver
 
-#: Largest node count accepted (the Hankel inversion loses digits fast beyond it).
-MAX_NODES = 12
+#: Largest node count accepted. The Hankel inversion loses digits fast with K: from K = 7 on
+#: the solves of the Figure 2 families already crawl or lose realizability early.
+MAX_NODES = 8
 
 _FLAG_TEXT = {NEGATIVE_B: "a recurrence coefficient b_k became negative",
               NEGATIVE_NODE: "a quadrature node reached zero or negative size",

@@ -14,8 +14,10 @@ The default node count of :class:`~granmix.solvers.qmom.QMOMSolver` (K = 4) is t
 K whose change to K + 1 stays below 5 % for both :math:`C^{(1)}` and :math:`C^{avg}` on every
 family at the probe times (measured: 2.7 % and 4.9 %), with one solve well under 100 ms.
 Larger K converge further, but only algebraically (:math:`\xi^{2/3}` is not smooth at
-ξ = 0, where the continuous model keeps clusters lighter than one particle), cost more, and
-from K ≈ 7 the Hankel inversion loses enough digits to make the integrator crawl.
+ξ = 0, where the continuous model keeps clusters lighter than one particle) and cost more.
+From K = 7 the Hankel inversion of these moment sets loses too many digits in double
+precision: the solves crawl into the work limit or lose realizability early, so the study
+stops at K = 6.
 
 Run ``python -m granmix.studies.qmom_convergence`` to print the tables.
 """
@@ -43,7 +45,7 @@ def family_model(nu: float, beta: float, lam: float = 2 / 3) -> MixingModel:
                        q=1.0, c00=1e-4, c10=1.0)
 
 
-def run_family(nu: float, beta: float, nodes=range(1, 8), theta_max: float = 1e4,
+def run_family(nu: float, beta: float, nodes=range(1, 7), theta_max: float = 1e4,
                points: int = 121, lam: float = 2 / 3) -> list[dict]:
     """Solve one family member for each K; one row per K with horizon, probes and time."""
     theta = np.concatenate([[0.0], np.geomspace(1e-2, theta_max, points)])
@@ -86,10 +88,12 @@ def _rel_change(a, b, column: str, theta: float) -> float:
 def _at(res, column, theta):
     t = res.theta[res.theta > 0]
     y = getattr(res, column)[res.theta > 0]
+    if t.size < 2 or not t[0] <= theta <= t[-1]:
+        raise ValueError(f"K = {res.settings['nodes']} does not reach the probe theta = {theta:g}")
     return float(np.exp(np.interp(np.log(theta), np.log(t), np.log(y))))
 
 
-def convergence_study(nus=NUS, betas=BETAS, nodes=range(1, 8)) -> list[dict]:
+def convergence_study(nus=NUS, betas=BETAS, nodes=range(1, 7)) -> list[dict]:
     """All rows of :func:`run_family` over the ν and β of the study."""
     rows = []
     for nu in nus:
