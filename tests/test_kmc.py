@@ -247,7 +247,11 @@ def test_ensemble_columns_and_delta_method():
     R = ds.sizes["run"]
     np.testing.assert_allclose(res.C0, ds.C0.mean("run"))
     np.testing.assert_allclose(res.Cavg, res.C1 / res.C0)  # ratio of the means
-    np.testing.assert_allclose(res.extra["C0_sem"], ds.C0.std("run", ddof=1) / math.sqrt(R))
+    np.testing.assert_allclose(res.extra["C0_sem"], ds.C0.std("run", ddof=1) / math.sqrt(R),
+                               atol=1e-15)
+    # θ = 0: every run is in the initial state, and the columns say so exactly
+    assert res.C0[0] == model.c00 and res.Cavg[0] == model.cavg0
+    assert all(res.extra[f"{q}_sem"][0] == 0 for q in kmc.ENSEMBLE_QUANTITIES)
     np.testing.assert_allclose(res.extra["C1_lo"], ds.C1.quantile(0.025, "run"))
     np.testing.assert_allclose(res.extra["S_hi"], ds.S.quantile(0.975, "run"))
     # jackknife standard error of the ratio of means, independent of the delta method
@@ -347,3 +351,21 @@ def test_cli_solve_kmc(tmp_path, capsys):
                  "--theta", "0,1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "multiple of the initial cluster size" in err[0]
+
+
+def test_figures_of_an_ensemble_and_of_the_size_study(tmp_path):
+    from granmix.plotting.kmc import plot_ensemble, plot_size_scaling
+
+    model = granmix.MixingModel(c00=1e-2)
+    theta = np.array([0.0, 1.0, 10.0, 100.0])
+    res = run_kmc(model, theta, particles=1000, runs=4, trajectories=True)
+    ref = granmix.solve(model, theta, method="moments")
+    axes = plot_ensemble(res, reference=ref)
+    assert len(axes) == 3 and len(axes[0].lines) >= 4 + 1 + 1
+    axes[0].figure.savefig(tmp_path / "ensemble.png")
+    ref = granmix.MixingResult(theta=theta, C0=res.C0 * 1.01, C1=res.C1 * 0.99, model=model,
+                               method="test")
+    study = kmc.size_scaling(model, theta, [1000, 2000], 4, ref, workers=1)
+    axes = plot_size_scaling(study, 2)
+    axes[0].figure.savefig(tmp_path / "scaling.png")
+    assert (tmp_path / "scaling.png").stat().st_size > 0

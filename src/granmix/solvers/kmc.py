@@ -306,39 +306,57 @@ def _pool(spec, theta, seeds, workers, bar):
     return clusters, free, counters
 
 
-def ensemble_columns(C0_runs: np.ndarray, C1_runs: np.ndarray, c10: float, cavg0: float):
-    r"""Means, bands and standard errors of an ensemble of runs (arrays (runs, theta)).
+def ensemble_columns(clusters: np.ndarray, mass: np.ndarray, omega: float, c10: float,
+                     cavg0: float):
+    r"""Means, bands and standard errors of an ensemble of runs.
 
-    Returns ``(C0_mean, C1_mean, extra)``. ``extra`` has ``Q_lo``, ``Q_hi`` (quantiles
-    :data:`BAND` across runs) for Q in :data:`ENSEMBLE_QUANTITIES`, and ``Q_sem`` when there
-    are at least two runs. The mean :math:`C^{avg}` is :math:`\bar C^{(1)}/\bar C^{(0)}`,
-    whose standard error is the delta method's
+    ``clusters`` and ``mass`` are the integer counts M and :math:`\sum i` of each run at
+    each θ, arrays (runs, theta); the concentrations are counts / Ω. Returns
+    ``(C0_mean, C1_mean, extra)``. ``extra`` has ``Q_lo``, ``Q_hi`` (quantiles :data:`BAND`
+    across runs) for Q in :data:`ENSEMBLE_QUANTITIES`, and ``Q_sem`` when there are at least
+    two runs. The mean :math:`C^{avg}` is :math:`ar C^{(1)}/ar C^{(0)}`, whose standard
+    error is the delta method's
 
     .. math::
 
-       \mathrm{sem}^2 = \frac{\mathrm{Var}\,C^{(1)} - 2C^{avg}\,\mathrm{Cov}(C^{(0)},C^{(1)})
-       + (C^{avg})^2\,\mathrm{Var}\,C^{(0)}}{R\,(\bar C^{(0)})^2} .
+       \mathrm{sem}^2 = rac{\mathrm{Var}\,C^{(1)} - 2C^{avg}\,\mathrm{Cov}(C^{(0)},C^{(1)})
+       + (C^{avg})^2\,\mathrm{Var}\,C^{(0)}}{R\,(ar C^{(0)})^2} .
+
+    Sums and deviations are taken on the counts, so rows where every run agrees (θ = 0)
+    come out exact, with a standard error of exactly 0.
     """
-    R = C0_runs.shape[0]
-    m0 = C0_runs.mean(axis=0)
-    m1 = C1_runs.mean(axis=0)
-    per_run = {"C0": C0_runs, "C1": C1_runs, "S": c10 - C1_runs}
-    per_run["Cavg"] = scale_of_segregation(C0_runs, C1_runs)
-    per_run["Cavg_norm"] = per_run["Cavg"] / cavg0
+    R = clusters.shape[0]
+    n0 = clusters.sum(axis=0)
+    n1 = mass.sum(axis=0)
+    m0 = n0 / (R * omega)
+    m1 = n1 / (R * omega)
+    cavg_runs = scale_of_segregation(clusters, mass)
+    per_run = {"C0": clusters, "C1": mass, "S": -mass, "Cavg": cavg_runs,
+               "Cavg_norm": cavg_runs}
+    scale = {"C0": 1 / omega, "C1": 1 / omega, "S": 1 / omega, "Cavg": 1.0,
+             "Cavg_norm": 1 / cavg0}
+    offset = {"S": c10}
     extra: dict[str, np.ndarray] = {}
     sem = {}
     if R >= 2:
-        v0 = C0_runs.var(axis=0, ddof=1)
-        v1 = C1_runs.var(axis=0, ddof=1)
-        cov = ((C0_runs - m0) * (C1_runs - m1)).sum(axis=0) / (R - 1)
-        ratio = scale_of_segregation(m0, m1)
+        d0 = clusters - n0 / R
+        d1 = mass - n1 / R
+        v0 = (d0 * d0).sum(axis=0) / (R - 1)
+        v1 = (d1 * d1).sum(axis=0) / (R - 1)
+        cov = (d0 * d1).sum(axis=0) / (R - 1)
+        ratio = scale_of_segregation(n0, n1)
         num = np.maximum(v1 - 2 * ratio * cov + ratio ** 2 * v0, 0.0)
-        var_ratio = np.zeros_like(m0)
-        np.divide(num, R * m0 ** 2, out=var_ratio, where=m0 > 0)
-        sem = {"C0": np.sqrt(v0 / R), "C1": np.sqrt(v1 / R), "S": np.sqrt(v1 / R),
-               "Cavg": np.sqrt(var_ratio), "Cavg_norm": np.sqrt(var_ratio) / cavg0}
+        var_ratio = np.zeros(n0.shape)
+        np.divide(num * R, n0.astype(float) ** 2, out=var_ratio, where=n0 > 0)
+        sem = {"C0": np.sqrt(v0 / R) / omega, "C1": np.sqrt(v1 / R) / omega,
+               "S": np.sqrt(v1 / R) / omega, "Cavg": np.sqrt(var_ratio),
+               "Cavg_norm": np.sqrt(var_ratio) / cavg0}
     for q in ENSEMBLE_QUANTITIES:
         lo, hi = np.quantile(per_run[q], BAND, axis=0)
+        if q == "S":  # S = C1_0 - C1: its quantiles are those of -mass, shifted
+            lo, hi = lo * scale[q] + offset[q], hi * scale[q] + offset[q]
+        else:
+            lo, hi = lo * scale[q], hi * scale[q]
         extra[f"{q}_lo"] = lo
         extra[f"{q}_hi"] = hi
         if sem:
@@ -432,9 +450,9 @@ class KMCSolver(Solver):
         spec = KernelSpec.of(model, system, diagnostics=diagnostics)
         entropy, seeds = run_seeds(seed, runs)
         clusters, free, counters = simulate_ensemble(spec, theta, seeds, workers, progress)
-        C0_runs = clusters / system.omega
-        C1_runs = (system.particles - free) / system.omega
-        C0, C1, extra = ensemble_columns(C0_runs, C1_runs, model.c10, model.cavg0)
+        mass = system.particles - free
+        C0, C1, extra = ensemble_columns(clusters, mass, system.omega, model.c10,
+                                         model.cavg0)
         totals = counters.sum(axis=0)
         ext = counters[:, RUN_COUNTERS.index("extinction_time")]
         counts = {f"events_{n}": int(totals[j]) for j, n in enumerate(RUN_COUNTERS[:6])}
@@ -460,7 +478,8 @@ class KMCSolver(Solver):
         # model's validity horizon does not apply (C^avg = 0 only once every run is empty)
         result.horizon = None
         if trajectories is not False:
-            ds = trajectories_dataset(theta, C0_runs, C1_runs, counters, model)
+            ds = trajectories_dataset(theta, clusters / system.omega, mass / system.omega,
+                                      counters, model)
             result.trajectories = ds
             if trajectories is not True:
                 write_trajectories(ds, trajectories)
