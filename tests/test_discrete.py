@@ -280,3 +280,15 @@ def test_refuses_fractional_initial_clusters():
         solve(MixingModel(c00=0.01), [0, 1], method="discrete", max_size=50)
     with pytest.raises(ParameterError, match="sections_per_doubling"):
         solve(MixingModel(c00=0.01), [0, 1], method="discrete", sections_per_doubling=0)
+
+
+@pytest.mark.parametrize("S", [0.0, 0.3, 0.999, 1.6])
+def test_compiled_drift_matches_numpy(S):
+    rng = np.random.default_rng(5)
+    m = only("detachment", "attachment", lam=0.7, c00=0.01)
+    g = make_grid(100, exact_max=6, sections_per_doubling=3, max_size=500)
+    system = DiscreteSystem(m, g)
+    y = np.concatenate([rng.random(g.size) * 1e-3, [S]])
+    y[5] = 0.0
+    np.testing.assert_allclose(system.rhs(0.0, y), system.rhs_numpy(0.0, y), rtol=1e-12,
+                               atol=1e-18)

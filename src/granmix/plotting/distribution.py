@@ -120,7 +120,8 @@ def plot_discrete_vs_moments(comparisons, path=None):
             for i, (key, norm) in enumerate((("C0", 1.0), ("Cavg", c["cavg0"]))):
                 ax = axes[i, j]
                 yd, ym = c["discrete"][key] / norm, c["moments"][key] / norm
-                kd, km = pos & (yd > 0), pos & (ym > 0)
+                kd = pos & np.isfinite(yd) & (np.nan_to_num(yd) > 0)
+                km = pos & (ym > 0)
                 ax.loglog(th[kd], yd[kd], color=colors[c["cavg0"]],
                           label=f"discrete, $C^{{avg}}_0$ = {c['cavg0']:.0e}")
                 ax.loglog(th[km], ym[km], color=colors[c["cavg0"]], ls="--", lw=0.9)

@@ -134,20 +134,98 @@ def fragment_matrix(pivots, family, N, q):
 
 
 @njit(cache=True)
-def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, out):
+def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, row_start, floor, out):
     """Fixed-pivot aggregation rates of the listed pairs, added into ``out``.
 
     Pair p joins pivots pk[p] <= pl[p] at rate pcoef[p] C_k C_l (2α for distinct pivots,
     α for a pivot with itself); the aggregate goes to pivots pt[p] and pt1[p] with weights
-    pw[p] and 1 - pw[p].
+    pw[p] and 1 - pw[p]. Pairs are sorted by k; ``row_start[k]`` is the first pair of row k.
+    Pairs whose rate is below ``floor`` are skipped whole (gain and both losses), which keeps
+    number and mass exact; the caller picks ``floor`` far below the integration tolerance.
     """
-    for p in range(pk.shape[0]):
-        k = pk[p]
-        l = pl[p]
-        r = pcoef[p] * C[k] * C[l]
-        if r == 0.0:
+    cmax = 0.0
+    for k in range(C.shape[0]):
+        if C[k] > cmax:
+            cmax = C[k]
+    for k in range(row_start.shape[0] - 1):
+        ck = C[k]
+        if 2.0 * ck * cmax * pcoef[row_start[k]] < floor if row_start[k] < row_start[k + 1] \
+                else True:
             continue
-        out[pt[p]] += r * pw[p]
-        out[pt1[p]] += r * (1.0 - pw[p])
-        out[k] -= r
-        out[l] -= r
+        for p in range(row_start[k], row_start[k + 1]):
+            l = pl[p]
+            r = pcoef[p] * ck * C[l]
+            if r < floor and r > -floor:
+                continue
+            out[pt[p]] += r * pw[p]
+            out[pt1[p]] += r * (1.0 - pw[p])
+            out[k] -= r
+            out[l] -= r
+
+
+@njit(cache=True)
+def drift_rate(C, S, G, lo, hi, att, det, anti, dC):
+    """Detachment and attachment on the pivots, added into ``dC``; returns dS/dθ of them.
+
+    The same rule as :meth:`granmix.solvers.discrete.DiscreteSystem.drift_weights` and
+    ``_antidiffusion`` (three-point moves matching the mean and, where possible, the
+    variance of the ±1 shifts; upwind with a limited anti-diffusive transfer elsewhere),
+    fused into one loop. ``hi[K-1]`` is ignored (no pivot above the top).
+    """
+    K = C.shape[0]
+    dS = 0.0
+    for k in range(K):
+        g = G[k]
+        m = (att * S - det) * g
+        V = (att * S + det) * g
+        top = k == K - 1
+        if top:
+            up = 0.0
+            down = -m / lo[k]
+        else:
+            up = (V + m * lo[k]) / (hi[k] * (hi[k] + lo[k]))
+            down = (V - m * hi[k]) / (lo[k] * (hi[k] + lo[k]))
+        a_dn = 0.0
+        a_up = 0.0
+        if up < 0.0:
+            a_dn = -up
+            up = 0.0
+            down = -m / lo[k]
+        if down < 0.0:
+            if not top:
+                a_up = -down
+                up = m / hi[k]
+            else:
+                up = 0.0
+            down = 0.0
+        c = C[k]
+        dC[k] -= (up + down) * c
+        if not top:
+            dC[k + 1] += up * c
+        if k >= 1:
+            dC[k - 1] += down * c
+        free = down * lo[k] - (0.0 if top else up * hi[k])
+        if k == 0:
+            free += down
+        dS += free * c
+        if anti:
+            if a_dn > 0.0 and not top:
+                c0 = max(c, 0.0)
+                c1 = max(C[k + 1], 0.0)
+                if c0 + c1 > 0.0:
+                    T = a_dn * c0 * c1 / (c0 + c1)
+                    rho = hi[k] / lo[k]
+                    dC[k] += (1.0 + rho) * T
+                    dC[k + 1] -= T
+                    if k >= 1:
+                        dC[k - 1] -= rho * T
+            if a_up > 0.0 and k >= 1:
+                c0 = max(C[k - 1], 0.0)
+                c1 = max(c, 0.0)
+                if c0 + c1 > 0.0:
+                    T = a_up * c0 * c1 / (c0 + c1)
+                    rho = lo[k] / hi[k]
+                    dC[k] += (1.0 + rho) * T
+                    dC[k - 1] -= T
+                    dC[k + 1] -= rho * T
+    return dS

@@ -60,7 +60,10 @@ initial size a pivot), so that clusters of 10^6 particles take a few hundred cla
   Ramkrishna 1996): a product of size v between pivots :math:`x_l \le v \le x_{l+1}` goes to
   both with weights that conserve number and mass. This covers fragments and aggregates;
   aggregates larger than the top pivot are not formed (the pair's rate is zero), so number
-  and mass are conserved exactly, and the suppressed share is reported;
+  and mass are conserved exactly, and the mass near the top is reported. Pairs whose rate
+  is so small that all of them together could move less than 1e-3 of the absolute
+  tolerance over the run are skipped whole (both clusters and the aggregate), which keeps
+  number and mass exact and saves most of the pair loop in the empty tail;
 * the ±1 shifts of detachment and attachment are the same rule applied to v = x ∓ 1: from a
   pivot with neighbours a distance Δ away, a fraction 1/Δ of the clusters moves to the
   neighbour per event, which changes the section's mass by exactly one particle per event.
@@ -259,6 +262,7 @@ class DiscreteSystem:
         self.G = x ** lam
         self.d_lo = np.concatenate([[1.0], np.diff(x)])   # to the pivot below (or size 1)
         self.d_hi = np.concatenate([np.diff(x), [np.inf]])  # to the pivot above
+        self._hi_finite = np.concatenate([np.diff(x), [1.0]])
         # --- breakage -------------------------------------------------------------------
         self.brk_on = model.breakage and model.beta > 0
         if self.brk_on:
@@ -271,6 +275,8 @@ class DiscreteSystem:
             self.brk_free = np.zeros(K)
         # --- aggregation: constant kernel 2α per unordered pair -------------------------
         self.alpha = model.alpha_eff
+        #: aggregation pair rates below this are skipped (set by the solver from its atol)
+        self.rate_floor = 0.0
         self.agg_on = self.alpha > 0
         self.fft_agg = grid.is_exact  # direct convolution (np.convolve) on consecutive sizes
         if self.agg_on and not self.fft_agg:
@@ -408,6 +414,7 @@ class DiscreteSystem:
         coef = np.where(kk == ll, self.alpha, 2.0 * self.alpha)
         self.pk, self.pl, self.pt, self.pt1 = kk, ll, t, t1
         self.pw, self.pcoef = w, coef
+        self.row_start = np.searchsorted(kk, np.arange(K + 1)).astype(np.int64)
         self.pself = kk == ll
         # pairs whose product would pass the top pivot: not formed (reported)
         kx, lx = np.triu_indices(K)
@@ -439,7 +446,7 @@ class DiscreteSystem:
 
         out = np.zeros(K)
         aggregation_rate(np.ascontiguousarray(C), self.pk, self.pl, self.pt, self.pt1,
-                         self.pw, self.pcoef, out)
+                         self.pw, self.pcoef, self.row_start, self.rate_floor, out)
         return out
 
     def aggregation_jacobian(self, C):
@@ -474,18 +481,29 @@ class DiscreteSystem:
         y[self.grid.index(initial_size)] = self.model.c00
         return y
 
+    def rhs_numpy(self, t, y):
+        """The drift part of :meth:`rhs` in numpy (a check of the compiled loop)."""
+        C, S = y[:-1], y[-1]
+        dC = np.zeros(self.K)
+        up, down, _, _, anti = self.drift_weights(S)
+        dC -= (up + down) * C
+        dC[1:] += (up * C)[:-1]
+        dC[:-1] += (down * C)[1:]
+        dS = self._drift_free(up, down) @ C
+        if self.antidiffusion:
+            dC += self._antidiffusion(C, anti)
+        return np.concatenate([dC, [dS]])
+
     def rhs(self, t, y):
         C, S = y[:-1], y[-1]
         dC = np.zeros(self.K)
         dS = 0.0
         if self.det_on or self.att_on:
-            up, down, _, _, anti = self.drift_weights(S)
-            dC -= (up + down) * C
-            dC[1:] += (up * C)[:-1]
-            dC[:-1] += (down * C)[1:]
-            dS += self._drift_free(up, down) @ C
-            if self.antidiffusion:
-                dC += self._antidiffusion(C, anti)
+            from ._discrete_numba import drift_rate
+
+            dS += drift_rate(np.ascontiguousarray(C), float(S), self.G, self.d_lo,
+                             self._hi_finite, float(self.att_on), float(self.det_on),
+                             self.antidiffusion, dC)
         if self.brk_on:
             dC += self.brk @ C
             dS += self.brk_free @ C
@@ -575,6 +593,9 @@ class DiscreteSolver(Solver):
         grid = make_grid(n0, mode=mode, exact_max=exact_max,
                          sections_per_doubling=sections_per_doubling, max_size=max_size)
         system = DiscreteSystem(model, grid)
+        if system.agg_on and not system.fft_agg and theta[-1] > 0:
+            # all skipped pairs together move less than 1e-3 atol over the whole run
+            system.rate_floor = 1e-3 * atol * model.c00 / (system.pk.size * float(theta[-1]))
         y0 = system.initial_state(n0)
         atol_vec = np.full(grid.size + 1, atol * model.c00)
         atol_vec[-1] = atol * model.c10
