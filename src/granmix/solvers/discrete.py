@@ -64,17 +64,32 @@ initial size a pivot), so that clusters of 10^6 particles take a few hundred cla
   is so small that all of them together could move less than 1e-3 of the absolute
   tolerance over the run are skipped whole (both clusters and the aggregate), which keeps
   number and mass exact and saves most of the pair loop in the empty tail;
-* the ±1 shifts of detachment and attachment are the same rule applied to v = x ∓ 1: from a
-  pivot with neighbours a distance Δ away, a fraction 1/Δ of the clusters moves to the
-  neighbour per event, which changes the section's mass by exactly one particle per event.
-  On the exact classes (Δ = 1) this is the exact shift; in the sections it is number- and
-  mass-conserving upwinding, whose only error is extra spreading of the sizes, and it
-  vanishes as the sections are refined.
+* the ±1 shifts of detachment and attachment are taken together: per unit θ a cluster at
+  pivot x drifts by :math:`m = (S-1)x^\lambda` and spreads by :math:`V = (1+S)x^\lambda`
+  (mean and variance of its shifts). It moves to the neighbouring pivots, a distance
+  :math:`\Delta_\pm` away, at rates that match m exactly (so number and mass are exact)
+  and V where the rates can stay non-negative (:meth:`DiscreteSystem.drift_weights`); on
+  the exact classes (:math:`\Delta_\pm = 1`) these are the events themselves. In wide
+  sections early on (S small) matching V would need a negative rate: the move is then
+  upwind, with a limited anti-diffusive transfer that cannot make a concentration negative
+  (:meth:`DiscreteSystem._antidiffusion`). Treating attachment and detachment as two
+  separate upwind moves would make each cluster random-walk by a section width per event
+  once S ≈ 1, when the two nearly cancel; that spread the sizes over decades and made
+  :math:`C^{(1)}` depend on the top of the grid by a factor of five.
 
 The stiff system (rates up to :math:`\beta\,i_{max}^\nu` and :math:`i_{max}^\lambda`) is
 integrated by scipy's BDF with the exact dense Jacobian. Tiny negative values of the
 integration error (below the absolute tolerance) are set to zero in the output; a larger
 negative value is an error, never returned.
+
+Notes
+-----
+The paper writes only the continuous balance (Eqs. 3, 4, 9); this integer form is the one
+its text implies (particles of mass :math:`x_m`, the monomer balance of Eq. 4 kept apart
+from the clusters). Two choices follow the continuous equations where the discrete picture
+leaves room: free particles only attach to clusters (Eq. 3 has no term pairing two
+monomers, Eq. 4 none consuming two), and Eq. 9's aggregation term, written for the
+continuous density, is taken with i, j >= 2 only.
 """
 
 from __future__ import annotations
@@ -88,7 +103,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from threadpoolctl import threadpool_limits
 
-from ..errors import ParameterError
+from ..errors import GranmixError, ParameterError
 from ..model import MixingModel, check_int, check_real
 from ..result import SUCCESS, MixingResult
 from .base import Solver
@@ -608,7 +623,7 @@ class DiscreteSolver(Solver):
                 sol = solve_ivp(rhs, (0.0, t_end), y0, method=integrator,
                                 jac=system.jac, rtol=rtol, atol=atol_vec, t_eval=theta)
             if sol.status != 0:
-                raise RuntimeError(f"discrete integration failed: {sol.message}")
+                raise GranmixError(f"discrete integration failed: {sol.message}")
             Y = sol.y
             nfev, njev, nlu = int(sol.nfev), int(sol.njev), int(sol.nlu)
         else:
@@ -619,7 +634,7 @@ class DiscreteSolver(Solver):
         if np.any(neg):
             worst = float(-C.min())
             if worst > 1e3 * atol * model.c00:
-                raise RuntimeError(f"discrete integration went negative ({-worst:.3g}); "
+                raise GranmixError(f"discrete integration went negative ({-worst:.3g}); "
                                    "tighten rtol/atol")
             C[neg] = 0.0
         x = system.x
