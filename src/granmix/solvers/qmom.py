@@ -47,11 +47,18 @@ Numerics
   the nodes the moments support above their noise (a running error bound scaled by the
   integration tolerance) and from then on the right side uses that many: the solve starts
   with one node and gains nodes as the population spreads, never flickering between counts.
-* **Integrator.** LSODA (stiff/non-stiff switching) in :math:`y`, stepped one step at a
-  time with at most ``max_steps`` steps; the dense output gives the requested θ.
+* **Integrator.** LSODA (stiff/non-stiff switching) on that state, stepped one step at a
+  time with at most ``max_steps`` steps (reaching the cap ends the solve with status
+  :data:`~granmix.result.STOPPED_UNREALIZABLE` and a message saying so: in practice it
+  happens only where the moments approach the edge of realizability, or for K >= 7); the
+  dense output gives the requested θ. Exceptions from the inversion end the solve the
+  same way; a moment beyond 1e±300 ends it with
+  :data:`~granmix.result.STOPPED_OVERFLOW`.
 * **Horizon.** After each step the solver checks (i) :math:`C^{avg} = C^{(1)}/C^{(0)} \ge 1`
   and (ii) that the moments are realizable by a distribution on sizes >= 0: every
-  recurrence coefficient :math:`b_k > 0` and every node > 0. The first θ where either fails
+  recurrence coefficient :math:`b_k > 0` and every node > 0 (a node lighter than
+  :data:`~granmix.solvers._quadrature.ZERO_SIZE` = 1e-6 particles counts as having reached
+  zero: it approaches 0 only asymptotically). The first θ where either fails
   (located by root finding on the dense output) ends the solve: the result holds the rows
   up to it, with status :data:`~granmix.result.STOPPED_CAVG` or
   :data:`~granmix.result.STOPPED_UNREALIZABLE`, and ``horizon = stopped_at`` = that θ.
@@ -67,6 +74,12 @@ Notes
 The continuous model lets detachment act on clusters lighter than one particle (NOTES.md):
 the exact moments then drift towards those of a distribution reaching negative sizes, which
 is why the realizability horizon exists even where every term is exact (ν = λ = 0).
+The paper has no such horizon: it is a property of the continuous model that the paper's
+closed forms hide, since they never reconstruct the distribution.
+
+Known limitation: with the equal-fragment kernel and many daughters (N >= 7), whose sizes
+form a lattice N-fold apart, K >= 4 can lose realizability (or crawl) very early, while
+C^avg is still huge; fewer nodes then go further.
 
 For fractional λ the Gauss rule converges only algebraically in K: :math:`\xi^\lambda` is
 not smooth at ξ = 0, and the continuous model keeps mass near (and at) zero size. Against an
