@@ -95,10 +95,12 @@ def _at(res, column, theta):
 
 def convergence_study(nus=NUS, betas=BETAS, nodes=range(1, 7)) -> list[dict]:
     """All rows of :func:`run_family` over the ν and β of the study."""
+    from tqdm import tqdm
+
     rows = []
-    for nu in nus:
-        for beta in betas:
-            rows.extend(run_family(nu, beta, nodes))
+    cases = [(nu, beta) for nu in nus for beta in betas]
+    for nu, beta in tqdm(cases, desc="qmom convergence", unit="family", disable=None):
+        rows.extend(run_family(nu, beta, nodes))
     return rows
 
 
