@@ -231,7 +231,8 @@ def ensemble_demo(out_dir):
     axes = plot_ensemble(res, reference=disc)
     path = out_dir / "kmc_ensemble_fig2.png"
     axes[0].figure.savefig(path, dpi=120)
-    return (f"`granmix solve --method kmc --particles 1e6 --runs 10 --theta-max 1e4 --log`: "
+    return (f"`granmix solve --method kmc --particles 1e6 --runs 10 --seed 2 --theta-max 1e4 "
+            f"--points 61 --log --theta-min 1e-2`: "
             f"Figure 2 case, 10 runs of 10^6 particles ({res.counters['events']:,} events) "
             f"in {wall:.1f} s wall on {res.settings['workers']} workers; figure "
             f"`{path}`."), res
