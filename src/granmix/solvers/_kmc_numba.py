@@ -82,6 +82,13 @@ def size_class(s, n_classes):
 
 
 @njit(cache=True, error_model="numpy")
+def index_below(w, m):
+    """floor(w) for w uniform on [0, m), kept below m against rounding."""
+    p = int(w)
+    return m - 1 if p >= m else p
+
+
+@njit(cache=True, error_model="numpy")
 def power(s, table, exponent):
     """s**exponent from the table for small s."""
     if s < table.size:
@@ -418,9 +425,7 @@ def advance(sz, start, istate, fstate, theta, k, out_clusters, out_free, max_eve
             detach = v < r_det
             w = v / det_on if detach else (v - r_det) / (att_on * n_free * inv_omega)
             if lam_uniform:
-                p = int(w)
-                if p >= m:
-                    p = m - 1
+                p = index_below(w, m)
                 c = size_class(sz[p], n_classes)
             else:
                 p, c = pick(sz, start, w, g, w_lam, pow_lam, lam, rng)
@@ -458,12 +463,8 @@ def advance(sz, start, istate, fstate, theta, k, out_clusters, out_free, max_eve
         elif v < r_det + r_att + r_agg:
             # aggregation of a uniformly chosen unordered pair
             n_agg += 1
-            p1 = int(uniform(rng) * m)
-            if p1 >= m:
-                p1 = m - 1
-            p2 = int(uniform(rng) * (m - 1))
-            if p2 >= m - 1:
-                p2 = m - 2
+            p1 = index_below(uniform(rng) * m, m)
+            p2 = index_below(uniform(rng) * (m - 1), m - 1)
             if p2 >= p1:
                 p2 += 1
             s1 = sz[p1]
@@ -482,9 +483,7 @@ def advance(sz, start, istate, fstate, theta, k, out_clusters, out_free, max_eve
             if w < 0.0:
                 w = 0.0
             if nu_uniform:
-                p = int(w)
-                if p >= m:
-                    p = m - 1
+                p = index_below(w, m)
                 c = size_class(sz[p], n_classes)
             else:
                 p, c = pick(sz, start, w, b, w_nu, pow_nu, nu, rng)
