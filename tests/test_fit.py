@@ -82,6 +82,13 @@ def test_S_alone_for_nu1_lam0_identifies_only_beta_over_tau_squared_sharply():
     assert v["beta_eff"] / v["tau"] ** 2 == pytest.approx(0.05 / 4.0, rel=1e-6)
     assert v["tau"] == pytest.approx(2.0, rel=1e-3)
     assert any("tau and beta_eff are strongly correlated" in w for w in f.warnings)
+    # with noise the valley is open towards large tau: the fit says which combination it fixes
+    noisy = synthetic_series(1.0, 0.0, t=BASE_TIMES, quantities=("S",), noise=0.05, seed=1,
+                             **BASE_TRUTH)
+    g = gf.fit_case(noisy, 1.0, 0.0, c00=BASE_TRUTH["c00"])
+    assert any("the data fix mainly beta_eff/tau^2" in w for w in g.warnings), g.warnings
+    ratio = g.params["beta_eff"].value / g.params["tau"].value ** 2
+    assert ratio == pytest.approx(0.05 / 4.0, rel=0.2)
 
 
 def test_lambda_one_S_alone_fits_tau_only_and_says_why():

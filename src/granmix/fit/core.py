@@ -78,6 +78,8 @@ _RSS_FLOOR = 1e-30
 PROBE_NFEV = 4
 #: Rounds of reweighting by each quantity's noise level (several quantities, no sigma).
 REWEIGHT_ROUNDS = 3
+#: Relative change of the weights below which the reweighting stops.
+REWEIGHT_TOL = 0.05
 
 
 @dataclass
@@ -473,21 +475,26 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     # probe every start briefly, then polish the best probe
     probes = [local_fit(x0, PROBE_NFEV) for x0 in starts] if len(starts) > 1 else []
     x_best = min(probes, key=lambda r: r.cost).x if probes else starts[0]
-    best = local_fit(x_best, max_nfev)
     q_n = len(series.channels)
-    if not series.has_sigma and q_n > 1:
-        # each quantity its own noise level: reweight by 1/s_q and refit (a few rounds)
-        for _ in range(REWEIGHT_ROUNDS):
-            z_now = obj.at_times(best.x, series.t)
-            if z_now is None:
-                break
-            s_q = _channel_sd(series, series.residuals(z_now), k_eff)
-            w_new = 1.0 / s_q
-            change = np.max(np.abs(w_new / obj.weights - 1.0))
-            obj.set_weights(w_new)
-            best = local_fit(best.x, max_nfev)
-            if change < 0.02:
-                break
+    reweight = not series.has_sigma and q_n > 1
+
+    def update_weights(x_now) -> float:
+        """Set the weights 1/s_q from the residuals at x_now; return their relative change."""
+        z_now = obj.at_times(x_now, series.t)
+        if z_now is None:
+            return 0.0
+        w_new = 1.0 / _channel_sd(series, series.residuals(z_now), k_eff)
+        change = float(np.max(np.abs(w_new / obj.weights - 1.0)))
+        obj.set_weights(w_new)
+        return change
+
+    if reweight:  # each quantity its own noise level, from the best probe
+        update_weights(x_best)
+    best = local_fit(x_best, max_nfev)
+    for _ in range(REWEIGHT_ROUNDS if reweight else 0):
+        if update_weights(best.x) < REWEIGHT_TOL:
+            break
+        best = local_fit(best.x, max_nfev)
     x = best.x
     values = obj.values(x)
     solver_warnings: list[str] = []
