@@ -175,10 +175,17 @@ class CaseFit:
     starts: int = 0
     held: int = 0
     c00_input: float = 1e-4
+    solver_options: dict = field(default_factory=dict)
 
     @property
     def label(self) -> str:
         return case_label(self.nu, self.lam)
+
+    def predict_at(self, t, quantities=None) -> dict[str, np.ndarray]:
+        """The fitted case's z of each quantity at times ``t`` (sorted), e.g. for a figure."""
+        v = {"alpha": 1.0, "beta_eff": 1.0, "c00": self.c00_input, **self.values}
+        return predict(self.nu, self.lam, v, np.asarray(t, dtype=float),
+                       list(quantities or self.z), self.method, self.solver_options).z
 
     @property
     def values(self) -> dict[str, float]:
@@ -585,7 +592,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
                   not_identifiable=absent, criteria=crit, correlation=corr,
                   z=z_fit, residuals=_split(series, r), degeneracy=deg_out, warnings=case_warnings,
                   success=bool(best.success), message=str(best.message), nfev=obj.nfev,
-                  starts=len(starts), held=held, c00_input=c00)
+                  starts=len(starts), held=held, c00_input=c00, solver_options=options)
     fit.tail = tail_comparison(series, fit)
     return fit
 
@@ -673,8 +680,15 @@ class BaselineFit:
     criteria: Criteria
     z: dict[str, np.ndarray]
     residuals: dict[str, np.ndarray]
+    #: (ln z0, k) of each quantity.
+    coefficients: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     formula = "M(t) = 1 - (1 - M0) exp(-k t); z = z0 exp(-k t) for scale and clusters"
+
+    def predict_at(self, t) -> dict[str, np.ndarray]:
+        """z = z0 e^{-kt} of each quantity at times ``t``."""
+        t = np.asarray(t, dtype=float)
+        return {q: np.exp(lz0 - k * t) for q, (lz0, k) in self.coefficients.items()}
 
 
 def _baseline_names(q: str) -> tuple[str, str]:
@@ -744,4 +758,7 @@ def fit_baseline(series: MeasuredSeries) -> BaselineFit:
         crit.residual_sd = math.sqrt(rss / (n_resolved - 2 * q_n))
     crit.residual_sd_by_quantity = dict(zip(series.quantities, (float(v) for v in s_q),
                                             strict=True))
-    return BaselineFit(params=params, criteria=crit, z=z_of(x), residuals=_split(series, r))
+    coefficients = {c.quantity: (float(x[2 * i]), float(x[2 * i + 1]))
+                    for i, c in enumerate(series.channels)}
+    return BaselineFit(params=params, criteria=crit, z=z_of(x), residuals=_split(series, r),
+                       coefficients=coefficients)

@@ -73,6 +73,27 @@ class FitReport:
     def delta_aic(self, case: CaseFit) -> float:
         return case.criteria.aic - self.best.criteria.aic
 
+    def curves(self, points: int = 200):
+        """Smooth fitted curves for a figure: (t, {case label or "baseline": {q: z}}).
+
+        On ``points`` times geometric over the positive measured times; a case whose solver
+        fails there is left out.
+        """
+        from ..errors import GranmixError
+
+        t = self.series.t
+        tpos = t[t > 0]
+        grid = (np.geomspace(tpos.min(), tpos.max(), points) if tpos.size > 1 and
+                tpos.max() > tpos.min() else tpos.copy())
+        out = {}
+        for c in self.cases:
+            try:
+                out[c.label] = c.predict_at(grid)
+            except (GranmixError, RuntimeError):
+                continue
+        out["baseline"] = self.baseline.predict_at(grid)
+        return grid, out
+
     # --- JSON ------------------------------------------------------------------------------
     def to_dict(self, *, arrays: bool = True) -> dict:
         """Everything, with the keys of the issue: best, indistinguishable, cases, baseline."""

@@ -32,6 +32,8 @@ def plot_fit(report, path=None, *, figsize=None):
     from ..io import atomic_path
 
     plt = pyplot()
+    from matplotlib.ticker import NullFormatter
+
     series = report.series
     q_n = len(series.channels)
     fig, axes = plt.subplots(2, q_n, figsize=figsize or (4.8 * q_n, 5.6), sharex="col",
@@ -41,6 +43,7 @@ def plot_fit(report, path=None, *, figsize=None):
     pos = t > 0
     order = sorted(report.cases, key=lambda c: c.criteria.aic)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    grid, curves = report.curves()
     for j, ch in enumerate(series.channels):
         ax, axr = axes[0, j], axes[1, j]
         ok = pos & ~ch.censored
@@ -52,24 +55,29 @@ def plot_fit(report, path=None, *, figsize=None):
         for i, c in enumerate(order):
             col = colors[i % len(colors)]
             best = c is report.best
-            z = c.z[ch.quantity]
-            keep = pos & (z > 0)
-            ax.plot(t[keep], z[keep], "-", lw=2.2 if best else 1.2, color=col,
+            if c.label in curves:
+                tt, z = grid, curves[c.label][ch.quantity]
+            else:  # the solver failed on the dense grid: the data times will do
+                tt, z = t, c.z[ch.quantity]
+            keep = (tt > 0) & (z > 0)
+            ax.plot(tt[keep], z[keep], "-", lw=2.2 if best else 1.2, color=col,
                     label=f"{c.label} (dAIC {report.delta_aic(c):.3g})" + (" best" if best else ""))
             axr.plot(t[pos], c.residuals[ch.quantity][pos], "-" if best else ":", lw=1.0,
                      color=col, marker=".", ms=2.5 if best else 0)
         b = report.baseline
-        zb = b.z[ch.quantity]
-        keep = pos & (zb > 0)
-        ax.plot(t[keep], zb[keep], "--", lw=1.2, color="0.5",
+        zb = curves["baseline"][ch.quantity]
+        keep = zb > 0
+        ax.plot(grid[keep], zb[keep], "--", lw=1.2, color="0.5",
                 label=f"exponential (dAIC {b.criteria.aic - report.best.criteria.aic:.3g})")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_ylabel(YLABELS[ch.quantity])
         title = ch.quantity if ch.column == ch.quantity else f"{ch.quantity} (column {ch.column})"
         ax.set_title(title, fontsize="medium")
         axr.axhline(0.0, color="0.6", lw=0.8)
         axr.set_xscale("log")
+        axr.xaxis.set_minor_formatter(NullFormatter())
         axr.set_xlabel(f"time {series.time_column}")
         axr.set_ylabel("residual of ln z" + (" / s" if series.has_sigma else ""))
         if j == 0:
