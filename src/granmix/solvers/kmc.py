@@ -42,6 +42,17 @@ The mean of the stochastic system differs from the deterministic particle-resolv
 (method ``"discrete"``) by :math:`O(1/\Omega)`, since aggregation is quadratic in the cluster
 number (and attachment couples a cluster to the fluctuating free-particle count); a single
 run's deviation from the mean is :math:`O(\Omega^{-1/2})`. The tests check both laws.
+
+Like the deterministic particle-resolved model, and unlike the paper's continuous Eqs. 3-4,
+clusters hold whole particles: a cluster of two that loses a particle is gone, so the mean
+cluster size never falls below two particles and the continuous model's validity horizon
+(:math:`C^{avg} < 1`) does not apply (``result.horizon`` is None). A batch whose clusters all
+dissolve stays empty (free particles do not nucleate clusters); each run's extinction time
+is in ``result.trajectories``.
+
+Random numbers: the event loop draws from xoshiro256+ (four 64-bit words per run from the
+run's SeedSequence child); the gamma and binomial variates of a Dirichlet-multinomial split
+come from numba's generator, seeded per run from the same child.
 """
 
 from __future__ import annotations
