@@ -67,3 +67,22 @@ def test_bias_and_spread_scaling_study():
         err = study.sem["C0"][:, col] * study.omega
         mean = np.average(scaled, weights=err ** -2)
         assert np.all(np.abs(scaled - mean) < 3.5 * err), (scaled, err)
+
+
+def test_size_dependent_rates_agree_with_the_discrete_solution():
+    """λ = 2/3, ν = 1, sum kernel: the class majorants, against the deterministic model.
+
+    At Ω = 2·10^4 the O(1/Ω) bias (about 10-20/Ω at λ = 0, above) is below the ensemble's
+    standard error, so the mean must match within a few standard errors plus 30/Ω.
+    """
+    model = granmix.MixingModel(alpha=2.0, beta=0.05, nu=1.0, lam=2.0 / 3.0, daughters=3,
+                                kernel="sum", q=2.0, c00=0.1)
+    theta = np.array([0.0, 2.0, 5.0, 10.0])
+    ref = granmix.solve(model, theta, method="discrete", mode="full", max_size=160, rtol=1e-10)
+    assert ref.counters["top_octave_mass"] < 1e-3
+    res = granmix.solve(model, theta, method="kmc", particles=20000, runs=100, seed=8,
+                        workers=2, progress=False)
+    omega = res.settings["omega"]
+    for q in ("C0", "C1"):
+        err = np.abs(res.columns()[q] - ref.columns()[q])
+        assert np.all(err <= 4.0 * res.extra[f"{q}_sem"] + 30.0 / omega * ref.columns()[q]), q
