@@ -280,20 +280,23 @@ def simulate_ensemble(spec: KernelSpec, theta: np.ndarray, seeds: list[int], wor
 
     runs = len(seeds)
     disable = None if progress in (None, True) else True
-    bar = tqdm(total=runs, unit="run", desc="kmc", disable=disable, leave=False,
-               bar_format="{l_bar}{bar}| {n:.1f}/{total_fmt} runs [{elapsed}<{remaining}]")
+
+    def make_bar():
+        return tqdm(total=runs, unit="run", desc="kmc", disable=disable, leave=False,
+                    bar_format="{l_bar}{bar}| {n:.1f}/{total_fmt} runs "
+                               "[{elapsed}<{remaining}]")
+
+    if workers > 1 and runs > 1:
+        return _pool(spec, theta, seeds, workers, make_bar)
+    bar = make_bar()
     try:
-        if workers <= 1 or runs == 1:
-            rows = [simulate(spec, theta, s, on_progress=bar.update) for s in seeds]
-            clusters, free, counters = (np.stack(x) for x in zip(*rows, strict=True))
-        else:
-            clusters, free, counters = _pool(spec, theta, seeds, workers, bar)
+        rows = [simulate(spec, theta, s, on_progress=bar.update) for s in seeds]
     finally:
         bar.close()
-    return clusters, free, counters
+    return tuple(np.stack(x) for x in zip(*rows, strict=True))
 
 
-def _pool(spec, theta, seeds, workers, bar):
+def _pool(spec, theta, seeds, workers, make_bar):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -304,16 +307,22 @@ def _pool(spec, theta, seeds, workers, bar):
     free = np.zeros((runs, theta.size), dtype=np.int64)
     counters = np.zeros((runs, len(RUN_COUNTERS)))
     # fork reuses this process's compiled kernels (no import in each worker); Python 3.12+
-    # deprecates forking a process that has threads, so there the workers are spawned
+    # deprecates forking a process that has threads, so there the workers are spawned.
+    # With fork, the workers start at the first submit, before the progress bar (and its
+    # monitor thread) exists.
     method = "fork" if sys.version_info < (3, 12) and os.name == "posix" else "spawn"
     ctx = multiprocessing.get_context(method)
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
         futures = {ex.submit(_simulate_batch, spec, theta, seeds[a:b]): (a, b)
                    for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a}
-        for fut in as_completed(futures):
-            a, b = futures[fut]
-            clusters[a:b], free[a:b], counters[a:b] = fut.result()
-            bar.update(b - a)
+        bar = make_bar()
+        try:
+            for fut in as_completed(futures):
+                a, b = futures[fut]
+                clusters[a:b], free[a:b], counters[a:b] = fut.result()
+                bar.update(b - a)
+        finally:
+            bar.close()
     return clusters, free, counters
 
 
