@@ -51,17 +51,25 @@ def _cold_s(fn):
 
 
 _CHILD = """
-import json, resource, sys, time
+import json, sys
+
+
+def hwm_kb():  # peak resident set of this process (VmHWM; reset by exec, unlike ru_maxrss)
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+
+
 import numpy as np
 import granmix
 from granmix.model import MixingModel
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+before = hwm_kb()
 if sys.argv[1] == "solve":
     m = MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1e-4)
     grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 100)])
     granmix.solve(m, grid, method="discrete")
-after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"imports_kb": before, "peak_kb": after}))
+print(json.dumps({"imports_kb": before, "peak_kb": hwm_kb()}))
 """
 
 
@@ -117,7 +125,7 @@ def main() -> str:
         "Command: `.venv/bin/python benchmarks/run_all.py discrete`. Grid: θ = 0 and 100",
         "log-spaced points in [1e-3, 1e4]. Medians of 5 (3 for the 10^6 and sectional 10^3 "
         "rows, 1 for the full mode) after one warm-up call. Memory: peak resident set of a "
-        "fresh process that imports granmix and solves once (ru_maxrss), and the peak of "
+        "fresh process that imports granmix and solves once (VmHWM), and the peak of "
         "Python/numpy allocations during one solve (tracemalloc).",
         "",
         "| solve | classes | median s | × full mode at 10^3 | note |",

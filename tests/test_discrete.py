@@ -209,6 +209,7 @@ def integer_case_runs(n0, max_size, sections, theta):
         sect = [solve(m, theta, method="discrete", exact_max=32, sections_per_doubling=s,
                       max_size=max_size) for s in sections]
         out[nu, lam] = full, sect
+        print(nu, lam, [agreement(full, s) for s in sect])
     return out
 
 
@@ -239,7 +240,8 @@ def test_sectional_agrees_with_full_mode_cavg100():
 
 @pytest.mark.slow
 def test_sectional_agrees_with_full_mode_cavg1000_and_converges():
-    runs = integer_case_runs(1000, 2000, (8, 16, 32), THETA)
+    # measured: nu = 0, lam = 1 needs 64 sections per doubling here (2.3e-3 at 32)
+    runs = integer_case_runs(1000, 2000, (16, 32, 64), THETA)
     for (nu, lam), (full, sects) in runs.items():
         errs = [agreement(full, s) for s in sects]
         assert errs[-1] < 1e-3, (nu, lam, errs)

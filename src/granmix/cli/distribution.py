@@ -32,7 +32,8 @@ def add_parser(sub):
     g.add_argument("--sections-per-doubling", type=int, default=16,
                    help="section pivots per factor of two in size above --exact-max")
     g.add_argument("--max-size", type=int, default=None,
-                   help="largest cluster size on the grid (default 64 x the initial size)")
+                   help="largest cluster size on the grid (default: sectional 8 x the initial "
+                        "size, extended 8-fold up to twice while mass reaches the top; full 4 x)")
     g.add_argument("--rtol", type=float, default=1e-8,
                    help="relative tolerance of the stiff (BDF) integration")
     o = p.add_argument_group("output")

@@ -33,9 +33,10 @@ METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
                                       "sectional mode (default 32)"),
     ("--sections-per-doubling", "sections_per_doubling", int,
      "discrete: section pivots per factor of two in size above --exact-max (default 16; "
-     "the error falls about as its square)"),
-    ("--max-size", "max_size", int, "discrete: largest cluster size on the grid (default 64 x "
-                                    "the initial size C1_0/C0_0, which must be an integer)"),
+     "the error falls as its power 1 to 2)"),
+    ("--max-size", "max_size", int, "discrete: largest cluster size on the grid (default: "
+                                    "sectional 8 x the initial size C1_0/C0_0, extended 8-fold "
+                                    "up to twice while mass reaches the top; full 4 x)"),
 ]
 
 

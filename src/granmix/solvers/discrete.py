@@ -115,6 +115,13 @@ DEFAULT_EXACT_MAX = 32
 DEFAULT_SECTIONS_PER_DOUBLING = 16
 #: Default largest size, as a multiple of the initial cluster size.
 DEFAULT_MAX_SIZE_FACTOR = 64
+#: Automatic largest size of the sectional mode: this multiple of the initial size, extended
+#: by the same factor (at most AUTO_EXTENSIONS times) while the grid's top octave holds more
+#: than TAIL_WARNING of the mass.
+AUTO_MAX_SIZE_FACTOR = 8
+AUTO_EXTENSIONS = 2
+#: Default largest size of the full mode, as a multiple of the initial size.
+FULL_MAX_SIZE_FACTOR = 4
 #: Share of C1_0 in the grid's top octave above which the result carries a warning.
 TAIL_WARNING = 1e-6
 
@@ -573,8 +580,10 @@ class DiscreteSolver(Solver):
     sections_per_doubling : int
         Section pivots per factor of two in size (default 16).
     max_size : int
-        Largest cluster size on the grid (default 64 x the initial size; in full mode
-        choose it, since every size up to it is a class).
+        Largest cluster size on the grid. Default (None): in sectional mode 8 x the initial
+        size, extended 8-fold (at most twice, so up to 512 x) while the top octave of the
+        grid holds more than 1e-6 of the mass; in full mode 4 x the initial size (choose it:
+        every size up to it is a class).
     rtol, atol : float
         Tolerances of the BDF integration; atol is relative to C0_0 (for C) and C1_0 (for S).
     integrator : str
@@ -596,17 +605,8 @@ class DiscreteSolver(Solver):
             return str(exc)
         return None
 
-    def _solve(self, model, theta, mode, exact_max, sections_per_doubling, max_size, rtol,
-               atol, integrator, progress):
-        rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
-        atol = check_real("atol", atol, minimum=0.0, strict=True)
-        if not (rtol < 1e-2 and atol < 1e-2):
-            raise ParameterError(f"rtol and atol must lie in (0, 0.01), got {rtol}, {atol}")
-        if integrator not in ("BDF", "Radau", "LSODA"):
-            raise ParameterError(f"integrator must be BDF, Radau or LSODA, got {integrator!r}")
-        n0 = initial_cluster_size(model)
-        grid = make_grid(n0, mode=mode, exact_max=exact_max,
-                         sections_per_doubling=sections_per_doubling, max_size=max_size)
+    def _integrate(self, model, theta, grid, n0, rtol, atol, integrator, progress):
+        """Integrate on one grid: (system, C rows, integrated S, work counters)."""
         system = DiscreteSystem(model, grid)
         if system.agg_on and not system.fft_agg and theta[-1] > 0:
             # all skipped pairs together move less than 1e-3 atol over the whole run
@@ -615,7 +615,7 @@ class DiscreteSolver(Solver):
         atol_vec = np.full(grid.size + 1, atol * model.c00)
         atol_vec[-1] = atol * model.c10
         t_end = float(theta[-1])
-        nfev = njev = nlu = 0
+        work = {"nfev": 0, "njev": 0, "nlu": 0}
         if t_end > 0:
             # dense LU and mat-vecs of a few hundred: one BLAS thread is faster than many
             with threadpool_limits(limits=1, user_api="blas"), _progress(progress, t_end) as bar:
@@ -625,7 +625,7 @@ class DiscreteSolver(Solver):
             if sol.status != 0:
                 raise GranmixError(f"discrete integration failed: {sol.message}")
             Y = sol.y
-            nfev, njev, nlu = int(sol.nfev), int(sol.njev), int(sol.nlu)
+            work = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu)}
         else:
             Y = np.repeat(y0[:, None], theta.size, axis=1)
         C = Y[:-1].T.copy()
@@ -637,21 +637,48 @@ class DiscreteSolver(Solver):
                 raise GranmixError(f"discrete integration went negative ({-worst:.3g}); "
                                    "tighten rtol/atol")
             C[neg] = 0.0
+        return system, C, S_int, work
+
+    def _solve(self, model, theta, mode, exact_max, sections_per_doubling, max_size, rtol,
+               atol, integrator, progress):
+        rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
+        atol = check_real("atol", atol, minimum=0.0, strict=True)
+        if not (rtol < 1e-2 and atol < 1e-2):
+            raise ParameterError(f"rtol and atol must lie in (0, 0.01), got {rtol}, {atol}")
+        if integrator not in ("BDF", "Radau", "LSODA"):
+            raise ParameterError(f"integrator must be BDF, Radau or LSODA, got {integrator!r}")
+        n0 = initial_cluster_size(model)
+        auto = max_size is None
+        top = (AUTO_MAX_SIZE_FACTOR if mode == "sectional" else FULL_MAX_SIZE_FACTOR) * n0 \
+            if auto else max_size
+        extensions = 0
+        while True:
+            grid = make_grid(n0, mode=mode, exact_max=exact_max,
+                             sections_per_doubling=sections_per_doubling, max_size=top)
+            system, C, S_int, work = self._integrate(model, theta, grid, n0, rtol, atol,
+                                                     integrator, progress)
+            tail = float(np.max(system.top_octave_mass(C))) if grid.size > 1 else 0.0
+            if not (auto and mode == "sectional" and tail > TAIL_WARNING
+                    and extensions < AUTO_EXTENSIONS):
+                break
+            top *= AUTO_MAX_SIZE_FACTOR
+            extensions += 1
         x = system.x
         C0 = C.sum(axis=1)
         C1 = C @ x
         C2 = C @ (x * x)
         defect = float(np.max(np.abs(S_int + C1 - model.c10)))
-        tail = float(np.max(system.top_octave_mass(C))) if grid.size > 1 else 0.0
         settings = {"mode": mode, "exact_max": int(min(exact_max, grid.pivots[-1])),
                     "sections_per_doubling": int(sections_per_doubling),
                     "max_size": int(grid.pivots[-1]), "rtol": rtol, "atol": atol,
                     "integrator": integrator}
-        counters = {"classes": grid.size, "exact_classes": grid.n_exact, "nfev": nfev,
-                    "njev": njev, "nlu": nlu, "mass_defect": defect,
-                    "top_octave_mass": tail}
+        counters = {"classes": grid.size, "exact_classes": grid.n_exact, **work,
+                    "mass_defect": defect, "top_octave_mass": tail,
+                    "max_size_extensions": extensions}
         message = (f"{mode}: {grid.size} classes ({grid.n_exact} exact) up to size "
                    f"{int(grid.pivots[-1])}; {integrator} rtol={rtol:g}")
+        if extensions:
+            message += f" (top extended {extensions} time(s): mass had reached it)"
         if tail > TAIL_WARNING:
             message += (f"; warning: up to {tail:.2g} of the mass sat in the top octave of "
                         "the grid (sizes above max_size/2): raise max_size")
