@@ -58,7 +58,8 @@ def add_parser(sub):
                    help="auto: closed form where it exists (nu=0, lam in {0,1}), else the "
                         "moment ODEs (nu, lam in {0,1}), else qmom")
     for flag, dest, typ, text in METHOD_OPTIONS:
-        g.add_argument(flag, dest=f"opt_{dest}", type=typ, default=None, help=text)
+        g.add_argument(flag, dest=f"opt_{dest}", metavar=dest.upper(), type=typ, default=None,
+                       help=text)
     o = p.add_argument_group("output")
     o.add_argument("--format", choices=("csv", "json"), default="csv",
                    help="csv: one row per theta at full precision; json: columns and metadata")
