@@ -60,9 +60,10 @@ def add_parser(sub):
     c.add_argument("--lump-size", type=float, default=None, metavar="PARTICLES",
                    help="tracer particles in the initial lump (sets C0_0 = 1/PARTICLES)")
     m.add_argument("--fit-c00", action="store_true",
-                   help="fit C0_0 too (from the --c00/--lump-size value); from S and scale "
-                        "alone this makes every integer case exactly degenerate, which the "
-                        "report names")
+                   help="fit C0_0 too, starting from the --c00/--lump-size value; from S "
+                        "and scale alone every integer case is then exactly degenerate (a "
+                        "one-parameter family of equal fits), which the report names with "
+                        "the combinations that stay identified")
     m.add_argument("--rtol", type=float, default=1e-9,
                    help="tolerance of the moment ODEs / QMOM during the fit")
     o = p.add_argument_group("output")
