@@ -294,3 +294,23 @@ def test_compiled_drift_matches_numpy(S):
     y[5] = 0.0
     np.testing.assert_allclose(system.rhs(0.0, y), system.rhs_numpy(0.0, y), rtol=1e-12,
                                atol=1e-18)
+
+
+@pytest.mark.parametrize("kernel,N,q", [("product", 3, 2.5), ("sum", 3, 0.7),
+                                        ("equal", 4, math.inf)])
+def test_numpy_and_numba_fragment_operators_agree(kernel, N, q):
+    m = MixingModel(kernel=kernel, daughters=N, q=q)
+    g = make_grid(3000, exact_max=12, sections_per_doubling=5, max_size=9000)
+    Fa, fa = fragment_operator(g, m, compiled=True)
+    Fb, fb = fragment_operator(g, m, compiled=False)
+    np.testing.assert_allclose(Fb, Fa, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(fb, fa, rtol=1e-9, atol=1e-14)
+
+
+def test_numpy_and_numba_solves_agree():
+    m = MixingModel(nu=1, lam=0.5, c00=1e-3)
+    theta = np.array([0.0, 0.5, 5.0, 50.0])
+    a = solve(m, theta, method="discrete", max_size=4000)
+    b = solve(m, theta, method="discrete", max_size=4000, compiled=False)
+    np.testing.assert_allclose(b.distribution.values, a.distribution.values, rtol=1e-8,
+                               atol=1e-14)

@@ -34,8 +34,11 @@ def add_parser(sub):
     g.add_argument("--max-size", type=int, default=None,
                    help="largest cluster size on the grid (default: sectional 8 x the initial "
                         "size, extended 8-fold up to twice while mass reaches the top; full 4 x)")
-    g.add_argument("--rtol", type=float, default=1e-8,
+    g.add_argument("--rtol", type=float, default=1e-7,
                    help="relative tolerance of the stiff (BDF) integration")
+    g.add_argument("--numpy", action="store_true",
+                   help="use the numpy code instead of the numba loops: same numbers, about 3x "
+                        "slower, 100 MB less memory")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", metavar="FILE.nc", default="distribution.nc",
                    help="NetCDF file with the distribution (dims theta, size), moments and "
@@ -53,7 +56,7 @@ def run(args) -> int:
         model, theta_from_args(args), output=args.output, figure=args.figure,
         mode=args.mode, exact_max=args.exact_max,
         sections_per_doubling=args.sections_per_doubling, max_size=args.max_size,
-        rtol=args.rtol, progress=True)
+        rtol=args.rtol, progress=True, compiled=not args.numpy)
     import sys
 
     print(f"granmix distribution: {result.message}; wrote {args.output}"

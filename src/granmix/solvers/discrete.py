@@ -237,29 +237,110 @@ def make_grid(initial_size: int, *, mode: str = "sectional", exact_max: int = DE
     return SizeGrid(pivots, n_exact)
 
 
-@lru_cache(maxsize=16)
-def _fragments_cached(pivots_bytes: bytes, family: int, N: int, q: float):
-    from ._discrete_numba import fragment_matrix
+def _log_part_pmf(i: int, a: float, b: float, tables) -> np.ndarray:
+    """log BetaBinomial(j; i, a, b), j = 0..i, from the separable form C(i, j) B(j+a, i-j+b)
+    /B(a, b) = i!/Γ(i+a+b) · Γ(j+a)/j! · Γ(i-j+b)/(i-j)! · Γ(a+b)/(Γ(a)Γ(b))."""
+    from scipy.special import gammaln
 
+    la, lb = tables(a), tables(b)
+    j = np.arange(i + 1)
+    return (gammaln(i + 1.0) - gammaln(i + a + b) + gammaln(a + b) - gammaln(a) - gammaln(b)
+            + la[j] + lb[i - j])
+
+
+def part_counts_numpy(i: int, family: int, N: int, q: float, tables=None) -> np.ndarray:
+    """The numpy twin of :func:`granmix.solvers._discrete_numba.part_counts`."""
+    from scipy.special import gammaln
+
+    if tables is None:
+        cache = {}
+
+        def tables(shape):  # log Γ(j + shape)/j!, j = 0..i
+            if shape not in cache:
+                j = np.arange(i + 1, dtype=float)
+                cache[shape] = gammaln(j + shape) - gammaln(j + 1.0)
+            return cache[shape]
+
+    def normalised(logp, weight):
+        w = np.exp(logp - logp.max())
+        return weight * w / w.sum()
+
+    j = np.arange(i + 1, dtype=float)
+    if family == 0 and math.isinf(q):
+        p = 1.0 / N
+        logp = (gammaln(i + 1.0) - gammaln(j + 1.0) - gammaln(i - j + 1.0)
+                + j * math.log(p) + (i - j) * math.log1p(-p))
+        out = normalised(logp, float(N))
+    elif family == 0:
+        out = normalised(_log_part_pmf(i, q, q * (N - 1), tables), float(N))
+    else:
+        out = (normalised(_log_part_pmf(i, q, N - 1.0, tables), 1.0)
+               + normalised(_log_part_pmf(i, 1.0, q + N - 2.0, tables), N - 1.0))
+    out[1:] *= i / (out[1:] @ j[1:])
+    return out
+
+
+def fragment_matrix_numpy(pivots: np.ndarray, family: int, N: int, q: float):
+    """The numpy twin of :func:`granmix.solvers._discrete_numba.fragment_matrix`."""
+    from scipy.special import gammaln
+
+    top = int(pivots[-1])
+    jj = np.arange(top + 1, dtype=float)
+    cache = {}
+
+    def tables(shape):
+        if shape not in cache:
+            cache[shape] = gammaln(jj + shape) - gammaln(jj + 1.0)
+        return cache[shape]
+
+    K = pivots.size
+    x = pivots.astype(float)
+    # fixed-pivot placement of every size 2..top
+    sizes = np.arange(2, top + 1)
+    lo = np.searchsorted(pivots, sizes, side="right") - 1
+    hi = np.minimum(lo + 1, K - 1)
+    on = pivots[lo] == sizes
+    w = np.where(on, 1.0, (x[hi] - sizes) / np.where(on, 1.0, x[hi] - x[lo]))
+    F = np.zeros((K, K))
+    free = np.zeros(K)
+    for k, i in enumerate(pivots):
+        i = int(i)
+        p = part_counts_numpy(i, family, N, q, tables)
+        free[k] = p[1]
+        pj = p[2:]
+        n = pj.size
+        F[:, k] = (np.bincount(lo[:n], pj * w[:n], minlength=K)
+                   + np.bincount(hi[:n], pj * (1.0 - w[:n]), minlength=K))
+    return F, free
+
+
+@lru_cache(maxsize=16)
+def _fragments_cached(pivots_bytes: bytes, family: int, N: int, q: float, compiled: bool):
     pivots = np.frombuffer(pivots_bytes, dtype=np.int64)
-    F, free = fragment_matrix(pivots, family, N, q)
+    if compiled:
+        from ._discrete_numba import fragment_matrix
+
+        F, free = fragment_matrix(pivots, family, N, q)
+    else:
+        F, free = fragment_matrix_numpy(pivots, family, N, q)
     F.setflags(write=False)
     free.setflags(write=False)
     return F, free
 
 
-def fragment_operator(grid: SizeGrid, model: MixingModel):
+def fragment_operator(grid: SizeGrid, model: MixingModel, compiled: bool = True):
     """Fragments placed on the grid per break of a cluster at each pivot, and free particles.
 
     Returns ``(F, free)``: ``F[l, k]`` is the expected number of fragments put on pivot l
     (fixed-pivot rule) when a cluster at pivot k breaks, including the unchanged outcome on
     the diagonal; ``free[k]`` the expected number of single particles. For every k,
     :math:`\\sum_l x_l F_{lk} + free_k = x_k` (mass). Cached per grid and kernel.
+    ``compiled`` uses the numba loop instead of numpy (same numbers).
     """
     kern = model.fragmentation_kernel
     family = 0 if kern.family == "product" else 1
     return _fragments_cached(np.ascontiguousarray(grid.pivots, dtype=np.int64).tobytes(),
-                             family, int(kern.N), float(kern.q))
+                             family, int(kern.N), float(kern.q), bool(compiled))
 
 
 class DiscreteSystem:
@@ -269,8 +350,10 @@ class DiscreteSystem:
     pivot k (clusters of exactly ``pivots[k]`` particles on exact classes).
     """
 
-    def __init__(self, model: MixingModel, grid: SizeGrid, antidiffusion: bool = True):
+    def __init__(self, model: MixingModel, grid: SizeGrid, antidiffusion: bool = True,
+                 compiled: bool = True):
         self.model = model
+        self.compiled = bool(compiled)
         self.antidiffusion = bool(antidiffusion) and not grid.is_exact
         self.grid = grid
         x = grid.pivots.astype(float)
@@ -288,7 +371,7 @@ class DiscreteSystem:
         # --- breakage -------------------------------------------------------------------
         self.brk_on = model.breakage and model.beta > 0
         if self.brk_on:
-            F, free = fragment_operator(grid, model)
+            F, free = fragment_operator(grid, model, compiled=self.compiled)
             rate = model.beta * x ** nu
             self.brk = (F - np.eye(K)) * rate[None, :]
             self.brk_free = free * rate
@@ -437,6 +520,13 @@ class DiscreteSystem:
         self.pk, self.pl, self.pt, self.pt1 = kk, ll, t, t1
         self.pw, self.pcoef = w, coef
         self.row_start = np.searchsorted(kk, np.arange(K + 1)).astype(np.int64)
+        # the same as a sparse map from the products C_k C_l (k <= l) to dC/dθ
+        from scipy import sparse
+
+        col = kk * K + ll
+        self._agg_matrix = sparse.csr_matrix(
+            (np.concatenate([coef * w, coef * (1.0 - w), -coef, -coef]),
+             (np.concatenate([t, t1, kk, ll]), np.tile(col, 4))), shape=(K, K * K))
         self.pself = kk == ll
         # pairs whose product would pass the top pivot: not formed (reported)
         kx, lx = np.triu_indices(K)
@@ -464,6 +554,8 @@ class DiscreteSystem:
             # size v = k + 2 gets conv[v - 4] = conv[k - 2]
             gain[2:] = self.alpha * conv[:K - 2]
             return gain - 2.0 * self.alpha * C * self._allowed_sum(C)
+        if not self.compiled:
+            return self._agg_matrix @ np.outer(C, C).ravel()
         from ._discrete_numba import aggregation_rate
 
         out = np.zeros(K)
@@ -504,7 +596,7 @@ class DiscreteSystem:
         return y
 
     def rhs_numpy(self, t, y):
-        """The drift part of :meth:`rhs` in numpy (a check of the compiled loop)."""
+        """The drift part of :meth:`rhs` (attachment and detachment) in numpy."""
         C, S = y[:-1], y[-1]
         dC = np.zeros(self.K)
         up, down, _, _, anti = self.drift_weights(S)
@@ -520,12 +612,16 @@ class DiscreteSystem:
         C, S = y[:-1], y[-1]
         dC = np.zeros(self.K)
         dS = 0.0
-        if self.det_on or self.att_on:
+        if (self.det_on or self.att_on) and self.compiled:
             from ._discrete_numba import drift_rate
 
             dS += drift_rate(np.ascontiguousarray(C), float(S), self.G, self.d_lo,
                              self._hi_finite, float(self.att_on), float(self.det_on),
                              self.antidiffusion, dC)
+        elif self.det_on or self.att_on:
+            drift = self.rhs_numpy(t, y)
+            dC += drift[:-1]
+            dS += drift[-1]
         if self.brk_on:
             dC += self.brk @ C
             dS += self.brk_free @ C
@@ -591,12 +687,17 @@ class DiscreteSolver(Solver):
         ("BDF", "Radau" or "LSODA").
     progress : bool
         Show a tqdm bar on stderr (progress in log θ; hidden when stderr is not a terminal).
+    compiled : bool
+        Use the numba loops (fragment operator, drift, aggregation pairs; default) or numpy.
+        Same numbers (tested); numpy is about 3x slower but saves the 100 MB that numba's
+        runtime takes (BENCHMARKS.md).
     """
 
     name = "discrete"
     options = {"mode": "sectional", "exact_max": DEFAULT_EXACT_MAX,
                "sections_per_doubling": DEFAULT_SECTIONS_PER_DOUBLING, "max_size": None,
-               "rtol": 1e-8, "atol": 1e-12, "integrator": "BDF", "progress": False}
+               "rtol": 1e-7, "atol": 1e-12, "integrator": "BDF", "progress": False,
+               "compiled": True}
 
     def supports(self, model: MixingModel) -> str | None:
         try:
@@ -605,9 +706,9 @@ class DiscreteSolver(Solver):
             return str(exc)
         return None
 
-    def _integrate(self, model, theta, grid, n0, rtol, atol, integrator, progress):
+    def _integrate(self, model, theta, grid, n0, rtol, atol, integrator, progress, compiled):
         """Integrate on one grid: (system, C rows, integrated S, work counters)."""
-        system = DiscreteSystem(model, grid)
+        system = DiscreteSystem(model, grid, compiled=compiled)
         if system.agg_on and not system.fft_agg and theta[-1] > 0:
             # all skipped pairs together move less than 1e-3 atol over the whole run
             system.rate_floor = 1e-3 * atol * model.c00 / (system.pk.size * float(theta[-1]))
@@ -640,7 +741,7 @@ class DiscreteSolver(Solver):
         return system, C, S_int, work
 
     def _solve(self, model, theta, mode, exact_max, sections_per_doubling, max_size, rtol,
-               atol, integrator, progress):
+               atol, integrator, progress, compiled):
         rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
         atol = check_real("atol", atol, minimum=0.0, strict=True)
         if not (rtol < 1e-2 and atol < 1e-2):
@@ -656,7 +757,7 @@ class DiscreteSolver(Solver):
             grid = make_grid(n0, mode=mode, exact_max=exact_max,
                              sections_per_doubling=sections_per_doubling, max_size=top)
             system, C, S_int, work = self._integrate(model, theta, grid, n0, rtol, atol,
-                                                     integrator, progress)
+                                                     integrator, progress, compiled)
             tail = float(np.max(system.top_octave_mass(C))) if grid.size > 1 else 0.0
             if not (auto and mode == "sectional" and tail > TAIL_WARNING
                     and extensions < AUTO_EXTENSIONS):
