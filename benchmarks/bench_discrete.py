@@ -68,14 +68,14 @@ before = hwm_kb()
 if sys.argv[1] == "solve":
     m = MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1e-4)
     grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 100)])
-    granmix.solve(m, grid, method="discrete")
+    granmix.solve(m, grid, method="discrete", compiled=sys.argv[2] == "numba")
 print(json.dumps({"imports_kb": before, "peak_kb": hwm_kb()}))
 """
 
 
-def _child_rss(kind: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", _CHILD, kind], capture_output=True, text=True,
-                         check=True)
+def _child_rss(kind: str, engine: str = "numba") -> dict:
+    out = subprocess.run([sys.executable, "-c", _CHILD, kind, engine], capture_output=True,
+                         text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -95,6 +95,9 @@ def measure() -> dict:
     rss = _child_rss("solve")
     res["fig5_rss_mb"] = rss["peak_kb"] / 1024
     res["imports_rss_mb"] = rss["imports_kb"] / 1024
+    res["fig5_rss_numpy_mb"] = _child_rss("solve", "numpy")["peak_kb"] / 1024
+    numpy4 = lambda: granmix.solve(m4, GRID, method="discrete", compiled=False)  # noqa: E731
+    res["fig5_numpy"], _ = _median_s(numpy4, repeats=3)
     # 10^6 particles in a few hundred classes
     big = lambda: granmix.solve(m4, GRID, method="discrete", max_size=10**6)  # noqa: E731
     res["big"], rb = _median_s(big, repeats=3)
@@ -134,6 +137,9 @@ def main() -> str:
         f"**{r['fig5']:.2f}** | {r['fig5'] / r['full3']:.3f} | first call in a process "
         f"{r['fig5_cold']:.2f} s (builds the fragment operator); {r['fig5_steps']} RHS calls; "
         f"mass defect {r['fig5_defect']:.1e} |",
+        f"| same, numpy instead of numba (`compiled=False`) | {r['fig5_classes']} | "
+        f"{r['fig5_numpy']:.2f} | {r['fig5_numpy'] / r['full3']:.3f} | peak RSS "
+        f"{r['fig5_rss_numpy_mb']:.0f} MB |",
         f"| same, max size 10^6 | {r['big_classes']} | {r['big']:.2f} | "
         f"{r['big'] / r['full3']:.3f} | clusters up to 10^6 particles |",
         f"| baseline: full mode, C^avg_0 = 10^3, sizes 2..2000 | {r['full3_classes']} | "
@@ -145,8 +151,10 @@ def main() -> str:
         f"{r['dflt3']:.2f} | {r['dflt3'] / r['full3']:.3f} | |",
         "",
         f"Memory of the Fig. 5 solve: peak RSS {r['fig5_rss_mb']:.0f} MB for the whole process "
-        f"({r['imports_rss_mb']:.0f} MB of it after the imports alone); "
-        f"{r['fig5_traced_mb']:.1f} MB allocated by the solve itself.",
+        f"with numba ({r['imports_rss_mb']:.0f} MB of it after importing granmix, numpy, scipy "
+        f"and xarray; numba's runtime and LLVM take about 100 MB), "
+        f"{r['fig5_rss_numpy_mb']:.0f} MB with `compiled=False`; "
+        f"{r['fig5_traced_mb']:.1f} MB allocated by the solve itself (tracemalloc).",
     ]
     return "\n".join(lines) + "\n"
 

@@ -209,7 +209,6 @@ def integer_case_runs(n0, max_size, sections, theta):
         sect = [solve(m, theta, method="discrete", exact_max=32, sections_per_doubling=s,
                       max_size=max_size) for s in sections]
         out[nu, lam] = full, sect
-        print(nu, lam, [agreement(full, s) for s in sect])
     return out
 
 
@@ -245,7 +244,8 @@ def test_sectional_agrees_with_full_mode_cavg1000_and_converges():
     for (nu, lam), (full, sects) in runs.items():
         errs = [agreement(full, s) for s in sects]
         assert errs[-1] < 1e-3, (nu, lam, errs)
-        assert errs[2] < errs[0], (nu, lam, errs)
+        if errs[0] > 1e-4:  # above the integration tolerance: the error must fall
+            assert errs[2] < errs[1] < errs[0], (nu, lam, errs)
 
 
 def test_mass_conserved_in_the_paper_case():
