@@ -2,8 +2,9 @@
 50-trial coverage study of the standard errors (issue 7).
 
 Speed targets: one moment-model case (nu = 1) on 100 points under 2 s; one QMOM case under
-30 s. The baseline is one solve of the same case at the solver's default tolerance on the
-same grid, measured in the same process: the ratio says how many solves a fit costs.
+30 s. The baseline is one solve of the same case with the fit's solver options (rtol 1e-9;
+closed forms without C2) on the same grid, measured in the same process: the ratio says how
+many solves a fit costs.
 
 Run: ``.venv/bin/python benchmarks/run_all.py fit`` (``GRANMIX_BENCH_QUICK=1`` for 10 trials
 instead of 50).
@@ -19,6 +20,7 @@ import numpy as np
 
 import granmix
 from granmix import fit as gf
+from granmix.fit.cases import solver_options
 from granmix.fit.synthetic import BASE_TIMES, BASE_TRUTH, coverage_study, synthetic_series
 
 CASES = [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]
@@ -35,7 +37,7 @@ def _median_time(fn, repeats=REPEATS):
 
 
 def speed() -> list[str]:
-    rows = ["| case | method | quantities | points | fit [s] | one solve [s] | ratio |",
+    rows = ["| case | method | quantities | times | fit [s] | one solve [s] | ratio |",
             "|---|---|---|---|---|---|---|"]
     designs = [((1.0, 0.0), ("S",)), ((1.0, 1.0), ("S",)), ((1.0, 0.0), ("S", "scale")),
                ((1.0, 1.0), ("S", "scale")), ((0.0, 0.0), ("S", "scale")),
@@ -49,8 +51,9 @@ def speed() -> list[str]:
         t_fit = _median_time(lambda s=s, case=case: gf.fit_case(s, *case, c00=1e-4))
         model = granmix.MixingModel(nu=case[0], lam=case[1], alpha=10, beta=0.05, c00=1e-4)
         method = f.method
-        t_solve = _median_time(lambda m=model, method=method: granmix.solve(
-            m, BASE_TIMES / 2.0, method=method), repeats=5)
+        opts = solver_options(method, 1e-9)
+        t_solve = _median_time(lambda m=model, method=method, opts=opts: granmix.solve(
+            m, BASE_TIMES / 2.0, method=method, **opts), repeats=5)
         rows.append(f"| {case[0]:g}:{case[1]:.3g} | {method} | {','.join(qs)} | "
                     f"{len(BASE_TIMES)} | {t_fit:.2f} | {t_solve:.4f} | {t_fit / t_solve:.0f} |")
     return rows
