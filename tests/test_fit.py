@@ -221,6 +221,12 @@ def test_tail_slopes_against_table1():
     # Table 1: C1 ~ exp[-theta (N-1) beta/alpha], i.e. a rate (beta_eff/alpha)/tau in 1/t
     assert law["rate_per_time"] == pytest.approx(0.05 / 10 / 2.0, rel=1e-6)
     assert f0.tail[0]["data_rate"] == pytest.approx(law["rate_per_time"], rel=0.02)
+    # Table 1: C0 -> (N-1) beta/alpha for nu = 0 (Eq. 31), a limit
+    s1 = synthetic_series(0.0, 0.0, t=t, quantities=("intensity", "clusters"), **BASE_TRUTH)
+    f1 = gf.fit_case(s1, 0.0, 0.0, c00=1e-4)
+    limit = f1.tail[1]["table1"]
+    assert limit["kind"] == "limit" and limit["value"] == pytest.approx(0.005, rel=1e-6)
+    assert f1.tail[1]["data_last"] == pytest.approx(0.005, rel=1e-6)
 
 
 # --- fractional cases through QMOM -------------------------------------------------------------

@@ -645,7 +645,8 @@ def tail_comparison(series: MeasuredSeries, fit: CaseFit | None = None) -> list[
     :math:`d\ln z/d\ln t` and the exponential rate :math:`-d\ln z/dt` of the resolved data
     (:func:`granmix.metrics.local_slope`, :func:`granmix.metrics.exponential_rate`), the same
     of the fitted model, and Table 1's law for the case with the fitted parameters (an
-    exponential rate in θ converted to 1/t by τ).
+    exponential rate in θ converted to 1/t by τ; for a limit, the mean of the last three
+    resolved values as ``data_last``).
     """
     window = tail_window(series.t)
     out = []
@@ -663,6 +664,11 @@ def tail_comparison(series: MeasuredSeries, fit: CaseFit | None = None) -> list[
             entry["table1"] = {"kind": law.kind, "value": law.value, "text": law.text}
             if law.kind == "exp_rate":
                 entry["table1"]["rate_per_time"] = law.value / fit.values["tau"]
+            if law.kind == "limit" and window is not None:
+                lo, hi = window
+                keep = ~ch.censored & (series.t >= lo) & (series.t <= hi)
+                entry["data_last"] = (float(np.mean(ch.z[keep][-3:])) if np.any(keep)
+                                      else None)
         out.append(entry)
     return out
 

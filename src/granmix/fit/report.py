@@ -252,4 +252,6 @@ def _tail_text(e: dict) -> str:
         return f"{d} (no Table 1 law)"
     if law["kind"] == "power":
         return f"{d} (T1 {law['text']})"
-    return f"{d} (T1 -> {law['value']:.3g})"
+    last = e.get("data_last")
+    last = "n/a" if last is None else f"{last:.3g}"
+    return f"last {last} (T1 -> {law['value']:.3g}: {law['text']})"
