@@ -115,3 +115,11 @@ def test_help_explains_every_option(capsys):
     for opt in ("--quantity", "--time-column", "--sigma-column", "--cases", "--c00",
                 "--lump-size", "--fit-c00", "--json", "--plot", "censored"):
         assert opt in text
+
+
+def test_bad_output_paths_are_refused_before_fitting(tmp_path, capsys):
+    data = write_series(tmp_path / "s.csv")
+    assert main(["fit", str(data), "--json", str(tmp_path / "no" / "f.json")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["fit", str(data), "--plot", str(tmp_path / "fig.xyz")]) == 2
+    assert "give an extension among" in capsys.readouterr().err

@@ -121,8 +121,19 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
     Returns the :class:`FitReport`; its :meth:`~FitReport.to_text` is the terminal table.
     Both files are written atomically, after every fit succeeded.
     """
-    from .. import io
+    from pathlib import Path
 
+    from .. import io
+    from ..errors import GranmixError
+
+    for out in (json_path, plot_path):  # refuse a bad output path before the fits, not after
+        if out is not None and not (Path(out).parent if str(Path(out).parent) else
+                                    Path(".")).is_dir():
+            raise GranmixError(f"cannot write {out}: directory {Path(out).parent} does not exist")
+    if plot_path is not None:
+        from ..plotting.fit import check_plot_path
+
+        check_plot_path(plot_path)
     cases = parse_cases(cases)
     series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns)
     report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, rtol=rtol,

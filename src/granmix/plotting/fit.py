@@ -14,6 +14,21 @@ YLABELS = {
 }
 
 
+def check_plot_path(path) -> str:
+    """The figure format of ``path`` from its extension, or GranmixError if unsupported."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    from ..errors import GranmixError
+
+    text = str(path)
+    suffix = text.rsplit(".", 1)[-1].lower() if "." in text.rsplit("/", 1)[-1] else ""
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if suffix not in formats:
+        raise GranmixError(f"cannot write the figure {text}: give an extension among "
+                           f"{', '.join(sorted(formats))}")
+    return suffix
+
+
 def plot_fit(report, path=None, *, figsize=None):
     """Plot a :class:`~granmix.fit.FitReport`: one column per quantity, fits above, residuals
     below.
@@ -86,7 +101,7 @@ def plot_fit(report, path=None, *, figsize=None):
                  fontsize="medium")
     if path is None:
         return fig
-    suffix = str(path).rsplit(".", 1)[-1].lower() if "." in str(path) else "png"
+    suffix = check_plot_path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=suffix, dpi=150)
     plt.close(fig)
