@@ -365,7 +365,8 @@ def scan_starts(obj: _Objective, start_values: dict, n_best: int, scan_options: 
                 if np.all(np.isfinite(r)):
                     candidates.append((float(r @ r), a, b, tau))
     if not candidates:
-        raise ParameterError("no starting point could be solved for this case")
+        raise ParameterError(f"case {case_label(obj.nu, obj.lam)}: the solver failed at every "
+                             "starting point of the scan")
     candidates.sort(key=lambda c: c[0])
     starts, seen = [], set()
     for _, a, b, tau in candidates:
