@@ -92,12 +92,12 @@ def measure() -> dict:
     solve4()
     res["fig5_traced_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
-    rss = _child_rss("solve")
+    rss = _child_rss("solve", "numpy")
     res["fig5_rss_mb"] = rss["peak_kb"] / 1024
     res["imports_rss_mb"] = rss["imports_kb"] / 1024
-    res["fig5_rss_numpy_mb"] = _child_rss("solve", "numpy")["peak_kb"] / 1024
-    numpy4 = lambda: granmix.solve(m4, GRID, method="discrete", compiled=False)  # noqa: E731
-    res["fig5_numpy"], _ = _median_s(numpy4, repeats=3)
+    res["fig5_rss_numba_mb"] = _child_rss("solve", "numba")["peak_kb"] / 1024
+    numba4 = lambda: granmix.solve(m4, GRID, method="discrete", compiled=True)  # noqa: E731
+    res["fig5_numba"], _ = _median_s(numba4, repeats=3)
     # 10^6 particles in a few hundred classes
     big = lambda: granmix.solve(m4, GRID, method="discrete", max_size=10**6)  # noqa: E731
     res["big"], rb = _median_s(big, repeats=3)
@@ -114,6 +114,7 @@ def measure() -> dict:
     res["same3_classes"] = rs.counters["classes"]
     res["dflt3"], rd = _median_s(dflt, repeats=3)
     res["dflt3_classes"] = rd.counters["classes"]
+    res["dflt3_max"] = rd.settings["max_size"]
     sig = rf.C1 > 1e-6
     res["same3_err"] = float(max(np.max(np.abs(rs.C0[sig] / rf.C0[sig] - 1)),
                                  np.max(np.abs(rs.C1[sig] / rf.C1[sig] - 1))))
@@ -137,9 +138,9 @@ def main() -> str:
         f"**{r['fig5']:.2f}** | {r['fig5'] / r['full3']:.3f} | first call in a process "
         f"{r['fig5_cold']:.2f} s (builds the fragment operator); {r['fig5_steps']} RHS calls; "
         f"mass defect {r['fig5_defect']:.1e} |",
-        f"| same, numpy instead of numba (`compiled=False`) | {r['fig5_classes']} | "
-        f"{r['fig5_numpy']:.2f} | {r['fig5_numpy'] / r['full3']:.3f} | peak RSS "
-        f"{r['fig5_rss_numpy_mb']:.0f} MB |",
+        f"| same, numba loops (`compiled=True`) | {r['fig5_classes']} | "
+        f"{r['fig5_numba']:.2f} | {r['fig5_numba'] / r['full3']:.3f} | peak RSS "
+        f"{r['fig5_rss_numba_mb']:.0f} MB |",
         f"| same, max size 10^6 | {r['big_classes']} | {r['big']:.2f} | "
         f"{r['big'] / r['full3']:.3f} | clusters up to 10^6 particles |",
         f"| baseline: full mode, C^avg_0 = 10^3, sizes 2..2000 | {r['full3_classes']} | "
@@ -147,14 +148,15 @@ def main() -> str:
         f"| sectional, C^avg_0 = 10^3, same max size 2000 | {r['same3_classes']} | "
         f"{r['same3']:.2f} | {r['same3'] / r['full3']:.3f} | max rel. difference of C0, C1 "
         f"from full mode {r['same3_err']:.1e} (while C1 > 1e-6) |",
-        f"| sectional, C^avg_0 = 10^3, defaults (max size 64000) | {r['dflt3_classes']} | "
+        f"| sectional, C^avg_0 = 10^3, defaults (max size {r['dflt3_max']}) | "
+        f"{r['dflt3_classes']} | "
         f"{r['dflt3']:.2f} | {r['dflt3'] / r['full3']:.3f} | |",
         "",
-        f"Memory of the Fig. 5 solve: peak RSS {r['fig5_rss_mb']:.0f} MB for the whole process "
-        f"with numba ({r['imports_rss_mb']:.0f} MB of it after importing granmix, numpy, scipy "
-        f"and xarray; numba's runtime and LLVM take about 100 MB), "
-        f"{r['fig5_rss_numpy_mb']:.0f} MB with `compiled=False`; "
-        f"{r['fig5_traced_mb']:.1f} MB allocated by the solve itself (tracemalloc).",
+        f"Memory of the Fig. 5 solve (defaults): peak RSS **{r['fig5_rss_mb']:.0f} MB** for "
+        f"the whole process ({r['imports_rss_mb']:.0f} MB of it after importing granmix, "
+        f"numpy, scipy and xarray), {r['fig5_rss_numba_mb']:.0f} MB with the numba loops "
+        f"(numba's runtime and LLVM); {r['fig5_traced_mb']:.1f} MB allocated by the solve "
+        f"itself (tracemalloc).",
     ]
     return "\n".join(lines) + "\n"
 

@@ -36,9 +36,9 @@ def add_parser(sub):
                         "size, extended 8-fold up to twice while mass reaches the top; full 4 x)")
     g.add_argument("--rtol", type=float, default=1e-7,
                    help="relative tolerance of the stiff (BDF) integration")
-    g.add_argument("--numpy", action="store_true",
-                   help="use the numpy code instead of the numba loops: same numbers, about 3x "
-                        "slower, 100 MB less memory")
+    g.add_argument("--numba", action="store_true",
+                   help="use the compiled (numba) loops instead of numpy: same numbers, about "
+                        "2x faster, about 100 MB more memory")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", metavar="FILE.nc", default="distribution.nc",
                    help="NetCDF file with the distribution (dims theta, size), moments and "
@@ -56,7 +56,7 @@ def run(args) -> int:
         model, theta_from_args(args), output=args.output, figure=args.figure,
         mode=args.mode, exact_max=args.exact_max,
         sections_per_doubling=args.sections_per_doubling, max_size=args.max_size,
-        rtol=args.rtol, progress=True, compiled=not args.numpy)
+        rtol=args.rtol, progress=True, compiled=args.numba)
     import sys
 
     print(f"granmix distribution: {result.message}; wrote {args.output}"

@@ -328,7 +328,7 @@ def _fragments_cached(pivots_bytes: bytes, family: int, N: int, q: float, compil
     return F, free
 
 
-def fragment_operator(grid: SizeGrid, model: MixingModel, compiled: bool = True):
+def fragment_operator(grid: SizeGrid, model: MixingModel, compiled: bool = False):
     """Fragments placed on the grid per break of a cluster at each pivot, and free particles.
 
     Returns ``(F, free)``: ``F[l, k]`` is the expected number of fragments put on pivot l
@@ -351,7 +351,7 @@ class DiscreteSystem:
     """
 
     def __init__(self, model: MixingModel, grid: SizeGrid, antidiffusion: bool = True,
-                 compiled: bool = True):
+                 compiled: bool = False):
         self.model = model
         self.compiled = bool(compiled)
         self.antidiffusion = bool(antidiffusion) and not grid.is_exact
@@ -688,16 +688,16 @@ class DiscreteSolver(Solver):
     progress : bool
         Show a tqdm bar on stderr (progress in log θ; hidden when stderr is not a terminal).
     compiled : bool
-        Use the numba loops (fragment operator, drift, aggregation pairs; default) or numpy.
-        Same numbers (tested); numpy is about 3x slower but saves the 100 MB that numba's
-        runtime takes (BENCHMARKS.md).
+        Use the numba loops (fragment operator, drift, aggregation pairs) instead of numpy
+        (default). Same numbers (tested); about 2x faster, but numba's runtime takes about
+        100 MB more memory (BENCHMARKS.md).
     """
 
     name = "discrete"
     options = {"mode": "sectional", "exact_max": DEFAULT_EXACT_MAX,
                "sections_per_doubling": DEFAULT_SECTIONS_PER_DOUBLING, "max_size": None,
                "rtol": 1e-7, "atol": 1e-12, "integrator": "BDF", "progress": False,
-               "compiled": True}
+               "compiled": False}
 
     def supports(self, model: MixingModel) -> str | None:
         try:
