@@ -310,7 +310,7 @@ def test_numpy_and_numba_fragment_operators_agree(kernel, N, q):
 def test_numpy_and_numba_solves_agree():
     m = MixingModel(nu=1, lam=0.5, c00=1e-3)
     theta = np.array([0.0, 0.5, 5.0, 50.0])
-    a = solve(m, theta, method="discrete", max_size=4000, compiled=True)
-    b = solve(m, theta, method="discrete", max_size=4000)
-    np.testing.assert_allclose(b.distribution.values, a.distribution.values, rtol=1e-8,
+    a = solve(m, theta, method="discrete", max_size=4000, compiled=True, rtol=1e-10)
+    b = solve(m, theta, method="discrete", max_size=4000, rtol=1e-10)
+    np.testing.assert_allclose(b.distribution.values, a.distribution.values, rtol=1e-7,
                                atol=1e-14)

@@ -212,8 +212,9 @@ def drift_rate(C, S, G, lo, hi, att, det, anti, dC):
             if a_dn > 0.0 and not top:
                 c0 = max(c, 0.0)
                 c1 = max(C[k + 1], 0.0)
-                if c0 + c1 > 0.0:
-                    T = a_dn * c0 * c1 / (c0 + c1)
+                ell = -m / (hi[k] * a_dn)  # largest positivity-preserving limiter weight
+                if c1 + ell * c0 > 0.0:
+                    T = a_dn * ell * c0 * c1 / (c1 + ell * c0)
                     rho = hi[k] / lo[k]
                     dC[k] += (1.0 + rho) * T
                     dC[k + 1] -= T
@@ -222,8 +223,9 @@ def drift_rate(C, S, G, lo, hi, att, det, anti, dC):
             if a_up > 0.0 and k >= 1:
                 c0 = max(C[k - 1], 0.0)
                 c1 = max(c, 0.0)
-                if c0 + c1 > 0.0:
-                    T = a_up * c0 * c1 / (c0 + c1)
+                ell = m / (lo[k] * a_up)
+                if c0 + ell * c1 > 0.0:
+                    T = a_up * ell * c0 * c1 / (c0 + ell * c1)
                     rho = lo[k] / hi[k]
                     dC[k] += (1.0 + rho) * T
                     dC[k - 1] -= T

@@ -426,74 +426,85 @@ class DiscreteSystem:
         # (negative) weight as the coefficient of a limited anti-diffusive transfer
         clip = up < 0
         anti_dn = np.where(clip, -up, 0.0)
-        danti_dn = np.where(clip, -dup, 0.0)
         up, dup = np.where(clip, 0.0, up), np.where(clip, 0.0, dup)
         down, ddown = np.where(clip, -m / lo, down), np.where(clip, -dm / lo, ddown)
         clip = down < 0
         anti_up = np.where(clip & ~top, -down, 0.0)
-        danti_up = np.where(clip & ~top, -ddown, 0.0)
         up = np.where(clip, np.where(top, 0.0, m / hi), up)
         dup = np.where(clip, np.where(top, 0.0, dm / hi), dup)
         down, ddown = np.where(clip, 0.0, down), np.where(clip, 0.0, ddown)
         if not self.antidiffusion:
-            anti_dn = danti_dn = anti_up = danti_up = np.zeros_like(up)
-        return up, down, dup, ddown, (anti_dn, danti_dn, anti_up, danti_up)
+            anti_dn = anti_up = np.zeros_like(up)
+        # the largest limiter weights that keep every concentration non-negative
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lim_dn = np.where(anti_dn > 0, -m / (hi * anti_dn), 1.0)
+            lim_up = np.where(anti_up > 0, m / (lo * anti_up), 1.0)
+        return up, down, dup, ddown, (anti_dn, anti_up, lim_dn, lim_up)
 
-    def _antidiffusion(self, C, anti, jac=None):
+    def _antidiffusion(self, C, anti, jac=None, S=None):
         r"""The limited anti-diffusive transfers of wide sections, added to dC/dθ (or to J).
 
         Where detachment outweighs attachment so much that the three-point weights would
         need :math:`w_+ = -a < 0` at pivot k, the clusters move upwind and a transfer
-        :math:`T = a\,H(C_k, C_{k+1})`, :math:`H = C_kC_{k+1}/(C_k+C_{k+1})`, goes from
-        pivot k+1 to k, with :math:`(\Delta_+/\Delta_-)T` less moved down from k. This keeps
+        :math:`T = a\,H`, :math:`H = \ell C_kC_{k+1}/(C_{k+1} + \ell C_k)`, goes from pivot
+        k+1 to k, with :math:`(\Delta_+/\Delta_-)T` less moved down from k. This keeps
         number and mass exactly and the variance of the shifts where the distribution is
-        smooth (H ≈ C_k when C_{k+1} ≫ C_k), and, since T <= a C_{k+1} and the reduced move
-        down stays >= 0, it cannot make a concentration negative. The mirror image
-        serves attachment-dominated drift (S > 1).
+        smooth. The limiter weight :math:`\ell = |m|/(\Delta_+ a) > 1` is the largest for
+        which both :math:`T \le a C_{k+1}` and the reduced move down stays >= 0, so no
+        concentration can be driven negative. The mirror image serves attachment-dominated
+        drift (S > 1). ``S`` is needed for the Jacobian's S-column (by central difference).
         """
-        anti_dn, danti_dn, anti_up, danti_up = anti
+        anti_dn, anti_up, lim_dn, lim_up = anti
         K = self.K
         Cp = np.maximum(C, 0.0)
         lo_c, hi_c = Cp[:-1], Cp[1:]
-        tot = lo_c + hi_c
-        with np.errstate(invalid="ignore", divide="ignore"):
-            H = np.where(tot > 0, lo_c * hi_c / tot, 0.0)
-            dH_lo = np.where(tot > 0, (hi_c / tot) ** 2, 0.0)
-            dH_hi = np.where(tot > 0, (lo_c / tot) ** 2, 0.0)
         finite_hi = np.where(np.isinf(self.d_hi), 0.0, self.d_hi)
         # down-drift: pair (k, k+1), coefficient at pivot k
-        a = anti_dn[:-1]
+        a, ld = anti_dn[:-1], lim_dn[:-1]
         rho = finite_hi[:-1] / self.d_lo[:-1]
         # up-drift: pair (k-1, k), coefficient at pivot k
-        b = anti_up[1:]
+        b, lu = anti_up[1:], lim_up[1:]
         rho_u = self.d_lo[1:] / np.where(finite_hi[1:] > 0, finite_hi[1:], 1.0)
+        den_d = hi_c + ld * lo_c
+        den_u = lo_c + lu * hi_c
+        with np.errstate(invalid="ignore", divide="ignore"):
+            Hd = np.where(den_d > 0, ld * lo_c * hi_c / den_d, 0.0)
+            Hu = np.where(den_u > 0, lu * lo_c * hi_c / den_u, 0.0)
         if jac is None:
             out = np.zeros(K)
-            T = a * H
+            T = a * Hd
             out[:-1] += (1.0 + rho) * T
             out[1:] -= T
             out[:-2] -= (rho * T)[1:]
-            Tu = b * H
+            Tu = b * Hu
             out[1:] += (1.0 + rho_u) * Tu
             out[:-1] -= Tu
             out[2:] -= (rho_u * Tu)[:-1]
             return out
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dHd_lo = np.where(den_d > 0, ld * (hi_c / den_d) ** 2, 0.0)
+            dHd_hi = np.where(den_d > 0, (ld * lo_c / den_d) ** 2, 0.0)
+            dHu_lo = np.where(den_u > 0, (lu * hi_c / den_u) ** 2, 0.0)
+            dHu_hi = np.where(den_u > 0, lu * (lo_c / den_u) ** 2, 0.0)
         J = jac
         n = K - 1
         k = np.arange(n)
         for coef, rows_shift in (((1.0 + rho), 0), (-np.ones(n), 1), (-rho, -1)):
             rows = k + rows_shift
             ok = (rows >= 0) & (rows < K)
-            np.add.at(J, (rows[ok], k[ok]), (coef * a * dH_lo)[ok])
-            np.add.at(J, (rows[ok], k[ok] + 1), (coef * a * dH_hi)[ok])
-            np.add.at(J, (rows[ok], np.full(ok.sum(), K)), (coef * danti_dn[:-1] * H)[ok])
+            np.add.at(J, (rows[ok], k[ok]), (coef * a * dHd_lo)[ok])
+            np.add.at(J, (rows[ok], k[ok] + 1), (coef * a * dHd_hi)[ok])
         # up-drift pairs (k-1, k) = (k', k'+1) with coefficient at k'+1
         for coef, rows_shift in (((1.0 + rho_u), 1), (-np.ones(n), 0), (-rho_u, 2)):
             rows = k + rows_shift
             ok = (rows >= 0) & (rows < K)
-            np.add.at(J, (rows[ok], k[ok]), (coef * b * dH_lo)[ok])
-            np.add.at(J, (rows[ok], k[ok] + 1), (coef * b * dH_hi)[ok])
-            np.add.at(J, (rows[ok], np.full(ok.sum(), K)), (coef * danti_up[1:] * H)[ok])
+            np.add.at(J, (rows[ok], k[ok]), (coef * b * dHu_lo)[ok])
+            np.add.at(J, (rows[ok], k[ok] + 1), (coef * b * dHu_hi)[ok])
+        # dependence on S (through a and the limiter weight): central difference
+        h = 1e-7 * max(1.0, abs(S))
+        plus = self._antidiffusion(C, self.drift_weights(S + h)[4])
+        minus = self._antidiffusion(C, self.drift_weights(S - h)[4])
+        J[:K, K] += (plus - minus) / (2.0 * h)
         return J
 
     def _drift_free(self, up, down):
@@ -645,7 +656,7 @@ class DiscreteSystem:
             J[:K - 1, K] += (ddown * C)[1:]
             J[K, K] += self._drift_free(dup, ddown) @ C
             if self.antidiffusion:
-                self._antidiffusion(C, anti, jac=J)
+                self._antidiffusion(C, anti, jac=J, S=S)
         if self.brk_on:
             J[:K, :K] += self.brk
             J[K, :K] += self.brk_free
