@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import os
 import statistics
-import time
 
 import numpy as np
+from timing import median_time
 
 import granmix
 from granmix import fit as gf
@@ -28,12 +28,7 @@ REPEATS = 3
 
 
 def _median_time(fn, repeats=REPEATS):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return median_time(fn, repeats).wall
 
 
 def speed() -> list[str]:

@@ -10,23 +10,16 @@ Baselines:
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import numpy as np
 from scipy.integrate import solve_ivp
+from timing import median_time
 
 import granmix
 from granmix.model import MixingModel
 
 
-def median_time(fn, repeats=7):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+def median_wall(fn, repeats=7):
+    return median_time(fn, repeats).wall
 
 
 def printed_eq30_eq32(theta, alpha=10.0, b=0.05, c00=1e-4):
@@ -54,16 +47,16 @@ def main() -> str:
     model = MixingModel(nu=0, lam=0, alpha=10, beta=0.05, daughters=2)
     n = 100_000
     theta = np.linspace(0, 1e4, n)
-    t_ours = median_time(lambda: granmix.solve(model, theta, method="analytic",
+    t_ours = median_wall(lambda: granmix.solve(model, theta, method="analytic",
                                                second_moment=False))
-    t_base = median_time(lambda: printed_eq30_eq32(theta))
+    t_base = median_wall(lambda: printed_eq30_eq32(theta))
     rows = [f"| closed forms C0, C1 (ν=λ=0), {n} points | {n / t_ours:,.0f} points/s | "
             f"{n / t_base:,.0f} points/s | {t_ours / t_base:.2f} |"]
     grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 200)])
     for nu, lam in ((1, 0), (1, 1), (0, 0)):
         m = model.with_(nu=nu, lam=lam)
-        t_m = median_time(lambda m=m: granmix.solve(m, grid, method="moments"))
-        t_r = median_time(lambda m=m: raw_moment_solve(m, grid))
+        t_m = median_wall(lambda m=m: granmix.solve(m, grid, method="moments"))
+        t_r = median_wall(lambda m=m: raw_moment_solve(m, grid))
         rows.append(f"| moment ODEs ν={nu}, λ={lam}, θ to 1e4, 201 points | {t_m * 1e3:.1f} ms "
                     f"| {t_r * 1e3:.1f} ms | {t_m / t_r:.2f} |")
     return "\n".join([

@@ -14,23 +14,16 @@ Run: ``.venv/bin/python benchmarks/run_all.py paper``.
 from __future__ import annotations
 
 import os
-import statistics
 import tempfile
-import time
+
+from timing import median_time
 
 REPEATS = 3
 
 
 def _measure(fn, repeats=REPEATS, setup=None):
-    walls, cpus = [], []
-    for _ in range(repeats):
-        if setup:
-            setup()
-        w0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        walls.append(time.perf_counter() - w0)
-        cpus.append(time.process_time() - c0)
-    return statistics.median(walls), statistics.median(cpus)
+    t = median_time(fn, repeats, setup)
+    return t.wall, t.cpu
 
 
 def main() -> str:

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import os
-import statistics
-import time
+
+from timing import median_time
 
 import granmix
 from granmix.sweep import parameter_map
@@ -17,12 +17,9 @@ def main() -> str:
     rows = []
     times = {}
     for scheduler in ("serial", "processes", "dask"):
-        runs = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            parameter_map(base, axes, scheduler=scheduler, chunk_size=4, progress=False)
-            runs.append(time.perf_counter() - t0)
-        times[scheduler] = statistics.median(runs)
+        times[scheduler] = median_time(
+            lambda s=scheduler: parameter_map(base, axes, scheduler=s, chunk_size=4,
+                                              progress=False), 3).wall
         rows.append(f"| {scheduler} | {times[scheduler]:.2f} s | {n / times[scheduler]:.1f} | "
                     f"{times['serial'] / times[scheduler]:.2f} |")
     return "\n".join([
