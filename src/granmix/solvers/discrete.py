@@ -730,13 +730,20 @@ class DiscreteSolver(Solver):
         work = {"nfev": 0, "njev": 0, "nlu": 0}
         if t_end > 0:
             # dense LU and mat-vecs of a few hundred: one BLAS thread is faster than many
-            with threadpool_limits(limits=1, user_api="blas"), _progress(progress, t_end) as bar:
+            # (a trial step that BDF rejects can overflow inside scipy; the accepted solution
+            # is checked below and by MixingResult, which refuses any NaN or inf)
+            with threadpool_limits(limits=1, user_api="blas"), \
+                    _progress(progress, t_end) as bar, \
+                    np.errstate(over="ignore", invalid="ignore"):
                 rhs = system.rhs if bar is None else bar.wrap(system.rhs)
                 sol = solve_ivp(rhs, (0.0, t_end), y0, method=integrator,
                                 jac=system.jac, rtol=rtol, atol=atol_vec, t_eval=theta)
             if sol.status != 0:
                 raise GranmixError(f"discrete integration failed: {sol.message}")
             Y = sol.y
+            if not np.all(np.isfinite(Y)):
+                raise GranmixError("discrete integration produced non-finite values; "
+                                   "tighten rtol/atol")
             work = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu)}
         else:
             Y = np.repeat(y0[:, None], theta.size, axis=1)
