@@ -12,13 +12,13 @@ Run: ``.venv/bin/python benchmarks/run_all.py discrete``.
 from __future__ import annotations
 
 import json
-import statistics
 import subprocess
 import sys
 import time
 import tracemalloc
 
 import numpy as np
+from timing import median_time
 
 import granmix
 from granmix.model import MixingModel
@@ -32,13 +32,11 @@ def fig5(cavg0: float) -> MixingModel:
 
 
 def _median_s(fn, repeats=REPEATS):
-    fn()  # warm-up: numba's cached code and the fragment operator cache
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+    """Median wall time of ``repeats`` calls after one warm-up call (numba's cached code and
+    the fragment operator's cache), and the last result."""
+    fn()
+    timing = median_time(fn, repeats)
+    return timing.wall, timing.result
 
 
 def _cold_s(fn):
