@@ -314,3 +314,17 @@ def test_numpy_and_numba_solves_agree():
     b = solve(m, theta, method="discrete", max_size=4000, rtol=1e-10)
     np.testing.assert_allclose(b.distribution.values, a.distribution.values, rtol=1e-7,
                                atol=1e-14)
+
+
+def test_automatic_max_size_follows_aggregation_and_warns_when_fixed():
+    """C0_0 above (N-1)β/α: aggregation carries mass far above the initial size."""
+    m = MixingModel(nu=0, lam=0, c00=0.01)
+    theta = np.array([0.0, 10.0, 60.0])
+    auto = solve(m, theta, method="discrete")
+    assert auto.counters["max_size_extensions"] >= 1
+    assert auto.counters["top_octave_mass"] < 1e-6 and "warning" not in auto.message
+    fixed = solve(m, theta, method="discrete", max_size=300)
+    assert fixed.counters["top_octave_mass"] > 1e-3 and "raise max_size" in fixed.message
+    # number and mass stay exact on the truncated grid; the moments differ
+    assert fixed.counters["mass_defect"] < 1e-12
+    assert abs(fixed.C1[-1] / auto.C1[-1] - 1) > 1e-3
