@@ -692,7 +692,8 @@ class DiscreteSolver(Solver):
         grid holds more than 1e-6 of the mass; in full mode 4 x the initial size (choose it:
         every size up to it is a class).
     rtol, atol : float
-        Tolerances of the BDF integration; atol is relative to C0_0 (for C) and C1_0 (for S).
+        Tolerances of the BDF integration (defaults 1e-7 and 1e-12); atol is relative to
+        C0_0 (for C) and C1_0 (for S).
     integrator : str
         A stiff method of :func:`scipy.integrate.solve_ivp` that uses the Jacobian
         ("BDF", "Radau" or "LSODA").
@@ -702,6 +703,11 @@ class DiscreteSolver(Solver):
         Use the numba loops (fragment operator, drift, aggregation pairs) instead of numpy
         (default). Same numbers (tested); about 2x faster, but numba's runtime takes about
         100 MB more memory (BENCHMARKS.md).
+
+    The result carries ``distribution`` (xarray, dims theta × size: C_i at each pivot, with
+    its ``width`` in integer sizes), ``extra["S_free"]`` (the integrated free particles,
+    equal to ``result.S`` to rounding) and the counters ``classes``, ``mass_defect``
+    (max |S + C1 - C1_0|), ``top_octave_mass`` and ``max_size_extensions``.
     """
 
     name = "discrete"
