@@ -26,7 +26,7 @@ def main() -> str:
         "## Parameter maps (`granmix map`)",
         "",
         f"Command: `.venv/bin/python benchmarks/run_all.py sweep`; {n} points of the ν = 1, "
-        f"λ = 0 moment ODEs (θ to 1e4), chunks of 4, {os.cpu_count()} cores. Single runs "
+        f"λ = 0 moment ODEs (θ to 1e4), chunks of 4, {os.cpu_count()} cores; medians of 3 "
         "(the local Dask time includes starting its cluster).",
         "",
         "| scheduler | wall time | points/s | speed-up over serial |",
