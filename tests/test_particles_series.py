@@ -244,10 +244,10 @@ def _liggghts():
     return mod
 
 
-@pytest.mark.slow
 def test_end_to_end_drum(tmp_path):
     """LIGGGHTS -> granmix particles -> granmix fit (examples/drum/run_drum.py), one
-    revolution; about 30 s."""
+    revolution; about 30 s. It runs wherever LIGGGHTS is installed (Debian package
+    ``liggghts``) and is skipped elsewhere: short enough for CI."""
     run_drum = _liggghts()
     if run_drum.find_liggghts() is None:
         pytest.skip("no LIGGGHTS executable (liggghts or lmp_*) on PATH")
