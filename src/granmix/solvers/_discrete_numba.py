@@ -23,6 +23,17 @@ from numba import njit
 
 
 @njit(cache=True)
+def _add_normalised(tmp, weight, out):
+    """Add ``tmp``, rescaled to sum to ``weight``, to ``out``."""
+    total = 0.0
+    for j in range(tmp.size):
+        total += tmp[j]
+    scale = weight / total
+    for j in range(tmp.size):
+        out[j] += tmp[j] * scale
+
+
+@njit(cache=True)
 def _betabinom_into(i, a, b, weight, out):
     """Add ``weight`` x BetaBinomial(j; i, a, b), j = 0..i, to ``out`` (length i + 1).
 
@@ -40,12 +51,7 @@ def _betabinom_into(i, a, b, weight, out):
     # downward: p(j-1)/p(j) = j (i-j+b) / ((i-j+1)(j-1+a))
     for j in range(j0, 0, -1):
         tmp[j - 1] = tmp[j] * j * (i - j + b) / ((i - j + 1.0) * (j - 1.0 + a))
-    total = 0.0
-    for j in range(n):
-        total += tmp[j]
-    scale = weight / total
-    for j in range(n):
-        out[j] += tmp[j] * scale
+    _add_normalised(tmp, weight, out)
 
 
 @njit(cache=True)
@@ -60,12 +66,7 @@ def _binom_into(i, p, weight, out):
         tmp[j + 1] = tmp[j] * (i - j) / (j + 1.0) * r
     for j in range(j0, 0, -1):
         tmp[j - 1] = tmp[j] * j / ((i - j + 1.0) * r)
-    total = 0.0
-    for j in range(n):
-        total += tmp[j]
-    scale = weight / total
-    for j in range(n):
-        out[j] += tmp[j] * scale
+    _add_normalised(tmp, weight, out)
 
 
 @njit(cache=True)
