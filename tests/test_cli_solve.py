@@ -115,3 +115,11 @@ def test_failed_run_leaves_no_output_file(tmp_path, capsys):
     code, _, _ = run(["solve", "--beta", "-1", "--theta", "1", "-o", str(target)], capsys)
     assert code == 2 and not target.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_kmc_extinction_is_reported(capsys):
+    code, out, err = run(["solve", "--method", "kmc", "--particles", "1e5", "--runs", "2",
+                          "--seed", "1", "--workers", "1", "--theta", "0,100,20000"], capsys)
+    df = pd.read_csv(io.StringIO(out))
+    assert code == 0 and "2 of 2 run(s) lost their last cluster" in err
+    assert df["C0"].iloc[-1] == 0 and df["C1_hi"].iloc[-1] == 0

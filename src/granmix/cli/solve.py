@@ -90,6 +90,11 @@ def report_limits(result) -> None:
         n_req = len(result.theta_requested) if result.theta_requested is not None else 0
         warn(f"{result.status} at theta = {result.stopped_at:.6g}; "
              f"{n_req - len(result.theta)} row(s) past it omitted. {result.message}".strip())
+    extinct = result.counters.get("extinct_runs", 0)
+    if extinct:
+        runs = result.settings.get("runs", "?")
+        warn(f"{extinct} of {runs} run(s) lost their last cluster within the grid: their "
+             "C0 and C1 are 0 afterwards (counted as zeros in the means)")
     if result.dispersal_time is not None:
         warn(f"all cluster mass dispersed at theta = {result.dispersal_time:.10g} "
              "(continuous model, lam = 0, C1_0 < 1); C1 = 0 after it")
