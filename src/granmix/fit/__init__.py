@@ -100,16 +100,24 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
-    fits = []
+    fits, failed = [], []
     bar = tqdm(cases, desc="granmix fit", unit="case", disable=(None if progress is None
                                                                    else not progress),
                leave=False)
     for nu, lam in bar:
         bar.set_postfix_str(case_label(nu, lam))
-        fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, rtol=rtol,
-                             n_starts=n_starts))
+        try:
+            fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, rtol=rtol,
+                                 n_starts=n_starts))
+        except ParameterError as exc:  # one candidate that cannot be fitted: rank the others
+            if len(cases) == 1:
+                raise
+            failed.append({"nu": nu, "lam": lam, "message": str(exc)})
     bar.close()
-    return FitReport(series=series, cases=fits, baseline=fit_baseline(series))
+    if not fits:
+        raise ParameterError("no case could be fitted: " + "; ".join(
+            f"{case_label(f['nu'], f['lam'])}: {f['message']}" for f in failed))
+    return FitReport(series=series, cases=fits, baseline=fit_baseline(series), failed=failed)
 
 
 def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",

@@ -37,6 +37,9 @@ class FitReport:
         The other cases with ΔAIC < 2 or identical predictions.
     notes : list of str
         Warnings that concern the whole comparison.
+    failed : list of dict
+        Candidates that could not be fitted at all (``nu``, ``lam``, ``message``); they are
+        left out of the ranking, and the others are still reported.
     """
 
     series: MeasuredSeries
@@ -45,6 +48,7 @@ class FitReport:
     best: CaseFit = field(init=False)
     indistinguishable: list[dict] = field(init=False)
     notes: list[str] = field(default_factory=list)
+    failed: list[dict] = field(default_factory=list)
 
     def __post_init__(self):
         self.best = min(self.cases, key=lambda c: c.criteria.aic)
@@ -109,6 +113,7 @@ class FitReport:
                      "sigma_given": s.has_sigma, "n_times": int(len(s.t)),
                      "n_points": s.n_points, "n_censored": s.n_censored},
             "notes": self.notes,
+            "failed": self.failed,
         }
         if arrays:
             out["data"]["t"] = s.t
@@ -223,6 +228,8 @@ class FitReport:
                 lines.append(f"warning: case {c.label}: {w}")
         for note in self.notes:
             lines.append(f"note: {note}")
+        for f in self.failed:
+            lines.append(f"not fitted: case {case_label(f['nu'], f['lam'])}: {f['message']}")
         return "\n".join(lines) + "\n"
 
 
