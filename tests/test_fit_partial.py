@@ -7,6 +7,7 @@ import pytest
 
 import granmix.fit as gf
 from granmix.errors import ParameterError
+from granmix.fit.core import CaseFitError
 from granmix.fit.synthetic import BASE_TIMES, BASE_TRUTH, synthetic_series
 
 
@@ -16,7 +17,7 @@ def test_a_failing_case_is_reported_and_the_others_ranked(monkeypatch, tmp_path)
 
     def flaky(series, nu, lam, **kw):
         if (nu, lam) == (1.0, 1.0):
-            raise ParameterError("case 1:1: the solver failed at every scan point")
+            raise CaseFitError("case 1:1: the solver failed at every scan point")
         return real(series, nu, lam, **kw)
 
     monkeypatch.setattr(gf, "fit_case", flaky)
@@ -33,7 +34,7 @@ def test_all_cases_failing_is_one_error(monkeypatch):
     series = synthetic_series(0.0, 0.0, **BASE_TRUTH, t=BASE_TIMES)
 
     def broken(series, nu, lam, **kw):
-        raise ParameterError(f"case {nu:g}:{lam:g}: no")
+        raise CaseFitError(f"case {nu:g}:{lam:g}: no")
 
     monkeypatch.setattr(gf, "fit_case", broken)
     with pytest.raises(ParameterError, match="no case could be fitted: 0:0: .*; 0:1: "):

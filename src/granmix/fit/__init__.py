@@ -36,7 +36,15 @@ import os
 from ..errors import ParameterError
 from ..model import check_real
 from .cases import DEFAULT_CASES, DEGENERACIES, case_label, parse_cases, predict, qmom_available
-from .core import BaselineFit, CaseFit, Estimate, fit_baseline, fit_case, tail_comparison
+from .core import (
+    BaselineFit,
+    CaseFit,
+    CaseFitError,
+    Estimate,
+    fit_baseline,
+    fit_case,
+    tail_comparison,
+)
 from .data import QUANTITIES, MeasuredSeries, read_series, series_from_arrays
 from .report import FitReport
 
@@ -109,7 +117,7 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
         try:
             fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, rtol=rtol,
                                  n_starts=n_starts))
-        except ParameterError as exc:  # one candidate that cannot be fitted: rank the others
+        except CaseFitError as exc:  # one candidate's solver fails: rank the others
             if len(cases) == 1:
                 raise
             failed.append({"nu": nu, "lam": lam, "message": str(exc)})

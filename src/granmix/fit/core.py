@@ -82,6 +82,10 @@ REWEIGHT_ROUNDS = 3
 REWEIGHT_TOL = 0.05
 
 
+class CaseFitError(ParameterError):
+    """One candidate case cannot be fitted (its solver fails), though the data are valid."""
+
+
 @dataclass
 class Estimate:
     """A fitted value and its standard error (``inf`` when the data do not determine it)."""
@@ -365,8 +369,8 @@ def scan_starts(obj: _Objective, start_values: dict, n_best: int, scan_options: 
                 if np.all(np.isfinite(r)):
                     candidates.append((float(r @ r), a, b, tau))
     if not candidates:
-        raise ParameterError(f"case {case_label(obj.nu, obj.lam)}: the solver failed at every "
-                             "starting point of the scan")
+        raise CaseFitError(f"case {case_label(obj.nu, obj.lam)}: the solver failed at every "
+                           "starting point of the scan")
     candidates.sort(key=lambda c: c[0])
     starts, seen = [], set()
     for _, a, b, tau in candidates:
@@ -508,7 +512,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     solver_warnings: list[str] = []
     z_fit = obj.at_times(x, series.t, record=solver_warnings)
     if z_fit is None:
-        raise ParameterError(f"case {case_label(nu, lam)}: the solver fails at the best fit")
+        raise CaseFitError(f"case {case_label(nu, lam)}: the solver fails at the best fit")
     held, stopped_at = obj.held, obj.stopped_at
     r = series.residuals(z_fit)
     m = len(series.t)
