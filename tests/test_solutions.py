@@ -217,9 +217,8 @@ def test_finite_dispersal_time(nu):
         t_d = float(mp.findroot(c1, (200, 320) if nu == 0 else (20, 45), solver="anderson"))
         near = [t_d * 0.5, t_d * (1 - 1e-6)]
         ref = [float(c1(mp.mpf(t))) for t in near]
-    # closed forms keep 1e-15 absolute near dispersal; the ODE's global error in the
-    # integral of C0 limits it to ~2e-14 for nu = 1 (LSODA at rtol 3e-14)
-    methods = {"analytic": 1e-15, "moments": 1e-15} if nu == 0 else {"moments": 3e-14}
+    # 1e-15 absolute near dispersal: closed forms, LSODA (nu = 0), DOP853 (nu = 1, auto)
+    methods = {"analytic": 1e-15, "moments": 1e-15} if nu == 0 else {"moments": 1e-15}
     for method, tol in methods.items():
         res = granmix.solve(m, [0.0, *near, t_d * 1.5, t_d * 10], method=method)
         assert res.status == "dispersed"
@@ -228,6 +227,21 @@ def test_finite_dispersal_time(nu):
         assert abs(res.C1[2] - ref[1]) < tol, method
         assert res.C1[3] == 0.0 and res.C1[4] == 0.0 and res.C0[4] == 0.0
         assert res.S[4] == pytest.approx(0.6)
+
+
+def test_auto_integrator_falls_back_when_stiff(monkeypatch):
+    # a dispersal case on DOP853; with a tiny budget it must fall back to LSODA, same answer
+    from granmix.solvers.moments import MomentSolver
+
+    m = MixingModel(nu=1, lam=0, c10=0.6, **BASE)
+    theta = [0.0, 5.0, 20.0, 100.0]
+    explicit = granmix.solve(m, theta, method="moments")
+    assert explicit.settings["integrator"] == "DOP853"
+    monkeypatch.setattr(MomentSolver, "EXPLICIT_BUDGET", 10)
+    implicit = granmix.solve(m, theta, method="moments")
+    assert implicit.settings["integrator"] == "LSODA"
+    np.testing.assert_allclose(implicit.C1, explicit.C1, rtol=1e-9)
+    assert implicit.dispersal_time == pytest.approx(explicit.dispersal_time, rel=1e-10)
 
 
 def test_incomplete_mixing_for_excess_mass():

@@ -29,10 +29,13 @@ whose absolute error is the relative error of the moments:
   (:math:`C^{(1)}_0 < 1`) is then the event :math:`I = -\ln(1 - C^{(1)}_0)`;
 * ν = 0: :math:`w = \ln C^{(2)}`.
 
-LSODA (stiff/non-stiff switching) integrates them with rtol = 3e-14, atol = 1e-14 by default (so
-that C1 near a finite dispersal time is right to ~1e-15 absolute). The
-validity horizon (:math:`C^{avg} = 1`) and the dispersal time are located by event
-detection. After a dispersal, :math:`C^{(0)} = C^{(1)} = C^{(2)} = 0`: no mass, no clusters.
+LSODA (stiff/non-stiff switching) integrates them with rtol = 3e-14, atol = 1e-14 by default.
+Near a finite dispersal C1 is the small difference :math:`(1 - C^{(1)}_0)(e^{I_d - I} - 1)`,
+so its absolute error is the global error of I; where that case has no C2 equation (ν = 1)
+the default ``integrator="auto"`` takes DOP853, which keeps it near 1e-16, and falls back to
+LSODA if the problem proves stiff. The validity horizon (:math:`C^{avg} = 1`) and the
+dispersal time are located by event detection. After a dispersal,
+:math:`C^{(0)} = C^{(1)} = C^{(2)} = 0`: no mass, no clusters.
 """
 
 from __future__ import annotations
@@ -123,17 +126,46 @@ class MomentSystem:
         return event
 
 
+class _OverBudget(Exception):
+    """The explicit integrator spent its budget: the problem is stiff."""
+
+
 class MomentSolver(Solver):
     """Integrates Eqs. 23-27 (and C2 for ν = 0) for ν, λ ∈ {0, 1}."""
 
     name = "moments"
-    options = {"rtol": 3e-14, "atol": 1e-14, "integrator": "LSODA"}
+    options = {"rtol": 3e-14, "atol": 1e-14, "integrator": "auto"}
+    #: Right-side evaluations the explicit DOP853 may spend before ``auto`` falls back to LSODA.
+    EXPLICIT_BUDGET = 200_000
 
     def supports(self, model: MixingModel) -> str | None:
         if model.nu not in (0.0, 1.0) or model.lam not in (0.0, 1.0):
             return (f"the moment equations close only for nu, lam in {{0, 1}} "
                     f"(got nu = {model.nu:g}, lam = {model.lam:g}); use method qmom")
         return None
+
+    def _integrate(self, system, state0, t_end, rtol, atol, events, integrator):
+        """solve_ivp with the chosen method; ``auto`` is LSODA, except where a finite
+        dispersal can occur without C2 (λ = 0, C1_0 < 1, ν = 1): there the global error of
+        ∫C0 sets C1's absolute error near dispersal, and DOP853 keeps it near 1e-16; if it
+        turns out stiff (over :attr:`EXPLICIT_BUDGET` evaluations) LSODA takes over."""
+        kw = dict(rtol=rtol, atol=atol, dense_output=True, events=events)
+        if integrator == "auto" and system.i_disp is not None and not system.has_c2:
+            count = [0]
+
+            def rhs(t, y):
+                count[0] += 1
+                if count[0] > self.EXPLICIT_BUDGET:
+                    raise _OverBudget
+                return system.rhs(t, y)
+
+            try:
+                return solve_ivp(rhs, (0.0, t_end), state0, method="DOP853",
+                                 **{**kw, "rtol": max(rtol, 1e-13)}), "DOP853"
+            except _OverBudget:
+                pass
+        method = "LSODA" if integrator == "auto" else integrator
+        return solve_ivp(system.rhs, (0.0, t_end), state0, method=method, **kw), method
 
     def _solve(self, model, theta, rtol, atol, integrator):
         if not (2.3e-14 <= rtol < 1e-2) or not (0 < atol < 1e-2):
@@ -150,8 +182,8 @@ class MomentSolver(Solver):
         nfev = njev = 0
         horizon = t_disp = None
         if t_end > 0:
-            sol = solve_ivp(system.rhs, (0.0, t_end), state0, method=integrator, rtol=rtol,
-                            atol=atol, dense_output=True, events=events)
+            sol, integrator = self._integrate(system, state0, t_end, rtol, atol, events,
+                                              integrator)
             if sol.status == -1:
                 raise RuntimeError(f"moment integration failed: {sol.message}")
             nfev, njev = int(sol.nfev), int(getattr(sol, "njev", 0))
