@@ -101,13 +101,16 @@ def final_state(model: MixingModel) -> dict[str, float]:
     c1f = max(model.c10 - 1.0, 0.0) if model.detachment else model.c10
     sf = model.c10 - c1f
     b, a = model.beta_eff, model.alpha_eff
-    if model.nu == 0:
-        c0f = math.inf if (a == 0 and b > 0) else (b / a if a > 0 else model.c00)
-    elif model.nu == 1:
-        c0f = math.inf if (a == 0 and b > 0 and c1f > 0) else (
-            math.sqrt(b * c1f / a) if a > 0 else (model.c00 if b == 0 else 0.0))
-    else:
+    if model.nu not in (0.0, 1.0):
         raise ParameterError("final_state is known in closed form for nu in {0, 1} only")
+    # breakage source of Eq. 23 at the final state: b C^(nu)_f
+    source = b if model.nu == 0 else b * c1f
+    if a > 0:
+        c0f = source / a if model.nu == 0 else math.sqrt(source / a)
+    elif source > 0:
+        c0f = math.inf  # clusters keep breaking and never aggregate
+    else:
+        c0f = model.c00 if b == 0 else 0.0
     return {"S": sf, "C1": c1f, "C0": c0f}
 
 

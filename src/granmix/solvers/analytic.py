@@ -53,8 +53,6 @@ from ..model import MixingModel
 from ..result import DISPERSED, SUCCESS, MixingResult
 from .base import Solver, truncate_overflow
 
-_LOG_HUGE = 700.0
-
 
 def phi(rate: float, theta: np.ndarray) -> np.ndarray:
     r""":math:`\varphi(r,\theta) = (1 - e^{-r\theta})/r`, equal to θ at r = 0."""
@@ -92,8 +90,9 @@ def cluster_number_integral(model: MixingModel, theta) -> np.ndarray:
             log_e = np.log(c00) - np.log(b) + np.where(
                 bt > 30, bt + np.log(-np.expm1(-np.maximum(bt, 30))),
                 np.log(np.expm1(np.minimum(bt, 30))))
-    if a == 0:
-        return np.exp(np.minimum(log_e, _LOG_HUGE)) * np.where(log_e > _LOG_HUGE, np.inf, 1.0)
+    if a == 0:  # I = E, inf past the float range
+        with np.errstate(over="ignore"):
+            return np.exp(log_e)
     log_ae = np.log(a) + log_e
     small = log_ae < 30
     ae = np.exp(np.minimum(log_ae, 30))
