@@ -237,7 +237,6 @@ ODD_MODELS = [
     dict(nu=2.5, lam=1.5),
     dict(kernel="sum", q=2.0, daughters=3, nu=0.5, lam=2 / 3),
     dict(alpha=0.001, beta=1.0, daughters=30, nu=1 / 3, lam=2 / 3),  # Fig. 3c rates
-    dict(c00=2.0),  # C_avg_0 = 0.5: starts past the horizon
     dict(alpha=0.0, beta=0.0, nu=0.5, lam=2 / 3, aggregation=False, breakage=False,
          attachment=False),
 ]

@@ -148,6 +148,10 @@ class MixingModel:
         for p in PROCESSES:
             if not isinstance(getattr(self, p), bool):
                 raise ParameterError(f"{p} must be True or False, got {getattr(self, p)!r}")
+        if self.c10 < self.c00:
+            raise ParameterError(
+                f"the initial cluster size C1_0/C0_0 = {self.c10 / self.c00:.6g} is below one "
+                "particle: a cluster holds at least one particle (raise c10 or lower c00)")
         kern = make_kernel(self.kernel, self.daughters, self.q)
         setf(self, "kernel", kern.family)
         setf(self, "q", kern.q)
@@ -178,6 +182,12 @@ class MixingModel:
     def cavg0(self) -> float:
         """Initial scale of segregation :math:`C^{avg}_0 = C^{(1)}_0/C^{(0)}_0` (Eq. 7, 13)."""
         return self.c10 / self.c00
+
+    def rates(self):
+        """The numba-ready record of the four processes' rates (:mod:`granmix.rates`)."""
+        from .rates import rates_of
+
+        return rates_of(self)
 
     def g(self, n):
         """Kernel moment :math:`g(n)` with :math:`\\int x^n\\Omega\\,dx = g(n) x'^n` (Eq. 12)."""

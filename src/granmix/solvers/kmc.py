@@ -68,6 +68,7 @@ from ..errors import ParameterError
 from ..io import atomic_path
 from ..metrics import scale_of_segregation
 from ..model import MixingModel, check_int
+from ..rates import initial_cluster_size
 from ..result import SUCCESS, MixingResult
 from . import _kmc_numba as K
 from .base import Solver
@@ -80,13 +81,6 @@ SEGMENT_EVENTS = 1 << 22
 BAND = (0.025, 0.975)
 #: The quantities with ensemble columns, in output order.
 ENSEMBLE_QUANTITIES = ("C0", "C1", "S", "Cavg", "Cavg_norm")
-
-
-def _integer(value: float, what: str, hint: str) -> int:
-    x = round(value)
-    if not math.isfinite(value) or abs(value - x) > 1e-9 * max(1.0, abs(value)):
-        raise ParameterError(f"kmc: {what} = {value:.10g} is not an integer; {hint}")
-    return int(x)
 
 
 @dataclass(frozen=True)
@@ -116,12 +110,7 @@ class System:
         P = check_int("particles", particles, minimum=2)
         if P > MAX_PARTICLES:
             raise ParameterError(f"particles must be <= {MAX_PARTICLES:.0e}, got {P}")
-        size = _integer(model.c10 / model.c00, "the initial cluster size C1_0/C0_0",
-                        "choose C0_0 and C1_0 so that each initial cluster holds a whole "
-                        "number of particles")
-        if size < 2:
-            raise ParameterError(f"kmc: the initial cluster size C1_0/C0_0 = {size} must be "
-                                 ">= 2 particles (a single particle is a free particle)")
+        size = initial_cluster_size(model, "kmc")
         if P % size:
             raise ParameterError(
                 f"kmc: C0_0 Omega = {P / size:.10g} initial clusters is not an integer; "
