@@ -307,9 +307,9 @@ def sample_splits(i, draws, n_parts, family, q, rng, split_seed):
 
 
 @njit(cache=True, error_model="numpy")
-def channel_rates(sz, start, istate, omega, det_on, att_on, alpha, beta,
-                  w_lam, w_nu, lam_uniform, nu_uniform):
+def channel_rates(sz, start, istate, omega, rates, w_lam, w_nu, lam_uniform, nu_uniform):
     """Majorant rates of detachment, attachment, aggregation, breakage, and the bounds."""
+    det_on, att_on, alpha, beta = rates.detachment, rates.attachment, rates.alpha, rates.beta
     m = start[start.size - 1]
     g = float(m) if lam_uniform else class_bound(start, w_lam)
     b = float(m) if nu_uniform else class_bound(start, w_nu)
@@ -332,15 +332,17 @@ def exact_sums(sz, start, lam, nu):
 
 
 @njit(cache=True, error_model="numpy")
-def begin(sz, start, istate, fstate, omega, det_on, att_on, alpha, beta, lam, nu,
-          w_lam, w_nu, rng, split_seed, diagnostics):
-    """Seed the split generator and draw the first event time of a run at θ = 0."""
+def begin(sz, start, istate, fstate, omega, rates, w_lam, w_nu, rng, split_seed, diagnostics):
+    """Seed the split generator and draw the first event time of a run at θ = 0.
+
+    ``rates`` is the model's :class:`~granmix.rates.Rates` record.
+    """
     seed(split_seed)
+    lam, nu = rates.lam, rates.nu
     lam_uniform = lam == 0.0
     nu_uniform = nu == 0.0
     r_det, r_att, r_agg, r_brk, _, _ = channel_rates(
-        sz, start, istate, omega, det_on, att_on, alpha, beta, w_lam, w_nu,
-        lam_uniform, nu_uniform)
+        sz, start, istate, omega, rates, w_lam, w_nu, lam_uniform, nu_uniform)
     total = r_det + r_att + r_agg + r_brk
     fstate[F_T] = 0.0
     fstate[F_TNEXT] = exponential(rng) / total if total > 0.0 else np.inf
@@ -362,10 +364,15 @@ def _compensate(fstate, istate, sz, start, dt, omega, det_on, att_on, alpha, bet
 
 
 @njit(cache=True, error_model="numpy")
-def advance(sz, start, istate, fstate, theta, k, out_clusters, out_free, max_events,
-            omega, det_on, att_on, alpha, beta, lam, nu, n_parts, family, q,
-            pow_lam, pow_nu, w_lam, w_nu, rng, diagnostics):
+def advance(sz, start, istate, fstate, theta, k,  # noqa: C901 - the hot loop is one kernel
+            out_clusters, out_free, max_events, omega, rates, family, q, pow_lam, pow_nu,
+            w_lam, w_nu, rng, diagnostics):
     """Advance one run through the grid points theta[k:], performing at most max_events.
+
+    ``rates`` is the model's :class:`~granmix.rates.Rates` record (the rate laws of
+    :mod:`granmix.rates`: detachment ``i^λ``, attachment ``S i^λ``, aggregation
+    ``2α/Ω`` per pair, breakage ``β i^ν``), ``family`` and ``q`` the split rule
+    (``FAM_*``).
 
     Records the cluster number M and the free particles n_f at each grid point passed.
     Returns the index of the next grid point to record (``theta.size`` when the run is
@@ -375,6 +382,8 @@ def advance(sz, start, istate, fstate, theta, k, out_clusters, out_free, max_eve
     The hot path calls no helper that takes arrays and branches: numba would pair such a
     call with atomic reference-count updates, which cost more than the event itself.
     """
+    det_on, att_on, alpha, beta = rates.detachment, rates.attachment, rates.alpha, rates.beta
+    lam, nu, n_parts = rates.lam, rates.nu, int(rates.daughters)
     n_theta = theta.size
     n_classes = start.size - 1
     lam_uniform = lam == 0.0
@@ -395,8 +404,7 @@ def advance(sz, start, istate, fstate, theta, k, out_clusters, out_free, max_eve
     n_events = 0
     # the rates of the current state, which drew t_next
     r_det, r_att, r_agg, r_brk, g, b = channel_rates(
-        sz, start, istate, omega, det_on, att_on, alpha, beta, w_lam, w_nu,
-        lam_uniform, nu_uniform)
+        sz, start, istate, omega, rates, w_lam, w_nu, lam_uniform, nu_uniform)
     while True:
         m = start[n_classes]
         while k < n_theta and theta[k] < t_next:

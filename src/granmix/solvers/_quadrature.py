@@ -40,6 +40,10 @@ import math
 import numba
 import numpy as np
 
+from ..rates import attachment_rate, detachment_rate, enable_numba
+
+enable_numba()
+
 #: Largest |ln C^(n)| of a QMOM state before it counts as overflowing.
 LOG_LIMIT = 690.0
 #: A quadrature node lighter than this many particles has reached zero size. The continuous
@@ -284,19 +288,18 @@ def qmom_inversion(z, k_max, delta, k_trusted):
 
 
 @numba.njit(cache=True)
-def qmom_rates(y, k_max, params, breakage, binom):
+def qmom_rates(y, k_max, rates, delta, k_trusted, breakage, binom):
     r"""Right side of the QMOM system (see :mod:`.qmom`) for the state z of
     :func:`_scaled_moments`: :math:`d\ln C^{(n)}/d\theta` is computed first, then
     :math:`dz_n/d\theta = d\ln C^{(n)}/d\theta - d\ln C^{(0)}/d\theta
     - n\,(d\ln C^{(1)}/d\theta - d\ln C^{(0)}/d\theta)` for n >= 2.
 
-    ``params`` is (λ, ν, α, :math:`C^{(1)}_0`, attachment on, detachment on, moment noise,
-    trusted node count);
+    ``rates`` is the model's :class:`~granmix.rates.Rates` record, ``delta`` the relative
+    noise of the moments, ``k_trusted`` the node count established so far, and
     ``breakage[n]`` is :math:`\beta(g(n)-1)`.
     """
-    lam, nu, alpha, c10, attach, detach, delta = (params[0], params[1], params[2], params[3],
-                                                  params[4], params[5], params[6])
-    k_trusted = int(params[7])
+    lam, nu, alpha, c10 = rates.lam, rates.nu, rates.alpha, rates.c10
+    detach = detachment_rate(rates, 1.0)  # per unit C^(j+λ): the factor i^λ is in m_lam
     out = np.empty(y.size)
     n_track = y.size
     # the right side uses the trusted node count: it changes only between steps
@@ -307,8 +310,7 @@ def qmom_rates(y, k_max, params, breakage, binom):
     h = math.exp(-min(max(ls, -LOG_LIMIT), LOG_LIMIT))  # 1/s: one particle in mean sizes
     s_lam = math.exp(lam * min(max(ls, -LOG_LIMIT), LOG_LIMIT))
     s_nu = math.exp(nu * min(max(ls, -LOG_LIMIT), LOG_LIMIT))
-    S = c10 - c1
-    att = S * attach
+    att = attachment_rate(rates, 1.0, c10 - c1)
     m_lam = _shifted_moments(lam, mu, nodes, weights, n_track)  # mu_(j+lam)
     m_nu = _shifted_moments(nu, mu, nodes, weights, n_track)  # mu_(n+nu)
     # n = 0: Eq. 23

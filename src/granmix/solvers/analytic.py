@@ -1,7 +1,9 @@
 r"""Closed-form solutions for ν = 0 and λ ∈ {0, 1} (Eqs. 28-33 of McCoy & Madras 2005).
 
 With ν = 0, Eq. 23 is the logistic equation, independent of λ and of :math:`C^{(1)}`. With
-:math:`b = (N-1)\beta` (0 without breakage) and :math:`\alpha` (0 without aggregation), its
+:math:`b = (N-1)\beta` (0 without breakage; ``breakage_cluster_gain`` of
+:mod:`granmix.rates`, where every rate law of the model is defined) and :math:`\alpha`
+(0 without aggregation), its
 solution (Eq. 30) is written as
 
 .. math::
@@ -50,6 +52,12 @@ from scipy.integrate import solve_ivp
 
 from ..errors import ParameterError
 from ..model import MixingModel
+from ..rates import (
+    aggregation_rate,
+    attachment_rate,
+    breakage_cluster_gain,
+    detachment_rate,
+)
 from ..result import DISPERSED, SUCCESS, MixingResult
 from .base import Solver, truncate_overflow
 
@@ -65,10 +73,11 @@ def phi(rate: float, theta: np.ndarray) -> np.ndarray:
 def log_cluster_number(model: MixingModel, theta) -> np.ndarray:
     r""":math:`\ln C^{(0)}(\theta)` for ν = 0: Eq. 30 in overflow-free form."""
     theta = np.asarray(theta, dtype=float)
-    b, a, c00 = model.beta_eff, model.alpha_eff, model.c00
-    if a == 0:  # C0 = c00 e^{bθ}: no aggregation balances breakage
-        return math.log(c00) + b * theta
-    return math.log(c00) - np.log(np.exp(-b * theta) + a * c00 * phi(b, theta))
+    r = model.rates()
+    gain, alpha, c00 = breakage_cluster_gain(r), r.alpha, r.c00
+    if alpha == 0:  # C0 = c00 e^{bθ}: no aggregation balances breakage
+        return math.log(c00) + gain * theta
+    return math.log(c00) - np.log(np.exp(-gain * theta) + alpha * c00 * phi(gain, theta))
 
 
 def cluster_number(model: MixingModel, theta) -> np.ndarray:
@@ -80,25 +89,26 @@ def cluster_number(model: MixingModel, theta) -> np.ndarray:
 def cluster_number_integral(model: MixingModel, theta) -> np.ndarray:
     r""":math:`I(\theta) = \int_0^\theta C^{(0)}\,d\theta'` for ν = 0 (log of Eq. 32)."""
     theta = np.asarray(theta, dtype=float)
-    b, a, c00 = model.beta_eff, model.alpha_eff, model.c00
+    r = model.rates()
+    gain, alpha, c00 = breakage_cluster_gain(r), r.alpha, r.c00
     # log E = log c00 + log((e^{bθ} - 1)/b), computed without overflow
     with np.errstate(divide="ignore"):
-        if b == 0:
+        if gain == 0:
             log_e = np.log(c00) + np.log(theta)
         else:
-            bt = b * theta
-            log_e = np.log(c00) - np.log(b) + np.where(
+            bt = gain * theta
+            log_e = np.log(c00) - np.log(gain) + np.where(
                 bt > 30, bt + np.log(-np.expm1(-np.maximum(bt, 30))),
                 np.log(np.expm1(np.minimum(bt, 30))))
-    if a == 0:  # I = E, inf past the float range
+    if alpha == 0:  # I = E, inf past the float range
         with np.errstate(over="ignore"):
             return np.exp(log_e)
-    log_ae = np.log(a) + log_e
+    log_ae = np.log(alpha) + log_e
     small = log_ae < 30
     ae = np.exp(np.minimum(log_ae, 30))
-    # log1p(aE)/a, accurate for tiny aE (then ~ E) and for huge aE (log form)
-    out = np.where(small, np.log1p(ae) / a,
-                   (log_ae + np.log1p(np.exp(-np.maximum(log_ae, 30)))) / a)
+    # log1p(αE)/α, accurate for tiny αE (then ~ E) and for huge αE (log form)
+    out = np.where(small, np.log1p(ae) / alpha,
+                   (log_ae + np.log1p(np.exp(-np.maximum(log_ae, 30)))) / alpha)
     return np.where(theta == 0, 0.0, out)
 
 
@@ -108,9 +118,10 @@ def dispersal_integral(model: MixingModel) -> float | None:
     :math:`-\ln(1 - C^{(1)}_0)` with attachment, :math:`C^{(1)}_0` without; None when the
     mass never reaches zero (:math:`C^{(1)}_0 \ge 1`, or detachment off).
     """
-    if not model.detachment:
+    r = model.rates()
+    if not r.detachment:
         return None
-    if not model.attachment:
+    if not r.attachment:
         return model.c10
     if model.c10 < 1.0:
         return -math.log1p(-model.c10)
@@ -120,25 +131,27 @@ def dispersal_integral(model: MixingModel) -> float | None:
 def log_mass_from_integral(model: MixingModel, integral) -> np.ndarray:
     r""":math:`\ln C^{(1)}` for λ = 0 as a function of :math:`I = \int C^{(0)}`.
 
-    :math:`C^{(1)} = a + e^{-I}` with attachment (so :math:`\ln C^{(1)} = -I` exactly for
-    :math:`C^{(1)}_0 = 1`), written near dispersal (a < 0) as
+    :math:`C^{(1)} = a + e^{-I}` with attachment, :math:`a = C^{(1)}_0 - 1` (so
+    :math:`\ln C^{(1)} = -I` exactly for :math:`C^{(1)}_0 = 1`), written near dispersal
+    (a < 0) as
     :math:`(1 - C^{(1)}_0)\,\mathrm{expm1}(I_d - I)` to keep its accuracy;
     :math:`C^{(1)}_0 - I` without attachment; :math:`C^{(1)}_0` without detachment.
     -inf once the mass is gone.
     """
     integral = np.asarray(integral, dtype=float)
+    r = model.rates()
     with np.errstate(divide="ignore"):
-        if not model.detachment:
+        if not r.detachment:
             return np.full_like(integral, math.log(model.c10))
-        if not model.attachment:
+        if not r.attachment:
             return np.log(np.maximum(model.c10 - integral, 0.0))
-        a = model.c10 - 1.0
-        if a == 0:
+        c1_final = model.c10 - 1.0
+        if c1_final == 0:
             return -integral
-        if a < 0:
+        if c1_final < 0:
             i_d = dispersal_integral(model)
             return math.log1p(-model.c10) + np.log(np.expm1(np.maximum(i_d - integral, 0.0)))
-        return np.log(a + np.exp(-integral))
+        return np.log(c1_final + np.exp(-integral))
 
 
 def mass_from_integral(model: MixingModel, integral) -> np.ndarray:
@@ -150,16 +163,17 @@ def log_mass_logistic(model: MixingModel, theta) -> np.ndarray:
     r""":math:`\ln C^{(1)}(\theta)` for λ = 1 (Eq. 28 generalised to any :math:`C^{(1)}_0`)."""
     theta = np.asarray(theta, dtype=float)
     y0 = model.c10
-    if not model.detachment:
+    r = model.rates()
+    if not r.detachment:
         return np.full_like(theta, math.log(y0))
-    if not model.attachment:
+    if not r.attachment:
         return math.log(y0) - theta
-    a = y0 - 1.0
-    if a >= 0:
-        return math.log(y0) - np.log(np.exp(-a * theta) + y0 * phi(a, theta))
+    c1_final = y0 - 1.0
+    if c1_final >= 0:
+        return math.log(y0) - np.log(np.exp(-c1_final * theta) + y0 * phi(c1_final, theta))
     # a < 0: C1 = y0 e^{aθ} / (1 + (y0/|a|)(1 - e^{aθ})), no overflow
-    r = -a
-    return math.log(y0) - r * theta - np.log1p((y0 / r) * (-np.expm1(-r * theta)))
+    decay = -c1_final
+    return math.log(y0) - decay * theta - np.log1p((y0 / decay) * (-np.expm1(-decay * theta)))
 
 
 def mass_logistic(model: MixingModel, theta) -> np.ndarray:
@@ -179,12 +193,13 @@ def dispersal_time(model: MixingModel) -> float | None:
     i_d = dispersal_integral(model)
     if i_d is None:
         return None
-    a, b, c00 = model.alpha_eff, model.beta_eff, model.c00
-    e = math.expm1(a * i_d) / a if a > 0 else i_d  # E at dispersal
+    r = model.rates()
+    alpha, gain, c00 = r.alpha, breakage_cluster_gain(r), r.c00
+    e = math.expm1(alpha * i_d) / alpha if alpha > 0 else i_d  # E at dispersal
     if math.isinf(e):
         return math.inf
     x = e / c00  # (e^{bθ} - 1)/b
-    return math.log1p(b * x) / b if b > 0 else x
+    return math.log1p(gain * x) / gain if gain > 0 else x
 
 
 class AnalyticSolver(Solver):
@@ -240,15 +255,16 @@ def second_moment_log_rate(model: MixingModel, log_c0, log_c1, log_c2):
     and detachment are on). Each term is divided by :math:`C^{(2)}` in log space, so that the
     rate stays finite when the moments themselves underflow.
     """
+    r = model.rates()
     with np.errstate(over="ignore", under="ignore"):
         S = model.c10 - np.exp(log_c1)
-        att = S if model.attachment else 0.0
-        det = 1.0 if model.detachment else 0.0
+        att = attachment_rate(r, 1.0, S)  # S C^(λ) per unit C^(λ)
+        det = detachment_rate(r, 1.0)
         lam_over_c2 = np.exp((log_c0 if model.lam == 0 else log_c1) - log_c2)
         # C^(1+λ)/C2: C1/C2 for λ = 0, exactly 1 for λ = 1
         lam1_over_c2 = np.exp(log_c1 - log_c2) if model.lam == 0 else 1.0
-        agg = 2 * model.alpha_eff * np.exp(2 * log_c1 - log_c2)
-    kb = model.beta * (model.g(2) - 1.0) if model.breakage else 0.0
+        agg = aggregation_rate(r) * np.exp(2 * log_c1 - log_c2)
+    kb = r.beta * (model.g(2) - 1.0)
     return ((att + det) * lam_over_c2 + 2 * (att - det) * lam1_over_c2 + agg + kb)
 
 

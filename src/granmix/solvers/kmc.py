@@ -68,7 +68,7 @@ from ..errors import ParameterError
 from ..io import atomic_path
 from ..metrics import scale_of_segregation
 from ..model import MixingModel, check_int
-from ..rates import initial_cluster_size
+from ..rates import EQUAL, PRODUCT, Rates, initial_cluster_size
 from ..result import SUCCESS, MixingResult
 from . import _kmc_numba as K
 from .base import Solver
@@ -119,35 +119,50 @@ class System:
 
 
 @dataclass(frozen=True)
-class KernelSpec:
-    """Everything the compiled kernel needs about a model and a system (picklable)."""
+class SimulationSpec:
+    """Everything the compiled event loop needs about a model and a batch (picklable).
+
+    Attributes
+    ----------
+    system : System
+        The batch: P, Ω and the initial clusters.
+    rates : Rates
+        The model's rate record (:mod:`granmix.rates`): the one definition of the four
+        processes, switches applied.
+    split_family : int
+        How a break splits its particles (``_kmc_numba.FAM_*``): the kernel family of the
+        record, with random binary breakage (product, N = 2, q = 1) as its own fast case.
+    diagnostics : bool
+        Integrate each channel's exact rate along the path (slower).
+    """
 
     system: System
-    det_on: float
-    att_on: float
-    alpha: float
-    beta: float
-    lam: float
-    nu: float
-    n_parts: int
-    family: int
-    q: float
+    rates: Rates
+    split_family: int
     diagnostics: bool
 
     @classmethod
-    def of(cls, model: MixingModel, system: System, diagnostics: bool = False) -> KernelSpec:
-        kern = model.fragmentation_kernel
-        if kern.equal_fragments:
-            family, q = K.FAM_EQUAL, 1.0
-        elif kern.family == "product":
-            family = K.FAM_RANDOM_BINARY if (kern.N == 2 and kern.q == 1.0) else K.FAM_PRODUCT
-            q = kern.q
+    def of(cls, model: MixingModel, system: System, diagnostics: bool = False) -> SimulationSpec:
+        r = model.rates()
+        if r.family == EQUAL:
+            family = K.FAM_EQUAL
+        elif r.family == PRODUCT:
+            family = K.FAM_RANDOM_BINARY if (r.daughters == 2 and r.q == 1.0) else K.FAM_PRODUCT
         else:
-            family, q = K.FAM_SUM, kern.q
-        return cls(system=system, det_on=float(model.detachment), att_on=float(model.attachment),
-                   alpha=model.alpha_eff, beta=model.beta if model.breakage else 0.0,
-                   lam=model.lam, nu=model.nu, n_parts=kern.N, family=family, q=q,
-                   diagnostics=bool(diagnostics))
+            family = K.FAM_SUM
+        return cls(system=system, rates=r, split_family=family, diagnostics=bool(diagnostics))
+
+    # the record's fields under the names of the compiled kernels' arguments
+    lam = property(lambda self: self.rates.lam)
+    nu = property(lambda self: self.rates.nu)
+    det_on = property(lambda self: self.rates.detachment)
+    att_on = property(lambda self: self.rates.attachment)
+    alpha = property(lambda self: self.rates.alpha)
+    beta = property(lambda self: self.rates.beta)
+    n_parts = property(lambda self: int(self.rates.daughters))
+    family = property(lambda self: self.split_family)
+    #: kernel shape as the splits use it (unused, and 1, for equal fragments)
+    q = property(lambda self: 1.0 if self.split_family == K.FAM_EQUAL else self.rates.q)
 
     @property
     def n_classes(self) -> int:
@@ -157,17 +172,26 @@ class KernelSpec:
         return int(self.system.particles).bit_length() - 1
 
     def tables(self):
-        """Power tables i^λ, i^ν and the class bounds (2^{c+2} - 1)^λ, (2^{c+2} - 1)^ν."""
+        """Power tables i^λ, i^ν and the class bounds (2^{c+2} - 1)^λ, (2^{c+2} - 1)^ν.
+
+        i^λ and i^ν are the size factors of :func:`~granmix.rates.detachment_rate`,
+        :func:`~granmix.rates.attachment_rate` and :func:`~granmix.rates.breakage_rate`;
+        the loop multiplies them by the record's switches and rate constants.
+        """
         n = min(K.TABLE_SIZE, self.system.particles + 1)
         sizes = np.arange(n, dtype=float)
         top = (2.0 ** (np.arange(self.n_classes) + 2) - 1.0)
         return (sizes ** self.lam, sizes ** self.nu, top ** self.lam, top ** self.nu)
 
 
+#: The former name of :class:`SimulationSpec` (it is not the fragmentation kernel Ω).
+KernelSpec = SimulationSpec
+
+
 class Run:
     """One stochastic run: its state, advanced through the θ grid by the compiled kernel."""
 
-    def __init__(self, spec: KernelSpec, theta: np.ndarray, seed):
+    def __init__(self, spec: SimulationSpec, theta: np.ndarray, seed):
         self.spec = spec
         self.theta = theta
         sys_ = spec.system
@@ -186,8 +210,8 @@ class Run:
         words = np.asarray(seed, dtype=np.uint64)
         self.rng = words[:4].copy()
         s = spec
-        K.begin(self.sz, self.start, self.istate, self.fstate, sys_.omega, s.det_on, s.att_on,
-                s.alpha, s.beta, s.lam, s.nu, self.tables[2], self.tables[3], self.rng,
+        K.begin(self.sz, self.start, self.istate, self.fstate, sys_.omega, s.rates,
+                self.tables[2], self.tables[3], self.rng,
                 int(words[4] & np.uint64(0xFFFFFFFF)), s.diagnostics)
 
     @property
@@ -202,9 +226,8 @@ class Run:
             self.sz = K.grow(self.sz, int(self.start[-1]) + s.n_parts)
         self.k = K.advance(
             self.sz, self.start, self.istate, self.fstate, self.theta, self.k,
-            self.clusters, self.free, int(max_events), s.system.omega, s.det_on, s.att_on,
-            s.alpha, s.beta, s.lam, s.nu, s.n_parts, s.family, s.q, pow_lam, pow_nu,
-            w_lam, w_nu, self.rng, s.diagnostics)
+            self.clusters, self.free, int(max_events), s.system.omega, s.rates,
+            s.split_family, s.q, pow_lam, pow_nu, w_lam, w_nu, self.rng, s.diagnostics)
 
     def sizes(self) -> np.ndarray:
         """The current cluster sizes (a copy)."""
@@ -224,7 +247,7 @@ RUN_COUNTERS = ("detachment", "attachment", "aggregation", "breakage", "breakage
                 "compensator_attachment", "compensator_aggregation", "compensator_breakage")
 
 
-def simulate(spec: KernelSpec, theta: np.ndarray, seed, on_progress=None):
+def simulate(spec: SimulationSpec, theta: np.ndarray, seed, on_progress=None):
     """Simulate one run on the grid ``theta``.
 
     Returns the cluster numbers M and free particles n_f at each θ and the run's counters
@@ -242,7 +265,7 @@ def simulate(spec: KernelSpec, theta: np.ndarray, seed, on_progress=None):
     return run.clusters, run.free, run.counters()
 
 
-def _simulate_batch(spec: KernelSpec, theta: np.ndarray, seeds):
+def _simulate_batch(spec: SimulationSpec, theta: np.ndarray, seeds):
     """Worker task: several runs, stacked (top level so that worker processes can import it)."""
     out = [simulate(spec, theta, s) for s in seeds]
     return tuple(np.stack(x) for x in zip(*out, strict=True))
@@ -258,7 +281,7 @@ def run_seeds(seed, runs: int) -> tuple[int, list[np.ndarray]]:
     return root.entropy, [c.generate_state(5, dtype=np.uint64) for c in root.spawn(runs)]
 
 
-def simulate_ensemble(spec: KernelSpec, theta: np.ndarray, seeds: list[int], workers: int,
+def simulate_ensemble(spec: SimulationSpec, theta: np.ndarray, seeds: list[int], workers: int,
                       progress: bool | None = None):
     """Run all seeds, in this process or spread over ``workers`` processes.
 
@@ -456,7 +479,7 @@ class KMCSolver(Solver):
         if not isinstance(trajectories, (bool, str, os.PathLike)):
             raise ParameterError(f"trajectories must be True, False or a file path, "
                                  f"got {trajectories!r}")
-        spec = KernelSpec.of(model, system, diagnostics=diagnostics)
+        spec = SimulationSpec.of(model, system, diagnostics=diagnostics)
         entropy, seeds = run_seeds(seed, runs)
         clusters, free, counters = simulate_ensemble(spec, theta, seeds, workers, progress)
         mass = system.particles - free

@@ -47,6 +47,7 @@ from scipy.integrate import solve_ivp
 
 from ..errors import ParameterError
 from ..model import MixingModel
+from ..rates import attachment_rate, breakage_cluster_gain, detachment_rate
 from ..result import DISPERSED, SUCCESS, MixingResult
 from .analytic import dispersal_integral, log_mass_from_integral, second_moment_log_rate
 from .base import Solver, truncate_overflow
@@ -57,8 +58,10 @@ class MomentSystem:
 
     def __init__(self, model: MixingModel):
         self.model = model
-        self.b = model.beta_eff
-        self.a = model.alpha_eff
+        self.rates = model.rates()
+        #: (N-1)β and α of Eq. 23 (0 for a process switched off)
+        self.gain = breakage_cluster_gain(self.rates)
+        self.alpha = self.rates.alpha
         self.has_c2 = model.nu == 0
         self.i_disp = dispersal_integral(model) if model.lam == 0 else None
 
@@ -87,12 +90,12 @@ class MomentSystem:
         with np.errstate(over="ignore", under="ignore"):
             C0, C1 = math.exp(log_c0), math.exp(log_c1)
             # d ln C0/dθ = b C^(ν)/C0 - α C0 (Eq. 23)
-            dy = self.b * (1.0 if m.nu == 0 else math.exp(log_c1 - log_c0)) - self.a * C0
+            dy = self.gain * (1.0 if m.nu == 0 else math.exp(log_c1 - log_c0)) - self.alpha * C0
         if m.lam == 0:
             d1 = C0  # dI/dθ
         else:
-            att = (m.c10 - C1) if m.attachment else 0.0
-            d1 = att - (1.0 if m.detachment else 0.0)  # d ln C1/dθ = S - 1 (Eq. 24)
+            r = self.rates  # d ln C1/dθ = S - 1 (Eq. 24)
+            d1 = attachment_rate(r, 1.0, m.c10 - C1) - detachment_rate(r, 1.0)
         out = [dy, d1]
         if self.has_c2:
             out.append(float(second_moment_log_rate(m, log_c0, log_c1, log_c2)))

@@ -130,17 +130,15 @@ class QMOMSystem:
         n = 2 * nodes
         self.n_track = n
         self.binom = np.array([[comb(i, j) for j in range(n)] for i in range(n)], dtype=float)
-        if model.breakage:
-            self.breakage = model.beta * (np.asarray(model.g(np.arange(n, dtype=float)),
-                                                     dtype=float) - 1.0)
-        else:
-            self.breakage = np.zeros(n)
+        # β (g(n) - 1): breakage's rate per unit C^(n+ν) (Eq. 11), 0 when breakage is off
+        self.breakage = model.rates().beta * (np.asarray(model.g(np.arange(n, dtype=float)),
+                                                         dtype=float) - 1.0)
         self.breakage[1] = 0.0  # g(1) = 1 exactly: breakage conserves mass
         # relative noise of the moments: integration error, not only rounding
         self.delta = max(10.0 * rtol, 1e-13)
-        self.params = np.array([model.lam, model.nu, model.alpha_eff, model.c10,
-                                1.0 if model.attachment else 0.0,
-                                1.0 if model.detachment else 0.0, self.delta, 1.0])
+        self.rates = model.rates()
+        #: nodes the right side uses: grows between steps (see :meth:`trust`)
+        self.trusted_nodes = 1
         self.trust_margin = 100.0
         self.nfev = 0
 
@@ -154,7 +152,8 @@ class QMOMSystem:
 
     def rhs(self, t, y):
         self.nfev += 1
-        return qmom_rates(y, self.k, self.params, self.breakage, self.binom)
+        return qmom_rates(y, self.k, self.rates, self.delta, self.trusted_nodes, self.breakage,
+                          self.binom)
 
     def trust(self, k: int) -> None:
         """Use k nodes from now on (k were supported above the noise at an accepted step).
@@ -164,21 +163,21 @@ class QMOMSystem:
         near the noise level would be dropped and re-added from one evaluation to the next,
         and the integrator would crawl over the jumps of the quadrature error.
         """
-        if k > self.params[7]:
-            self.params[7] = float(k)
+        if k > self.trusted_nodes:
+            self.trusted_nodes = int(k)
 
     def supported_nodes(self, y) -> int:
         """Nodes the state supports with every new :math:`b_k` above ``trust_margin`` times
         the noise, so that a node joins only once its position is well determined."""
         _, nodes, _, _ = qmom_inversion(y, self.k, self.delta * self.trust_margin,
-                                        int(self.params[7]))
+                                        self.trusted_nodes)
         return int(nodes.size)
 
     def check(self, y) -> tuple[int, int, float]:
         """(flag, nodes used, smallest node in particles) of a state."""
         if not np.all(np.isfinite(y)):
             return NOT_FINITE, 0, math.nan
-        _, nodes, _, flag = qmom_inversion(y, self.k, self.delta, int(self.params[7]))
+        _, nodes, _, flag = qmom_inversion(y, self.k, self.delta, self.trusted_nodes)
         return int(flag), int(nodes.size), float(nodes.min() * math.exp(y[1] - y[0]))
 
     def moments(self, states: np.ndarray):
@@ -284,7 +283,7 @@ def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int
             bad_overflow = system.overflows(y_new)
             flag, k_new, _ = system.check(y_new) if not bad_overflow else (NOT_FINITE, 0, 0.0)
             cavg_ok = y_new[1] >= y_new[0]
-            if flag == REALIZABLE and k_new > system.params[7]:
+            if flag == REALIZABLE and k_new > system.trusted_nodes:
                 system.trust(system.supported_nodes(y_new))
             if bad_overflow or flag != REALIZABLE or not cavg_ok:
                 dense = solver.dense_output()
