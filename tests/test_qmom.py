@@ -64,7 +64,9 @@ def test_random_binary_moments_become_unrealizable():
     assert 700 < res.stopped_at < 950
     assert "node reached zero or negative size" in res.message
     assert 3 < res.Cavg[-1] < 10
-    assert res.horizon == res.stopped_at
+    # the stop is not the validity horizon: C^avg is still above one particle
+    assert res.validity_horizon is None and res.horizon is None
+    assert res.stop_reason == res.message
     assert len(res.theta_requested) == GRID.size
     assert res.theta[-1] <= res.stopped_at < GRID[res.theta.size]
     # the exact moments cross C_avg = 1 only later
@@ -251,7 +253,9 @@ def test_never_nan_never_negative(kw):
         assert np.all(np.isfinite(col))
     assert np.all(res.C0 >= 0) and np.all(res.C1 >= 0)
     if res.stopped_at is not None:
-        assert res.message and res.horizon == res.stopped_at
+        assert res.message and res.stop_reason
+        if res.status == STOPPED_CAVG:
+            assert res.validity_horizon == res.stopped_at
         assert np.all(res.theta <= res.stopped_at)
 
 

@@ -47,3 +47,56 @@ def test_refuses_nan_and_negative():
         MixingResult(theta=[0, 1], C0=[1, np.nan], C1=[1, 1], model=m, method="x")
     with pytest.raises(ValueError, match="negative"):
         MixingResult(theta=[0, 1], C0=[1, 1], C1=[1, -1e-3], model=m, method="x")
+
+
+def test_status_is_an_enum_that_compares_as_its_string(result):
+    from granmix.result import Status
+
+    assert result.status is Status.SUCCESS
+    assert result.status == "success" and f"{result.status}" == "success"
+    assert result.success and not Status.FAILED.covered
+
+
+def test_frozen_once_built(result):
+    with pytest.raises(AttributeError):
+        result.status = "failed"
+    with pytest.raises(ValueError):
+        result.C0[0] = 1.0
+    with pytest.raises(TypeError):
+        result.counters["x"] = 1
+    changed = result.replace(message="changed")
+    assert changed.message == "changed" and result.message != "changed"
+    assert changed.horizon == result.horizon
+
+
+def test_validity_horizon_and_its_first_name(result):
+    assert result.validity_horizon == result.horizon == pytest.approx(1137.9, abs=0.1)
+    assert result.stopped_at is None and result.stop_reason is None
+    m = MixingModel()
+    r = MixingResult(theta=[0, 1], C0=[1, 1], C1=[1, 1], model=m, method="x", horizon=None)
+    assert r.validity_horizon is None
+
+
+def test_metadata_is_typed_not_strings(result):
+    meta = result.metadata(json_safe=True)
+    assert meta["stopped_at"] is None and meta["model_breakage"] is True
+    doc = json.loads(io.to_json(meta))
+    assert doc["dispersal_time"] is None and doc["setting_second_moment"] is True
+
+
+def test_units_and_long_names(result, tmp_path):
+    ds = result.to_xarray()
+    for name in ("theta", "C0", "C1", "S", "Cavg", "Cavg_norm", "C2", "polydispersity"):
+        assert ds[name].attrs["units"] == "1" and ds[name].attrs["long_name"]
+    assert "stopped_at" not in ds.attrs and ds.attrs["model_breakage"] == 1  # netCDF-storable
+    ds.to_netcdf(tmp_path / "r.nc", engine="scipy")
+    df = result.to_dataframe()
+    assert df.attrs["units"]["Cavg"] == "1" and "segregation" in df.attrs["long_names"]["Cavg"]
+
+
+def test_repr_and_html(result):
+    text = repr(result)
+    assert text.startswith("MixingResult(method=analytic, status=success") and "horizon" in text
+    assert len(text) < 400
+    html = result._repr_html_()
+    assert "<table>" in html and "validity horizon" in html and html.count("<tr>") >= 8

@@ -10,15 +10,23 @@ mixing measures from them (Eqs. 7, 15, 16):
   :math:`C^{avg}/C^{avg}_0`,
 * polydispersity :math:`C^{(2)}C^{(0)}/(C^{(1)})^2` where :math:`C^{(2)}` exists.
 
-It also carries the method, its settings and counters, a status, the validity horizon (the θ
-where :math:`C^{avg}` falls below one particle), the dispersal time where the continuous
-model loses all its cluster mass at finite θ, the size distribution where the method has one,
-and extra columns (ensemble bands of the stochastic method, error estimates).
+It also carries the method, its settings and counters, a :class:`Status`, the validity
+horizon (the θ where :math:`C^{avg}` falls below one particle), where and why a solver stopped
+before the end of the grid (``stopped_at``, ``stop_reason``), the dispersal time where the
+continuous model loses all its cluster mass at finite θ, the size distribution where the
+method has one, and extra columns (ensemble bands of the stochastic method, error estimates).
+
+A result is frozen once built: its fields cannot be reassigned, its arrays are read-only and
+its dicts refuse changes; :meth:`MixingResult.replace` makes a changed copy.
+
+Every solver returns this type, and the paper, fit, map and the studies read it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import enum
+from dataclasses import dataclass, field, fields
+from dataclasses import replace as _replace
 from typing import Any
 
 import numpy as np
@@ -26,22 +34,78 @@ import numpy as np
 from . import metrics
 from .model import MixingModel
 
-#: Status of a run that covered the whole requested grid.
-SUCCESS = "success"
-#: The continuous model's cluster mass reached zero at a finite θ (λ = 0, C1_0 < 1).
-DISPERSED = "dispersed"
-#: The solver stopped early where the mean cluster size fell below one particle.
-STOPPED_CAVG = "stopped: mean cluster size below one particle"
-#: The solver stopped early where its moments stopped being realizable.
-STOPPED_UNREALIZABLE = "stopped: moments no longer realizable"
-#: The solver stopped where a moment left the floating-point range (C0 grows without bound
-#: when clusters break and never aggregate, alpha = 0).
-STOPPED_OVERFLOW = "stopped: a moment exceeds the floating-point range"
+
+class Status(enum.StrEnum):
+    """How a solve ended. A ``str``: ``result.status == "success"`` holds as before."""
+
+    #: The whole requested grid was covered.
+    SUCCESS = "success"
+    #: The continuous model's cluster mass reached zero at a finite θ (λ = 0, C1_0 < 1).
+    DISPERSED = "dispersed"
+    #: The solver stopped early where the mean cluster size fell below one particle.
+    STOPPED_CAVG = "stopped: mean cluster size below one particle"
+    #: The solver stopped early where its moments stopped being realizable (or its work
+    #: limit was reached close to that edge).
+    STOPPED_UNREALIZABLE = "stopped: moments no longer realizable"
+    #: The solver stopped where a moment left the floating-point range (C0 grows without
+    #: bound when clusters break and never aggregate, alpha = 0).
+    STOPPED_OVERFLOW = "stopped: a moment exceeds the floating-point range"
+    #: The numerical method failed; the rows before the failure are kept.
+    FAILED = "failed"
+
+    @property
+    def covered(self) -> bool:
+        """True when the requested grid was covered (a dispersal counts as covered)."""
+        return self in (Status.SUCCESS, Status.DISPERSED)
 
 
-@dataclass
+# the names of the first round, kept for the code that imports them
+SUCCESS = Status.SUCCESS
+DISPERSED = Status.DISPERSED
+STOPPED_CAVG = Status.STOPPED_CAVG
+STOPPED_UNREALIZABLE = Status.STOPPED_UNREALIZABLE
+STOPPED_OVERFLOW = Status.STOPPED_OVERFLOW
+FAILED = Status.FAILED
+
+#: CF attributes of each column: (long_name, units). The model is dimensionless (Eq. 22),
+#: so every quantity has units "1"; Cavg counts particles per cluster.
+COLUMN_ATTRS = {
+    "theta": ("dimensionless time theta = t kappa_d x_m^lambda (Eq. 22)", "1"),
+    "C0": ("scaled cluster number C^(0) (Eq. 22)", "1"),
+    "C1": ("scaled cluster mass C^(1), the intensity of segregation (Eq. 15)", "1"),
+    "S": ("mixing effectiveness S = C^(1)_0 - C^(1) (Eq. 26)", "1"),
+    "Cavg": ("scale of segregation C^avg = C^(1)/C^(0), particles per cluster (Eq. 7)", "1"),
+    "Cavg_norm": ("normalised scale of segregation C^avg/C^avg_0", "1"),
+    "C2": ("scaled second moment C^(2)", "1"),
+    "polydispersity": ("polydispersity C^(2) C^(0)/(C^(1))^2", "1"),
+}
+_SUFFIX_NAMES = {"_lo": "2.5 % quantile across runs of ", "_hi": "97.5 % quantile across runs of ",
+                 "_sem": "standard error of the mean of ", "_err": "error estimate of "}
+
+_COMPUTE = object()  # validity_horizon not given: computed from the rows
+
+
+class FrozenDict(dict):
+    """A dict that refuses changes (a result's settings, counters and extra columns)."""
+
+    def _refuse(self, *args, **kwargs):
+        raise TypeError("a MixingResult is frozen; use result.replace(...) for a changed copy")
+
+    __setitem__ = __delitem__ = update = pop = popitem = clear = setdefault = _refuse
+
+    def __reduce__(self):
+        return (FrozenDict, (dict(self),))
+
+
+def _frozen_array(values) -> np.ndarray:
+    arr = np.array(values, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, init=False, repr=False, eq=False)
 class MixingResult:
-    """Solution of the mixing model on a θ grid, from any method.
+    """Solution of the mixing model on a θ grid, from any method (frozen once built).
 
     Attributes
     ----------
@@ -55,16 +119,21 @@ class MixingResult:
         Registry name of the solver.
     C2 : ndarray or None
         Second moment :math:`C^{(2)}`, where the method provides it.
-    status : str
-        :data:`SUCCESS`, :data:`DISPERSED`, :data:`STOPPED_CAVG` or :data:`STOPPED_UNREALIZABLE`.
+    status : Status
+        How the solve ended (a ``str``, so ``status == "success"`` works).
     message : str
         Human-readable detail of the status.
-    horizon : float or None
-        Validity horizon: first θ where :math:`C^{avg} < 1`, if reached on the grid.
-    dispersal_time : float or None
-        θ where :math:`C^{(1)}` reached 0 (continuous model, λ = 0, :math:`C^{(1)}_0 < 1`).
+    validity_horizon : float or None
+        First θ where :math:`C^{avg} < 1` (the continuous model then describes clusters
+        lighter than a particle), if reached on the grid's span; None where it is not
+        reached, or does not apply (whole particles: discrete, kmc). ``horizon`` is the
+        same value under its first name (and the CSV/JSON key).
     stopped_at : float or None
         θ where the solver stopped before the end of the requested grid.
+    stop_reason : str or None
+        Why it stopped there (one line), None when it covered the grid.
+    dispersal_time : float or None
+        θ where :math:`C^{(1)}` reached 0 (continuous model, λ = 0, :math:`C^{(1)}_0 < 1`).
     theta_requested : ndarray or None
         The grid asked for, when rows were omitted.
     settings, counters : dict
@@ -83,11 +152,12 @@ class MixingResult:
     model: MixingModel
     method: str
     C2: np.ndarray | None = None
-    status: str = SUCCESS
+    status: Status = Status.SUCCESS
     message: str = ""
-    horizon: float | None = None
-    dispersal_time: float | None = None
+    validity_horizon: float | None = None
     stopped_at: float | None = None
+    stop_reason: str | None = None
+    dispersal_time: float | None = None
     theta_requested: np.ndarray | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     counters: dict[str, Any] = field(default_factory=dict)
@@ -95,25 +165,70 @@ class MixingResult:
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     trajectories: Any = None
 
-    def __post_init__(self):
-        self.theta = np.asarray(self.theta, dtype=float)
-        self.C0 = np.asarray(self.C0, dtype=float)
-        self.C1 = np.asarray(self.C1, dtype=float)
-        if self.C2 is not None:
-            self.C2 = np.asarray(self.C2, dtype=float)
-        n = self.theta.shape
-        for name in ("C0", "C1", "C2"):
-            arr = getattr(self, name)
-            if arr is not None and arr.shape != n:
-                raise ValueError(f"{name} has shape {arr.shape}, theta has {n}")
-            if arr is not None and not np.all(np.isfinite(arr)):
-                raise ValueError(f"{self.method}: {name} is not finite: refusing a NaN result")
-            if arr is not None and np.any(arr < 0):
-                raise ValueError(f"{self.method}: {name} went negative")
-        if self.horizon is None:
-            self.horizon = metrics.validity_horizon(self.theta, self.C0, self.C1)
+    def __init__(self, theta, C0, C1, model, method, C2=None, status=Status.SUCCESS,  # noqa: N803
+                 message="", validity_horizon=_COMPUTE, stopped_at=None, stop_reason=None,
+                 dispersal_time=None, theta_requested=None, settings=None, counters=None,
+                 distribution=None, extra=None, trajectories=None, horizon=_COMPUTE):
+        if horizon is not _COMPUTE:  # the first round's name of validity_horizon
+            if validity_horizon is not _COMPUTE:
+                raise TypeError("give validity_horizon or horizon, not both")
+            validity_horizon = horizon
+        setf = object.__setattr__
+        theta = _frozen_array(theta)
+        setf(self, "theta", theta)
+        for name, values in (("C0", C0), ("C1", C1), ("C2", C2)):
+            if values is None:
+                setf(self, name, None)
+                continue
+            arr = _frozen_array(values)
+            if arr.shape != theta.shape:
+                raise ValueError(f"{name} has shape {arr.shape}, theta has {theta.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{method}: {name} is not finite: refusing a NaN result")
+            if np.any(arr < 0):
+                raise ValueError(f"{method}: {name} went negative")
+            setf(self, name, arr)
+        setf(self, "model", model)
+        setf(self, "method", str(method))
+        setf(self, "status", Status(status))
+        setf(self, "message", str(message))
+        if validity_horizon is _COMPUTE:
+            validity_horizon = metrics.validity_horizon(theta, self.C0, self.C1)
+        setf(self, "validity_horizon", _optional_float(validity_horizon))
+        setf(self, "stopped_at", _optional_float(stopped_at))
+        if stop_reason is None and self.stopped_at is not None:
+            stop_reason = self.message or str(self.status)
+        setf(self, "stop_reason", stop_reason)
+        setf(self, "dispersal_time", _optional_float(dispersal_time))
+        setf(self, "theta_requested",
+             None if theta_requested is None else _frozen_array(theta_requested))
+        setf(self, "settings", FrozenDict(settings or {}))
+        setf(self, "counters", FrozenDict(counters or {}))
+        cols = {}
+        for k, v in (extra or {}).items():
+            arr = np.array(v)
+            arr.setflags(write=False)
+            cols[k] = arr
+        setf(self, "extra", FrozenDict(cols))
+        setf(self, "distribution", distribution)
+        setf(self, "trajectories", trajectories)
+
+    def replace(self, **changes) -> MixingResult:
+        """A copy with some fields changed (``horizon`` is accepted for validity_horizon)."""
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        if "horizon" in changes:
+            changes["validity_horizon"] = changes.pop("horizon")
+        kw.update(changes)
+        return MixingResult(**kw)
+
+    __replace__ = replace  # copy.replace (Python 3.13)
 
     # --- the paper's measures -----------------------------------------------------------
+    @property
+    def horizon(self) -> float | None:
+        """The validity horizon (:attr:`validity_horizon`), under its first name."""
+        return self.validity_horizon
+
     @property
     def S(self) -> np.ndarray:  # noqa: N802 - the paper's symbol
         """Mixing effectiveness :math:`S = C^{(1)}_0 - C^{(1)}` (Eqs. 15, 16, 26)."""
@@ -148,7 +263,7 @@ class MixingResult:
     @property
     def success(self) -> bool:
         """True when the requested grid was covered (a dispersal counts as covered)."""
-        return self.status in (SUCCESS, DISPERSED)
+        return self.status.covered
 
     # --- export ---------------------------------------------------------------------------
     def columns(self) -> dict[str, np.ndarray]:
@@ -162,13 +277,27 @@ class MixingResult:
         return cols
 
     def to_dataframe(self):
-        """A :class:`pandas.DataFrame` with one row per θ and the columns of :meth:`columns`."""
+        """A :class:`pandas.DataFrame` with one row per θ and the columns of :meth:`columns`.
+
+        ``df.attrs["units"]`` and ``df.attrs["long_names"]`` give each column's units and
+        meaning; ``df.attrs["metadata"]`` the typed metadata of :meth:`metadata`.
+        """
         import pandas as pd
 
-        return pd.DataFrame(self.columns())
+        df = pd.DataFrame(self.columns())
+        attrs = {c: column_attrs(c) for c in df.columns}
+        df.attrs["units"] = {c: a["units"] for c, a in attrs.items()}
+        df.attrs["long_names"] = {c: a["long_name"] for c, a in attrs.items()}
+        df.attrs["metadata"] = self.metadata(json_safe=True)
+        return df
 
     def to_xarray(self):
-        """An :class:`xarray.Dataset` over θ, with the distribution where there is one."""
+        """An :class:`xarray.Dataset` over θ, with the distribution where there is one.
+
+        Every variable carries CF ``long_name`` and ``units`` ("1": the model is
+        dimensionless); the metadata are attributes that netCDF can store (absent where
+        null, booleans as 0/1).
+        """
         import xarray as xr
 
         cols = self.columns()
@@ -176,21 +305,33 @@ class MixingResult:
         ds = xr.Dataset({k: ("theta", v) for k, v in cols.items()}, coords={"theta": theta})
         if self.distribution is not None:
             ds["distribution"] = self.distribution
-        ds.attrs.update(self.metadata(json_safe=True))
+        for name in ds.variables:
+            if name in cols or name == "theta":
+                ds[name].attrs.update(column_attrs(str(name)))
+        if self.distribution is not None:
+            ds["distribution"].attrs.setdefault("units", "1")
+        ds.attrs.update(self.metadata(netcdf=True))
         return ds
 
-    def metadata(self, json_safe: bool = False) -> dict[str, Any]:
-        """Model, method, status and horizons as a flat dict."""
-        meta = {"method": self.method, "status": self.status, "message": self.message,
-                "horizon": self.horizon, "dispersal_time": self.dispersal_time,
-                "stopped_at": self.stopped_at}
+    def metadata(self, json_safe: bool = False, netcdf: bool = False) -> dict[str, Any]:
+        """Model, method, status and horizons as a flat dict.
+
+        ``json_safe`` keeps only numbers, strings, booleans and None (JSON's null) — typed,
+        not as strings; ``netcdf`` also drops the None values and stores booleans as 0/1.
+        """
+        meta = {"method": self.method, "status": str(self.status), "message": self.message,
+                "horizon": self.validity_horizon, "validity_horizon": self.validity_horizon,
+                "dispersal_time": self.dispersal_time, "stopped_at": self.stopped_at,
+                "stop_reason": self.stop_reason}
         meta.update({f"model_{k}": v for k, v in self.model.to_dict().items()})
         meta.update({f"setting_{k}": v for k, v in self.settings.items()})
         meta.update({f"counter_{k}": v for k, v in self.counters.items()})
-        if json_safe:
-            meta = {k: (str(v) if isinstance(v, bool) or v is None else v)
-                    for k, v in meta.items()
-                    if v is None or isinstance(v, (str, int, float, bool))}
+        if json_safe or netcdf:
+            meta = {k: _scalar(v) for k, v in meta.items()
+                    if v is None or isinstance(v, (str, int, float, bool, np.generic))}
+        if netcdf:
+            meta = {k: (int(v) if isinstance(v, bool) else v) for k, v in meta.items()
+                    if v is not None}
         return meta
 
     def plot(self, axes=None, label: str | None = None):
@@ -198,3 +339,64 @@ class MixingResult:
         from .plotting import plot_result
 
         return plot_result(self, axes=axes, label=label)
+
+    # --- display --------------------------------------------------------------------------
+    def _summary(self) -> list[tuple[str, str]]:
+        th = self.theta
+        span = f"{th[0]:.4g} .. {th[-1]:.4g} ({th.size} rows)" if th.size else "no rows"
+        items = [("method", self.method), ("status", str(self.status)), ("theta", span),
+                 ("model", self.model.describe())]
+        if self.validity_horizon is not None:
+            items.append(("validity horizon", f"theta = {self.validity_horizon:.6g}"))
+        if self.stopped_at is not None:
+            items.append(("stopped at", f"theta = {self.stopped_at:.6g}: {self.stop_reason}"))
+        if self.dispersal_time is not None:
+            items.append(("dispersal", f"theta = {self.dispersal_time:.6g}"))
+        return items
+
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{k}={v}" for k, v in self._summary())
+        return f"MixingResult({parts})"
+
+    def _repr_html_(self) -> str:
+        from html import escape
+
+        rows = "".join(f"<tr><th style='text-align:left'>{escape(k)}</th>"
+                       f"<td style='text-align:left'>{escape(v)}</td></tr>"
+                       for k, v in self._summary())
+        cols = self.columns()
+        names = [n for n in ("theta", "C0", "C1", "S", "Cavg", "Cavg_norm") if n in cols]
+        n = self.theta.size
+        pick = list(range(n)) if n <= 6 else [0, 1, 2, n - 3, n - 2, n - 1]
+        head = "".join(f"<th>{escape(c)}</th>" for c in names)
+        body = ""
+        for j, i in enumerate(pick):
+            if n > 6 and j == 3:
+                body += "<tr>" + "<td>…</td>" * len(names) + "</tr>"
+            body += "<tr>" + "".join(f"<td>{cols[c][i]:.6g}</td>" for c in names) + "</tr>"
+        return (f"<div><b>MixingResult</b><table>{rows}</table>"
+                f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>")
+
+
+def column_attrs(name: str) -> dict[str, str]:
+    """CF ``long_name`` and ``units`` of a result column (bands and errors included)."""
+    if name in COLUMN_ATTRS:
+        long_name, units = COLUMN_ATTRS[name]
+        return {"long_name": long_name, "units": units}
+    for suffix, text in _SUFFIX_NAMES.items():
+        base = name[: -len(suffix)]
+        if name.endswith(suffix) and base in COLUMN_ATTRS:
+            return {"long_name": text + COLUMN_ATTRS[base][0], "units": COLUMN_ATTRS[base][1]}
+    if name == "nodes_used":
+        return {"long_name": "quadrature nodes in use", "units": "1"}
+    return {"long_name": name, "units": "1"}
+
+
+def _optional_float(v) -> float | None:
+    return None if v is None else float(v)
+
+
+def _scalar(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    return v

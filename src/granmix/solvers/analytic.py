@@ -236,8 +236,10 @@ class AnalyticSolver(Solver):
         counters = {}
         if second_moment:
             fields["C2"], counters = second_moment_linear(model, fields["theta"], t_disp, rtol)
+        horizon = horizon_closed_form(model, fields["theta"], t_disp)
+        if horizon is not None:  # else: from the rows, as for every result
+            fields["validity_horizon"] = horizon
         return MixingResult(**fields, model=model, method=self.name, dispersal_time=t_disp,
-                            horizon=horizon_closed_form(model, fields["theta"], t_disp),
                             settings={"second_moment": second_moment, "rtol": rtol},
                             counters=counters)
 

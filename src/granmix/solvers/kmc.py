@@ -499,23 +499,22 @@ class KMCSolver(Solver):
                    f"{counts['extinct_runs']} run(s) lost their last cluster")
         if runs < 2:
             message += "; no _sem columns with a single run"
-        result = MixingResult(
+        ds = None
+        if trajectories is not False:
+            ds = trajectories_dataset(theta, clusters / system.omega, mass / system.omega,
+                                      counters, model)
+            if trajectories is not True:
+                write_trajectories(ds, trajectories)
+        # whole particles: the mean cluster never holds less than two, so the continuous
+        # model's validity horizon does not apply (C^avg = 0 only once every run is empty)
+        return MixingResult(
             theta=theta, C0=C0, C1=C1, model=model, method=self.name, status=SUCCESS,
-            message=message, extra=extra, counters=counts,
+            message=message, extra=extra, counters=counts, validity_horizon=None,
+            trajectories=ds,
             settings={"particles": system.particles, "runs": runs, "seed": int(entropy),
                       "workers": workers, "omega": system.omega,
                       "initial_clusters": system.clusters,
                       "initial_cluster_size": system.cluster_size})
-        # whole particles: the mean cluster never holds less than two, so the continuous
-        # model's validity horizon does not apply (C^avg = 0 only once every run is empty)
-        result.horizon = None
-        if trajectories is not False:
-            ds = trajectories_dataset(theta, clusters / system.omega, mass / system.omega,
-                                      counters, model)
-            result.trajectories = ds
-            if trajectories is not True:
-                write_trajectories(ds, trajectories)
-        return result
 
 
 # --- the system-size study ------------------------------------------------------------------

@@ -220,7 +220,9 @@ class MomentSolver(Solver):
             horizon = 0.0
         fields = truncate_overflow(dict(theta=theta, C0=C0, C1=C1, C2=C2, status=status,
                                         message=message))
-        return MixingResult(**fields, model=model, method=self.name, horizon=horizon,
+        if horizon is not None:  # else: from the rows, as for every result
+            fields["validity_horizon"] = horizon
+        return MixingResult(**fields, model=model, method=self.name,
                             dispersal_time=t_disp,
                             settings={"rtol": rtol, "atol": atol, "integrator": integrator},
                             counters={"nfev": nfev, "njev": njev})

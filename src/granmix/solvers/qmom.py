@@ -343,7 +343,7 @@ class QMOMSolver(Solver):
             raise ParameterError(f"error_estimate must be True or False, got {error_estimate!r}")
         res = self._run(model, theta, k, rtol, max_steps)
         if error_estimate:
-            self._add_error_estimate(res, model, theta, k, rtol, max_steps)
+            res = self._add_error_estimate(res, model, theta, k, rtol, max_steps)
         return res
 
     def _run(self, model, theta, k, rtol, max_steps) -> MixingResult:
@@ -368,16 +368,18 @@ class QMOMSolver(Solver):
         kw = {}
         if stop is not None:
             t_stop, status, message = stop
-            kw = {"stopped_at": t_stop, "horizon": t_stop, "status": status,
-                  "message": message, "theta_requested": theta}
+            kw = {"stopped_at": t_stop, "status": status, "message": message,
+                  "stop_reason": message, "theta_requested": theta}
+            if status == STOPPED_CAVG:  # the stop is the validity horizon
+                kw["validity_horizon"] = t_stop
         else:
             kw = {"status": SUCCESS, "message": f"QMOM, K = {k} nodes, LSODA rtol={rtol:g}"}
         return MixingResult(theta=theta[:filled], C0=C0, C1=C1, C2=C2, model=model,
                             method=self.name, settings=settings, counters=counters,
                             extra={"nodes_used": used}, **kw)
 
-    def _add_error_estimate(self, res, model, theta, k, rtol, max_steps):
-        """``C0_err``, ``C1_err``: |K - (K+1)| where both exist, else |K - (K-1)|.
+    def _add_error_estimate(self, res, model, theta, k, rtol, max_steps) -> MixingResult:
+        """``res`` with ``C0_err``, ``C1_err``: |K - (K+1)| where both exist, else |K - (K-1)|.
 
         Rows that neither comparison run reaches get the value itself (no digit verified).
         """
@@ -385,6 +387,7 @@ class QMOMSolver(Solver):
         err0 = np.zeros(n)
         err1 = np.zeros(n)
         have = np.zeros(n, dtype=bool)
+        counters = dict(res.counters)
         for other in (k + 1, k - 1):
             if other < 1 or other > MAX_NODES or have.all():
                 continue
@@ -395,12 +398,12 @@ class QMOMSolver(Solver):
             err0[todo] = np.abs(res.C0[todo] - ref.C0[:m][todo[:m]])
             err1[todo] = np.abs(res.C1[todo] - ref.C1[:m][todo[:m]])
             if other == k - 1:
-                res.counters["error_rows_from_k_minus_1"] = int(todo.sum())
+                counters["error_rows_from_k_minus_1"] = int(todo.sum())
             have |= rows
         # rows that no comparison run reaches: no digit is verified, the error is the value
         err0[~have] = res.C0[~have]
         err1[~have] = res.C1[~have]
-        res.counters["error_rows_without_estimate"] = int((~have).sum())
-        res.extra["C0_err"] = err0
-        res.extra["C1_err"] = err1
-        res.settings["error_estimate"] = f"K={k} vs K={k + 1}"
+        counters["error_rows_without_estimate"] = int((~have).sum())
+        return res.replace(extra={**res.extra, "C0_err": err0, "C1_err": err1},
+                           counters=counters,
+                           settings={**res.settings, "error_estimate": f"K={k} vs K={k + 1}"})
