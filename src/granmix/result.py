@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field, fields
-from dataclasses import replace as _replace
 from typing import Any
 
 import numpy as np
