@@ -34,8 +34,21 @@ def test_log_grid_has_theta_zero_row(capsys):
     code, out, _ = run(["solve", "--theta-max", "1000", "--points", "5", "--log"], capsys)
     df = pd.read_csv(io.StringIO(out))
     assert code == 0 and len(df) == 6
-    assert df["theta"].iloc[0] == 0 and df["theta"].iloc[1] == pytest.approx(1.0)
+    assert df["theta"].iloc[0] == 0 and df["theta"].iloc[1] == pytest.approx(0.1)  # 1e-4 θ_max
     assert df["theta"].iloc[-1] == pytest.approx(1000)
+
+
+@pytest.mark.parametrize("nu", ["0", "1"])
+def test_log_grid_starts_before_the_first_dynamics(capsys, nu):
+    """The default --log grid starts before C0 has moved by 1 %: its first rows show the
+    start of the dynamics (for nu = 1 breakage acts from theta ~ 1/((N-1) beta C^avg_0))."""
+    code, out, _ = run(["solve", "--nu", nu, "--theta-max", "1e4", "--points", "60", "--log"],
+                       capsys)
+    df = pd.read_csv(io.StringIO(out))
+    assert code == 0
+    c0 = df["C0"].to_numpy()
+    assert abs(c0[1] / c0[0] - 1) < 0.011  # the first positive theta: moved by about 1 %
+    assert np.max(np.abs(c0 / c0[0] - 1)) > 1  # and the grid reaches the change
 
 
 def test_horizon_warning_keeps_all_rows(capsys):

@@ -40,7 +40,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special, stats
 
 from .errors import ParameterError
 
@@ -75,6 +74,8 @@ class FragmentationKernel:
         u = x / xp
         inside = (u > 0) & (u < 1)
         u = np.where(inside, u, 0.5)
+        from scipy import stats
+
         N, q = self.N, self.q
         if self.family == "product":
             dens = stats.beta.pdf(u, q, q * (N - 1)) * N
@@ -87,6 +88,8 @@ class FragmentationKernel:
 
         :math:`g(0) = N` and :math:`g(1) = 1` (Eq. 12a).
         """
+        from scipy import special
+
         n = np.asarray(n, dtype=float)
         N, q = self.N, self.q
         if self.family == "product":
@@ -129,6 +132,8 @@ class FragmentationKernel:
         Each part's count is beta-binomial (binomial for equal fragments). The sum over j is
         N and :math:`\sum_j j\,p_j = i`: the discrete counterparts of Eq. 12a.
         """
+        from scipy import stats
+
         j = np.arange(i + 1)
         N, q = self.N, self.q
         if self.equal_fragments:

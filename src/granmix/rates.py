@@ -145,6 +145,20 @@ def breakage_cluster_gain(r: Rates) -> float:
     return (r.daughters - 1.0) * r.beta
 
 
+def fastest_initial_rate(r: Rates) -> float:
+    r"""The fastest relative rate of change of the initial state (Eq. 13), per unit θ.
+
+    With :math:`n_0 = C^{(1)}_0/C^{(0)}_0` particles per cluster: detachment changes the
+    cluster mass at the relative rate :math:`n_0^{\lambda-1}`, breakage the cluster number
+    at :math:`(N-1)eta\,n_0^
+u` and aggregation at :math:`lpha C^{(0)}_0` (Eqs. 23,
+    24). Its inverse is the time scale on which the mixing measures start to move.
+    """
+    n0 = r.c10 / r.c00
+    return max(r.detachment * n0 ** (r.lam - 1.0), breakage_cluster_gain(r) * n0 ** r.nu,
+               r.alpha * r.c00)
+
+
 # --- the kernel's part distribution (Eqs. 5a, 5b) -----------------------------------------
 def part_marginals(r: Rates):
     r"""The Beta marginals of the parts of one break: ``(w1, a1, b1, w2, a2, b2)``.
@@ -235,5 +249,5 @@ def initial_cluster_size(model, method: str) -> int:
 
 __all__ = ["Rates", "rates_of", "PRODUCT", "SUM", "EQUAL", "detachment_rate",
            "attachment_rate", "aggregation_rate", "breakage_rate", "breakage_cluster_gain",
-           "part_marginals", "dirichlet_shape",
+           "fastest_initial_rate", "part_marginals", "dirichlet_shape",
            "initial_cluster_size", "enable_numba"]

@@ -65,11 +65,12 @@ def add_theta_arguments(parser, *, default_max: float | None = None) -> None:
     g.add_argument("--log", action="store_true",
                    help="geometric grid from --theta-min to --theta-max, plus theta = 0")
     g.add_argument("--theta-min", type=float, default=None,
-                   help="first positive theta of a --log grid (default 1e-3 x theta-max)")
+                   help="first positive theta of a --log grid (default: a hundredth of the "
+                        "fastest initial time scale of the model, at most 1e-4 x theta-max)")
 
 
-def theta_from_args(args):
-    """The θ grid of the parsed options."""
+def theta_from_args(args, model: MixingModel | None = None):
+    """The θ grid of the parsed options (a ``--log`` grid's default start from ``model``)."""
     from ..solvers import theta_grid
 
     if args.theta is not None:
@@ -82,7 +83,8 @@ def theta_from_args(args):
                 from None
     if args.theta_max is None:
         raise ParameterError("give --theta T1,T2,... or --theta-max T")
-    return theta_grid(args.theta_max, args.points, log=args.log, theta_min=args.theta_min)
+    return theta_grid(args.theta_max, args.points, log=args.log, theta_min=args.theta_min,
+                      model=model)
 
 
 def warn(message: str) -> None:

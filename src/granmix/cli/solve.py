@@ -1,43 +1,82 @@
-"""``granmix solve``: solve the model on a θ grid and write CSV or JSON."""
+"""``granmix solve``: solve the model on a θ grid and write CSV or JSON.
+
+The method options are not listed here: each becomes a flag from the solvers' own
+declarations (:class:`~granmix.solvers.base.Option`), so that a new solver's options appear
+without touching this module.
+"""
 
 from __future__ import annotations
 
+import argparse
+
 from .. import io
-from ..solvers import METHODS, solve
+from ..errors import GranmixError
+from ..solvers import METHODS, get_solver, solve
 from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args, warn
 
-#: Method-specific options: (flag, option name passed to the solver, type, help).
-METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
-    ("--rtol", "rtol", float, "moments/qmom/discrete: relative tolerance of the ODE "
-                               "integration"),
-    ("--nodes", "nodes", int, "qmom: number K of quadrature nodes (2K moments tracked; "
-                              "default 4); the result also carries the K vs K+1 difference "
-                              "as C0_err, C1_err"),
-    ("--particles", "particles", float, "kmc: tracer particles P of the simulated batch "
-                                        "(default 1e6); system size Omega = P/C1_0, and P must "
-                                        "be a multiple of the initial cluster size C1_0/C0_0"),
-    ("--runs", "runs", int, "kmc: independent runs R of the ensemble (default 10); the columns "
-                            "are ensemble means, with _lo/_hi (2.5/97.5 %% quantiles across "
-                            "runs) and _sem (standard error of the mean) beside each"),
-    ("--seed", "seed", int, "kmc: seed of the ensemble; the same seed gives the same numbers "
-                            "(default: fresh entropy, shown in the JSON metadata)"),
-    ("--workers", "workers", int, "kmc: processes to spread the runs over (default: one per "
-                                  "core)"),
-    ("--trajectories", "trajectories", str, "kmc: also write each run's trajectory to this "
-                                            "file (.nc: NetCDF, else CSV with columns run, "
-                                            "theta, C0, C1, S, Cavg, Cavg_norm)"),
-    ("--mode", "mode", str, "discrete: 'sectional' (default: exact integer classes up to "
-                            "--exact-max, geometric sections above) or 'full' (one class per "
-                            "integer size up to --max-size; the reference, slow above ~2000)"),
-    ("--exact-max", "exact_max", int, "discrete: largest cluster size resolved exactly in "
-                                      "sectional mode (default 32)"),
-    ("--sections-per-doubling", "sections_per_doubling", int,
-     "discrete: section pivots per factor of two in size above --exact-max (default 16; "
-     "the error falls as its power 1 to 2)"),
-    ("--max-size", "max_size", int, "discrete: largest cluster size on the grid (default: "
-                                    "sectional 8 x the initial size C1_0/C0_0, extended 8-fold "
-                                    "up to twice while mass reaches the top; full 4 x)"),
-]
+#: Help of options that a solver still declares as a bare default (no :class:`Option`).
+UNDECLARED_HELP = {
+    "mode": "'sectional' (exact integer classes up to --exact-max, geometric sections "
+            "above) or 'full' (one class per integer size up to --max-size; the reference, "
+            "slow above ~2000)",
+    "exact_max": "largest cluster size resolved exactly in sectional mode",
+    "sections_per_doubling": "section pivots per factor of two in size above --exact-max "
+                             "(the error falls as its power 1 to 2)",
+    "max_size": "largest cluster size on the grid (default: sectional 8 x the initial size "
+                "C1_0/C0_0, extended 8-fold up to twice while mass reaches the top; full 4 x)",
+    "rtol": "relative tolerance of the ODE integration",
+}
+#: Help of a flag that several methods share.
+SHARED_HELP = {"rtol": "relative tolerance of the method's integration"}
+
+
+def _number(text: str):
+    """A CLI number: integers stay exact (seeds beyond 2^53), others are floats (1e6 too)."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
+def method_flags() -> dict[str, dict]:
+    """Every solver option offered on the command line: ``{name: {methods, options}}``.
+
+    Options come from each registered method's declarations (``Solver.options``): those
+    declared with ``cli=True``, and bare defaults that :data:`UNDECLARED_HELP` describes.
+    A name shared by several methods (``rtol``) is one flag.
+    """
+    flags: dict[str, dict] = {}
+    for method in METHODS:
+        try:
+            solver = get_solver(method)
+        except GranmixError:  # a method not available in this build
+            continue
+        for name, opt in solver.options.items():
+            if not (opt.cli and opt.help) and name not in UNDECLARED_HELP:
+                continue
+            entry = flags.setdefault(name, {"methods": [], "options": []})
+            entry["methods"].append(method)
+            entry["options"].append(opt)
+    return flags
+
+
+def _flag_help(name: str, entry: dict) -> str:
+    opts = entry["options"]
+    text = next((o.help for o in opts if o.help), UNDECLARED_HELP.get(name, ""))
+    if len(opts) > 1 and name in SHARED_HELP:
+        text = SHARED_HELP[name]
+    parts = []
+    for method, opt in zip(entry["methods"], opts, strict=True):
+        if opt.default is not None and opt.kind != "output":
+            rng = f" in {opt.range_text}" if opt.range_text else ""
+            parts.append(f"{method} {opt.default:g}{rng}" if isinstance(opt.default, float)
+                         else f"{method} {opt.default}")
+    default = f" (default: {', '.join(parts)})" if parts else ""
+    return f"{'/'.join(entry['methods'])}: {text}{default}".replace("%", "%%")
 
 
 def add_parser(sub):
@@ -53,13 +92,23 @@ def add_parser(sub):
                     "cluster), Cavg_norm (Cavg/Cavg_0), and C2 where it is defined.")
     add_model_arguments(p)
     add_theta_arguments(p)
-    g = p.add_argument_group("method")
+    g = p.add_argument_group("method (each option applies to the methods named in its help)")
     g.add_argument("--method", choices=("auto", *METHODS), default="auto",
                    help="auto: closed form where it exists (nu=0, lam in {0,1}), else the "
                         "moment ODEs (nu, lam in {0,1}), else qmom")
-    for flag, dest, typ, text in METHOD_OPTIONS:
-        g.add_argument(flag, dest=f"opt_{dest}", metavar=dest.upper(), type=typ, default=None,
-                       help=text)
+    for name, entry in method_flags().items():
+        kinds = {o.kind for o in entry["options"]}
+        kw = dict(dest=f"opt_{name}", default=None, help=_flag_help(name, entry))
+        flag = "--" + name.replace("_", "-")
+        if kinds == {"bool"}:
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+            continue
+        choices = sorted({c for o in entry["options"] for c in o.choices})
+        if choices:
+            kw["choices"] = choices
+        elif kinds <= {"float", "int", "seed"}:
+            kw["type"] = _number
+        g.add_argument(flag, metavar=name.upper(), **kw)
     o = p.add_argument_group("output")
     o.add_argument("--format", choices=("csv", "json"), default="csv",
                    help="csv: one row per theta at full precision; json: columns and metadata")
@@ -70,10 +119,12 @@ def add_parser(sub):
 
 def run(args) -> int:
     model = model_from_args(args)
-    theta = theta_from_args(args)
-    options = {dest: getattr(args, f"opt_{dest}") for _, dest, _, _ in METHOD_OPTIONS
-               if getattr(args, f"opt_{dest}") is not None}
+    theta = theta_from_args(args, model=model)
+    options = {key[len("opt_"):]: value for key, value in vars(args).items()
+               if key.startswith("opt_") and value is not None}
     result = solve(model, theta, method=args.method, **options)
+    if result.status == "failed":
+        raise GranmixError(result.message)
     if args.format == "csv":
         text = io.table_to_csv(result.columns())
     else:
@@ -98,7 +149,7 @@ def report_limits(result) -> None:
     if result.dispersal_time is not None:
         warn(f"all cluster mass dispersed at theta = {result.dispersal_time:.10g} "
              "(continuous model, lam = 0, C1_0 < 1); C1 = 0 after it")
-    if result.horizon is not None and result.theta[-1] > result.horizon:
-        warn(f"validity horizon at theta = {result.horizon:.6g}: the mean cluster size Cavg "
-             "falls below one particle there, and later rows describe clusters lighter than "
-             "one particle")
+    if result.validity_horizon is not None and result.theta[-1] > result.validity_horizon:
+        warn(f"validity horizon at theta = {result.validity_horizon:.6g}: the mean cluster "
+             "size Cavg falls below one particle there, and later rows describe clusters "
+             "lighter than one particle")

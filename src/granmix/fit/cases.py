@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model import MixingModel
-from ..solvers import get_solver, solve
+from ..solvers import choose_method, get_solver, solve
 from .data import model_value
 
 #: The four integer cases of the paper (Table 1), as (ν, λ).
@@ -118,16 +118,8 @@ def qmom_available() -> bool:
 
 
 def method_for(nu: float, lam: float) -> str:
-    """Closed forms for ν = 0, λ ∈ {0, 1}; moment ODEs for ν = 1; QMOM otherwise."""
-    if nu == 0 and lam in (0.0, 1.0):
-        return "analytic"
-    if is_integer_case(nu, lam):
-        return "moments"
-    if not qmom_available():
-        raise ParameterError(f"case {case_label(nu, lam)} needs the quadrature method of moments "
-                             "(method qmom), which is not available in this build; "
-                             "use integer cases (nu, lam in {0, 1})")
-    return "qmom"
+    """The method :func:`~granmix.solvers.choose_method` takes for the case ν:λ."""
+    return choose_method(MixingModel(nu=nu, lam=lam))
 
 
 def solver_options(method: str, rtol: float) -> dict:

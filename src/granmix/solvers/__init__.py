@@ -21,6 +21,7 @@ METHODS: dict[str, str] = {
     "qmom": "granmix.solvers.qmom:QMOMSolver",
     "discrete": "granmix.solvers.discrete:DiscreteSolver",
     "kmc": "granmix.solvers.kmc:KMCSolver",
+    "reference": "granmix.solvers.reference:ReferenceSolver",
 }
 AUTO_ORDER = ("analytic", "moments", "qmom")
 

@@ -50,7 +50,6 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..errors import ParameterError
 from ..model import MixingModel
 from ..rates import (
     aggregation_rate,
@@ -59,7 +58,7 @@ from ..rates import (
     detachment_rate,
 )
 from ..result import DISPERSED, SUCCESS, MixingResult
-from .base import Solver, truncate_overflow
+from .base import Option, Solver, truncate_overflow
 
 
 def phi(rate: float, theta: np.ndarray) -> np.ndarray:
@@ -206,7 +205,13 @@ class AnalyticSolver(Solver):
     """Closed forms of Eqs. 28-32 for ν = 0, λ ∈ {0, 1}, with C2 from its linear equation."""
 
     name = "analytic"
-    options = {"second_moment": True, "rtol": 1e-13}
+    options = {
+        "second_moment": Option(True, "also compute C2 (no closed form: integrated from its "
+                                      "linear equation with the closed-form C0, C1)",
+                                kind="bool"),
+        "rtol": Option(1e-13, "relative tolerance of the C2 integration", kind="float",
+                       low=2.3e-14, high=1e-2),
+    }
 
     def supports(self, model: MixingModel) -> str | None:
         if model.nu != 0:
@@ -217,8 +222,6 @@ class AnalyticSolver(Solver):
         return None
 
     def _solve(self, model, theta, second_moment, rtol):
-        if not 2.3e-14 <= rtol < 1e-2:
-            raise ParameterError(f"rtol must lie in [2.3e-14, 0.01), got {rtol}")
         C0 = cluster_number(model, theta)
         status, message = SUCCESS, "closed form (Eqs. 28-32)"
         C1 = np.exp(log_mass(model, theta))

@@ -1,34 +1,178 @@
-"""The solver contract.
+"""The solver contract, in the manner of scipy's ``OdeSolver``.
 
 Every method of granmix (closed forms, moment ODEs, quadrature method of moments, discrete
-size distribution, stochastic simulation) is a subclass of :class:`Solver`, one module each,
-listed in the registry :data:`granmix.solvers.METHODS`. Adding a method touches its module
-and one line of the registry.
+size distribution, stochastic simulation, the reference integrator) is a subclass of
+:class:`Solver`, one module each, listed in the registry :data:`granmix.solvers.METHODS`.
+Adding a method is one new module and one registry line: the command line (``granmix
+solve``'s flags), ``fit``, ``map`` and the paper read everything else from the class.
 
 A solver must
 
-* set the class attribute ``name`` (its registry key) and ``options``, a dict of the keyword
-  options it accepts with their defaults (unknown options are rejected before it runs);
+* set the class attribute ``name`` (its registry key) and ``options``: a dict from each
+  keyword option it accepts to its :class:`Option` declaration (default, kind, range, help).
+  A plain default value is accepted too and declared as an :class:`Option` of its type
+  without range or help. Options are validated against their declaration, and unknown
+  options rejected, before the solver runs;
 * implement ``supports(self, model) -> str | None``: ``None`` if it can solve ``model``,
-  otherwise a one-line reason (used by ``method="auto"`` and in the error message);
-* implement ``_solve(self, model, theta, **options) -> MixingResult``, where ``theta`` is a
-  validated, non-decreasing 1-D float array of θ >= 0 and ``options`` holds every declared
-  option. It returns one :class:`~granmix.result.MixingResult` with the rows it could
-  compute: all of them, or those before an early stop, with ``status`` saying why.
+  otherwise a one-line reason (used by :func:`~granmix.solvers.choose_method` and in the
+  error message);
+* implement ``_solve(self, model, theta, **options)``, where ``theta`` is a validated,
+  non-decreasing 1-D float array of θ >= 0 and ``options`` holds every declared option,
+  validated. It returns either the keyword arguments of a
+  :class:`~granmix.result.MixingResult` without ``model`` and ``method`` (a dict: the base
+  class builds the result, with ``settings`` defaulting to the options used), or the result
+  itself. It holds the rows it could compute: all of them, or those before an early stop,
+  with ``status`` saying why.
 
 It must never return NaN or a negative concentration, and it raises
 :class:`~granmix.errors.ParameterError` (one line naming the problem) on input it refuses.
+Any other failure inside ``_solve`` — a numerical error, an integrator that gives up — is
+turned by the base class into a result with status
+:data:`~granmix.result.Status.FAILED`, the rows at θ = 0 (the initial state of Eq. 13) and
+the failure as its message: one way to fail, for every method.
 """
 
 from __future__ import annotations
 
+import math
+import os
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import GranmixError, ParameterError
 from ..model import MixingModel
-from ..result import MixingResult
+from ..result import FAILED, MixingResult
+
+#: Kinds of option value and what they accept.
+KINDS = {
+    "float": "a number",
+    "int": "an integer",
+    "bool": "True or False",
+    "choice": "one of the choices",
+    "output": "True, False or a file path",
+    "seed": "an integer >= 0 or None",
+    "any": "any value",
+}
+
+
+@dataclass(frozen=True)
+class Option:
+    """The declaration of one solver option: default, kind, range and help.
+
+    Parameters
+    ----------
+    default : object
+        The value used when the option is not given. ``None`` means "decided by the solver"
+        (always accepted).
+    help : str
+        One or two sentences for ``--help`` and the docs (without the default).
+    kind : str
+        One of :data:`KINDS`.
+    low, high : float, optional
+        Range of a ``float`` or ``int`` option.
+    low_open, high_open : bool
+        Whether ``low`` and ``high`` are excluded (default: ``low`` included, ``high``
+        excluded, as in [low, high)).
+    choices : tuple, optional
+        The accepted values of a ``choice`` option.
+    cli : bool
+        Whether ``granmix solve`` offers it as a flag (``--name-with-dashes``).
+    """
+
+    default: Any
+    help: str = ""
+    kind: str = "any"
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = True
+    choices: tuple = ()
+    cli: bool = True
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown option kind {self.kind!r}")
+
+    @classmethod
+    def of_default(cls, default) -> Option:
+        """The declaration of an option given only by its default value (kind inferred)."""
+        if isinstance(default, bool):
+            kind = "bool"
+        elif isinstance(default, int):
+            kind = "int"
+        elif isinstance(default, float):
+            kind = "float"
+        else:
+            kind = "any"
+        return cls(default=default, kind=kind, cli=False)
+
+    @property
+    def range_text(self) -> str:
+        """The range in interval notation, e.g. ``[1e-13, 0.01)``, or ``""``."""
+        if self.low is None and self.high is None:
+            return ""
+        lo = "(" if self.low_open or self.low is None else "["
+        hi = "]" if not self.high_open and self.high is not None else ")"
+        a = "-inf" if self.low is None else f"{self.low:g}"
+        b = "inf" if self.high is None else f"{self.high:g}"
+        return f"{lo}{a}, {b}{hi}"
+
+    def validate(self, name: str, value):
+        """``value`` checked against the declaration (converted to its kind), or
+        :class:`ParameterError` naming the option."""
+        if value is None and (self.default is None or self.kind == "seed"):
+            return None
+        check = getattr(self, f"_check_{self.kind}", None)
+        return value if check is None else check(name, value)
+
+    def _check_float(self, name, value):
+        from ..model import check_real
+
+        x = check_real(name, value, allow_inf=self.high is None)
+        self._check_range(name, x)
+        return x
+
+    def _check_int(self, name, value):
+        from ..model import check_int
+
+        lo = -(2 ** 62) if self.low is None else int(math.ceil(self.low))
+        x = check_int(name, value, minimum=lo)
+        self._check_range(name, x)
+        return x
+
+    def _check_range(self, name, x):
+        bad_low = self.low is not None and (x <= self.low if self.low_open else x < self.low)
+        bad_high = self.high is not None and (x >= self.high if self.high_open
+                                              else x > self.high)
+        if bad_low or bad_high:
+            raise ParameterError(f"{name} must lie in {self.range_text}, got {x:g}")
+
+    def _check_bool(self, name, value):
+        if not isinstance(value, (bool, np.bool_)):
+            raise ParameterError(f"{name} must be True or False, got {value!r}")
+        return bool(value)
+
+    def _check_choice(self, name, value):
+        if value not in self.choices:
+            raise ParameterError(f"{name} must be one of {', '.join(map(str, self.choices))}, "
+                                 f"got {value!r}")
+        return value
+
+    def _check_output(self, name, value):
+        if not isinstance(value, (bool, str, os.PathLike)):
+            raise ParameterError(f"{name} must be True, False or a file path, got {value!r}")
+        return value
+
+    def _check_seed(self, name, value):
+        from ..model import check_int
+
+        if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+            if value < 0:  # exact for entropies beyond 2^53 (check_int goes through float)
+                raise ParameterError(f"{name} must be an integer >= 0, got {value}")
+            return int(value)
+        return check_int(name, value, minimum=0)
 
 
 def check_theta(theta) -> np.ndarray:
@@ -48,12 +192,38 @@ def check_theta(theta) -> np.ndarray:
     return t
 
 
+#: First θ of a ``log`` grid without a model, relative to θ_max.
+LOG_GRID_START = 1e-4
+#: With a model, the ``log`` grid starts at this fraction of the shortest initial time scale
+#: 1/r of :func:`granmix.rates.fastest_initial_rate` (or at LOG_GRID_START θ_max if earlier).
+LOG_GRID_LEAD = 0.01
+
+
+def default_theta_min(theta_max: float, model: MixingModel | None = None) -> float:
+    """First positive θ of a geometric grid: early enough to show the first dynamics.
+
+    Without a model, :data:`LOG_GRID_START` × θ_max. With one, the earlier of that and
+    :data:`LOG_GRID_LEAD` over the fastest relative rate of change of the initial state
+    (:func:`granmix.rates.fastest_initial_rate`): for ν = 1 and clusters of 10^4 particles
+    breakage acts from θ ≈ 1/((N−1)β C^avg_0) = 2e-3 on.
+    """
+    tmin = LOG_GRID_START * theta_max
+    if model is not None:
+        from ..rates import fastest_initial_rate
+
+        rate = fastest_initial_rate(model.rates())
+        if rate > 0 and math.isfinite(rate):
+            tmin = min(tmin, LOG_GRID_LEAD / rate)
+    return tmin
+
+
 def theta_grid(theta_max: float, points: int, *, log: bool = False,
-               theta_min: float | None = None) -> np.ndarray:
+               theta_min: float | None = None, model: MixingModel | None = None) -> np.ndarray:
     """A θ grid of ``points`` values up to ``theta_max``.
 
-    Linear from 0, or with ``log`` geometric from ``theta_min`` (default 1e-3 θ_max) with
-    θ = 0 as an extra first row.
+    Linear from 0, or with ``log`` geometric from ``theta_min`` (default
+    :func:`default_theta_min`, from the ``model``'s fastest initial rate where it is given)
+    with θ = 0 as an extra first row.
     """
     from ..model import check_int, check_real
 
@@ -63,8 +233,8 @@ def theta_grid(theta_max: float, points: int, *, log: bool = False,
         if theta_min is not None:
             raise ParameterError("--theta-min goes with --log")
         return np.linspace(0.0, tmax, n)
-    tmin = 1e-3 * tmax if theta_min is None else check_real("theta-min", theta_min,
-                                                            minimum=0.0, strict=True)
+    tmin = (default_theta_min(tmax, model) if theta_min is None
+            else check_real("theta-min", theta_min, minimum=0.0, strict=True))
     if not tmin < tmax:
         raise ParameterError(f"theta-min ({tmin:g}) must be below theta-max ({tmax:g})")
     return np.concatenate([[0.0], np.geomspace(tmin, tmax, n)])
@@ -106,29 +276,80 @@ def truncate_overflow(fields: dict) -> dict:
     return out
 
 
+#: Exceptions of a numerical method that become a result with status FAILED.
+NUMERICAL_FAILURES = (RuntimeError, ArithmeticError, np.linalg.LinAlgError, GranmixError,
+                      ValueError)
+
+
 class Solver:
     """Base class of the solvers; see the module docstring for the contract."""
 
     name: ClassVar[str] = ""
-    options: ClassVar[dict[str, Any]] = {}
+    options: ClassVar[dict[str, Option]] = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls.options = {k: (v if isinstance(v, Option) else Option.of_default(v))
+                       for k, v in cls.__dict__.get("options", cls.options).items()}
+
+    @classmethod
+    def defaults(cls) -> dict[str, Any]:
+        """Each option's default value."""
+        return {k: opt.default for k, opt in cls.options.items()}
 
     def supports(self, model: MixingModel) -> str | None:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _solve(self, model: MixingModel, theta: np.ndarray, **options) -> MixingResult:
+    def _solve(self, model: MixingModel, theta: np.ndarray, **options):
         raise NotImplementedError  # pragma: no cover - abstract
 
-    def solve(self, model: MixingModel, theta, **options) -> MixingResult:
-        """Validate, then solve ``model`` on ``theta``: the public entry of every solver."""
-        if not isinstance(model, MixingModel):
-            raise ParameterError(f"model must be a MixingModel, got {type(model).__name__}")
+    def resolve_options(self, options: dict) -> dict[str, Any]:
+        """Every declared option: the given ones validated, the others at their default.
+
+        ``None`` stands for "not given" (the default is used).
+        """
         unknown = sorted(set(options) - set(self.options))
         if unknown:
             known = ", ".join(sorted(self.options)) or "none"
             raise ParameterError(f"method {self.name!r} does not take option(s) "
                                  f"{', '.join(unknown)} (it takes: {known})")
+        out = {}
+        for key, opt in self.options.items():
+            value = options.get(key)
+            out[key] = opt.default if value is None else opt.validate(key, value)
+        return out
+
+    def solve(self, model: MixingModel, theta, **options) -> MixingResult:
+        """Validate, then solve ``model`` on ``theta``: the public entry of every solver."""
+        if not isinstance(model, MixingModel):
+            raise ParameterError(f"model must be a MixingModel, got {type(model).__name__}")
+        opts = self.resolve_options(options)
         reason = self.supports(model)
         if reason is not None:
             raise ParameterError(f"method {self.name!r} cannot solve this model: {reason}")
-        opts = {**self.options, **{k: v for k, v in options.items() if v is not None}}
-        return self._solve(model, check_theta(theta), **opts)
+        theta = check_theta(theta)
+        try:
+            out = self._solve(model, theta, **opts)
+        except ParameterError:
+            raise
+        except NUMERICAL_FAILURES as exc:
+            return self.failed(model, theta, opts, exc)
+        if isinstance(out, MixingResult):
+            return out
+        out.setdefault("settings", opts)
+        return MixingResult(**out, model=model, method=self.name)
+
+    def failed(self, model: MixingModel, theta: np.ndarray, options: dict,
+               exc: BaseException) -> MixingResult:
+        """The result of a failed solve: the initial state at θ = 0 and the failure."""
+        start = theta[theta <= 0.0]
+        n = start.size
+        later = theta[theta > 0.0]
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        message = f"{self.name} failed: {text}"
+        return MixingResult(theta=start, C0=np.full(n, model.c00), C1=np.full(n, model.c10),
+                            model=model, method=self.name, status=FAILED, message=message,
+                            stopped_at=float(later[0]) if later.size else None,
+                            stop_reason=message, theta_requested=theta,
+                            settings={k: v for k, v in options.items()
+                                      if v is None or isinstance(v, (str, int, float, bool))})

@@ -71,7 +71,7 @@ from ..model import MixingModel, check_int
 from ..rates import EQUAL, PRODUCT, Rates, initial_cluster_size
 from ..result import SUCCESS, MixingResult
 from . import _kmc_numba as K
-from .base import Solver
+from .base import Option, Solver
 
 #: Largest system the solver accepts (the size array holds up to P/2 clusters).
 MAX_PARTICLES = 10**8
@@ -457,8 +457,28 @@ class KMCSolver(Solver):
     """
 
     name = "kmc"
-    options = {"particles": 10**6, "runs": 10, "seed": None, "workers": None,
-               "trajectories": False, "diagnostics": False, "progress": None}
+    options = {
+        "particles": Option(10**6, "tracer particles P of the simulated batch; system size "
+                                   "Omega = P/C1_0, and P must be a multiple of the initial "
+                                   "cluster size C1_0/C0_0", kind="int", low=2,
+                            high=MAX_PARTICLES, high_open=False),
+        "runs": Option(10, "independent runs R of the ensemble; the columns are ensemble "
+                           "means, with _lo/_hi (2.5/97.5 % quantiles across runs) and _sem "
+                           "(standard error of the mean) beside each", kind="int", low=1),
+        "seed": Option(None, "seed of the ensemble; the same seed gives the same numbers "
+                             "(default: fresh entropy, shown in the JSON metadata)",
+                       kind="seed"),
+        "workers": Option(None, "processes to spread the runs over (default: one per core)",
+                          kind="int", low=1),
+        "trajectories": Option(False, "also keep each run's trajectory (a file path: write it "
+                                      "there; .nc: NetCDF, else CSV with columns run, theta, "
+                                      "C0, C1, S, Cavg, Cavg_norm)", kind="output"),
+        "diagnostics": Option(False, "integrate each channel's exact rate along the path "
+                                     "(compensators of the event counts; slower)",
+                              kind="bool", cli=False),
+        "progress": Option(None, "progress bar on stderr (None: when stderr is a terminal)",
+                           kind="any", cli=False),
+    }
 
     def supports(self, model: MixingModel) -> str | None:
         return None
@@ -466,19 +486,8 @@ class KMCSolver(Solver):
     def _solve(self, model, theta, particles, runs, seed, workers, trajectories, diagnostics,
                progress):
         system = System.of(model, particles)
-        runs = check_int("runs", runs, minimum=1)
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            if seed < 0:  # exact for entropies beyond 2^53 (check_int goes through float)
-                raise ParameterError(f"seed must be an integer >= 0, got {seed}")
-            seed = int(seed)
-        elif seed is not None:
-            seed = check_int("seed", seed, minimum=0)
         if workers is None:
             workers = min(runs, os.cpu_count() or 1)
-        workers = check_int("workers", workers, minimum=1)
-        if not isinstance(trajectories, (bool, str, os.PathLike)):
-            raise ParameterError(f"trajectories must be True, False or a file path, "
-                                 f"got {trajectories!r}")
         spec = SimulationSpec.of(model, system, diagnostics=diagnostics)
         entropy, seeds = run_seeds(seed, runs)
         clusters, free, counters = simulate_ensemble(spec, theta, seeds, workers, progress)

@@ -45,12 +45,11 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..errors import ParameterError
 from ..model import MixingModel
 from ..rates import attachment_rate, breakage_cluster_gain, detachment_rate
 from ..result import DISPERSED, SUCCESS, MixingResult
 from .analytic import dispersal_integral, log_mass_from_integral, second_moment_log_rate
-from .base import Solver, truncate_overflow
+from .base import Option, Solver, truncate_overflow
 
 
 class MomentSystem:
@@ -137,7 +136,16 @@ class MomentSolver(Solver):
     """Integrates Eqs. 23-27 (and C2 for ν = 0) for ν, λ ∈ {0, 1}."""
 
     name = "moments"
-    options = {"rtol": 3e-14, "atol": 1e-14, "integrator": "auto"}
+    options = {
+        "rtol": Option(3e-14, "relative tolerance of the ODE integration (on ln C0, ln C1, "
+                              "ln C2 or the integral of C0)", kind="float", low=2.3e-14,
+                       high=1e-2),
+        "atol": Option(1e-14, "absolute tolerance of the ODE integration", kind="float",
+                       low=0.0, low_open=True, high=1e-2),
+        "integrator": Option("auto", "scipy solve_ivp method; auto: LSODA, or DOP853 where a "
+                                     "finite dispersal can occur without C2", kind="choice",
+                             choices=("auto", "LSODA", "DOP853", "RK45", "Radau", "BDF")),
+    }
     #: Right-side evaluations the explicit DOP853 may spend before ``auto`` falls back to LSODA.
     EXPLICIT_BUDGET = 200_000
 
@@ -171,9 +179,6 @@ class MomentSolver(Solver):
         return solve_ivp(system.rhs, (0.0, t_end), state0, method=method, **kw), method
 
     def _solve(self, model, theta, rtol, atol, integrator):
-        if not (2.3e-14 <= rtol < 1e-2) or not (0 < atol < 1e-2):
-            raise ParameterError(f"rtol must lie in [2.3e-14, 0.01) and atol in (0, 0.01), "
-                                 f"got {rtol}, {atol}")
         system = MomentSystem(model)
         events = [system.horizon_event(), system.overflow_event()]
         if system.i_disp is not None:

@@ -98,8 +98,7 @@ from scipy.integrate import LSODA
 from scipy.optimize import brentq
 from scipy.special import comb
 
-from ..errors import ParameterError
-from ..model import MixingModel, check_int, check_real
+from ..model import MixingModel
 from ..result import STOPPED_CAVG, STOPPED_OVERFLOW, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
 from ._quadrature import (
     LOG_LIMIT,
@@ -110,7 +109,7 @@ from ._quadrature import (
     qmom_inversion,
     qmom_rates,
 )
-from .base import Solver
+from .base import Option, Solver
 
 #: Largest node count accepted. The Hankel inversion loses digits fast with K: from K = 7 on
 #: the solves of the Figure 2 families already crawl or lose realizability early.
@@ -324,23 +323,23 @@ class QMOMSolver(Solver):
     """
 
     name = "qmom"
-    options = {"nodes": 4, "rtol": 1e-10, "error_estimate": True, "max_steps": 20000}
+    options = {
+        "nodes": Option(4, "number K of quadrature nodes (2K moments tracked); the result also "
+                           "carries the K vs K+1 difference as C0_err, C1_err", kind="int",
+                        low=1, high=MAX_NODES, high_open=False),
+        "rtol": Option(1e-10, "tolerance of LSODA on ln C(n) (relative error of the moments)",
+                       kind="float", low=1e-13, high=1e-2),
+        "error_estimate": Option(True, "also solve with K+1 nodes and report the differences "
+                                       "as C0_err, C1_err", kind="bool"),
+        "max_steps": Option(20000, "cap on integrator steps; the solve stops with a message "
+                                   "when it is reached", kind="int", low=1),
+    }
 
     def supports(self, model: MixingModel) -> str | None:
         return None
 
     def _solve(self, model, theta, nodes, rtol, error_estimate, max_steps):
-        k = check_int("nodes", nodes, minimum=1)
-        if k > MAX_NODES:
-            raise ParameterError(f"nodes must be <= {MAX_NODES}, got {k}")
-        rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
-        if not rtol < 1e-2:
-            raise ParameterError(f"rtol must lie in (0, 0.01), got {rtol:g}")
-        if rtol < 1e-13:
-            raise ParameterError(f"rtol must be >= 1e-13 for qmom, got {rtol:g}")
-        max_steps = check_int("max_steps", max_steps, minimum=1)
-        if not isinstance(error_estimate, bool):
-            raise ParameterError(f"error_estimate must be True or False, got {error_estimate!r}")
+        k = nodes
         res = self._run(model, theta, k, rtol, max_steps)
         if error_estimate:
             res = self._add_error_estimate(res, model, theta, k, rtol, max_steps)
