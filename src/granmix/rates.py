@@ -150,8 +150,7 @@ def fastest_initial_rate(r: Rates) -> float:
 
     With :math:`n_0 = C^{(1)}_0/C^{(0)}_0` particles per cluster: detachment changes the
     cluster mass at the relative rate :math:`n_0^{\lambda-1}`, breakage the cluster number
-    at :math:`(N-1)eta\,n_0^
-u` and aggregation at :math:`lpha C^{(0)}_0` (Eqs. 23,
+    at :math:`(N-1)\beta\,n_0^\nu` and aggregation at :math:`\alpha C^{(0)}_0` (Eqs. 23,
     24). Its inverse is the time scale on which the mixing measures start to move.
     """
     n0 = r.c10 / r.c00

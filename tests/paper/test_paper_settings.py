@@ -7,9 +7,20 @@ import numpy as np
 import pytest
 
 from granmix import metrics
+from granmix.fit import qmom_available
 from granmix.paper.McCoy_Madras_2005 import figures, settings, simulation
 
 S = settings
+
+#: The lambda = 2/3 families need QMOM: where it is not installed they cannot run, and their
+#: tests are expected to fail (strictly: if they pass there, something is wrong).
+NEEDS_QMOM = pytest.mark.xfail(not qmom_available(), strict=True,
+                               reason="the lambda = 2/3 families need method qmom")
+
+
+def _require(fr):
+    """Fail (not skip) when a family was not solved: a QMOM regression must show."""
+    assert not fr.skipped, fr.skipped
 
 # The captions of Figs. 2-6, transcribed from the paper (independent of settings.py).
 CAPTIONS = {
@@ -88,11 +99,20 @@ def _panels():
     return [(k, p) for k, f in S.FIGURES.items() for p in f.panels]
 
 
-@pytest.mark.parametrize("key,panel", _panels(), ids=lambda v: getattr(v, "letter", v))
+def _fractional(name):
+    fam = S.FAMILIES[name]
+    return any(c.get(x, getattr(fam, x)) not in (0, 1) for c in fam.curves for x in ("nu", "lam"))
+
+
+def _panel_params():
+    return [pytest.param(k, p, marks=[NEEDS_QMOM] if _fractional(p.family) else [])
+            for k, p in _panels()]
+
+
+@pytest.mark.parametrize("key,panel", _panel_params(), ids=lambda v: getattr(v, "letter", v))
 def test_each_panel_shows_the_whole_transition(family_run, key, panel):
     fr = family_run.families[panel.family]
-    if fr.skipped:
-        pytest.skip(fr.skipped)
+    _require(fr)
     lo = panel.theta_min if panel.xscale == "log" else 0.0
     for curve in fr.curves:
         t, y = curve.theta, curve.y(panel.quantity)
@@ -146,17 +166,17 @@ def test_every_figure_file_is_written(family_run, tmp_path):
     files = figures.save_figures(family_run, tmp_path, dpi=30, formats=("png",))
     drawn = [k for k in S.FIGURES if not family_run.figure_skipped(k)]
     assert sorted(files) == sorted(drawn)
-    assert set(S.FIGURES) - set(drawn) <= {"fig_lam23"}
+    assert set(S.FIGURES) - set(drawn) <= ({"fig_lam23"} if not qmom_available() else set())
     for key in drawn:
         png = tmp_path / f"{key}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 1000
 
 
+@NEEDS_QMOM
 def test_extension_matches_integer_cases_where_it_must(family_run):
     """λ = 2/3 curves sit between λ = 0 and λ = 1, and C0 for ν = 0 does not depend on λ."""
     fr = family_run.families["lam23_nu0"]
-    if fr.skipped:
-        pytest.skip(fr.skipped)
+    _require(fr)
     by_lam = {c.parameters["lam"]: c for c in fr.curves}
     mid = by_lam[2.0 / 3.0]
     n = mid.theta.size

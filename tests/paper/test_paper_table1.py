@@ -36,10 +36,10 @@ def test_table1_matches_the_printed_laws(table):
     for r in rows:
         kind, value = PRINTED[(int(r.nu), int(r.lam))][r.quantity]
         assert (r.kind, r.theory) == (kind, pytest.approx(value))
-        if kind == "power":
-            assert abs(r.measured - value) <= 0.02, r
-        else:
-            assert abs(r.measured / value - 1) <= 0.02, r
+        if kind == "power":  # approached algebraically: 8.7e-4 at most over [1e4, 1e6]
+            assert abs(r.measured - value) <= 1e-3, r
+        else:  # exact in the windows: rounding only
+            assert abs(r.measured / value - 1) <= 1e-12, r
         assert r.passed
 
 

@@ -346,13 +346,13 @@ def ensemble_columns(clusters: np.ndarray, mass: np.ndarray, omega: float, c10: 
     each θ, arrays (runs, theta); the concentrations are counts / Ω. Returns
     ``(C0_mean, C1_mean, extra)``. ``extra`` has ``Q_lo``, ``Q_hi`` (quantiles :data:`BAND`
     across runs) for Q in :data:`ENSEMBLE_QUANTITIES`, and ``Q_sem`` when there are at least
-    two runs. The mean :math:`C^{avg}` is :math:`ar C^{(1)}/ar C^{(0)}`, whose standard
+    two runs. The mean :math:`C^{avg}` is :math:`\bar C^{(1)}/\bar C^{(0)}`, whose standard
     error is the delta method's
 
     .. math::
 
-       \mathrm{sem}^2 = rac{\mathrm{Var}\,C^{(1)} - 2C^{avg}\,\mathrm{Cov}(C^{(0)},C^{(1)})
-       + (C^{avg})^2\,\mathrm{Var}\,C^{(0)}}{R\,(ar C^{(0)})^2} .
+       \mathrm{sem}^2 = \frac{\mathrm{Var}\,C^{(1)} - 2C^{avg}\,\mathrm{Cov}(C^{(0)},C^{(1)})
+       + (C^{avg})^2\,\mathrm{Var}\,C^{(0)}}{R\,(\bar C^{(0)})^2} .
 
     Sums and deviations are taken on the counts, so rows where every run agrees (θ = 0)
     come out exact, with a standard error of exactly 0.

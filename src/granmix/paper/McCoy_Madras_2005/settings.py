@@ -307,7 +307,9 @@ TABLE1_WINDOWS = MappingProxyType({"power": (1e4, 1e6), "exp_rate": (1e4, 1e5),
                                    "limit": (1e4, 1e6)})
 
 #: Agreement required: absolute for exponents, relative for rates and limits.
-TABLE1_TOLERANCE = MappingProxyType({"power": 0.02, "exp_rate": 0.02, "limit": 0.02})
+#: What the moment ODEs show over the windows: power-law exponents to 8.7e-4 (absolute; the
+#: laws are approached algebraically), rates and limits to rounding (4e-16 relative).
+TABLE1_TOLERANCE = MappingProxyType({"power": 1e-3, "exp_rate": 1e-12, "limit": 1e-12})
 
 #: Grid of the Table 1 solutions: θ = 0, then geometric from 1e-3 to 1e6.
 TABLE1_GRID = MappingProxyType({"theta_min": 1e-3, "theta_max": 1e6, "points": 1201})

@@ -18,28 +18,29 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ... import metrics
-from ...errors import GranmixError
-from ...solvers import solve
+from ...errors import GranmixError, ParameterError
+from ...result import MixingResult
+from ...solvers import get_solver, solve
 from . import claims as claims_mod
 from . import settings as S
 from .common import solve_quick
 
 
-@dataclass
+@dataclass(frozen=True)
 class Curve:
-    """One solved curve of a family: its parameters, method, θ and the three quantities."""
+    """One solved curve of a family: its legend label, its parameters and its
+    :class:`~granmix.result.MixingResult` (the one result type; its fields and measures —
+    ``theta``, ``C0``, ``C1``, ``Cavg_norm``, ``horizon``, ``stopped_at``, ``status``,
+    ``message``, ``method`` — are read through the curve)."""
 
     label: str
     parameters: dict
-    method: str
-    theta: np.ndarray
-    C0: np.ndarray
-    C1: np.ndarray
-    Cavg_norm: np.ndarray
-    horizon: float | None
-    stopped_at: float | None = None
-    status: str = "success"
-    message: str = ""
+    result: MixingResult
+
+    def __getattr__(self, name):
+        if name == "result":  # not yet set (unpickling)
+            raise AttributeError(name)
+        return getattr(self.result, name)
 
     def y(self, quantity: str) -> np.ndarray:
         """The values of ``quantity`` ("C0", "C1" or "Cavg_norm")."""
@@ -153,19 +154,16 @@ def solve_family(family: S.Family, theta: np.ndarray) -> FamilyRun:
     for curve in family.curves:
         method = family.method_for(curve)
         model = family.model(curve)
-        try:
-            res = solve_quick(model, theta, method=method)
-        except Exception as exc:  # noqa: BLE001 - only the extension may be skipped
-            if method == family.method:
-                raise
-            out.skipped = f"method {method!r} unavailable or failed: {exc}"
-            out.curves = []
-            return out
-        out.curves.append(Curve(
-            label=family.label(curve), parameters=family.parameters(curve), method=res.method,
-            theta=res.theta, C0=res.C0, C1=res.C1, Cavg_norm=res.Cavg_norm,
-            horizon=res.horizon, stopped_at=res.stopped_at, status=res.status,
-            message=res.message))
+        if method != family.method:  # the extension: skipped only where it is not installed
+            try:
+                get_solver(method)
+            except ParameterError as exc:
+                out.skipped = f"method {method!r} unavailable: {exc}"
+                out.curves = []
+                return out
+        res = solve_quick(model, theta, method=method)
+        out.curves.append(Curve(label=family.label(curve), parameters=family.parameters(curve),
+                                result=res))
     return out
 
 
