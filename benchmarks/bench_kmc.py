@@ -25,6 +25,7 @@ from numba import njit
 import granmix
 from granmix.solvers import _kmc_numba as K
 from granmix.solvers import kmc
+from granmix.studies import kmc_scaling
 
 FIG2 = dict(alpha=10.0, beta=0.05, daughters=2, nu=0.0, c00=1e-4, c10=1.0)
 THETA = np.concatenate([[0.0], np.geomspace(1e-2, 1e4, 61)])
@@ -244,7 +245,7 @@ def scaling(out_dir):
     ref = granmix.solve(model, theta, method="discrete", mode="full", max_size=640,
                         rtol=1e-10)
     t0 = time.perf_counter()
-    study = kmc.size_scaling(model, theta, [500, 1000, 2000, 4000, 8000], 16000, ref,
+    study = kmc_scaling.size_scaling(model, theta, [500, 1000, 2000, 4000, 8000], 16000, ref,
                              seed=11)
     wall = time.perf_counter() - t0
     from granmix.plotting.kmc import plot_size_scaling

@@ -19,6 +19,7 @@ import granmix
 from granmix.errors import ParameterError
 from granmix.solvers import _kmc_numba as K
 from granmix.solvers import kmc
+from granmix.studies import kmc_scaling
 
 OFF = dict(detachment=False, attachment=False, aggregation=False, breakage=False)
 
@@ -365,7 +366,7 @@ def test_figures_of_an_ensemble_and_of_the_size_study(tmp_path):
     axes[0].figure.savefig(tmp_path / "ensemble.png")
     ref = granmix.MixingResult(theta=theta, C0=res.C0 * 1.01, C1=res.C1 * 0.99, model=model,
                                method="test")
-    study = kmc.size_scaling(model, theta, [1000, 2000], 4, ref, workers=1)
+    study = kmc_scaling.size_scaling(model, theta, [1000, 2000], 4, ref, workers=1)
     axes = plot_size_scaling(study, 2)
     axes[0].figure.savefig(tmp_path / "scaling.png")
     assert (tmp_path / "scaling.png").stat().st_size > 0

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import granmix
-from granmix.solvers import kmc
+from granmix.studies import kmc_scaling
 
 #: Figure 2's kinetics (N = 2, ν = λ = 0, β = 0.05) with clusters of 10 particles and
 #: weaker aggregation, so that a fully discrete reference of moderate size is exact.
@@ -50,7 +50,7 @@ def test_bias_and_spread_scale_with_system_size():
     theta = np.array([0.0, 2.0, 5.0, 10.0])
     # max_size 160 is 1e-4 of C0 away from 640 at θ = 10 (0.2/Ω against a bias of ~10/Ω)
     ref = reference(theta, 160, 0.05)
-    study = kmc.size_scaling(MODEL, theta, [500, 2000], 16000, ref, seed=3, workers=2)
+    study = kmc_scaling.size_scaling(MODEL, theta, [500, 2000], 16000, ref, seed=3, workers=2)
     check_laws(study, col=3)
 
 
@@ -58,7 +58,7 @@ def test_bias_and_spread_scale_with_system_size():
 def test_bias_and_spread_scaling_study():
     theta = np.array([0.0, 2.0, 5.0, 10.0, 20.0])
     ref = reference(theta, 640, 1e-4)
-    study = kmc.size_scaling(MODEL, theta, [500, 1000, 2000, 4000, 8000], 16000, ref,
+    study = kmc_scaling.size_scaling(MODEL, theta, [500, 1000, 2000, 4000, 8000], 16000, ref,
                              seed=11, workers=2)
     for col in (3, 4):
         check_laws(study, col)

@@ -293,7 +293,7 @@ def test_bad_options_raise_one_line(opts):
 
 # --- quadrature inversion -----------------------------------------------------------------
 def test_gauss_quadrature_recovers_discrete_measures():
-    from granmix.solvers._quadrature import REALIZABLE, gauss_quadrature
+    from granmix.numerics.quadrature import REALIZABLE, gauss_quadrature
 
     rng = np.random.default_rng(7)
     for k in (1, 2, 3, 4, 5):
@@ -308,7 +308,7 @@ def test_gauss_quadrature_recovers_discrete_measures():
 
 
 def test_gauss_quadrature_degenerate_and_unrealizable_sets():
-    from granmix.solvers import _quadrature as q
+    from granmix.numerics import quadrature as q
 
     delta = [1e-4 * 1e4 ** n for n in range(8)]  # Eq. 13: one cluster size
     nodes, weights, flag = q.gauss_quadrature(delta)
@@ -324,7 +324,7 @@ def test_gauss_quadrature_degenerate_and_unrealizable_sets():
 
 
 def test_golub_welsch_matches_dense_eigensolver():
-    from granmix.solvers._quadrature import golub_welsch
+    from granmix.numerics.quadrature import golub_welsch
 
     rng = np.random.default_rng(3)
     for k in (2, 3, 5, 8):

@@ -95,3 +95,22 @@ def emit(text: str, output: str | os.PathLike | None) -> None:
         sys.stdout.flush()
     else:
         atomic_write_text(output, text)
+
+
+def write_trajectories(ds, path) -> None:
+    """Write per-run trajectories atomically: ``.nc`` as NetCDF, anything else as CSV.
+
+    The CSV is in long format, one row per (run, theta).
+    """
+    path = os.fspath(path)
+    with atomic_path(path) as tmp:
+        if path.endswith(".nc"):
+            out = ds.copy()
+            for name in out.data_vars:
+                if out[name].dtype.kind in "iu":
+                    out[name] = out[name].astype(np.float64)
+            out["run"] = out["run"].astype(np.int32)
+            out.to_netcdf(tmp, engine="scipy")
+        else:
+            df = ds[["C0", "C1", "S", "Cavg", "Cavg_norm"]].to_dataframe().reset_index()
+            df.to_csv(tmp, index=False, float_format="%.17g")

@@ -71,7 +71,7 @@ def _resolution(result, q):
 def plot_size_scaling(study, column, axes=None):
     """|bias| of the ensemble mean and spread of single runs against Ω, with 1/Ω and Ω^{-1/2}.
 
-    ``study`` is a :class:`~granmix.solvers.kmc.SizeScaling`; ``column`` picks the θ.
+    ``study`` is a :class:`~granmix.studies.kmc_scaling.SizeScaling`; ``column`` picks the θ.
     """
     plt = pyplot()
     if axes is None:

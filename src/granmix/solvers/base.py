@@ -139,7 +139,9 @@ class Option:
 
         lo = -(2 ** 62) if self.low is None else int(math.ceil(self.low))
         x = check_int(name, value, minimum=lo)
-        self._check_range(name, x)
+        if self.high is not None and (x >= self.high if self.high_open else x > self.high):
+            bound = f"< {self.high:g}" if self.high_open else f"<= {self.high:g}"
+            raise ParameterError(f"{name} must be {bound}, got {x}")
         return x
 
     def _check_range(self, name, x):

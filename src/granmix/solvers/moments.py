@@ -46,9 +46,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..model import MixingModel
+from ..numerics.log_moments import (
+    dispersal_integral,
+    log_mass_from_integral,
+    second_moment_log_rate,
+)
 from ..rates import attachment_rate, breakage_cluster_gain, detachment_rate
 from ..result import DISPERSED, SUCCESS, MixingResult
-from .analytic import dispersal_integral, log_mass_from_integral, second_moment_log_rate
 from .base import Option, Solver, truncate_overflow
 
 

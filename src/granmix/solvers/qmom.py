@@ -40,8 +40,8 @@ Numerics
   :math:`\ln\mu_n` (n >= 2) of the normalised moments :math:`\mu_n = C^{(n)}/(C^{(0)} s^n)`
   with the mean size :math:`s = C^{(1)}/C^{(0)}`. The :math:`\mu_n` are O(1)-O(n!) while
   the :math:`C^{(n)}` span :math:`10^{\pm 40}` and more, so the integrator's error control
-  acts on their relative errors, and Wheeler's algorithm (:mod:`._quadrature`) works on
-  them directly.
+  acts on their relative errors, and Wheeler's algorithm
+  (:mod:`granmix.numerics.quadrature`) works on them directly.
 * **Adaptive node count.** The initial state of Eq. 13 is one cluster size: a one-node
   measure, whose Hankel matrices are singular. After each accepted step the driver counts
   the nodes the moments support above their noise (a running error bound scaled by the
@@ -57,7 +57,7 @@ Numerics
 * **Horizon.** After each step the solver checks (i) :math:`C^{avg} = C^{(1)}/C^{(0)} \ge 1`
   and (ii) that the moments are realizable by a distribution on sizes >= 0: every
   recurrence coefficient :math:`b_k > 0` and every node > 0 (a node lighter than
-  :data:`~granmix.solvers._quadrature.ZERO_SIZE` = 1e-6 particles counts as having reached
+  :data:`~granmix.numerics.quadrature.ZERO_SIZE` = 1e-6 particles counts as having reached
   zero: it approaches 0 only asymptotically). The first θ where either fails
   (located by root finding on the dense output) ends the solve: the result holds the rows
   up to it, with status :data:`~granmix.result.STOPPED_CAVG` or
@@ -99,8 +99,7 @@ from scipy.optimize import brentq
 from scipy.special import comb
 
 from ..model import MixingModel
-from ..result import STOPPED_CAVG, STOPPED_OVERFLOW, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
-from ._quadrature import (
+from ..numerics.quadrature import (
     LOG_LIMIT,
     NEGATIVE_B,
     NEGATIVE_NODE,
@@ -109,6 +108,7 @@ from ._quadrature import (
     qmom_inversion,
     qmom_rates,
 )
+from ..result import STOPPED_CAVG, STOPPED_OVERFLOW, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
 from .base import Option, Solver
 
 #: Largest node count accepted. The Hankel inversion loses digits fast with K: from K = 7 on
