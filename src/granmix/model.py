@@ -170,12 +170,21 @@ class MixingModel:
 
     @property
     def alpha_eff(self) -> float:
-        """:math:`\\alpha`, or 0 when aggregation is switched off."""
+        """:math:`\\alpha`, or 0 when aggregation is switched off.
+
+        Kept for existing callers; new code reads ``model.rates().alpha``
+        (:mod:`granmix.rates`), where every rate law is defined once.
+        """
         return self.alpha if self.aggregation else 0.0
 
     @property
     def beta_eff(self) -> float:
-        """:math:`(N-1)\\beta`, the only combination of N and β in Eqs. 23-24 (0 if off)."""
+        """:math:`(N-1)\\beta`, the only combination of N and β in Eqs. 23-24 (0 if off).
+
+        Despite the name, not "β or 0" (compare :attr:`alpha_eff`): it is
+        :func:`granmix.rates.breakage_cluster_gain` of :meth:`rates`, kept under this name
+        for existing callers (``fit`` reports the fitted value as ``beta_eff``).
+        """
         return (self.daughters - 1) * self.beta if self.breakage else 0.0
 
     @property
