@@ -94,3 +94,16 @@ def test_model_refuses_clusters_below_one_particle():
     with pytest.raises(ParameterError, match="below one particle"):
         MixingModel(c00=2.0, c10=1.0)
     MixingModel(c00=1.0, c10=1.0)  # one particle per cluster is allowed
+
+
+def test_array_form_round_trips_in_python_and_numba():
+    r = MixingModel(alpha=3.0, beta=0.2, nu=0.5, lam=2 / 3, kernel="sum", q=2.0).rates()
+    a = R.as_array(r)
+    assert a.dtype == np.float64 and R.from_array(a) == r
+    R.enable_numba()
+
+    @numba.njit
+    def rebuilt_alpha(a):
+        return R.from_array(a).alpha
+
+    assert rebuilt_alpha(a) == 3.0

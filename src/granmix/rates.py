@@ -197,6 +197,24 @@ def dirichlet_shape(r: Rates):
 
 
 # --- numba -----------------------------------------------------------------------------------
+def as_array(r: Rates):
+    """The record as a float64 array in field order (cheap to pass into compiled code).
+
+    Passing a :class:`Rates` from Python into a compiled function costs about 5 µs per call
+    (numba unboxes the named tuple field by field); an array costs about 1 µs. A right-hand
+    side called thousands of times per solve takes the array and rebuilds the record inside
+    with :func:`from_array`.
+    """
+    import numpy as np
+
+    return np.array(r, dtype=np.float64)
+
+
+def from_array(a) -> Rates:
+    """The :class:`Rates` record of :func:`as_array`'s array (also inside numba code)."""
+    return Rates(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10])
+
+
 _NUMBA_READY = False
 
 
@@ -214,7 +232,7 @@ def enable_numba() -> None:
     from numba.extending import register_jitable
 
     for fn in (detachment_rate, attachment_rate, aggregation_rate, breakage_rate,
-               breakage_cluster_gain, part_marginals, dirichlet_shape):
+               breakage_cluster_gain, part_marginals, dirichlet_shape, from_array):
         register_jitable(fn)
     _NUMBA_READY = True
 
@@ -249,4 +267,4 @@ def initial_cluster_size(model, method: str) -> int:
 __all__ = ["Rates", "rates_of", "PRODUCT", "SUM", "EQUAL", "detachment_rate",
            "attachment_rate", "aggregation_rate", "breakage_rate", "breakage_cluster_gain",
            "fastest_initial_rate", "part_marginals", "dirichlet_shape",
-           "initial_cluster_size", "enable_numba"]
+           "initial_cluster_size", "enable_numba", "as_array", "from_array"]

@@ -40,7 +40,7 @@ import math
 import numba
 import numpy as np
 
-from ..rates import attachment_rate, detachment_rate, enable_numba
+from ..rates import attachment_rate, detachment_rate, enable_numba, from_array
 
 enable_numba()
 
@@ -289,16 +289,18 @@ def qmom_inversion(z, k_max, delta, k_trusted):
 
 
 @numba.njit(cache=True)
-def qmom_rates(y, k_max, rates, delta, k_trusted, breakage, binom):
+def qmom_rates(y, k_max, rates_array, delta, k_trusted, breakage, binom):
     r"""Right side of the QMOM system (see :mod:`granmix.solvers.qmom`) for the state z of
     :func:`_scaled_moments`: :math:`d\ln C^{(n)}/d\theta` is computed first, then
     :math:`dz_n/d\theta = d\ln C^{(n)}/d\theta - d\ln C^{(0)}/d\theta
     - n\,(d\ln C^{(1)}/d\theta - d\ln C^{(0)}/d\theta)` for n >= 2.
 
-    ``rates`` is the model's :class:`~granmix.rates.Rates` record, ``delta`` the relative
+    ``rates_array`` is the model's :class:`~granmix.rates.Rates` record as an array
+    (:func:`granmix.rates.as_array`: cheaper to pass per call), ``delta`` the relative
     noise of the moments, ``k_trusted`` the node count established so far, and
     ``breakage[n]`` is :math:`\beta(g(n)-1)`.
     """
+    rates = from_array(rates_array)
     lam, nu, alpha, c10 = rates.lam, rates.nu, rates.alpha, rates.c10
     detach = detachment_rate(rates, 1.0)  # per unit C^(j+λ): the factor i^λ is in m_lam
     out = np.empty(y.size)

@@ -108,6 +108,7 @@ from ..numerics.quadrature import (
     qmom_inversion,
     qmom_rates,
 )
+from ..rates import as_array
 from ..result import STOPPED_CAVG, STOPPED_OVERFLOW, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
 from .base import Option, Solver
 
@@ -136,6 +137,7 @@ class QMOMSystem:
         # relative noise of the moments: integration error, not only rounding
         self.delta = max(10.0 * rtol, 1e-13)
         self.rates = model.rates()
+        self._rates_array = as_array(self.rates)
         #: nodes the right side uses: grows between steps (see :meth:`trust`)
         self.trusted_nodes = 1
         self.trust_margin = 100.0
@@ -151,8 +153,8 @@ class QMOMSystem:
 
     def rhs(self, t, y):
         self.nfev += 1
-        return qmom_rates(y, self.k, self.rates, self.delta, self.trusted_nodes, self.breakage,
-                          self.binom)
+        return qmom_rates(y, self.k, self._rates_array, self.delta, self.trusted_nodes,
+                          self.breakage, self.binom)
 
     def trust(self, k: int) -> None:
         """Use k nodes from now on (k were supported above the noise at an accepted step).
