@@ -46,7 +46,7 @@ def test_declared_options_are_validated_and_on_the_command_line(capsys):
 
 
 def test_a_numerical_failure_is_a_status_not_an_exception():
-    """An integrator that gives up becomes status 'failed' with the message, θ = 0 kept."""
+    """An integrator that gives up becomes status 'failed' with its message and no rows."""
     from granmix.solvers.reference import ReferenceSolver
 
     class GivesUp(ReferenceSolver):
@@ -55,7 +55,8 @@ def test_a_numerical_failure_is_a_status_not_an_exception():
 
     res = GivesUp().solve(MixingModel(), [0.0, 1e3, 1e6])
     assert res.status == "failed" and res.message == "reference failed: step size too small"
-    assert res.theta.tolist() == [0.0] and res.C1.tolist() == [1.0]
-    assert res.stopped_at == 1e3 and res.stop_reason == res.message and not res.success
+    assert res.theta.size == 0 and res.C1.size == 0 and res.theta_requested.size == 3
+    assert res.stopped_at == 0.0 and res.stop_reason == res.message and not res.success
+    assert res.metadata(json_safe=True)["status"] == "failed"
     with pytest.raises(ParameterError, match="does not take option"):
         GivesUp().solve(MixingModel(), [0.0, 1.0], nodes=3)

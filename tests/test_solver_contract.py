@@ -78,3 +78,21 @@ def test_a_new_solver_is_one_class_and_one_registry_line(monkeypatch, capsys):
     assert capsys.readouterr().out.splitlines()[1].startswith("0,0.0003")
     assert cli_main(["solve", "--method", "constant", "--scale", "30", "--theta", "0,1"]) == 2
     assert "scale must lie in (0, 10)" in capsys.readouterr().err
+
+
+class Failing(Constant):
+    name = "failing"
+
+    def _solve(self, model, theta, scale):
+        raise FloatingPointError("overflow in the right side")
+
+
+def test_a_failure_is_one_error_line_on_the_command_line(monkeypatch, capsys):
+    monkeypatch.setitem(METHODS, "failing", f"{__name__}:Failing")
+    res = granmix.solve(MixingModel(), [0.0, 1.0], method="failing")
+    assert res.status == "failed" and "overflow in the right side" in res.message
+    assert "no rows" in repr(res) and "<table>" in res._repr_html_()
+    assert cli_main(["solve", "--method", "failing", "--theta", "0,1"]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and out.err.strip() == ("granmix solve: error: failing failed: "
+                                                 "overflow in the right side")

@@ -28,8 +28,8 @@ It must never return NaN or a negative concentration, and it raises
 :class:`~granmix.errors.ParameterError` (one line naming the problem) on input it refuses.
 Any other failure inside ``_solve`` — a numerical error, an integrator that gives up — is
 turned by the base class into a result with status
-:data:`~granmix.result.Status.FAILED`, the rows at θ = 0 (the initial state of Eq. 13) and
-the failure as its message: one way to fail, for every method.
+:data:`~granmix.result.Status.FAILED`, no rows, and the failure as its message: one way to
+fail, for every method.
 """
 
 from __future__ import annotations
@@ -343,15 +343,16 @@ class Solver:
 
     def failed(self, model: MixingModel, theta: np.ndarray, options: dict,
                exc: BaseException) -> MixingResult:
-        """The result of a failed solve: the initial state at θ = 0 and the failure."""
-        start = theta[theta <= 0.0]
-        n = start.size
-        later = theta[theta > 0.0]
+        """The result of a failed solve: no rows, status FAILED and the failure's first line.
+
+        No row is kept, not even θ = 0, so that code which reads the values without looking
+        at the status fails loudly instead of reading the initial state as a solution.
+        """
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         message = f"{self.name} failed: {text}"
-        return MixingResult(theta=start, C0=np.full(n, model.c00), C1=np.full(n, model.c10),
-                            model=model, method=self.name, status=FAILED, message=message,
-                            stopped_at=float(later[0]) if later.size else None,
-                            stop_reason=message, theta_requested=theta,
+        empty = np.zeros(0)
+        return MixingResult(theta=empty, C0=empty, C1=empty, model=model, method=self.name,
+                            status=FAILED, message=message, stopped_at=float(theta[0]),
+                            stop_reason=message, theta_requested=theta, validity_horizon=None,
                             settings={k: v for k, v in options.items()
                                       if v is None or isinstance(v, (str, int, float, bool))})
