@@ -50,7 +50,9 @@ def get_solver(method: str | type[Solver] | Solver) -> Solver:
 
 
 def choose_method(model: MixingModel) -> str:
-    """The method that ``method="auto"`` uses for ``model``."""
+    """The method that ``method="auto"`` uses for ``model``: the first of :data:`AUTO_ORDER`
+    that supports it. The one place where a method is chosen (``fit`` and the paper call it).
+    """
     reasons = []
     for name in AUTO_ORDER:
         try:
@@ -74,11 +76,13 @@ def solve(model: MixingModel | dict, theta, method: str = "auto", **options) -> 
         The dimensionless parameters (a dict is passed to :class:`MixingModel`).
     theta : array_like
         Non-decreasing dimensionless times θ >= 0 (Eq. 22).
-    method : str
-        ``"auto"`` (closed form where it exists), ``"analytic"`` (Eqs. 28-33),
-        ``"moments"`` (Eqs. 23-27, 34-36), ``"qmom"``, ``"discrete"`` or ``"kmc"``.
+    method : str or Solver
+        ``"auto"`` (:func:`choose_method`), ``"analytic"`` (Eqs. 28-33),
+        ``"moments"`` (Eqs. 23-27, 34-36), ``"qmom"``, ``"discrete"``, ``"kmc"`` or
+        ``"reference"`` (the raw Eqs. 23-24 by solve_ivp), or a Solver class or instance.
     **options
-        Options of the chosen method (see each solver's ``options``).
+        Options of the chosen method, as each solver declares them (``Solver.options``:
+        default, kind, range and help); unknown options are refused.
 
     Returns
     -------
@@ -86,7 +90,7 @@ def solve(model: MixingModel | dict, theta, method: str = "auto", **options) -> 
     """
     if isinstance(model, dict):
         model = MixingModel(**model)
-    name = choose_method(model) if method == "auto" else method
+    name = choose_method(model) if isinstance(method, str) and method == "auto" else method
     return get_solver(name).solve(model, theta, **options)
 
 
