@@ -60,3 +60,15 @@ def test_a_numerical_failure_is_a_status_not_an_exception():
     assert res.metadata(json_safe=True)["status"] == "failed"
     with pytest.raises(ParameterError, match="does not take option"):
         GivesUp().solve(MixingModel(), [0.0, 1.0], nodes=3)
+
+
+def test_the_base_class_counts_the_work():
+    """The reference solver counts right-side calls through the contract (base.counted),
+    and the count is the integrator's own."""
+    from scipy.integrate import solve_ivp
+
+    model = MixingModel(nu=1, lam=0)
+    res = granmix.solve(model, THETA, method="reference")
+    calls = solve_ivp(lambda t, c: [0.05 * c[1] - 10 * c[0] ** 2, -c[1] * c[0]], (0.0, THETA[-1]),
+                      [1e-4, 1.0], method="LSODA", t_eval=THETA[1:], rtol=1e-10, atol=1e-300)
+    assert res.counters["nfev"] == calls.nfev

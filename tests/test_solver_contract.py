@@ -84,6 +84,7 @@ class Failing(Constant):
     name = "failing"
 
     def _solve(self, model, theta, scale):
+        base.count("nfev", 7)  # work done before the failure is still reported
         raise FloatingPointError("overflow in the right side")
 
 
@@ -91,6 +92,7 @@ def test_a_failure_is_one_error_line_on_the_command_line(monkeypatch, capsys):
     monkeypatch.setitem(METHODS, "failing", f"{__name__}:Failing")
     res = granmix.solve(MixingModel(), [0.0, 1.0], method="failing")
     assert res.status == "failed" and "overflow in the right side" in res.message
+    assert res.counters["nfev"] == 7
     assert "no rows" in repr(res) and "<table>" in res._repr_html_()
     assert cli_main(["solve", "--method", "failing", "--theta", "0,1"]) == 2
     out = capsys.readouterr()

@@ -16,6 +16,8 @@ A solver must
 * implement ``supports(self, model) -> str | None``: ``None`` if it can solve ``model``,
   otherwise a one-line reason (used by :func:`~granmix.solvers.choose_method` and in the
   error message);
+* count its work with :func:`count` or :func:`counted` (the base class puts the counts in
+  ``result.counters``), or put counters in the result itself;
 * implement ``_solve(self, model, theta, **options)``, where ``theta`` is a validated,
   non-decreasing 1-D float array of θ >= 0 and ``options`` holds every declared option,
   validated. It returns either the keyword arguments of a
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import math
 import os
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -278,6 +281,29 @@ def truncate_overflow(fields: dict) -> dict:
     return out
 
 
+_WORK: ContextVar[dict | None] = ContextVar("granmix_solver_work", default=None)
+
+
+def count(name: str, n: int = 1) -> None:
+    """Add ``n`` to the work counter ``name`` of the solve in progress (no-op outside one).
+
+    The base class collects these counts into ``result.counters`` (beside the solver's own),
+    also for a solve that fails.
+    """
+    work = _WORK.get()
+    if work is not None:
+        work[name] = work.get(name, 0) + n
+
+
+def counted(fun, name: str = "nfev"):
+    """``fun``, each call counted as work ``name`` of the solve in progress (``count``)."""
+    def wrapped(*args, **kwargs):
+        count(name)
+        return fun(*args, **kwargs)
+
+    return wrapped
+
+
 #: Exceptions of a numerical method that become a result with status FAILED.
 NUMERICAL_FAILURES = (RuntimeError, ArithmeticError, np.linalg.LinAlgError, GranmixError,
                       ValueError)
@@ -330,15 +356,21 @@ class Solver:
         if reason is not None:
             raise ParameterError(f"method {self.name!r} cannot solve this model: {reason}")
         theta = check_theta(theta)
+        work: dict[str, int] = {}
+        token = _WORK.set(work)
         try:
             out = self._solve(model, theta, **opts)
         except ParameterError:
             raise
         except NUMERICAL_FAILURES as exc:
-            return self.failed(model, theta, opts, exc)
+            res = self.failed(model, theta, opts, exc)
+            return res.replace(counters={**work, **res.counters}) if work else res
+        finally:
+            _WORK.reset(token)
         if isinstance(out, MixingResult):
-            return out
+            return out.replace(counters={**work, **out.counters}) if work else out
         out.setdefault("settings", opts)
+        out["counters"] = {**work, **out.get("counters", {})}
         return MixingResult(**out, model=model, method=self.name)
 
     def failed(self, model: MixingModel, theta: np.ndarray, options: dict,

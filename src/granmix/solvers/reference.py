@@ -28,7 +28,7 @@ from scipy.integrate import solve_ivp
 
 from ..model import MixingModel
 from ..rates import attachment_rate, breakage_cluster_gain, detachment_rate
-from .base import Option, Solver
+from .base import Option, Solver, count, counted
 
 
 class ReferenceSolver(Solver):
@@ -67,13 +67,12 @@ class ReferenceSolver(Solver):
         y = np.empty((2, theta.size))
         y[:, theta == 0] = [[r.c00], [r.c10]]
         later = theta > 0
-        nfev = 0
+        count("nfev", 0)  # the base class counts the right side's evaluations
         if later.any():
-            sol = solve_ivp(rhs, (0.0, float(theta[-1])), [r.c00, r.c10], method=integrator,
-                            t_eval=theta[later], rtol=rtol, atol=atol)
+            sol = solve_ivp(counted(rhs), (0.0, float(theta[-1])), [r.c00, r.c10],
+                            method=integrator, t_eval=theta[later], rtol=rtol, atol=atol)
             if not sol.success:
                 raise RuntimeError(f"solve_ivp: {sol.message}")
             y[:, later] = sol.y
-            nfev = int(sol.nfev)
-        return {"theta": theta, "C0": y[0], "C1": y[1], "counters": {"nfev": nfev},
+        return {"theta": theta, "C0": y[0], "C1": y[1],
                 "message": f"raw Eqs. 23-24, solve_ivp {integrator} rtol={rtol:g}"}
