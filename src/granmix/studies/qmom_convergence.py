@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from ..model import MixingModel
+from ..result import Status
 from ..solvers import solve
 
 #: The ν values of the study (λ = 2/3).
@@ -75,7 +76,7 @@ def run_family(nu: float, beta: float, nodes=range(1, 7), theta_max: float = 1e4
 def _limit(res) -> str:
     if res.stopped_at is None:
         return "none"
-    return "Cavg<1" if "mean cluster size" in res.status else "unrealizable"
+    return "Cavg<1" if res.status == Status.STOPPED_CAVG else "unrealizable"
 
 
 def _rel_change(a, b, column: str, theta: float) -> float:
