@@ -344,7 +344,10 @@ class Solver:
         out = {}
         for key, opt in self.options.items():
             value = options.get(key)
-            out[key] = opt.default if value is None else opt.validate(key, value)
+            try:
+                out[key] = opt.default if value is None else opt.validate(key, value)
+            except ParameterError as exc:  # say whose option it is (--rtol is shared)
+                raise ParameterError(f"method {self.name!r}: {exc}") from None
         return out
 
     def solve(self, model: MixingModel, theta, **options) -> MixingResult:
