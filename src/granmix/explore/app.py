@@ -1,0 +1,754 @@
+"""The explorer's Bokeh document: controls, the views and their callbacks.
+
+:class:`Explorer` builds one session's document. Every control changes one field of an
+:class:`~.state.ExploreState`; every change is written to the page's URL and starts the
+computations it needs on :class:`~.jobs.Lane` threads (slow methods in a process), whose
+results are drawn on the document's next tick. Models the browser test reads carry a
+``name``: ``plot_C0``, ``plot_Cavg_norm``, ``plot_C1``, ``main_source``, ``compare_source``,
+``family_source``, ``data_source``, ``fit_source``, ``status``, ``error``, ``verdict``,
+``progress``, ``cancel``, ``upload``, ``fit_button``, the sliders by field name and
+``preset``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+import os
+import tempfile
+import urllib.parse
+from pathlib import Path
+
+import numpy as np
+from bokeh.layouts import column, row
+from bokeh.models import (
+    Button,
+    CheckboxGroup,
+    ColorBar,
+    ColumnDataSource,
+    CustomJS,
+    CustomJSTickFormatter,
+    Div,
+    FileInput,
+    LinearColorMapper,
+    NumericInput,
+    Range1d,
+    Select,
+    Slider,
+    Span,
+    TabPanel,
+    Tabs,
+    TextInput,
+)
+from bokeh.palettes import Category10_10, Viridis256
+from bokeh.plotting import figure
+
+from ..errors import GranmixError
+from ..kernels import KERNELS
+from ..model import PROCESSES
+from . import compute
+from .jobs import Lane
+from .presets import PRESETS
+from .state import (
+    COMPARE_CHOICES,
+    METHOD_CHOICES,
+    SLOW_METHODS,
+    ExploreState,
+    snap_exponent,
+    snap_log,
+)
+
+#: Log sliders: field -> (log10 start, log10 end, title).
+LOG_SLIDERS = {"alpha": (-3.0, 4.0, "α (aggregation)"), "beta": (-3.0, 2.0, "β (breakage)"),
+               "c00": (-6.0, 0.0, "C⁽⁰⁾₀ (initial clusters)")}
+#: Methods fast enough (closed forms: < 1 ms; moment ODEs: ~20 ms) to solve inside the
+#: slider's callback, without the hop through a lane thread and back to the event loop.
+INLINE_METHODS = ("analytic", "moments")
+_LOG_FORMAT = "return Number(Math.pow(10, tick).toPrecision(3)).toString()"
+_WIDTH = 360
+_QUANTITIES = tuple(compute.MEASURES)
+_URL_JS = ("const q = cb_obj.text; "
+           "window.history.replaceState(null, '', q ? '?' + q : window.location.pathname);")
+
+
+def _empty_curve() -> dict:
+    cols = {"theta": []}
+    for q in _QUANTITIES:
+        cols[q] = []
+        cols[f"{q}_lo"] = []
+        cols[f"{q}_hi"] = []
+    return cols
+
+
+def _curve_columns(curve: dict) -> dict:
+    cols = {"theta": np.asarray(curve["theta"])}
+    nan = np.full(len(cols["theta"]), np.nan)
+    for q in _QUANTITIES:
+        cols[q] = np.asarray(curve[q])
+        lo, hi = curve["bands"].get(q, (nan, nan))
+        cols[f"{q}_lo"], cols[f"{q}_hi"] = np.asarray(lo), np.asarray(hi)
+    return cols
+
+
+def _set(model, **props):
+    """Assign only the properties that change: every assignment is a message to the page."""
+    for k, v in props.items():
+        if getattr(model, k) != v:
+            setattr(model, k, v)
+
+
+def _set_empty(source, empty):
+    """Empty a data source unless it is empty already."""
+    if any(len(v) for v in source.data.values()):
+        source.data = empty
+
+
+class Explorer:
+    """One browser session of ``granmix explore``.
+
+    Parameters
+    ----------
+    doc : bokeh.document.Document
+        The session's document.
+    data : MeasuredSeries, optional
+        A series given with ``--data``, overlaid from the start.
+    """
+
+    def __init__(self, doc, data=None):
+        self.doc = doc
+        from tornado.ioloop import IOLoop
+
+        self._loop = IOLoop.current()
+        self._syncing = False
+        self.series = None
+        self.fit_result = None
+        self.curve = None
+        self.compare_curve = None
+        self._family_key = None
+        self._tmpdir = tempfile.TemporaryDirectory(prefix="granmix-explore-")
+        self.state, problem = self._initial_state()
+        self.lanes = {
+            "main": Lane("curve", self._later(self._show_main), self._later(self._show_error),
+                         self._later(self._busy)),
+            "compare": Lane("comparison", self._later(self._show_compare),
+                            self._later(self._show_error), self._later(self._busy)),
+            "family": Lane("preset", self._later(self._show_family),
+                           self._later(self._show_error)),
+            "fit": Lane("fit", self._later(self._show_fit), self._later(self._show_fit_error),
+                        self._later(self._busy)),
+            "map": Lane("map", self._later(self._show_map), self._later(self._show_error),
+                        self._later(self._busy)),
+        }
+        self._build()
+        if problem:
+            self._show_error(f"link ignored: {problem}", None)
+        if data is not None:
+            self._set_series(data)
+        doc.on_session_destroyed(self._destroyed)
+        doc.add_periodic_callback(self._tick, 200)
+        self._changed(recompute_family=True)
+
+    # --- helpers -----------------------------------------------------------------------
+    def _later(self, fn):
+        """A callback for a lane thread: runs ``fn`` on the document's next tick.
+
+        The lane thread wakes the server's event loop (Tornado's thread-safe
+        ``add_callback``), which then schedules ``fn`` with the document lock held; Bokeh's
+        ``add_next_tick_callback`` called from another thread alone waits for the loop's
+        next wake-up.
+        """
+        def call(value, info):
+            self._loop.add_callback(self.doc.add_next_tick_callback, lambda: fn(value, info))
+        return call
+
+    def _initial_state(self):
+        args = {}
+        ctx = self.doc.session_context
+        if ctx is not None and ctx.request is not None:
+            args = {k: v for k, v in ctx.request.arguments.items()}
+        try:
+            return ExploreState.from_query(args), None
+        except GranmixError as exc:
+            return ExploreState(), str(exc)
+
+    def _destroyed(self, session_context):
+        for lane in self.lanes.values():
+            lane.close()
+        self._tmpdir.cleanup()
+
+    # --- layout ------------------------------------------------------------------------
+    def _build(self):
+        s = self.state
+        self.main_source = ColumnDataSource(_empty_curve(), name="main_source")
+        self.compare_source = ColumnDataSource(_empty_curve(), name="compare_source")
+        self.family_source = ColumnDataSource(
+            {"xs": [], "label": [], "color": [], **{q: [] for q in _QUANTITIES}},
+            name="family_source")
+        self.asymptote_sources = {q: ColumnDataSource({"xs": [], "ys": [], "law": []},
+                                                      name=f"asymptote_{q}")
+                                  for q in _QUANTITIES}
+        self.data_sources = {q: ColumnDataSource({"theta": [], "y": [], "label": []},
+                                                 name=f"data_{q}") for q in _QUANTITIES}
+        self.horizons = {q: Span(location=0.0, dimension="height", line_dash="dotted",
+                                 line_color="firebrick", line_width=2, visible=False,
+                                 name=f"horizon_{q}") for q in _QUANTITIES}
+
+        w = {}
+        self.preset = Select(title="Preset: a figure family of the paper", name="preset",
+                             value=s.preset, width=_WIDTH,
+                             options=[("", "none")] + [(k, p.title) for k, p in PRESETS.items()])
+        self.preset.on_change("value", lambda a, o, n: self._load_preset(n))
+        for name, (lo, hi, title) in LOG_SLIDERS.items():
+            w[name] = Slider(start=lo, end=hi, step=0.01, value=math.log10(getattr(s, name)),
+                             title=title, name=name, width=_WIDTH,
+                             format=CustomJSTickFormatter(code=_LOG_FORMAT))
+            w[name].on_change("value", self._on(name, snap_log))
+        w["daughters"] = Slider(start=2, end=30, step=1, value=s.daughters, name="daughters",
+                                title="N (fragments per breakage)", width=_WIDTH)
+        w["daughters"].on_change("value", self._on("daughters", int))
+        w["nu"] = Slider(start=0, end=2, step=1 / 12, value=s.nu, name="nu", width=_WIDTH,
+                         title="ν (breakage ∝ xᵛ)", format="0.000")
+        w["nu"].on_change("value", self._on("nu", snap_exponent))
+        w["lam"] = Slider(start=0, end=1, step=1 / 12, value=s.lam, name="lam", width=_WIDTH,
+                          title="λ (attachment, detachment ∝ xᵏ; 2/3: at the surface)",
+                          format="0.000")
+        w["lam"].on_change("value", self._on("lam", snap_exponent))
+        w["kernel"] = Select(title="kernel", options=list(KERNELS), value=s.kernel,
+                             name="kernel", width=_WIDTH // 2 - 5)
+        w["kernel"].on_change("value", self._on("kernel", str))
+        w["q"] = NumericInput(title="q (kernel shape)", value=s.q, mode="float", name="q",
+                              low=1e-3, width=_WIDTH // 2 - 5)
+        w["q"].on_change("value", self._on("q", float))
+        self.processes = CheckboxGroup(labels=list(PROCESSES), inline=True, name="processes",
+                                       active=[i for i, p in enumerate(PROCESSES)
+                                               if getattr(s, p)])
+        self.processes.on_change("active", self._on_processes)
+        w["method"] = Select(title="method", options=list(METHOD_CHOICES), value=s.method,
+                             name="method", width=_WIDTH // 2 - 5)
+        w["method"].on_change("value", self._on("method", str))
+        w["compare"] = Select(title="compare with", options=list(COMPARE_CHOICES),
+                              value=s.compare, name="compare", width=_WIDTH // 2 - 5)
+        w["compare"].on_change("value", self._on("compare", str))
+        w["particles"] = NumericInput(title="kmc particles", value=s.particles, mode="float",
+                                      name="particles", width=_WIDTH // 3 - 5)
+        w["particles"].on_change("value", self._on("particles", float))
+        w["runs"] = NumericInput(title="kmc runs", value=s.runs, mode="int", name="runs",
+                                 low=1, width=_WIDTH // 3 - 5)
+        w["runs"].on_change("value", self._on("runs", int))
+        w["seed"] = NumericInput(title="kmc seed", value=s.seed, mode="int", name="seed",
+                                 low=0, width=_WIDTH // 3 - 5)
+        w["seed"].on_change("value", self._on("seed", int))
+        w["theta_min"] = NumericInput(title="θ min (log axis)", value=s.theta_min,
+                                      mode="float", name="theta_min", width=_WIDTH // 3 - 5)
+        w["theta_min"].on_change("value", self._on("theta_min", float))
+        w["theta_max"] = NumericInput(title="θ max", value=s.theta_max, mode="float",
+                                      name="theta_max", width=_WIDTH // 3 - 5)
+        w["theta_max"].on_change("value", self._on("theta_max", float))
+        w["points"] = NumericInput(title="points", value=s.points, mode="int", name="points",
+                                   low=2, high=5000, width=_WIDTH // 3 - 5)
+        w["points"].on_change("value", self._on("points", int))
+        w["xscale"] = Select(title="θ axis", options=["log", "linear"], value=s.xscale,
+                             name="xscale", width=_WIDTH // 2 - 5)
+        w["xscale"].on_change("value", self._on("xscale", str))
+        w["yscale"] = Select(title="y axes", options=["log", "linear"], value=s.yscale,
+                             name="yscale", width=_WIDTH // 2 - 5)
+        w["yscale"].on_change("value", self._on("yscale", str))
+        self.widgets = w
+
+        self.status = Div(name="status", width=_WIDTH, height=110)
+        self.error = Div(name="error", width=_WIDTH, height=40, styles={"color": "#b00020"})
+        self.progress = Div(name="progress", width=_WIDTH - 90, height=30)
+        self.cancel = Button(label="Cancel", name="cancel", button_type="warning",
+                             visible=False, width=80)
+        self.cancel.on_click(self._cancel)
+        self.url_state = Div(name="url_state", visible=False)
+        self.url_state.js_on_change("text", CustomJS(code=_URL_JS))
+        self.export = Div(name="export", width=_WIDTH, height=150)
+        self.figure_format = Select(title="figure format of the plots' save tool",
+                                    options=[("canvas", "PNG"), ("svg", "SVG")],
+                                    value="canvas", name="figure_format", width=_WIDTH // 2)
+        self.figure_format.on_change("value", lambda a, o, n: self._set_backend(n))
+
+        controls = column(
+            Div(text="<b>granmix explore</b> · McCoy &amp; Madras (2005)"), self.preset,
+            w["alpha"], w["beta"], w["c00"], w["daughters"], w["nu"], w["lam"],
+            row(w["kernel"], w["q"]), self.processes, row(w["method"], w["compare"]),
+            row(w["particles"], w["runs"], w["seed"]),
+            row(w["theta_min"], w["theta_max"], w["points"]), row(w["xscale"], w["yscale"]),
+            row(self.progress, self.cancel), self.status, self.error, self.export,
+            self.figure_format,
+            self.url_state, width=_WIDTH + 20)
+
+        self.curves_panel = row(*self._figures(), name="curves")
+        tabs = Tabs(tabs=[TabPanel(child=self.curves_panel, title="Curves"),
+                          TabPanel(child=self._distribution_view(), title="Size distribution"),
+                          TabPanel(child=self._map_view(), title="Parameter map"),
+                          TabPanel(child=self._data_view(), title="Data & fit")], name="tabs")
+        self.doc.add_root(row(controls, tabs))
+        self.doc.title = "granmix explore"
+
+    def _figure(self, q, xscale, yscale, width=400, height=420):
+        extra = {"y_range": Range1d(1e-8, 2.0)} if yscale == "log" else {}
+        backend = self.figure_format.value if hasattr(self, "figure_format") else "canvas"
+        p = figure(name=f"plot_{q}", title=compute.MEASURES[q], x_axis_type=xscale,
+                   y_axis_type=yscale, width=width, height=height, output_backend=backend,
+                   **extra,
+                   tools="pan,wheel_zoom,box_zoom,reset,save", x_axis_label="θ")
+        p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.compare_source, fill_alpha=0.2,
+                fill_color="darkorange")
+        p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.main_source, fill_alpha=0.2)
+        p.multi_line("xs", q, source=self.family_source, line_color="color", line_width=1.2,
+                     line_alpha=0.8, legend_field="label")
+        p.multi_line("xs", "ys", source=self.asymptote_sources[q], line_dash="dashed",
+                     line_color="black", line_width=1.5, legend_field="law")
+        p.line("theta", q, source=self.compare_source, line_dash="dotdash",
+               line_color="darkorange", line_width=2.5, legend_label="comparison")
+        p.line("theta", q, source=self.main_source, line_width=2.5, line_color="#1f3b73",
+               legend_label="current")
+        p.scatter("theta", "y", source=self.data_sources[q], size=7, color="crimson",
+                  legend_label="measured")
+        p.add_layout(self.horizons[q])
+        p.legend.location = "top_right" if q == "C0" else "bottom_left"
+        p.legend.label_text_font_size = "7pt"
+        p.legend.label_height = 9
+        p.legend.glyph_height = 9
+        p.legend.spacing = 0
+        p.legend.padding = 3
+        p.legend.background_fill_alpha = 0.5
+        p.legend.click_policy = "hide"
+        return p
+
+    def _set_backend(self, backend):
+        for p in self.figures.values():
+            p.output_backend = backend
+
+    def _figures(self):
+        self.figures = {q: self._figure(q, self.state.xscale, self.state.yscale)
+                        for q in _QUANTITIES}
+        return list(self.figures.values())
+
+    def _distribution_view(self):
+        self.dist_source = ColumnDataSource({"size": [], "density": []}, name="dist_source")
+        p = figure(name="plot_distribution", x_axis_type="log", y_axis_type="log",
+                   width=560, height=380, x_axis_label="cluster size i (particles)",
+                   y_axis_label="Cᵢ per unit size", title="size distribution (discrete method)")
+        p.scatter("size", "density", source=self.dist_source, size=4)
+        p.line("size", "density", source=self.dist_source)
+        self.dist_slider = Slider(start=-3, end=4, step=0.01, title="θ",
+                                  value=math.log10(self.state.dist_theta), name="dist_theta",
+                                  format=CustomJSTickFormatter(code=_LOG_FORMAT), width=540)
+        self.dist_slider.on_change("value", self._on("dist_theta", snap_log))
+        self.dist_note = Div(width=540, text="Choose the discrete method (or compare with it) "
+                                             "to see the cluster size distribution.")
+        return column(self.dist_slider, p, self.dist_note)
+
+    def _map_view(self):
+        names = list(compute.MAP_PARAMETERS)
+        self.map_x = Select(title="x parameter", options=names, value="alpha", width=150)
+        self.map_y = Select(title="y parameter", options=names, value="beta", width=150)
+        self.map_measure = Select(title="measure", options=list(compute.MAP_MEASURES),
+                                  value="mixing_time", width=150)
+        button = Button(label="Compute map (7 × 7)", name="map_button", width=160)
+        button.on_click(self._compute_map)
+        self.map_source = ColumnDataSource({"x": [], "y": [], "z": [], "w": [], "h": []},
+                                           name="map_source")
+        self.map_mapper = LinearColorMapper(palette=Viridis256, nan_color="lightgrey")
+        p = figure(name="plot_map", width=560, height=460, tools="hover,save",
+                   tooltips=[("x", "@x"), ("y", "@y"), ("value", "@z")],
+                   x_axis_label="log10 α", y_axis_label="log10 β")
+        p.rect("x", "y", "w", "h", source=self.map_source,
+               fill_color={"field": "z", "transform": self.map_mapper}, line_color=None)
+        p.add_layout(ColorBar(color_mapper=self.map_mapper), "right")
+        self.map_plot = p
+        self.map_note = Div(width=540, text="A map sweeps two parameters a decade either side "
+                            "of their current values (granmix map); grey: undefined there.")
+        return column(row(self.map_x, self.map_y, self.map_measure, button), p, self.map_note)
+
+    def _data_view(self):
+        self.upload = FileInput(accept=".csv,.txt", name="upload", width=300)
+        self.upload.on_change("value", self._on_upload)
+        self.quantity = TextInput(title="quantities (as granmix fit --quantity)", value="S",
+                                  name="quantity", width=220)
+        self.time_column = TextInput(title="time column", value="t", name="time_column",
+                                     width=120)
+        self.fit_button = Button(label="Fit (granmix fit)", name="fit_button",
+                                 button_type="primary", width=160, disabled=True)
+        self.fit_button.on_click(self._fit)
+        self.data_note = Div(name="data_note", width=700,
+                             text="Upload a measured series (CSV with a time column, e.g. the "
+                                  "output of granmix particles).")
+        self.verdict = Div(name="verdict", width=700)
+        self.data_source = ColumnDataSource({"t": [], "y": [], "quantity": []},
+                                            name="data_source")
+        self.fit_source = ColumnDataSource({"xs": [], "ys": [], "label": [], "color": []},
+                                           name="fit_source")
+        p = figure(name="plot_data", width=700, height=380, y_axis_type="log",
+                   x_axis_label="t (the series' unit)",
+                   y_axis_label="z (1 − S for S; the quantity otherwise)",
+                   title="measured series and fits")
+        p.multi_line("xs", "ys", source=self.fit_source, line_color="color", line_width=2,
+                     legend_field="label")
+        p.scatter("t", "y", source=self.data_source, size=8, color="crimson",
+                  legend_label="measured")
+        p.legend.location = "bottom_left"
+        return column(Div(text="<b>Measured series</b>"), row(self.upload),
+                      row(self.quantity, self.time_column, self.fit_button), self.data_note,
+                      self.verdict, p)
+
+    # --- state changes -----------------------------------------------------------------
+    def _on(self, field, convert):
+        def callback(attr, old, new):
+            if self._syncing or new is None:
+                return
+            try:
+                value = convert(new)
+            except (TypeError, ValueError):
+                self._show_error(f"{field}: not a valid value: {new!r}", None)
+                return
+            self._update(**{field: value})
+        return callback
+
+    def _on_processes(self, attr, old, new):
+        if not self._syncing:
+            self._update(**{p: i in new for i, p in enumerate(PROCESSES)})
+
+    def _update(self, **changes):
+        """Apply ``changes`` to the state; on a bad value show why and keep the old one."""
+        try:
+            new = self.state.with_(**changes)
+        except GranmixError as exc:
+            self._show_error(str(exc), None)
+            return
+        old, self.state = self.state, new
+        family_fields = ("preset", "theta_min", "theta_max", "points", "xscale")
+        self._changed(recompute_family=any(getattr(old, f) != getattr(new, f)
+                                           for f in family_fields),
+                      rebuild=(old.xscale, old.yscale) != (new.xscale, new.yscale))
+
+    def _load_preset(self, key):
+        if self._syncing:
+            return
+        if not key:
+            self._update(preset="")
+            return
+        try:
+            self.state = ExploreState().with_(**PRESETS[key].changes,
+                                              compare=self.state.compare)
+        except GranmixError as exc:
+            self._show_error(str(exc), None)
+            return
+        self._sync_widgets()
+        self._changed(recompute_family=True, rebuild=True)
+
+    def _sync_widgets(self):
+        s = self.state
+        self._syncing = True
+        try:
+            for name, wdg in self.widgets.items():
+                v = getattr(s, name)
+                wdg.value = math.log10(v) if name in LOG_SLIDERS else v
+            self.processes.active = [i for i, p in enumerate(PROCESSES) if getattr(s, p)]
+            self.preset.value = s.preset
+        finally:
+            self._syncing = False
+
+    def _changed(self, recompute_family=False, rebuild=False):
+        s = self.state
+        query = urllib.parse.urlencode(s.to_query())
+        _set(self.url_state, text=query)
+        if rebuild:
+            self.curves_panel.children = self._figures()
+        self._show_export(query)
+        for name in ("particles", "runs", "seed"):
+            _set(self.widgets[name], visible="kmc" in (s.method, s.compare))
+        _set(self.error, text="")
+        try:
+            method = s.resolved_method()
+        except GranmixError as exc:
+            self._show_error(str(exc), None)
+            return
+        if method in INLINE_METHODS:
+            self.lanes["main"].cancel()
+            try:
+                self._show_main(compute.compute_view(s), method)
+            except GranmixError as exc:
+                self._show_error(str(exc), None)
+        else:
+            self.lanes["main"].submit(compute.compute_view, (s,), slow=method in SLOW_METHODS,
+                                      info=method)
+        if s.compare != "none":
+            self.lanes["compare"].submit(compute.compute_view, (s, s.compare),
+                                         slow=s.compare in SLOW_METHODS, info=s.compare)
+        else:
+            self.lanes["compare"].cancel()
+            self.compare_curve = None
+            _set_empty(self.compare_source, _empty_curve())
+        if recompute_family or self._family_key != s.preset:
+            self._family_key = s.preset
+            if s.preset:
+                self.lanes["family"].submit(compute.compute_family, (s,), info=s.preset)
+            else:
+                _set_empty(self.family_source, {"xs": [], "label": [], "color": [],
+                                                **{q: [] for q in _QUANTITIES}})
+        self._show_distribution()
+
+    def _show_export(self, query):
+        q = f"?{query}" if query else ""
+        cmd = html.escape(self.state.solve_command())
+        _set(self.export, text=(
+            "<b>Export</b>: "
+            f'<a href="/export/curves.csv{q}" download>CSV</a> · '
+            f'<a href="/export/commands.sh{q}" download>commands</a> · figures: the '
+            "plots' save tool"
+            "<br>Reproduce the current curve:"
+            f'<pre style="white-space: pre-wrap; font-size: 11px">{cmd}</pre>'
+            "The page's address holds the whole view: copy it to share."))
+
+    # --- results -----------------------------------------------------------------------
+    def _show_main(self, curve, info):
+        self.curve = curve
+        self.main_source.data = _curve_columns(curve)
+        for q in _QUANTITIES:
+            a = curve["asymptotes"].get(q)
+            if a:
+                self.asymptote_sources[q].data = {"xs": [a["theta"]], "ys": [a["y"]],
+                                                  "law": [a["law"]]}
+            else:
+                _set_empty(self.asymptote_sources[q], {"xs": [], "ys": [], "law": []})
+            h = curve["horizon"]
+            _set(self.horizons[q], visible=h is not None)
+            if h is not None:
+                _set(self.horizons[q], location=h)
+        parts = [f"<b>{curve['method']}</b>: {html.escape(curve['status'])}"]
+        if curve["horizon"] is not None:
+            parts.append(f"validity horizon θ = {curve['horizon']:.4g} (red dotted line): "
+                         "past it the mean cluster is lighter than one particle and the "
+                         "continuous model no longer describes whole clusters")
+        if curve["stopped_at"] is not None:
+            parts.append(f"stopped at θ = {curve['stopped_at']:.4g}: "
+                         f"{html.escape(curve['message'])}")
+        if curve["dispersal_time"] is not None:
+            parts.append(f"all cluster mass dispersed at θ = {curve['dispersal_time']:.4g}")
+        if not self.state.model().is_integer_case():
+            parts.append("Table 1 covers ν, λ ∈ {0, 1} only: no asymptotes drawn")
+        else:
+            parts.append("dashed: Table 1's long-time laws, through the last point")
+        _set(self.status, text="<br>".join(parts))
+        self._set_ranges()
+        self._show_distribution()
+
+    def _show_compare(self, curve, info):
+        self.compare_curve = curve
+        self.compare_source.data = _curve_columns(curve)
+        self._set_ranges()
+        self._show_distribution()
+
+    def _show_family(self, curves, info):
+        colors = [Category10_10[i % 10] for i in range(len(curves))]
+        data = {"xs": [c["theta"] for c in curves], "label": [c["label"] for c in curves],
+                "color": colors}
+        for q in _QUANTITIES:
+            data[q] = [c[q] for c in curves]
+        self.family_source.data = data
+        self.family_curves = curves
+        self._set_ranges()
+
+    def _set_ranges(self):
+        """Log y axes: from 1e-8 of the largest value (or the smallest, if higher) up."""
+        if self.state.yscale != "log":
+            return
+        for q, p in self.figures.items():
+            values = [np.asarray(self.main_source.data.get(q, []), dtype=float)]
+            values += [np.asarray(v, dtype=float) for v in self.family_source.data.get(q, [])]
+            allv = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in values] or [[]])
+            if allv.size == 0:
+                continue
+            top = float(allv.max())
+            bottom = max(float(allv.min()), top * 1e-8)
+            _set(p.y_range, start=bottom / 1.5, end=top * 1.5)
+
+    def _show_error(self, message, info):
+        self.error.text = html.escape(f"error: {message}")
+
+    def _busy(self, busy, info):
+        self._tick()
+
+    def _tick(self):
+        running = [(lane.name, lane.busy) for lane in self.lanes.values() if lane.busy]
+        if running:
+            self.progress.text = "⏳ " + "; ".join(
+                f"computing {name} ({info}) … {t:.1f} s" for name, (t, info) in running)
+            self.cancel.visible = True
+        elif self.cancel.visible or self.progress.text:
+            self.progress.text = ""
+            self.cancel.visible = False
+
+    def _cancel(self):
+        stopped = [lane.name for lane in self.lanes.values() if lane.cancel()]
+        self.progress.text = ("cancelled: " + ", ".join(stopped)) if stopped else ""
+        self.cancel.visible = False
+
+    # --- distribution and map ----------------------------------------------------------
+    def _show_distribution(self):
+        curve = next((c for c in (self.curve, self.compare_curve)
+                      if c is not None and c["distribution"] is not None), None)
+        if curve is None:
+            _set_empty(self.dist_source, {"size": [], "density": []})
+            return
+        d = curve["distribution"]
+        k = int(np.argmin(np.abs(d["theta"] - self.state.dist_theta)))
+        dens = d["density"][k]
+        keep = dens > 0
+        self.dist_source.data = {"size": d["size"][keep].astype(float), "density": dens[keep]}
+        self.dist_note.text = (f"{curve['method']}: θ = {d['theta'][k]:.4g} (nearest grid point), "
+                               f"{int(keep.sum())} occupied size classes; Cᵢ per unit size is "
+                               "a section's clusters over its width.")
+
+    def _compute_map(self):
+        x, y, m = self.map_x.value, self.map_y.value, self.map_measure.value
+        self.map_note.text = "computing the map …"
+        self.lanes["map"].submit(compute.compute_map, (self.state, x, y, m), slow=True,
+                                 info=f"{x} × {y}")
+
+    def _show_map(self, result, info):
+        lx, ly = np.log10(result["x"]), np.log10(result["y"])
+        dx = float(lx[1] - lx[0]) if lx.size > 1 else 1.0
+        dy = float(ly[1] - ly[0]) if ly.size > 1 else 1.0
+        gx, gy = np.meshgrid(lx, ly)
+        z = np.asarray(result["z"], dtype=float)
+        self.map_source.data = {"x": gx.ravel(), "y": gy.ravel(), "z": z.ravel(),
+                                "w": np.full(z.size, dx), "h": np.full(z.size, dy)}
+        finite = z[np.isfinite(z)]
+        if finite.size:
+            self.map_mapper.low, self.map_mapper.high = float(finite.min()), float(finite.max())
+        self.map_plot.xaxis.axis_label = f"log10 {result['x_name']}"
+        self.map_plot.yaxis.axis_label = f"log10 {result['y_name']}"
+        self.map_note.text = (f"{result['measure']} over {result['x_name']} × "
+                              f"{result['y_name']} (granmix map, θ up to "
+                              f"{self.state.theta_max:g}); grey: undefined there.")
+
+    # --- measured data and fit ---------------------------------------------------------
+    def _on_upload(self, attr, old, new):
+        # the file's name arrives after its content, in the same message: read both later
+        if new:
+            self.doc.add_next_tick_callback(lambda: self._read_upload(new))
+
+    def _read_upload(self, new):
+        try:
+            filename = self.upload.filename
+        except ValueError:  # not set
+            filename = ""
+        name = Path(filename or "upload.csv").name or "upload.csv"
+        path = Path(self._tmpdir.name) / name
+        try:
+            path.write_bytes(base64.b64decode(new))
+            series = compute.read_upload(path, self.quantity.value.strip() or "S",
+                                         self.time_column.value.strip() or "t",
+                                         shown_name=name)
+        except GranmixError as exc:
+            self._set_series(None)
+            self.data_note.text = f'<span style="color:#b00020">{html.escape(str(exc))}</span>'
+            self._show_error(str(exc), None)
+            return
+        finally:
+            if path.exists():
+                os.unlink(path)
+        self._set_series(series)
+
+    def _set_series(self, series):
+        self.series = series
+        self.fit_result = None
+        self.verdict.text = ""
+        self.fit_source.data = {"xs": [], "ys": [], "label": [], "color": []}
+        self.fit_button.disabled = series is None
+        if series is not None:
+            self.error.text = ""
+            self.data_note.text = (f"{html.escape(Path(series.source).name)}: "
+                                   f"{', '.join(series.quantities)} at {len(series.t)} times "
+                                   f"({series.n_censored} censored). Press Fit.")
+        self._show_data()
+
+    def _show_data(self):
+        """The series on the data plot, and on the θ plots at θ = t/τ (τ of the best fit)."""
+        empty = {"theta": [], "y": [], "label": []}
+        if self.series is None:
+            self.data_source.data = {"t": [], "y": [], "quantity": []}
+            for src in self.data_sources.values():
+                src.data = empty
+            return
+        view = compute.series_view(self.series)
+        t = view["t"]
+        self.data_source.data = {
+            "t": np.concatenate([t for _ in view["channels"]]),
+            "y": np.concatenate([c["y"] for c in view["channels"]]),
+            "quantity": sum(([c["quantity"]] * len(t) for c in view["channels"]), [])}
+        tau = self.fit_result["tau"] if self.fit_result else 1.0
+        by_plot = {q: dict(empty) for q in _QUANTITIES}
+        for c in view["channels"]:
+            by_plot[c["plot"]] = {"theta": t / tau, "y": c["y"],
+                                  "label": [c["quantity"]] * len(t)}
+        for q, src in self.data_sources.items():
+            src.data = by_plot[q]
+
+    def _fit(self):
+        if self.series is None:
+            return
+        self.verdict.text = "fitting …"
+        self.lanes["fit"].submit(compute.run_fit, (self.series,), slow=True, info="granmix fit")
+
+    def _show_fit_error(self, message, info):
+        self.verdict.text = f'<span style="color:#b00020">fit failed: {html.escape(message)}</span>'
+
+    def _show_fit(self, result, info):
+        self.fit_result = result
+        rep = result["report"]
+        names = list(result["curves"])
+        colors = {n: Category10_10[i % 10] for i, n in enumerate(names)}
+        xs, ys, labels, cols = [], [], [], []
+        deltas = {f"{c['nu']:g}:{c['lam']:g}": c["delta_aic"] for c in rep["cases"]}
+        deltas["baseline"] = rep["baseline"]["delta_aic"]
+        for name, curves in result["curves"].items():
+            for q, z in curves.items():
+                xs.append(result["t"])
+                ys.append(z)
+                labels.append(f"{name} {q} (ΔAIC {deltas.get(name, math.nan):.3g})")
+                cols.append(colors[name])
+        self.fit_source.data = {"xs": xs, "ys": ys, "label": labels, "color": cols}
+        self.verdict.text = verdict_html(result)
+        self._show_data()
+
+
+def verdict_html(result: dict) -> str:
+    """The fit's verdict as HTML: the ranking, and the ``verdict``/``within_noise`` keys
+    of the report where it has them."""
+    rep = result["report"]
+    best = rep["best"]
+    rows = []
+    for c in sorted(rep["cases"], key=lambda c: c["delta_aic"]):
+        rows.append(f"<tr><td>{c['nu']:g}:{c['lam']:g}</td><td>{c['delta_aic']:.3g}</td>"
+                    f"<td>{c['method']}</td></tr>")
+    rows.append(f"<tr><td>exponential</td><td>{rep['baseline']['delta_aic']:.3g}</td>"
+                "<td>baseline</td></tr>")
+    out = [f"<b>Best fit: ν = {best['nu']:g}, λ = {best['lam']:g}</b> (lowest AIC); "
+           f"τ = {result['tau']:.4g} (t = τ θ; the series is drawn on the θ plots at t/τ)."]
+    for key in ("verdict", "within_noise"):
+        if key in rep:
+            out.append(f"<b>{key.replace('_', ' ')}</b>: {html.escape(_text(rep[key]))}")
+    if rep["indistinguishable"]:
+        out.append("indistinguishable from it: " + ", ".join(
+            f"{d['nu']:g}:{d['lam']:g} (ΔAIC {d['delta_aic']:.2g})"
+            for d in rep["indistinguishable"]))
+    out.append("<table><tr><th>case ν:λ</th><th>ΔAIC</th><th>method</th></tr>"
+               + "".join(rows) + "</table>")
+    out.append("<details><summary>full report (granmix fit)</summary><pre>"
+               + html.escape(result["text"]) + "</pre></details>")
+    return "<br>".join(out)
+
+
+def _text(value) -> str:
+    if isinstance(value, dict):
+        return "; ".join(f"{k}: {_text(v)}" for k, v in value.items())
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_text(v) for v in value)
+    return str(value)

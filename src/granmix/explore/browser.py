@@ -1,0 +1,159 @@
+"""Drive the explorer in headless Chromium: the browser test's and the benchmark's tools.
+
+:func:`start_server` runs ``granmix explore --no-browser`` on a free loopback port and
+waits for its address; :func:`chromium` opens Debian's ``/usr/bin/chromium`` through
+``/usr/bin/chromedriver`` with Selenium, headless and with a fresh profile. The page is
+read through Bokeh's document API (``Bokeh.documents[0]``) and its view index
+(``Bokeh.index``), not through the DOM, which Bokeh draws inside shadow roots.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMEDRIVER = "/usr/bin/chromedriver"
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync",
+                  "--window-size=1600,1000")
+
+
+def missing_browser() -> str | None:
+    """Why the browser cannot run here (None when chromium and chromedriver are present)."""
+    for path, package in ((CHROMIUM, "chromium"), (CHROMEDRIVER, "chromium-driver")):
+        if not os.access(path, os.X_OK):
+            return f"{path} not found: apt-get install -y {package}"
+    try:
+        import selenium  # noqa: F401
+    except ModuleNotFoundError:
+        return "selenium is not installed"
+    return None
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(*args: str, timeout: float = 60.0, env=None):
+    """Start ``granmix explore --no-browser --port P *args``; returns (process, url)."""
+    port = free_port()
+    env = dict(os.environ if env is None else env)
+    src = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
+    proc = subprocess.Popen([sys.executable, "-m", "granmix", "explore", "--no-browser",
+                             "--port", str(port), *args], stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True, env=env)
+    deadline = time.monotonic() + timeout
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        lines.append(line)
+        if "serving at " in line:
+            url = line.split("serving at ", 1)[1].split()[0]
+            return proc, url
+    proc.kill()
+    raise RuntimeError("granmix explore did not start: " + "".join(lines))
+
+
+def stop_server(proc, timeout: float = 15.0) -> int:
+    """SIGTERM, then wait; returns the exit status (kills it if it does not stop)."""
+    proc.terminate()
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise
+
+
+def chromium(profile_dir: str | os.PathLike):
+    """A headless Chromium WebDriver with a fresh profile in ``profile_dir``."""
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in CHROMIUM_FLAGS:
+        opts.add_argument(flag)
+    opts.add_argument(f"--user-data-dir={profile_dir}")
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    driver.set_script_timeout(60)
+    return driver
+
+
+#: JavaScript helpers installed in the page: models by name, their data, and a wait for the
+#: next change of a data source followed by two animation frames (the redraw).
+HELPERS = r"""
+window.gx = {
+  doc() { return Bokeh.documents[0]; },
+  model(name) { return Bokeh.documents[0].get_model_by_name(name); },
+  column(name, col) { return Array.from(gx.model(name).data[col] || []); },
+  ready() {
+    if (!window.Bokeh || !Bokeh.documents || Bokeh.documents.length == 0) return false;
+    const s = Bokeh.documents[0].get_model_by_name('main_source');
+    return s != null && s.data.theta != null && s.data.theta.length > 0;
+  },
+  rendered(name) {
+    const view = Bokeh.index.find_one(gx.model(name));
+    if (view == null) return false;
+    const r = view.el.getBoundingClientRect();
+    return view.has_finished() && r.width > 0 && r.height > 0;
+  },
+  next_change(name, done) {
+    const src = gx.model(name);
+    const t0 = performance.now();
+    const handler = () => {
+      src.change.disconnect(handler);
+      requestAnimationFrame(() => requestAnimationFrame(() => done(performance.now() - t0)));
+    };
+    src.change.connect(handler);
+    return t0;
+  },
+};
+"""
+
+
+def install_helpers(driver, url: str, timeout: float = 30.0) -> None:
+    """Load ``url`` and wait for the first curve; installs :data:`HELPERS` as ``gx``."""
+    driver.get(url)
+    wait_for(driver, "return !!(window.Bokeh && Bokeh.documents && Bokeh.documents.length)",
+             timeout)
+    driver.execute_script(HELPERS)
+    wait_for(driver, "return gx.ready()", timeout)
+
+
+def wait_for(driver, script: str, timeout: float = 30.0, poll: float = 0.05):
+    """Poll a JavaScript expression until it returns a truthy value; returns it."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = driver.execute_script(script)
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out waiting for: {script}")
+        time.sleep(poll)
+
+
+def set_and_wait(driver, model: str, prop: str, value, source: str = "main_source") -> float:
+    """Set ``model.prop = value`` in the page and wait for ``source`` to be redrawn.
+
+    Returns the milliseconds from the change to two animation frames after the new data
+    arrived (the slider-event-to-redraw latency).
+    """
+    return driver.execute_async_script(
+        "const done = arguments[arguments.length - 1];"
+        f"gx.next_change({source!r}, done);"
+        f"gx.model({model!r})[{prop!r}] = arguments[0];", value)

@@ -1,0 +1,302 @@
+"""The explorer's logic without a browser: state and URL, the exported command, presets,
+Table 1 asymptotes, uploads, exports, superseded computations and the server's life."""
+
+from __future__ import annotations
+
+import math
+import shlex
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granmix import solve
+from granmix.cli import main as cli_main
+from granmix.errors import GranmixError, ParameterError
+from granmix.explore import compute, export
+from granmix.explore.jobs import Lane
+from granmix.explore.presets import PRESETS
+from granmix.explore.server import is_loopback
+from granmix.explore.state import ExploreState, snap_exponent, snap_log
+from granmix.metrics import local_slope
+from granmix.paper.McCoy_Madras_2005.settings import FAMILIES
+
+DATA = Path(__file__).parent / "data" / "explore" / "drum_series.csv"
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def run_solve(command: str, tmp_path) -> dict[str, np.ndarray]:
+    """Run an exported ``granmix solve ...`` line through the CLI; its CSV columns."""
+    argv = shlex.split(command)
+    assert argv[:2] == ["granmix", "solve"]
+    out = tmp_path / "solve.csv"
+    assert cli_main(argv[1:] + ["-o", str(out)]) == 0
+    table = np.genfromtxt(out, delimiter=",", names=True)
+    return {name: table[name] for name in table.dtype.names}
+
+
+# --- state and URL ----------------------------------------------------------------------
+def test_url_round_trip_keeps_every_field():
+    s = ExploreState(alpha=3.5, beta=0.2, daughters=4, nu=1.0, lam=2 / 3, kernel="sum",
+                     q=2.0, c00=1e-3, breakage=False, method="qmom", xscale="linear",
+                     theta_max=50.0, points=77, compare="moments", preset="fig5")
+    query = {k: [v.encode()] for k, v in s.to_query().items()}  # as Tornado delivers it
+    assert ExploreState.from_query(query) == s
+    assert ExploreState.from_query({}) == ExploreState()
+
+
+@pytest.mark.parametrize("query, word", [({"beta": "abc"}, "beta"), ({"beta": "-1"}, "beta"),
+                                         ({"daughters": "2.5"}, "daughters"),
+                                         ({"method": "magic"}, "method"),
+                                         ({"preset": "fig99"}, "preset"),
+                                         ({"breakage": "maybe"}, "breakage")])
+def test_bad_url_values_are_refused_by_name(query, word):
+    with pytest.raises(ParameterError, match=word):
+        ExploreState.from_query(query)
+
+
+def test_sliders_snap_to_exact_values():
+    assert snap_exponent(0.6666666667) == 2 / 3
+    assert snap_exponent(0.083333) == 1 / 12
+    assert snap_log(math.log10(0.05)) == 0.05
+    assert snap_log(-1.30103) == 0.05
+
+
+# --- the exported command reproduces the curves exactly ---------------------------------
+@pytest.mark.parametrize("state", [
+    ExploreState(),                                             # closed forms (Eqs. 30, 32)
+    ExploreState(nu=1.0, beta=0.1, xscale="linear", theta_max=200.0, points=41),  # moments
+    ExploreState(lam=2 / 3, theta_max=100.0, points=31),        # qmom
+    ExploreState(lam=1.0, kernel="sum", q=2.0, daughters=3, aggregation=False, points=21),
+    ExploreState(method="kmc", c00=1e-2, particles=2000, runs=2, seed=7, theta_max=10.0,
+                 points=11),
+], ids=["analytic", "moments", "qmom", "options", "kmc"])
+def test_solve_command_reproduces_the_curves_exactly(state, tmp_path):
+    curve = compute.solve_state(state)
+    table = run_solve(curve["command"], tmp_path)
+    for col in ("theta", "C0", "C1", "Cavg_norm"):
+        np.testing.assert_array_equal(table[col], curve[col] if col != "theta"
+                                      else curve["theta"], err_msg=col)
+
+
+# --- presets come from the paper's settings ---------------------------------------------
+def test_every_family_is_a_preset_with_its_curves():
+    assert list(PRESETS) == list(FAMILIES)
+    for key, family in FAMILIES.items():
+        preset = PRESETS[key]
+        states = preset.curve_states(ExploreState().with_(**preset.changes))
+        assert len(states) == len(family.curves)
+        for (label, st), curve in zip(states, family.curves, strict=True):
+            assert st.model() == family.model(curve)
+            assert label == family.label(curve, tex=False)
+    assert PRESETS["lam23_nu0"].changes["lam"] == 2 / 3
+
+
+def test_preset_curves_are_the_paper_family():
+    """Fig. 5 (ν = 1, λ = 0): the preset's curves against granmix.solve of each family model
+    on the same grid, with the reproduction's method."""
+    preset = PRESETS["fig5"]
+    state = ExploreState().with_(**preset.changes, points=60)
+    curves = compute.compute_family(state)
+    family = FAMILIES["fig5"]
+    assert [c["label"] for c in curves] == [family.label(c, tex=False) for c in family.curves]
+    for c, spec in zip(curves, family.curves, strict=True):
+        ref = solve(family.model(spec), state.theta(), method=family.method_for(spec))
+        np.testing.assert_allclose(c["C1"], ref.C1, rtol=1e-7, atol=1e-14)
+        np.testing.assert_allclose(c["C0"], ref.C0, rtol=1e-7, atol=1e-14)
+
+
+# --- Table 1 asymptotes -----------------------------------------------------------------
+@pytest.mark.parametrize("nu, lam", [(0.0, 1.0), (1.0, 1.0), (1.0, 0.0)])
+def test_power_law_asymptotes_follow_the_curves_slope(nu, lam):
+    """The dashed power laws have Table 1's exponents, which the solved curves reach far
+    past the horizon (measured independently by a least-squares slope)."""
+    state = ExploreState(nu=nu, lam=lam, theta_min=1e-2, theta_max=1e6, points=400)
+    view = compute.compute_view(state)
+    for q, line in view["asymptotes"].items():
+        t, y = line["theta"], line["y"]
+        if "→" in line["law"]:  # a limit: C0 -> (N-1) beta/alpha
+            assert np.allclose(y, (state.daughters - 1) * state.beta / state.alpha)
+            assert view[q][-1] == pytest.approx(y[0], rel=0.02)
+            continue
+        law_slope = np.polyfit(np.log(t), np.log(y), 1)[0]
+        curve_slope = local_slope(view["theta"], view[q], 1e4, 1e6)
+        assert curve_slope == pytest.approx(law_slope, abs=0.03), (q, line["law"])
+        assert y[-1] == pytest.approx(view[q][-1], rel=1e-12)
+
+
+def test_no_asymptote_outside_table1():
+    view = compute.compute_view(ExploreState(lam=2 / 3, theta_max=100.0, points=20))
+    assert view["asymptotes"] == {}
+
+
+# --- uploads --------------------------------------------------------------------------
+def test_bad_upload_gives_the_cli_message(tmp_path, capsys, monkeypatch):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,S\n0,0\n1,0.5\n2,x\n")
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["fit", "bad.csv"]) == 2
+    cli_message = capsys.readouterr().err.strip().split("error: ", 1)[1]
+    saved = tmp_path / "tmp123.csv"  # the explorer saves an upload under its own name
+    saved.write_text(bad.read_text())
+    with pytest.raises(GranmixError) as info:
+        compute.read_upload(saved, "S", "t", shown_name="bad.csv")
+    assert str(info.value) == cli_message
+
+
+def test_series_overlay_uses_the_model_quantities():
+    series = compute.read_upload(DATA, "S,scale")
+    view = compute.series_view(series)
+    plots = {c["quantity"]: c["plot"] for c in view["channels"]}
+    assert plots == {"S": "C1", "scale": "Cavg_norm"}
+    s = next(c for c in view["channels"] if c["quantity"] == "S")
+    np.testing.assert_allclose(s["y"], 1 - s["measured"])
+
+
+# --- exports ----------------------------------------------------------------------------
+def test_csv_export_holds_every_curve_of_the_view(tmp_path):
+    state = ExploreState(preset="fig6", nu=1.0, lam=1.0, compare="qmom", points=25)
+    text = export.curves_csv(state)
+    lines = text.splitlines()
+    assert lines[0] == "curve,theta,C0,C1,S,Cavg,Cavg_norm"
+    names = {ln.split(",")[0] for ln in lines[1:]}
+    assert names == {"current", "comparison (qmom)"} | {
+        f"fig6: {FAMILIES['fig6'].label(c, tex=False)}" for c in FAMILIES["fig6"].curves}
+    current = np.array([[float(v) for v in ln.split(",")[1:]] for ln in lines[1:]
+                        if ln.startswith("current,")])
+    table = run_solve(state.solve_command(), tmp_path)
+    np.testing.assert_array_equal(current[:, 2], table["C1"])
+    cmds = export.commands_text(state).splitlines()
+    assert sum(c.startswith("granmix solve") for c in cmds) == 2 + len(FAMILIES["fig6"].curves)
+    assert "--method qmom" in cmds[4]
+
+
+# --- computations that a newer one supersedes ---------------------------------------------
+def test_lane_delivers_only_the_newest_result():
+    got, gate = [], threading.Event()
+
+    def slow_square(x):
+        gate.wait(5)
+        return x * x
+
+    lane = Lane("test", lambda r, info: got.append(r), lambda m, info: got.append(m))
+    try:
+        lane.submit(slow_square, (2,))   # starts, blocks on the gate
+        time.sleep(0.1)
+        lane.submit(slow_square, (3,))   # overtaken before it starts
+        lane.submit(slow_square, (4,))
+        gate.set()
+        deadline = time.monotonic() + 5
+        while got != [16] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert got == [16]
+    finally:
+        lane.close()
+
+
+def test_lane_cancel_stops_a_slow_process():
+    got, busy = [], []
+    lane = Lane("test", lambda r, info: got.append(r), lambda m, info: got.append(m),
+                lambda b, info: busy.append(b))
+    try:
+        lane.submit(time.sleep, (60,), slow=True)
+        deadline = time.monotonic() + 30
+        while lane.busy is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert lane.busy is not None
+        process = lane._process
+        t0 = time.monotonic()
+        assert lane.cancel()
+        process.join(5)
+        assert not process.is_alive() and time.monotonic() - t0 < 5
+        time.sleep(0.2)
+        assert got == [] and busy == [True, False]
+        lane.submit(math.factorial, (5,), slow=True)  # the lane still works
+        while got == [] and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert got == [120]
+    finally:
+        lane.close()
+
+
+def test_lane_reports_errors_as_one_line():
+    got = []
+    lane = Lane("test", lambda r, info: got.append(("ok", r)),
+                lambda m, info: got.append(("error", m)))
+    try:
+        lane.submit(compute.compute_view, (ExploreState(),), info=None)
+        lane.submit(solve, ({"beta": -1.0}, [0.0, 1.0]))
+        deadline = time.monotonic() + 10
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert got[0][0] == "error" and "beta" in got[0][1]
+    finally:
+        lane.close()
+
+
+# --- the command and the server -----------------------------------------------------------
+def test_cli_starts_without_bokeh():
+    code = ("import sys, granmix.cli as c; c.build_parser(); "
+            "print(any(m.split('.')[0] in ('bokeh', 'tornado', 'panel') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin"}, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_bad_data_file_exits_2_before_serving(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,S\n0,0\n")
+    assert cli_main(["explore", "--no-browser", "--data", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "no column 't'" in err and "Traceback" not in err
+
+
+def test_loopback_detection():
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.4")
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", pytest.param("SIGINT", marks=pytest.mark.slow)])
+def test_server_serves_exports_and_stops_on_signal(signame):
+    import signal
+
+    from granmix.explore.browser import start_server
+
+    def get(path):
+        with urllib.request.urlopen(url + path, timeout=30) as response:
+            return response.read()
+
+    proc, url = start_server()
+    try:
+        assert b"granmix explore" in get("")
+        assert b"--beta 0.1 " in get("export/commands.sh?beta=0.1")
+        with pytest.raises(urllib.error.HTTPError) as info:
+            get("export/curves.csv?beta=oops")
+        assert info.value.code == 400
+        info.value.close()
+    finally:
+        proc.send_signal(getattr(signal, signame))
+        rc = proc.wait(timeout=20)
+        err = proc.stderr.read()
+        proc.stderr.close()
+    assert rc == 0, err
+    assert "stopped" in err and "Traceback" not in err
+
+
+def test_port_in_use_is_one_line(capsys):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert cli_main(["explore", "--no-browser", "--port", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert f"port {port}" in err and "in use" in err
+
