@@ -1,0 +1,158 @@
+"""``granmix explore`` in a real browser: headless Chromium (Debian's ``chromium`` and
+``chromium-driver``) driven by Selenium.
+
+The page is read through Bokeh's document API (``Bokeh.documents[0]``) and its view index,
+since Bokeh draws its widgets inside shadow roots; the file upload goes through the real
+``<input type=file>`` inside the FileInput's shadow root. Every number read from the page is
+compared with ``granmix solve`` or ``granmix fit`` run apart.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granmix.explore import browser
+
+REASON = browser.missing_browser()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"no headless browser: {REASON}")
+
+DATA = Path(__file__).parent / "data" / "explore" / "drum_series.csv"
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin"}
+    return subprocess.run([sys.executable, "-m", "granmix", *args], capture_output=True,
+                          text=True, env=env, cwd=cwd)
+
+
+def solve_csv(*args: str) -> dict[str, np.ndarray]:
+    out = cli("solve", *args)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    names = lines[0].split(",")
+    values = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    return {n: values[:, i] for i, n in enumerate(names)}
+
+
+def shadow_input(driver, model: str, css: str):
+    """An element inside the shadow root of a Bokeh widget's view."""
+    from selenium.webdriver.common.by import By
+
+    el = driver.execute_script("return Bokeh.index.find_one(gx.model(arguments[0])).el", model)
+    return el.shadow_root.find_element(By.CSS_SELECTOR, css)
+
+
+def page_curve(driver, source="main_source"):
+    return {c: np.array(driver.execute_script(f"return gx.column('{source}', '{c}')"),
+                        dtype=float) for c in ("theta", "C0", "C1", "Cavg_norm")}
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory):
+    proc, url = browser.start_server()
+    driver = browser.chromium(tmp_path_factory.mktemp("chromium-profile"))
+    try:
+        browser.install_helpers(driver, url, timeout=60)
+        yield driver, url
+    finally:
+        driver.quit()
+        assert browser.stop_server(proc) == 0
+        proc.stderr.close()
+
+
+def test_explorer_in_chromium(page, tmp_path):
+    driver, url = page
+    t_start = time.monotonic()
+
+    # --- it renders the three plots ---------------------------------------------------
+    for q in ("C0", "Cavg_norm", "C1"):
+        assert browser.wait_for(driver, f"return gx.rendered('plot_{q}')"), q
+    before = page_curve(driver)
+    assert len(before["theta"]) == 301
+
+    # --- the beta slider: the plotted data change, and match granmix solve --------------
+    browser.set_and_wait(driver, "beta", "value", math.log10(0.2))
+    after = page_curve(driver)
+    assert not np.allclose(after["C1"], before["C1"])
+    ref = solve_csv("--beta", "0.2", "--theta-max", "1e4", "--points", "300", "--log",
+                    "--theta-min", "1e-3")
+    for c in ("theta", "C0", "C1", "Cavg_norm"):
+        np.testing.assert_allclose(after[c], ref[c], rtol=1e-13, atol=0, err_msg=c)
+    assert "beta=0.2" in driver.execute_script("return window.location.search")
+    assert "--beta 0.2 " in driver.execute_script("return gx.model('export').text")
+
+    # --- a preset reproduces a paper figure family (Fig. 5: nu = 1, lam = 0) ------------
+    from granmix import solve
+    from granmix.paper.McCoy_Madras_2005.settings import FAMILIES
+
+    driver.execute_script("gx.model('preset').value = 'fig5'")
+    family = FAMILIES["fig5"]
+    browser.wait_for(driver, "const f = gx.model('family_source').data;"
+                             f"return f.xs.length == {len(family.curves)}", timeout=30)
+    assert driver.execute_script("return gx.model('nu').value") == 1.0
+    labels = driver.execute_script("return gx.model('family_source').data.label")
+    assert labels == [family.label(c, tex=False) for c in family.curves]
+    xs = driver.execute_script("return gx.model('family_source').data.xs.map(a => Array.from(a))")
+    c1 = driver.execute_script("return gx.model('family_source').data.C1.map(a => Array.from(a))")
+    for spec, x, y in zip(family.curves, xs, c1, strict=True):
+        ref = solve(family.model(spec), np.array(x), method=family.method_for(spec))
+        np.testing.assert_allclose(y, ref.C1, rtol=1e-6, atol=1e-14)
+    # late in time C1 follows Table 1's theta^-2 (Fig. 5c), with the dashed law drawn
+    law = driver.execute_script("return gx.model('asymptote_C1').data.law[0]")
+    assert "θ^-2" in law
+
+    # --- uploading the example series overlays it; Fit gives the verdict -----------------
+    driver.execute_script("gx.model('tabs').active = 3")
+    time.sleep(0.3)
+    shadow_input(driver, "upload", "input[type=file]").send_keys(str(DATA))
+    browser.wait_for(driver, "return gx.model('data_C1').data.theta.length == 9")
+    overlay = np.array(driver.execute_script("return gx.column('data_C1', 'y')"))
+    measured = np.genfromtxt(DATA, delimiter=",", names=True)
+    np.testing.assert_allclose(overlay, 1 - measured["S"])  # S drawn as C1 = 1 - S
+    shadow_input(driver, "fit_button", "button").click()
+    browser.wait_for(driver, "return gx.model('verdict').text.includes('Best fit')", timeout=60)
+    verdict = driver.execute_script("return gx.model('verdict').text")
+    from granmix.fit import read_series
+    from granmix.fit import fit as run_fit
+
+    report = run_fit(read_series(DATA, "S"), progress=False)
+    assert (f"Best fit: ν = {report.best.nu:g}, λ = {report.best.lam:g}") in verdict
+    for key in ("verdict", "within_noise"):  # the fit issue's keys, where the report has them
+        if key in report.to_dict(arrays=False):
+            assert key.replace("_", " ") in verdict
+    theta_data = np.array(driver.execute_script("return gx.column('data_C1', 'theta')"))
+    tau = report.best.params["tau"].value
+    np.testing.assert_allclose(theta_data, measured["t"] / tau, rtol=1e-6)
+
+    # --- a malformed upload: the CLI's message in the page, and the app keeps working ----
+    bad = tmp_path / "malformed.csv"
+    bad.write_text("t,S\n0,0\n1,0.4\n2,oops\n")
+    cli_err = cli("fit", "malformed.csv", cwd=tmp_path)
+    assert cli_err.returncode == 2
+    message = cli_err.stderr.strip().split("error: ", 1)[1]
+    shadow_input(driver, "upload", "input[type=file]").send_keys(str(bad))
+    browser.wait_for(driver, "return gx.model('error').text.length > 0")
+    shown = driver.execute_script("const d = document.createElement('div');"
+                                  "d.innerHTML = gx.model('error').text; return d.textContent")
+    assert shown == f"error: {message}"
+    driver.execute_script("gx.model('tabs').active = 0")
+    browser.set_and_wait(driver, "beta", "value", math.log10(0.1))
+    again = page_curve(driver)
+    ref = solve_csv("--nu", "1", "--beta", "0.1", "--theta-max", "1e5", "--points", "300",
+                    "--log", "--theta-min", "1e-4", "--method", "moments", "--rtol", "1e-10")
+    np.testing.assert_allclose(again["C1"], ref["C1"], rtol=1e-13)
+    assert driver.execute_script("return gx.model('error').text") == ""
+
+    time.sleep(0.5)
+    shot = tmp_path / "explore.png"
+    driver.save_screenshot(str(shot))
+    assert shot.stat().st_size > 10_000
+    assert time.monotonic() - t_start < 60
