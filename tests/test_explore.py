@@ -136,6 +136,34 @@ def test_no_asymptote_outside_table1():
     assert view["asymptotes"] == {}
 
 
+def test_map_cells_are_their_own_solves():
+    """The map's orientation and values: each cell is granmix.sweep.measure at its point."""
+    from granmix.solvers import theta_grid
+    from granmix.sweep import measure
+
+    state = ExploreState(theta_max=1e4)
+    m = compute.compute_map(state, "alpha", "beta", "mixing_time", size=3)
+    assert m["z"].shape == (3, 3)  # rows: y (beta), columns: x (alpha)
+    for j, i in ((2, 0), (0, 2)):  # fast breakage, slow aggregation mixes; the reverse not
+        model = state.model().with_(alpha=m["x"][i], beta=m["y"][j])
+        ref = measure(model, theta_grid(1e4, 200, log=True), "auto", 0.99)["mixing_time"]
+        np.testing.assert_allclose(m["z"][j, i], ref, rtol=1e-9)
+    assert np.isfinite(m["z"][2, 0]) and np.isnan(m["z"][0, 2])
+    assert m["x"][0] == pytest.approx(1.0) and m["y"][-1] == pytest.approx(0.5)
+
+
+def test_discrete_view_carries_the_size_distribution():
+    state = ExploreState(method="discrete", c00=0.05, theta_max=5.0, points=6)
+    view = compute.compute_view(state)
+    d = view["distribution"]
+    assert d["density"].shape == (len(view["theta"]), len(d["size"]))
+    # C_i = density x width: its zeroth moment is C0 (the number of clusters) at every theta
+    res = solve(state.model(), state.theta(), method="discrete")
+    ci = d["density"] * np.asarray(res.distribution["width"])
+    np.testing.assert_allclose(ci, res.distribution.values, rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(ci.sum(axis=1), view["C0"], rtol=1e-9)
+
+
 # --- uploads --------------------------------------------------------------------------
 def test_bad_upload_gives_the_cli_message(tmp_path, capsys, monkeypatch):
     bad = tmp_path / "bad.csv"

@@ -120,8 +120,8 @@ def test_explorer_in_chromium(page, tmp_path):
     shadow_input(driver, "fit_button", "button").click()
     browser.wait_for(driver, "return gx.model('verdict').text.includes('Best fit')", timeout=60)
     verdict = driver.execute_script("return gx.model('verdict').text")
-    from granmix.fit import read_series
     from granmix.fit import fit as run_fit
+    from granmix.fit import read_series
 
     report = run_fit(read_series(DATA, "S"), progress=False)
     assert (f"Best fit: ν = {report.best.nu:g}, λ = {report.best.lam:g}") in verdict

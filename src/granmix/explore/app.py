@@ -121,6 +121,7 @@ class Explorer:
 
         self._loop = IOLoop.current()
         self._syncing = False
+        self._notice = ""  # shown where the progress goes when nothing runs
         self.series = None
         self.fit_result = None
         self.curve = None
@@ -463,6 +464,7 @@ class Explorer:
         for name in ("particles", "runs", "seed"):
             _set(self.widgets[name], visible="kmc" in (s.method, s.compare))
         _set(self.error, text="")
+        self._notice = ""
         try:
             method = s.resolved_method()
         except GranmixError as exc:
@@ -580,14 +582,14 @@ class Explorer:
             self.progress.text = "⏳ " + "; ".join(
                 f"computing {name} ({info}) … {t:.1f} s" for name, (t, info) in running)
             self.cancel.visible = True
-        elif self.cancel.visible or self.progress.text:
-            self.progress.text = ""
-            self.cancel.visible = False
+        else:
+            _set(self.progress, text=self._notice)
+            _set(self.cancel, visible=False)
 
     def _cancel(self):
         stopped = [lane.name for lane in self.lanes.values() if lane.cancel()]
-        self.progress.text = ("cancelled: " + ", ".join(stopped)) if stopped else ""
-        self.cancel.visible = False
+        self._notice = ("cancelled: " + ", ".join(stopped)) if stopped else ""
+        self._tick()
 
     # --- distribution and map ----------------------------------------------------------
     def _show_distribution(self):
@@ -625,8 +627,9 @@ class Explorer:
         self.map_plot.xaxis.axis_label = f"log10 {result['x_name']}"
         self.map_plot.yaxis.axis_label = f"log10 {result['y_name']}"
         self.map_note.text = (f"{result['measure']} over {result['x_name']} × "
-                              f"{result['y_name']} (granmix map, θ up to "
-                              f"{self.state.theta_max:g}); grey: undefined there.")
+                              f"{result['y_name']} (granmix map, {result['method']}, θ up to "
+                              f"{self.state.theta_max:g}); grey: not reached or undefined within "
+                              "the θ range.")
 
     # --- measured data and fit ---------------------------------------------------------
     def _on_upload(self, attr, old, new):

@@ -136,7 +136,8 @@ def compute_map(state: ExploreState, x: str, y: str, measure: str, size: int = 7
     """A small 2-D parameter map around the state (:func:`granmix.sweep.parameter_map`).
 
     ``x`` and ``y`` are swept over ``size`` log-spaced values from a tenth to ten times their
-    current value; the solves use the state's θ range.
+    current value; the solves use the state's θ range and method (``auto`` in place of the
+    discrete and stochastic methods, too slow for 49 solves).
     """
     from ..errors import ParameterError
     from ..sweep import parameter_map
@@ -155,10 +156,14 @@ def compute_map(state: ExploreState, x: str, y: str, measure: str, size: int = 7
         if name == "c00":
             values = values[values <= 1.0]
         axes[name] = values
-    ds = parameter_map(state.model(), axes, theta_max=state.theta_max,
-                       method=state.method, progress=False)
+    from .state import SLOW_METHODS
+
+    method = "auto" if state.method in SLOW_METHODS else state.method
+    ds = parameter_map(state.model(), axes, theta_max=state.theta_max, method=method,
+                       progress=False)
     z = ds[measure].transpose(y, x).values
-    return {"x": axes[x], "y": axes[y], "z": z, "x_name": x, "y_name": y, "measure": measure}
+    return {"x": axes[x], "y": axes[y], "z": z, "x_name": x, "y_name": y, "measure": measure,
+            "method": method}
 
 
 def read_upload(path, quantity: str = "S", time_column: str = "t", shown_name: str | None = None):
