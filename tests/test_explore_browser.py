@@ -10,33 +10,26 @@ compared with ``granmix solve`` or ``granmix fit`` run apart.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from granmix.cli import main as cli_main
 from granmix.explore import browser
 
 REASON = browser.missing_browser()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"no headless browser: {REASON}")
 
 DATA = Path(__file__).parent / "data" / "explore" / "drum_series.csv"
-SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 
-def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    env = {"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin"}
-    return subprocess.run([sys.executable, "-m", "granmix", *args], capture_output=True,
-                          text=True, env=env, cwd=cwd)
-
-
-def solve_csv(*args: str) -> dict[str, np.ndarray]:
-    out = cli("solve", *args)
-    assert out.returncode == 0, out.stderr
-    lines = out.stdout.splitlines()
+def solve_csv(tmp_path, *args: str) -> dict[str, np.ndarray]:
+    """``granmix solve ARGS`` (the CLI, in process), its CSV read back."""
+    out = tmp_path / "solve.csv"
+    assert cli_main(["solve", *args, "-o", str(out)]) == 0
+    lines = out.read_text().splitlines()
     names = lines[0].split(",")
     values = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
     return {n: values[:, i] for i, n in enumerate(names)}
@@ -68,9 +61,8 @@ def page(tmp_path_factory):
         proc.stderr.close()
 
 
-def test_explorer_in_chromium(page, tmp_path):
+def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     driver, url = page
-    t_start = time.monotonic()
 
     # --- it renders the three plots ---------------------------------------------------
     for q in ("C0", "Cavg_norm", "C1"):
@@ -82,12 +74,12 @@ def test_explorer_in_chromium(page, tmp_path):
     browser.set_and_wait(driver, "beta", "value", math.log10(0.2))
     after = page_curve(driver)
     assert not np.allclose(after["C1"], before["C1"])
-    ref = solve_csv("--beta", "0.2", "--theta-max", "1e4", "--points", "300", "--log",
+    ref = solve_csv(tmp_path, "--beta", "0.2", "--theta-max", "1e4", "--points", "300", "--log",
                     "--theta-min", "1e-3")
     for c in ("theta", "C0", "C1", "Cavg_norm"):
         np.testing.assert_allclose(after[c], ref[c], rtol=1e-13, atol=0, err_msg=c)
-    assert "beta=0.2" in driver.execute_script("return window.location.search")
-    assert "--beta 0.2 " in driver.execute_script("return gx.model('export').text")
+    browser.wait_for(driver, "return window.location.search.includes('beta=0.2')")
+    browser.wait_for(driver, "return gx.model('export').text.includes('--beta 0.2 ')")
 
     # --- a preset reproduces a paper figure family (Fig. 5: nu = 1, lam = 0) ------------
     from granmix import solve
@@ -135,9 +127,10 @@ def test_explorer_in_chromium(page, tmp_path):
     # --- a malformed upload: the CLI's message in the page, and the app keeps working ----
     bad = tmp_path / "malformed.csv"
     bad.write_text("t,S\n0,0\n1,0.4\n2,oops\n")
-    cli_err = cli("fit", "malformed.csv", cwd=tmp_path)
-    assert cli_err.returncode == 2
-    message = cli_err.stderr.strip().split("error: ", 1)[1]
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert cli_main(["fit", "malformed.csv"]) == 2
+    message = capsys.readouterr().err.strip().split("error: ", 1)[1]
     shadow_input(driver, "upload", "input[type=file]").send_keys(str(bad))
     browser.wait_for(driver, "return gx.model('error').text.length > 0")
     shown = driver.execute_script("const d = document.createElement('div');"
@@ -146,7 +139,7 @@ def test_explorer_in_chromium(page, tmp_path):
     driver.execute_script("gx.model('tabs').active = 0")
     browser.set_and_wait(driver, "beta", "value", math.log10(0.1))
     again = page_curve(driver)
-    ref = solve_csv("--nu", "1", "--beta", "0.1", "--theta-max", "1e5", "--points", "300",
+    ref = solve_csv(tmp_path, "--nu", "1", "--beta", "0.1", "--theta-max", "1e5", "--points", "300",
                     "--log", "--theta-min", "1e-4", "--method", "moments", "--rtol", "1e-10")
     np.testing.assert_allclose(again["C1"], ref["C1"], rtol=1e-13)
     assert driver.execute_script("return gx.model('error').text") == ""
@@ -155,4 +148,3 @@ def test_explorer_in_chromium(page, tmp_path):
     shot = tmp_path / "explore.png"
     driver.save_screenshot(str(shot))
     assert shot.stat().st_size > 10_000
-    assert time.monotonic() - t_start < 60

@@ -65,6 +65,8 @@ LOG_SLIDERS = {"alpha": (-3.0, 4.0, "α (aggregation)"), "beta": (-3.0, 2.0, "β
 #: Methods fast enough (closed forms: < 1 ms; moment ODEs: ~20 ms) to solve inside the
 #: slider's callback, without the hop through a lane thread and back to the event loop.
 INLINE_METHODS = ("analytic", "moments")
+#: Milliseconds by which the texts (status, export, address) follow the curves.
+TEXT_DELAY_MS = 120
 _LOG_FORMAT = "return Number(Math.pow(10, tick).toPrecision(3)).toString()"
 _WIDTH = 360
 _QUANTITIES = tuple(compute.MEASURES)
@@ -122,6 +124,7 @@ class Explorer:
         self._loop = IOLoop.current()
         self._syncing = False
         self._notice = ""  # shown where the progress goes when nothing runs
+        self._text_updates, self._text_pending = {}, False
         self.series = None
         self.fit_result = None
         self.curve = None
@@ -457,7 +460,7 @@ class Explorer:
     def _changed(self, recompute_family=False, rebuild=False):
         s = self.state
         query = urllib.parse.urlencode(s.to_query())
-        _set(self.url_state, text=query)
+        self._defer(self.url_state, query)
         if rebuild:
             self.curves_panel.children = self._figures()
         self._show_export(query)
@@ -498,7 +501,7 @@ class Explorer:
     def _show_export(self, query):
         q = f"?{query}" if query else ""
         cmd = html.escape(self.state.solve_command())
-        _set(self.export, text=(
+        self._defer(self.export, (
             "<b>Export</b>: "
             f'<a href="/export/curves.csv{q}" download>CSV</a> · '
             f'<a href="/export/commands.sh{q}" download>commands</a> · figures: the '
@@ -509,6 +512,13 @@ class Explorer:
 
     # --- results -----------------------------------------------------------------------
     def _show_main(self, curve, info):
+        self.doc.hold("combine")  # one message to the page for the whole redraw
+        try:
+            self._draw_main(curve)
+        finally:
+            self.doc.unhold()
+
+    def _draw_main(self, curve):
         self.curve = curve
         self.main_source.data = _curve_columns(curve)
         for q in _QUANTITIES:
@@ -536,8 +546,8 @@ class Explorer:
             parts.append("Table 1 covers ν, λ ∈ {0, 1} only: no asymptotes drawn")
         else:
             parts.append("dashed: Table 1's long-time laws, through the last point")
-        _set(self.status, text="<br>".join(parts))
         self._set_ranges()
+        self._defer(self.status, "<br>".join(parts))
         self._show_distribution()
 
     def _show_compare(self, curve, info):
@@ -569,6 +579,20 @@ class Explorer:
             top = float(allv.max())
             bottom = max(float(allv.min()), top * 1e-8)
             _set(p.y_range, start=bottom / 1.5, end=top * 1.5)
+
+    def _defer(self, div, text):
+        """Set a Div's text a moment later, after the curves: a new text makes the page lay
+        itself out again, which would delay the redraw of a slider move."""
+        self._text_updates[div] = text
+        if not self._text_pending:
+            self._text_pending = True
+            self.doc.add_timeout_callback(self._flush_text, TEXT_DELAY_MS)
+
+    def _flush_text(self):
+        self._text_pending = False
+        updates, self._text_updates = self._text_updates, {}
+        for div, text in updates.items():
+            _set(div, text=text)
 
     def _show_error(self, message, info):
         self.error.text = html.escape(f"error: {message}")

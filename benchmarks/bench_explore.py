@@ -1,0 +1,100 @@
+"""Latency of ``granmix explore``: a β slider move to the redrawn curve, through the browser.
+
+Targets (issue 16): median < 100 ms for a closed-form or moment-ODE case, < 300 ms for a
+QMOM case. Measured in headless Chromium (Debian's ``chromium``, Selenium): the page sets
+the β slider's value through Bokeh's document API, the server solves and sends the new curve,
+and the clock stops two animation frames after the curve's data source changed in the page
+(the frame that paints it). The baseline, measured in the same process, is the solve
+itself (``compute_view``, in process, no browser): the ratio is what the round trip and the
+redraw add.
+
+Run: ``.venv/bin/python benchmarks/run_all.py explore`` (needs ``apt-get install chromium
+chromium-driver``; reports the reason and measures nothing without them).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import tempfile
+import time
+import urllib.parse
+
+from granmix.explore import browser
+from granmix.explore.compute import compute_view
+from granmix.explore.state import ExploreState, snap_log
+
+#: (label, URL state, target ms).
+CASES = (
+    ("closed form, ν = λ = 0", {}, 100.0),
+    ("moment ODEs, ν = 1, λ = 0", {"nu": "1.0"}, 100.0),
+    ("moment ODEs, ν = λ = 1", {"nu": "1.0", "lam": "1.0"}, 100.0),
+    ("QMOM, ν = 0, λ = 2/3", {"lam": repr(2 / 3)}, 300.0),
+    ("QMOM, ν = 1, λ = 2/3", {"nu": "1.0", "lam": repr(2 / 3)}, 300.0),
+)
+#: log10 β values the slider visits, in turn.
+BETAS = (-1.3, -1.0, -1.6, -0.8, -1.2, -1.9, -0.7, -1.4, -1.1, -1.7, -0.9, -1.5)
+REPEATS = 2  # passes over BETAS
+
+
+def _solve_ms(query: dict) -> float:
+    state = ExploreState.from_query(query)
+    compute_view(state)  # warm-up
+    times = []
+    for b in BETAS:
+        s = state.with_(beta=snap_log(b))
+        t0 = time.perf_counter()
+        compute_view(s)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def measure() -> list[dict]:
+    rows = []
+    proc, url = browser.start_server()
+    profile = tempfile.TemporaryDirectory(prefix="granmix-bench-chromium-")
+    driver = browser.chromium(profile.name)
+    try:
+        for label, query, target in CASES:
+            browser.install_helpers(driver, url + "?" + urllib.parse.urlencode(query), 60)
+            browser.set_and_wait(driver, "beta", "value", -1.25)  # warm-up
+            lat = [browser.set_and_wait(driver, "beta", "value", b)
+                   for _ in range(REPEATS) for b in BETAS]
+            lat.sort()
+            rows.append({"label": label, "median": statistics.median(lat),
+                         "p90": lat[math.ceil(0.9 * len(lat)) - 1], "n": len(lat),
+                         "solve": _solve_ms(query), "target": target})
+    finally:
+        driver.quit()
+        browser.stop_server(proc)
+        proc.stderr.close()
+        profile.cleanup()
+    return rows
+
+
+def main() -> str:
+    head = "## granmix explore: slider to redraw, through the browser (issue 16)\n"
+    why = browser.missing_browser()
+    if why is not None:
+        return head + f"\nnot measured: {why}\n"
+    load = os.getloadavg()[0]
+    rows = measure()
+    lines = [head,
+             "Median and 90th percentile of the latency from a β slider change in headless "
+             f"Chromium to two animation frames after the new curve arrived, over {len(BETAS)} "
+             f"× {REPEATS} moves per case (300 θ points, log grid to θ = 1e4); baseline: the "
+             "same solve in process, no browser (`compute_view`). Load average at the start: "
+             f"{load:.1f}.\n",
+             "| case | median ms | p90 ms | target | solve alone ms | latency / solve |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        ok = "met" if r["median"] < r["target"] else "**missed**"
+        lines.append(f"| {r['label']} | {r['median']:.0f} | {r['p90']:.0f} | "
+                     f"< {r['target']:.0f} ({ok}) | {r['solve']:.1f} | "
+                     f"{r['median'] / max(r['solve'], 1e-3):.0f}x |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(main())
