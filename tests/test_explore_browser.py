@@ -144,6 +144,16 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     np.testing.assert_allclose(again["C1"], ref["C1"], rtol=1e-13)
     assert driver.execute_script("return gx.model('error').text") == ""
 
+    # --- the address holds the view: opening it again shows the same curves -------------
+    browser.wait_for(driver, "return window.location.search.includes('beta=0.1')")
+    link = driver.execute_script("return window.location.href")
+    assert "preset=fig5" in link and "nu=1.0" in link
+    browser.install_helpers(driver, link, timeout=60)
+    browser.wait_for(driver, f"return gx.model('family_source').data.xs.length == "
+                             f"{len(family.curves)}")
+    np.testing.assert_array_equal(page_curve(driver)["C1"], again["C1"])
+    assert driver.execute_script("return gx.model('preset').value") == "fig5"
+
     time.sleep(0.5)
     shot = tmp_path / "explore.png"
     driver.save_screenshot(str(shot))
