@@ -116,12 +116,15 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     from granmix.fit import read_series
 
     report = run_fit(read_series(DATA, "S"), progress=False)
-    assert (f"Best fit: ν = {report.best.nu:g}, λ = {report.best.lam:g}") in verdict
+    best = report.best
+    best_text = (best.label if getattr(best, "nu", None) is None
+                 else f"ν = {best.nu:g}, λ = {best.lam:g}")
+    assert f"Best fit: {best_text}" in verdict
     for key in ("verdict", "within_noise"):  # the fit issue's keys, where the report has them
         if key in report.to_dict(arrays=False):
             assert key.replace("_", " ") in verdict
     theta_data = np.array(driver.execute_script("return gx.column('data_C1', 'theta')"))
-    tau = report.best.params["tau"].value
+    tau = min(report.cases, key=lambda c: c.criteria.aic).params["tau"].value
     np.testing.assert_allclose(theta_data, measured["t"] / tau, rtol=1e-6)
 
     # --- a malformed upload: the CLI's message in the page, and the app keeps working ----

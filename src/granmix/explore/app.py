@@ -733,8 +733,8 @@ class Explorer:
         names = list(result["curves"])
         colors = {n: Category10_10[i % 10] for i, n in enumerate(names)}
         xs, ys, labels, cols = [], [], [], []
-        deltas = {f"{c['nu']:g}:{c['lam']:g}": c["delta_aic"] for c in rep["cases"]}
-        deltas["baseline"] = rep["baseline"]["delta_aic"]
+        deltas = {_label(c): c.get("delta_aic", math.nan) for c in rep["cases"]}
+        deltas["baseline"] = rep["baseline"].get("delta_aic", math.nan)
         for name, curves in result["curves"].items():
             for q, z in curves.items():
                 xs.append(result["t"])
@@ -752,25 +752,42 @@ def verdict_html(result: dict) -> str:
     rep = result["report"]
     best = rep["best"]
     rows = []
-    for c in sorted(rep["cases"], key=lambda c: c["delta_aic"]):
-        rows.append(f"<tr><td>{c['nu']:g}:{c['lam']:g}</td><td>{c['delta_aic']:.3g}</td>"
-                    f"<td>{c['method']}</td></tr>")
-    rows.append(f"<tr><td>exponential</td><td>{rep['baseline']['delta_aic']:.3g}</td>"
-                "<td>baseline</td></tr>")
-    out = [f"<b>Best fit: ν = {best['nu']:g}, λ = {best['lam']:g}</b> (lowest AIC); "
-           f"τ = {result['tau']:.4g} (t = τ θ; the series is drawn on the θ plots at t/τ)."]
-    for key in ("verdict", "within_noise"):
-        if key in rep:
-            out.append(f"<b>{key.replace('_', ' ')}</b>: {html.escape(_text(rep[key]))}")
-    if rep["indistinguishable"]:
+    for c in sorted(rep["cases"], key=lambda c: c.get("delta_aic", math.inf)):
+        rows.append(f"<tr><td>{html.escape(_label(c))}</td>"
+                    f"<td>{c.get('delta_aic', math.nan):.3g}</td>"
+                    f"<td>{html.escape(str(c.get('method', '')))}</td></tr>")
+    rows.append(f"<tr><td>exponential</td><td>{rep['baseline'].get('delta_aic', math.nan):.3g}"
+                "</td><td>baseline</td></tr>")
+    out = [f"<b>Best fit: {html.escape(_best_text(best))}</b> (lowest AIC); "
+           f"τ = {result['tau']:.4g} (case {html.escape(result['tau_case'])}; t = τθ, Eq. 22: "
+           "the series is drawn on the θ plots at t/τ)."]
+    if "verdict" in rep:
+        out.append(f"<b>verdict</b>: {html.escape(_text(rep['verdict']))}")
+    if "within_noise" in rep:
+        w = rep["within_noise"]
+        out.append("<b>within noise</b>: " + ("not testable (no sigma given)" if w is None
+                                               else "yes" if w else "no"))
+    if rep.get("indistinguishable"):
         out.append("indistinguishable from it: " + ", ".join(
-            f"{d['nu']:g}:{d['lam']:g} (ΔAIC {d['delta_aic']:.2g})"
+            f"{html.escape(_label(d))} (ΔAIC {d.get('delta_aic', math.nan):.2g})"
             for d in rep["indistinguishable"]))
     out.append("<table><tr><th>case ν:λ</th><th>ΔAIC</th><th>method</th></tr>"
                + "".join(rows) + "</table>")
     out.append("<details><summary>full report (granmix fit)</summary><pre>"
                + html.escape(result["text"]) + "</pre></details>")
     return "<br>".join(out)
+
+
+def _label(case: dict) -> str:
+    if case.get("label"):
+        return str(case["label"])
+    return f"{case['nu']:g}:{case['lam']:g}"
+
+
+def _best_text(best: dict) -> str:
+    if best.get("nu") is None:
+        return str(best.get("label", "?"))
+    return f"ν = {best['nu']:g}, λ = {best['lam']:g}"
 
 
 def _text(value) -> str:

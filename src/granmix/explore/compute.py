@@ -203,14 +203,17 @@ def run_fit(series) -> dict:
     """``granmix fit`` on ``series`` (the CLI's defaults), as plain data for the page.
 
     Returns the report's :meth:`~granmix.fit.FitReport.to_dict` without arrays, its text
-    table, the best case's time scale τ and the fitted curves on a smooth time grid.
+    table, the time scale τ of the best model case (``t = τθ``, Eq. 22) and the fitted
+    curves on a smooth time grid.
     """
     from ..fit import fit
 
     report = fit(series, progress=False)
     t, curves = report.curves()
-    best = report.best
+    # τ of the best model case (the best candidate may be the exponential baseline)
+    model_case = min(report.cases, key=lambda c: c.criteria.aic)
     return {"report": report.to_dict(arrays=False), "text": report.to_text(),
-            "tau": float(best.params["tau"].value), "best": best.label,
+            "tau": float(model_case.params["tau"].value), "tau_case": model_case.label,
+            "best": report.best.label,
             "t": np.asarray(t), "curves": {k: {q: np.asarray(v) for q, v in c.items()}
                                            for k, c in curves.items()}}
