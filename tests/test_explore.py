@@ -300,9 +300,19 @@ def test_server_serves_exports_and_stops_on_signal(signame):
         with urllib.request.urlopen(url + path, timeout=30) as response:
             return response.read()
 
-    proc, url = start_server()
+    proc, url = start_server("--data", str(DATA), "--quantity", "S,scale")
     try:
         assert b"granmix explore" in get("")
+        # a session's document, as the server builds it from a link: --data preloaded
+        from bokeh.client import pull_session
+
+        with pull_session(url=url, arguments={"xscale": "linear", "theta_max": "100",
+                                              "points": "11"}) as session:
+            doc = session.document
+            assert len(doc.get_model_by_name("data_C1").data["theta"]) == 9
+            assert len(doc.get_model_by_name("data_Cavg_norm").data["theta"]) == 9
+            np.testing.assert_allclose(doc.get_model_by_name("main_source").data["theta"],
+                                       np.linspace(0, 100, 11))
         assert b"--beta 0.1 " in get("export/commands.sh?beta=0.1")
         with pytest.raises(urllib.error.HTTPError) as info:
             get("export/curves.csv?beta=oops")
