@@ -15,6 +15,12 @@ of granmix starts without them.
 
 from __future__ import annotations
 
-from .state import ExploreState
-
 __all__ = ["ExploreState"]
+
+
+def __getattr__(name):  # imported on first use: `granmix --help` reads only .server's defaults
+    if name == "ExploreState":
+        from .state import ExploreState
+
+        return ExploreState
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
