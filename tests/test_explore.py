@@ -290,7 +290,8 @@ def test_loopback_detection():
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.4")
 
 
-@pytest.mark.parametrize("signame", ["SIGTERM", pytest.param("SIGINT", marks=pytest.mark.slow)])
+@pytest.mark.slow  # the browser test also serves, exports and stops by SIGTERM, by default
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
 def test_server_serves_exports_and_stops_on_signal(signame):
     import signal
 

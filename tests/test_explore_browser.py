@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,15 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         np.testing.assert_allclose(after[c], ref[c], rtol=1e-13, atol=0, err_msg=c)
     browser.wait_for(driver, "return window.location.search.includes('beta=0.2')")
     browser.wait_for(driver, "return gx.model('export').text.includes('--beta 0.2 ')")
+    # the export links of the page: the CSV's current curve is the plotted one
+    query = driver.execute_script("return window.location.search")
+    with urllib.request.urlopen(url + "export/curves.csv" + query, timeout=60) as response:
+        rows = [ln.split(",") for ln in response.read().decode().splitlines()]
+    assert rows[0] == ["curve", "theta", "C0", "C1", "S", "Cavg", "Cavg_norm"]
+    current = np.array([[float(v) for v in r[1:]] for r in rows[1:] if r[0] == "current"])
+    np.testing.assert_array_equal(current[:, 2], after["C1"])
+    with urllib.request.urlopen(url + "export/commands.sh" + query, timeout=60) as response:
+        assert "granmix solve --alpha 10.0 --beta 0.2 " in response.read().decode()
 
     # --- a preset reproduces a paper figure family (Fig. 5: nu = 1, lam = 0) ------------
     from granmix import solve
