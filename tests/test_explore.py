@@ -243,7 +243,9 @@ def test_lane_cancel_stops_a_slow_process():
         assert lane.cancel()
         process.join(5)
         assert not process.is_alive() and time.monotonic() - t0 < 5
-        time.sleep(0.2)
+        deadline = time.monotonic() + 30
+        while len(busy) < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
         assert got == [] and busy == [True, False]
         lane.submit(math.factorial, (5,), slow=True)  # the lane still works
         while got == [] and time.monotonic() < deadline:
