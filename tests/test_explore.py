@@ -260,7 +260,6 @@ def test_lane_reports_errors_as_one_line():
     lane = Lane("test", lambda r, info: got.append(("ok", r)),
                 lambda m, info: got.append(("error", m)))
     try:
-        lane.submit(compute.compute_view, (ExploreState(),), info=None)
         lane.submit(solve, ({"beta": -1.0}, [0.0, 1.0]))
         deadline = time.monotonic() + 10
         while not got and time.monotonic() < deadline:
