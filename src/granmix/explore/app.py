@@ -299,9 +299,12 @@ class Explorer:
                    y_axis_type=yscale, width=width, height=height, output_backend=backend,
                    **extra,
                    tools="pan,wheel_zoom,box_zoom,reset,save", x_axis_label="θ")
-        p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.compare_source, fill_alpha=0.2,
-                fill_color="darkorange")
-        p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.main_source, fill_alpha=0.2)
+        self.bands.setdefault("compare", []).append(
+            p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.compare_source,
+                    fill_alpha=0.2, fill_color="darkorange", visible=False))
+        self.bands.setdefault("main", []).append(
+            p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.main_source, fill_alpha=0.2,
+                    visible=False))
         p.multi_line("xs", q, source=self.family_source, line_color="color", line_width=1.2,
                      line_alpha=0.8, legend_field="label")
         p.multi_line("xs", "ys", source=self.asymptote_sources[q], line_dash="dashed",
@@ -328,6 +331,7 @@ class Explorer:
             p.output_backend = backend
 
     def _figures(self):
+        self.bands = {}  # the kmc bands' renderers, drawn only when there is a band
         self.figures = {q: self._figure(q, self.state.xscale, self.state.yscale)
                         for q in _QUANTITIES}
         return list(self.figures.values())
@@ -521,6 +525,8 @@ class Explorer:
     def _draw_main(self, curve):
         self.curve = curve
         self.main_source.data = _curve_columns(curve)
+        for r in self.bands["main"]:
+            _set(r, visible=bool(curve["bands"]))
         for q in _QUANTITIES:
             a = curve["asymptotes"].get(q)
             if a:
@@ -553,6 +559,8 @@ class Explorer:
     def _show_compare(self, curve, info):
         self.compare_curve = curve
         self.compare_source.data = _curve_columns(curve)
+        for r in self.bands["compare"]:
+            _set(r, visible=bool(curve["bands"]))
         self._set_ranges()
         self._show_distribution()
 
@@ -571,7 +579,8 @@ class Explorer:
         if self.state.yscale != "log":
             return
         for q, p in self.figures.items():
-            values = [np.asarray(self.main_source.data.get(q, []), dtype=float)]
+            values = [np.asarray(src.data.get(q, []), dtype=float)
+                      for src in (self.main_source, self.compare_source)]
             values += [np.asarray(v, dtype=float) for v in self.family_source.data.get(q, [])]
             allv = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in values] or [[]])
             if allv.size == 0:
@@ -603,7 +612,7 @@ class Explorer:
     def _tick(self):
         running = [(lane.name, lane.busy) for lane in self.lanes.values() if lane.busy]
         if running:
-            self.progress.text = "⏳ " + "; ".join(
+            self.progress.text = "; ".join(
                 f"computing {name} ({info}) … {t:.1f} s" for name, (t, info) in running)
             self.cancel.visible = True
         else:

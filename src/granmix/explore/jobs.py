@@ -23,6 +23,9 @@ _ALL_LANES: list[Lane] = []
 
 
 def _child(conn, fn, args):
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops us
     try:
         conn.send(("ok", fn(*args)))
     except GranmixError as exc:
