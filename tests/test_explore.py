@@ -340,3 +340,14 @@ def test_port_in_use_is_one_line(capsys):
     err = capsys.readouterr().err
     assert f"port {port}" in err and "in use" in err
 
+
+
+def test_qmom_check_is_the_solvers_error_estimate():
+    """The explorer's slider path skips QMOM's K + 1 run (same C0, C1, tested by the command
+    test); the estimate it shows afterwards is the solver's own C_err relative to C."""
+    state = ExploreState(lam=2 / 3, theta_max=100.0, points=40)
+    check = compute.qmom_check(state)
+    ref = solve(state.model(), state.theta(), method="qmom")
+    ok = ref.C1 > 0
+    assert check["C1"] == pytest.approx(np.max(ref.extra["C1_err"][ok] / ref.C1[ok]))
+    assert check["nodes"] == 4 and 0 < check["C1"] < 1

@@ -65,6 +65,8 @@ LOG_SLIDERS = {"alpha": (-3.0, 4.0, "α (aggregation)"), "beta": (-3.0, 2.0, "β
 #: Methods fast enough (closed forms: < 1 ms; moment ODEs: ~20 ms) to solve inside the
 #: slider's callback, without the hop through a lane thread and back to the event loop.
 INLINE_METHODS = ("analytic", "moments")
+#: Milliseconds a QMOM view must stay unchanged before its K + 1 error estimate runs.
+CHECK_DELAY_MS = 400
 #: Milliseconds by which the texts (status, export, address) follow the curves.
 TEXT_DELAY_MS = 120
 _LOG_FORMAT = "return Number(Math.pow(10, tick).toPrecision(3)).toString()"
@@ -143,6 +145,8 @@ class Explorer:
                         self._later(self._busy)),
             "map": Lane("map", self._later(self._show_map), self._later(self._show_error),
                         self._later(self._busy)),
+            "check": Lane("QMOM error estimate", self._later(self._show_check),
+                          self._later(self._show_error)),
         }
         self._build()
         if problem:
@@ -261,6 +265,7 @@ class Explorer:
         self.widgets = w
 
         self.status = Div(name="status", width=_WIDTH, height=110)
+        self.accuracy = Div(name="accuracy", width=_WIDTH, height=36)
         self.error = Div(name="error", width=_WIDTH, height=40, styles={"color": "#b00020"})
         self.progress = Div(name="progress", width=_WIDTH - 90, height=30)
         self.cancel = Button(label="Cancel", name="cancel", button_type="warning",
@@ -280,7 +285,8 @@ class Explorer:
             row(w["kernel"], w["q"]), self.processes, row(w["method"], w["compare"]),
             row(w["particles"], w["runs"], w["seed"]),
             row(w["theta_min"], w["theta_max"], w["points"]), row(w["xscale"], w["yscale"]),
-            row(self.progress, self.cancel), self.status, self.error, self.export,
+            row(self.progress, self.cancel), self.status, self.accuracy, self.error,
+            self.export,
             self.figure_format,
             self.url_state, width=_WIDTH + 20)
 
@@ -477,6 +483,11 @@ class Explorer:
         except GranmixError as exc:
             self._show_error(str(exc), None)
             return
+        self.lanes["check"].cancel()
+        if "qmom" in (method, s.compare):
+            self.doc.add_timeout_callback(lambda: self._check(s), CHECK_DELAY_MS)
+        else:
+            self._defer(self.accuracy, "")
         if method in INLINE_METHODS:
             self.lanes["main"].cancel()
             try:
@@ -555,6 +566,17 @@ class Explorer:
         self._set_ranges()
         self._defer(self.status, "<br>".join(parts))
         self._show_distribution()
+
+    def _check(self, state):
+        """The QMOM error estimate, once the view has stayed on ``state`` for a moment."""
+        if state is self.state:
+            self.lanes["check"].submit(compute.qmom_check, (state,), info=None)
+
+    def _show_check(self, check, info):
+        self._defer(self.accuracy,
+                    f"QMOM error estimate (K = {check['nodes']} vs {check['nodes'] + 1} "
+                    f"nodes): up to {check['C0']:.1e} relative in C⁽⁰⁾, {check['C1']:.1e} in "
+                    "C⁽¹⁾ (a size, not a bound)")
 
     def _show_compare(self, curve, info):
         self.compare_curve = curve

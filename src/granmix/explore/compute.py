@@ -112,6 +112,25 @@ def compute_view(state: ExploreState, method: str | None = None) -> dict:
     return curve
 
 
+def qmom_check(state: ExploreState, method: str | None = None) -> dict:
+    """The K vs K + 1 node difference of a QMOM curve (its error estimate), as relative sizes.
+
+    Returns ``{"C0": max |ΔC0|/C0, "C1": max |ΔC1|/C1, "nodes": K}`` over the rows where
+    the values are positive: an estimate of the error's size, not a bound (the convergence
+    in K is algebraic for fractional λ; :mod:`granmix.solvers.qmom`).
+    """
+    from ..solvers import solve
+
+    opts = state.solver_options("qmom", work=False)
+    result = solve(state.model(), state.theta(), method="qmom", **opts)
+    out = {"nodes": result.settings.get("nodes"), "label": method or state.method}
+    for q in ("C0", "C1"):
+        value, err = getattr(result, q), np.asarray(result.extra[f"{q}_err"])
+        ok = value > 0
+        out[q] = float(np.max(err[ok] / value[ok])) if ok.any() else math.nan
+    return out
+
+
 def compute_family(state: ExploreState) -> list[dict]:
     """The reference curves of the state's preset (a paper figure family) on its θ grid."""
     from .presets import PRESETS

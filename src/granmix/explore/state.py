@@ -34,8 +34,10 @@ SLOW_METHODS = ("discrete", "kmc")
 METHOD_OPTIONS = {"moments": {"rtol": 1e-10}}
 #: Comparison curves: none, or a second method.
 #: Options that change the work but not C0 and C1 (so not the exported command): the closed
-#: forms skip the second moment C2, which the explorer does not draw (0.3 ms instead of 75).
-WORK_OPTIONS = {"analytic": {"second_moment": False}}
+#: forms skip the second moment C2, which the explorer does not draw (0.3 ms instead of 75);
+#: QMOM skips its K + 1 error estimate on a slider move (half the time), which the explorer
+#: computes next, apart (:func:`granmix.explore.compute.qmom_check`).
+WORK_OPTIONS = {"analytic": {"second_moment": False}, "qmom": {"error_estimate": False}}
 COMPARE_CHOICES = ("none", "analytic", "moments", "qmom", "discrete", "kmc")
 SCALES = ("log", "linear")
 
