@@ -351,3 +351,26 @@ def test_qmom_check_is_the_solvers_error_estimate():
     ok = ref.C1 > 0
     assert check["C1"] == pytest.approx(np.max(ref.extra["C1_err"][ok] / ref.C1[ok]))
     assert check["nodes"] == 4 and 0 < check["C1"] < 1
+
+
+def test_app_refuses_a_bad_value_by_name_and_keeps_the_view():
+    """The Bokeh document without a server: a bad θ range is refused with a one-line error,
+    the state and the curve stay, and the next good move redraws from granmix.solve."""
+    from bokeh.document import Document
+
+    from granmix.explore.app import Explorer
+
+    app = Explorer(Document())
+    try:
+        before = np.array(app.main_source.data["C1"])
+        app._update(theta_min=1e9)
+        assert "theta_min" in app.error.text and app.state.theta_min == 1e-3
+        np.testing.assert_array_equal(app.main_source.data["C1"], before)
+        app.widgets["beta"].value = math.log10(0.2)  # the slider's callback, as from the page
+        assert app.state.beta == 0.2 and app.error.text == ""
+        ref = solve(ExploreState(beta=0.2).model(), ExploreState().theta(), method="analytic")
+        np.testing.assert_array_equal(app.main_source.data["C1"], ref.C1)
+        app.widgets["lam"].value = 0.66667  # snapped to 2/3: QMOM, on a lane thread
+        assert app.state.lam == 2 / 3
+    finally:
+        app._destroyed(None)
