@@ -98,6 +98,7 @@ class Lane:
         """Stop the lane's work and its thread."""
         with self._lock:
             self._closed = True
+            self._generation += 1  # a computation still running is never delivered
             self._pending = None
             self._stop_process()
             self._lock.notify()
