@@ -18,12 +18,26 @@ import numpy as np
 import pytest
 
 from granmix.cli import main as cli_main
+from granmix.errors import GranmixError
 from granmix.explore import browser
 
 REASON = browser.missing_browser()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"no headless browser: {REASON}")
 
-DATA = Path(__file__).parent / "data" / "explore" / "drum_series.csv"
+
+
+def example_series() -> Path:
+    """The docs' example particles series where the package ships it, else the test copy
+    (both made by ``granmix particles`` from drum snapshots)."""
+    try:
+        from granmix import example_data
+
+        return Path(example_data.path("drum-series"))
+    except (ImportError, GranmixError):
+        return Path(__file__).parent / "data" / "explore" / "drum_series.csv"
+
+
+DATA = example_series()
 
 
 def solve_csv(tmp_path, *args: str) -> dict[str, np.ndarray]:
@@ -115,9 +129,10 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     driver.execute_script("gx.model('tabs').active = 3")
     time.sleep(0.3)
     shadow_input(driver, "upload", "input[type=file]").send_keys(str(DATA))
-    browser.wait_for(driver, "return gx.model('data_C1').data.theta.length == 9")
+    measured = np.genfromtxt(DATA, delimiter=",", names=True, comments="#")
+    browser.wait_for(driver, "return gx.model('data_C1').data.theta.length == "
+                             f"{len(measured)}")
     overlay = np.array(driver.execute_script("return gx.column('data_C1', 'y')"))
-    measured = np.genfromtxt(DATA, delimiter=",", names=True)
     np.testing.assert_allclose(overlay, 1 - measured["S"])  # S drawn as C1 = 1 - S
     shadow_input(driver, "fit_button", "button").click()
     browser.wait_for(driver, "return gx.model('verdict').text.includes('Best fit')", timeout=60)
