@@ -370,7 +370,9 @@ def test_app_refuses_a_bad_value_by_name_and_keeps_the_view():
         assert app.state.beta == 0.2 and app.error.text == ""
         ref = solve(ExploreState(beta=0.2).model(), ExploreState().theta(), method="analytic")
         np.testing.assert_array_equal(app.main_source.data["C1"], ref.C1)
-        app.widgets["lam"].value = 0.66667  # snapped to 2/3: QMOM, on a lane thread
+        app.widgets["method"].value = "moments"
+        app.widgets["lam"].value = 0.66667  # snapped to 2/3: the moment ODEs refuse it
         assert app.state.lam == 2 / 3
+        assert "moments" in app.error.text and len(app.main_source.data["C1"]) == 0
     finally:
         app._destroyed(None)

@@ -135,8 +135,8 @@ class Explorer:
         self._tmpdir = tempfile.TemporaryDirectory(prefix="granmix-explore-")
         self.state, problem = self._initial_state()
         self.lanes = {
-            "main": Lane("curve", self._later(self._show_main), self._later(self._show_error),
-                         self._later(self._busy)),
+            "main": Lane("curve", self._later(self._show_main),
+                         self._later(self._show_main_error), self._later(self._busy)),
             "compare": Lane("comparison", self._later(self._show_compare),
                             self._later(self._show_error), self._later(self._busy)),
             "family": Lane("preset", self._later(self._show_family),
@@ -493,7 +493,7 @@ class Explorer:
             try:
                 self._show_main(compute.compute_view(s), method)
             except GranmixError as exc:
-                self._show_error(str(exc), None)
+                self._show_main_error(str(exc), None)
         else:
             self.lanes["main"].submit(compute.compute_view, (s,), slow=method in SLOW_METHODS,
                                       info=method)
@@ -577,6 +577,16 @@ class Explorer:
                     f"QMOM error estimate (K = {check['nodes']} vs {check['nodes'] + 1} "
                     f"nodes): up to {check['C0']:.1e} relative in C⁽⁰⁾, {check['C1']:.1e} in "
                     "C⁽¹⁾ (a size, not a bound)")
+
+    def _show_main_error(self, message, info):
+        """The current parameters have no curve: say why, and draw none (not a stale one)."""
+        self.curve = None
+        _set_empty(self.main_source, _empty_curve())
+        for q in _QUANTITIES:
+            _set(self.horizons[q], visible=False)
+            _set_empty(self.asymptote_sources[q], {"xs": [], "ys": [], "law": []})
+        self._defer(self.status, "no curve for these parameters")
+        self._show_error(message, info)
 
     def _show_compare(self, curve, info):
         self.compare_curve = curve
