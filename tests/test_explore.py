@@ -376,3 +376,16 @@ def test_app_refuses_a_bad_value_by_name_and_keeps_the_view():
         assert "moments" in app.error.text and len(app.main_source.data["C1"]) == 0
     finally:
         app._destroyed(None)
+
+
+def test_difference_of_two_methods_on_their_common_rows():
+    """moments against the closed forms (ν = 0, λ = 1): two solvers of the same equations,
+    so their curves agree to the moment ODEs' tolerance; QMOM stops at the horizon and is
+    compared on the rows it covers."""
+    state = ExploreState(lam=1.0, theta_max=1e3, points=50)
+    closed, ode = compute.solve_state(state), compute.solve_state(state, "moments")
+    d = compute.difference(closed, ode)
+    assert d["rows"] == 51 and d["C1"] < 1e-7 and d["C0"] < 1e-7
+    q = compute.solve_state(state.with_(lam=2 / 3))
+    d = compute.difference(q, compute.solve_state(state.with_(lam=2 / 3), "qmom"))
+    assert d["rows"] == len(q["theta"]) and d["C1"] == 0.0

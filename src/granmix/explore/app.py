@@ -266,6 +266,7 @@ class Explorer:
 
         self.status = Div(name="status", width=_WIDTH, height=110)
         self.accuracy = Div(name="accuracy", width=_WIDTH, height=36)
+        self.comparison = Div(name="comparison", width=_WIDTH, height=36)
         self.error = Div(name="error", width=_WIDTH, height=40, styles={"color": "#b00020"})
         self.progress = Div(name="progress", width=_WIDTH - 90, height=30)
         self.cancel = Button(label="Cancel", name="cancel", button_type="warning",
@@ -285,7 +286,8 @@ class Explorer:
             row(w["kernel"], w["q"]), self.processes, row(w["method"], w["compare"]),
             row(w["particles"], w["runs"], w["seed"]),
             row(w["theta_min"], w["theta_max"], w["points"]), row(w["xscale"], w["yscale"]),
-            row(self.progress, self.cancel), self.status, self.accuracy, self.error,
+            row(self.progress, self.cancel), self.status, self.accuracy, self.comparison,
+            self.error,
             self.export,
             self.figure_format,
             self.url_state, width=_WIDTH + 20)
@@ -504,6 +506,7 @@ class Explorer:
             self.lanes["compare"].cancel()
             self.compare_curve = None
             _set_empty(self.compare_source, _empty_curve())
+            self._defer(self.comparison, "")
         if recompute_family or self._family_key != s.preset:
             self._family_key = s.preset
             if s.preset:
@@ -565,6 +568,7 @@ class Explorer:
             parts.append("dashed: Table 1's long-time laws, through the last point")
         self._set_ranges()
         self._defer(self.status, "<br>".join(parts))
+        self._show_difference()
         self._show_distribution()
 
     def _check(self, state):
@@ -577,6 +581,16 @@ class Explorer:
                     f"QMOM error estimate (K = {check['nodes']} vs {check['nodes'] + 1} "
                     f"nodes): up to {check['C0']:.1e} relative in C⁽⁰⁾, {check['C1']:.1e} in "
                     "C⁽¹⁾ (a size, not a bound)")
+
+    def _show_difference(self):
+        if self.curve is None or self.compare_curve is None:
+            self._defer(self.comparison, "")
+            return
+        d = compute.difference(self.curve, self.compare_curve)
+        self._defer(self.comparison,
+                    f"comparison ({self.compare_curve['method']}) differs from the current "
+                    f"curve by up to {d['C0']:.2%} in C⁽⁰⁾, {d['C1']:.2%} in C⁽¹⁾ "
+                    f"(relative, {d['rows']} rows)")
 
     def _show_main_error(self, message, info):
         """The current parameters have no curve: say why, and draw none (not a stale one)."""
@@ -591,6 +605,7 @@ class Explorer:
     def _show_compare(self, curve, info):
         self.compare_curve = curve
         self.compare_source.data = _curve_columns(curve)
+        self._show_difference()
         for r in self.bands["compare"]:
             _set(r, visible=bool(curve["bands"]))
         self._set_ranges()

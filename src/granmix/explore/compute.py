@@ -131,6 +131,21 @@ def qmom_check(state: ExploreState, method: str | None = None) -> dict:
     return out
 
 
+def difference(curve: dict, other: dict) -> dict:
+    """Largest relative difference of C0, C1 and Cavg/Cavg_0 between two curves.
+
+    On the θ rows both cover (a solver may stop early) where both values are positive;
+    ``{"C0": ..., "C1": ..., "Cavg_norm": ..., "rows": n}`` (NaN where no row qualifies).
+    """
+    n = min(len(curve["theta"]), len(other["theta"]))
+    out = {"rows": n}
+    for q in MEASURES:
+        a, b = np.asarray(curve[q][:n]), np.asarray(other[q][:n])
+        ok = (a > 0) & (b > 0)
+        out[q] = float(np.max(np.abs(b[ok] - a[ok]) / a[ok])) if ok.any() else math.nan
+    return out
+
+
 def compute_family(state: ExploreState) -> list[dict]:
     """The reference curves of the state's preset (a paper figure family) on its θ grid."""
     from .presets import PRESETS
