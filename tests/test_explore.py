@@ -374,6 +374,10 @@ def test_app_refuses_a_bad_value_by_name_and_keeps_the_view():
         app.widgets["lam"].value = 0.66667  # snapped to 2/3: the moment ODEs refuse it
         assert app.state.lam == 2 / 3
         assert "moments" in app.error.text and len(app.main_source.data["C1"]) == 0
+        app.figure_format.value = "svg"  # the plots' save tool then writes SVG
+        assert {p.output_backend for p in app.figures.values()} == {"svg"}
+        app.widgets["xscale"].value = "linear"  # rebuilt plots keep the format
+        assert {p.output_backend for p in app.figures.values()} == {"svg"}
     finally:
         app._destroyed(None)
 
