@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .. import io
+from .. import io, physical
 from ..solvers import METHODS, solve
 from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args, warn
 
@@ -60,6 +60,8 @@ def add_parser(sub):
     for flag, dest, typ, text in METHOD_OPTIONS:
         g.add_argument(flag, dest=f"opt_{dest}", metavar=dest.upper(), type=typ, default=None,
                        help=text)
+    physical.add_cli_arguments(p)
+    p.set_defaults(_defaults={a.dest: a.default for a in p._actions})
     o = p.add_argument_group("output")
     o.add_argument("--format", choices=("csv", "json"), default="csv",
                    help="csv: one row per theta at full precision; json: columns and metadata")
@@ -69,16 +71,18 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    model = model_from_args(args)
-    theta = theta_from_args(args)
     options = {dest: getattr(args, f"opt_{dest}") for _, dest, _, _ in METHOD_OPTIONS
                if getattr(args, f"opt_{dest}") is not None}
-    result = solve(model, theta, method=args.method, **options)
-    if args.format == "csv":
-        text = io.table_to_csv(result.columns())
+    if args.physical:
+        result, columns = physical.solve_from_cli_args(args, options, warn)
     else:
-        text = io.to_json({"metadata": result.metadata(json_safe=True),
-                           "columns": result.columns()})
+        result = solve(model_from_args(args), theta_from_args(args), method=args.method,
+                       **options)
+        columns = result.columns()
+    if args.format == "csv":
+        text = io.table_to_csv(columns)
+    else:
+        text = io.to_json({"metadata": result.metadata(json_safe=True), "columns": columns})
     io.emit(text, args.output)
     report_limits(result)
     return 0

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 
 from ..errors import ParameterError
-from ..model import MixingModel
+from ..model import DimensionalModel, MixingModel
 from ..result import MixingResult
 from .base import Solver, check_theta, theta_grid
 
@@ -64,15 +64,20 @@ def choose_method(model: MixingModel) -> str:
     raise ParameterError("no method solves this model: " + "; ".join(reasons))
 
 
-def solve(model: MixingModel | dict, theta, method: str = "auto", **options) -> MixingResult:
+def solve(model: MixingModel | dict, theta=None, method: str = "auto", *, t=None,
+          **options) -> MixingResult:
     """Solve the mixing model on the θ grid ``theta``.
 
     Parameters
     ----------
-    model : MixingModel or dict
-        The dimensionless parameters (a dict is passed to :class:`MixingModel`).
+    model : MixingModel, DimensionalModel or dict
+        The dimensionless parameters (a dict is passed to :class:`MixingModel`), or the
+        physical ones (the result then also carries t [s], c0 and c1).
     theta : array_like
         Non-decreasing dimensionless times θ >= 0 (Eq. 22).
+    t : array_like, optional
+        Times in seconds instead of θ, for a :class:`~granmix.model.DimensionalModel`
+        (see :func:`granmix.physical.solve_dimensional`).
     method : str
         ``"auto"`` (closed form where it exists), ``"analytic"`` (Eqs. 28-33),
         ``"moments"`` (Eqs. 23-27, 34-36), ``"qmom"``, ``"discrete"`` or ``"kmc"``.
@@ -83,6 +88,10 @@ def solve(model: MixingModel | dict, theta, method: str = "auto", **options) -> 
     -------
     MixingResult
     """
+    if isinstance(model, DimensionalModel) or t is not None:
+        from ..physical import solve_dimensional
+
+        return solve_dimensional(model, theta, method, t=t, **options)
     if isinstance(model, dict):
         model = MixingModel(**model)
     name = choose_method(model) if method == "auto" else method
