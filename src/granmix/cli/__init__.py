@@ -15,7 +15,7 @@ import sys
 from ..errors import GranmixError
 
 #: Sub-command modules, in the order ``granmix --help`` lists them.
-COMMANDS = ("solve", "paper", "distribution", "fit", "particles", "map")
+COMMANDS = ("solve", "paper", "distribution", "fit", "particles", "map", "example")
 
 
 class ArgumentParser(argparse.ArgumentParser):

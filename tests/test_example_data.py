@@ -1,0 +1,95 @@
+"""The shipped example data: present, described, reproducible, and usable without LIGGGHTS."""
+
+import gzip
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from granmix import example_data
+from granmix.cli import main
+from granmix.errors import ParameterError
+
+
+def test_manifest_lists_every_shipped_file_and_nothing_else():
+    root = example_data.path("curve").parent
+    listed = {f for e in example_data.manifest().values() for f in e["files"]}
+    on_disk = {str(p.relative_to(root)) for p in root.rglob("*")
+               if p.is_file() and p.suffix not in (".py", ".pyc") and p.name != "manifest.json"}
+    assert listed == on_disk
+    for name, entry in example_data.manifest().items():
+        assert {"kind", "files", "description", "made_by", "try"} <= set(entry), name
+    total = sum(example_data.size(n) for n in example_data.names())
+    assert total < 3 * 2 ** 20  # a few MB at most
+
+
+def test_drum_dumps_are_gzipped_liggghts_snapshots():
+    files = sorted(example_data.path("drum").glob("dump*.liggghts.gz"))
+    assert len(files) >= 20
+    with gzip.open(files[0], "rt") as fh:
+        head = [next(fh) for _ in range(9)]
+    assert head[0].startswith("ITEM: TIMESTEP") and head[8].startswith("ITEM: ATOMS id type")
+
+
+def test_series_is_granmix_particles_of_the_shipped_dumps(tmp_path):
+    """Exactly what the manifest says: rerunning the command on the copied dumps gives the
+    shipped series (to the last digit)."""
+    example_data.copy("drum", tmp_path)
+    out = tmp_path / "series.csv"
+    rc = main(["particles", str(tmp_path / "drum" / "dump*.liggghts.gz"), "--tracer-type", "2",
+               "--dt", "2e-5", "-R", "10", "--seed", "1", "-o", str(out), "--no-progress"])
+    assert rc == 0
+    shipped = pd.read_csv(example_data.path("drum-series"))
+    again = pd.read_csv(out)
+    pd.testing.assert_frame_equal(again, shipped)
+    assert shipped["mean_cluster_size"].iloc[0] == 82  # the --lump-size the README uses
+    assert shipped["t"].iloc[-1] == pytest.approx(4.0)
+
+
+def test_curve_is_the_documented_truth_plus_the_documented_noise():
+    """Regenerate curve.csv from the manifest's truth (solver + seeded log-normal noise)."""
+    import granmix
+
+    truth = example_data.manifest()["curve"]["truth"]
+    data = pd.read_csv(example_data.path("curve"))
+    t = data["t"].to_numpy()
+    model = granmix.MixingModel(nu=truth["nu"], lam=truth["lam"], alpha=truth["alpha"],
+                                beta=truth["beta"], daughters=truth["daughters"],
+                                c00=truth["c00"])
+    res = granmix.solve(model, t / truth["tau"])
+    rng = np.random.default_rng(truth["seed"])
+    intensity = (1 - res.S) * np.exp(truth["noise"] * rng.standard_normal(t.size))
+    scale = res.Cavg_norm * np.exp(truth["noise"] * rng.standard_normal(t.size))
+    np.testing.assert_allclose(1 - data["S"], intensity, rtol=2e-5, atol=2e-6)
+    np.testing.assert_allclose(data["scale"], scale, rtol=2e-5)
+    assert res.horizon is None or res.horizon > t[-1] / truth["tau"]
+
+
+def test_cli_list_and_copy(tmp_path, capsys):
+    assert main(["example", "list"]) == 0
+    out = capsys.readouterr().out
+    for name in example_data.names():
+        assert name in out
+    assert main(["example", "copy", "all", str(tmp_path / "d")]) == 0
+    assert (tmp_path / "d" / "curve.csv").is_file()
+    assert (tmp_path / "d" / "drum" / "in.drum").is_file()
+    capsys.readouterr()
+    assert main(["example", "copy", "curve", str(tmp_path / "d")]) == 2  # refuses to overwrite
+    assert "exists" in capsys.readouterr().err
+    assert main(["example", "copy", "curve", str(tmp_path / "d"), "--force"]) == 0
+    assert main(["example", "copy", "nope", str(tmp_path / "e")]) == 2
+    assert not (tmp_path / "e").exists()
+    with pytest.raises(ParameterError, match="no example named"):
+        example_data.copy("nope", tmp_path)
+
+
+def test_fit_runs_on_the_shipped_curve(tmp_path):
+    """The README's fit command on the copied curve: exit 0, and the generating case wins."""
+    example_data.copy("curve", tmp_path)
+    p = subprocess.run([sys.executable, "-m", "granmix", "fit", "curve.csv", "--quantity",
+                        "S,scale", "--lump-size", "1000", "--cases", "0:0,1:0"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "best: nu = 1, lam = 0" in p.stdout
