@@ -228,7 +228,7 @@ def ensemble_demo(out_dir):
         pass
     from granmix.plotting.kmc import plot_ensemble
 
-    axes = plot_ensemble(res, reference=disc)
+    axes = plot_ensemble(res, reference=disc).axes
     path = out_dir / "kmc_ensemble_fig2.png"
     axes[0].figure.savefig(path, dpi=120)
     return (f"`granmix solve --method kmc --particles 1e6 --runs 10 --seed 2 --theta-max 1e4 "
@@ -249,7 +249,7 @@ def scaling(out_dir):
     wall = time.perf_counter() - t0
     from granmix.plotting.kmc import plot_size_scaling
 
-    axes = plot_size_scaling(study, 4)
+    axes = plot_size_scaling(study, 4).axes
     path = out_dir / "kmc_size_scaling.png"
     axes[0].figure.savefig(path, dpi=120)
     lines = [f"Model α = 2, β = 0.05, N = 2, ν = λ = 0, C0_0 = 0.1 (clusters of 10), "

@@ -360,12 +360,12 @@ def test_figures_of_an_ensemble_and_of_the_size_study(tmp_path):
     theta = np.array([0.0, 1.0, 10.0, 100.0])
     res = run_kmc(model, theta, particles=1000, runs=4, trajectories=True)
     ref = granmix.solve(model, theta, method="moments")
-    axes = plot_ensemble(res, reference=ref)
+    axes = plot_ensemble(res, reference=ref).axes
     assert len(axes) == 3 and len(axes[0].lines) >= 4 + 1 + 1
     axes[0].figure.savefig(tmp_path / "ensemble.png")
     ref = granmix.MixingResult(theta=theta, C0=res.C0 * 1.01, C1=res.C1 * 0.99, model=model,
                                method="test")
     study = kmc.size_scaling(model, theta, [1000, 2000], 4, ref, workers=1)
-    axes = plot_size_scaling(study, 2)
+    axes = plot_size_scaling(study, 2).axes
     axes[0].figure.savefig(tmp_path / "scaling.png")
     assert (tmp_path / "scaling.png").stat().st_size > 0

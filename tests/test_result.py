@@ -33,7 +33,7 @@ def test_metadata_is_json_safe(result):
 
 
 def test_plot_marks_the_horizon(result, tmp_path):
-    axes = result.plot(label="base")
+    axes = result.plot(label="base").axes
     assert len(axes) == 3
     # one curve and one horizon marker per panel
     assert all(len(ax.lines) == 2 for ax in axes)

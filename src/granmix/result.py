@@ -194,7 +194,7 @@ class MixingResult:
         return meta
 
     def plot(self, axes=None, label: str | None = None):
-        """Plot C0, Cavg/Cavg_0 and C1 against θ (log axes); returns the axes."""
+        """Plot C0, Cavg/Cavg_0 and C1 against θ (log axes); returns the matplotlib Figure."""
         from .plotting import plot_result
 
         return plot_result(self, axes=axes, label=label)

@@ -71,7 +71,8 @@ def pyplot():
 def plot_result(result, axes=None, label=None, quantities=("C0", "Cavg_norm", "C1")):
     """Plot quantities of a :class:`~granmix.result.MixingResult` against θ on log axes.
 
-    A dot marks the validity horizon (mean cluster size below one particle).
+    A dot marks the validity horizon (mean cluster size below one particle). Returns the
+    matplotlib Figure (its panels are ``fig.axes``).
     """
     plt = pyplot()
     if axes is None:
@@ -94,4 +95,4 @@ def plot_result(result, axes=None, label=None, quantities=("C0", "Cavg_norm", "C
         ax.set_ylabel(LABELS.get(q, q))
     if label is not None:
         axes[0].legend(fontsize="small")
-    return axes
+    return axes[0].figure

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import LABELS, pyplot
+from .palette import colors, model_title
 
 
 def _pick_thetas(theta, count):
@@ -28,6 +29,10 @@ def plot_distribution(result, axes=None, count: int = 7):
     axes : pair of Axes, optional
     count : int
         Number of θ curves in the first panel.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     plt = pyplot()
     dist = result.distribution
@@ -40,8 +45,8 @@ def plot_distribution(result, axes=None, count: int = 7):
     size = dist["size"].values.astype(float)
     width = dist["width"].values
     C = dist.values
-    cmap = plt.get_cmap("viridis")
     rows = _pick_thetas(theta, count)
+    palette = colors(len(rows))
     # values below the integration's absolute tolerance are noise, not a distribution
     floor = float(result.settings.get("atol", 1e-12)) * result.model.c00
     for n, k in enumerate(rows):
@@ -49,7 +54,7 @@ def plot_distribution(result, axes=None, count: int = 7):
         keep = C[k] > floor
         if not np.any(keep):
             continue
-        ax_d.loglog(size[keep], dens[keep], color=cmap(n / max(len(rows) - 1, 1)),
+        ax_d.loglog(size[keep], dens[keep], color=palette[n],
                     marker="o" if np.count_nonzero(keep) < 3 else None, ms=3,
                     label=f"θ = {theta[k]:.3g}")
     n_exact = int(dist.attrs.get("exact_classes", 0))
@@ -73,17 +78,26 @@ def plot_distribution(result, axes=None, count: int = 7):
         t = theta[pos]
         t_edges = np.concatenate([[t[0] ** 1.5 / t[1] ** 0.5],
                                   np.sqrt(t[1:] * t[:-1]), [t[-1] ** 1.5 / t[-2] ** 0.5]])
+        # octaves holding less than 1e-6 of the mass are left blank (white), not dark
         with np.errstate(divide="ignore"):
-            img = np.log10(np.maximum(share[pos].T, 1e-12))
-        mesh = ax_m.pcolormesh(t_edges, edges, img, vmin=-8, vmax=0, cmap="magma",
+            img = np.ma.masked_less(np.log10(share[pos].T), -6.0)
+        mesh = ax_m.pcolormesh(t_edges, edges, img, vmin=-6, vmax=0, cmap="viridis",
                                shading="flat")
         ax_m.set_xscale("log")
         ax_m.set_yscale("log")
-        plt.colorbar(mesh, ax=ax_m, label=r"$\log_{10}$ share of $C^{(1)}_0$ per octave")
+        used = np.nonzero((share >= 1e-6).any(axis=0))[0]
+        if used.size:  # the octaves that ever hold mass, not the grid's empty top
+            ax_m.set_ylim(edges[used[0]], edges[min(used[-1] + 1, edges.size - 1)])
+        plt.colorbar(mesh, ax=ax_m,
+                     label=r"$\log_{10}$ share of $C^{(1)}_0$ per octave (blank: < $10^{-6}$)")
     ax_m.set_xlabel(LABELS["theta"])
-    ax_m.set_ylabel("cluster size (octaves)")
-    ax_d.set_title(result.model.describe(), fontsize=7)
-    return axes
+    ax_m.set_ylabel("cluster size i (particles, one band per octave)")
+    ax_d.set_title("size distribution at several times", loc="left")
+    ax_m.set_title("where the tracer mass sits", loc="left")
+    fig = ax_d.figure
+    fig.suptitle(f"Particle-resolved model ({result.method}): {model_title(result.model)}, "
+                 f"$C^{{avg}}_0 = {result.model.cavg0:g}$")
+    return fig
 
 
 def save_distribution_figure(result, path) -> None:

@@ -21,6 +21,10 @@ def plot_ensemble(result, reference=None, quantities=("C0", "C1", "Cavg_norm"), 
         Columns to plot, one panel each, against θ on log axes.
     runs : int
         Number of single runs to draw.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     plt = pyplot()
     if axes is None:
@@ -57,7 +61,7 @@ def plot_ensemble(result, reference=None, quantities=("C0", "C1", "Cavg_norm"), 
     s = result.settings
     axes[0].set_title(f"P = {s.get('particles')}, {s.get('runs')} runs", fontsize="small")
     axes[0].legend(fontsize="x-small")
-    return axes
+    return axes[0].figure
 
 
 def _resolution(result, q):
@@ -72,6 +76,7 @@ def plot_size_scaling(study, column, axes=None):
     """|bias| of the ensemble mean and spread of single runs against Ω, with 1/Ω and Ω^{-1/2}.
 
     ``study`` is a :class:`~granmix.solvers.kmc.SizeScaling`; ``column`` picks the θ.
+    Returns the matplotlib Figure.
     """
     plt = pyplot()
     if axes is None:
@@ -103,4 +108,4 @@ def plot_size_scaling(study, column, axes=None):
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("system size Ω = P / C1_0")
         ax.legend(fontsize="x-small")
-    return axes
+    return axes[0].figure

@@ -17,6 +17,13 @@ def _time_label(series) -> str:
     return "t [s]" if series.settings.get("dt") is not None else "t"
 
 
+def _units(series) -> tuple[str, str]:
+    """(time unit, length unit) for labels: seconds and metres when --dt was given in s."""
+    if series.settings.get("dt") is not None:
+        return " s", " [m]"
+    return "", " (units of the dump)"
+
+
 def plot_series(series, path=None, times: int = 4):
     """Draw the summary figure of a :class:`~granmix.particles.ParticleSeries`.
 
@@ -77,7 +84,7 @@ def plot_series(series, path=None, times: int = 4):
         counts = ds["cluster_count"].isel(step=k).to_numpy()
         keep = counts > 0
         (line,) = a_d.loglog(sizes[keep], counts[keep], "o", ms=4,
-                             label=f"t = {float(ds['t'][k]):.3g}")
+                             label=f"t = {float(ds['t'][k]):.3g}{_units(series)[0]}")
         rnd = ds["cluster_count_random"].isel(step=k).to_numpy()
         keep = rnd > 0
         a_d.loglog(sizes[keep], rnd[keep], ":", color=line.get_color(), lw=1)
@@ -87,8 +94,11 @@ def plot_series(series, path=None, times: int = 4):
 
     if series.views:
         step, view = next(iter(series.views.items()))
-        _draw_view(a_v, view)
-        a_v.set_title(f"step {step}: tracers by cluster", fontsize="medium")
+        _draw_view(a_v, view, _units(series)[1])
+        row = tab.index[tab["step"] == step]
+        when = (f"t = {float(tab.loc[row[0], 't']):.3g}{_units(series)[0]}, " if len(row)
+                else "")
+        a_v.set_title(f"{when}step {step}: tracers coloured by cluster", fontsize="medium")
     else:
         a_v.set_axis_off()
     if path is not None:
@@ -98,24 +108,31 @@ def plot_series(series, path=None, times: int = 4):
     return fig
 
 
-def _draw_view(ax, view) -> None:
+def _draw_view(ax, view, length_unit: str = "", key: int = 5) -> None:
     """Project a snapshot on the plane of its two widest directions; colour tracers by
-    cluster (singles black), the other particles light grey."""
+    cluster (singles black), the other particles light grey. The legend keys the ``key``
+    largest clusters' colours to their sizes."""
     allpos = np.concatenate([view.tracer_positions, view.bulk_positions])
     extent = allpos.max(axis=0) - allpos.min(axis=0)
     d0, d1 = np.sort(np.argsort(extent)[-2:])
     ax.scatter(view.bulk_positions[:, d0], view.bulk_positions[:, d1], s=4, c="0.85",
-               linewidths=0)
+               linewidths=0, label="bulk particle")
     sizes = view.sizes[view.labels]
     single = sizes == 1
     ax.scatter(view.tracer_positions[single, d0], view.tracer_positions[single, d1], s=6,
-               c="k", linewidths=0, label="single")
+               c="k", linewidths=0, label="single tracer")
     # colour clusters by label, largest first in the colour cycle
     rank = np.argsort(np.argsort(-view.sizes))
     cmap = pyplot().get_cmap("tab20")
     colours = cmap(rank[view.labels[~single]] % 20)
     ax.scatter(view.tracer_positions[~single, d0], view.tracer_positions[~single, d1], s=10,
                c=colours, linewidths=0)
-    ax.set_xlabel("xyz"[d0])
-    ax.set_ylabel("xyz"[d1])
+    clusters = [c for c in np.argsort(-view.sizes) if view.sizes[c] >= 2]
+    for c in clusters[:key]:  # colour key: proxy markers for the largest clusters
+        ax.scatter([], [], s=14, color=cmap(rank[c] % 20), label=f"cluster of {view.sizes[c]}")
+    if len(clusters) > key:
+        ax.scatter([], [], s=0, label=f"(+{len(clusters) - key} smaller clusters)")
+    ax.legend(fontsize="x-small", loc="upper right", framealpha=0.8)
+    ax.set_xlabel("xyz"[d0] + length_unit)
+    ax.set_ylabel("xyz"[d1] + length_unit)
     ax.set_aspect("equal", adjustable="datalim")

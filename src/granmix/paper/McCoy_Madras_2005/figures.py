@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ...plotting import LABELS, pyplot, save_figure, style
+from ...plotting.palette import TEX, colors, format_value, scaled_axis
 from . import settings as S
 
 #: Short axis labels of the plotted quantities.
@@ -32,14 +33,24 @@ def panel_caption(panel: S.Panel) -> str:
 
 
 def _colors(n: int):
-    from matplotlib import colormaps
-
-    cmap = colormaps["viridis"]
-    return [cmap(x) for x in np.linspace(0.0, 0.85, max(n, 1))]
+    """Neighbouring curves in colours distinct in print (Okabe-Ito, not viridis)."""
+    return colors(n)
 
 
-def draw_panel(ax, panel: S.Panel, family_run) -> None:
-    """Draw one panel's curves on ``ax``, with horizon dots and stop crosses."""
+def fixed_text(fam: S.Family) -> str:
+    """The parameters a panel holds fixed, in the paper's symbols (ν, λ, N, α, β)."""
+    p = {**S.BASE, "nu": fam.nu, "lam": fam.lam, **fam.fixed}
+    order = ("nu", "lam", "daughters", "alpha", "beta")
+    return ", ".join(f"${TEX[k]} = {format_value(k, p[k])}$" for k in order
+                     if k in p and k not in fam.varied)
+
+
+def draw_panel(ax, panel: S.Panel, family_run) -> bool:
+    """Draw one panel's curves on ``ax``, with horizon dots and stop crosses.
+
+    Returns True when a cross (a solver's early stop) was drawn.
+    """
+    crossed = False
     fam = S.FAMILIES[panel.family]
     several = len(fam.varied) > 1  # curves that coincide: tell them apart by dashes
     dashes = ["-", "--", "-.", ":", (0, (5, 1)), (0, (1, 2))]
@@ -70,6 +81,7 @@ def draw_panel(ax, panel: S.Panel, family_run) -> None:
                 ax.plot([h], [yh], "o", color=color, ms=4.5, mec="black", mew=0.5, zorder=5)
         if curve.stopped_at is not None and lo < curve.stopped_at <= panel.theta_max:
             ax.plot([t[keep][-1]], [y[keep][-1]], "x", color=color, ms=6, mew=1.5, zorder=5)
+            crossed = True
     ax.set_xscale(panel.xscale)
     ax.set_yscale(panel.yscale)
     ax.set_xlim(lo if panel.xscale == "log" else 0.0, panel.theta_max)
@@ -77,10 +89,15 @@ def draw_panel(ax, panel: S.Panel, family_run) -> None:
         ax.set_ylim(*panel.ylim)
     elif panel.yscale == "log" and ymax > 0:
         ax.set_ylim(max(ymin, ymax * 1e-12) / 2, ymax * 2)
-    ax.set_xlabel(LABELS["theta"])
+    if panel.xscale == "linear":
+        scaled_axis(ax, "x", panel.theta_max, LABELS["theta"])  # no detached "1e6" offset
+    else:
+        ax.set_xlabel(LABELS["theta"])
     ax.set_ylabel(QUANTITY_LABELS[panel.quantity])
     ax.set_title(f"({panel.letter})", loc="left", fontweight="bold")
+    ax.set_title(fixed_text(fam), loc="right", fontsize=7.5)
     ax.legend(loc="best", ncol=1 if len(family_run.curves) <= 4 else 2)
+    return crossed
 
 
 def draw_figure(run, key: str):
@@ -96,16 +113,19 @@ def draw_figure(run, key: str):
                                  gridspec_kw={"left": 0.75 / (4.1 * cols),
                                               "right": 1 - 0.3 / (4.1 * cols),
                                               "bottom": 0.5 / (3.5 * rows),
-                                              "top": 1 - 0.55 / (3.5 * rows),
+                                              "top": 1 - 0.8 / (3.5 * rows),
                                               "wspace": 0.32, "hspace": 0.3})
+        crossed = False
         for ax, panel in zip(axes.flat, spec.panels, strict=False):
-            draw_panel(ax, panel, run.families[panel.family])
+            crossed |= draw_panel(ax, panel, run.families[panel.family])
         for ax in list(axes.flat)[n:]:
             ax.set_visible(False)
         title = ("Figure " + spec.number if not spec.extension else
                  f"Extension {spec.number}") + " — McCoy & Madras (2005), recomputed by granmix"
-        fig.suptitle(title + "   (●: mean cluster size falls below one particle)",
-                     fontsize=9.5)
+        key_text = "●: the mean cluster size falls below one particle (validity horizon)"
+        if crossed:
+            key_text += ";  ×: the solver stopped (QMOM's horizon, see the report)"
+        fig.suptitle(f"{title}\n{key_text}", fontsize=9.5)
     return fig
 
 

@@ -91,13 +91,13 @@ def table1_markdown(run) -> str:
              "Long-time laws at the base parameters (N = 2, α = 10, β = 0.05, "
              "C0_0 = 1e-4, C1_0 = 1), measured from the moment ODE solution.", "",
              "| ν | λ | quantity | law | kind | theory | measured | window (θ) | error | "
-             "pass |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "agrees |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in run.table1:
         err = f"{r.error:.2g}" + (" (abs)" if r.kind == "power" else " (rel)")
         lines.append(f"| {r.nu:g} | {r.lam:g} | {QUANTITY_TEXT[r.quantity]} | {r.law} | "
                      f"{KIND_TEXT[r.kind]} | {r.theory:.6g} | {r.measured:.6g} | "
                      f"[{r.window[0]:g}, {r.window[1]:g}] | {err} | "
-                     f"{'yes' if r.passed else 'NO'} |")
+                     f"{'yes' if r.passed else 'no'} |")
     lines += ["", TABLE1_NOTE, ""]
     return "\n".join(lines)
 
@@ -109,7 +109,7 @@ margin:1.5em auto;padding:0 1em;color:#222;line-height:1.45}
 h1{font-size:1.5em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
 table{border-collapse:collapse;margin:.6em 0;font-size:.9em}
 td,th{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:top}
-th{background:#f3f3f3}.pass{color:#0a6a0a;font-weight:bold}.fail{color:#b00;font-weight:bold}
+th{background:#f3f3f3}.pass{color:#0a6a0a;font-weight:bold}.fail{color:#8a4b00;font-weight:bold}
 figure{margin:1em 0}figure img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.9em;color:#333}.note{background:#f7f7e8;padding:.5em .8em;
 border-left:4px solid #cc9}code{background:#f3f3f3;padding:0 .2em}
@@ -121,8 +121,9 @@ def _e(x) -> str:
     return html.escape(str(x))
 
 
-def _verdict(ok: bool) -> str:
-    return '<span class="pass">PASS</span>' if ok else '<span class="fail">FAIL</span>'
+def _verdict(ok: bool, yes: str = "borne out", no: str = "not borne out by the equations") -> str:
+    """A claim's verdict: the equations bear it out, or they do not (not a tool failure)."""
+    return f'<span class="pass">{yes}</span>' if ok else f'<span class="fail">{no}</span>'
 
 
 def _fmt(v) -> str:
@@ -180,7 +181,8 @@ def _table1_html(run) -> str:
         for nu, lam in cases:
             r = next(r for r in run.table1 if (r.nu, r.lam, r.quantity) == (nu, lam, q))
             cells += (f"<td>{_e(r.law)}<br>theory {KIND_TEXT[r.kind]} {r.theory:.6g}<br>"
-                      f"measured {r.measured:.6g}<br>{_verdict(r.passed)} "
+                      f"measured {r.measured:.6g}<br>"
+                      f"{_verdict(r.passed, 'agrees', 'outside the tolerance')} "
                       f"(error {r.error:.2g})</td>")
         body += f"<tr><th>{_e(QUANTITY_TEXT[q])}</th>{cells}</tr>"
     hz = "".join(f"<tr><td>{_e(k)}</td><td>{v:.6g}</td></tr>"
