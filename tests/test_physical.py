@@ -136,9 +136,13 @@ def test_bad_physical_inputs_are_refused():
         granmix.solve(light, t=[0, 1])
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "granmix", "solve", *args],
-                          capture_output=True, text=True)
+def _cli(capsys, *args):
+    from granmix.cli import main
+
+    capsys.readouterr()
+    rc = main(["solve", *args])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
 
 
 SI_ARGS = ["--physical", "--particle-diameter", "2e-3", "--particle-density", "2500",
@@ -146,10 +150,10 @@ SI_ARGS = ["--physical", "--particle-diameter", "2e-3", "--particle-density", "2
            "--kappa-b", "0.015", "--k-a", f"{10 * 0.3 * VOLUME / LUMP!r}"]
 
 
-def test_cli_physical_matches_dimensionless():
-    p = _cli(*SI_ARGS, "--t", "0,10,100,1000")
-    assert p.returncode == 0, p.stderr
-    lines = p.stdout.strip().splitlines()
+def test_cli_physical_matches_dimensionless(capsys):
+    rc, out, err = _cli(capsys, *SI_ARGS, "--t", "0,10,100,1000")
+    assert rc == 0, err
+    lines = out.strip().splitlines()
     assert lines[0].split(",")[:3] == ["t", "theta", "C0"]
     rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
     np.testing.assert_allclose(rows[:, 1], [0, 3, 30, 300], rtol=1e-13)
@@ -157,15 +161,20 @@ def test_cli_physical_matches_dimensionless():
     np.testing.assert_allclose(rows[:, 3], ref.C1, rtol=1e-9, atol=1e-15)
 
 
-def test_cli_physical_errors_and_warning():
-    p = _cli(*SI_ARGS, "--alpha", "3", "--t", "0,1")
-    assert p.returncode == 2 and "--alpha is dimensionless" in p.stderr
-    assert "Traceback" not in p.stderr
-    p = _cli(*SI_ARGS[:-2], "--t", "0,1")
-    assert p.returncode == 2 and "needs --k-a" in p.stderr
-    p = _cli(*SI_ARGS)
-    assert p.returncode == 2 and "--t-max" in p.stderr
-    p = _cli(*SI_ARGS, "--kappa-g", "2.4e-10", "--t", "0,1")
-    assert p.returncode == 0
-    assert "granmix: warning: C1_0 = 0.0004 (not 1)" in p.stderr
+def test_cli_physical_errors_and_warning(capsys):
+    rc, _, err = _cli(capsys, *SI_ARGS, "--alpha", "3", "--t", "0,1")
+    assert rc == 2 and "--alpha is dimensionless" in err
+    rc, _, err = _cli(capsys, *SI_ARGS[:-2], "--t", "0,1")
+    assert rc == 2 and "needs --k-a" in err
+    rc, _, err = _cli(capsys, *SI_ARGS)
+    assert rc == 2 and "--t-max" in err
+    rc, _, err = _cli(capsys, *SI_ARGS, "--kappa-g", "2.4e-10", "--t", "0,1")
+    assert rc == 0
+    assert "granmix: warning: C1_0 = 0.0004 (not 1)" in err
+
+
+def test_cli_physical_subprocess_has_no_traceback():
+    p = subprocess.run([sys.executable, "-m", "granmix", "solve", *SI_ARGS, "--t", "0,x"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "--t must be comma-separated numbers" in p.stderr
     assert "Traceback" not in p.stderr

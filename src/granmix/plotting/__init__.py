@@ -59,10 +59,14 @@ def save_figure(fig, stem, formats=("png", "svg"), dpi: int = 110) -> dict:
 
 
 def pyplot():
-    """matplotlib.pyplot with a non-interactive backend."""
+    """matplotlib.pyplot with a non-interactive backend (in a Jupyter kernel: its own, so
+    that figures show in the notebook)."""
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg", force=False)
+    if "ipykernel" not in sys.modules:
+        matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     return plt
