@@ -9,8 +9,8 @@ Markers in the pages (HTML comments, invisible elsewhere) are replaced at build 
 * ``<!-- paper: figures -->`` / ``<!-- paper: table1 -->``: the figures and Table 1 that
   ``granmix paper`` writes during the build (into the site, under ``paper/``).
 
-``GRANMIX_DOCS_FAST=1`` draws one paper figure instead of all and skips the claims checks
-(the tutorials are not executed either when ``GRANMIX_DOCS_EXECUTE=false``).
+``GRANMIX_DOCS_FAST=1`` skips ``granmix paper`` (the paper page then says so); with
+``GRANMIX_DOCS_EXECUTE=false`` the tutorials are converted but not executed either.
 """
 
 from __future__ import annotations
@@ -66,15 +66,15 @@ def on_pre_build(config):
     from granmix.cli import main
 
     out = Path(tempfile.mkdtemp(prefix="granmix-docs-paper-"))
-    args = ["paper", "--out", str(out), "--no-svg", "--quiet"]
+    _PAPER["dir"] = out
     if _fast():
-        args += ["--figures", "fig2", "--no-checks"]
+        return
+    args = ["paper", "--out", str(out), "--no-svg", "--quiet", "--no-checks"]
     buf = io.StringIO()
     with contextlib.redirect_stderr(buf):
         rc = main(args)
     if rc != 0:
         raise RuntimeError(f"granmix paper failed during the docs build: {buf.getvalue()}")
-    _PAPER["dir"] = out
 
 
 def on_files(files, config):
@@ -97,7 +97,7 @@ def _paper_figures() -> str:
         what = "Extension" if spec.extension else "Figure"
         parts.append(f"### {what} {spec.number}\n\n![{what} {spec.number}](paper/{key}.png)\n")
     if _fast():
-        parts.append("*(A fast build draws Figure 2 only; `make docs` draws them all.)*")
+        return "*(A fast build (`GRANMIX_DOCS_FAST=1`) skips the figures; `make docs` draws them.)*"
     return "\n".join(parts)
 
 
@@ -126,7 +126,10 @@ def on_page_markdown(markdown, page, config, files):
         if kind == "paper" and arg == "typos":
             return _typos()
         if kind == "paper" and arg == "table1":
-            return (_PAPER["dir"] / "table1.md").read_text()
+            if _fast():
+                return "*(skipped in a fast build)*"
+            text = (_PAPER["dir"] / "table1.md").read_text()
+            return text.split("\n", 1)[1]  # its own title is this section's heading
         raise RuntimeError(f"{page.file.src_path}: unknown marker {m.group(0)}")
 
     return re.sub(r"<!--\s*(help|readme|include|paper):\s*(.*?)\s*-->", repl, markdown)

@@ -47,7 +47,6 @@ def test_fast_build_is_strict_clean(tmp_path):
     for n in (1, 5, 11, 22, 28, 32, 37, 39):
         assert f"({n})" in theory or f"({n}a)" in theory, n
     assert "κ_d/κ_g" in theory and "validity horizon" in theory.lower()
-    assert (site / "paper" / "fig2.png").stat().st_size > 10_000
     assert "solve_dimensional" in _text(site, "reference/physical")
 
 
@@ -59,5 +58,7 @@ def test_full_build_executes_every_tutorial(tmp_path):
         assert "Traceback" not in html, name
         assert "data:image/png;base64" in html, name  # executed: figures are embedded
     assert "identical to the serial map: True" in _text(site, "tutorials/t5_map")
-    for key in ("fig3", "fig4", "fig5", "fig6", "fig_lam23"):
+    assert "Table 1 of McCoy" not in _text(site, "paper")  # the page's own heading instead
+    assert "θ^-1/2" in _text(site, "paper")
+    for key in ("fig2", "fig3", "fig4", "fig5", "fig6", "fig_lam23"):
         assert (site / "paper" / f"{key}.png").is_file(), key

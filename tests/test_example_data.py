@@ -1,8 +1,6 @@
 """The shipped example data: present, described, reproducible, and usable without LIGGGHTS."""
 
 import gzip
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
@@ -85,11 +83,12 @@ def test_cli_list_and_copy(tmp_path, capsys):
         example_data.copy("nope", tmp_path)
 
 
-def test_fit_runs_on_the_shipped_curve(tmp_path):
+def test_fit_runs_on_the_shipped_curve(tmp_path, capsys, monkeypatch):
     """The README's fit command on the copied curve: exit 0, and the generating case wins."""
     example_data.copy("curve", tmp_path)
-    p = subprocess.run([sys.executable, "-m", "granmix", "fit", "curve.csv", "--quantity",
-                        "S,scale", "--lump-size", "1000", "--cases", "0:0,1:0"],
-                       cwd=tmp_path, capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
-    assert "best: nu = 1, lam = 0" in p.stdout
+    monkeypatch.chdir(tmp_path)
+    rc = main(["fit", "curve.csv", "--quantity", "S,scale", "--lump-size", "1000",
+               "--cases", "0:0,1:0"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert "best: nu = 1, lam = 0" in out.out

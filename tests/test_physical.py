@@ -173,6 +173,7 @@ def test_cli_physical_errors_and_warning(capsys):
     assert "granmix: warning: C1_0 = 0.0004 (not 1)" in err
 
 
+@pytest.mark.slow
 def test_cli_physical_subprocess_has_no_traceback():
     p = subprocess.run([sys.executable, "-m", "granmix", "solve", *SI_ARGS, "--t", "0,x"],
                        capture_output=True, text=True)

@@ -1,0 +1,104 @@
+"""Figures: every plot function returns a Figure; the paper figures state what they hold."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib.colors import to_rgb  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+import granmix  # noqa: E402
+from granmix.plotting.palette import PALETTE, colors, model_title, scaled_axis  # noqa: E402
+
+
+def _luminance(c):
+    r, g, b = to_rgb(c)
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+
+def test_palette_neighbours_are_distinct_in_greyscale_or_hue():
+    """Neighbouring colours differ in lightness by at least 0.08 or in hue clearly (the
+    viridis samples of the old figures differed by 0.05 in lightness and little in hue)."""
+    cols = colors(8)
+    assert len(set(cols)) == 8
+    for a, b in zip(cols, cols[1:], strict=False):
+        ra, rb = np.array(to_rgb(a)), np.array(to_rgb(b))
+        assert abs(_luminance(a) - _luminance(b)) > 0.08 or np.abs(ra - rb).max() > 0.4, (a, b)
+    assert colors(10)[8] == PALETTE[0]
+
+
+def test_result_plot_returns_a_figure():
+    """(plot_ensemble and plot_size_scaling: tests/test_kmc.py; plot_fit: tests/test_fit*)"""
+    m = granmix.MixingModel(c00=1e-2)
+    res = granmix.solve(m, [0, 1, 10, 100])
+    assert isinstance(res.plot(), Figure)
+
+
+@pytest.mark.slow
+def test_distribution_plot_returns_a_titled_figure():
+    from granmix.plotting.distribution import plot_distribution
+
+    m = granmix.MixingModel(c00=0.05)
+    res = granmix.solve(m, [0, 0.1, 1, 10], method="discrete")
+    fig = plot_distribution(res)
+    assert isinstance(fig, Figure)
+    title = fig._suptitle.get_text()
+    assert r"$\nu = 0$" in title and "nu=" not in title  # the paper's symbols, not ASCII
+
+
+@pytest.mark.slow
+def test_paper_panels_state_fixed_parameters_and_no_offset_label():
+    from granmix.paper.McCoy_Madras_2005 import figures, run
+
+    paper = run(figures=("fig3",), claims=False)
+    fig = figures.draw_figure(paper, "fig3")
+    fig.canvas.draw()
+    ax_a = fig.axes[0]
+    assert ax_a.xaxis.get_offset_text().get_text() == ""  # no detached "1e6"
+    assert r"\times 10^{6}" in ax_a.get_xlabel()
+    right = ax_a.get_title(loc="right")
+    for sym in (r"\nu = 0", r"\lambda = 0", "N = 2", r"\alpha = 1000"):
+        assert sym in right
+    assert r"\beta" not in right  # β varies in Fig. 3a: not a fixed parameter
+    assert "validity horizon" in fig._suptitle.get_text()
+
+
+def test_scaled_axis_and_model_title():
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1.4e6], [0, 1])
+    scaled_axis(ax, "x", 1.4e6, "θ")
+    fig.canvas.draw()
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert "1.4" in labels or "1" in labels
+    plt.close(fig)
+    title = model_title(granmix.MixingModel(nu=0, lam=2 / 3))
+    assert r"$\lambda = 2/3$" in title
+
+
+def test_report_verdict_wording():
+    from granmix.paper.McCoy_Madras_2005.report import _verdict
+
+    assert "not borne out by the equations" in _verdict(False)
+    assert "FAIL" not in _verdict(False)
+    assert "borne out" in _verdict(True)
+
+
+@pytest.mark.parametrize("with_dt", [True, pytest.param(False, marks=pytest.mark.slow)])
+def test_snapshot_panel_has_units_and_a_cluster_key(tmp_path, with_dt):
+    from granmix import example_data
+    from granmix.particles import analyze_particles
+    from granmix.plotting.particles import plot_series
+
+    files = sorted(example_data.path("drum").glob("dump*.gz"))[:12]
+    kw = {"dt": 2e-5} if with_dt else {}
+    series = analyze_particles(files, 2, relabels=1, seed=1, **kw)
+    fig = plot_series(series)
+    assert isinstance(fig, Figure)
+    snap = fig.axes[5]
+    assert snap.get_xlabel().endswith("[m]" if with_dt else "(units of the dump)")
+    texts = [t.get_text() for t in snap.get_legend().get_texts()]
+    assert "single tracer" in texts and any(t.startswith("cluster of ") for t in texts)
