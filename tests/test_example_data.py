@@ -92,3 +92,37 @@ def test_fit_runs_on_the_shipped_curve(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr()
     assert rc == 0, out.err
     assert "best: nu = 1, lam = 0" in out.out
+
+
+def _readme_data_commands():
+    """The README's ``granmix ...`` lines that use the shipped example files, in order."""
+    import re
+    import shlex
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    text = text.replace("\\\n", " ")
+    cmds = []
+    for block in re.findall(r"```\n(.*?)```", text, flags=re.S):
+        for line in block.splitlines():
+            if not line.startswith("granmix ") or "&&" in line:
+                continue
+            if re.search(r"drum/|drum_series\.csv|curve\.csv|series\.csv", line):
+                cmds.append(shlex.split(line, comments=True)[1:])
+    return cmds
+
+
+def test_readme_names_the_shipped_files():
+    cmds = _readme_data_commands()
+    assert any(c[0] == "particles" for c in cmds) and any(c[0] == "fit" for c in cmds)
+
+
+@pytest.mark.slow
+def test_every_readme_command_on_the_example_data_runs(tmp_path, monkeypatch, capsys):
+    """A new user without LIGGGHTS: every README command that reads data runs on the copy."""
+    example_data.copy("all", tmp_path)
+    monkeypatch.chdir(tmp_path)
+    for args in _readme_data_commands():
+        rc = main(args)
+        err = capsys.readouterr().err
+        assert rc == 0, (args, err)

@@ -62,6 +62,9 @@ def test_si_base_case_recovers_the_dimensionless_solution(nu, lam):
     np.testing.assert_allclose(res.extra["c0"], ref.C0 * si["m_f"], rtol=1e-9)
     assert res.extra["c0"][0] == pytest.approx(1 / VOLUME, rel=1e-12)
     assert res.extra["c1"][0] == pytest.approx(LUMP * X_M / VOLUME, rel=1e-12)
+    # the tracer mass balance (Eq. 14) in SI units: c1 + x_m m0 = the lump's mass per volume
+    np.testing.assert_allclose(res.extra["c1"] + X_M * res.extra["m0"], LUMP * X_M / VOLUME,
+                               rtol=1e-9)
     assert res.settings["seconds_per_theta"] == pytest.approx(1 / rate, rel=1e-14)
     df = res.to_dataframe()
     assert {"t", "c0", "c1"} <= set(df.columns)

@@ -50,7 +50,8 @@ print(f"one unit of theta is {1 / drum.rate_scale:.4g} s")
 # the tracer concentration (every tracer free at full mixing, C^(1)_0 = 1 as in the paper).
 #
 # Now solve on a grid of seconds. The result carries `t` [s], the cluster number
-# concentration `c0` [1/m³] and the cluster mass concentration `c1` [kg/m³] beside the
+# concentration `c0` [1/m³], the cluster mass concentration `c1` [kg/m³] and the free
+# tracer particles `m0` [1/m³] beside the
 # dimensionless columns.
 
 # %%

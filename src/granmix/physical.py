@@ -46,6 +46,7 @@ PHYSICAL_COLUMNS = {
     "t": ("s", "time"),
     "c0": ("m-3", "number concentration of tracer clusters c^(0)"),
     "c1": ("kg m-3", "mass concentration of tracer clusters c^(1)"),
+    "m0": ("m-3", "number concentration of free tracer particles m^(0)"),
 }
 
 
@@ -172,9 +173,11 @@ def solve_dimensional(model, theta=None, method: str = "auto", *, t=None, **opti
     """Solve a :class:`DimensionalModel` on seconds ``t`` (or on θ); SI columns added.
 
     The result is the dimensionless :class:`~granmix.result.MixingResult` of
-    ``model.to_dimensionless()``, with three more columns (in ``result.extra``, so they appear
+    ``model.to_dimensionless()``, with four more columns (in ``result.extra``, so they appear
     in :meth:`~granmix.result.MixingResult.to_dataframe` and the CLI's output): ``t`` [s]
-    (Eq. 39), ``c0`` [1/m³] (Eq. 38, corrected) and ``c1`` [kg/m³] (Eq. 22).
+    (Eq. 39), ``c0`` [1/m³] (Eq. 38, corrected), ``c1`` [kg/m³] (Eq. 22) and the free
+    tracer particles ``m0`` [1/m³] (Eq. 15, m^(0) = S m^(0)_f); their units and long names
+    are in :data:`PHYSICAL_COLUMNS`.
     ``result.settings['seconds_per_theta']`` is 1/(κ_d x_m^λ). Warns through
     :func:`check_measures`.
     """
@@ -196,6 +199,7 @@ def solve_dimensional(model, theta=None, method: str = "auto", *, t=None, **opti
     result.extra["t"] = model.time(result.theta)
     result.extra["c0"] = model.cluster_number_concentration(result.C0)
     result.extra["c1"] = model.cluster_mass_concentration(result.C1)
+    result.extra["m0"] = result.S * model.free_particles_final  # Eq. 15: S = m0/m_f
     result.settings["seconds_per_theta"] = 1.0 / model.rate_scale
     return result
 
@@ -242,7 +246,7 @@ def add_cli_arguments(parser) -> None:
         "--c10 and the theta grid)")
     g.add_argument("--physical", action="store_true",
                    help="take the model and the times in SI units; the output gains the "
-                        "columns t [s], c0 [1/m^3] and c1 [kg/m^3]")
+                        "columns t [s], c0 [1/m^3], c1 [kg/m^3] and m0 [1/m^3]")
     for flag, dest, text in CLI_OPTIONS:
         g.add_argument(flag, dest=f"si_{dest}", metavar=dest.upper(),
                        type=str if dest == "t" else float, default=None, help=text)
