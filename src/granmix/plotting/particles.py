@@ -37,7 +37,7 @@ def plot_series(series, path=None, times: int = 4):
 
     Returns
     -------
-    matplotlib.figure.Figure (None when saved to ``path``)
+    matplotlib.figure.Figure (closed when saved to ``path``)
     """
     plt = pyplot()
     tab = series.table
@@ -104,7 +104,6 @@ def plot_series(series, path=None, times: int = 4):
     if path is not None:
         fig.savefig(path, dpi=120)
         plt.close(fig)
-        return None
     return fig
 
 
