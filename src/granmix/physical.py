@@ -235,6 +235,12 @@ CLI_OPTIONS = [
     ("--t-min", "t_min", "first positive time [s] of a --log grid"),
 ]
 
+#: Metavariables of :data:`CLI_OPTIONS` in --help: the unit, where there is one.
+CLI_METAVARS = {"particle_diameter": "M", "particle_density": "KG/M3", "particle_mass": "KG",
+                "lump_size": "N", "lumps": "N", "bulk_volume": "M3", "kappa_d": "KAPPA_D",
+                "kappa_g": "KAPPA_G", "kappa_b": "KAPPA_B", "k_a": "K_A", "t": "T1,T2,...",
+                "t_max": "SECONDS", "t_min": "SECONDS"}
+
 #: Dimensionless options that --physical computes and therefore refuses.
 _DIMENSIONLESS = ("alpha", "beta", "c00", "c10", "theta", "theta_max", "theta_min")
 
@@ -248,7 +254,7 @@ def add_cli_arguments(parser) -> None:
                    help="take the model and the times in SI units; the output gains the "
                         "columns t [s], c0 [1/m^3], c1 [kg/m^3] and m0 [1/m^3]")
     for flag, dest, text in CLI_OPTIONS:
-        g.add_argument(flag, dest=f"si_{dest}", metavar=dest.upper(),
+        g.add_argument(flag, dest=f"si_{dest}", metavar=CLI_METAVARS[dest],
                        type=str if dest == "t" else float, default=None, help=text)
 
 
