@@ -113,6 +113,10 @@ def test_warns_when_c10_voids_the_mixing_effectiveness():
                 kappa_b=si["kappa_b"], k_a=si["k_a"], kappa_g=si["kappa_g"] * 3)
     with pytest.warns(PhysicalUnitsWarning, match="not 1 - S"):
         granmix.solve(dm2, t=[0.0, 1.0])
+    dm3 = mixer(particle_mass=X_M, lump_size=1.5, bulk_volume=VOLUME, kappa_d=si["kappa_d"],
+                kappa_b=si["kappa_b"], k_a=si["k_a"])
+    with pytest.warns(PhysicalUnitsWarning, match="fewer than two particles"):
+        granmix.solve(dm3, t=[0.0, 1.0], method="moments")
 
 
 def test_bad_physical_inputs_are_refused():

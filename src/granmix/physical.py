@@ -139,7 +139,9 @@ def dimensional_from(model: MixingModel, *, x_m: float, kappa_d: float,
 
 
 def check_measures(dimensional: DimensionalModel, model: MixingModel | None = None) -> list[str]:
-    """Warn (:class:`PhysicalUnitsWarning`) where the initial state voids a mixing measure.
+    """Warn (:class:`PhysicalUnitsWarning`) where the initial state voids a mixing measure:
+    :math:`C^{(1)}_0` off 1 by more than :data:`C10_TOLERANCE` (S is then not a 0 → 1
+    measure), or initial clusters of fewer than two particles.
 
     Returns the messages. A lump lighter than one particle (C^avg_0 < 1) is refused with a
     :class:`~granmix.errors.ParameterError`: the model's clusters are made of particles.
@@ -164,6 +166,12 @@ def check_measures(dimensional: DimensionalModel, model: MixingModel | None = No
             f"C1_0 = {m.c10:.3g} (not 1): {what}. kappa_d/kappa_g = {mf:.4g} /m^3 (Eq. 21) "
             f"but the tracers are {tracers:.4g} /m^3; kappa_g = kappa_d x (bulk volume)/"
             f"(tracer particles) = {dimensional.kappa_d / tracers:.4g} gives C1_0 = 1")
+    if m.cavg0 < 2:
+        messages.append(
+            f"the initial clusters hold {m.cavg0:.3g} particle(s) (C^avg_0 = C1_0/C0_0): a "
+            "lump of fewer than two particles is already dispersed, and the moment model's "
+            "mean cluster size starts below its validity horizon (two particles: one "
+            "detachment leaves single particles)")
     for text in messages:
         warnings.warn(text, PhysicalUnitsWarning, stacklevel=4)
     return messages
