@@ -77,6 +77,14 @@ def on_pre_build(config):
         raise RuntimeError(f"granmix paper failed during the docs build: {buf.getvalue()}")
 
 
+def on_post_build(config):
+    """Remove the temporary folder of ``granmix paper`` (its files are in the site now)."""
+    import shutil
+
+    if _PAPER.get("dir") is not None:
+        shutil.rmtree(_PAPER["dir"], ignore_errors=True)
+
+
 def on_files(files, config):
     """Add the paper's figures to the site as generated files."""
     from mkdocs.structure.files import File
