@@ -175,6 +175,8 @@ def test_cli_physical_errors_and_warning(capsys):
     assert rc == 2 and "needs --k-a" in err
     rc, _, err = _cli(capsys, *SI_ARGS)
     assert rc == 2 and "--t-max" in err
+    rc, _, err = _cli(capsys, "--kappa-d", "0.3", "--theta", "0,1")
+    assert rc == 2 and "--kappa-d is an SI input: add --physical" in err
     rc, _, err = _cli(capsys, *SI_ARGS, "--kappa-g", "2.4e-10", "--t", "0,1")
     assert rc == 0
     assert "granmix: warning: C1_0 = 0.0004 (not 1)" in err

@@ -266,6 +266,14 @@ def add_cli_arguments(parser) -> None:
                        type=str if dest == "t" else float, default=None, help=text)
 
 
+def refuse_si_without_physical(args) -> None:
+    """An SI option without ``--physical`` would be ignored: refuse it, naming it."""
+    for flag, dest, _ in CLI_OPTIONS:
+        if getattr(args, f"si_{dest}", None) is not None:
+            raise ParameterError(f"{flag} is an SI input: add --physical (or give the "
+                                 "dimensionless --alpha, --beta, --c00 and a theta grid)")
+
+
 def from_cli_args(args, parser_defaults: dict) -> tuple[DimensionalModel, np.ndarray]:
     """The DimensionalModel and the grid of seconds of ``granmix solve --physical``."""
     for name in _DIMENSIONLESS:

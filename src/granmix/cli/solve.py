@@ -76,6 +76,7 @@ def run(args) -> int:
     if args.physical:
         result, columns = physical.solve_from_cli_args(args, options, warn)
     else:
+        physical.refuse_si_without_physical(args)
         result = solve(model_from_args(args), theta_from_args(args), method=args.method,
                        **options)
         columns = result.columns()
