@@ -102,3 +102,10 @@ def test_snapshot_panel_has_units_and_a_cluster_key(tmp_path, with_dt):
     assert snap.get_xlabel().endswith("[m]" if with_dt else "(units of the dump)")
     texts = [t.get_text() for t in snap.get_legend().get_texts()]
     assert "single tracer" in texts and any(t.startswith("cluster of ") for t in texts)
+
+
+def test_lam23_rows_are_labelled():
+    from granmix.paper.McCoy_Madras_2005 import figures, settings
+
+    assert figures.row_labels(settings.FIGURES["fig_lam23"]) == [r"$\nu = 0$", r"$\nu = 1$"]
+    assert figures.row_labels(settings.FIGURES["fig3"]) is None  # one family per panel

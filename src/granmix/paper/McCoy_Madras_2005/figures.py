@@ -100,6 +100,22 @@ def draw_panel(ax, panel: S.Panel, family_run) -> bool:
     return crossed
 
 
+def row_labels(spec: S.Figure) -> list[str] | None:
+    """Labels of a figure's rows when each row is one family and the rows differ by fixed
+    parameters (the λ = 2/3 extension: ν = 0 above, ν = 1 below); None otherwise."""
+    cols = min(spec.columns, len(spec.panels))
+    rows = [spec.panels[i:i + cols] for i in range(0, len(spec.panels), cols)]
+    if len(rows) < 2 or any(len({p.family for p in r}) != 1 for r in rows):
+        return None
+    fams = [S.FAMILIES[r[0].family] for r in rows]
+    params = [{**S.BASE, "nu": f.nu, "lam": f.lam, **f.fixed} for f in fams]
+    differ = [k for k in ("nu", "lam", "daughters", "alpha", "beta")
+              if len({p.get(k) for p in params}) > 1 and not any(k in f.varied for f in fams)]
+    if not differ:
+        return None
+    return [", ".join(f"${TEX[k]} = {format_value(k, p[k])}$" for k in differ) for p in params]
+
+
 def draw_figure(run, key: str):
     """The matplotlib figure of ``key`` in :data:`.settings.FIGURES`, from ``run``."""
     plt = pyplot()
@@ -107,10 +123,12 @@ def draw_figure(run, key: str):
     n = len(spec.panels)
     cols = min(spec.columns, n)
     rows = -(-n // cols)
+    labels = row_labels(spec)
+    left = 0.75 + (0.3 if labels else 0.0)  # inches; room for the row labels
     with style():
         # fixed margins: a constrained layout would redraw every tick of the log axes
         fig, axes = plt.subplots(rows, cols, figsize=(4.1 * cols, 3.5 * rows), squeeze=False,
-                                 gridspec_kw={"left": 0.75 / (4.1 * cols),
+                                 gridspec_kw={"left": left / (4.1 * cols),
                                               "right": 1 - 0.3 / (4.1 * cols),
                                               "bottom": 0.5 / (3.5 * rows),
                                               "top": 1 - 0.8 / (3.5 * rows),
@@ -120,6 +138,10 @@ def draw_figure(run, key: str):
             crossed |= draw_panel(ax, panel, run.families[panel.family])
         for ax in list(axes.flat)[n:]:
             ax.set_visible(False)
+        for r, text in enumerate(labels or ()):
+            box = axes[r, 0].get_position()
+            fig.text(0.12 / (4.1 * cols), (box.y0 + box.y1) / 2, text, rotation=90,
+                     ha="left", va="center", fontsize=10, fontweight="bold")
         title = ("Figure " + spec.number if not spec.extension else
                  f"Extension {spec.number}") + " — McCoy & Madras (2005), recomputed by granmix"
         key_text = "●: the mean cluster size falls below one particle (validity horizon)"
