@@ -58,7 +58,7 @@ def test_full_build_executes_every_tutorial(tmp_path):
         assert "Traceback" not in html, name
         assert "data:image/png;base64" in html, name  # executed: figures are embedded
     assert "identical to the serial map: True" in _text(site, "tutorials/t5_map")
-    assert "Table 1 of McCoy" not in _text(site, "paper")  # the page's own heading instead
+    assert 'id="table-1-of-mccoy' not in _text(site, "paper")  # no second page title
     assert "θ^-1/2" in _text(site, "paper")
     for key in ("fig2", "fig3", "fig4", "fig5", "fig6", "fig_lam23"):
         assert (site / "paper" / f"{key}.png").is_file(), key
