@@ -71,6 +71,7 @@ plugins:
       include: ["tutorials/*.py"]
       execute: !ENV [GRANMIX_DOCS_EXECUTE, true]
       allow_errors: false
+      cache: false  # execute against the current code on every build, never stale outputs
       include_source: true
       kernel_name: python3
   - mkdocstrings:
