@@ -131,6 +131,8 @@ def test_bad_physical_inputs_are_refused():
     with pytest.raises(ParameterError, match="bulk volume"):
         mixer(particle_mass=X_M, lump_size=10, **{**kw, "bulk_volume": -1})
     dm = mixer(particle_mass=X_M, lump_size=10, **kw)
+    with pytest.raises(ParameterError, match="give theta"):
+        granmix.solve(MixingModel())
     with pytest.raises(ParameterError, match="need a DimensionalModel"):
         granmix.solve(MixingModel(), t=[0, 1])
     with pytest.raises(ParameterError, match="not both"):

@@ -92,6 +92,9 @@ def solve(model: MixingModel | dict, theta=None, method: str = "auto", *, t=None
         from ..physical import solve_dimensional
 
         return solve_dimensional(model, theta, method, t=t, **options)
+    if theta is None:
+        raise ParameterError("give theta (dimensionless times), or t= in seconds with a "
+                             "DimensionalModel")
     if isinstance(model, dict):
         model = MixingModel(**model)
     name = choose_method(model) if method == "auto" else method
