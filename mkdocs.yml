@@ -27,6 +27,7 @@ nav:
       - particles: commands/particles.md
       - map: commands/map.md
       - example: commands/example.md
+      - explore: explore.md
   - Tutorials:
       - 1. The paper in 10 minutes: tutorials/t1_paper.py
       - 2. A real mixer in physical units: tutorials/t2_physical.py
