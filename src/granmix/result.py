@@ -334,7 +334,7 @@ class MixingResult:
         return meta
 
     def plot(self, axes=None, label: str | None = None):
-        """Plot C0, Cavg/Cavg_0 and C1 against θ (log axes); returns the axes."""
+        """Plot C0, Cavg/Cavg_0 and C1 against θ (log axes); returns the matplotlib Figure."""
         from .plotting import plot_result
 
         return plot_result(self, axes=axes, label=label)
@@ -388,7 +388,12 @@ def column_attrs(name: str) -> dict[str, str]:
             return {"long_name": text + COLUMN_ATTRS[base][0], "units": COLUMN_ATTRS[base][1]}
     if name == "nodes_used":
         return {"long_name": "quadrature nodes in use", "units": "1"}
-    return {"long_name": name, "units": "1"}
+    return {"long_name": name}  # units unknown: none claimed
+
+
+def declare_column(name: str, long_name: str, units: str) -> None:
+    """Declare the CF ``long_name`` and ``units`` of an extra column (e.g. physical units)."""
+    COLUMN_ATTRS[name] = (long_name, units)
 
 
 def _optional_float(v) -> float | None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from .. import io
+from .. import io, physical
 from ..errors import GranmixError
 from ..solvers import METHODS, get_solver, solve
 from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args, warn
@@ -109,6 +109,8 @@ def add_parser(sub):
         elif kinds <= {"float", "int", "seed"}:
             kw["type"] = _number
         g.add_argument(flag, metavar=name.upper(), **kw)
+    physical.add_cli_arguments(p)
+    p.set_defaults(_defaults={a.dest: a.default for a in p._actions})
     o = p.add_argument_group("output")
     o.add_argument("--format", choices=("csv", "json"), default="csv",
                    help="csv: one row per theta at full precision; json: columns and metadata")
@@ -118,18 +120,22 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    model = model_from_args(args)
-    theta = theta_from_args(args, model=model)
     options = {key[len("opt_"):]: value for key, value in vars(args).items()
                if key.startswith("opt_") and value is not None}
-    result = solve(model, theta, method=args.method, **options)
+    if args.physical:
+        result, columns = physical.solve_from_cli_args(args, options, warn)
+    else:
+        physical.refuse_si_without_physical(args)
+        model = model_from_args(args)
+        result = solve(model, theta_from_args(args, model=model), method=args.method,
+                       **options)
+        columns = result.columns()
     if result.status == "failed":
         raise GranmixError(result.message)
     if args.format == "csv":
-        text = io.table_to_csv(result.columns())
+        text = io.table_to_csv(columns)
     else:
-        text = io.to_json({"metadata": result.metadata(json_safe=True),
-                           "columns": result.columns()})
+        text = io.to_json({"metadata": result.metadata(json_safe=True), "columns": columns})
     io.emit(text, args.output)
     report_limits(result)
     return 0
