@@ -1,50 +1,61 @@
 r"""Maps of mixing behaviour over parameter space, serial, on local cores or on a Dask cluster.
 
 :func:`parameter_map` solves the model at every point of a grid of parameters (any fields
-of :class:`~granmix.model.MixingModel`: α, β, N, ν, λ, q, C0_0, ...) and reduces each
-solution to a few numbers:
+of :class:`~granmix.model.MixingModel`: α, β, N, ν, λ, q, C0_0, ...) with
+:func:`granmix.solve_batch` and keeps, per point, the measures of the solution itself
+(:data:`MEASURES`; see :mod:`granmix.solvers.batch`): the mixing time and the validity
+horizon by root finding, the maximum of :math:`C^{(0)}` and its θ by maximisation, the end
+values, and the tail law of :math:`C^{(1)}` (``tail_exponent`` of a power law,
+``tail_rate`` of an exponential, each NaN where the other holds). ``mixing_status`` says,
+for every cell, whether the target was reached, reached past the validity horizon, not
+reached by θ_max, never reachable, or cut short by the solver.
 
-``mixing_time``
-    θ at which the mixing effectiveness S (Eq. 15) first reaches ``target_S``;
-``horizon``
-    the validity horizon, θ where the mean cluster size C^avg falls below one particle;
-``intensity_end``, ``scale_end``
-    :math:`C^{(1)}` and :math:`C^{avg}/C^{avg}_0` at the last θ solved;
-``clusters_max``, ``theta_clusters_max``
-    the maximum of :math:`C^{(0)}` and where it occurs (Fig. 5a's maximum);
-``tail_slope``
-    local log-log slope of :math:`C^{(1)}` over the last decade solved (Table 1's exponent
-    for power laws; steeply negative for exponential decay);
-``theta_end``
-    the last θ solved (less than requested where a solver stopped at its horizon).
+The θ grid of each solve starts, unless ``theta_min`` is given, where the fastest process
+first acts (:func:`granmix.solvers.batch.default_theta_min` over the corners of the grid);
+the measures do not depend on the grid.
 
-The result is an :class:`xarray.Dataset` with one dimension per swept parameter, written to
-NetCDF by the CLI (``granmix map``). Points are evaluated in chunks; ``scheduler`` chooses
-where: ``"serial"``, ``"processes"`` (all local cores), ``"dask"`` (a local Dask cluster) or
-the address of a running Dask scheduler (``"tcp://host:8786"``) to use many machines.
-The numbers do not depend on the scheduler.
+The grid is cut into rectangular chunks. ``scheduler`` chooses where they run: ``"serial"``,
+``"processes"`` (local cores), ``"dask"`` (a local Dask cluster) or the address of a running
+Dask scheduler (``"tcp://host:8786"``); the numbers do not depend on the scheduler. On Dask a
+chunk whose worker dies is run again (``retries``).
+
+With ``output="map.zarr"`` every finished chunk is written at once into its region of a Zarr
+store, and marked in its ``chunk_done`` array; ``resume=True`` completes an interrupted map
+without recomputing a finished chunk. A store interrupted by a signal is kept, with
+``attrs["complete"] = False``; one interrupted before its first chunk is removed.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
+import logging
 import math
 import os
-from collections.abc import Sequence
+import shutil
+import signal
+import threading
+import uuid
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as local_as_completed
 from dataclasses import fields
+from pathlib import Path
 
 import numpy as np
 
 from .errors import ParameterError
-from .metrics import local_slope, mixing_time
 from .model import MixingModel
-from .solvers import solve, theta_grid
+from .solvers.base import theta_grid
+from .solvers.batch import MEASURES as SOLUTION_MEASURES
+from .solvers.batch import METHOD_CODES, MIXING_STATUS, STATUS, default_theta_min
 
-#: Quantities computed at every grid point, in output order.
-MEASURES = ("mixing_time", "horizon", "intensity_end", "scale_end", "clusters_max",
-            "theta_clusters_max", "tail_slope", "theta_end")
+#: Quantities stored at every grid point, in output order.
+MEASURES = SOLUTION_MEASURES
+#: Integer codes stored with each point (their meanings are in the variables' attrs).
+CODES = {"mixing_status": MIXING_STATUS, "status": STATUS, "method": METHOD_CODES}
+
+log = logging.getLogger(__name__)
 
 _SWEEPABLE = {f.name for f in fields(MixingModel) if f.init} - {
     "kernel", "detachment", "attachment", "aggregation", "breakage"}
@@ -82,49 +93,161 @@ def parse_axis(text: str) -> tuple[str, np.ndarray]:
     return name, values
 
 
-def measure(model: MixingModel, theta: np.ndarray, method: str, target_S: float) -> dict:
-    """Solve one model and reduce the solution to :data:`MEASURES` (NaN where undefined)."""
-    res = solve(model, theta, method=method)
-    th = res.theta
-    out = dict.fromkeys(MEASURES, math.nan)
-    t_mix = mixing_time(res, S=target_S)
-    out["mixing_time"] = math.nan if t_mix is None else t_mix
-    out["horizon"] = math.nan if res.horizon is None else res.horizon
-    out["intensity_end"] = float(res.C1[-1])
-    out["scale_end"] = float(res.Cavg_norm[-1])
-    k = int(np.argmax(res.C0))
-    out["clusters_max"], out["theta_clusters_max"] = float(res.C0[k]), float(th[k])
-    out["theta_end"] = float(th[-1])
-    last = th[th > 0]
-    if last.size:
-        try:
-            out["tail_slope"] = local_slope(th, res.C1, last[-1] / 10, last[-1])
-        except ParameterError:
-            pass
+def _changes(names, point) -> dict:
+    ch = dict(zip(names, point, strict=True))
+    if "daughters" in ch:
+        ch["daughters"] = int(round(ch["daughters"]))
+    return ch
+
+
+def _evaluate_block(base_kw: dict, names: Sequence[str], block_values: Sequence[Sequence[float]],
+                    theta, method, target_S, rtol, options, threads=None) -> dict:
+    """Solve one rectangular block of the grid; returns measure -> array of its shape."""
+    from .solvers.batch import solve_batch
+
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    model0 = MixingModel(**base_kw)
+    shape = tuple(len(v) for v in block_values)
+    models = [model0.with_(**_changes(names, p)) for p in itertools.product(*block_values)]
+    ds = solve_batch(models, theta, method=method, rtol=rtol, target_S=target_S,
+                     second_moment=False, **options)
+    out = {m: ds[m].values.reshape(shape) for m in MEASURES}
+    out.update({c: ds[c].values.reshape(shape) for c in CODES})
     return out
 
 
-def _evaluate_chunk(base: dict, names: Sequence[str], points: Sequence[tuple], theta, method,
-                    target_S) -> list[dict]:
-    model0 = MixingModel(**base)
-    rows = []
-    for values in points:
-        changes = dict(zip(names, values, strict=True))
-        if "daughters" in changes:
-            changes["daughters"] = int(round(changes["daughters"]))
-        rows.append(measure(model0.with_(**changes), theta, method, target_S))
-    return rows
+def block_shape(shape: Sequence[int], chunk_size: int) -> tuple[int, ...]:
+    """Rectangular chunk of about ``chunk_size`` points: whole trailing axes first."""
+    block = [1] * len(shape)
+    size = 1
+    for d in range(len(shape) - 1, -1, -1):
+        if size * shape[d] <= chunk_size:
+            block[d] = shape[d]
+            size *= shape[d]
+        else:
+            block[d] = max(1, chunk_size // size)
+            break
+    return tuple(block)
 
 
-def _chunks(seq, size):
-    for i in range(0, len(seq), size):
-        yield i, seq[i:i + size]
+def _blocks(shape, block):
+    ranges = [range(0, n, b) for n, b in zip(shape, block, strict=True)]
+    for starts in itertools.product(*ranges):
+        yield tuple(slice(s, min(s + b, n)) for s, b, n in zip(starts, block, shape, strict=True))
+
+
+def _corners(base: MixingModel, names, values) -> list[MixingModel]:
+    """Models at the corners of the grid: the initial rates are monotone in each parameter."""
+    ends = [sorted({float(v.min()), float(v.max())}) for v in values]
+    return [base.with_(**_changes(names, p)) for p in itertools.product(*ends)]
+
+
+class _Store:
+    """A Zarr store of one map: measure arrays in chunk regions, ``chunk_done`` marks."""
+
+    def __init__(self, path, names, values, block, n_chunks, settings, resume):
+        import zarr
+
+        self.path = Path(path)
+        self.created = False
+        if self.path.exists():
+            if not resume:
+                raise ParameterError(f"{self.path} exists: pass --resume to complete it, or "
+                                     "remove it first")
+            try:
+                self.group = zarr.open_group(str(self.path), mode="r+")
+                stored = json.loads(self.group.attrs["granmix_map"])
+            except Exception:  # noqa: BLE001 - any unreadable store gets one clear line
+                raise ParameterError(f"{self.path} is not a granmix map store") from None
+            if stored != settings:
+                diff = sorted(k for k in set(stored) | set(settings)
+                              if stored.get(k) != settings.get(k))
+                raise ParameterError(f"{self.path} was made with other settings "
+                                     f"({', '.join(diff)}): cannot resume it with these")
+            self.done = self.group["chunk_done"][:].astype(bool)
+            return
+        shape = tuple(len(v) for v in values)
+        self.group = zarr.open_group(str(self.path), mode="w")
+        self.created = True
+        for name, v in zip(names, values, strict=True):
+            self.group.create_array(name, data=np.asarray(v, dtype=float),
+                                    dimension_names=[name])
+        for m in MEASURES:
+            self.group.create_array(m, shape=shape, chunks=block, dtype="f8",
+                                    fill_value=np.nan, dimension_names=list(names))
+        for c, meanings in CODES.items():
+            arr = self.group.create_array(c, shape=shape, chunks=block, dtype="i1",
+                                          fill_value=-1, dimension_names=list(names))
+            arr.attrs.update(flag_values=list(range(len(meanings))),
+                             flag_meanings="; ".join(meanings), missing_value=-1)
+        self.group.create_array("chunk_done", shape=(n_chunks,), chunks=(n_chunks,),
+                                dtype="u1", fill_value=0, dimension_names=["chunk"])
+        self.group.attrs.update(granmix_map=json.dumps(settings), complete=False)
+        self.done = np.zeros(n_chunks, dtype=bool)
+
+    def write(self, index: int, region, block: dict):
+        for name, arr in block.items():
+            self.group[name][region] = arr
+        self.done[index] = True
+        self.group["chunk_done"][:] = self.done.astype("u1")  # after the data: crash-safe
+
+    def finish(self):
+        self.group.attrs["complete"] = True
+
+    def discard_if_empty(self):
+        if self.created and not self.done.any():
+            shutil.rmtree(self.path, ignore_errors=True)
+            return True
+        return False
+
+
+def open_map(path):
+    """The map in a Zarr store as an :class:`xarray.Dataset` (warns if it is incomplete)."""
+    import xarray as xr
+
+    ds = xr.open_zarr(str(path), consolidated=False).drop_vars("chunk_done", errors="ignore")
+    ds = ds.load()
+    if not ds.attrs.get("complete", False):
+        import warnings
+
+        warnings.warn(f"{path} is an incomplete map: finish it with --resume", stacklevel=2)
+    else:  # every cell is written: the codes are integers again
+        for c in CODES:
+            attrs = ds[c].attrs
+            ds[c] = ds[c].astype(np.int8)
+            ds[c].attrs.update(attrs)
+    return ds
+
+
+class _Terminate:
+    """Turn SIGTERM into KeyboardInterrupt for the duration (main thread only)."""
+
+    def __enter__(self):
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            def handler(signum, frame):
+                raise KeyboardInterrupt(f"signal {signum}")
+
+            self.previous = signal.signal(signal.SIGTERM, handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGTERM, self.previous)
+        return False
 
 
 def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
-                  theta_max: float = 1e4, points: int = 200, method: str = "auto",
-                  target_S: float = 0.99, scheduler: str = "serial", workers: int | None = None,
-                  chunk_size: int = 16, progress: bool | None = None):
+                  theta_max: float = 1e4, theta_min: float | None = None, points: int = 200,
+                  method: str = "auto", target_S: float = 0.99, rtol: float = 1e-8,
+                  scheduler: str = "serial", workers: int | None = None,
+                  chunk_size: int | None = None, progress: bool | None = None,
+                  output: str | os.PathLike | None = None, resume: bool = False,
+                  retries: int = 3, options: dict | None = None,
+                  report: Callable[[str], None] | None = None):
     """Evaluate :data:`MEASURES` on the Cartesian grid of ``axes`` around ``base``.
 
     Parameters
@@ -134,89 +257,166 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     axes : dict
         Parameter name -> values (names of :class:`MixingModel` fields, e.g. ``beta``,
         ``alpha``, ``daughters``, ``nu``, ``lam``, ``q``, ``c00``).
-    theta_max, points : float, int
-        Each solve uses a log θ grid from 1e-3 θ_max to θ_max (plus θ = 0).
+    theta_max, theta_min, points : float, float or None, int
+        Each solve runs to θ_max on a log grid of ``points`` from θ_min (default: where the
+        fastest process first acts, :func:`~granmix.solvers.batch.default_theta_min`).
     method : str
-        Solver method (``auto`` takes the closed forms, moment ODEs or QMOM as they apply).
+        ``auto`` (compiled moment ODEs for ν = 1, closed forms for ν = 0, QMOM otherwise) or
+        a solver name; ``options`` are passed to the ordinary solvers.
     target_S : float
         Mixing effectiveness defining ``mixing_time``.
+    rtol : float
+        Relative tolerance of the batch integrator (default 1e-8).
     scheduler : str
         ``serial``, ``processes``, ``dask`` (local cluster) or a Dask scheduler address.
     workers : int, optional
         Local worker processes (default: all cores).
-    chunk_size : int
-        Grid points per task.
+    chunk_size : int, optional
+        Points per task (default: about four tasks per worker, at most 4096 points).
     progress : bool, optional
         Show a progress bar (default: when stderr is a terminal).
+    output : path, optional
+        A Zarr store (``.zarr``) written chunk by chunk; the Dataset is also returned.
+    resume : bool
+        Complete the store at ``output``, skipping its finished chunks.
+    retries : int
+        Times Dask runs a chunk again after its worker died.
+    report : callable, optional
+        Receives one-line messages (chunks skipped on resume, interruption); default: log.
 
     Returns
     -------
     xarray.Dataset
-        One variable per measure, dims = the swept parameters, attrs = the base model.
+        One variable per measure and code, dims = the swept parameters, attrs = the settings.
     """
     import xarray as xr
     from tqdm.auto import tqdm
 
+    say = report or log.info
     if not isinstance(base, MixingModel):
         raise ParameterError("base must be a MixingModel")
     if not axes:
         raise ParameterError("give at least one parameter axis to sweep")
-    if not 0 < target_S <= base.c10:
-        raise ParameterError(f"target S must lie in (0, C1_0 = {base.c10:g}], got {target_S}")
-    if chunk_size < 1:
+    if not 0 < target_S <= 1.0:
+        raise ParameterError(f"target S must lie in (0, 1], got {target_S}")
+    if chunk_size is not None and chunk_size < 1:
         raise ParameterError("chunk size must be >= 1")
+    if retries < 0:
+        raise ParameterError("retries must be >= 0")
+    if resume and output is None:
+        raise ParameterError("--resume needs the store to complete (-o map.zarr)")
     names = list(axes)
     for n in names:
         if n not in _SWEEPABLE:
             raise ParameterError(f"cannot sweep {n!r}")
     values = [np.asarray(axes[n], dtype=float) for n in names]
-    grid = list(itertools.product(*[v.tolist() for v in values]))
-    theta = theta_grid(theta_max, points, log=True)
-    # validate every point before distributing work: errors name the parameter at once
-    for point in grid:
-        ch = dict(zip(names, point, strict=True))
-        if "daughters" in ch:
-            if ch["daughters"] != round(ch["daughters"]):
-                raise ParameterError(f"daughters must be integers, got {ch['daughters']}")
-            ch["daughters"] = int(ch["daughters"])
-        base.with_(**ch)
+    # validate every value before distributing work: errors name the parameter at once
+    for n, v in zip(names, values, strict=True):
+        if n == "daughters" and np.any(v != np.round(v)):
+            raise ParameterError(f"daughters must be integers, got {v[v != np.round(v)][0]}")
+        for x in v:
+            base.with_(**_changes([n], [x]))
+    if theta_min is None:
+        theta_min = min(default_theta_min(_corners(base, names, values)), 1e-3 * theta_max)
+    theta = theta_grid(theta_max, points, log=True, theta_min=theta_min)
+    shape = tuple(v.size for v in values)
+    n_points = int(np.prod(shape))
+    n_workers = 1 if scheduler == "serial" else (workers or os.cpu_count() or 1)
+    if chunk_size is None:
+        chunk_size = max(1, min(4096, math.ceil(n_points / (4 * n_workers))))
+    block = block_shape(shape, chunk_size)
+    regions = list(_blocks(shape, block))
     base_kw = base.to_dict()
-    tasks = list(_chunks(grid, chunk_size))
-    rows: list[dict | None] = [None] * len(grid)
-    bar = tqdm(total=len(grid), desc="parameter map", unit="point",
+    options = dict(options or {})
+    settings = {"axes": {n: v.tolist() for n, v in zip(names, values, strict=True)},
+                "base": {k: (str(v) if isinstance(v, bool) else v) for k, v in base_kw.items()},
+                "theta_max": float(theta_max), "theta_min": float(theta_min),
+                "points": int(points), "method": method, "target_S": float(target_S),
+                "rtol": float(rtol), "options": {k: repr(v) for k, v in options.items()},
+                "block": list(block)}
+    arrays = {m: np.full(shape, np.nan) for m in MEASURES}
+    arrays.update({c: np.full(shape, -1, dtype=np.int8) for c in CODES})
+    store = None
+    if output is not None:
+        if not str(output).endswith(".zarr"):
+            raise ParameterError(f"chunked output goes to a Zarr store (.zarr), got {output}")
+        store = _Store(output, names, values, block, len(regions), settings, resume)
+    todo = list(range(len(regions)))
+    if store is not None and store.done.any():
+        skipped = [i for i in todo if store.done[i]]
+        todo = [i for i in todo if not store.done[i]]
+        say(f"resume: skipping {len(skipped)} of {len(regions)} finished chunks "
+            f"({_ranges(skipped)}); computing {len(todo)}")
+        for i in skipped:
+            for name in arrays:
+                arrays[name][regions[i]] = store.group[name][regions[i]]
+    bar = tqdm(total=sum(_size(regions[i]) for i in todo), desc="parameter map", unit="point",
                disable=None if progress is None else not progress, leave=False)
 
-    def store(start, result):
-        rows[start:start + len(result)] = result
-        bar.update(len(result))
+    def store_chunk(index, result):
+        region = regions[index]
+        for name, arr in result.items():
+            arrays[name][region] = arr
+        if store is not None:
+            store.write(index, region, result)
+        bar.update(_size(region))
+
+    def task(index):
+        block_values = [v[s].tolist() for v, s in zip(values, regions[index], strict=True)]
+        return (base_kw, names, block_values, theta, method, target_S, rtol, options)
 
     try:
-        if scheduler == "serial":
-            for start, pts in tasks:
-                store(start, _evaluate_chunk(base_kw, names, pts, theta, method, target_S))
-        elif scheduler == "processes":
-            n = workers or os.cpu_count() or 1
-            with ProcessPoolExecutor(max_workers=n) as pool:
-                futs = {pool.submit(_evaluate_chunk, base_kw, names, pts, theta, method,
-                                    target_S): start for start, pts in tasks}
-                for fut in local_as_completed(futs):
-                    store(futs[fut], fut.result())
-        else:
-            _run_dask(scheduler, workers, tasks, base_kw, names, theta, method, target_S, store)
+        with _Terminate():
+            if scheduler == "serial":
+                for i in todo:
+                    store_chunk(i, _evaluate_block(*task(i)))
+            elif scheduler == "processes":
+                pool = ProcessPoolExecutor(max_workers=n_workers)
+                try:
+                    futs = {pool.submit(_evaluate_block, *task(i), threads=1): i for i in todo}
+                    for fut in local_as_completed(futs):
+                        store_chunk(futs[fut], fut.result())
+                finally:
+                    pool.shutdown(wait=False, cancel_futures=True)
+            else:
+                _run_dask(scheduler, workers, todo, task, store_chunk, retries, say)
+    except KeyboardInterrupt:
+        if store is not None:
+            if store.discard_if_empty():
+                say(f"interrupted before the first chunk: removed {store.path}")
+            else:
+                say(f"interrupted: {int(store.done.sum())} of {len(regions)} chunks are in "
+                    f"{store.path}; complete it with --resume")
+        raise
     finally:
         bar.close()
-    shape = tuple(v.size for v in values)
-    data = {m: (names, np.array([r[m] for r in rows], dtype=float).reshape(shape))
-            for m in MEASURES}
+    data = {m: (names, arrays[m]) for m in MEASURES}
+    for c, meanings in CODES.items():
+        data[c] = (names, arrays[c], {"flag_values": list(range(len(meanings))),
+                                      "flag_meanings": "; ".join(meanings)})
     ds = xr.Dataset(data, coords={n: v for n, v in zip(names, values, strict=True)})
-    ds.attrs.update({f"base_{k}": (str(v) if isinstance(v, bool) else v)
-                     for k, v in base_kw.items()})
-    ds.attrs.update(theta_max=float(theta_max), points=int(points), method=method,
-                    target_S=float(target_S))
+    ds.attrs.update({f"base_{k}": v for k, v in settings["base"].items()})
+    ds.attrs.update({k: settings[k] for k in ("theta_max", "theta_min", "points", "method",
+                                              "target_S", "rtol")})
+    if store is not None:
+        store.finish()
     return ds
 
 
-def _run_dask(scheduler, workers, tasks, base_kw, names, theta, method, target_S, store):
+def _size(region) -> int:
+    return int(np.prod([s.stop - s.start for s in region]))
+
+
+def _ranges(indices) -> str:
+    """'0-3, 5, 7-8' for [0, 1, 2, 3, 5, 7, 8]."""
+    parts = []
+    for _, grp in itertools.groupby(enumerate(indices), lambda p: p[1] - p[0]):
+        run = [v for _, v in grp]
+        parts.append(f"{run[0]}" if len(run) == 1 else f"{run[0]}-{run[-1]}")
+    return ", ".join(parts)
+
+
+def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:  # pragma: no cover - the dask extra is installed by make
@@ -237,11 +437,17 @@ def _run_dask(scheduler, workers, tasks, base_kw, names, theta, method, target_S
         raise ParameterError(f"invalid scheduler {scheduler!r}: choose serial, processes, dask "
                              "or a scheduler address such as tcp://host:8786")
     try:
-        futures = [client.submit(_evaluate_chunk, base_kw, names, pts, theta, method, target_S,
-                                 pure=False) for _, pts in tasks]
-        starts = {f.key: start for f, (start, _) in zip(futures, tasks, strict=True)}
+        n_workers = len(client.scheduler_info().get("workers", {}))
+        say(f"dask: {n_workers} worker(s) at {client.scheduler.address}")
+        token = uuid.uuid4().hex[:12]
+        futures, chunk_of = [], {}
+        for i in todo:
+            fut = client.submit(_evaluate_block, *task(i), threads=1, pure=False,
+                                retries=retries, key=f"granmix-map-{token}-{i}")
+            futures.append(fut)
+            chunk_of[fut.key] = i
         for fut in as_completed(futures):
-            store(starts[fut.key], fut.result())
+            store_chunk(chunk_of[fut.key], fut.result())
     finally:
         client.close()
         if cluster is not None:

@@ -9,13 +9,28 @@ from . import pyplot
 TITLES = {
     "mixing_time": "mixing time θ (S reaches target)",
     "horizon": "validity horizon θ (C^avg = 1)",
-    "intensity_end": "intensity of segregation at θ_max",
-    "scale_end": "C^avg/C^avg_0 at θ_max",
     "clusters_max": "max C^(0)",
     "theta_clusters_max": "θ of max C^(0)",
-    "tail_slope": "tail slope d ln C^(1)/d ln θ",
+    "intensity_end": "intensity of segregation C^(1) at θ_end",
+    "scale_end": "C^avg/C^avg_0 at θ_end",
+    "tail_exponent": "tail exponent p, C^(1) ~ θ^p (power law)",
+    "tail_rate": "tail rate k, C^(1) ~ e^(-kθ) (exponential)",
     "theta_end": "last θ solved",
+    "dispersal_time": "dispersal θ (C^(1) = 0)",
 }
+#: Hatching of the cells whose mixing time is missing or doubtful, by ``mixing_status`` code.
+MARKS = {1: ("//", "reached past the validity horizon"),
+         2: ("..", "not reached by θ_max"),
+         3: ("xx", "never: target above the final S"),
+         4: ("\\\\", "solver stopped before the target")}
+#: Why another measure is blank.
+BLANK = {"tail_exponent": "blank: exponential tail (see tail rate), or no decay",
+         "tail_rate": "blank: power-law tail (see tail exponent), or no decay",
+         "horizon": "blank: C^avg stays above 1 up to θ_end",
+         "dispersal_time": "blank: the cluster mass never reaches 0",
+         "mixing_time": "blank: see the hatching"}
+_LOG_SCALE = ("mixing", "horizon", "theta", "intensity", "scale", "clusters", "tail_rate",
+              "dispersal")
 
 
 def _is_log(v) -> bool:
@@ -33,43 +48,94 @@ def _edges(v):
     return np.exp(e) if _is_log(v) else e
 
 
-def plot_map(ds, measures=("mixing_time", "horizon", "tail_slope"), path=None):
-    """One panel per measure: a heat map over two swept parameters, or a curve over one.
+def plot_map(ds, measures=None, path=None):
+    """One panel per measure (default: every measure in ``ds``), heat maps over two swept
+    parameters or curves over one.
 
-    Log colour scales for times; blank cells where a measure is undefined (NaN), e.g. a
-    mixing time not reached within θ_max.
+    Log colour scales for times and positive sizes. Cells whose mixing time is missing or
+    doubtful carry the hatching of :data:`MARKS` in the mixing-time panel (markers on a
+    curve), with the reason in its legend; each panel's note says why its blank cells are
+    blank.
     """
+    from matplotlib.patches import Patch
+
     plt = pyplot()
-    dims = list(ds.dims)
+    if measures is None:
+        from ..sweep import MEASURES
+
+        measures = [m for m in MEASURES if m in ds]
+    dims = [d for d in ds["mixing_time"].dims] if "mixing_time" in ds else list(ds.dims)
     if len(dims) > 2:
         raise ValueError("plot_map draws maps over one or two parameters")
-    fig, axes = plt.subplots(1, len(measures), figsize=(4.3 * len(measures), 3.6),
+    ncol = min(4, len(measures))
+    nrow = -(-len(measures) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.9 * nrow),
                              constrained_layout=True, squeeze=False)
-    for ax, name in zip(axes[0], measures, strict=True):
-        da = ds[name]
+    status = ds["mixing_status"].values if "mixing_status" in ds else None
+    for ax, name in zip(axes.ravel(), measures, strict=False):
+        z = np.asarray(ds[name].values, dtype=float)
         if len(dims) == 1:
             x = ds[dims[0]].values
-            ax.plot(x, da.values, "o-")
+            ax.plot(x, z, "o-")
             ax.set_xlabel(dims[0])
-            ax.set_ylabel(TITLES.get(name, name))
             if _is_log(x):
                 ax.set_xscale("log")
-        else:
-            y, x = ds[dims[0]].values, ds[dims[1]].values
-            z = da.values
-            from matplotlib.colors import LogNorm
-
             positive = np.isfinite(z) & (z > 0)
-            norm = LogNorm() if name.startswith(("mixing", "horizon", "theta", "intensity",
-                                                  "scale")) and positive.any() else None
-            mesh = ax.pcolormesh(_edges(x), _edges(y), np.ma.masked_invalid(z), norm=norm)
-            fig.colorbar(mesh, ax=ax)
+            if name.startswith(_LOG_SCALE) and positive.any():
+                ax.set_yscale("log")
+            if name == "mixing_time" and status is not None:
+                for code, (_, why) in MARKS.items():
+                    hit = status == code
+                    if hit.any():
+                        ax.plot(x[hit], np.where(np.isfinite(z[hit]), z[hit],
+                                                 np.nanmax(z) if np.isfinite(z).any() else 1),
+                                "x", ms=9, label=why)
+                if (status > 0).any():
+                    ax.legend(fontsize=7)
+        else:
+            from matplotlib.colors import ListedColormap, LogNorm
+
+            y, x = ds[dims[0]].values, ds[dims[1]].values
+            ex, ey = _edges(x), _edges(y)
+            positive = np.isfinite(z) & (z > 0)
+            norm = LogNorm() if name.startswith(_LOG_SCALE) and positive.any() else None
+            if norm is not None:
+                z = np.where(z > 0, z, np.nan)
+            if np.isfinite(z).any():
+                mesh = ax.pcolormesh(ex, ey, np.ma.masked_invalid(z), norm=norm)
+                fig.colorbar(mesh, ax=ax)
+            if name == "mixing_time" and status is not None:
+                handles = []
+                for code, (hatch, why) in MARKS.items():
+                    hit = status == code
+                    if hit.any():
+                        ax.pcolor(ex, ey, np.ma.masked_where(~hit, hit.astype(float)),
+                                  cmap=ListedColormap(["none"]), hatch=hatch,
+                                  edgecolors="0.2", linewidth=0.0)
+                        handles.append(Patch(facecolor="white", edgecolor="k", hatch=hatch,
+                                             label=why))
+                if handles:
+                    ax.legend(handles=handles, fontsize=7, loc="upper right")
             for vals, setter in ((x, ax.set_xscale), (y, ax.set_yscale)):
                 if _is_log(vals):
                     setter("log")
+            ax.set_xlim(ex[0], ex[-1])
+            ax.set_ylim(ey[0], ey[-1])
             ax.set_xlabel(dims[1])
             ax.set_ylabel(dims[0])
-        ax.set_title(TITLES.get(name, name))
+        ax.set_title(TITLES.get(name, name), fontsize=9)
+        raw = np.asarray(ds[name].values, dtype=float)
+        notes = []
+        if (~np.isfinite(raw)).any() and name in BLANK:
+            notes.append(f"{int((~np.isfinite(raw)).sum())} cell(s) {BLANK[name]}")
+        if name.startswith(_LOG_SCALE) and (raw <= 0).any():
+            notes.append(f"{int((raw <= 0).sum())} cell(s) blank: 0 (below 1e-308, or no "
+                         "mass left) on the log scale")
+        if notes:
+            ax.text(0.01, 0.01, "\n".join(notes), fontsize=6.5, transform=ax.transAxes,
+                    va="bottom", ha="left")
+    for ax in axes.ravel()[len(measures):]:
+        ax.set_visible(False)
     if path is not None:
         from . import save_figure
 

@@ -432,8 +432,6 @@ def solve_batch(models: Sequence[MixingModel], theta, *, method: str = "auto",
         ``mixing_status`` and ``method`` (codes in their ``flag_meanings``).
         Rows past a solver's early stop are NaN and the point's ``status`` says why.
     """
-    import xarray as xr
-
     models = list(models)
     for m in models:
         if not isinstance(m, MixingModel):
