@@ -13,9 +13,11 @@ from .kernels import FragmentationKernel
 from .model import DimensionalModel, MixingModel
 from .result import MixingResult
 from .solvers import METHODS, choose_method, solve, theta_grid
+from .solvers.batch import solve_batch
 
 __version__ = "0.1.0"
 
 __all__ = ["MixingModel", "DimensionalModel", "MixingResult", "FragmentationKernel", "solve",
            "choose_method", "theta_grid", "METHODS", "GranmixError", "ParameterError",
            "InputFileError", "__version__"]
+__all__ += ["solve_batch"]

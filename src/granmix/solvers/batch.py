@@ -52,7 +52,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model import MixingModel
 from ..result import DISPERSED, STOPPED_OVERFLOW, SUCCESS
-from . import analytic, choose_method, solve
+from . import choose_method, solve
 from .base import check_theta
 
 #: Per-point measures, in output order.
@@ -116,6 +116,7 @@ def _s_final(model: MixingModel) -> float:
 
 def _params_row(model: MixingModel, target_S: float) -> np.ndarray:
     from . import _batch_numba as nb
+    from . import analytic
 
     row = np.zeros(nb.N_PARAMS)
     row[nb.P_B], row[nb.P_A], row[nb.P_C10] = model.beta_eff, model.alpha_eff, model.c10
@@ -142,8 +143,9 @@ def tail_law(rate_end: float, rate_tenth: float, theta_end: float) -> tuple[floa
     r"""(exponent, rate) of the tail of :math:`C^{(1)}` from :math:`k = -d\ln C^{(1)}/d\theta`
     at θ_end and θ_end/10: a power law where k fell more than :math:`\sqrt{10}`-fold over the
     decade (exponent :math:`-\theta k`, rate NaN), an exponential otherwise (rate k,
-    exponent NaN); both NaN where C1 does not decay."""
-    if not (rate_end > 0 and rate_tenth > 0 and theta_end > 0):
+    exponent NaN); both NaN where C1 does not decay (it levels off where C1_0 > 1:
+    :math:`\theta k < 10^{-9}` at the end)."""
+    if not (rate_end > 0 and rate_tenth > 0 and theta_end > 0) or theta_end * rate_end < 1e-9:
         return math.nan, math.nan
     if rate_end / rate_tenth < 10 ** -0.5:
         return -theta_end * rate_end, math.nan
@@ -177,6 +179,7 @@ def _finish_point(model, out, rate_end, rate_tenth, target_S):
 def _closed_form_point(model: MixingModel, theta, target_S, second_moment, rtol) -> dict:
     from scipy.optimize import brentq
 
+    from . import analytic
     from ._batch_numba import log_mass_rate
 
     out = _empty_point(theta.size)
