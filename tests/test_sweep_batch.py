@@ -7,8 +7,13 @@ import pytest
 
 import granmix
 from granmix.errors import ParameterError
-from granmix.solvers.batch import (MEASURES, default_theta_min, initial_rates,
-                                   solution_measures, solve_batch)
+from granmix.solvers.batch import (
+    MEASURES,
+    default_theta_min,
+    initial_rates,
+    solution_measures,
+    solve_batch,
+)
 from granmix.sweep import parameter_map
 
 CASES = [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]
