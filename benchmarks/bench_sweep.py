@@ -1,37 +1,159 @@
-"""Parameter map throughput: serial against all local cores and a local Dask cluster."""
+"""Parameter maps: the batch solver against a loop of solve_ivp, a four-case map, 1 vs 2 workers.
+
+Environment knobs (for a loaded machine): GRANMIX_BENCH_LOOP (points of the solve_ivp loop,
+default 10^4), GRANMIX_BENCH_MAP (points of the four-case map, default 10^6).
+"""
 
 from __future__ import annotations
 
+import math
 import os
+import time
 
+import numpy as np
 from timing import median_time
 
 import granmix
+from granmix.solvers.batch import default_theta_min, solve_batch
 from granmix.sweep import parameter_map
+
+THETA_MAX = 1e4
+
+
+def nu1_models(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return [granmix.MixingModel(nu=1.0, lam=float(rng.integers(0, 2)),
+                                alpha=float(10 ** rng.uniform(-1, 2)),
+                                beta=float(10 ** rng.uniform(-2, 0)),
+                                daughters=int(rng.integers(2, 11)),
+                                c00=float(10 ** rng.uniform(-5, -3))) for _ in range(n)]
+
+
+def raw_loop(models, theta, rtol=1e-8):
+    """The baseline: solve_ivp (LSODA) on the raw Eqs. 23-24, C0 and C1, one point at a time."""
+    from scipy.integrate import solve_ivp
+
+    out = np.empty((len(models), theta.size))
+    for k, m in enumerate(models):
+        b, a, lam = m.beta_eff, m.alpha_eff, m.lam
+
+        def rhs(t, y, b=b, a=a, lam=lam):
+            c0, c1 = y
+            return [b * c1 - a * c0 * c0, -(c1 * c1 if lam == 1 else c0 * c1)]
+
+        sol = solve_ivp(rhs, (0, theta[-1]), [m.c00, m.c10], method="LSODA", rtol=rtol,
+                        atol=1e-300, t_eval=theta)
+        out[k] = sol.y[1] if sol.success else np.nan
+    return out
+
+
+def accuracy(c1, ref):
+    """Median and 99th percentile over points of the largest relative error of C1."""
+    err = np.nanmax(np.abs(c1 / ref - 1), axis=1)
+    return float(np.median(err)), float(np.quantile(err, 0.99))
+
+
+def bench_batch_vs_loop():
+    import numba
+
+    n_loop = int(os.environ.get("GRANMIX_BENCH_LOOP", 10_000))
+    n = 10_000
+    models = nu1_models(n)
+    theta = np.geomspace(1e-4, THETA_MAX, 50)
+    theta = np.concatenate([[0.0], theta])
+    numba.set_num_threads(1)
+    t0 = time.perf_counter()
+    solve_batch(models[:2], theta)
+    first = time.perf_counter() - t0
+    batch = median_time(lambda: solve_batch(models, theta), 3)
+    loop = median_time(lambda: raw_loop(models[:n_loop], theta), 1)
+    per_batch, per_loop = batch.wall / n, loop.wall / n_loop
+    # accuracy on 200 points against the scalar moment ODEs at rtol 3e-14
+    idx = np.arange(0, n, n // 200)
+    ref = np.array([granmix.solve(models[i], theta).C1 for i in idx])
+    b_med, b_99 = accuracy(batch.result["C1"].values[idx], ref)
+    sub = [i for i in idx if i < n_loop]
+    l_med, l_99 = accuracy(loop.result[sub],
+                           ref[:len(sub)])
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return (per_batch, per_loop, first, b_med, b_99, l_med, l_99, n_loop)
+
+
+def four_case_axes(n):
+    """About n/4 points per (nu, lam) case over alpha, beta, N, C0_0."""
+    side = max(2, round((n / 4 / 9) ** (1 / 3)))
+    return {"alpha": np.geomspace(0.1, 100, side), "beta": np.geomspace(0.01, 1, side),
+            "daughters": [2, 3, 4, 5, 6, 8, 10, 12, 16], "c00": np.geomspace(1e-5, 1e-3, side)}
+
+
+def bench_map():
+    n = int(os.environ.get("GRANMIX_BENCH_MAP", 1_000_000))
+    axes = four_case_axes(n)
+    total, points, status = 0.0, 0, {}
+    for nu in (0.0, 1.0):
+        for lam in (0.0, 1.0):
+            t0 = time.perf_counter()
+            ds = parameter_map(granmix.MixingModel(nu=nu, lam=lam), axes,
+                               scheduler="processes", workers=2, progress=False,
+                               chunk_size=2048)
+            dt = time.perf_counter() - t0
+            total += dt
+            points += ds["mixing_time"].size
+            status[(nu, lam)] = (dt, ds["mixing_time"].size)
+    return total, points, status
+
+
+def bench_workers():
+    axes = {"beta": np.geomspace(0.01, 1, 100), "alpha": np.geomspace(1, 100, 100)}
+    base = granmix.MixingModel(nu=1)
+    times = {}
+    for w in (1, 2):
+        times[w] = median_time(lambda w=w: parameter_map(base, axes, scheduler="processes",
+                                                         workers=w, progress=False), 3).wall
+    return times
 
 
 def main() -> str:
-    base = granmix.MixingModel(nu=1, lam=0)
-    axes = {"beta": [0.01 * 1.5 ** k for k in range(8)], "alpha": [1, 3, 10, 30, 100]}
-    n = 40
-    rows = []
-    times = {}
-    for scheduler in ("serial", "processes", "dask"):
-        times[scheduler] = median_time(
-            lambda s=scheduler: parameter_map(base, axes, scheduler=s, chunk_size=4,
-                                              progress=False), 3).wall
-        rows.append(f"| {scheduler} | {times[scheduler]:.2f} s | {n / times[scheduler]:.1f} | "
-                    f"{times['serial'] / times[scheduler]:.2f} |")
+    per_batch, per_loop, first, b_med, b_99, l_med, l_99, n_loop = bench_batch_vs_loop()
+    total, points, status = bench_map()
+    workers = bench_workers()
+    full = total / points * 1e6
+    rows = [f"| ν = {nu:g}, λ = {lam:g} | {n} | {dt:.1f} s | {n / dt:,.0f} |"
+            for (nu, lam), (dt, n) in status.items()]
     return "\n".join([
-        "## Parameter maps (`granmix map`)",
+        "## Parameter maps at scale (`solve_batch`, `granmix map`, issue 14)",
         "",
-        f"Command: `.venv/bin/python benchmarks/run_all.py sweep`; {n} points of the ν = 1, "
-        f"λ = 0 moment ODEs (θ to 1e4), chunks of 4, {os.cpu_count()} cores; medians of 3 "
-        "(the local Dask time includes starting its cluster).",
+        "Command: `.venv/bin/python benchmarks/run_all.py sweep` (environment "
+        f"GRANMIX_BENCH_LOOP={n_loop}, GRANMIX_BENCH_MAP={points} in this run); "
+        f"{os.cpu_count()} cores; medians of 3 unless said.",
         "",
-        "| scheduler | wall time | points/s | speed-up over serial |",
+        "**Batch solver against a loop of `solve_ivp`** (10^4 random ν = 1 points, λ ∈ {0, 1}, "
+        "θ to 1e4 on 51 points, one core: numba threads = 1). The loop runs LSODA at rtol 1e-8 "
+        f"on the raw C0, C1 equations over {n_loop} of the points (one run). Accuracy: the "
+        "largest relative error of C1 over θ, median and 99th percentile over 200 points, "
+        "against the scalar moment ODEs at rtol 3e-14.",
+        "",
+        "| | per point | ratio | C1 error (median) | C1 error (99 %) |",
+        "|---|---|---|---|---|",
+        f"| loop of solve_ivp (LSODA, rtol 1e-8) | {per_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | "
+        f"{l_99:.1e} |",
+        f"| solve_batch (rtol 1e-8) | {per_batch * 1e3:.4f} ms | {per_loop / per_batch:.0f}× "
+        f"faster | {b_med:.1e} | {b_99:.1e} |",
+        "",
+        f"First call (compilation, or loading numba's on-disk cache): {first:.1f} s, not "
+        "included above.",
+        "",
+        f"**Four-case map**: {points} points (α, β, N, C0_0; each of the four integer (ν, λ) "
+        "cases) on local processes, 2 workers, chunks of 2048: "
+        f"{total:.1f} s, so {full / 60:.1f} min per 10^6 points by proportion.",
+        "",
+        "| case | points | wall time | points/s |",
         "|---|---|---|---|",
         *rows,
+        "",
+        "**1 against 2 local workers** (10^4 ν = 1 points, `--scheduler processes`): "
+        f"{workers[1]:.2f} s against {workers[2]:.2f} s, a speed-up of "
+        f"{workers[1] / workers[2]:.2f}×.",
     ])
 
 

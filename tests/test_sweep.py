@@ -24,7 +24,10 @@ def test_mixing_time_lam1_is_eq29():
     # lam = 1: S = theta/(1+theta) (Eq. 29) whatever alpha and beta: S = 0.99 at theta = 99
     ds = parameter_map(BASE, {"alpha": [1.0, 100.0], "beta": [0.01, 0.2]}, points=400,
                        progress=False)
-    np.testing.assert_allclose(ds["mixing_time"].values, 99.0, rtol=2e-3)
+    np.testing.assert_allclose(ds["mixing_time"].values, 99.0, rtol=1e-12)
+    # Table 1: C1 ~ theta^-1 for lam = 1, labelled as a power law
+    np.testing.assert_allclose(ds["tail_exponent"].values, -1.0, rtol=2e-4)
+    assert np.isnan(ds["tail_rate"].values).all()
     np.testing.assert_allclose(ds["intensity_end"].values, 1 / (1 + 1e4), rtol=1e-10)
     assert ds["mixing_time"].dims == ("alpha", "beta")
 
@@ -36,10 +39,28 @@ def test_point_matches_direct_solve_and_schedulers_agree():
     pooled = parameter_map(base, axes, progress=False, scheduler="processes", workers=2)
     for name in serial.data_vars:
         np.testing.assert_array_equal(serial[name].values, pooled[name].values)
-    theta = granmix.theta_grid(1e4, 200, log=True)
+    theta = np.concatenate([[0], np.geomspace(1e-4, 1e4, 20001)])
     res = granmix.solve(base.with_(beta=0.1, daughters=5), theta)
-    assert serial["horizon"].sel(beta=0.1, daughters=5) == pytest.approx(res.horizon)
-    assert serial["clusters_max"].sel(beta=0.1, daughters=5) == pytest.approx(res.C0.max())
+    assert serial["horizon"].sel(beta=0.1, daughters=5) == pytest.approx(res.horizon, rel=1e-6)
+    assert serial["clusters_max"].sel(beta=0.1, daughters=5) == pytest.approx(res.C0.max(),
+                                                                              rel=1e-6)
+
+
+def test_exponential_tail_reports_a_rate():
+    # nu = lam = 0: C1 ~ exp[-theta (N-1) beta/alpha] (Table 1), a rate, no exponent
+    ds = parameter_map(granmix.MixingModel(), {"alpha": [5.0, 10.0]}, progress=False)
+    np.testing.assert_allclose(ds["tail_rate"].values, [0.01, 0.005], rtol=1e-6)
+    assert np.isnan(ds["tail_exponent"].values).all()
+
+
+def test_theta_min_option_and_default():
+    base = granmix.MixingModel(nu=1)
+    ds = parameter_map(base, {"beta": [0.05]}, progress=False)
+    assert ds.attrs["theta_min"] == pytest.approx(1e-4)  # 0.05 / ((N-1) beta Cavg_0 = 500)
+    ds = parameter_map(base, {"beta": [0.05]}, theta_min=1e-2, progress=False)
+    assert ds.attrs["theta_min"] == 1e-2
+    assert main(["map", "--axis", "beta=0.05", "--theta-min", "20", "--theta-max", "10",
+                 "--scheduler", "serial"]) == 2
 
 
 def test_dask_cluster_address():
@@ -63,6 +84,8 @@ def test_bad_inputs():
         parameter_map(BASE, {"beta": [0.1]}, scheduler="gpu", progress=False)
     with pytest.raises(ParameterError, match="target"):
         parameter_map(BASE, {"beta": [0.1]}, target_S=1.5, progress=False)
+    with pytest.raises(ParameterError, match="Zarr"):
+        parameter_map(BASE, {"beta": [0.1]}, output="m.nc", progress=False)
 
 
 def test_cli_map_writes_netcdf_and_figure(tmp_path, capsys):

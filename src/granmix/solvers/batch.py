@@ -176,9 +176,38 @@ def _finish_point(model, out, rate_end, rate_tenth, target_S):
 
 
 # --- the ν = 0 closed forms ----------------------------------------------------------------
-def _closed_form_point(model: MixingModel, theta, target_S, second_moment, rtol) -> dict:
-    from scipy.optimize import brentq
+def first_crossing(f, theta, values, *, strict: bool = False, zooms: int = 2,
+                   points: int = 257) -> float:
+    """First θ where ``f`` (vectorised over θ, with ``values = f(theta)``) falls to 0
+    (below 0 if ``strict``), NaN if it does not on ``theta``.
 
+    The first grid bracket is narrowed ``zooms`` times by evaluating ``f`` on ``points``
+    values inside it (a factor 256 each), then interpolated linearly. For a monotone ``f``
+    (the closed forms of ν = 0) the bracket holds the only root.
+    """
+    def below(v):
+        return v < 0 if strict else v <= 0
+
+    hit = np.nonzero(below(values))[0]
+    if hit.size == 0:
+        return math.nan
+    k = int(hit[0])
+    if k == 0:
+        return float(theta[0])
+    lo, hi, f_lo, f_hi = theta[k - 1], theta[k], values[k - 1], values[k]
+    for _ in range(zooms):
+        if hi - lo <= 4e-16 * hi:
+            break
+        grid = np.linspace(lo, hi, points)
+        v = f(grid)
+        j = max(int(np.argmax(below(v))), 1)
+        lo, hi, f_lo, f_hi = grid[j - 1], grid[j], v[j - 1], v[j]
+    if not np.isfinite(f_hi) or f_lo == f_hi:
+        return float(hi)
+    return float(lo + f_lo / (f_lo - f_hi) * (hi - lo))
+
+
+def _closed_form_point(model: MixingModel, theta, target_S, second_moment, rtol) -> dict:
     from . import analytic
     from ._batch_numba import log_mass_rate
 
@@ -196,31 +225,29 @@ def _closed_form_point(model: MixingModel, theta, target_S, second_moment, rtol)
     if t_disp is not None:
         t_stop, out["status"], out["dispersal_time"] = t_disp, 1, t_disp
     inside = theta <= t_stop if out["status"] == 2 else np.ones(theta.size, dtype=bool)
-    lc0 = analytic.log_cluster_number(model, theta[inside])
-    lc1 = analytic.log_mass(model, theta[inside])
-    if t_disp is not None:
-        gone = theta[inside] >= t_disp
-        lc0, lc1 = np.where(gone, -np.inf, lc0), np.where(gone, -np.inf, lc1)
-    out["log_c0"][inside], out["log_c1"][inside] = lc0, lc1
+    # one evaluation of the closed forms on the grid, θ_stop and θ_stop/10
+    n_live = int(np.count_nonzero(theta < t_stop))
+    ts = np.concatenate([theta[:n_live], [t_stop, 0.1 * t_stop]])
+    lc0_all = analytic.log_cluster_number(model, ts)
+    lc1_all = analytic.log_mass(model, ts)
+    lc0, lc1 = np.full(theta.size, -np.inf), np.full(theta.size, -np.inf)
+    lc0[:n_live], lc1[:n_live] = lc0_all[:n_live], lc1_all[:n_live]
+    if t_disp is None:  # rows at θ_stop = θ_end (after a dispersal they stay 0)
+        lc0[n_live:], lc1[n_live:] = lc0_all[n_live], lc1_all[n_live]
+    out["log_c0"][inside], out["log_c1"][inside] = lc0[inside], lc1[inside]
     out["theta_end"] = t_stop
-    span = theta[theta < t_stop]
-    h = analytic.horizon_closed_form(model, np.concatenate([span, [t_stop]]), t_disp)
-    out["horizon"] = math.nan if h is None else h
+    pts, lc0_pts, lc1_pts = ts[:-1], lc0_all[:-1], lc1_all[:-1]
+    out["horizon"] = first_crossing(
+        lambda t: analytic.log_mass(model, t) - analytic.log_cluster_number(model, t),
+        pts, lc1_pts - lc0_pts, strict=True)
     # mixing time: C1 is monotone (Eqs. 28, 32), so the first grid bracket holds the root
     gap = model.c10 - target_S
     row = _params_row(model, target_S)
-    ends = np.array([0.0, 0.1 * t_stop, t_stop])
-    l0_ends = analytic.log_cluster_number(model, ends)
-    l1_ends = analytic.log_mass(model, ends)
+    l0_ends = lc0_all[[0, -1, -2]]  # θ = 0, θ_stop/10, θ_stop
+    l1_ends = lc1_all[[0, -1, -2]]
     if gap > 0:
-        pts = np.concatenate([span, [t_stop]])
-        vals = analytic.log_mass(model, pts) - math.log(gap)
-        hit = np.nonzero(vals <= 0)[0]
-        if hit.size:
-            k = int(hit[0])
-            out["mixing_time"] = 0.0 if k == 0 else float(brentq(
-                lambda t: float(analytic.log_mass(model, np.array([t]))[0]) - math.log(gap),
-                pts[k - 1], pts[k], xtol=1e-300, rtol=1e-15, maxiter=200))
+        out["mixing_time"] = first_crossing(lambda t: analytic.log_mass(model, t) - math.log(gap),
+                                            pts, lc1_pts - math.log(gap))
     elif gap == 0 and t_disp is not None:
         out["mixing_time"] = t_disp
     # C0 is monotone in θ (the logistic Eq. 30): its maximum lies at an end of [0, θ_stop]
