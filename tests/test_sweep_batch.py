@@ -51,7 +51,7 @@ def assert_measures_agree(ds, models, theta, located_rtol=1e-4, rtol=1e-6):
         for code in ("status", "mixing_status"):
             if int(ds[code][p]) != ref[code]:
                 bad.append((p, code, int(ds[code][p]), ref[code], m))
-    assert not bad, bad[:10]
+    assert not bad, (len(bad), bad[:10])
 
 
 def test_initial_rate_and_default_theta_min():

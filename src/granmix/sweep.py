@@ -27,6 +27,7 @@ without recomputing a finished chunk. A store interrupted by a signal is kept, w
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import logging
@@ -223,16 +224,34 @@ def open_map(path):
 
 
 class _Terminate:
-    """Turn SIGTERM into KeyboardInterrupt for the duration (main thread only)."""
+    """Turn SIGTERM into KeyboardInterrupt for the duration (main thread only), held back
+    while a chunk is being written so that a store never holds half a chunk marked done."""
+
+    def __init__(self):
+        self.holding = False
+        self.pending = None
 
     def __enter__(self):
         self.previous = None
         if threading.current_thread() is threading.main_thread():
             def handler(signum, frame):
+                if self.holding:
+                    self.pending = signum
+                    return
                 raise KeyboardInterrupt(f"signal {signum}")
 
             self.previous = signal.signal(signal.SIGTERM, handler)
         return self
+
+    @contextlib.contextmanager
+    def hold(self):
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+        if self.pending is not None:
+            raise KeyboardInterrupt(f"signal {self.pending}")
 
     def __exit__(self, *exc):
         if self.previous is not None:
@@ -353,12 +372,15 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     bar = tqdm(total=sum(_size(regions[i]) for i in todo), desc="parameter map", unit="point",
                disable=None if progress is None else not progress, leave=False)
 
+    terminate = _Terminate()
+
     def store_chunk(index, result):
         region = regions[index]
         for name, arr in result.items():
             arrays[name][region] = arr
         if store is not None:
-            store.write(index, region, result)
+            with terminate.hold():
+                store.write(index, region, result)
         bar.update(_size(region))
 
     def task(index):
@@ -366,7 +388,7 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
         return (base_kw, names, block_values, theta, method, target_S, rtol, options)
 
     try:
-        with _Terminate():
+        with terminate:
             if scheduler == "serial":
                 for i in todo:
                     store_chunk(i, _evaluate_block(*task(i)))

@@ -66,6 +66,10 @@ STATUS = ("success", "dispersed", "stopped: overflow", "stopped early")
 #: Methods by code in the ``method`` variable.
 METHOD_CODES = ("batch-moments", "analytic", "moments", "qmom", "discrete", "kmc")
 _ZOOM_POINTS = 257
+#: The compiled integrator holds each step's error to rtol x this: the global error of C1 over
+#: θ to 1e4 is then below rtol for the median point and below 10 rtol for 99 % of random
+#: ν = 1 points (benchmarks/bench_sweep.py); per-step control at rtol itself gave 40 rtol.
+LOCAL_TOLERANCE = 0.01
 #: An interior maximum of C0 counts where it stands above both ends by this much in ln C0;
 #: otherwise C0 rises to a plateau (or falls from the start) and the maximum is at an end.
 PLATEAU = 1e-7
@@ -442,8 +446,9 @@ def solve_batch(models: Sequence[MixingModel], theta, *, method: str = "auto",
         {0, 1}), the ordinary ``auto`` choice otherwise. ``"moments"`` sends every integer
         case to the compiled integrator; any other name goes to the ordinary solver.
     rtol : float
-        Relative tolerance of the compiled integrator on C0 and C1 (error per step, in the
-        log variables), and of the closed forms' C2 integration.
+        Relative tolerance of the compiled integrator on C0 and C1 (each step's error, in the
+        log variables, is held to ``rtol`` x :data:`LOCAL_TOLERANCE`), and of the closed
+        forms' C2 integration.
     target_S : float
         Mixing effectiveness S (Eq. 15) that defines ``mixing_time``.
     second_moment : bool
@@ -489,8 +494,8 @@ def solve_batch(models: Sequence[MixingModel], theta, *, method: str = "auto",
         lc0 = np.empty((len(batch_idx), theta.size))
         lc1 = np.empty_like(lc0)
         info = np.empty((len(batch_idx), nb.N_RESULTS))
-        nb.integrate_batch(params, states0, theta, float(rtol), int(max_steps), lc0, lc1,
-                           info)
+        nb.integrate_batch(params, states0, theta, float(rtol) * LOCAL_TOLERANCE,
+                           int(max_steps), lc0, lc1, info)
         for j, i in enumerate(batch_idx):
             m, r = models[i], info[j]
             if r[nb.R_STATUS] == nb.ST_BUDGET:
