@@ -80,6 +80,8 @@ def plot_map(ds, measures=None, path=None):
             ax.set_xlabel(dims[0])
             if _is_log(x):
                 ax.set_xscale("log")
+            edges = _edges(x)
+            ax.set_xlim(edges[0], edges[-1])
             positive = np.isfinite(z) & (z > 0)
             if name.startswith(_LOG_SCALE) and positive.any():
                 ax.set_yscale("log")
