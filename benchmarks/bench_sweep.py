@@ -6,7 +6,6 @@ default 10^4), GRANMIX_BENCH_MAP (points of the four-case map, default 10^6).
 
 from __future__ import annotations
 
-import math
 import os
 import time
 
@@ -14,7 +13,7 @@ import numpy as np
 from timing import median_time
 
 import granmix
-from granmix.solvers.batch import default_theta_min, solve_batch
+from granmix.solvers.batch import solve_batch
 from granmix.sweep import parameter_map
 
 THETA_MAX = 1e4
@@ -68,6 +67,7 @@ def bench_batch_vs_loop():
     batch = median_time(lambda: solve_batch(models, theta), 3)
     loop = median_time(lambda: raw_loop(models[:n_loop], theta), 1)
     per_batch, per_loop = batch.wall / n, loop.wall / n_loop
+    cpu_batch, cpu_loop = batch.cpu / n, loop.cpu / n_loop
     # accuracy on 200 points against the scalar moment ODEs at rtol 3e-14
     idx = np.arange(0, n, n // 200)
     ref = np.array([granmix.solve(models[i], theta).C1 for i in idx])
@@ -76,7 +76,7 @@ def bench_batch_vs_loop():
     l_med, l_99 = accuracy(loop.result[sub],
                            ref[:len(sub)])
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    return (per_batch, per_loop, first, b_med, b_99, l_med, l_99, n_loop)
+    return (per_batch, per_loop, cpu_batch, cpu_loop, first, b_med, b_99, l_med, l_99, n_loop)
 
 
 def four_case_axes(n):
@@ -87,20 +87,33 @@ def four_case_axes(n):
 
 
 def bench_map():
+    """The four-case map on 2 local processes (wall time), and serially on one thread (CPU
+    time, which a loaded machine does not inflate)."""
+    import numba
+
     n = int(os.environ.get("GRANMIX_BENCH_MAP", 1_000_000))
     axes = four_case_axes(n)
-    total, points, status = 0.0, 0, {}
+    total, cpu_total, points, status = 0.0, 0.0, 0, {}
     for nu in (0.0, 1.0):
         for lam in (0.0, 1.0):
+            base = granmix.MixingModel(nu=nu, lam=lam)
             t0 = time.perf_counter()
-            ds = parameter_map(granmix.MixingModel(nu=nu, lam=lam), axes,
-                               scheduler="processes", workers=2, progress=False,
+            ds = parameter_map(base, axes, scheduler="processes", workers=2, progress=False,
                                chunk_size=2048)
             dt = time.perf_counter() - t0
+            numba.set_num_threads(1)
+            c0 = time.process_time()
+            serial = parameter_map(base, axes, scheduler="serial", progress=False,
+                                   chunk_size=2048)
+            cpu = time.process_time() - c0
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+            for name in ds.data_vars:
+                np.testing.assert_array_equal(ds[name].values, serial[name].values)
             total += dt
+            cpu_total += cpu
             points += ds["mixing_time"].size
-            status[(nu, lam)] = (dt, ds["mixing_time"].size)
-    return total, points, status
+            status[(nu, lam)] = (dt, cpu, ds["mixing_time"].size)
+    return total, cpu_total, points, status
 
 
 def bench_workers():
@@ -114,18 +127,22 @@ def bench_workers():
 
 
 def main() -> str:
-    per_batch, per_loop, first, b_med, b_99, l_med, l_99, n_loop = bench_batch_vs_loop()
-    total, points, status = bench_map()
+    (per_batch, per_loop, cpu_batch, cpu_loop, first, b_med, b_99, l_med, l_99,
+     n_loop) = bench_batch_vs_loop()
+    total, cpu_total, points, status = bench_map()
     workers = bench_workers()
     full = total / points * 1e6
-    rows = [f"| ν = {nu:g}, λ = {lam:g} | {n} | {dt:.1f} s | {n / dt:,.0f} |"
-            for (nu, lam), (dt, n) in status.items()]
+    full_cpu = cpu_total / points * 1e6 / 2
+    load = os.getloadavg()[0]
+    rows = [f"| ν = {nu:g}, λ = {lam:g} | {n} | {dt:.1f} s | {n / dt:,.0f} | "
+            f"{cpu / n * 1e3:.3f} ms |" for (nu, lam), (dt, cpu, n) in status.items()]
     return "\n".join([
         "## Parameter maps at scale (`solve_batch`, `granmix map`, issue 14)",
         "",
         "Command: `.venv/bin/python benchmarks/run_all.py sweep` (environment "
         f"GRANMIX_BENCH_LOOP={n_loop}, GRANMIX_BENCH_MAP={points} in this run); "
-        f"{os.cpu_count()} cores; medians of 3 unless said.",
+        f"{os.cpu_count()} cores, load average {load:.1f} at the end; medians of 3 unless "
+        "said. Wall times grow with the load; CPU times of one thread much less so.",
         "",
         "**Batch solver against a loop of `solve_ivp`** (10^4 random ν = 1 points, λ ∈ {0, 1}, "
         "θ to 1e4 on 51 points, one core: numba threads = 1). The loop runs LSODA at rtol 1e-8 "
@@ -133,22 +150,27 @@ def main() -> str:
         "largest relative error of C1 over θ, median and 99th percentile over 200 points, "
         "against the scalar moment ODEs at rtol 3e-14.",
         "",
-        "| | per point | ratio | C1 error (median) | C1 error (99 %) |",
-        "|---|---|---|---|---|",
-        f"| loop of solve_ivp (LSODA, rtol 1e-8) | {per_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | "
-        f"{l_99:.1e} |",
-        f"| solve_batch (rtol 1e-8) | {per_batch * 1e3:.4f} ms | {per_loop / per_batch:.0f}× "
-        f"faster | {b_med:.1e} | {b_99:.1e} |",
+        "| | wall per point | CPU per point | ratio (wall, CPU) | C1 error (median) | "
+        "C1 error (99 %) |",
+        "|---|---|---|---|---|---|",
+        f"| loop of solve_ivp (LSODA, rtol 1e-8) | {per_loop * 1e3:.3f} ms | "
+        f"{cpu_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | {l_99:.1e} |",
+        f"| solve_batch (rtol 1e-8) | {per_batch * 1e3:.4f} ms | {cpu_batch * 1e3:.4f} ms | "
+        f"{per_loop / per_batch:.0f}×, {cpu_loop / cpu_batch:.0f}× faster | {b_med:.1e} | "
+        f"{b_99:.1e} |",
         "",
         f"First call (compilation, or loading numba's on-disk cache): {first:.1f} s, not "
         "included above.",
         "",
         f"**Four-case map**: {points} points (α, β, N, C0_0; each of the four integer (ν, λ) "
         "cases) on local processes, 2 workers, chunks of 2048: "
-        f"{total:.1f} s, so {full / 60:.1f} min per 10^6 points by proportion.",
+        f"{total:.1f} s, so {full / 60:.1f} min per 10^6 points by proportion at this load. "
+        f"Serially on one thread the same map takes {cpu_total:.1f} s of CPU, so "
+        f"{full_cpu / 60:.1f} min per 10^6 points on 2 free cores. Both runs give identical "
+        "numbers (checked).",
         "",
-        "| case | points | wall time | points/s |",
-        "|---|---|---|---|",
+        "| case | points | wall time (2 processes) | points/s | CPU per point (1 thread) |",
+        "|---|---|---|---|---|",
         *rows,
         "",
         "**1 against 2 local workers** (10^4 ν = 1 points, `--scheduler processes`): "
