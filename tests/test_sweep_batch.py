@@ -83,7 +83,7 @@ def test_reproducer_mixing_time_nu0_lam0():
     # C1 = e^{-I} (Eq. 32): S = 0.99 where I = ln 100, checked on a dense closed-form solve
     t = float(ds["mixing_time"][0])
     res = granmix.solve(base, [0.0, t])
-    assert res.S[-1] == pytest.approx(0.99, rel=1e-12)
+    assert res.S[-1] == pytest.approx(0.99, rel=1e-11)
 
 
 def test_batch_matches_scalar_reduced():

@@ -180,7 +180,7 @@ def _finish_point(model, out, rate_end, rate_tenth, target_S):
 
 
 # --- the ν = 0 closed forms ----------------------------------------------------------------
-def first_crossing(f, theta, values, *, strict: bool = False, zooms: int = 2,
+def first_crossing(f, theta, values, *, strict: bool = False, zooms: int = 3,
                    points: int = 257) -> float:
     """First θ where ``f`` (vectorised over θ, with ``values = f(theta)``) falls to 0
     (below 0 if ``strict``), NaN if it does not on ``theta``.
@@ -349,11 +349,18 @@ def _refined_measures(model, theta, name, target_S, res, options):
     out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
         log_start, log_end, t_stop)
     brackets = {}
-    for key, (kind, k, _) in jobs.items():
+    for key, (kind, k, fn) in jobs.items():
         if k == 0:
             out[key] = 0.0
             continue
         brackets[key] = (th[k - 1], th[min(k + 1, n - 1)] if kind == "max" else th[k])
+        if kind == "down":  # the grid's estimate stands if the solver cannot zoom in
+            v0, v1 = fn(res)[k - 1:k + 1]
+            w = v0 / (v0 - v1) if np.isfinite(v1) and v0 != v1 else 1.0
+            out[key] = float(th[k - 1] + w * (th[k] - th[k - 1]))
+        else:
+            out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
+                log_start, log_end, t_stop, math.log(res.C0[k]), float(th[k]))
     for level in range(3):
         if not brackets:
             break
