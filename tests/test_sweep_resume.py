@@ -84,3 +84,36 @@ def test_store_rules(tmp_path):
     assert_same_map(again, ds)
     with pytest.raises(ParameterError, match="resume"):
         parameter_map(base, {"beta": [0.1]}, resume=True, progress=False)
+
+
+def test_interrupted_before_the_first_chunk_leaves_nothing(tmp_path, monkeypatch):
+    import granmix.sweep as sweep
+
+    calls = []
+
+    def interrupted(*args, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt("signal 15")
+        return real(*args, **kw)
+
+    real = sweep._evaluate_block
+    monkeypatch.setattr(sweep, "_evaluate_block", lambda *a, **k: (_ for _ in ()).throw(
+        KeyboardInterrupt("signal 15")))
+    store = tmp_path / "first.zarr"
+    with pytest.raises(KeyboardInterrupt):
+        parameter_map(granmix.MixingModel(nu=1), {"beta": [0.05, 0.1]}, output=store,
+                      chunk_size=1, progress=False)
+    assert not store.exists()
+    # interrupted after one finished chunk: kept, incomplete, and resumable
+    monkeypatch.setattr(sweep, "_evaluate_block", interrupted)
+    store = tmp_path / "second.zarr"
+    with pytest.raises(KeyboardInterrupt):
+        parameter_map(granmix.MixingModel(nu=1), {"beta": [0.05, 0.1]}, output=store,
+                      chunk_size=1, progress=False)
+    assert done_chunks(store) == 1
+    monkeypatch.setattr(sweep, "_evaluate_block", real)
+    ds = parameter_map(granmix.MixingModel(nu=1), {"beta": [0.05, 0.1]}, output=store,
+                       chunk_size=1, progress=False, resume=True)
+    assert_same_map(ds, parameter_map(granmix.MixingModel(nu=1), {"beta": [0.05, 0.1]},
+                                      progress=False))
