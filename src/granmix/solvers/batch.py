@@ -147,9 +147,9 @@ def tail_law(rate_end: float, rate_tenth: float, theta_end: float) -> tuple[floa
     r"""(exponent, rate) of the tail of :math:`C^{(1)}` from :math:`k = -d\ln C^{(1)}/d\theta`
     at θ_end and θ_end/10: a power law where k fell more than :math:`\sqrt{10}`-fold over the
     decade (exponent :math:`-\theta k`, rate NaN), an exponential otherwise (rate k,
-    exponent NaN); both NaN where C1 does not decay (it levels off where C1_0 > 1:
-    :math:`\theta k < 10^{-9}` at the end)."""
-    if not (rate_end > 0 and rate_tenth > 0 and theta_end > 0) or theta_end * rate_end < 1e-9:
+    exponent NaN); both NaN where C1 does not decay (it levels off where C1_0 > 1):
+    :math:`\theta k < 10^{-3}` at the end, less than 0.1 % per e-fold of θ."""
+    if not (rate_end > 0 and rate_tenth > 0 and theta_end > 0) or theta_end * rate_end < 1e-3:
         return math.nan, math.nan
     if rate_end / rate_tenth < 10 ** -0.5:
         return -theta_end * rate_end, math.nan
@@ -344,8 +344,12 @@ def _refined_measures(model, theta, name, target_S, res, options):
     if t_disp is not None:  # C0 just before the mass is gone
         ts, r = run(np.array([t_disp * (1 - 1e-13)]))
         log_end = math.log(r.C0[-1])
+    last = {}  # the right end of a maximum's bracket, where the grid's last point is past it
     if 0 < kmax < live.size - 1:
         jobs["clusters_max"] = ("max", kmax, lambda r: np.log(r.C0))
+    elif 0 < kmax == live.size - 1 and t_disp is not None:  # a maximum just before dispersal
+        jobs["clusters_max"] = ("max", kmax, lambda r: np.log(r.C0))
+        last["clusters_max"] = t_disp * (1 - 1e-13)
     out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
         log_start, log_end, t_stop)
     brackets = {}
@@ -353,7 +357,8 @@ def _refined_measures(model, theta, name, target_S, res, options):
         if k == 0:
             out[key] = 0.0
             continue
-        brackets[key] = (th[k - 1], th[min(k + 1, n - 1)] if kind == "max" else th[k])
+        brackets[key] = (th[k - 1], last.get(key, th[min(k + 1, n - 1)]) if kind == "max"
+                         else th[k])
         if kind == "down":  # the grid's estimate stands if the solver cannot zoom in
             v0, v1 = fn(res)[k - 1:k + 1]
             w = v0 / (v0 - v1) if np.isfinite(v1) and v0 != v1 else 1.0
@@ -385,12 +390,18 @@ def _refined_measures(model, theta, name, target_S, res, options):
                 else:
                     brackets[key] = (g[j - 1], g[j])
             else:
-                j = min(max(int(np.argmax(vals)), 1), g.size - 2)
+                j_max = int(np.argmax(vals))
+                if j_max in (0, g.size - 1):  # no interior maximum: C0 is largest at an end
+                    out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
+                        log_start, log_end, t_stop, float(vals[j_max]), float(g[j_max]))
+                    del brackets[key]
+                    continue
+                j = j_max
                 if level == 2:
                     # the vertex of the parabola through the three points around the maximum
                     x, y = g[j - 1:j + 2], vals[j - 1:j + 2]
                     denom = (y[0] - 2 * y[1] + y[2])
-                    dx = 0.5 * (y[0] - y[2]) / denom if denom != 0 else 0.0
+                    dx = 0.5 * (y[0] - y[2]) / denom if denom < 0 else 0.0
                     out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
                         log_start, log_end, t_stop, float(y[1] - 0.25 * (y[0] - y[2]) * dx),
                         float(x[1] + dx * (x[2] - x[1])))
