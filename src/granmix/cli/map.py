@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import textwrap
 
 from .. import io
 from ..errors import ParameterError
@@ -17,7 +18,7 @@ def add_parser(sub):
         "map", formatter_class=HelpFormatter,
         help="map mixing time, horizon and tail law over a grid of parameters",
         description="Solve the model at every point of a parameter grid and record, per point:\n"
-                    + ", ".join(MEASURES) + ",\n"
+                    + textwrap.fill(", ".join(MEASURES) + ",", 78) + "\n"
                     "and why a mixing time is missing (mixing_status). Measures come from the\n"
                     "solution (root finding, maximisation), not from the theta grid.\n"
                     "Axes: NAME=v1,v2,... or NAME=start:stop:count[:log], e.g.\n"
