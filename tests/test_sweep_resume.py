@@ -117,3 +117,11 @@ def test_interrupted_before_the_first_chunk_leaves_nothing(tmp_path, monkeypatch
                        chunk_size=1, progress=False, resume=True)
     assert_same_map(ds, parameter_map(granmix.MixingModel(nu=1), {"beta": [0.05, 0.1]},
                                       progress=False))
+
+
+def test_an_error_before_the_first_chunk_leaves_no_store(tmp_path):
+    store = tmp_path / "bad.zarr"
+    with pytest.raises(ParameterError, match="method"):
+        parameter_map(granmix.MixingModel(), {"beta": [0.1]}, method="nope", output=store,
+                      progress=False)
+    assert not store.exists()

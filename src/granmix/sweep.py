@@ -322,6 +322,8 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
         raise ParameterError("chunk size must be >= 1")
     if retries < 0:
         raise ParameterError("retries must be >= 0")
+    if not 1e-14 <= rtol < 1e-2:
+        raise ParameterError(f"rtol must lie in [1e-14, 0.01), got {rtol}")
     if resume and output is None:
         raise ParameterError("--resume needs the store to complete (-o map.zarr)")
     names = list(axes)
@@ -409,6 +411,10 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
             else:
                 say(f"interrupted: {int(store.done.sum())} of {len(regions)} chunks are in "
                     f"{store.path}; complete it with --resume")
+        raise
+    except Exception:
+        if store is not None:
+            store.discard_if_empty()  # no half-made output for an error before any chunk
         raise
     finally:
         bar.close()
