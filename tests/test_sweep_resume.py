@@ -39,6 +39,7 @@ def assert_same_map(a, b):
         np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
 
 
+@pytest.mark.slow
 def test_sigterm_then_resume_equals_uninterrupted(tmp_path):
     store = tmp_path / "map.zarr"
     proc = cli(*ARGS, "-o", str(store))
