@@ -17,8 +17,8 @@ from granmix.solvers.batch import (
 from granmix.sweep import parameter_map
 
 CASES = [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]
-#: Measures found by root finding or maximisation (ill-conditioned in θ near a flat maximum)
-LOCATED = ("mixing_time", "horizon", "theta_clusters_max", "dispersal_time")
+#: Measures held to 1e-4 (root-found mixing times, as issue 14 allows); the rest to 1e-6
+LOCATED = ("mixing_time",)
 
 
 def random_models(n, seed):
