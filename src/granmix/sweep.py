@@ -94,6 +94,17 @@ def parse_axis(text: str) -> tuple[str, np.ndarray]:
     return name, values
 
 
+def measure(model: MixingModel, theta, method: str = "auto", target_S: float = 0.99,
+            rtol: float = 1e-8, **options) -> dict:
+    """The :data:`MEASURES` (and the codes of :data:`CODES`) of one model, computed as a map
+    computes them (:func:`granmix.solve_batch`)."""
+    from .solvers.batch import solve_batch
+
+    ds = solve_batch([model], theta, method=method, rtol=rtol, target_S=target_S,
+                     second_moment=False, **options)
+    return {**{m: float(ds[m][0]) for m in MEASURES}, **{c: int(ds[c][0]) for c in CODES}}
+
+
 def _changes(names, point) -> dict:
     ch = dict(zip(names, point, strict=True))
     if "daughters" in ch:
