@@ -163,7 +163,8 @@ def compute_family(state: ExploreState) -> list[dict]:
 #: Parameters a map can sweep (log-spaced, one decade either side of the current value).
 MAP_PARAMETERS = ("alpha", "beta", "c00")
 #: Measures of :func:`granmix.sweep.parameter_map` a map can show.
-MAP_MEASURES = ("mixing_time", "horizon", "intensity_end", "scale_end", "tail_slope")
+MAP_MEASURES = ("mixing_time", "horizon", "intensity_end", "scale_end", "tail_exponent",
+                "tail_rate")
 
 
 def compute_map(state: ExploreState, x: str, y: str, measure: str, size: int = 7) -> dict:
