@@ -111,7 +111,8 @@ def test_generating_case_wins_by_more_than_10_aic_on_S_and_scale(case):
     assert min(others) > 10.0, others
     assert report.indistinguishable == []
     d = report.to_dict(arrays=False)
-    assert d["best"] == {"nu": case[0], "lam": case[1]}
+    assert d["best"] == {"nu": case[0], "lam": case[1], "label": f"{case[0]:g}:{case[1]:g}",
+                         "model": "moments"}
     # 5 % noise in log space: the residual standard deviation is recovered
     best = report.best
     assert math.sqrt(best.criteria.rss / (best.criteria.n_points - 3)) == pytest.approx(

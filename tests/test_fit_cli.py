@@ -76,14 +76,24 @@ def test_sigma_column_and_S_above_one_are_censored_not_refused(tmp_path, capsys)
     p.write_text("time,S,dS\n" + rows)
     out = tmp_path / "f.json"
     code = main(["fit", str(p), "--time-column", "time", "--sigma-column", "dS",
-                 "--cases", "0:1,0:0", "--json", str(out)])
+                 "--cases", "0:1,0:0", "--json", str(out), "--objective", "log"])
     assert code == 0
-    assert "censored point(s)); sigma given" in capsys.readouterr().out
+    assert "censored point(s)" in capsys.readouterr().out
     d = json.loads(out.read_text())
     assert d["data"]["n_censored"] >= np.count_nonzero(S > 1.0)
-    assert d["best"] == {"nu": 0.0, "lam": 1.0}
+    assert d["best"]["label"] == "0:1"
     tau = d["cases"][0]["params"]["tau"]
     assert abs(tau["value"] - 2.0) < 3 * tau["stderr"]
+    # the default likelihood: S above 1 is an ordinary noisy point, nothing is censored
+    code = main(["fit", str(p), "--time-column", "time", "--sigma-column", "dS",
+                 "--cases", "0:1,0:0", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0 and "sigma from the given columns" in text and "verdict: " in text
+    d = json.loads(out.read_text())
+    assert d["data"]["n_censored"] == 0 and d["best"]["label"] == "0:1"
+    assert d["within_noise"] is True and d["cases"][0]["p_value"] > 0.01
+    tau = d["cases"][0]["params"]["tau"]
+    assert tau["ci95"][0] < 2.0 < tau["ci95"][1]
 
 
 @pytest.mark.parametrize("rows, match", [

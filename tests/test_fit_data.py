@@ -87,14 +87,14 @@ def test_fewer_points_than_parameters_is_refused():
 
 def test_censoring_without_sigma_is_one_sided_at_the_smallest_positive_value():
     S = np.array([0.0, 0.9, 0.99, 1.003, 1.0])  # the last two: noise around full mixing
-    s = series_from_arrays(np.arange(5.0), {"S": S})
+    s = series_from_arrays(np.arange(5.0), {"S": S}, objective="log")
     ch = s.channels[0]
     assert ch.censored.tolist() == [False, False, False, True, True]
     np.testing.assert_allclose(ch.limit[3:], 0.01)  # smallest resolved 1 - S
     # a model below the limit costs nothing; above it, the log excess
-    below = ch.residuals(np.array([1.0, 0.1, 0.01, 0.001, 0.005]))
+    below = ch.residuals(np.array([1.0, 0.1, 0.01, 0.001, 0.005]), "log")
     assert below[3] == 0.0 and below[4] == 0.0
-    above = ch.residuals(np.array([1.0, 0.1, 0.01, 0.1, 0.01]))
+    above = ch.residuals(np.array([1.0, 0.1, 0.01, 0.1, 0.01]), "log")
     assert above[3] == pytest.approx(math.log(10.0))
     assert above[4] == 0.0
 
@@ -116,3 +116,15 @@ def test_parse_cases():
                        ("0:0,0:0", "twice"), ("", "at least one")]:
         with pytest.raises(ParameterError, match=match):
             parse_cases(bad)
+
+
+def test_linear_objective_keeps_S_above_one_as_an_ordinary_observation():
+    S = np.array([0.0, 0.9, 0.99, 1.003, 1.0])
+    s = series_from_arrays(np.arange(5.0), {"S": S}, {"S": np.full(5, 0.01)})
+    assert s.n_censored == 0
+    r = s.residuals({"S": np.zeros(5)})            # model z = 1 - S = 0: fully mixed
+    np.testing.assert_allclose(r, -(1.0 - S) / 0.01)
+    # within 5 sigma of the accepted range: noise, not refused; beyond it: refused
+    series_from_arrays([0.0, 1.0], {"S": [0.0, 1.24]}, {"S": [0.01, 0.01]})
+    with pytest.raises(GranmixError, match="widened by 5 sigma"):
+        series_from_arrays([0.0, 1.0], {"S": [0.0, 1.26]}, {"S": [0.01, 0.01]})

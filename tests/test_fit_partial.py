@@ -26,7 +26,7 @@ def test_a_failing_case_is_reported_and_the_others_ranked(monkeypatch, tmp_path)
     assert report.failed == [{"nu": 1.0, "lam": 1.0,
                               "message": "case 1:1: the solver failed at every scan point"}]
     doc = json.loads(json.dumps(report.to_dict(arrays=False), default=float))
-    assert doc["best"] == {"nu": 0.0, "lam": 0.0} and doc["failed"][0]["lam"] == 1.0
+    assert doc["best"]["label"] == "0:0" and doc["failed"][0]["lam"] == 1.0
     assert "not fitted: case 1:1" in report.to_text()
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gzip
 import importlib.util
+import json
 import os
 import shutil
 import sys
@@ -16,7 +17,10 @@ from test_particles_readers import DATA, dump_text
 
 from granmix.cli import main
 from granmix.errors import GranmixError
-from granmix.particles import COLUMNS, analyze_particles, run_particles
+from granmix.particles import COLUMNS, analyze_particles, analyze_snapshot, run_particles
+from granmix.particles.noise import DEFAULT_RELABELS, baseline_share, sigma_columns
+from granmix.particles.readers import Snapshot
+from granmix.particles.series import METADATA_PREFIX
 
 N_SIDE, LUMP = 16, 8          # 16^3 lattice sites, tracer lump of 8^3 = 512 sites
 KEEP = (1.0, 0.8, 0.5, 0.25, 0.0)   # fraction of the lump still in place, per snapshot
@@ -136,7 +140,11 @@ def test_cli_outputs_and_fit_handoff(tmp_path, capsys):
                "-T", "2", "--dt", "1e-4", "-R", "3", "-o", str(out), "--netcdf", str(nc),
                "--figure", str(fig), "--no-progress"])
     assert rc == 0
-    assert out.read_text().splitlines()[0] == ",".join(COLUMNS)
+    head = out.read_text().splitlines()
+    assert head[0].startswith(METADATA_PREFIX) and head[1] == ",".join(COLUMNS)
+    meta = json.loads(head[0][len(METADATA_PREFIX):])
+    assert meta["n_tracer"] == meta["lump_size"] == LUMP ** 3
+    assert meta["dt"] == 1e-4 and meta["relabels"] == 3
     assert fig.stat().st_size > 10_000
     import xarray as xr
 
@@ -153,7 +161,8 @@ def test_cli_outputs_and_fit_handoff(tmp_path, capsys):
     captured = capsys.readouterr()
     assert rc == 0 and "t is in timesteps" in captured.err
     lines = captured.out.splitlines()
-    assert lines[0].startswith("step,t,") and lines[2].split(",")[1] == "1000"
+    assert lines[1].startswith("step,t,") and lines[3].split(",")[1] == "1000"
+    assert json.loads(lines[0][len(METADATA_PREFIX):])["time_unit"] == "timestep"
 
 
 def _cli_error(capsys, args, out: Path):
@@ -256,10 +265,78 @@ def test_end_to_end_drum(tmp_path):
     assert rc == 0
     import pandas as pd
 
-    tab = pd.read_csv(tmp_path / "series.csv")
+    tab = pd.read_csv(tmp_path / "series.csv", comment="#")
     assert list(tab.columns) == list(COLUMNS)
     assert len(tab) == 21 and tab["n_clusters"].iloc[0] >= 1
     assert tab["S"].iloc[-1] > tab["S"].iloc[0]
     assert (tmp_path / "fit.json").stat().st_size > 0
     assert (tmp_path / "particles.png").stat().st_size > 0
 
+
+
+# --- the noise columns ----------------------------------------------------------------------
+def _random_configurations(k_configs, relabels, seed=5):
+    """S of independent random tracer configurations on one packing, and their sigma_S."""
+    import pandas as pd
+
+    pos, _ = lattice_sites()
+    rng = np.random.default_rng(seed)
+    rows, spread_f, spread_m = [], [], []
+    for k in range(k_configs):
+        types = np.ones(len(pos), dtype=int)
+        types[rng.choice(len(pos), LUMP ** 3, replace=False)] = 2
+        snap = Snapshot(step=k, ids=np.arange(len(pos)), types=types, positions=pos,
+                        radius=np.full(len(pos), 0.5), box_lo=np.zeros(3),
+                        box_hi=np.full(3, float(N_SIDE)), periodic=np.ones(3, dtype=bool))
+        row, _, rand, _, _ = analyze_snapshot(snap, [2], relabels=relabels, seed=seed + 1)
+        rows.append(row)
+        spread_f.append(np.array([r.frac_single for r in rand]))
+        spread_m.append(np.array([r.mean_cluster_size for r in rand]))
+    tab = pd.DataFrame(rows)
+    tab["S"] = tab["frac_single"] / tab["frac_single_random"]
+    var_f = float(np.mean([np.var(v, ddof=1) for v in spread_f]))
+    var_m = float(np.mean([np.var(v, ddof=1) for v in spread_m]))
+    return tab, sigma_columns(tab, var_f, var_m, relabels)
+
+
+@pytest.mark.parametrize("relabels", [2, DEFAULT_RELABELS])
+def test_sigma_S_matches_the_scatter_of_independent_random_configurations(relabels):
+    """At full mixing sigma_S (noise.py) is the scatter of S over independent random
+    configurations of the same packing: with 2 relabellings the baseline's share is
+    sqrt(1/3) of it, with the default at most a third. 80 configurations: the sample SD is
+    within 8 % (1 SD) of its expectation, checked to 25 %."""
+    tab, sig = _random_configurations(80, relabels)
+    scatter = float(np.std(tab["S"], ddof=1))
+    predicted = float(np.sqrt(np.mean(sig["sigma_S"] ** 2)))
+    assert abs(scatter / predicted - 1.0) < 0.25, (scatter, predicted)
+    # the mean cluster size scatters like sqrt(V_m) (sigma_scale times m0, here 1)
+    m_scatter = float(np.std(tab["mean_cluster_size"], ddof=1))
+    m_pred = float(sig["sigma_scale"][0] * tab["mean_cluster_size"].iloc[0])
+    assert abs(m_scatter / m_pred - 1.0) < 0.25, (m_scatter, m_pred)
+
+
+def test_default_relabels_keep_the_baseline_below_a_third_of_sigma_S():
+    assert np.all(baseline_share(np.linspace(0, 1.2, 25), DEFAULT_RELABELS) <= 1 / 3)
+    assert baseline_share(1.2, DEFAULT_RELABELS - 1) > 1 / 3   # the least such R
+
+
+def test_sigma_columns_period_and_folder_that_skips_other_files(tmp_path, series):
+    write_series(tmp_path, gz_multi=True)
+    (tmp_path / "log.liggghts").write_text("LIGGGHTS log\n")
+    (tmp_path / "in.drum").write_text("units si\n")
+    s = analyze_particles([tmp_path], 2, dt=1e-4, relabels=20, seed=1, cell=4.0,
+                          period=0.2, progress=False)
+    assert "skipped 2 file(s) that are not dump files: in.drum, log.liggghts" in s.notes[0]
+    np.testing.assert_allclose(s.table["revolutions"], s.table["t"] / 0.2)
+    for q in ("S", "intensity", "scale", "scale_excess"):
+        sig = s.table[f"sigma_{q}"].to_numpy()
+        assert np.all(np.isfinite(sig) & (sig > 0)), q
+    np.testing.assert_allclose(s.table["sigma_intensity"], s.table["sigma_S"])
+    assert s.metadata["relabels"] == 20 and s.metadata["period"] == 0.2
+    np.testing.assert_allclose(s.table["S"], series.table["S"])
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "notes.txt").write_text("x\n")
+    with pytest.raises(GranmixError, match="holds no dump file.*skipped notes.txt"):
+        analyze_particles([tmp_path / "empty"], 2, progress=False)
+    with pytest.raises(GranmixError, match="relabels must be an integer >= 2"):
+        analyze_particles([tmp_path], 2, relabels=1, progress=False)

@@ -9,12 +9,13 @@ LAMMPS-style ``lmp_*`` build of LIGGGHTS on PATH)::
 It writes into ``--out``: the mesh ``drum.stl``, LIGGGHTS' dumps ``post/dump*.liggghts``
 and ``log.liggghts``, then
 
-* ``series.csv``  -- ``granmix particles 'post/dump*.liggghts' --tracer-type 2 --dt DT``:
-  the tracer-cluster measures per snapshot (S, scale, Lacey, ...);
+* ``series.csv``  -- ``granmix particles post --tracer-type 2 --dt DT --period 1``:
+  the tracer-cluster measures per snapshot (S, scale, Lacey, ...), their sigma_* columns
+  and a metadata line (lump size, dt, relabellings);
 * ``sizes.nc`` and ``particles.png`` -- size distributions and the summary figure;
-* ``fit.json`` and ``fit.png`` -- ``granmix fit series.csv --quantity S,scale --lump-size
-  M`` (M = tracers in the initial lump): the rate laws of McCoy & Madras (2005) ranked
-  against the measured curves.
+* ``fit.json`` and ``fit.png`` -- ``granmix fit series.csv --quantity S,scale``: the rate
+  laws of McCoy & Madras (2005) ranked against the measured curves, with the verdict on
+  whether any describes them within their noise.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ import make_drum_stl  # noqa: E402
 
 #: Time step of in.drum [s]; passed to LIGGGHTS and to granmix particles --dt.
 DT = 2e-5
+#: Period of one drum revolution in in.drum [s]; passed to granmix particles --period.
+PERIOD = 1.0
 
 
 def find_liggghts() -> str | None:
@@ -73,8 +76,9 @@ def main(argv=None) -> int:
     ap.add_argument("--nrev", type=float, default=4, help="drum revolutions after marking")
     ap.add_argument("--cohesion", type=float, default=6e4,
                     help="cohesion energy density [J/m^3] (sjkr)")
-    ap.add_argument("--relabels", type=int, default=10,
-                    help="random relabellings per snapshot (granmix particles -R)")
+    ap.add_argument("--relabels", type=int, default=12,
+                    help="random relabellings per snapshot (granmix particles -R; 12 keeps "
+                         "the baseline's share of sigma_S below a third)")
     ap.add_argument("--no-fit", action="store_true", help="stop after granmix particles")
     args = ap.parse_args(argv)
     exe = find_liggghts()
@@ -91,17 +95,14 @@ def main(argv=None) -> int:
     run([exe, "-var", "nrev", args.nrev, "-var", "cohesion", args.cohesion,
          "-var", "dt", DT, "-in", "in.drum"], cwd=out, log=out / "screen.txt")
     granmix = [sys.executable, "-m", "granmix"]
-    run([*granmix, "particles", "post/dump*.liggghts", "--tracer-type", "2", "--dt", DT,
-         "--relabels", args.relabels, "-o", "series.csv", "--netcdf", "sizes.nc",
+    run([*granmix, "particles", "post", "--tracer-type", "2", "--dt", DT,
+         "--period", PERIOD, "--relabels", args.relabels, "-o", "series.csv", "--netcdf", "sizes.nc",
          "--figure", "particles.png", "--no-progress"], cwd=out)
     if not args.no_fit:
-        # the initial lump: tracers per cluster in the first snapshot (C0_0 = 1/lump size)
-        with open(out / "series.csv") as fh:
-            header = fh.readline().strip().split(",")
-            first = dict(zip(header, fh.readline().strip().split(","), strict=True))
-        lump = round(float(first["mean_cluster_size"]))
-        run([*granmix, "fit", "series.csv", "--quantity", "S,scale", "--lump-size", lump,
-             "--json", "fit.json", "--plot", "fit.png"], cwd=out)
+        # series.csv carries the metadata (lump size, dt, relabellings) and the sigma_*
+        # columns: granmix fit needs no other option
+        run([*granmix, "fit", "series.csv", "--quantity", "S,scale", "--json", "fit.json",
+             "--plot", "fit.png"], cwd=out)
     print(f"results in {out}")
     return 0
 

@@ -8,11 +8,15 @@ DESCRIPTION = """\
 Fit the cluster-kinetics model of McCoy & Madras (2005) to a measured mixing curve and
 tell which mass dependence of the rates fits (the paper's Table 1 cases by default).
 
-For each candidate nu:lam it fits the time scale tau (t = tau * theta), alpha and
-beta_eff = (N-1) beta, with C0_0 fixed from --c00 or --lump-size (or fitted with --fit-c00).
-It ranks the candidates by AIC and BIC, next to the exponential mixing curve
-M(t) = 1 - (1 - M0) exp(-k t), and prints estimates with standard errors, what the data
-cannot identify, and the tail slope of the data against Table 1.
+For each candidate nu:lam it fits the time scale tau (t = t0 + tau * theta), alpha,
+beta_eff = (N-1) beta and the onset t0, with C0_0 fixed from --c00, --lump-size or the
+metadata of `granmix particles` (or fitted with --fit-c00). It ranks the candidates by AIC,
+with AIC weights, in one table with the exponential mixing curve
+M(t) = 1 - (1 - M0) exp(-k t) and its delayed form, and prints estimates with standard
+errors and 95 % intervals (profile likelihood for tau and t0), chi2/dof with its p-value,
+the residuals' lag-1 correlation and runs test, what the data cannot identify, the tail
+slope of the data above their noise against Table 1, and one verdict line: does the best
+candidate describe the data within their noise?
 
 DATA.csv has a header row; '#' lines are comments; extra columns are ignored, so the
 output of `granmix particles` works directly. Quantities (one column each, named like the
@@ -21,19 +25,25 @@ quantity, or QUANTITY=COLUMN):
   intensity  intensity of segregation 1 - S
   scale      normalized scale of segregation Cavg/Cavg_0 (1 -> 0)
   clusters   scaled cluster number C0 (tracer clusters per tracer particle)
-Quantities measured on the same run are fitted jointly (--quantity S,scale). The fit
-works in log space (log intensity, log scale). S slightly above 1 (intensity <= 0, or
-below 2 sigma) is noise around full mixing: such points are kept as upper limits
-(censored), not refused. S outside [-0.2, 1.2], NaN and negative times are refused.
+Quantities measured on the same run are fitted jointly (--quantity S,scale). Each is
+fitted in its own space with its standard deviation: the sigma_<column> columns when the
+file has them (granmix particles writes them), or --sigma-column; without any, one noise
+level per quantity is estimated from the residuals and no goodness-of-fit test is possible.
+S slightly above 1 is noise around full mixing and is fitted as such. S outside
+[-0.2, 1.2] (by more than 5 sigma), NaN and negative times are refused.
+--objective log keeps the earlier log-space fit (curves over many decades), where S above
+1 is censored.
 
 examples:
-  granmix fit curve.csv --lump-size 1000
+  granmix fit series.csv                      # output of granmix particles: no option
   granmix fit series.csv --quantity S,scale --json fit.json --plot fit.png
+  granmix fit curve.csv --lump-size 1000 --onset 0
   granmix fit curve.csv --sigma-column dS --cases 0:0,0:1,0.5:0.667
 """
 
 
 def add_parser(sub):
+    from ..fit.data import OBJECTIVES
     from . import HelpFormatter
 
     p = sub.add_parser("fit", formatter_class=HelpFormatter, description=DESCRIPTION,
@@ -47,8 +57,12 @@ def add_parser(sub):
                    help="name of the time column (any unit; tau is in the same unit)")
     g.add_argument("--sigma-column", default=None, metavar="NAME[,NAME...]",
                    help="absolute standard deviation of each measured value: one column per "
-                        "quantity, in the order of --quantity (default: each quantity's "
-                        "relative noise level is estimated from the residuals)")
+                        "quantity, in the order of --quantity (default: the columns "
+                        "sigma_<column> if the file has them, else each quantity's noise "
+                        "level is estimated from the residuals)")
+    g.add_argument("--objective", choices=OBJECTIVES, default="linear",
+                   help="linear: Gaussian in each quantity's own space with its sigma; log: "
+                        "the earlier log-space fit, for curves over many decades")
     m = p.add_argument_group("model")
     m.add_argument("--cases", default="0:0,0:1,1:0,1:1", metavar="NU:LAM[,...]",
                    help="candidate exponents nu:lam (breakage ~ x^nu, attachment/detachment "
@@ -56,7 +70,8 @@ def add_parser(sub):
     c = m.add_mutually_exclusive_group()
     c.add_argument("--c00", type=float, default=None,
                    help="initial scaled cluster number C0_0 = 1/(tracer particles in the "
-                        "initial lump) [default: 1e-4, the paper's value]")
+                        "initial lump) [default: 1/lump_size from the metadata of granmix "
+                        "particles, else 1e-4, the paper's value, with a warning]")
     c.add_argument("--lump-size", type=float, default=None, metavar="PARTICLES",
                    help="tracer particles in the initial lump (sets C0_0 = 1/PARTICLES)")
     m.add_argument("--fit-c00", action="store_true",
@@ -64,6 +79,11 @@ def add_parser(sub):
                         "and scale alone every integer case is then exactly degenerate (a "
                         "one-parameter family of equal fits), which the report names with "
                         "the combinations that stay identified")
+    m.add_argument("--onset", default=None, metavar="fit|0|SECONDS",
+                   help="delay t0 before the model starts (t = t0 + tau theta), for the time "
+                        "the lump takes to reach the active layer: fit it, 0 (none) or a "
+                        "fixed time in the unit of t [default: fit for a series of granmix "
+                        "particles (it has metadata), 0 otherwise]")
     m.add_argument("--rtol", type=float, default=1e-9,
                    help="tolerance of the moment ODEs / QMOM during the fit")
     o = p.add_argument_group("output")
@@ -79,11 +99,15 @@ def add_parser(sub):
 
 def run(args) -> int:
     from ..fit import run as fit_run
+    from .common import warn
 
     report = fit_run(args.data, quantity=args.quantity, time_column=args.time_column,
                      sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
-                     lump_size=args.lump_size, fit_c00=args.fit_c00, rtol=args.rtol,
-                     json_path=args.json, plot_path=args.plot)
+                     lump_size=args.lump_size, fit_c00=args.fit_c00, onset=args.onset,
+                     objective=args.objective, rtol=args.rtol, json_path=args.json,
+                     plot_path=args.plot)
+    for w in report.user_warnings:
+        warn(w)
     if not args.quiet:
         sys.stdout.write(report.to_text())
     return 0

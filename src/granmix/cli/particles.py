@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ParameterError
+from ..particles.noise import DEFAULT_RELABELS
 from .common import warn
 
 DESCRIPTION = """\
@@ -19,7 +20,11 @@ measured after randomly relabelling as many particles as there are tracers (the
 random-mixture baseline), and Lacey's index and Danckwerts' intensity of segregation are
 computed on a grid of cubic cells.
 
-Columns: step, t, n_particles, n_tracer, n_clusters, frac_single, frac_in_clusters,
+A folder argument reads the dump files in it (first line ITEM:) and names the files it
+skipped. The first line of the CSV is a '#' comment with the metadata that `granmix fit`
+reads (tracers, initial lump size, dt, period, relabellings), as one JSON object.
+
+Columns: step, t, [revolutions,] n_particles, n_tracer, n_clusters, frac_single, frac_in_clusters,
 mean_cluster_size, largest_cluster, frac_single_random, mean_cluster_size_random,
 n_clusters_random, lacey, danckwerts, and the model quantities
   S            = frac_single / frac_single_random   (mixing effectiveness, ~1 when mixed)
@@ -27,10 +32,13 @@ n_clusters_random, lacey, danckwerts, and the model quantities
   scale        = mean_cluster_size / first value    (Cavg/Cavg_0)
   scale_excess = (mean_cluster_size - random) / (the same in the first snapshot)
   clusters     = n_clusters / n_tracer              (scaled cluster number C0)
-so that `granmix fit series.csv --quantity S,scale` fits the model to the output.
+and their standard deviations sigma_S, sigma_intensity, sigma_scale, sigma_scale_excess
+(the sampling noise of a configuration of this packing plus the baseline's, from the
+spread over the relabellings; see granmix.particles.noise), so that
+`granmix fit series.csv` fits the model to the output with its noise and its lump size.
 
 example:
-  granmix particles 'post/dump*.liggghts' --tracer-type 2 --dt 2e-5 -o series.csv \\
+  granmix particles post/ --tracer-type 2 --dt 2e-5 --period 1 -o series.csv \\
       --netcdf sizes.nc --figure particles.png
   granmix fit series.csv --quantity S,scale
 """
@@ -67,9 +75,17 @@ def add_parser(sub):
                         "None: the first snapshot (the model's initial state)")
     g.add_argument("--contact-factor", "-F", type=float, default=1.05, metavar="F",
                    help="particles touch when their centre distance is below F (r_i + r_j)")
-    g.add_argument("--relabels", "-R", type=int, default=1, metavar="R",
+    g.add_argument("--relabels", "-R", type=int, default=DEFAULT_RELABELS, metavar="R",
                    help="random relabellings per snapshot for the random-mixture baseline "
-                        "(more: less noise in S)")
+                        "and the sigma_* columns (>= 2); the default keeps the baseline's "
+                        "share of sigma_S below a third for S <= 1.2 (R >= 8 S^2)")
+    g.add_argument("--period", type=float, default=None, metavar="SECONDS",
+                   help="period of one drum revolution, in the unit of t: adds the column "
+                        "revolutions = t / period")
+    g.add_argument("--lump-size", type=int, default=None, metavar="TRACERS",
+                   help="tracers in the initial lump, written to the metadata for granmix "
+                        "fit (C0_0 = 1/TRACERS); None: the largest cluster of the first "
+                        "snapshot")
     g.add_argument("--seed", type=int, default=0,
                    help="seed of the random relabellings")
     g.add_argument("--cell", type=float, default=None, metavar="SIZE",
@@ -103,7 +119,8 @@ def run(args) -> int:
         figure=args.figure, dt=args.dt, contact_factor=args.contact_factor,
         relabels=args.relabels, seed=args.seed, cell=args.cell,
         min_cell_count=args.min_cell_count, radius=args.radius,
-        time_origin=args.time_origin, progress=not args.no_progress)
+        time_origin=args.time_origin, period=args.period, lump_size=args.lump_size,
+        progress=not args.no_progress)
     for note in series.notes:
         warn(note)
     return 0

@@ -25,8 +25,17 @@ Notes
   clusters fall below one particle), later points are predicted as the last computed value
   (a flat tail the data penalise), with a warning; they are not dropped, so that every case
   is ranked on the same points.
-* Censored points (S above 1, intensities at or below zero or below 2σ) are upper limits:
-  see :mod:`granmix.fit.data`.
+* The default objective is a Gaussian likelihood in each quantity's own space with its σ
+  (``sigma_*`` columns, found automatically in the output of ``granmix particles``), or
+  with a noise level per quantity estimated from the residuals (said in the report).
+  ``objective="log"`` keeps the earlier log-space fit, where censored points (S above 1,
+  intensities at or below zero or below 2σ) are upper limits: see :mod:`granmix.fit.data`.
+* Every fit reports χ², dof, its p-value, the residuals' lag-1 autocorrelation and a runs
+  test; standard errors are scaled by max(1, χ²/dof) and by the residual correlation, and
+  95 % intervals come from the profile likelihood for τ and the onset
+  (:mod:`granmix.fit.uncertainty`).
+* The onset :math:`t_0` (``onset="fit"``) delays the start of the model:
+  :math:`t = t_0 + \tau\theta`.
 """
 
 from __future__ import annotations
@@ -35,18 +44,12 @@ import os
 
 from ..errors import ParameterError
 from ..model import check_real
+from .baseline import BaselineFit, fit_baseline
 from .cases import DEFAULT_CASES, DEGENERACIES, case_label, parse_cases, predict, qmom_available
-from .core import (
-    BaselineFit,
-    CaseFit,
-    CaseFitError,
-    Estimate,
-    fit_baseline,
-    fit_case,
-    tail_comparison,
-)
-from .data import QUANTITIES, MeasuredSeries, read_series, series_from_arrays
+from .core import CaseFit, CaseFitError, Estimate, fit_case
+from .data import OBJECTIVES, QUANTITIES, MeasuredSeries, read_series, series_from_arrays
 from .report import FitReport
+from .tail import tail_comparison
 
 #: C0_0 used when neither c00 nor lump_size is given (the paper's 1e-4).
 DEFAULT_C00 = 1e-4
@@ -67,9 +70,28 @@ def initial_cluster_number(c00: float | None = None, lump_size: float | None = N
     return c
 
 
+def parse_onset(onset) -> str | float:
+    """``"fit"``, or a delay in the unit of t (>= 0): ``--onset fit|0|SECONDS``."""
+    if isinstance(onset, str):
+        text = onset.strip().lower()
+        if text == "fit":
+            return "fit"
+        try:
+            onset = float(text)
+        except ValueError:
+            raise ParameterError(f"--onset takes fit, 0 or a time >= 0, got {onset!r}") from None
+    return check_real("onset", 0.0 if onset is None else onset, minimum=0.0)
+
+
+def default_onset(series: MeasuredSeries) -> str | float:
+    """``"fit"`` for a series of ``granmix particles`` (it has metadata), else 0."""
+    return "fit" if series.metadata else 0.0
+
+
 def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None,
-        lump_size: float | None = None, fit_c00: bool = False, rtol: float = 1e-9,
-        n_starts: int | None = None, progress: bool | None = None) -> FitReport:
+        lump_size: float | None = None, fit_c00: bool = False, onset=None,
+        rtol: float = 1e-9, n_starts: int | None = None,
+        progress: bool | None = None) -> FitReport:
     r"""Fit each candidate (ν, λ) to ``series`` and rank them.
 
     Parameters
@@ -86,6 +108,9 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
         Tracer particles in the initial lump; sets c00 = 1/lump_size.
     fit_c00 : bool
         Fit :math:`C^{(0)}_0` too (see :data:`granmix.fit.cases.DEGENERACIES`).
+    onset : "fit", float or None
+        The delay :math:`t_0` before mixing starts, :math:`t = t_0 + \tau\theta`:
+        ``"fit"``, a fixed time, or 0. Default (None): :func:`default_onset`.
     rtol : float
         Tolerance of the moment ODEs / QMOM during the fit.
     n_starts : int, optional
@@ -105,6 +130,7 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     else:
         cases = parse_cases(list(cases))
     c00 = initial_cluster_number(c00, lump_size)
+    onset = default_onset(series) if onset is None else parse_onset(onset)
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
@@ -115,8 +141,8 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     for nu, lam in bar:
         bar.set_postfix_str(case_label(nu, lam))
         try:
-            fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, rtol=rtol,
-                                 n_starts=n_starts))
+            fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, onset=onset,
+                                 rtol=rtol, n_starts=n_starts))
         except CaseFitError as exc:  # one candidate's solver fails: rank the others
             if len(cases) == 1:
                 raise
@@ -125,13 +151,24 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     if not fits:
         raise ParameterError("no case could be fitted: " + "; ".join(
             f"{case_label(f['nu'], f['lam'])}: {f['message']}" for f in failed))
-    return FitReport(series=series, cases=fits, baseline=fit_baseline(series), failed=failed)
+    baselines = [fit_baseline(series)]
+    if onset == "fit":
+        baselines.append(fit_baseline(series, onset=True))
+    report = FitReport(series=series, cases=fits, baselines=baselines, failed=failed)
+    if not series.has_sigma:
+        report.notes.insert(0, "no sigma given: the noise of each quantity was estimated from "
+                               "the residuals, so no goodness-of-fit test is possible")
+    if onset == "fit":
+        report.notes.insert(0, "onset t0 fitted (t = t0 + tau theta): the time before the "
+                               "lump starts to mix")
+    return report
 
 
 def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
         sigma_columns=None, cases="0:0,0:1,1:0,1:1", c00: float | None = None,
-        lump_size: float | None = None, fit_c00: bool = False, rtol: float = 1e-9,
-        json_path=None, plot_path=None, progress: bool | None = None) -> FitReport:
+        lump_size: float | None = None, fit_c00: bool = False, onset=None,
+        objective: str = "linear", rtol: float = 1e-9, json_path=None, plot_path=None,
+        progress: bool | None = None) -> FitReport:
     """Read ``path``, fit, and write the JSON report and the figure if asked: ``granmix fit``.
 
     Returns the :class:`FitReport`; its :meth:`~FitReport.to_text` is the terminal table.
@@ -151,12 +188,24 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
 
         check_plot_path(plot_path)
     cases = parse_cases(cases)
-    series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns)
-    report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, rtol=rtol,
-                 progress=progress)
+    series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns,
+                         objective=objective)
+    note = None
     if c00 is None and lump_size is None:
-        report.notes.append(f"c00 = {DEFAULT_C00:g} (the paper's value) was used; give --c00 "
-                            "or --lump-size for your lump")
+        lump_size = series.metadata.get("lump_size")
+        if lump_size is not None:
+            note = (f"c00 = 1/{lump_size} from the metadata of {path} (lump of {lump_size} "
+                    f"tracers, {series.metadata.get('lump_size_from', 'granmix particles')})")
+        else:
+            note = (f"c00 = {DEFAULT_C00:g} (the paper's value) was used; give --c00 or "
+                    "--lump-size for your lump")
+    report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, onset=onset,
+                 rtol=rtol, progress=progress)
+    if note:
+        report.notes.append(note)
+        if lump_size is None:
+            report.user_warnings.append(f"no --c00, --lump-size or metadata: the paper's c00 = "
+                                        f"{DEFAULT_C00:g} is used; give your lump's size")
     if json_path is not None:
         io.atomic_write_text(json_path, io.to_json(report.to_dict()))
     if plot_path is not None:
@@ -169,4 +218,5 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
 __all__ = ["fit", "run", "fit_case", "fit_baseline", "read_series", "series_from_arrays",
            "parse_cases", "predict", "tail_comparison", "initial_cluster_number",
            "MeasuredSeries", "FitReport", "CaseFit", "BaselineFit", "Estimate",
-           "DEFAULT_CASES", "DEGENERACIES", "QUANTITIES", "qmom_available"]
+           "DEFAULT_CASES", "DEGENERACIES", "QUANTITIES", "OBJECTIVES", "qmom_available",
+           "parse_onset", "default_onset"]

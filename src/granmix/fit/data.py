@@ -13,14 +13,21 @@ clusters   scaled cluster number :math:`C^{(0)}` (tracer clusters    ``result.C0
            per tracer particle)
 ========== ======================================================= ====================
 
-Every quantity is fitted as a positive, decaying variable :math:`z` (``1 - S`` for S, the
-value itself otherwise) in log space, :math:`\ln z`, where a decay over decades weighs each
-decade alike.
+Every quantity is fitted as a decaying variable :math:`z` (``1 - S`` for S, the value itself
+otherwise). Two objectives (:data:`OBJECTIVES`):
+
+* ``"linear"`` (the default): a Gaussian likelihood in each quantity's own space, the
+  residual :math:`r = (z_\mathrm{model} - z)/\sigma` with the given absolute σ (a sigma
+  column, e.g. ``sigma_S`` of ``granmix particles``), or with one noise level per quantity
+  estimated from the residuals where no σ is given. Nothing is censored: an S above 1 near
+  full mixing is an ordinary noisy observation, and the early points keep their weight.
+* ``"log"``: the earlier log-space objective, :math:`\ln z`, where a decay over decades
+  weighs each decade alike (curves that span many decades); censoring as below.
 
 Notes
 -----
-Censored points. Near full mixing, noise makes a measured S exceed 1 (an intensity at or
-below zero) or makes :math:`z` smaller than its noise. Such a point is not an error; it says
+Censored points (``"log"`` objective only). Near full mixing, noise makes a measured S
+exceed 1 (an intensity at or below zero) or makes :math:`z` smaller than its noise. Such a point is not an error; it says
 only that the true :math:`z` lies below some level :math:`L`. It is kept as an upper limit
 (a censored point) whose residual is one-sided,
 :math:`r = \max(0, \ln(z_\mathrm{model}/L))/s`: zero while the model stays below the limit.
@@ -34,9 +41,10 @@ only that the true :math:`z` lies below some level :math:`L`. It is kept as an u
   deviation (a relative noise level), estimated from the residuals
   (:mod:`granmix.fit.core`).
 
-A measured S below −0.2 or above 1.2 (an intensity outside [−0.2, 1.2]) is not noise around
-full mixing, and is refused; so are NaN, negative times, scales below −0.2 (a scale in
-[−0.2, 0] is censored like an intensity) and negative cluster numbers.
+A measured S below −0.2 or above 1.2 (an intensity outside [−0.2, 1.2]) by more than five of
+its σ (when σ is given) is not noise around full mixing, and is refused; so are NaN,
+negative times, scales below −0.2 (a scale in [−0.2, 0] is censored like an intensity in the
+log objective) and negative cluster numbers.
 """
 
 from __future__ import annotations
@@ -58,8 +66,13 @@ QUANTITIES = {
     "clusters": "scaled cluster number C0 (tracer clusters per tracer particle)",
 }
 
-#: Range of measured S (and of 1 − intensity) accepted as noise around [0, 1].
+#: Range of measured S (and of 1 − intensity) accepted as noise around [0, 1] (widened by
+#: five σ where σ is given).
 S_RANGE = (-0.2, 1.2)
+#: Objectives of the fit (module docstring).
+OBJECTIVES = ("linear", "log")
+#: First-line prefix of the metadata that ``granmix particles`` writes.
+METADATA_PREFIX = "# granmix particles metadata: "
 #: Lowest measured scale of segregation accepted as noise around 0 (e.g. the random-baseline
 #: corrected ``scale_excess`` of ``granmix particles``).
 SCALE_FLOOR = -0.2
@@ -131,8 +144,25 @@ class Channel:
     def n_censored(self) -> int:
         return int(np.count_nonzero(self.censored))
 
-    def residuals(self, z_model: np.ndarray) -> np.ndarray:
-        """Weighted log-space residuals of model values ``z_model`` (one-sided where censored)."""
+    @property
+    def lin_sigma(self) -> np.ndarray:
+        """σ of the linear objective: the given σ, or 1 (a noise level estimated later)."""
+        return self.sigma if self.sigma is not None else np.ones_like(self.z)
+
+    def noise_floor(self, objective: str, estimated_sd: float | None = None) -> np.ndarray:
+        """Level below which z is not resolved: 3σ (linear), the censoring limit (log)."""
+        if objective == "log":
+            return np.where(self.censored, np.inf, 0.0)
+        sd = self.sigma if self.sigma is not None else np.full_like(self.z, estimated_sd or 0.0)
+        return 3.0 * sd
+
+    def residuals(self, z_model: np.ndarray, objective: str = "linear") -> np.ndarray:
+        """Weighted residuals of model values ``z_model`` in the space of ``objective``.
+
+        ``"linear"``: (z_model − z)/σ; ``"log"``: log-space, one-sided where censored.
+        """
+        if objective == "linear":
+            return (z_model - self.z) / self.lin_sigma
         with np.errstate(divide="ignore"):
             log_m = np.log(np.maximum(z_model, 1e-300))
         r = log_m - self.log_z
@@ -163,6 +193,13 @@ class MeasuredSeries:
     channels: list[Channel]
     source: str = "<arrays>"
     time_column: str = "t"
+    #: ``"linear"`` or ``"log"`` (module docstring).
+    objective: str = "linear"
+    #: Metadata of ``granmix particles`` (n_tracer, lump_size, dt, relabels, ...), if any.
+    metadata: dict = field(default_factory=dict)
+    #: Where the sigma columns came from: "given", "particles" (found beside the quantities)
+    #: or None.
+    sigma_source: str | None = None
 
     @property
     def quantities(self) -> list[str]:
@@ -179,11 +216,27 @@ class MeasuredSeries:
 
     @property
     def n_censored(self) -> int:
+        """Censored points (only the log objective censors)."""
+        if self.objective != "log":
+            return 0
         return sum(c.n_censored for c in self.channels)
+
+    def censored_mask(self, channel: Channel) -> np.ndarray:
+        return channel.censored if self.objective == "log" else np.zeros(self.t.size, bool)
 
     def residuals(self, z_models: dict[str, np.ndarray]) -> np.ndarray:
         """All channels' weighted residuals, concatenated in channel order."""
-        return np.concatenate([c.residuals(z_models[c.quantity]) for c in self.channels])
+        return np.concatenate([c.residuals(z_models[c.quantity], self.objective)
+                               for c in self.channels])
+
+    def with_objective(self, objective: str) -> MeasuredSeries:
+        """The same data fitted with another objective."""
+        if objective not in OBJECTIVES:
+            raise ParameterError(f"invalid objective {objective!r}: choose from "
+                                 f"{', '.join(OBJECTIVES)}")
+        from dataclasses import replace
+
+        return replace(self, objective=objective)
 
 
 def parse_quantities(text) -> list[tuple[str, str]]:
@@ -207,19 +260,22 @@ def parse_quantities(text) -> list[tuple[str, str]]:
     return out
 
 
-def _check_values(quantity: str, column: str, values: np.ndarray, where: str) -> np.ndarray:
+def _check_values(quantity: str, column: str, values: np.ndarray, where: str,
+                  sigma: np.ndarray | None = None) -> np.ndarray:
     bad = np.nonzero(~np.isfinite(values))[0]
     if bad.size:
         raise InputFileError(f"{where}: column {column!r} has a non-finite value (NaN or inf) "
                              f"at data row {int(bad[0]) + 1}")
     if quantity in ("S", "intensity"):
         lo, hi = S_RANGE
-        out = np.nonzero((values < lo) | (values > hi))[0]
+        widen = 0.0 if sigma is None else 5.0 * sigma
+        out = np.nonzero((values < lo - widen) | (values > hi + widen))[0]
         if out.size:
             k = int(out[0])
+            extra = "" if sigma is None else f" widened by 5 sigma = {widen[k]:.3g}"
             raise InputFileError(
                 f"{where}: column {column!r} ({quantity}) = {values[k]:g} at data row {k + 1} is "
-                f"far outside [0, 1] (accepted as noise: [{lo:g}, {hi:g}])")
+                f"far outside [0, 1] (accepted as noise: [{lo:g}, {hi:g}]{extra})")
     else:
         floor = SCALE_FLOOR if quantity == "scale" else 0.0
         neg = np.nonzero(values < floor)[0]
@@ -233,7 +289,8 @@ def _check_values(quantity: str, column: str, values: np.ndarray, where: str) ->
 
 
 def series_from_arrays(t, values: dict, sigma: dict | None = None, *, source: str = "<arrays>",
-                       time_column: str = "t") -> MeasuredSeries:
+                       time_column: str = "t", objective: str = "linear",
+                       metadata: dict | None = None) -> MeasuredSeries:
     """A :class:`MeasuredSeries` from arrays: ``values`` maps quantity names to arrays.
 
     Parameters
@@ -244,7 +301,14 @@ def series_from_arrays(t, values: dict, sigma: dict | None = None, *, source: st
         ``{"S": array, "scale": array, ...}``, in the order to report them.
     sigma : dict, optional
         Absolute standard deviations per quantity (all quantities or none).
+    objective : {"linear", "log"}
+        The space the series is fitted in (module docstring).
+    metadata : dict, optional
+        Metadata of ``granmix particles`` (lump_size, n_tracer, dt, relabels).
     """
+    if objective not in OBJECTIVES:
+        raise ParameterError(f"invalid objective {objective!r}: choose from "
+                             f"{', '.join(OBJECTIVES)}")
     where = source
     t = np.asarray(t, dtype=float).ravel()
     if t.size == 0:
@@ -272,7 +336,6 @@ def series_from_arrays(t, values: dict, sigma: dict | None = None, *, source: st
         if arr.shape != t.shape:
             raise InputFileError(f"{where}: {q} has {arr.size} values but there are {t.size} "
                                  "times")
-        _check_values(q, column, arr, where)
         sig = None
         if q in sigma:
             scol, s = sigma[q] if isinstance(sigma[q], tuple) else (f"sigma of {q}", sigma[q])
@@ -285,15 +348,19 @@ def series_from_arrays(t, values: dict, sigma: dict | None = None, *, source: st
                 k = int(bad[0])
                 raise InputFileError(f"{where}: sigma column {scol!r} = {sig[k]:g} at data row "
                                      f"{k + 1}; standard deviations must be finite and > 0")
+        _check_values(q, column, arr, where, sig)
+        if sig is not None:
             sig = sig[order]
         arr = arr[order]
         z = 1.0 - arr if q == "S" else arr
         channels.append(Channel(q, column, arr, z, sig))
-    return MeasuredSeries(t=t[order], channels=channels, source=source, time_column=time_column)
+    return MeasuredSeries(t=t[order], channels=channels, source=source, time_column=time_column,
+                          objective=objective, metadata=dict(metadata or {}),
+                          sigma_source="given" if sigma else None)
 
 
 def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "t",
-                sigma_columns=None) -> MeasuredSeries:
+                sigma_columns=None, objective: str = "linear") -> MeasuredSeries:
     """Read a measured mixing curve from a CSV file.
 
     Parameters
@@ -308,7 +375,10 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
         Name of the time column (default ``t``).
     sigma_columns : str or list of str, optional
         One column name per quantity, in the order of ``quantities``: the absolute standard
-        deviation of each measured value.
+        deviation of each measured value. Default: the columns ``sigma_<column>`` when the
+        file has one for every quantity (as ``granmix particles`` writes), else none.
+    objective : {"linear", "log"}
+        The space the series is fitted in (module docstring).
 
     Returns
     -------
@@ -333,7 +403,8 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
     where = str(path)
     try:
         with open(path, newline="") as fh:
-            lines = [(i + 1, ln) for i, ln in enumerate(fh)
+            all_lines = list(fh)
+            lines = [(i + 1, ln) for i, ln in enumerate(all_lines)
                      if ln.strip() and not ln.lstrip().startswith("#")]
     except OSError as exc:
         raise InputFileError(f"cannot read {where}: {exc.strerror or exc}") from None
@@ -344,6 +415,10 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
     rows = list(csv.reader([ln for _, ln in lines]))
     header = [h.strip() for h in rows[0]]
     index = {h: i for i, h in enumerate(header)}
+    metadata = _read_metadata(all_lines, where)
+    auto_sigma = False
+    if sig_names is None and all(f"sigma_{c}" in index for _, c in pairs):
+        sig_names, auto_sigma = [f"sigma_{c}" for _, c in pairs], True
     wanted = [time_column] + [c for _, c in pairs] + (sig_names or [])
     for col in wanted:
         if col not in index:
@@ -369,5 +444,25 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
     sigma = None
     if sig_names:
         sigma = {q: (s, data[s]) for (q, _), s in zip(pairs, sig_names, strict=True)}
-    return series_from_arrays(data[time_column], values, sigma, source=where,
-                              time_column=time_column)
+    series = series_from_arrays(data[time_column], values, sigma, source=where,
+                                time_column=time_column, objective=objective,
+                                metadata=metadata)
+    if auto_sigma:
+        series.sigma_source = "columns " + ", ".join(sig_names)
+    return series
+
+
+def _read_metadata(lines, where: str) -> dict:
+    """The JSON object of a ``granmix particles`` metadata line, or {}."""
+    import json
+
+    for ln in lines[:5]:
+        if ln.startswith(METADATA_PREFIX):
+            try:
+                meta = json.loads(ln[len(METADATA_PREFIX):])
+            except json.JSONDecodeError as exc:
+                raise InputFileError(f"{where}: unreadable metadata line ({exc.msg})") from None
+            if not isinstance(meta, dict):
+                raise InputFileError(f"{where}: the metadata line is not a JSON object")
+            return meta
+    return {}

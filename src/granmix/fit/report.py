@@ -1,4 +1,12 @@
-"""The ranking of the candidates: :class:`FitReport`, its JSON and its terminal table."""
+"""The ranking of the candidates: :class:`FitReport`, its verdict, JSON and terminal table.
+
+Every candidate, the exponential baselines included, stands in one table ranked by AIC, with
+Akaike weights :math:`w_i = e^{-\\Delta_i/2}/\\sum_j e^{-\\Delta_j/2}`. ``best`` is whatever
+ranks first, a baseline included; candidates within ΔAIC ≤ 2 of it (or with identical
+predictions) are listed as indistinguishable from it. The verdict is one sentence on whether
+the best candidate describes the data within their noise
+(:func:`granmix.fit.uncertainty.goodness`).
+"""
 
 from __future__ import annotations
 
@@ -7,14 +15,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cases import case_label
-from .core import BaselineFit, CaseFit
+from .baseline import FORMULA, FORMULA_ONSET
+from .core import CaseFit
 from .data import MeasuredSeries
 
-#: ΔAIC below which two fits cannot be told apart.
+#: ΔAIC at or below which two fits cannot be told apart.
 DELTA_AIC_INDISTINGUISHABLE = 2.0
-#: Largest |ln z_a - ln z_b| at which two cases' predictions count as identical.
+#: Largest |z_a - z_b| (relative) at which two candidates' predictions count as identical.
 IDENTICAL_TOL = 1e-6
+#: Runs-test z below which (too few sign runs) residuals count as systematic.
+RUNS_Z_SYSTEMATIC = -2.58
 
 NOTE_N_BETA = ("N and beta are not separately identifiable from S, the scale of segregation or "
                "the cluster number: only (N-1) beta enters Eqs. 23-24, reported as beta_eff "
@@ -23,49 +33,47 @@ NOTE_N_BETA = ("N and beta are not separately identifiable from S, the scale of 
 
 @dataclass
 class FitReport:
-    """Fits of every candidate to one series, ranked by AIC, with the exponential baseline.
+    """Fits of every candidate to one series, ranked by AIC together with the baselines.
 
     Attributes
     ----------
     series : MeasuredSeries
     cases : list of CaseFit
-        In the order given.
-    baseline : BaselineFit
+        The rate laws, in the order given.
+    baselines : list of CaseFit
+        The exponential curve and its delayed form (:mod:`granmix.fit.baseline`).
+    ranked : list of CaseFit
+        Cases and baselines by increasing AIC.
     best : CaseFit
-        The lowest-AIC case.
+        The first of ``ranked`` (may be a baseline).
     indistinguishable : list of dict
-        The other cases with ΔAIC < 2 or identical predictions.
+        The others with ΔAIC ≤ 2 or identical predictions.
     notes : list of str
         Warnings that concern the whole comparison.
     failed : list of dict
-        Candidates that could not be fitted at all (``nu``, ``lam``, ``message``); they are
-        left out of the ranking, and the others are still reported.
+        Candidates that could not be fitted at all (``nu``, ``lam``, ``message``).
     """
 
     series: MeasuredSeries
     cases: list[CaseFit]
-    baseline: BaselineFit
-    best: CaseFit = field(init=False)
-    indistinguishable: list[dict] = field(init=False)
+    baselines: list[CaseFit]
     notes: list[str] = field(default_factory=list)
     failed: list[dict] = field(default_factory=list)
+    #: Warnings for stderr (the CLI prints them), e.g. the paper's c00 used by default.
+    user_warnings: list[str] = field(default_factory=list)
+    ranked: list[CaseFit] = field(init=False)
+    best: CaseFit = field(init=False)
+    indistinguishable: list[dict] = field(init=False)
 
     def __post_init__(self):
-        self.best = min(self.cases, key=lambda c: c.criteria.aic)
-        self.indistinguishable = []
-        b = self.best
-        for c in self.cases:
-            if c is b:
-                continue
-            d_aic = c.criteria.aic - b.criteria.aic
-            diff = max(float(np.max(np.abs(np.log(np.maximum(c.z[q], 1e-300))
-                                           - np.log(np.maximum(b.z[q], 1e-300)))))
-                       for q in self.series.quantities)
-            identical = diff < IDENTICAL_TOL
-            if identical or d_aic < DELTA_AIC_INDISTINGUISHABLE:
-                self.indistinguishable.append(
-                    {"nu": c.nu, "lam": c.lam, "delta_aic": d_aic,
-                     "identical_predictions": identical, "max_log_difference": diff})
+        self.ranked = sorted(self.cases + self.baselines, key=lambda c: c.criteria.aic)
+        self.best = self.ranked[0]
+        d = np.array([self.delta_aic(c) for c in self.ranked])
+        w = np.exp(-0.5 * d)
+        for c, wi in zip(self.ranked, w / w.sum(), strict=True):
+            c.aic_weight = float(wi)
+        self.indistinguishable = [self._tie(c) for c in self.ranked[1:]]
+        self.indistinguishable = [t for t in self.indistinguishable if t is not None]
         lam1 = [c for c in self.cases if c.lam == 1.0]
         if len(lam1) > 1 and set(self.series.quantities) <= {"S", "intensity"}:
             self.notes.append("for lam = 1, C1 = 1/(1 + theta) whatever nu, alpha, beta and N "
@@ -74,14 +82,64 @@ class FitReport:
                               "segregation can")
         self.notes.append(NOTE_N_BETA)
 
+    def _tie(self, c: CaseFit) -> dict | None:
+        b = self.best
+        d_aic = self.delta_aic(c)
+        diff = max(float(np.max(np.abs(c.z[q] - b.z[q]) / np.maximum(np.abs(b.z[q]), 1e-300)))
+                   for q in self.series.quantities)
+        identical = diff < IDENTICAL_TOL
+        if not (identical or d_aic <= DELTA_AIC_INDISTINGUISHABLE):
+            return None
+        return {"nu": c.nu, "lam": c.lam, "label": c.label, "model": c.model_kind,
+                "delta_aic": d_aic, "identical_predictions": identical,
+                "max_relative_difference": diff}
+
+    @property
+    def baseline(self) -> CaseFit:
+        """The plain exponential curve."""
+        return self.baselines[0]
+
     def delta_aic(self, case: CaseFit) -> float:
         return case.criteria.aic - self.best.criteria.aic
 
-    def curves(self, points: int = 200):
-        """Smooth fitted curves for a figure: (t, {case label or "baseline": {q: z}}).
+    # --- the verdict ------------------------------------------------------------------------
+    @property
+    def within_noise(self) -> bool | None:
+        return self.best.gof.get("within_noise")
 
-        On ``points`` times geometric over the positive measured times; a case whose solver
-        fails there is left out.
+    def _correlated(self, c: CaseFit) -> bool:
+        n = len(self.series.t)
+        return (c.gof["lag1"] > 2.0 / math.sqrt(n)) or (c.gof["runs_z"] < RUNS_Z_SYSTEMATIC)
+
+    @property
+    def verdict(self) -> str:
+        """One sentence: does the best candidate describe the data within their noise?"""
+        b = self.best
+        g = b.gof
+        what = f"the best case {b.label}" if not b.is_baseline else (
+            f"the best candidate, the exponential curve {b.label},")
+        if g.get("within_noise") is None:
+            return (f"{what} cannot be tested against the noise, which was estimated from the "
+                    "residuals (chi2/dof = 1 by construction); give sigma columns (granmix "
+                    "particles writes them)")
+        p = g["p_value"]
+        p_text = "p < 1e-6" if p < 1e-6 else f"p = {p:.2g}"
+        stats_text = f"chi2/dof = {g['chi2_dof']:.3g}, {p_text}"
+        if self._correlated(b):
+            stats_text += (f"; residuals correlated: lag-1 {g['lag1']:.2f}, runs z "
+                           f"{g['runs_z']:.1f}")
+        if g["within_noise"]:
+            return f"{what} describes the data within its noise ({stats_text})"
+        others = [c for c in self.ranked[1:] if c.gof.get("within_noise")]
+        tail = ("; no candidate does" if not others else
+                f"; {', '.join(c.label for c in others)} would, at a higher AIC")
+        return f"{what} does not describe the data within its noise ({stats_text}){tail}"
+
+    def curves(self, points: int = 200):
+        """Smooth fitted curves for a figure: (t, {label: {q: z}}), "baseline" for exp.
+
+        On ``points`` times geometric over the positive measured times; a candidate whose
+        solver fails there is left out.
         """
         from ..errors import GranmixError
 
@@ -90,43 +148,66 @@ class FitReport:
         grid = (np.geomspace(tpos.min(), tpos.max(), points) if tpos.size > 1 and
                 tpos.max() > tpos.min() else tpos.copy())
         out = {}
-        for c in self.cases:
+        for c in self.cases + self.baselines:
             try:
                 out[c.label] = c.predict_at(grid)
             except (GranmixError, RuntimeError):
                 continue
-        out["baseline"] = self.baseline.predict_at(grid)
+        out["baseline"] = out[self.baseline.label]
         return grid, out
 
     # --- JSON ------------------------------------------------------------------------------
     def to_dict(self, *, arrays: bool = True) -> dict:
-        """Everything, with the keys of the issue: best, indistinguishable, cases, baseline."""
+        """Everything: best, verdict, within_noise, onset, indistinguishable, cases, baseline."""
         s = self.series
+        b = self.best
+        plain, *delayed = self.baselines
+        base = self._case_dict(plain, arrays)
+        base["formula"] = FORMULA
+        if delayed:
+            base["delayed"] = dict(self._case_dict(delayed[0], arrays), formula=FORMULA_ONSET)
+        onset = b.onset
         out = {
-            "best": {"nu": self.best.nu, "lam": self.best.lam},
+            "best": {"nu": b.nu, "lam": b.lam, "label": b.label, "model": b.model_kind},
+            "verdict": self.verdict,
+            "within_noise": self.within_noise,
+            "onset": (None if onset is None else {"value": onset.value,
+                                                  "stderr": onset.stderr,
+                                                  "ci95": list(onset.ci95)}),
             "indistinguishable": self.indistinguishable,
+            "ranking": [{"label": c.label, "model": c.model_kind, "aic": c.criteria.aic,
+                         "delta_aic": self.delta_aic(c), "aic_weight": c.aic_weight}
+                        for c in self.ranked],
             "cases": [self._case_dict(c, arrays) for c in self.cases],
-            "baseline": self._baseline_dict(arrays),
+            "baseline": base,
             "data": {"source": s.source, "time_column": s.time_column,
                      "quantities": s.quantities,
                      "columns": {c.quantity: c.column for c in s.channels},
-                     "sigma_given": s.has_sigma, "n_times": int(len(s.t)),
-                     "n_points": s.n_points, "n_censored": s.n_censored},
+                     "objective": s.objective, "sigma_given": s.has_sigma,
+                     "sigma_source": s.sigma_source, "metadata": s.metadata,
+                     "n_times": int(len(s.t)), "n_points": s.n_points,
+                     "n_censored": s.n_censored},
             "notes": self.notes,
             "failed": self.failed,
         }
         if arrays:
             out["data"]["t"] = s.t
             out["data"]["measured"] = {c.quantity: c.measured for c in s.channels}
-            out["data"]["censored"] = {c.quantity: c.censored.tolist() for c in s.channels}
+            out["data"]["censored"] = {c.quantity: s.censored_mask(c).tolist()
+                                       for c in s.channels}
         return out
 
     def _case_dict(self, c: CaseFit, arrays: bool) -> dict:
         crit = c.criteria
         names = list(c.params)
-        d = {"nu": c.nu, "lam": c.lam, "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
+        g = c.gof
+        d = {"nu": c.nu, "lam": c.lam, "label": c.label, "model": c.model_kind,
+             "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
              "n_points": crit.n_points, "params": {k: v.to_dict() for k, v in c.params.items()},
-             "fixed": c.fixed, "delta_aic": self.delta_aic(c), "k": crit.k,
+             "fixed": c.fixed, "delta_aic": self.delta_aic(c), "aic_weight": c.aic_weight,
+             "k": crit.k, "chi2": g["chi2"], "dof": g["dof"], "chi2_dof": g["chi2_dof"],
+             "p_value": g["p_value"], "lag1": g["lag1"], "runs_z": g["runs_z"],
+             "within_noise": g["within_noise"], "covariance_scale": g["s2"],
              "residual_sd": crit.residual_sd,
              "residual_sd_by_quantity": crit.residual_sd_by_quantity,
              "n_censored": self.series.n_censored,
@@ -143,94 +224,80 @@ class FitReport:
             d["residuals"] = c.residuals
         return d
 
-    def _baseline_dict(self, arrays: bool) -> dict:
-        b = self.baseline
-        crit = b.criteria
-        d = {"formula": b.formula, "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
-             "n_points": crit.n_points, "k": crit.k, "residual_sd": crit.residual_sd,
-             "residual_sd_by_quantity": crit.residual_sd_by_quantity,
-             "params": {k: v.to_dict() for k, v in b.params.items()},
-             "delta_aic": crit.aic - self.best.criteria.aic}
-        if arrays:
-            d["prediction"] = {q: (1.0 - v if q == "S" else v) for q, v in b.z.items()}
-            d["residuals"] = b.residuals
-        return d
-
     # --- terminal ------------------------------------------------------------------------
     def to_text(self) -> str:
-        """The ranking as a plain-text table, then warnings and the verdict."""
+        """The ranking as a plain-text table, then the verdict, warnings and notes."""
         s = self.series
         params = ["tau", "alpha", "beta_eff"] + (
-            ["c00"] if any("c00" in c.params for c in self.cases) else [])
-        head = ["case", "method", "k", "AIC", "dAIC", "BIC", "RSS", "s"] + params + [
-            f"tail {q}" for q in s.quantities]
-        rows = []
-        order = sorted(self.cases, key=lambda c: c.criteria.aic)
-        for c in order:
-            crit = c.criteria
-            row = [c.label, c.method, str(crit.k), _g(crit.aic), _g(self.delta_aic(c), 3),
-                   _g(crit.bic), _g(crit.rss, 4), _g(crit.residual_sd, 3)]
-            for p in params:
-                if p in c.params:
-                    row.append(_pm(c.params[p].value, c.params[p].stderr))
-                elif p == "c00" and "c00" in c.fixed:
-                    row.append(f"{c.fixed['c00']:.3g} fixed")
-                else:
-                    row.append("-")
-            row += [_tail_text(e) for e in c.tail]
-            rows.append(row)
-        b = self.baseline
-        crit = b.criteria
-        brow = ["exp", "baseline", str(crit.k), _g(crit.aic),
-                _g(crit.aic - self.best.criteria.aic, 3), _g(crit.bic), _g(crit.rss, 4),
-                _g(crit.residual_sd, 3)]
-        brow += ["; ".join(f"{k} = {_pm(v.value, v.stderr)}" for k, v in b.params.items())]
-        brow += [""] * (len(head) - len(brow))
-        rows.append(brow)
-        widths = [max(len(r[i]) for r in [head] + rows[:-1]) for i in range(len(head))]
-        lines = [f"granmix fit: {s.source}: {', '.join(s.quantities)} at {len(s.t)} times "
-                 f"({s.n_censored} censored point(s)); "
-                 + ("sigma given" if s.has_sigma
-                    else "noise of each quantity estimated from the residuals"),
+            ["c00"] if any("c00" in c.params for c in self.cases) else []) + (
+            ["t0"] if any("t0" in c.params for c in self.ranked) else [])
+        head = ["case", "method", "k", "AIC", "dAIC", "weight", "chi2/dof", "p", "lag1",
+                "runs z"] + params + [f"tail {q}" for q in s.quantities]
+        rows = [self._row(c, params) for c in self.ranked]
+        widths = [max(len(r[i]) for r in [head] + rows) for i in range(len(head))]
+        noise = ("sigma from " + (s.sigma_source or "the given columns") if s.has_sigma
+                 else "noise of each quantity estimated from the residuals (no sigma given)")
+        lines = [f"granmix fit: {s.source}: {', '.join(s.quantities)} at {len(s.t)} times; "
+                 f"{s.objective} objective; {noise}"
+                 + (f"; {s.n_censored} censored point(s)" if s.objective == "log" else ""),
                  "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)),
                  "  ".join("-" * w for w in widths)]
-        for r in rows[:-1]:
+        for r in rows:
             lines.append("  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip())
-        lines.append("  ".join(v.ljust(w) for v, w in zip(brow[:8], widths[:8], strict=True))
-                     + "  " + brow[8])
-        lines.append("  (s: residual standard deviation of ln z, the relative noise; with sigma, "
-                     "sqrt(chi2/dof))")
-        lines.append("  (tail: log-log slope d ln z/d ln t of the data over the last decade, "
-                     "or its rate 1/t, vs Table 1's law for the case; z = 1 - S for S)")
+        lines.append("  (parameters: value ± standard error [95 % interval]; '?' not "
+                     "determined, 'open' an interval end the data do not reach)")
+        lines.append("  (tail: log-log slope d ln z/d ln t of the data above the noise over "
+                     "the last decade, or its rate 1/t, vs Table 1's law; z = 1 - S for S)")
         lines.append("")
+        lines += self._summary_lines()
+        return "\n".join(lines) + "\n"
+
+    def _row(self, c: CaseFit, params) -> list[str]:
+        g = c.gof
+        p = g["p_value"]
+        row = [c.label, c.method, str(c.criteria.k), _g(c.criteria.aic),
+               _g(self.delta_aic(c), 3), f"{c.aic_weight:.3f}", _g(g["chi2_dof"], 3),
+               "-" if p is None else ("<1e-6" if p < 1e-6 else f"{p:.2g}"),
+               f"{g['lag1']:+.2f}", f"{g['runs_z']:+.1f}"]
+        for name in params:
+            if name in c.params:
+                row.append(_pm(c.params[name]))
+            elif name in c.fixed and name in ("c00", "t0"):
+                row.append(f"{c.fixed[name]:.3g} fixed")
+            else:
+                row.append("-")
+        if c.is_baseline:
+            row += ["; ".join(f"{k} = {_pm(v)}" for k, v in c.params.items() if k != "t0")]
+            row += [""] * (len(self.series.quantities) - 1)
+        else:
+            row += [_tail_text(e) for e in c.tail]
+        return row
+
+    def _summary_lines(self) -> list[str]:
         best = self.best
-        lines.append(f"best: nu = {best.nu:g}, lam = {best.lam:g} (lowest AIC)")
+        kind = "an exponential curve" if best.is_baseline else "lowest AIC"
+        lines = [f"best: {best.label} ({kind}, AIC weight {best.aic_weight:.2f})",
+                 f"verdict: {self.verdict}"]
         names = list(best.params)
         pairs = [f"{names[i]}-{names[j]} "
                  + (f"{best.correlation[i, j]:+.3f}" if math.isfinite(best.correlation[i, j])
                     else "undetermined")
                  for i in range(len(names)) for j in range(i + 1, len(names))]
-        if pairs:
+        if pairs and not best.is_baseline:
             lines.append("correlations of its estimates: " + ", ".join(pairs))
         if self.indistinguishable:
-            parts = []
-            for d in self.indistinguishable:
-                why = ("identical predictions" if d["identical_predictions"]
-                       else f"dAIC = {d['delta_aic']:.2g}")
-                parts.append(f"{case_label(d['nu'], d['lam'])} ({why})")
-            lines.append("indistinguishable from it: " + ", ".join(parts))
-        else:
-            others = [self.delta_aic(c) for c in self.cases if c is not best]
-            if others:
-                lines.append(f"every other case has dAIC >= {min(others):.3g}")
-        for c in order:
-            for w in c.warnings:
-                lines.append(f"warning: case {c.label}: {w}")
-        for note in self.notes:
-            lines.append(f"note: {note}")
-        for f in self.failed:
-            lines.append(f"not fitted: case {case_label(f['nu'], f['lam'])}: {f['message']}")
-        return "\n".join(lines) + "\n"
+            parts = [f"{d['label']} (" + ("identical predictions" if d["identical_predictions"]
+                                          else f"dAIC = {d['delta_aic']:.2g}") + ")"
+                     for d in self.indistinguishable]
+            lines.append("indistinguishable from it (dAIC <= 2): " + ", ".join(parts))
+        elif len(self.ranked) > 1:
+            lines.append(f"every other candidate has dAIC >= {self.delta_aic(self.ranked[1]):.3g}")
+        for c in self.ranked:
+            lines += [f"warning: {c.label}: {w}" for w in c.warnings]
+        lines += [f"note: {note}" for note in self.notes]
+        lines += [f"not fitted: case {f['nu']:g}:{f['lam']:g}: {f['message']}"
+                  for f in self.failed]
+        return lines
 
 
 def _g(v: float, digits: int = 6) -> str:
@@ -239,14 +306,18 @@ def _g(v: float, digits: int = 6) -> str:
     return f"{v:.{digits}g}"
 
 
-def _pm(value: float, stderr: float) -> str:
-    if stderr is None or not math.isfinite(stderr):
-        return f"{value:.4g} ± ?"
-    return f"{value:.4g} ± {stderr:.2g}"
+def _pm(e) -> str:
+    lo, hi = e.ci95
+    ci = f" [{'open' if lo is None else f'{lo:.3g}'}, {'open' if hi is None else f'{hi:.3g}'}]"
+    if e.stderr is None or not math.isfinite(e.stderr):
+        return f"{e.value:.4g} ± ?{ci}"
+    return f"{e.value:.4g} ± {e.stderr:.2g}{ci}"
 
 
 def _tail_text(e: dict) -> str:
     law = e.get("table1")
+    if e.get("note"):
+        return "below noise"
     if e.get("data_power") is None and law is None:
         return "n/a"
     if law is not None and law["kind"] == "exp_rate":

@@ -1,8 +1,13 @@
 """Synthetic measured curves from the model, for checking a fit's design and the fitter.
 
-The noise is multiplicative (log-normal): :math:`z_\\mathrm{obs} = z\\,e^{\\sigma\\epsilon}`
-with :math:`\\epsilon \\sim N(0, 1)`, i.e. a relative error of size σ on the intensity
-1 − S, the scale of segregation and the cluster number, the space the fit works in.
+Two noise models:
+
+* ``noise``: multiplicative (log-normal), :math:`z_\\mathrm{obs} = z\\,e^{s\\epsilon}`, a
+  relative error of size s (for the log objective);
+* ``sigma`` (with ``rho``): additive Gaussian noise of standard deviation σ per quantity,
+  correlated in time as an AR(1) process of lag-1 correlation ρ (unit marginal variance,
+  :math:`\\epsilon_i = \\rho\\epsilon_{i-1} + \\sqrt{1-\\rho^2}\\eta_i`), the σ written as the
+  series' sigma columns: the noise of a DEM series (:data:`DRUM_NOISE`).
 """
 
 from __future__ import annotations
@@ -15,9 +20,27 @@ from .cases import method_for, solver_options
 from .data import model_value, series_from_arrays
 
 
+#: Noise of the example drum (examples/drum, 4 revolutions, 82 tracers, 12 relabellings):
+#: the median sigma_S and sigma_scale_excess columns of ``granmix particles``, and the lag-1
+#: correlation of the best fit's residuals of S (``granmix fit series.csv --quantity S``).
+DRUM_NOISE = {"sigma": {"S": 0.14, "intensity": 0.14, "scale": 0.005}, "rho": 0.3}
+
+
+def ar1_noise(rng, n: int, rho: float) -> np.ndarray:
+    """n standard normal values correlated as AR(1) with lag-1 correlation ``rho``."""
+    e = rng.standard_normal(n)
+    out = np.empty(n)
+    out[0] = e[0]
+    c = np.sqrt(1.0 - rho * rho)
+    for i in range(1, n):
+        out[i] = rho * out[i - 1] + c * e[i]
+    return out
+
+
 def synthetic_series(nu: float, lam: float, *, tau: float, alpha: float, beta_eff: float,
                      c00: float, t, quantities=("S",), noise: float = 0.0, seed=None,
-                     rtol: float = 1e-12):
+                     rtol: float = 1e-12, sigma: dict | None = None, rho: float = 0.0,
+                     t0: float = 0.0):
     """A :class:`~granmix.fit.data.MeasuredSeries` of the model with relative noise ``noise``.
 
     Parameters
@@ -33,23 +56,32 @@ def synthetic_series(nu: float, lam: float, *, tau: float, alpha: float, beta_ef
     seed : int or numpy Generator, optional
     rtol : float
         Tolerance of the solver (moment ODEs, QMOM) generating the data.
+    sigma : dict, optional
+        Absolute standard deviation per quantity: additive AR(1) noise of lag-1 ``rho``,
+        and the series carries these σ.
+    t0 : float
+        Onset: the model starts at t0 (t = t0 + τθ).
     """
     model = MixingModel(alpha=alpha, beta=beta_eff, daughters=2, nu=nu, lam=lam, c00=c00,
                         c10=1.0)
     method = method_for(nu, lam)
     opts = solver_options(method, rtol)
     t = np.asarray(t, dtype=float)
-    res = solve(model, t / tau, method=method, **opts)
+    res = solve(model, np.maximum(t - t0, 0.0) / tau, method=method, **opts)
     if len(res.theta) < t.size:
         raise ValueError(f"the solver stopped at theta = {res.stopped_at}; shorten t")
     rng = np.random.default_rng(seed)
-    values = {}
+    values, sig = {}, {}
     for q in quantities:
         z = np.asarray(model_value(q, res), dtype=float)
         if noise:
             z = z * np.exp(noise * rng.standard_normal(z.size))
+        if sigma is not None:
+            sig[q] = np.full(z.size, float(sigma[q]))
+            z = z + sig[q] * ar1_noise(rng, z.size, rho)
         values[q] = 1.0 - z if q == "S" else z
-    return series_from_arrays(t, values, source=f"synthetic {nu:g}:{lam:g}")
+    return series_from_arrays(t, values, sig or None, source=f"synthetic {nu:g}:{lam:g}",
+                              objective="linear" if sigma is not None else "log")
 
 
 #: The paper's base case (α = 10, N = 2, β = 0.05, C0_0 = 1e-4), with τ = 2 time units.

@@ -13,6 +13,7 @@ import contextlib
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -20,7 +21,15 @@ from .. import io
 from ..errors import GranmixError, InputFileError, ParameterError
 from .clusters import ClusterStatistics, ContactGraph, random_relabellings
 from .indices import default_cell, grid_indices
-from .readers import Snapshot, expand_paths, read_snapshots
+from .noise import (
+    DEFAULT_RELABELS,
+    S_MAX,
+    baseline_share,
+    pooled_variance,
+    relabels_needed,
+    sigma_columns,
+)
+from .readers import Snapshot, expand_paths, is_dump, read_snapshots
 
 #: Columns of the CSV time series, with their meaning (also in the package docstring).
 COLUMNS = {
@@ -48,7 +57,22 @@ COLUMNS = {
     "scale_excess": "(mean_cluster_size - mean_cluster_size_random) / (the same in the first "
                     "snapshot): tends to 0 at full mixing (can go slightly below)",
     "clusters": "n_clusters / n_tracer: the scaled cluster number C0 (clusters per tracer)",
+    "sigma_S": "standard deviation of S: the configuration's sampling noise and the random "
+               "baseline's, sqrt(V_f (1 + S^2/R)) / frac_single_random (granmix.particles.noise)",
+    "sigma_intensity": "standard deviation of intensity (= sigma_S)",
+    "sigma_scale": "standard deviation of scale: sqrt(V_m) / first mean_cluster_size",
+    "sigma_scale_excess": "standard deviation of scale_excess: sqrt(V_m (1 + 1/R)) / (its "
+                          "first-snapshot denominator)",
 }
+#: The noise columns (written after the measures).
+SIGMA_COLUMNS = ("sigma_S", "sigma_intensity", "sigma_scale", "sigma_scale_excess")
+#: Description of the optional column written with ``period``.
+REVOLUTIONS = "t / period: drum revolutions since the first snapshot (with --period)"
+#: First line of the CSV: this prefix, then the metadata as one JSON object (read by
+#: :func:`granmix.fit.data.read_series`, which holds the same prefix).
+METADATA_PREFIX = "# granmix particles metadata: "
+#: Version tag of the metadata object.
+METADATA_FORMAT = "granmix-particles-1"
 
 #: How the columns map onto the model's quantities, for ``granmix fit --quantity``.
 FIT_QUANTITIES = {"S": "S", "intensity": "intensity", "scale": "scale", "clusters": "clusters"}
@@ -91,10 +115,18 @@ class ParticleSeries:
     views: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    #: What ``granmix fit`` reads: n_tracer, lump_size, dt, period, relabels, ... (written as
+    #: the CSV's first line, :data:`METADATA_PREFIX` + JSON).
+    metadata: dict = field(default_factory=dict)
 
     def to_csv(self) -> str:
-        """The table as CSV text, floats at full precision."""
-        return io.table_to_csv({c: self.table[c].to_numpy() for c in self.table.columns})
+        """The table as CSV text, floats at full precision, after the metadata line."""
+        import json
+
+        body = io.table_to_csv({c: self.table[c].to_numpy() for c in self.table.columns})
+        if not self.metadata:
+            return body
+        return METADATA_PREFIX + json.dumps(self.metadata, sort_keys=True) + "\n" + body
 
     def to_netcdf(self, path) -> None:
         """Write :attr:`distribution` to a NetCDF file (atomically; NetCDF3 via scipy)."""
@@ -122,7 +154,8 @@ def _tracer_mask(snap: Snapshot, tracer_types) -> np.ndarray:
 
 
 def analyze_snapshot(snap: Snapshot, tracer_types, *, contact_factor: float = 1.05,
-                     relabels: int = 1, seed: int = 0, cell: float | None = None,
+                     relabels: int = DEFAULT_RELABELS, seed: int = 0,
+                     cell: float | None = None,
                      min_cell_count: int = 1, strategy: str = "auto"):
     """Cluster statistics, random baseline and grid indices of one snapshot.
 
@@ -211,17 +244,20 @@ def _time_columns(rows, dt, time_origin):
 
 def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
                       dt: float | None = None, contact_factor: float = 1.05,
-                      relabels: int = 1, seed: int = 0, cell: float | None = None,
-                      min_cell_count: int = 1, radius: float | None = None,
-                      time_origin: float | None = None, strategy: str = "auto",
-                      progress: bool = True) -> ParticleSeries:
+                      relabels: int = DEFAULT_RELABELS, seed: int = 0,
+                      cell: float | None = None, min_cell_count: int = 1,
+                      radius: float | None = None, time_origin: float | None = None,
+                      strategy: str = "auto", period: float | None = None,
+                      lump_size: int | None = None, progress: bool = True) -> ParticleSeries:
     """Measure tracer clusters in every snapshot of ``files`` and build the time series.
 
     Parameters
     ----------
     files : iterable of path-like
         Dump files, CSV tables, glob patterns or folders (:func:`~.readers.expand_paths`);
-        plain or gzip. Snapshots are ordered by timestep (by ``t`` for tables with only t).
+        plain or gzip. A folder contributes only its dump files (``ITEM:`` first); the
+        others are named in :attr:`ParticleSeries.notes`. Snapshots are ordered by timestep
+        (by ``t`` for tables with only t).
     tracer_type : int or sequence of int
         Particle type(s) that are tracers.
     dt : float, optional
@@ -230,7 +266,9 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
     contact_factor : float
         Two particles touch when their centre distance is below ``F (r_i + r_j)``.
     relabels : int
-        Random relabellings per snapshot for the random-mixture baseline (>= 1).
+        Random relabellings per snapshot for the random-mixture baseline and the noise
+        columns (>= 2; default :data:`~.noise.DEFAULT_RELABELS`, with which the baseline adds
+        at most a third of sigma_S, :mod:`~.noise`).
     seed : int
         Seed of the relabellings.
     cell : float, optional
@@ -245,6 +283,11 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
         first snapshot, which is then the model's initial state θ = 0.
     strategy : {"auto", "all", "subset"}
         Contact search (:data:`~.clusters.STRATEGIES`); all give the same clusters.
+    period : float, optional
+        Period of one revolution in the unit of t [s]: adds the column ``revolutions`` = t/period.
+    lump_size : int, optional
+        Tracers in the initial lump, for the metadata (default: the largest cluster of the
+        first snapshot).
     progress : bool
         Show a progress bar over the snapshots on stderr (only on a terminal).
 
@@ -255,30 +298,132 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
     Notes
     -----
     S, intensity, scale and scale_excess are normalised by the random baseline and by the
-    first snapshot; see :data:`COLUMNS`. A first snapshot without any cluster of two or more
+    first snapshot; see :data:`COLUMNS`. Their standard deviations ``sigma_*`` are derived in
+    :mod:`granmix.particles.noise`. A first snapshot without any cluster of two or more
     tracers (already mixed) leaves scale undefined and is refused.
     """
-    import pandas as pd
-    import xarray as xr
-    from tqdm import tqdm
+    tracer_types = _check_options(tracer_type, dt, contact_factor, relabels, cell,
+                                  min_cell_count, period, lump_size)
+    paths, skipped = _input_files(files)
+    measured = _measure_all(paths, tracer_types, dt=dt, contact_factor=contact_factor,
+                            relabels=int(relabels), seed=seed, cell=cell,
+                            min_cell_count=min_cell_count, radius=radius, strategy=strategy,
+                            progress=progress)
+    rows, counts, counts_random, views, spreads = _in_time_order(measured, dt)
+    has_time = rows_have_time(rows)
+    t, notes = _time_columns(rows, dt, time_origin)
+    if skipped:
+        notes.insert(0, _skipped_note(skipped))
+    table = _build_table(rows, t, period)
+    var_f = pooled_variance([sp[0] for sp in spreads])
+    var_m = pooled_variance([sp[1] for sp in spreads])
+    for name, col in sigma_columns(table, var_f, var_m, int(relabels)).items():
+        table[name] = col
+    share = float(np.max(baseline_share(table["S"].to_numpy(), int(relabels))))
+    if share > 1 / 3 + 1e-12:
+        notes.append(f"with {int(relabels)} relabellings the random baseline adds up to "
+                     f"{share:.2f} of sigma_S (at S = {table['S'].max():.3g}); use --relabels "
+                     f"{relabels_needed(max(float(table['S'].max()), S_MAX))} or more to keep it "
+                     "below a third")
+    first = table.iloc[0]
+    metadata = {"format": METADATA_FORMAT, "n_tracer": int(first["n_tracer"]),
+                "lump_size": int(lump_size if lump_size is not None
+                                 else first["largest_cluster"]),
+                "lump_size_from": "--lump-size" if lump_size is not None else
+                                  "largest cluster of the first snapshot",
+                "dt": dt, "time_unit": "s" if dt is not None or has_time else "timestep",
+                "period": period, "relabels": int(relabels),
+                "baseline_share_of_sigma_S": share, "var_frac_single_random": var_f,
+                "var_mean_cluster_size_random": var_m, "seed": int(seed),
+                "contact_factor": float(contact_factor)}
+    ds = _distribution(table, counts, counts_random, tracer_types, contact_factor, relabels,
+                       seed)
+    settings = {"tracer_types": tracer_types, "dt": dt, "contact_factor": contact_factor,
+                "relabels": int(relabels), "seed": int(seed), "cell": cell,
+                "min_cell_count": int(min_cell_count), "period": period,
+                "files": [str(p) for p in paths], "skipped": [str(p) for p in skipped]}
+    chosen = _figure_steps(table, views)
+    steps = table["step"].to_numpy()
+    return ParticleSeries(table=table.reset_index(drop=True), distribution=ds,
+                          views={int(steps[k]): views[k] for k in chosen},
+                          settings=settings, notes=notes, metadata=metadata)
 
+
+def rows_have_time(rows) -> bool:
+    return bool(rows) and all(r.get("_had_time") for r in rows)
+
+
+def _check_options(tracer_type, dt, contact_factor, relabels, cell, min_cell_count, period,
+                   lump_size) -> list[int]:
     tracer_types = [int(tracer_type)] if np.ndim(tracer_type) == 0 else [
         int(t) for t in tracer_type]
     if not tracer_types:
         raise ParameterError("give at least one tracer type")
-    if dt is not None and not (np.isfinite(dt) and dt > 0):
-        raise ParameterError(f"dt must be > 0, got {dt!r}")
-    if not (np.isfinite(contact_factor) and contact_factor > 0):
-        raise ParameterError(f"contact factor must be > 0, got {contact_factor!r}")
-    if int(relabels) != relabels or relabels < 1:
-        raise ParameterError(f"relabels must be an integer >= 1, got {relabels!r}")
-    if cell is not None and not (np.isfinite(cell) and cell > 0):
-        raise ParameterError(f"cell must be > 0, got {cell!r}")
-    if min_cell_count < 1:
-        raise ParameterError(f"min cell count must be >= 1, got {min_cell_count!r}")
-    paths = expand_paths(files)
-    rows, counts, counts_random, views = [], [], [], []
-    view_rng = np.random.default_rng(seed)
+    checks = [
+        (dt is None or (np.isfinite(dt) and dt > 0), f"dt must be > 0, got {dt!r}"),
+        (np.isfinite(contact_factor) and contact_factor > 0,
+         f"contact factor must be > 0, got {contact_factor!r}"),
+        (int(relabels) == relabels and relabels >= 2,
+         f"relabels must be an integer >= 2 (the noise columns need a spread), got {relabels!r}"),
+        (cell is None or (np.isfinite(cell) and cell > 0), f"cell must be > 0, got {cell!r}"),
+        (min_cell_count >= 1, f"min cell count must be >= 1, got {min_cell_count!r}"),
+        (period is None or (np.isfinite(period) and period > 0),
+         f"period must be > 0, got {period!r}"),
+        (lump_size is None or (int(lump_size) == lump_size and lump_size >= 1),
+         f"lump size must be an integer >= 1, got {lump_size!r}"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise ParameterError(message)
+    return tracer_types
+
+
+def _looks_like_dump(path: Path) -> bool:
+    """True if the file (plain or gzip) starts with ``ITEM:``; reads at most 4 kB."""
+    import gzip
+
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+        if head[:2] == b"\x1f\x8b":
+            with gzip.open(path, "rb") as fh:
+                head = fh.read(4096)
+    except (OSError, EOFError):
+        return False
+    return is_dump(head)
+
+
+def _input_files(files) -> tuple[list, list]:
+    """Files to read, and the files of folder arguments that are not dumps (skipped)."""
+    items, skipped = [], []
+    for f in files:
+        p = Path(f)
+        if not p.is_dir():
+            items.append(f)
+            continue
+        inside = sorted(q for q in p.iterdir() if q.is_file() and not q.name.startswith("."))
+        dumps = [q for q in inside if _looks_like_dump(q)]
+        skipped += [q for q in inside if q not in dumps]
+        if not dumps:
+            raise InputFileError(f"{p}: folder holds no dump file (ITEM: TIMESTEP ...)"
+                                 + (f"; skipped {', '.join(q.name for q in inside[:5])}"
+                                    if inside else ""))
+        items.extend(dumps)
+    return expand_paths(items), skipped
+
+
+def _skipped_note(skipped) -> str:
+    names = ", ".join(p.name for p in skipped[:8]) + (", ..." if len(skipped) > 8 else "")
+    return f"skipped {len(skipped)} file(s) that are not dump files: {names}"
+
+
+def _measure_all(paths, tracer_types, *, dt, progress, radius, **options) -> list[tuple]:
+    """(row, size counts, mean random size counts, view, (spread of frac_single, of mean
+    cluster size over the relabellings)) of every snapshot, in file order."""
+    from tqdm import tqdm
+
+    out = []
+    view_rng = np.random.default_rng(options["seed"])
     bar = tqdm(total=len(paths), unit="snapshot", desc="particles",
                disable=None if progress else True, leave=False)
     kept_points = 0
@@ -292,37 +437,45 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
                 if snap.step_is_rank and dt is not None:
                     raise ParameterError(f"{snap.source}: the table has a t column and no step "
                                          "column; --dt applies to steps, drop it")
-                row, stats, rand, labels, mask = analyze_snapshot(
-                    snap, tracer_types, contact_factor=contact_factor, relabels=relabels,
-                    seed=seed, cell=cell, min_cell_count=min_cell_count, strategy=strategy)
-                row["_time"] = snap.time
-                row["_rank"] = snap.step_is_rank
-                row["_where"] = (snap.source, snap.line)
-                rows.append(row)
-                counts.append(stats.size_counts)
+                row, stats, rand, labels, mask = analyze_snapshot(snap, tracer_types, **options)
+                row.update(_time=snap.time, _rank=snap.step_is_rank,
+                           _where=(snap.source, snap.line))
                 mean_rand = np.zeros(max(s.size_counts.size for s in rand))
                 for s in rand:
                     mean_rand[:s.size_counts.size] += s.size_counts
-                counts_random.append(mean_rand / len(rand))
+                view = None
                 if kept_points < 2_000_000:
-                    v = _view(snap, mask, labels, view_rng)
-                    kept_points += v.tracer_positions.shape[0] + v.bulk_positions.shape[0]
-                    views.append(v)
-                else:
-                    views.append(None)
+                    view = _view(snap, mask, labels, view_rng)
+                    kept_points += view.tracer_positions.shape[0] + view.bulk_positions.shape[0]
+                spread = (np.array([s.frac_single for s in rand]),
+                          np.array([s.mean_cluster_size for s in rand]))
+                out.append((row, stats.size_counts, mean_rand / len(rand), view, spread))
                 bar.update(1)
     finally:
         bar.close()
+    return out
+
+
+def _in_time_order(measured, dt):
+    rows = [m[0] for m in measured]
     order = _time_order(rows, dt)
-    rows = [rows[k] for k in order]
-    counts = [counts[k] for k in order]
-    counts_random = [counts_random[k] for k in order]
-    views = [views[k] for k in order]
+    cols = [[measured[k][i] for k in order] for i in range(5)]
+    rows = cols[0]
     for k, r in enumerate(rows):
         r.pop("_where")
+        r["_had_time"] = r["_time"] is not None
         if r.pop("_rank"):
             r["step"] = k
-    t, notes = _time_columns(rows, dt, time_origin)
+    return tuple(cols)
+
+
+def _build_table(rows, t, period):
+    """The table of :data:`COLUMNS` (and ``revolutions`` with a period), normalised by the
+    first snapshot and the random baseline."""
+    import pandas as pd
+
+    for r in rows:
+        r.pop("_had_time", None)
     table = pd.DataFrame(rows)
     table.insert(1, "t", t)
     first = table.iloc[0]
@@ -348,9 +501,17 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
     table["scale_excess"] = (table["mean_cluster_size"]
                              - table["mean_cluster_size_random"]) / excess0
     table["clusters"] = table["n_clusters"] / table["n_tracer"]
-    table = table[list(COLUMNS)]
+    columns = [c for c in COLUMNS if c not in SIGMA_COLUMNS]
+    if period is not None:
+        table["revolutions"] = table["t"] / float(period)
+        columns.insert(2, "revolutions")
+    return table[columns]
 
-    # size distributions, on the sizes that occur
+
+def _distribution(table, counts, counts_random, tracer_types, contact_factor, relabels, seed):
+    """The cluster size distributions over time, on the sizes that occur."""
+    import xarray as xr
+
     width = max(max(c.size for c in counts), max(c.size for c in counts_random))
     dense = np.zeros((len(counts), width), dtype=np.int64)
     dense_r = np.zeros((len(counts), width))
@@ -361,7 +522,7 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
     occurs = occurs[occurs >= 1]
     steps = table["step"].to_numpy()
     step_dtype = np.int32 if np.abs(steps).max(initial=0) < 2**31 else np.float64
-    ds = xr.Dataset(
+    return xr.Dataset(
         {"cluster_count": (("step", "size"), dense[:, occurs].astype(np.int32),
                            {"long_name": "number of tracer clusters of each size "
                                          "(size 1: single tracers)"}),
@@ -376,13 +537,6 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
                "tracer_types": ",".join(map(str, tracer_types)),
                "contact_factor": float(contact_factor), "relabels": int(relabels),
                "seed": int(seed)})
-    settings = {"tracer_types": tracer_types, "dt": dt, "contact_factor": contact_factor,
-                "relabels": int(relabels), "seed": int(seed), "cell": cell,
-                "min_cell_count": int(min_cell_count), "files": [str(p) for p in paths]}
-    chosen = _figure_steps(table, views)
-    return ParticleSeries(table=table.reset_index(drop=True), distribution=ds,
-                          views={int(steps[k]): views[k] for k in chosen},
-                          settings=settings, notes=notes)
 
 
 def _time_order(rows, dt) -> np.ndarray:
