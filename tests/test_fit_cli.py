@@ -29,17 +29,17 @@ def test_fit_writes_table_json_and_figure(tmp_path, capsys):
                  "--json", str(out), "--plot", str(fig)])
     assert code == 0
     text = capsys.readouterr().out
-    assert "best: nu = 0, lam = 1" in text and "baseline" in text and "AIC" in text
+    assert "best: 0:1" in text and "exp" in text and "AIC" in text and "verdict: " in text
     d = json.loads(out.read_text())
     assert {"best", "indistinguishable", "cases", "baseline"} <= set(d)
-    assert d["best"] == {"nu": 0.0, "lam": 1.0}
+    assert d["best"] == {"nu": 0.0, "lam": 1.0, "label": "0:1", "model": "moments"}
     assert isinstance(d["indistinguishable"], list)
     assert [(c["nu"], c["lam"]) for c in d["cases"]] == [(0, 0), (0, 1), (1, 0), (1, 1)]
     for c in d["cases"]:
         assert {"nu", "lam", "aic", "bic", "rss", "n_points", "params", "fixed"} <= set(c)
         assert set(c["params"]) == {"tau", "alpha", "beta_eff"}
         for p in c["params"].values():
-            assert set(p) == {"value", "stderr"}
+            assert set(p) == {"value", "stderr", "ci95", "identified"}
         assert c["fixed"]["c00"] == 1e-4
         assert c["n_points"] == 2 * len(BASE_TIMES) + 2
     best = next(c for c in d["cases"] if (c["nu"], c["lam"]) == (0, 1))
@@ -88,7 +88,7 @@ def test_sigma_column_and_S_above_one_are_censored_not_refused(tmp_path, capsys)
     code = main(["fit", str(p), "--time-column", "time", "--sigma-column", "dS",
                  "--cases", "0:1,0:0", "--json", str(out)])
     text = capsys.readouterr().out
-    assert code == 0 and "sigma from the given columns" in text and "verdict: " in text
+    assert code == 0 and "sigma given" in text and "verdict: " in text
     d = json.loads(out.read_text())
     assert d["data"]["n_censored"] == 0 and d["best"]["label"] == "0:1"
     assert d["within_noise"] is True and d["cases"][0]["p_value"] > 0.01

@@ -197,7 +197,7 @@ class MeasuredSeries:
     objective: str = "linear"
     #: Metadata of ``granmix particles`` (n_tracer, lump_size, dt, relabels, ...), if any.
     metadata: dict = field(default_factory=dict)
-    #: Where the sigma columns came from: "given", "particles" (found beside the quantities)
+    #: Where the sigma came from: "given", "columns sigma_..." (found beside the quantities)
     #: or None.
     sigma_source: str | None = None
 

@@ -235,7 +235,8 @@ class FitReport:
                 "runs z"] + params + [f"tail {q}" for q in s.quantities]
         rows = [self._row(c, params) for c in self.ranked]
         widths = [max(len(r[i]) for r in [head] + rows) for i in range(len(head))]
-        noise = ("sigma from " + (s.sigma_source or "the given columns") if s.has_sigma
+        noise = (("sigma given" if s.sigma_source in (None, "given") else
+                  f"sigma from {s.sigma_source}") if s.has_sigma
                  else "noise of each quantity estimated from the residuals (no sigma given)")
         lines = [f"granmix fit: {s.source}: {', '.join(s.quantities)} at {len(s.t)} times; "
                  f"{s.objective} objective; {noise}"

@@ -76,10 +76,22 @@ def _scan_costs(series, logz: dict, taus, onsets) -> list[tuple[float, float, fl
         z = {q: np.where(pos, np.exp(np.interp(lth, log_theta, lz[1:])), math.exp(lz[0]))
              for q, lz in logz.items()}
         for i, tau in enumerate(taus):
-            r = series.residuals({q: v[i] for q, v in z.items()})
+            r = _scan_residuals(series, {q: v[i] for q, v in z.items()})
             if np.all(np.isfinite(r)):
                 out.append((float(r @ r), float(tau), float(t0)))
     return out
+
+
+#: Smallest σ of the linear objective's scan: below it the interpolation error of the scan
+#: (about 1e-3 of z) would rank the starts instead of the data.
+SCAN_SIGMA_FLOOR = 0.01
+
+
+def _scan_residuals(series, z: dict) -> np.ndarray:
+    if series.objective == "log":
+        return series.residuals(z)
+    return np.concatenate([(z[c.quantity] - c.z) / np.maximum(c.lin_sigma, SCAN_SIGMA_FLOOR)
+                           for c in series.channels])
 
 
 def scan_starts(obj, start_values: dict, n_best: int, scan_options: dict,

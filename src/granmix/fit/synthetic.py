@@ -20,10 +20,13 @@ from .cases import method_for, solver_options
 from .data import model_value, series_from_arrays
 
 
-#: Noise of the example drum (examples/drum, 4 revolutions, 82 tracers, 12 relabellings):
-#: the median sigma_S and sigma_scale_excess columns of ``granmix particles``, and the lag-1
-#: correlation of the best fit's residuals of S (``granmix fit series.csv --quantity S``).
-DRUM_NOISE = {"sigma": {"S": 0.14, "intensity": 0.14, "scale": 0.005}, "rho": 0.3}
+#: Noise of a drum series at a lump of 400: the example drum (examples/drum, 4 revolutions,
+#: 82 tracers, 12 relabellings) has median sigma_S 0.14 and sigma_scale 0.0045 in the
+#: columns of ``granmix particles``; sigma_S is scaled to 400 tracers by sqrt(82/400)
+#: (binomial-like sampling) and sigma_scale by (82/400)^1.5 (the mean cluster size's
+#: scatter over the lump size m0 = n); rho is the lag-1 correlation of the residuals of the
+#: best fit of S (``granmix fit series.csv --quantity S``).
+DRUM_NOISE = {"sigma": {"S": 0.063, "intensity": 0.063, "scale": 0.0004}, "rho": 0.42}
 
 
 def ar1_noise(rng, n: int, rho: float) -> np.ndarray:

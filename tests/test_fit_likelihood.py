@@ -1,0 +1,150 @@
+"""The likelihood of ``granmix fit``: goodness of fit, intervals that cover, the onset and
+rankings with the exponential baselines, on synthetic data with the noise of a DEM series
+(additive, AR(1)-correlated, :data:`granmix.fit.synthetic.DRUM_NOISE`) at a lump of 400."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from granmix import fit as gf
+from granmix.fit import uncertainty as unc
+from granmix.fit.synthetic import DRUM_NOISE, synthetic_series
+
+LUMP = 400
+#: A drum-like design: 80 snapshots over 4 s, tau = 0.5 s.
+TIMES = np.linspace(0.0, 4.0, 81)
+TRUTH = {"tau": 0.5, "alpha": 2.0, "beta_eff": 0.05, "c00": 1.0 / LUMP}
+
+
+def drum_like(case, seed, quantities=("S",), t0=0.0, truth=TRUTH):
+    return synthetic_series(*case, t=TIMES, quantities=quantities, seed=seed, t0=t0,
+                            sigma=DRUM_NOISE["sigma"], rho=DRUM_NOISE["rho"], **truth)
+
+
+# --- the statistics themselves, against closed forms -----------------------------------------
+def test_runs_and_lag1_of_known_sequences():
+    alternating = [np.array([1.0, -1.0] * 10)]
+    assert unc.lag1(alternating) == pytest.approx(-0.95)
+    assert unc.runs_z(alternating) > 3            # every sign change: too many runs
+    blocks = [np.array([1.0] * 10 + [-1.0] * 10)]
+    assert unc.runs_z(blocks) < -3                # two runs: a systematic misfit
+    # runs z of white noise is standard normal: its mean and SD over 400 draws
+    rng = np.random.default_rng(0)
+    z = [unc.runs_z([rng.standard_normal(80)]) for _ in range(400)]
+    assert abs(np.mean(z)) < 0.2 and abs(np.std(z) - 1.0) < 0.15
+
+
+def test_chi2_p_value_is_uniform_for_ar1_noise_of_known_sigma():
+    """With the Satterthwaite correction, p of correlated noise of the right sigma is not
+    too small: at most about 1 % of draws fall below 0.01 (binomial 1 % level)."""
+    from granmix.fit.synthetic import ar1_noise
+
+    rng = np.random.default_rng(1)
+    p = [unc.goodness([ar1_noise(rng, 81, DRUM_NOISE["rho"])], 79, True)["p_value"]
+         for _ in range(400)]
+    low = int(np.sum(np.array(p) < 0.01))
+    assert stats.binomtest(low, 400, 0.01, alternative="greater").pvalue > 0.01, low
+
+
+# --- the S-only case of the issue: nu = 1, lam = 0, tau = 0.5 ------------------------------------
+@pytest.mark.parametrize("seed", [3])
+def test_S_only_nu1_lam0_interval_contains_truth_or_says_not_identified(seed):
+    s = drum_like((1.0, 0.0), seed)
+    f = gf.fit_case(s, 1.0, 0.0, c00=1.0 / LUMP)
+    tau = f.params["tau"]
+    lo, hi = tau.ci95
+    assert (not tau.identified) or (lo <= 0.5 <= hi), (tau, f.warnings)
+    assert f.gof["p_value"] is not None and f.gof["dof"] == 81 - 3
+
+
+# --- the onset ---------------------------------------------------------------------------------
+def test_onset_is_recovered_within_its_interval():
+    truth = dict(TRUTH, alpha=10.0)
+    s = drum_like((0.0, 0.0), 11, quantities=("S", "scale"), t0=0.5, truth=truth)
+    f = gf.fit_case(s, 0.0, 0.0, c00=1.0 / LUMP, onset="fit")
+    t0 = f.params["t0"]
+    assert t0.ci95[0] <= 0.5 <= t0.ci95[1], t0
+    assert t0.ci95[1] - t0.ci95[0] < 0.5
+    # without the onset the same data fit worse, by far more than the extra parameter
+    g = gf.fit_case(s, 0.0, 0.0, c00=1.0 / LUMP, onset=0)
+    assert g.criteria.aic - f.criteria.aic > 10
+
+
+# --- rankings with the baselines, verdict and JSON -------------------------------------------------
+def test_exponential_data_rank_the_exponential_first_and_the_json_has_the_keys():
+    rng = np.random.default_rng(5)
+    z = np.exp(-1.5 * TIMES)
+    sig = np.full(TIMES.size, 0.02)
+    s = gf.series_from_arrays(TIMES, {"S": 1 - z + sig * rng.standard_normal(TIMES.size)},
+                              {"S": sig})
+    report = gf.fit(s, "0:0,1:0", c00=1.0 / LUMP, onset="fit", progress=False)
+    assert report.best.is_baseline or any(d["model"] == "exponential"
+                                          for d in report.indistinguishable)
+    d = report.to_dict(arrays=False)
+    assert {"verdict", "within_noise", "onset", "ranking"} <= set(d)
+    assert d["within_noise"] is True and "within its noise" in d["verdict"]
+    assert math.isclose(sum(r["aic_weight"] for r in d["ranking"]), 1.0)
+    keys = {"chi2", "dof", "chi2_dof", "p_value", "lag1", "runs_z", "aic_weight"}
+    for c in d["cases"] + [d["baseline"], d["baseline"]["delayed"]]:
+        assert keys <= set(c), c["label"]
+        for p in c["params"].values():
+            assert len(p["ci95"]) == 2 and isinstance(p["identified"], bool)
+    k = d["baseline"]["params"]["k"]
+    assert k["ci95"][0] < 1.5 < k["ci95"][1]
+
+
+def test_wrong_case_is_not_within_noise_and_the_verdict_says_so():
+    """0:0 data fitted by 0:1 alone, with a tenth of the drum's noise, where the curves
+    differ by far more than it: within_noise is false. (At the drum's full noise S and scale
+    of these two do not always differ by more than the noise.)"""
+    truth = dict(TRUTH, alpha=10.0)
+    s = synthetic_series(0.0, 0.0, t=TIMES, quantities=("S", "scale"), seed=2,
+                         sigma={q: v / 10 for q, v in DRUM_NOISE["sigma"].items()},
+                         rho=DRUM_NOISE["rho"], **truth)
+    report = gf.fit(s, "0:1", c00=1.0 / LUMP, progress=False)
+    assert report.cases[0].gof["within_noise"] is False
+    assert report.to_text().count("verdict: ") == 1
+
+
+# --- coverage over seeded trials ---------------------------------------------------------------
+def coverage(case, trials, quantities=("S", "scale"), seed0=100, cases=gf.DEFAULT_CASES):
+    """Trials in which each identified parameter's 95 % interval holds the truth."""
+    truth = dict(TRUTH, alpha=10.0) if case[0] == 0 else dict(TRUTH)
+    hits, counts, first = {}, {}, 0
+    for k in range(trials):
+        s = drum_like(case, seed0 + k, quantities=quantities, truth=truth)
+        report = gf.fit(s, cases, c00=1.0 / LUMP, progress=False)
+        gen = next(c for c in report.cases if (c.nu, c.lam) == case)
+        first += report.best is gen or any(d["label"] == gen.label
+                                           for d in report.indistinguishable)
+        for name, e in gen.params.items():
+            if not e.identified:
+                continue
+            lo, hi = e.ci95
+            counts[name] = counts.get(name, 0) + 1
+            hits[name] = hits.get(name, 0) + (lo <= truth[name] <= hi)
+    return hits, counts, first
+
+
+def _accept(hits, counts):
+    for name in counts:
+        p = stats.binomtest(hits[name], counts[name], 0.95, alternative="less").pvalue
+        assert p > 0.01, (name, hits[name], counts[name])
+
+
+def test_reduced_coverage_and_ranking():
+    """CI: 4 trials of the 0:0 case against 0:1; the slow test runs 200 of every case
+    against all four."""
+    hits, counts, first = coverage((0.0, 0.0), 4, cases="0:0,0:1")
+    _accept(hits, counts)
+    assert first >= 3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", gf.DEFAULT_CASES)
+def test_coverage_200_trials_binomial(case):
+    hits, counts, first = coverage(case, 200)
+    _accept(hits, counts)
+    assert first >= 180, first
