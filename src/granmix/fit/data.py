@@ -27,9 +27,9 @@ otherwise). Two objectives (:data:`OBJECTIVES`):
 Notes
 -----
 Censored points (``"log"`` objective only). Near full mixing, noise makes a measured S
-exceed 1 (an intensity at or below zero) or makes :math:`z` smaller than its noise. Such a point is not an error; it says
-only that the true :math:`z` lies below some level :math:`L`. It is kept as an upper limit
-(a censored point) whose residual is one-sided,
+exceed 1 (an intensity at or below zero) or makes :math:`z` smaller than its noise. Such a
+point is not an error; it says only that the true :math:`z` lies below some level
+:math:`L`. It is kept as an upper limit (a censored point) whose residual is one-sided,
 :math:`r = \max(0, \ln(z_\mathrm{model}/L))/s`: zero while the model stays below the limit.
 
 * With a sigma column (absolute standard deviation of the measured quantity, the same for
@@ -391,27 +391,9 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
         [−0.2, 1.2], negative scale or cluster number, non-positive sigma.
     """
     pairs = parse_quantities(quantities)
-    if sigma_columns is not None:
-        sig_names = [s.strip() for s in (sigma_columns.split(",") if isinstance(sigma_columns, str)
-                                         else sigma_columns)]
-        if len(sig_names) != len(pairs) or not all(sig_names):
-            raise ParameterError(f"--sigma-column needs one column name per quantity "
-                                 f"({len(pairs)}: {', '.join(q for q, _ in pairs)}), got "
-                                 f"{len(sig_names)}")
-    else:
-        sig_names = None
+    sig_names = _sigma_names(sigma_columns, pairs)
     where = str(path)
-    try:
-        with open(path, newline="") as fh:
-            all_lines = list(fh)
-            lines = [(i + 1, ln) for i, ln in enumerate(all_lines)
-                     if ln.strip() and not ln.lstrip().startswith("#")]
-    except OSError as exc:
-        raise InputFileError(f"cannot read {where}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise InputFileError(f"{where}: not a text (CSV) file") from None
-    if not lines:
-        raise InputFileError(f"{where}: empty file (no header row)")
+    all_lines, lines = _read_lines(path, where)
     rows = list(csv.reader([ln for _, ln in lines]))
     header = [h.strip() for h in rows[0]]
     index = {h: i for i, h in enumerate(header)}
@@ -423,6 +405,50 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
     for col in wanted:
         if col not in index:
             raise InputFileError(f"{where}: no column {col!r} (columns: {', '.join(header)})")
+    data = _numbers(lines, rows, header, index, wanted, where)
+    if not data[time_column]:
+        raise InputFileError(f"{where}: no data rows after the header")
+    values = {q: (c, data[c]) for q, c in pairs}
+    sigma = None
+    if sig_names:
+        sigma = {q: (s, data[s]) for (q, _), s in zip(pairs, sig_names, strict=True)}
+    series = series_from_arrays(data[time_column], values, sigma, source=where,
+                                time_column=time_column, objective=objective,
+                                metadata=metadata)
+    if auto_sigma:
+        series.sigma_source = "columns " + ", ".join(sig_names)
+    return series
+
+
+def _sigma_names(sigma_columns, pairs) -> list[str] | None:
+    if sigma_columns is None:
+        return None
+    sig_names = [s.strip() for s in (sigma_columns.split(",") if isinstance(sigma_columns, str)
+                                     else sigma_columns)]
+    if len(sig_names) != len(pairs) or not all(sig_names):
+        raise ParameterError(f"--sigma-column needs one column name per quantity "
+                             f"({len(pairs)}: {', '.join(q for q, _ in pairs)}), got "
+                             f"{len(sig_names)}")
+    return sig_names
+
+
+def _read_lines(path, where: str):
+    """(all lines, [(line number, line)] of the non-comment, non-blank ones)."""
+    try:
+        with open(path, newline="") as fh:
+            all_lines = list(fh)
+    except OSError as exc:
+        raise InputFileError(f"cannot read {where}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise InputFileError(f"{where}: not a text (CSV) file") from None
+    lines = [(i + 1, ln) for i, ln in enumerate(all_lines)
+             if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputFileError(f"{where}: empty file (no header row)")
+    return all_lines, lines
+
+
+def _numbers(lines, rows, header, index, wanted, where) -> dict[str, list[float]]:
     data = {col: [] for col in wanted}
     for (lineno, _), row in zip(lines[1:], rows[1:], strict=True):
         if len(row) != len(header):
@@ -438,18 +464,7 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
             if math.isnan(x):
                 raise InputFileError(f"{where}, line {lineno}: column {col!r} is NaN")
             data[col].append(x)
-    if not data[time_column]:
-        raise InputFileError(f"{where}: no data rows after the header")
-    values = {q: (c, data[c]) for q, c in pairs}
-    sigma = None
-    if sig_names:
-        sigma = {q: (s, data[s]) for (q, _), s in zip(pairs, sig_names, strict=True)}
-    series = series_from_arrays(data[time_column], values, sigma, source=where,
-                                time_column=time_column, objective=objective,
-                                metadata=metadata)
-    if auto_sigma:
-        series.sigma_source = "columns " + ", ".join(sig_names)
-    return series
+    return data
 
 
 def _read_metadata(lines, where: str) -> dict:

@@ -19,7 +19,6 @@ from ..solvers import solve
 from .cases import method_for, solver_options
 from .data import model_value, series_from_arrays
 
-
 #: Noise of a drum series at a lump of 400: the example drum (examples/drum, 4 revolutions,
 #: 82 tracers, 12 relabellings) has median sigma_S 0.14 and sigma_scale 0.0045 in the
 #: columns of ``granmix particles``; sigma_S is scaled to 400 tracers by sqrt(82/400)
