@@ -7,7 +7,7 @@ closed forms without C2) on the same grid, measured in the same process: the rat
 many solves a fit costs.
 
 Run: ``.venv/bin/python benchmarks/run_all.py fit`` (``GRANMIX_BENCH_QUICK=1`` for 10 trials
-instead of 50).
+instead of 50; ``GRANMIX_BENCH_ONLY=likelihood`` for the issue-11 speed table alone).
 """
 
 from __future__ import annotations
@@ -106,7 +106,37 @@ def coverage(trials: int) -> list[str]:
     return rows
 
 
+def likelihood_speed() -> list[str]:
+    """Issue 11: the likelihood fit (linear objective with sigma, goodness of fit, profile
+    intervals of tau and t0) against the earlier log-space fit of the same data in the same
+    process, on a drum-like design (81 times over 4 s, S and scale, the drum's noise at a lump
+    of 400)."""
+    from granmix.fit.synthetic import DRUM_NOISE
+
+    times = np.linspace(0.0, 4.0, 81)
+    rows = ["| case | method | onset | likelihood fit [s] | log-space fit [s] | ratio |",
+            "|---|---|---|---|---|---|"]
+    for case in CASES:
+        truth = {"tau": 0.5, "alpha": 10.0 if case[0] == 0 else 2.0, "beta_eff": 0.05,
+                 "c00": 1 / 400}
+        s = synthetic_series(*case, t=times, quantities=("S", "scale"), seed=1,
+                             sigma=DRUM_NOISE["sigma"], rho=DRUM_NOISE["rho"], **truth)
+        s_log = s.with_objective("log")
+        for onset in (0.0, "fit"):
+            f = gf.fit_case(s, *case, c00=1 / 400, onset=onset)  # warm-up
+            t_lin = _median_time(lambda s=s, case=case, onset=onset: gf.fit_case(
+                s, *case, c00=1 / 400, onset=onset))
+            t_log = _median_time(lambda s=s_log, case=case, onset=onset: gf.fit_case(
+                s, *case, c00=1 / 400, onset=onset))
+            rows.append(f"| {case[0]:g}:{case[1]:g} | {f.method} | {onset} | {t_lin:.2f} | "
+                        f"{t_log:.2f} | {t_lin / t_log:.2f} |")
+    return rows
+
+
 def main() -> str:
+    if os.environ.get("GRANMIX_BENCH_ONLY") == "likelihood":
+        return "\n".join(["## granmix fit: the likelihood (issue 11)", ""]
+                         + likelihood_speed()) + "\n"
     quick = os.environ.get("GRANMIX_BENCH_QUICK") == "1"
     trials = 10 if quick else 50
     out = ["## granmix fit (issue 7)", "",
@@ -121,6 +151,7 @@ def main() -> str:
     out += selection(max(trials // 5, 2))
     out += ["", f"### Coverage of the standard errors ({trials} seeded trials per case)", ""]
     out += coverage(trials)
+    out += ["", "### The likelihood (issue 11)", ""] + likelihood_speed()
     return "\n".join(out) + "\n"
 
 

@@ -142,9 +142,62 @@ def test_reduced_coverage_and_ranking():
     assert first >= 3
 
 
+def coverage_of_generating_case(case, trials, seed0=1000):
+    """Coverage of the 95 % intervals when the generating case alone is fitted."""
+    truth = dict(TRUTH, alpha=10.0) if case[0] == 0 else dict(TRUTH)
+    hits, counts = {}, {}
+    for k in range(trials):
+        s = drum_like(case, seed0 + k, quantities=("S", "scale"), truth=truth)
+        f = gf.fit_case(s, *case, c00=1.0 / LUMP)
+        for name, e in f.params.items():
+            if e.identified:
+                counts[name] = counts.get(name, 0) + 1
+                hits[name] = hits.get(name, 0) + (e.ci95[0] <= truth[name] <= e.ci95[1])
+    return hits, counts
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("case", gf.DEFAULT_CASES)
 def test_coverage_200_trials_binomial(case):
-    hits, counts, first = coverage(case, 200)
+    """200 seeded trials per case (drum noise at a lump of 400): the coverage of every
+    identified parameter's 95 % interval is not below 95 % at the 1 % level."""
+    hits, counts = coverage_of_generating_case(case, 200)
+    print(f"\ncoverage {case}: " + ", ".join(f"{n} {hits[n]}/{counts[n]}" for n in counts))
     _accept(hits, counts)
-    assert first >= 180, first
+
+
+def _differs_beyond_noise(case, other, truth) -> float:
+    """χ² of the best fit of ``other`` to noise-free data of ``case`` with the drum σ."""
+    clean = synthetic_series(*case, t=TIMES, quantities=("S", "scale"), **truth)
+    sig = {q: np.full(TIMES.size, DRUM_NOISE["sigma"][q]) for q in ("S", "scale")}
+    s = gf.series_from_arrays(TIMES, {c.quantity: c.measured for c in clean.channels}, sig)
+    return gf.fit_case(s, *other, c00=1.0 / LUMP).gof["chi2"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", gf.DEFAULT_CASES)
+def test_ranking_and_within_noise_40_trials(case):
+    """The generating case ranks first or indistinguishable in >= 90 % of 40 trials; each
+    other case whose noise-free misfit is chi2 > 100 (its curves differ from the data's by
+    more than the noise) gives within_noise false in >= 90 % of them."""
+    truth = dict(TRUTH, alpha=10.0) if case[0] == 0 else dict(TRUTH)
+    others = [c for c in gf.DEFAULT_CASES if c != case]
+    misfit = {o: _differs_beyond_noise(case, o, truth) for o in others}
+    first, rejected = 0, dict.fromkeys(others, 0)
+    trials = 40
+    for k in range(trials):
+        s = drum_like(case, 2000 + k, quantities=("S", "scale"), truth=truth)
+        report = gf.fit(s, gf.DEFAULT_CASES, c00=1.0 / LUMP, progress=False)
+        gen = next(c for c in report.cases if (c.nu, c.lam) == case)
+        first += report.best is gen or any(d["label"] == gen.label
+                                           for d in report.indistinguishable)
+        for c in report.cases:
+            if (c.nu, c.lam) in rejected:
+                rejected[(c.nu, c.lam)] += c.gof["within_noise"] is False
+    print(f"\nranking {case}: first or indistinguishable {first}/{trials}; "
+          + "; ".join(f"{o}: noise-free chi2 {misfit[o]:.3g}, within_noise false "
+                      f"{rejected[o]}/{trials}" for o in others))
+    assert first >= 0.9 * trials
+    for o in others:
+        if misfit[o] > 100:
+            assert rejected[o] >= 0.9 * trials, (o, misfit[o], rejected[o])

@@ -296,6 +296,8 @@ class Assessment:
     criteria: Criteria
     s2: float
     notes: list
+    #: A point of lower χ² that a profile found (the optimum was local), or None.
+    better_x: np.ndarray | None = None
 
 
 def assess(series: MeasuredSeries, fitted: Fitted, k_eff: int, null=None, *,
@@ -322,20 +324,22 @@ def assess(series: MeasuredSeries, fitted: Fitted, k_eff: int, null=None, *,
     values = obj.values(x)
     params, notes = {}, []
     chi2_min = float(rw @ rw)
+    better: list = []
     for j, name in enumerate(free):
         linear = name in LINEAR
         stderr = float(se_x[j] if linear else values[name] * se_x[j])
         if name in profiled:
-            ci = _profile_ci(obj, fitted, j, chi2_min, s2, se_x[j], linear, notes)
+            ci = _profile_ci(obj, fitted, j, chi2_min, s2, se_x[j], linear, notes, better)
         else:
             ci = unc.wald_interval(float(x[j]), float(se_x[j]), linear, float(fitted.lo[j]))
         params[name] = Estimate(values[name], stderr, ci, unc.identified(ci, linear))
     return Assessment(params=params, cov=cov, corr=unc.correlation(cov, undetermined),
                       se_x=se_x, undetermined=undetermined, v_drop=v_drop, gof=gof,
-                      criteria=crit, s2=s2, notes=notes)
+                      criteria=crit, s2=s2, notes=notes,
+                      better_x=min(better, key=lambda b: b[0])[1] if better else None)
 
 
-def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes) -> list:
+def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes, better) -> list:
     t_max = float(obj.series.t.max())
     if linear:
         step0 = 1.96 * se if math.isfinite(se) and se > 0 else 0.05 * t_max
@@ -348,6 +352,7 @@ def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes) -> list:
     if prof.best_found[0] < chi2_min - 1e-6 * max(1.0, chi2_min):
         notes.append(f"the profile of {obj.free[j]} found a better fit (chi2 "
                      f"{prof.best_found[0]:.6g} < {chi2_min:.6g}): the optimum may be local")
+        better.append(prof.best_found)
     return ci
 
 
@@ -438,6 +443,10 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
         e = np.array([degeneracy[0].get(name, 0.0) for name in free], dtype=float)
         null = e / np.linalg.norm(e)
     a = assess(series, fitted, k_eff, null, central=method == "analytic")
+    if a.better_x is not None:  # a profile found a lower minimum: polish from it, once
+        fitted = fit_candidate(series, cand, [a.better_x], h=h, k_eff=k_eff,
+                               max_nfev=max_nfev, obj=obj)
+        a = assess(series, fitted, k_eff, null, central=method == "analytic")
     fixed = {k: v for k, v in cand.fixed.items() if k not in ("alpha", "beta_eff")}
     fixed = {k: (float(v) if k != "daughters" else v) for k, v in fixed.items()}
     fit = CaseFit(nu=nu, lam=lam, method=method, params=a.params, fixed=fixed,

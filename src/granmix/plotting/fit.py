@@ -33,10 +33,11 @@ def plot_fit(report, path=None, *, figsize=None):
     """Plot a :class:`~granmix.fit.FitReport`: one column per quantity, fits above, residuals
     below.
 
-    Data are drawn as the fitted variable z (1 − S for S) on log axes; censored points as
-    open down-triangles at their upper limit. Each case's curve is labelled with its ΔAIC,
-    the best one drawn thickest; the exponential baseline is dashed. Residuals are the
-    weighted log-space residuals the fit minimised.
+    Data are drawn as the fitted variable z (1 − S for S) against log time: on a linear axis
+    for the default (linear) objective, with ±σ bars where σ is given; on a log axis for the
+    log objective, censored points as open down-triangles at their upper limit. Each
+    candidate's curve is labelled with its ΔAIC, the best one drawn thickest; the exponential
+    baselines are dashed. Residuals are the weighted residuals the fit minimised.
 
     Parameters
     ----------
@@ -61,9 +62,14 @@ def plot_fit(report, path=None, *, figsize=None):
     grid, curves = report.curves()
     for j, ch in enumerate(series.channels):
         ax, axr = axes[0, j], axes[1, j]
-        ok = pos & ~ch.censored
-        ax.plot(t[ok], ch.z[ok], "o", ms=3.5, color="0.25", label="data", zorder=5)
-        cen = pos & ch.censored
+        linear = series.objective == "linear"
+        ok = pos & ~series.censored_mask(ch)
+        if linear and ch.sigma is not None:
+            ax.errorbar(t[ok], ch.z[ok], yerr=ch.sigma[ok], fmt="o", ms=3.0, color="0.25",
+                        elinewidth=0.6, label="data ± sigma", zorder=5)
+        else:
+            ax.plot(t[ok], ch.z[ok], "o", ms=3.5, color="0.25", label="data", zorder=5)
+        cen = pos & series.censored_mask(ch)
         if np.any(cen):
             ax.plot(t[cen], ch.limit[cen], "v", ms=4.5, mfc="none", color="0.25",
                     label="censored (upper limit)", zorder=5)
@@ -74,18 +80,21 @@ def plot_fit(report, path=None, *, figsize=None):
                 tt, z = grid, curves[c.label][ch.quantity]
             else:  # the solver failed on the dense grid: the data times will do
                 tt, z = t, c.z[ch.quantity]
-            keep = (tt > 0) & (z > 0)
+            keep = (tt > 0) & ((z > 0) | linear)
             ax.plot(tt[keep], z[keep], "-", lw=2.2 if best else 1.2, color=col,
                     label=f"{c.label} (dAIC {report.delta_aic(c):.3g})" + (" best" if best else ""))
             axr.plot(t[pos], c.residuals[ch.quantity][pos], "-" if best else ":", lw=1.0,
                      color=col, marker=".", ms=2.5 if best else 0)
-        b = report.baseline
-        zb = curves["baseline"][ch.quantity]
-        keep = zb > 0
-        ax.plot(grid[keep], zb[keep], "--", lw=1.2, color="0.5",
-                label=f"exponential (dAIC {b.criteria.aic - report.best.criteria.aic:.3g})")
+        for b, style in zip(report.baselines, ("--", ":"), strict=False):
+            if b.label not in curves:
+                continue
+            zb = curves[b.label][ch.quantity]
+            keep = (zb > 0) | linear
+            best = " best" if b is report.best else ""
+            ax.plot(grid[keep], zb[keep], style, lw=1.2, color="0.5",
+                    label=f"{b.label} (dAIC {report.delta_aic(b):.3g}){best}")
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        ax.set_yscale("linear" if linear else "log")
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_ylabel(YLABELS[ch.quantity])
         title = ch.quantity if ch.column == ch.quantity else f"{ch.quantity} (column {ch.column})"
@@ -94,11 +103,11 @@ def plot_fit(report, path=None, *, figsize=None):
         axr.set_xscale("log")
         axr.xaxis.set_minor_formatter(NullFormatter())
         axr.set_xlabel(f"time {series.time_column}")
-        axr.set_ylabel("residual of ln z" + (" / s" if series.has_sigma else ""))
+        axr.set_ylabel(("(model - data)" if linear else "residual of ln z")
+                       + (" / sigma" if series.has_sigma else " / s"))
         if j == 0:
             ax.legend(fontsize="x-small", loc="lower left")
-    fig.suptitle(f"{series.source}: best nu = {report.best.nu:g}, lam = {report.best.lam:g}",
-                 fontsize="medium")
+    fig.suptitle(f"{series.source}: best {report.best.label}", fontsize="medium")
     if path is None:
         return fig
     suffix = check_plot_path(path)
