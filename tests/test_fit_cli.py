@@ -87,8 +87,10 @@ def test_sigma_column_and_S_above_one_are_censored_not_refused(tmp_path, capsys)
     # the default likelihood: S above 1 is an ordinary noisy point, nothing is censored
     code = main(["fit", str(p), "--time-column", "time", "--sigma-column", "dS",
                  "--cases", "0:1,0:0", "--json", str(out)])
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert code == 0 and "sigma given" in text and "verdict: " in text
+    assert "the paper's c00 = 0.0001 is used" in captured.err
     d = json.loads(out.read_text())
     assert d["data"]["n_censored"] == 0 and d["best"]["label"] == "0:1"
     assert d["within_noise"] is True and d["cases"][0]["p_value"] > 0.01

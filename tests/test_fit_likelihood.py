@@ -96,16 +96,34 @@ def test_exponential_data_rank_the_exponential_first_and_the_json_has_the_keys()
 
 
 def test_wrong_case_is_not_within_noise_and_the_verdict_says_so():
-    """0:0 data fitted by 0:1 alone, with a tenth of the drum's noise, where the curves
-    differ by far more than it: within_noise is false. (At the drum's full noise S and scale
-    of these two do not always differ by more than the noise.)"""
+    """0:0 data fitted by 1:1 alone, with a tenth of the drum's noise, where the curves
+    differ by more than it: within_noise is false. (0:1 is not such a pair on this design:
+    at large alpha and tau its S and scale follow 0:0's within a tenth of the noise.)"""
     truth = dict(TRUTH, alpha=10.0)
     s = synthetic_series(0.0, 0.0, t=TIMES, quantities=("S", "scale"), seed=2,
                          sigma={q: v / 10 for q, v in DRUM_NOISE["sigma"].items()},
                          rho=DRUM_NOISE["rho"], **truth)
-    report = gf.fit(s, "0:1", c00=1.0 / LUMP, progress=False)
+    report = gf.fit(s, "1:1", c00=1.0 / LUMP, progress=False)
     assert report.cases[0].gof["within_noise"] is False
     assert report.to_text().count("verdict: ") == 1
+
+
+def test_tail_check_uses_only_points_above_the_noise_floor():
+    from granmix.fit.tail import tail_comparison
+
+    z = 1.0 / (1.0 + TIMES / 0.5)
+    big = gf.series_from_arrays(TIMES, {"intensity": z}, {"intensity": np.full(TIMES.size, 1.0)})
+    (entry,) = tail_comparison(big)
+    assert entry["window"] is None and "too few points above the noise floor" in entry["note"]
+    small = gf.series_from_arrays(TIMES, {"intensity": z},
+                                  {"intensity": np.full(TIMES.size, 1e-4)})
+    (entry,) = tail_comparison(small)
+    assert entry["points_above_noise"] == TIMES.size
+    # over the last decade (0.4..4) the log-log slope of 1/(1 + t/tau) is close to the
+    # secant ln(z(4)/z(0.4)) / ln 10
+    lo, hi = entry["window"]
+    secant = math.log((1 + lo / 0.5) / (1 + hi / 0.5)) / math.log(hi / lo)
+    assert entry["data_power"] == pytest.approx(secant, rel=0.1)
 
 
 # --- coverage over seeded trials ---------------------------------------------------------------

@@ -156,6 +156,14 @@ def test_cli_outputs_and_fit_handoff(tmp_path, capsys):
 
     measured = read_series(out, "S,scale")
     assert len(measured.t) == 5
+    assert measured.has_sigma and measured.metadata["lump_size"] == LUMP ** 3
+    # fit needs no other option: c00 and the onset default come from the metadata
+    rc = main(["fit", str(out), "--cases", "0:1", "--quiet", "--json",
+               str(tmp_path / "fit.json")])
+    doc = json.loads((tmp_path / "fit.json").read_text())
+    assert rc == 0 and doc["cases"][0]["fixed"]["c00"] == 1 / LUMP ** 3
+    assert "t0" in doc["cases"][0]["params"]          # the onset is fitted by default
+    assert "delayed" in doc["baseline"]
     # without --dt, t is in timesteps (and the user is told)
     rc = main(["particles", str(tmp_path / "dump*.txt"), "-T", "2", "--no-progress"])
     captured = capsys.readouterr()
@@ -261,15 +269,21 @@ def test_end_to_end_drum(tmp_path):
     if run_drum.find_liggghts() is None:
         pytest.skip("no LIGGGHTS executable (liggghts or lmp_*) on PATH")
     sys.modules.pop("make_drum_stl", None)
-    rc = run_drum.main(["--out", str(tmp_path), "--nrev", "1", "--relabels", "3"])
+    rc = run_drum.main(["--out", str(tmp_path), "--nrev", "1", "--relabels", "3",
+                        "--cases", "0:1"])
     assert rc == 0
     import pandas as pd
 
     tab = pd.read_csv(tmp_path / "series.csv", comment="#")
-    assert list(tab.columns) == list(COLUMNS)
+    expected = list(COLUMNS)
+    expected.insert(2, "revolutions")
+    assert list(tab.columns) == expected
+    np.testing.assert_allclose(tab["revolutions"], tab["t"] / run_drum.PERIOD)
     assert len(tab) == 21 and tab["n_clusters"].iloc[0] >= 1
     assert tab["S"].iloc[-1] > tab["S"].iloc[0]
-    assert (tmp_path / "fit.json").stat().st_size > 0
+    doc = json.loads((tmp_path / "fit.json").read_text())
+    assert doc["verdict"] and doc["data"]["metadata"]["relabels"] == 3
+    assert doc["data"]["sigma_given"] and "t0" in doc["cases"][0]["params"]
     assert (tmp_path / "particles.png").stat().st_size > 0
 
 

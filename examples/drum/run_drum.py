@@ -80,6 +80,8 @@ def main(argv=None) -> int:
                     help="random relabellings per snapshot (granmix particles -R; 12 keeps "
                          "the baseline's share of sigma_S below a third)")
     ap.add_argument("--no-fit", action="store_true", help="stop after granmix particles")
+    ap.add_argument("--cases", default=None,
+                    help="candidate cases for granmix fit (default: its own, Table 1's four)")
     args = ap.parse_args(argv)
     exe = find_liggghts()
     if exe is None:
@@ -101,8 +103,9 @@ def main(argv=None) -> int:
     if not args.no_fit:
         # series.csv carries the metadata (lump size, dt, relabellings) and the sigma_*
         # columns: granmix fit needs no other option
+        cases = ["--cases", args.cases] if args.cases else []
         run([*granmix, "fit", "series.csv", "--quantity", "S,scale", "--json", "fit.json",
-             "--plot", "fit.png"], cwd=out)
+             "--plot", "fit.png", *cases], cwd=out)
     print(f"results in {out}")
     return 0
 

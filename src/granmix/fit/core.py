@@ -329,7 +329,8 @@ def assess(series: MeasuredSeries, fitted: Fitted, k_eff: int, null=None, *,
         linear = name in LINEAR
         stderr = float(se_x[j] if linear else values[name] * se_x[j])
         if name in profiled:
-            ci = _profile_ci(obj, fitted, j, chi2_min, s2, se_x[j], linear, notes, better)
+            ci = _profile_ci(obj, fitted, j, chi2_min, s2, se_x[j], linear, notes, better,
+                             cov)
         else:
             ci = unc.wald_interval(float(x[j]), float(se_x[j]), linear, float(fitted.lo[j]))
         params[name] = Estimate(values[name], stderr, ci, unc.identified(ci, linear))
@@ -339,14 +340,14 @@ def assess(series: MeasuredSeries, fitted: Fitted, k_eff: int, null=None, *,
                       better_x=min(better, key=lambda b: b[0])[1] if better else None)
 
 
-def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes, better) -> list:
+def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes, better, cov) -> list:
     t_max = float(obj.series.t.max())
     if linear:
         step0 = 1.96 * se if math.isfinite(se) and se > 0 else 0.05 * t_max
         step0 = min(max(step0, 1e-4 * t_max), 0.2 * t_max)
     else:
         step0 = min(max(1.96 * se if math.isfinite(se) else 0.5, 0.01), 2.0)
-    prof = unc.Profile(obj, fitted.x, j, fitted.lo, fitted.hi)
+    prof = unc.Profile(obj, fitted.x, j, fitted.lo, fitted.hi, cov)
     ci = unc.profile_interval(prof, float(fitted.x[j]), chi2_min, unc.CHI2_95 * s2, step0,
                               linear)
     if prof.best_found[0] < chi2_min - 1e-6 * max(1.0, chi2_min):

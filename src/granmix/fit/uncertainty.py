@@ -156,14 +156,32 @@ def identified(ci: list, linear: bool) -> bool:
 
 
 class Profile:
-    """The profile χ² of one parameter: the other free ones refitted at each value."""
+    r"""The profile χ² of one parameter: the other free ones refitted at each value.
 
-    def __init__(self, obj, x_best, j, lo, hi, max_nfev: int = 12):
+    Each refit starts from the better of the previous refit's values and the conditional
+    mean of the others given this parameter, :math:`\hat y + C_{yj}/C_{jj}\,(x_j - \hat x_j)`
+    (``cov``): along a near-degenerate valley (α and β_eff scaling with τ) the others must
+    move far, and the conditional mean follows the valley.
+    """
+
+    def __init__(self, obj, x_best, j, lo, hi, cov=None, max_nfev: int = 30):
         self.obj, self.j, self.lo, self.hi = obj, j, lo, hi
         self.others = [i for i in range(x_best.size) if i != j]
+        self.x_best = x_best.copy()
         self.y = x_best[self.others].copy()
+        self.slope = np.zeros(len(self.others))
+        if cov is not None and cov[j, j] > 0 and np.all(np.isfinite(cov[self.others, j])):
+            self.slope = cov[self.others, j] / cov[j, j]
         self.max_nfev = max_nfev
         self.best_found = (float(obj(x_best) @ obj(x_best)), x_best.copy())
+
+    def _start(self, xj: float) -> np.ndarray:
+        lo, hi = self.lo[self.others], self.hi[self.others]
+        guess = np.clip(self.x_best[self.others] + self.slope * (xj - self.x_best[self.j]),
+                        lo + 1e-9, hi - 1e-9)
+        prev = np.clip(self.y, lo + 1e-9, hi - 1e-9)
+        r_g, r_p = self.obj(self.full(xj, guess)), self.obj(self.full(xj, prev))
+        return guess if r_g @ r_g < r_p @ r_p else prev
 
     def full(self, xj, y):
         x = np.empty(len(self.others) + 1)
@@ -178,8 +196,7 @@ class Profile:
             chi2 = float(r @ r)
         else:
             lo, hi = self.lo[self.others], self.hi[self.others]
-            res = least_squares(lambda y: self.obj(self.full(xj, y)),
-                                np.clip(self.y, lo + 1e-9, hi - 1e-9),
+            res = least_squares(lambda y: self.obj(self.full(xj, y)), self._start(xj),
                                 jac=lambda y: self.obj.jacobian(self.full(xj, y))[:, self.others],
                                 bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-8,
                                 xtol=1e-10, max_nfev=self.max_nfev)
