@@ -161,16 +161,19 @@ def test_reduced_coverage_and_ranking():
 
 
 def coverage_of_generating_case(case, trials, seed0=1000):
-    """Coverage of the 95 % intervals when the generating case alone is fitted."""
+    """Coverage of the 95 % intervals when the generating case alone is fitted: τ in every
+    trial (an open end counts as reaching the bound), the others where identified."""
     truth = dict(TRUTH, alpha=10.0) if case[0] == 0 else dict(TRUTH)
     hits, counts = {}, {}
     for k in range(trials):
         s = drum_like(case, seed0 + k, quantities=("S", "scale"), truth=truth)
         f = gf.fit_case(s, *case, c00=1.0 / LUMP)
         for name, e in f.params.items():
-            if e.identified:
+            if e.identified or name == "tau":
+                lo, hi = (v if v is not None else d for v, d in zip(e.ci95, (0.0, math.inf),
+                                                                      strict=True))
                 counts[name] = counts.get(name, 0) + 1
-                hits[name] = hits.get(name, 0) + (e.ci95[0] <= truth[name] <= e.ci95[1])
+                hits[name] = hits.get(name, 0) + (lo <= truth[name] <= hi)
     return hits, counts
 
 

@@ -98,8 +98,8 @@ def main(argv=None) -> int:
          "-var", "dt", DT, "-in", "in.drum"], cwd=out, log=out / "screen.txt")
     granmix = [sys.executable, "-m", "granmix"]
     run([*granmix, "particles", "post", "--tracer-type", "2", "--dt", DT,
-         "--period", PERIOD, "--relabels", args.relabels, "-o", "series.csv", "--netcdf", "sizes.nc",
-         "--figure", "particles.png", "--no-progress"], cwd=out)
+         "--period", PERIOD, "--relabels", args.relabels, "-o", "series.csv",
+         "--netcdf", "sizes.nc", "--figure", "particles.png", "--no-progress"], cwd=out)
     if not args.no_fit:
         # series.csv carries the metadata (lump size, dt, relabellings) and the sigma_*
         # columns: granmix fit needs no other option
