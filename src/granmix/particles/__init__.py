@@ -44,12 +44,21 @@ scale                      mean_cluster_size / mean_cluster_size of the first sn
 scale_excess               (mean_cluster_size - mean_cluster_size_random) / (the same in
                            the first snapshot): tends to 0 at full mixing
 clusters                   n_clusters / n_tracer (:math:`C^{(0)}`)
+sigma_S, sigma_intensity   standard deviations of S and of the intensity
+sigma_scale                standard deviation of scale
+sigma_scale_excess         standard deviation of scale_excess (:mod:`.noise`)
 ========================== ==========================================================
+
+With ``period``, a column ``revolutions`` = t/period follows ``t``. The first line of the CSV
+is ``# granmix particles metadata: {...}``: the tracer count, the initial lump size, dt, the
+period and the relabellings, as JSON, which ``granmix fit`` reads (C^(0)_0 = 1/lump size,
+the onset fitted by default).
 
 Mapping onto ``granmix fit --quantity``: column ``S`` is the model's S (``result.S``),
 ``intensity`` its :math:`C^{(1)}`, ``scale`` its :math:`C^{avg}/C^{avg}_0`
 (``Cavg_norm``) and ``clusters`` its :math:`C^{(0)}`; so ``granmix fit series.csv
---quantity S,scale`` fits the model to the CSV directly. ``scale_excess`` (which may dip
+--quantity S,scale`` fits the model to the CSV directly, with the ``sigma_*`` columns as the
+noise of each point. ``scale_excess`` (which may dip
 slightly below 0) is the better image of the model's scale of segregation, which decays to
 0, and can be fitted with ``--quantity S,scale=scale_excess`` while it stays positive.
 
@@ -61,7 +70,8 @@ per tracer here (clusters per tracer particle, the model's :math:`m_f` being the
 tracers), not normalised by the first snapshot.
 
 Modules: :mod:`.readers` (dumps and tables), :mod:`.clusters` (contact graph, clusters,
-random relabelling), :mod:`.indices` (Lacey, Danckwerts), :mod:`.series` (the driver).
+random relabelling), :mod:`.indices` (Lacey, Danckwerts), :mod:`.noise` (the standard
+deviations), :mod:`.series` (the driver).
 """
 
 from .clusters import (
