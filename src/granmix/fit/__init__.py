@@ -129,6 +129,8 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
         cases = parse_cases(cases)
     else:
         cases = parse_cases(list(cases))
+    if c00 is None and lump_size is None:  # a series of granmix particles knows its lump
+        lump_size = series.metadata.get("lump_size")
     c00 = initial_cluster_number(c00, lump_size)
     onset = default_onset(series) if onset is None else parse_onset(onset)
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
@@ -190,20 +192,17 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
     cases = parse_cases(cases)
     series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns,
                          objective=objective)
-    note = None
-    if c00 is None and lump_size is None:
-        lump_size = series.metadata.get("lump_size")
-        if lump_size is not None:
-            note = (f"c00 = 1/{lump_size} from the metadata of {path} (lump of {lump_size} "
-                    f"tracers, {series.metadata.get('lump_size_from', 'granmix particles')})")
-        else:
-            note = (f"c00 = {DEFAULT_C00:g} (the paper's value) was used; give --c00 or "
-                    "--lump-size for your lump")
     report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, onset=onset,
                  rtol=rtol, progress=progress)
-    if note:
-        report.notes.append(note)
-        if lump_size is None:
+    if c00 is None and lump_size is None:
+        meta_lump = series.metadata.get("lump_size")
+        if meta_lump is not None:
+            report.notes.append(f"c00 = 1/{meta_lump} from the metadata of {path} (lump of "
+                                f"{meta_lump} tracers, "
+                                f"{series.metadata.get('lump_size_from', 'granmix particles')})")
+        else:
+            report.notes.append(f"c00 = {DEFAULT_C00:g} (the paper's value) was used; give "
+                                "--c00 or --lump-size for your lump")
             report.user_warnings.append(f"no --c00, --lump-size or metadata: the paper's c00 = "
                                         f"{DEFAULT_C00:g} is used; give your lump's size")
     if json_path is not None:
