@@ -39,8 +39,10 @@ def test_series_is_granmix_particles_of_the_shipped_dumps(tmp_path):
     rc = main(["particles", str(tmp_path / "drum" / "dump*.liggghts.gz"), "--tracer-type", "2",
                "--dt", "2e-5", "-R", "10", "--seed", "1", "-o", str(out), "--no-progress"])
     assert rc == 0
-    shipped = pd.read_csv(example_data.path("drum-series"))
-    again = pd.read_csv(out)
+    shipped = pd.read_csv(example_data.path("drum-series"), comment="#")
+    again = pd.read_csv(out, comment="#")
+    assert out.read_text().splitlines()[0] == example_data.path(
+        "drum-series").read_text().splitlines()[0]  # the metadata line too
     pd.testing.assert_frame_equal(again, shipped)
     assert shipped["mean_cluster_size"].iloc[0] == 82  # the --lump-size the README uses
     assert shipped["t"].iloc[-1] == pytest.approx(4.0)
@@ -91,7 +93,7 @@ def test_fit_runs_on_the_shipped_curve(tmp_path, capsys, monkeypatch):
                "--cases", "0:0,1:0"])
     out = capsys.readouterr()
     assert rc == 0, out.err
-    assert "best: nu = 1, lam = 0" in out.out
+    assert "best: 1:0" in out.out
 
 
 def _readme_data_commands():
