@@ -12,13 +12,15 @@ from granmix.errors import ParameterError
 from granmix.kernels import make_kernel
 from granmix.model import MixingModel
 from granmix.solvers import solve
-from granmix.solvers._discrete_numba import part_counts
+from granmix.kernels import part_counts as shared_part_counts
 from granmix.solvers.discrete import (
     DiscreteSystem,
     fragment_operator,
     initial_cluster_size,
     make_grid,
 )
+from granmix.solvers.discrete._numba import part_counts
+from granmix.solvers.discrete.solver import TRUNCATED
 
 ONLY = dict(detachment=False, attachment=False, aggregation=False, breakage=False)
 
@@ -50,13 +52,24 @@ def test_grid_exact_then_geometric_with_initial_size_a_pivot():
                                         ("product", 4, 0.4), ("sum", 3, 2.0),
                                         ("equal", 3, math.inf)])
 def test_part_counts_match_scipy_betabinomial(kernel, N, q):
+    """The one definition of the part counts, compiled and not, against scipy.stats."""
     k = make_kernel(kernel, N, q)
-    fam = 0 if k.family == "product" else 1
-    for i in (2, 3, 7, 40, 333):
-        mine = part_counts(i, fam, k.N, k.q)
-        ref = k.part_count_pmf(i)
-        np.testing.assert_allclose(mine, ref, rtol=1e-9, atol=1e-300)
-        assert abs(mine @ np.arange(i + 1) - i) < 1e-12 * i
+    for i in (2, 3, 7, 40, 333, 5000):
+        j = np.arange(i + 1)
+        if k.equal_fragments:
+            ref = N * stats.binom.pmf(j, i, 1.0 / N)
+        elif k.family == "product":
+            ref = N * stats.betabinom.pmf(j, i, q, q * (N - 1))
+        else:
+            ref = (stats.betabinom.pmf(j, i, q, N - 1)
+                   + (N - 1) * stats.betabinom.pmf(j, i, 1.0, q + N - 2))
+        for mine in (part_counts(i, k.family_code, k.N, k.q), k.expected_part_counts(i),
+                     shared_part_counts(i, k.family_code, k.N, k.q)):
+            big = ref > 1e-250
+            np.testing.assert_allclose(mine[big], ref[big], rtol=1e-9)
+            np.testing.assert_allclose(mine[~big], ref[~big], atol=1e-250)
+            assert abs(mine @ j - i) < 1e-12 * i
+            assert abs(mine.sum() - N) < 1e-10 * N
 
 
 def test_uniform_split_is_two_over_i_plus_one():
@@ -72,7 +85,7 @@ def test_fragment_operator_conserves_mass_per_break():
     x = g.pivots.astype(float)
     np.testing.assert_allclose(x @ F + free, x, rtol=1e-12)
     # number of fragments: N parts minus the empty and one-particle ones
-    expected = [4 - sum(part_counts(int(i), 1, 4, 1.7)[:2]) for i in x[:40]]
+    expected = [4 - sum(shared_part_counts(int(i), 1, 4, 1.7)[:2]) for i in x[:40]]
     np.testing.assert_allclose(F.sum(axis=0)[:40], expected, rtol=1e-12)
 
 
@@ -113,17 +126,19 @@ def test_rhs_conserves_mass_and_aggregation_number(mode):
     assert abs(agg @ x) < 1e-12 * m.alpha * C.sum() * (C @ x)
 
 
-def test_numba_and_convolution_aggregation_agree():
+@pytest.mark.parametrize("compiled", [False, True])
+def test_pair_list_and_convolution_aggregation_agree(compiled):
+    """The pair list (numpy sparse map, or the numba loop) against np.convolve."""
     rng = np.random.default_rng(11)
     m = only("aggregation", alpha=2.0, c00=0.01)
     g = make_grid(100, mode="full", max_size=250)
-    pairs = DiscreteSystem(m, g)
-    pairs.fft_agg = False
+    pairs = DiscreteSystem(m, g, compiled=compiled)
+    pairs.by_convolution = False
     pairs._build_pairs()
     conv = DiscreteSystem(m, g)
-    assert conv.fft_agg
+    assert conv.by_convolution
     C = rng.random(g.size)
-    np.testing.assert_allclose(conv.aggregation_rate(C), pairs.aggregation_rate(C),
+    np.testing.assert_allclose(pairs.aggregation_rate(C), conv.aggregation_rate(C),
                                rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(conv.aggregation_jacobian(C), pairs.aggregation_jacobian(C),
                                rtol=1e-10, atol=1e-12)
@@ -289,9 +304,10 @@ def test_compiled_drift_matches_numpy(S):
     rng = np.random.default_rng(5)
     m = only("detachment", "attachment", lam=0.7, c00=0.01)
     g = make_grid(100, exact_max=6, sections_per_doubling=3, max_size=500)
-    system = DiscreteSystem(m, g)
+    system = DiscreteSystem(m, g, compiled=True)
     y = np.concatenate([rng.random(g.size) * 1e-3, [S]])
     y[5] = 0.0
+    assert system.compiled
     np.testing.assert_allclose(system.rhs(0.0, y), system.rhs_numpy(0.0, y), rtol=1e-12,
                                atol=1e-18)
 
@@ -324,7 +340,9 @@ def test_automatic_max_size_follows_aggregation_and_warns_when_fixed():
     assert auto.counters["max_size_extensions"] >= 1
     assert auto.counters["top_octave_mass"] < 1e-6 and "warning" not in auto.message
     fixed = solve(m, theta, method="discrete", max_size=300)
-    assert fixed.counters["top_octave_mass"] > 1e-3 and "raise max_size" in fixed.message
+    assert fixed.counters["top_octave_mass"] > 1e-3 and "raise --max-size" in fixed.message
+    assert fixed.status == TRUNCATED and not fixed.success
+    assert "max size 300" in fixed.counters["warnings"]
     # number and mass stay exact on the truncated grid; the moments differ
     assert fixed.counters["mass_defect"] < 1e-12
     assert abs(fixed.C1[-1] / auto.C1[-1] - 1) > 1e-3

@@ -104,10 +104,10 @@ def test_sum_kernel_matches_printed_eq5b():
 
 
 @pytest.mark.parametrize("family,N,q", CASES[:6])
-def test_part_count_pmf_conserves_parts_and_particles(family, N, q):
+def test_expected_part_counts_conserve_parts_and_particles(family, N, q):
     k = make_kernel(family, N, q)
     for i in (2, 5, 40):
-        p = k.part_count_pmf(i)
+        p = k.expected_part_counts(i)
         assert p.sum() == pytest.approx(N, rel=1e-12)
         assert (np.arange(i + 1) * p).sum() == pytest.approx(i, rel=1e-12)
 
@@ -121,7 +121,7 @@ def test_split_sampling_matches_pmf():
         parts = k.split(rng, i)
         assert parts.sum() == i
         np.add.at(counts, parts, 1)
-    expected = k.part_count_pmf(i) * reps
+    expected = k.expected_part_counts(i) * reps
     # chi-square-like check: each bin within 5 standard deviations
     assert np.all(np.abs(counts - expected) < 5 * np.sqrt(expected) + 5)
 

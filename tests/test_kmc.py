@@ -144,7 +144,7 @@ def breakage_mean(model, i0, clusters, theta):
     A = np.zeros((sizes.size, sizes.size))
     for col, i in enumerate(sizes):
         rate = model.beta * float(i) ** model.nu
-        pmf = kern.part_count_pmf(int(i))
+        pmf = kern.expected_part_counts(int(i))
         A[:i - 1, col] += rate * pmf[2:i + 1]
         A[col, col] -= rate
     n0 = np.zeros(sizes.size)
@@ -233,7 +233,7 @@ def test_split_counts_follow_the_kernel():
                                  np.array([1, 2, 3, 4], dtype=np.uint64), 11)
         assert np.all(counts.sum(1) == i)
         observed = np.array([(counts == j).sum() for j in range(i + 1)]) / draws
-        expected = model.fragmentation_kernel.part_count_pmf(i)
+        expected = model.fragmentation_kernel.expected_part_counts(i)
         se = np.sqrt(expected * N / draws) + 1e-9
         assert np.all(np.abs(observed - expected) < 5 * se), (kernel, observed, expected)
 

@@ -40,7 +40,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from .errors import ParameterError
 
@@ -75,6 +75,8 @@ class FragmentationKernel:
         u = x / xp
         inside = (u > 0) & (u < 1)
         u = np.where(inside, u, 0.5)
+        from scipy import stats
+
         N, q = self.N, self.q
         if self.family == "product":
             dens = stats.beta.pdf(u, q, q * (N - 1)) * N
@@ -123,30 +125,68 @@ class FragmentationKernel:
         """
         return rng.multinomial(int(i), self.split_fractions(rng))
 
-    def part_count_pmf(self, i: int) -> np.ndarray:
+    @property
+    def family_code(self) -> int:
+        """0 for the power-law product family (Eq. 5a), 1 for the power-law sum (Eq. 5b)."""
+        return 0 if self.family == "product" else 1
+
+    def expected_part_counts(self, i: int) -> np.ndarray:
         r"""Expected number of parts holding exactly j particles, j = 0..i, for a parent of i.
 
-        Each part's count is beta-binomial (binomial for equal fragments). The sum over j is
-        N and :math:`\sum_j j\,p_j = i`: the discrete counterparts of Eq. 12a.
+        Not a probability: the sum over j is N (empty parts included) and
+        :math:`\sum_j j\,p_j = i`, the discrete counterparts of Eq. 12a. See
+        :func:`part_counts`.
         """
-        j = np.arange(i + 1)
-        N, q = self.N, self.q
-        if self.equal_fragments:
-            return N * stats.binom.pmf(j, i, 1.0 / N)
-        if self.family == "product":
-            return N * stats.betabinom.pmf(j, i, q, q * (N - 1))
-        return (stats.betabinom.pmf(j, i, q, N - 1)
-                + (N - 1) * stats.betabinom.pmf(j, i, 1.0, q + N - 2))
+        return part_counts(int(i), self.family_code, int(self.N), float(self.q))
 
     def unchanged_probability(self, i: int) -> float:
         """Probability that a split of i particles leaves all of them in one part.
 
         The parts' events "holds all i" are disjoint, so this is the j = i term of
-        :meth:`part_count_pmf`.
+        :meth:`expected_part_counts`.
         """
         if i <= 1:
             return 1.0
-        return float(self.part_count_pmf(i)[-1])
+        return float(self.expected_part_counts(i)[-1])
+
+
+def part_counts(i, family, N, q):
+    r"""Expected number of parts holding j particles, j = 0..i, when a cluster of i breaks.
+
+    The i particles go to the N parts multinomially with Dirichlet probabilities, so each
+    part's count is beta-binomial: Dirichlet(q, ..., q) for the power-law product kernel
+    (``family`` 0, Eq. 5a: N parts BetaBinomial(i, q, q(N-1)); q = inf: N equal parts,
+    Binomial(i, 1/N)) and Dirichlet(q, 1, ..., 1) for the power-law sum kernel (``family`` 1,
+    Eq. 5b: one part BetaBinomial(i, q, N-1), N-1 parts BetaBinomial(i, 1, q+N-2)). The sum
+    is N; the j >= 1 entries are rescaled so that :math:`\sum_j j\,p_j = i` to rounding.
+
+    Each pmf comes from the ratio recurrence p(j+1)/p(j) = (i-j)(j+a)/((j+1)(i-j-1+b)),
+    summed in logs (no factorial can under- or overflow), then normalised. This is the one
+    definition of the part counts: the discrete solver compiles this same function with
+    numba, so it uses plain numpy operations only.
+    """
+    out = np.zeros(i + 1)
+    if i == 0:
+        out[0] = N
+        return out
+    a0, b0, w0 = q, q * (N - 1.0), float(N)
+    a1, b1, w1 = 1.0, q + N - 2.0, N - 1.0
+    if family != 0:
+        b0, w0 = N - 1.0, 1.0
+    j = np.arange(i).astype(np.float64)
+    for part in range(1 if family == 0 else 2):
+        a, b, weight = (a0, b0, w0) if part == 0 else (a1, b1, w1)
+        if math.isinf(a):  # equal parts: binomial, p/(1 - p) = 1/(N - 1)
+            logr = np.log(i - j) - np.log(j + 1.0) - math.log(N - 1.0)
+        else:
+            logr = np.log(i - j) + np.log(j + a) - np.log(j + 1.0) - np.log(i - j - 1.0 + b)
+        logp = np.zeros(i + 1)
+        logp[1:] = np.cumsum(logr)
+        w = np.exp(logp - logp.max())
+        out += w * (weight / w.sum())
+    mass = (np.arange(1, i + 1).astype(np.float64) * out[1:]).sum()
+    out[1:] *= i / mass
+    return out
 
 
 def make_kernel(name: str, daughters: int, q: float) -> FragmentationKernel:

@@ -16,83 +16,14 @@ parent of i particles hold exactly i particles.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True)
-def _add_normalised(tmp, weight, out):
-    """Add ``tmp``, rescaled to sum to ``weight``, to ``out``."""
-    total = 0.0
-    for j in range(tmp.size):
-        total += tmp[j]
-    scale = weight / total
-    for j in range(tmp.size):
-        out[j] += tmp[j] * scale
+from ...kernels import part_counts as _part_counts
 
 
-@njit(cache=True)
-def _betabinom_into(i, a, b, weight, out):
-    """Add ``weight`` x BetaBinomial(j; i, a, b), j = 0..i, to ``out`` (length i + 1).
-
-    ``a = inf`` is not used here; equal fragments call :func:`_binom_into`.
-    """
-    n = i + 1
-    tmp = np.empty(n)
-    j0 = int(i * a / (a + b))
-    if j0 > i:
-        j0 = i
-    tmp[j0] = 1.0
-    # upward: p(j+1)/p(j) = (i-j)(j+a) / ((j+1)(i-j-1+b))
-    for j in range(j0, i):
-        tmp[j + 1] = tmp[j] * (i - j) * (j + a) / ((j + 1.0) * (i - j - 1.0 + b))
-    # downward: p(j-1)/p(j) = j (i-j+b) / ((i-j+1)(j-1+a))
-    for j in range(j0, 0, -1):
-        tmp[j - 1] = tmp[j] * j * (i - j + b) / ((i - j + 1.0) * (j - 1.0 + a))
-    _add_normalised(tmp, weight, out)
-
-
-@njit(cache=True)
-def _binom_into(i, p, weight, out):
-    """Add ``weight`` x Binomial(j; i, p), j = 0..i, to ``out``."""
-    n = i + 1
-    tmp = np.empty(n)
-    j0 = int(i * p)
-    tmp[j0] = 1.0
-    r = p / (1.0 - p)
-    for j in range(j0, i):
-        tmp[j + 1] = tmp[j] * (i - j) / (j + 1.0) * r
-    for j in range(j0, 0, -1):
-        tmp[j - 1] = tmp[j] * j / ((i - j + 1.0) * r)
-    _add_normalised(tmp, weight, out)
-
-
-@njit(cache=True)
-def part_counts(i, family, N, q):
-    """Expected number of parts holding j particles, j = 0..i, for a parent of i particles.
-
-    ``family`` 0: power-law product kernel, Dirichlet(q, ..., q) (q = inf: equal fragments);
-    1: power-law sum kernel, Dirichlet(q, 1, ..., 1). The j >= 1 entries are rescaled so that
-    sum_j j p_j = i to rounding (the mass of the parent).
-    """
-    out = np.zeros(i + 1)
-    if family == 0:
-        if math.isinf(q):
-            _binom_into(i, 1.0 / N, float(N), out)
-        else:
-            _betabinom_into(i, q, q * (N - 1), float(N), out)
-    else:
-        _betabinom_into(i, q, N - 1.0, 1.0, out)
-        _betabinom_into(i, 1.0, q + N - 2.0, N - 1.0, out)
-    mass = 0.0
-    for j in range(1, i + 1):
-        mass += j * out[j]
-    fix = i / mass
-    for j in range(1, i + 1):
-        out[j] *= fix
-    return out
+#: :func:`granmix.kernels.part_counts` (the one definition), compiled.
+part_counts = njit(cache=True)(_part_counts)
 
 
 @njit(cache=True)
@@ -168,7 +99,7 @@ def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, row_start, floor, out):
 def drift_rate(C, S, G, lo, hi, att, det, anti, dC):
     """Detachment and attachment on the pivots, added into ``dC``; returns dS/dθ of them.
 
-    The same rule as :meth:`granmix.solvers.discrete.DiscreteSystem.drift_weights` and
+    The same rule as :meth:`granmix.solvers.discrete.system.DiscreteSystem.drift_weights` and
     ``_antidiffusion`` (three-point moves matching the mean and, where possible, the
     variance of the ±1 shifts; upwind with a limited anti-diffusive transfer elsewhere),
     fused into one loop. ``hi[K-1]`` is ignored (no pivot above the top).

@@ -1,0 +1,1 @@
+"""Numerical building blocks shared by the solvers, apart from any one method."""
