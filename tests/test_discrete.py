@@ -10,9 +10,9 @@ from scipy import stats
 
 from granmix.errors import ParameterError
 from granmix.kernels import make_kernel
+from granmix.kernels import part_counts as shared_part_counts
 from granmix.model import MixingModel
 from granmix.solvers import solve
-from granmix.kernels import part_counts as shared_part_counts
 from granmix.solvers.discrete import (
     DiscreteSystem,
     fragment_operator,

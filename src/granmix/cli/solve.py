@@ -31,12 +31,21 @@ METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
                             "integer size up to --max-size; the reference, slow above ~2000)"),
     ("--exact-max", "exact_max", int, "discrete: largest cluster size resolved exactly in "
                                       "sectional mode (default 32)"),
+    ("--accuracy", "accuracy", float, "discrete: relative accuracy of C0, C1, C2 (default "
+                                      "1e-3): the section density is doubled until the "
+                                      "difference from half of it, given as C0_err, C1_err, "
+                                      "C2_err, meets it"),
     ("--sections-per-doubling", "sections_per_doubling", int,
-     "discrete: section pivots per factor of two in size above --exact-max (default 16; "
-     "the error falls as its power 1 to 2)"),
-    ("--max-size", "max_size", int, "discrete: largest cluster size on the grid (default: "
-                                    "sectional 8 x the initial size C1_0/C0_0, extended 8-fold "
-                                    "up to twice while mass reaches the top; full 4 x)"),
+     "discrete: fix the section pivots per factor of two in size above --exact-max instead "
+     "of choosing them from --accuracy (C0_err, ... then from half this density)"),
+    ("--max-size", "max_size", int, "discrete: fix the largest cluster size on the grid "
+                                    "(default: it starts at 8 x the initial size C1_0/C0_0 "
+                                    "and grows during the integration as mass approaches "
+                                    "it); a fixed top that the mass reaches is a warning"),
+    ("--max-steps", "max_steps", int, "discrete: most integration steps (default 200000); "
+                                      "the rows past the step reached are omitted"),
+    ("--time-limit", "time_limit", float, "discrete: most seconds of integration (default "
+                                          "600); the rows past it are omitted"),
 ]
 
 
@@ -65,6 +74,9 @@ def add_parser(sub):
                    help="csv: one row per theta at full precision; json: columns and metadata")
     o.add_argument("-o", "--output", metavar="FILE", default=None,
                    help="write to FILE (atomically) instead of stdout")
+    o.add_argument("--strict", action="store_true",
+                   help="exit with status 1 when the result is not a success (a truncated "
+                        "grid, an early stop); the output is still written")
     return p
 
 
@@ -81,11 +93,20 @@ def run(args) -> int:
                            "columns": result.columns()})
     io.emit(text, args.output)
     report_limits(result)
-    return 0
+    return exit_status(result, args.strict)
+
+
+def exit_status(result, strict: bool) -> int:
+    """0, or 1 with ``--strict`` when the result's status is not a success."""
+    return 1 if strict and not result.success else 0
 
 
 def report_limits(result) -> None:
-    """Warn on stderr about a validity horizon, a dispersal or an early stop."""
+    """Warn on stderr about a validity horizon, a dispersal, an early stop or a solver's
+    own warnings (``counters["warnings"]``, one per line)."""
+    for text in filter(None, str(result.counters.get("warnings") or "").splitlines()):
+        if result.stopped_at is None or "later rows are omitted" not in text:
+            warn(f"{result.method}: {text}")
     if result.stopped_at is not None:
         n_req = len(result.theta_requested) if result.theta_requested is not None else 0
         warn(f"{result.status} at theta = {result.stopped_at:.6g}; "

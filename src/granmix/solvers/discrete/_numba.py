@@ -21,7 +21,6 @@ from numba import njit
 
 from ...kernels import part_counts as _part_counts
 
-
 #: :func:`granmix.kernels.part_counts` (the one definition), compiled.
 part_counts = njit(cache=True)(_part_counts)
 

@@ -32,8 +32,11 @@ def initial_cluster_size(model: MixingModel) -> int:
         When the ratio is not an integer (to 1e-9 relative) or is below 2.
     """
     n0 = model.c10 / model.c00
+    if not math.isfinite(n0) or n0 > 2**53:
+        raise ParameterError(f"the initial cluster size C1_0/C0_0 = {n0:.6g} is too large for "
+                             "the discrete model (at most 2^53 particles)")
     r = round(n0)
-    if not math.isfinite(n0) or abs(n0 - r) > 1e-9 * max(1.0, n0):
+    if abs(n0 - r) > 1e-9 * max(1.0, n0):
         raise ParameterError(
             f"the discrete model needs whole initial clusters: C1_0/C0_0 = {n0:.12g} "
             "is not an integer")

@@ -22,7 +22,6 @@ full density's. The section density is raised (doubled) until the estimate meets
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -48,7 +47,7 @@ from .system import DiscreteSystem
 
 #: Share of C1_0 in the grid's top octave (sizes above top/2) at which the automatic grid
 #: grows during the integration.
-GROW_AT = 1e-8
+GROW_AT = 1e-7
 #: Share of C1_0 in the top octave above which a result with a fixed top is "truncated".
 TAIL_WARNING = 1e-6
 #: Largest top of an automatically grown grid.
@@ -56,7 +55,7 @@ MAX_AUTO_TOP = 2**40
 #: The absolute tolerance of C follows C0: it is lowered each time C0 falls by this factor.
 FADE = 1e-3
 #: Section densities tried by the adaptive refinement, in order (the first two always).
-SECTION_LADDER = (8, 16, 32, 64, 128)
+SECTION_LADDER = (16, 32, 64, 128)
 #: Default relative accuracy of the moments.
 DEFAULT_ACCURACY = 1e-3
 
@@ -122,7 +121,7 @@ def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: di
         rows_S.append(y[-1])
         rows_scale.append(scale)
         i_out += 1
-    work = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "restarts": 0}
+    work = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "restarts": 0, "rescales": 0}
     run = Run(grid, theta, np.empty((0, grid.size)), np.empty(0), work)
     start = time.perf_counter()
     t, first_step = 0.0, None
@@ -162,7 +161,18 @@ def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: di
                         and grid.pivots[-1] < MAX_AUTO_TOP and solver.status == "running":
                     restart = "grow"
                 elif 0.0 < C0_now < FADE * scale * c00 and solver.status == "running":
-                    restart = "fade"
+                    scale = C0_now / c00
+                    if scale < 1e-290:
+                        run.reason = "C0 fell below 1e-290 C0_0"
+                    elif integrator == "LSODA":
+                        restart = "fade"
+                    else:
+                        # BDF and Radau read their absolute tolerance at every step: lower
+                        # it in place and keep the solver's order and step history
+                        solver.atol = np.concatenate([np.full(system.K, atol * scale * c00),
+                                                      [atol * c10]])
+                        system.rate_floor = _rate_floor(system, atol * scale * c00, t_end)
+                        work["rescales"] += 1
                 if work["steps"] >= max_steps:
                     run.reason = f"max_steps = {max_steps} steps taken"
                 elif time_limit is not None and time.perf_counter() - start > time_limit:
@@ -181,11 +191,6 @@ def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: di
                 system = DiscreteSystem(model, grid, compiled=compiled)
                 y = np.concatenate([y[:-1], np.zeros(grid.size + 1 - y.size), y[-1:]])
                 run.extensions += 1
-            else:
-                scale = C0_now / c00
-                if scale < 1e-290:
-                    run.reason = "C0 fell below 1e-290 C0_0"
-                    break
     if run.reason:
         run.status = STOPPED_UNDERFLOW if run.reason.startswith("C0 fell") else STOPPED_LIMIT
         run.stopped_at = float(solver.t)
@@ -358,7 +363,7 @@ class DiscreteSolver(Solver):
         counters = {"classes": grid.size, "exact_classes": grid.n_exact, **fine.work,
                     "mass_defect": defect, "top_octave_mass": tail,
                     "max_size_extensions": fine.extensions,
-                    "error_estimate": est, "warnings": "; ".join(warnings)}
+                    "error_estimate": est, "warnings": "\n".join(warnings)}
         message = (f"{mode}: {grid.size} classes ({grid.n_exact} exact) up to size {top}"
                    + (f", {density} sections per doubling" if density else "")
                    + f"; {common['integrator']} rtol={common['rtol']:g}")
@@ -380,7 +385,7 @@ def _estimate(fine: Run, coarse: Run):
     """Error columns (|fine - coarse| of C0, C1, C2) and their largest relative size."""
     n = min(fine.theta.size, coarse.theta.size)
     cols, worst = {}, 0.0
-    for name, f, c in zip(("C0", "C1", "C2"), fine.moments, coarse.moments):
+    for name, f, c in zip(("C0", "C1", "C2"), fine.moments, coarse.moments, strict=True):
         err, rel = _relative_error(f, c, n)
         cols[f"{name}_err"] = err
         worst = max(worst, rel)
