@@ -63,8 +63,9 @@ def test_part_counts_match_scipy_betabinomial(kernel, N, q):
         else:
             ref = (stats.betabinom.pmf(j, i, q, N - 1)
                    + (N - 1) * stats.betabinom.pmf(j, i, 1.0, q + N - 2))
-        for mine in (part_counts(i, k.family_code, k.N, k.q), k.expected_part_counts(i),
-                     shared_part_counts(i, k.family_code, k.N, k.q)):
+        marg = k.part_marginals()
+        for mine in (part_counts(i, *marg), k.expected_part_counts(i),
+                     shared_part_counts(i, *marg)):
             big = ref > 1e-250
             np.testing.assert_allclose(mine[big], ref[big], rtol=1e-9)
             np.testing.assert_allclose(mine[~big], ref[~big], atol=1e-250)
@@ -75,7 +76,8 @@ def test_part_counts_match_scipy_betabinomial(kernel, N, q):
 def test_uniform_split_is_two_over_i_plus_one():
     # random binary breakage, N = 2, q = 1: each part holds j = 0..i particles uniformly
     for i in (2, 10, 1000):
-        np.testing.assert_allclose(part_counts(i, 0, 2, 1.0), 2.0 / (i + 1), rtol=1e-12)
+        np.testing.assert_allclose(part_counts(i, 2.0, 1.0, 1.0, 0.0, 1.0, 1.0), 2.0 / (i + 1),
+                                   rtol=1e-12)
 
 
 def test_fragment_operator_conserves_mass_per_break():
@@ -85,7 +87,8 @@ def test_fragment_operator_conserves_mass_per_break():
     x = g.pivots.astype(float)
     np.testing.assert_allclose(x @ F + free, x, rtol=1e-12)
     # number of fragments: N parts minus the empty and one-particle ones
-    expected = [4 - sum(shared_part_counts(int(i), 1, 4, 1.7)[:2]) for i in x[:40]]
+    marg = m.fragmentation_kernel.part_marginals()
+    expected = [4 - sum(shared_part_counts(int(i), *marg)[:2]) for i in x[:40]]
     np.testing.assert_allclose(F.sum(axis=0)[:40], expected, rtol=1e-12)
 
 
@@ -287,7 +290,7 @@ def test_early_times_agree_with_moments_better_for_larger_clusters(nu, lam):
 
 # --- refusals -----------------------------------------------------------------------------
 def test_refuses_fractional_initial_clusters():
-    with pytest.raises(ParameterError, match="not an integer"):
+    with pytest.raises(ParameterError, match="not a whole number"):
         solve(MixingModel(c00=0.3, c10=1.0), [0, 1], method="discrete")
     with pytest.raises(ParameterError, match=">= 2"):
         initial_cluster_size(MixingModel(c00=1.0, c10=1.0))

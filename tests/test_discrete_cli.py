@@ -34,7 +34,7 @@ def test_distribution_command_refuses_fractional_clusters(tmp_path, capsys):
     rc = main(["distribution", "--c00", "0.3", "--theta-max", "1", "-o", str(out)])
     assert rc == 2
     err = capsys.readouterr().err
-    assert "not an integer" in err and "Traceback" not in err and len(err.splitlines()) == 1
+    assert "not a whole number" in err and "Traceback" not in err and len(err.splitlines()) == 1
     assert not out.exists()
 
 

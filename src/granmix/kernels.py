@@ -125,10 +125,17 @@ class FragmentationKernel:
         """
         return rng.multinomial(int(i), self.split_fractions(rng))
 
-    @property
-    def family_code(self) -> int:
-        """0 for the power-law product family (Eq. 5a), 1 for the power-law sum (Eq. 5b)."""
-        return 0 if self.family == "product" else 1
+    def part_marginals(self) -> tuple:
+        """The Beta marginals ``(w1, a1, b1, w2, a2, b2)`` of the parts of one break
+        (:func:`granmix.rates.part_marginals`)."""
+        from . import rates
+
+        code = rates.EQUAL if self.equal_fragments else (
+            rates.SUM if self.family == "sum" else rates.PRODUCT)
+        record = rates.Rates(lam=0.0, nu=0.0, detachment=0.0, attachment=0.0, alpha=0.0,
+                             beta=0.0, daughters=float(self.N), family=code, q=float(self.q),
+                             c00=1.0, c10=1.0)
+        return tuple(float(v) for v in rates.part_marginals(record))
 
     def expected_part_counts(self, i: int) -> np.ndarray:
         r"""Expected number of parts holding exactly j particles, j = 0..i, for a parent of i.
@@ -137,7 +144,7 @@ class FragmentationKernel:
         :math:`\sum_j j\,p_j = i`, the discrete counterparts of Eq. 12a. See
         :func:`part_counts`.
         """
-        return part_counts(int(i), self.family_code, int(self.N), float(self.q))
+        return part_counts(int(i), *self.part_marginals())
 
     def unchanged_probability(self, i: int) -> float:
         """Probability that a split of i particles leaves all of them in one part.
@@ -150,15 +157,17 @@ class FragmentationKernel:
         return float(self.expected_part_counts(i)[-1])
 
 
-def part_counts(i, family, N, q):
+def part_counts(i, w1, a1, b1, w2, a2, b2):
     r"""Expected number of parts holding j particles, j = 0..i, when a cluster of i breaks.
 
     The i particles go to the N parts multinomially with Dirichlet probabilities, so each
-    part's count is beta-binomial: Dirichlet(q, ..., q) for the power-law product kernel
-    (``family`` 0, Eq. 5a: N parts BetaBinomial(i, q, q(N-1)); q = inf: N equal parts,
-    Binomial(i, 1/N)) and Dirichlet(q, 1, ..., 1) for the power-law sum kernel (``family`` 1,
-    Eq. 5b: one part BetaBinomial(i, q, N-1), N-1 parts BetaBinomial(i, 1, q+N-2)). The sum
-    is N; the j >= 1 entries are rescaled so that :math:`\sum_j j\,p_j = i` to rounding.
+    part's count is beta-binomial. ``(w1, a1, b1, w2, a2, b2)`` are the kernel's part
+    marginals (:func:`granmix.rates.part_marginals`): ``w1`` parts BetaBinomial(i, a1, b1)
+    and ``w2`` parts BetaBinomial(i, a2, b2). Product kernel (Eq. 5a): N parts
+    BetaBinomial(i, q, q(N-1)); sum kernel (Eq. 5b): one part BetaBinomial(i, q, N-1) and
+    N-1 parts BetaBinomial(i, 1, q+N-2); equal fragments (``a1 = inf``): ``w1`` = N parts
+    Binomial(i, 1/N). The sum over j is N; the j >= 1 entries are rescaled so that
+    :math:`\sum_j j\,p_j = i` to rounding.
 
     Each pmf comes from the ratio recurrence p(j+1)/p(j) = (i-j)(j+a)/((j+1)(i-j-1+b)),
     summed in logs (no factorial can under- or overflow), then normalised. This is the one
@@ -167,17 +176,15 @@ def part_counts(i, family, N, q):
     """
     out = np.zeros(i + 1)
     if i == 0:
-        out[0] = N
+        out[0] = w1 + w2
         return out
-    a0, b0, w0 = q, q * (N - 1.0), float(N)
-    a1, b1, w1 = 1.0, q + N - 2.0, N - 1.0
-    if family != 0:
-        b0, w0 = N - 1.0, 1.0
     j = np.arange(i).astype(np.float64)
-    for part in range(1 if family == 0 else 2):
-        a, b, weight = (a0, b0, w0) if part == 0 else (a1, b1, w1)
-        if math.isinf(a):  # equal parts: binomial, p/(1 - p) = 1/(N - 1)
-            logr = np.log(i - j) - np.log(j + 1.0) - math.log(N - 1.0)
+    for part in range(2):
+        a, b, weight = (a1, b1, w1) if part == 0 else (a2, b2, w2)
+        if weight == 0.0:
+            continue
+        if math.isinf(a):  # equal parts: binomial with p = 1/N, p/(1 - p) = 1/(N - 1)
+            logr = np.log(i - j) - np.log(j + 1.0) - math.log(weight - 1.0)
         else:
             logr = np.log(i - j) + np.log(j + a) - np.log(j + 1.0) - np.log(i - j - 1.0 + b)
         logp = np.zeros(i + 1)

@@ -26,13 +26,13 @@ part_counts = njit(cache=True)(_part_counts)
 
 
 @njit(cache=True)
-def fragment_column(i, pivots, family, N, q, col):
+def fragment_column(i, pivots, w1, a1, b1, w2, a2, b2, col):
     """Fixed-pivot fragment numbers of one parent of i particles, added into ``col``.
 
     ``pivots`` are the grid's integer sizes (increasing, starting at 2). Returns the
     expected number of free particles (parts of one particle). Empty parts vanish.
     """
-    p = part_counts(i, family, N, q)
+    p = part_counts(i, w1, a1, b1, w2, a2, b2)
     free = p[1] if i >= 1 else 0.0
     K = pivots.shape[0]
     lo = 0
@@ -50,7 +50,7 @@ def fragment_column(i, pivots, family, N, q, col):
 
 
 @njit(cache=True)
-def fragment_matrix(pivots, family, N, q):
+def fragment_matrix(pivots, w1, a1, b1, w2, a2, b2):
     """Fragment matrix F[l, k] (fragments placed at pivot l per break of a cluster at pivot k)
     and the free particles per break, for every pivot of the grid."""
     K = pivots.shape[0]
@@ -59,7 +59,7 @@ def fragment_matrix(pivots, family, N, q):
     col = np.zeros(K)
     for k in range(K):
         col[:] = 0.0
-        free[k] = fragment_column(pivots[k], pivots, family, N, q, col)
+        free[k] = fragment_column(pivots[k], pivots, w1, a1, b1, w2, a2, b2, col)
         F[:, k] = col
     return F, free
 
@@ -95,20 +95,21 @@ def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, row_start, floor, out):
 
 
 @njit(cache=True)
-def drift_rate(C, S, G, lo, hi, att, det, anti, dC):
+def drift_rate(C, S, G_att, G_det, lo, hi, anti, dC):
     """Detachment and attachment on the pivots, added into ``dC``; returns dS/dθ of them.
 
     The same rule as :meth:`granmix.solvers.discrete.system.DiscreteSystem.drift_weights` and
     ``_antidiffusion`` (three-point moves matching the mean and, where possible, the
     variance of the ±1 shifts; upwind with a limited anti-diffusive transfer elsewhere),
-    fused into one loop. ``hi[K-1]`` is ignored (no pivot above the top).
+    fused into one loop. ``G_att`` (per unit S) and ``G_det`` are the attachment and
+    detachment rates per cluster at each pivot (:mod:`granmix.rates`). ``hi[K-1]`` is
+    ignored (no pivot above the top).
     """
     K = C.shape[0]
     dS = 0.0
     for k in range(K):
-        g = G[k]
-        m = (att * S - det) * g
-        V = (att * S + det) * g
+        m = S * G_att[k] - G_det[k]
+        V = S * G_att[k] + G_det[k]
         top = k == K - 1
         if top:
             up = 0.0

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ... import rates
 from ...errors import ParameterError
 from ...model import MixingModel, check_int
 
@@ -24,25 +25,21 @@ GROWTH = {"sectional": 8, "full": 2}
 
 
 def initial_cluster_size(model: MixingModel) -> int:
-    r"""The initial cluster size :math:`C^{(1)}_0/C^{(0)}_0` (Eq. 13), an integer >= 2.
+    r"""The initial cluster size :math:`C^{(1)}_0/C^{(0)}_0` (Eq. 13), a whole number >= 2.
+
+    The check shared with the stochastic solver (:func:`granmix.rates.initial_cluster_size`),
+    plus the discrete grid's limit of 2^53 particles (integer pivots in float64).
 
     Raises
     ------
     ParameterError
-        When the ratio is not an integer (to 1e-9 relative) or is below 2.
+        When the ratio is not a whole number (to 1e-9 relative), is below 2 or above 2^53.
     """
     n0 = model.c10 / model.c00
-    if not math.isfinite(n0) or n0 > 2**53:
-        raise ParameterError(f"the initial cluster size C1_0/C0_0 = {n0:.6g} is too large for "
-                             "the discrete model (at most 2^53 particles)")
-    r = round(n0)
-    if abs(n0 - r) > 1e-9 * max(1.0, n0):
-        raise ParameterError(
-            f"the discrete model needs whole initial clusters: C1_0/C0_0 = {n0:.12g} "
-            "is not an integer")
-    if r < 2:
-        raise ParameterError(f"the initial cluster size C1_0/C0_0 = {r} must be >= 2 particles")
-    return int(r)
+    if math.isfinite(n0) and n0 > 2**53:
+        raise ParameterError(f"discrete: the initial cluster size C1_0/C0_0 = {n0:.6g} is "
+                             "too large (at most 2^53 particles)")
+    return rates.initial_cluster_size(model, "discrete")
 
 
 @dataclass(frozen=True)

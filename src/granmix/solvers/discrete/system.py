@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ... import rates
 from ...model import MixingModel
 from ...numerics.fixed_pivot import fixed_pivot_split
 from .fragments import fragment_operator
@@ -27,26 +28,29 @@ class DiscreteSystem:
         self.x = x
         K = x.size
         self.K = K
-        lam, nu = model.lam, model.nu
+        r = rates.rates_of(model)
+        self.rates = r
         # --- detachment and attachment: the ±1 shifts (see drift_weights) ---------------
-        self.det_on = model.detachment
-        self.att_on = model.attachment
-        self.G = x ** lam
+        self.det_on = r.detachment > 0
+        self.att_on = r.attachment > 0
+        #: rates per cluster at each pivot: detachment i^λ, attachment per unit S (S i^λ)
+        self.G_det = rates.detachment_rate(r, x)
+        self.G_att = rates.attachment_rate(r, x, 1.0)
         self.d_lo = np.concatenate([[1.0], np.diff(x)])   # to the pivot below (or size 1)
         self.d_hi = np.concatenate([np.diff(x), [np.inf]])  # to the pivot above
         self._hi_finite = np.concatenate([np.diff(x), [1.0]])
         # --- breakage -------------------------------------------------------------------
-        self.brk_on = model.breakage and model.beta > 0
+        self.brk_on = r.beta > 0
         if self.brk_on:
             F, free = fragment_operator(grid, model, compiled=self.compiled)
-            rate = model.beta * x ** nu
+            rate = rates.breakage_rate(r, x)
             self.brk = (F - np.eye(K)) * rate[None, :]
             self.brk_free = free * rate
         else:
             self.brk = None
             self.brk_free = np.zeros(K)
         # --- aggregation: constant kernel 2α per unordered pair -------------------------
-        self.alpha = model.alpha_eff
+        self.alpha = rates.aggregation_rate(r) / 2.0  # α: the pair rate 2α, halved for i = j
         #: aggregation pair rates below this are skipped (set by the solver from its atol)
         self.rate_floor = 0.0
         self.agg_on = self.alpha > 0
@@ -79,13 +83,11 @@ class DiscreteSystem:
         (each upwind) would spread the sizes by a random walk of section width.
         From the smallest class (2 particles) the move down is the cluster's dissolution.
         """
-        a = 1.0 if self.att_on else 0.0
-        d = 1.0 if self.det_on else 0.0
-        G, lo = self.G, self.d_lo
+        lo = self.d_lo
         top = np.isinf(self.d_hi)
         hi = np.where(top, 1.0, self.d_hi)  # placeholder at the top, where w+ = 0
-        m, V = (a * S - d) * G, (a * S + d) * G
-        dm = dV = a * G
+        m, V = S * self.G_att - self.G_det, S * self.G_att + self.G_det
+        dm = dV = self.G_att
         up = np.where(top, 0.0, (V + m * lo) / (hi * (hi + lo)))
         dup = np.where(top, 0.0, (dV + dm * lo) / (hi * (hi + lo)))
         down = np.where(top, -m / lo, (V - m * hi) / (lo * (hi + lo)))
@@ -291,9 +293,8 @@ class DiscreteSystem:
         if (self.det_on or self.att_on) and self.compiled:
             from ._numba import drift_rate
 
-            dS += drift_rate(np.ascontiguousarray(C), float(S), self.G, self.d_lo,
-                             self._hi_finite, float(self.att_on), float(self.det_on),
-                             self.antidiffusion, dC)
+            dS += drift_rate(np.ascontiguousarray(C), float(S), self.G_att, self.G_det,
+                             self.d_lo, self._hi_finite, self.antidiffusion, dC)
         elif self.det_on or self.att_on:
             drift = self.rhs_numpy(t, y)
             dC += drift[:-1]
