@@ -50,15 +50,22 @@ def test_solve_method_discrete_options(capsys):
     assert rc == 2
 
 
-def test_full_and_sectional_files_agree_when_sections_are_fine(tmp_path):
+def test_full_and_sectional_files_agree_within_the_error_estimate(tmp_path):
+    """A sectional run (exact up to 8, sections above) against the full grid, both to 80."""
     m = MixingModel(nu=0, lam=1, c00=0.05)
     theta = [0.0, 1.0, 10.0]
     a = write_distribution(m, theta, output=tmp_path / "a.nc", mode="full", max_size=80)
-    b = write_distribution(m, theta, output=tmp_path / "b.nc", exact_max=80, max_size=80)
-    np.testing.assert_allclose(read_distribution(tmp_path / "a.nc")["distribution"].values,
-                               read_distribution(tmp_path / "b.nc")["distribution"].values,
-                               rtol=1e-12, atol=1e-20)
-    assert a.counters["classes"] == b.counters["classes"] == 79
+    b = write_distribution(m, theta, output=tmp_path / "b.csv", exact_max=8, max_size=80,
+                           sections_per_doubling=8)
+    full = read_distribution(tmp_path / "a.nc")
+    assert a.counters["classes"] == 79 and b.counters["classes"] < 40
+    assert b.counters["exact_classes"] < 20
+    for q in ("C0", "C1", "C2"):
+        np.testing.assert_array_less(np.abs(getattr(b, q) - full[q].values),
+                                     b.extra[f"{q}_err"] + 1e-12)
+    assert 1e-4 < b.counters["error_estimate"] < 2e-2
+    rows = (tmp_path / "b.csv").read_text().splitlines()
+    assert rows[0] == "theta,size,width,C" and len(rows) == 1 + 3 * b.counters["classes"]
 
 
 def test_read_distribution_rejects_other_files(tmp_path):

@@ -14,10 +14,11 @@ The integration (:func:`integrate`) steps scipy's stiff solver itself, so that i
   non-success status; a fixed ``max_size`` that the mass reaches gives the status
   :data:`TRUNCATED`.
 
-Sectional results carry an error estimate per row (``C0_err``, ``C1_err``, ``C2_err``): the
-difference from a solve with half the section density, whose pivots are a subset of the
-full density's. The section density is raised (doubled) until the estimate meets
-``accuracy`` relative to each moment, unless ``sections_per_doubling`` is given.
+Sectional results carry an error estimate per row (``C0_err``, ``C1_err``, ``C2_err``): one
+relative bound for the whole run, half the largest relative difference from a solve with
+half the section density (measured against the full mode: the true error is at most 0.38 of
+that difference), plus 100 rtol for the time integration. The section density is raised
+(doubled) until the estimate meets ``accuracy``, unless ``sections_per_doubling`` is given.
 """
 
 from __future__ import annotations
@@ -211,14 +212,6 @@ def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: di
     return run
 
 
-def _relative_error(fine, coarse, n):
-    """|fine - coarse| row by row (first n rows), and its largest share of the fine value."""
-    err = np.abs(fine[:n] - coarse[:n])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel = np.where(fine[:n] > 0, err / fine[:n], np.where(err > 0, np.inf, 0.0))
-    return err, float(np.max(rel)) if rel.size else 0.0
-
-
 class DiscreteSolver(Solver):
     """Integer-size population balance, fully discrete or with geometric sections.
 
@@ -229,9 +222,10 @@ class DiscreteSolver(Solver):
         (default): exact classes up to ``exact_max``, geometric sections above.
     accuracy : float
         Relative accuracy asked of C0, C1 and C2 (default 1e-3). In sectional mode the
-        section density is doubled (8, 16, 32, ... per factor of two) until the difference
-        from half the density, reported per row as ``C0_err``, ``C1_err``, ``C2_err``, is
-        below ``accuracy`` times each moment; the result warns when 128 is not enough.
+        section density is doubled (16, 32, 64, 128 per factor of two) until the error
+        estimate from half the density, reported per row as ``C0_err``, ``C1_err``,
+        ``C2_err``, is below ``accuracy`` times each moment; the result warns when 128 is
+        not enough.
         It also sets the default ``rtol`` (accuracy/1e4).
     exact_max : int
         Largest size resolved exactly in sectional mode (default 32).
@@ -320,7 +314,7 @@ class DiscreteSolver(Solver):
             coarse, fine = None, run_at(density, progress)
             for density in ladder:
                 coarse, fine = fine, run_at(density, progress)
-                if _estimate(fine, coarse)[1] <= accuracy or not fine.status == SUCCESS:
+                if _estimate(fine, coarse, rtol)[1] <= accuracy or not fine.status == SUCCESS:
                     break
         return self._result(model, theta, fine, coarse, mode, density, accuracy, max_size,
                             common, exact_max)
@@ -349,11 +343,11 @@ class DiscreteSolver(Solver):
         extra = {"S_free": fine.S}
         est = None
         if coarse is not None:
-            errs, est = _estimate(fine, coarse)
+            errs, est = _estimate(fine, coarse, common["rtol"])
             extra.update(errs)
             if est > accuracy:
-                warnings.append(f"the error estimate {est:.2g} (difference from half the "
-                                f"section density) exceeds the accuracy {accuracy:g}")
+                warnings.append(f"the error estimate {est:.2g} (from half the section "
+                                f"density) exceeds the accuracy {accuracy:g}")
         if fine.reason:
             warnings.append(f"integration stopped at theta = {stopped_at:.6g}: {fine.reason};"
                             " later rows are omitted")
@@ -381,15 +375,33 @@ class DiscreteSolver(Solver):
             extra={k: v[:n] for k, v in extra.items()})
 
 
-def _estimate(fine: Run, coarse: Run):
-    """Error columns (|fine - coarse| of C0, C1, C2) and their largest relative size."""
+#: The fine solve's error is taken as this share of the largest relative difference from
+#: half the density. Measured against the full mode (initial size 100, the four integer
+#: cases, 16 to 64 sections per doubling): the true largest error is 0.04 to 0.38 of the
+#: difference, as for an error falling as the density to a power of 1.6 or more.
+RICHARDSON = 0.5
+#: Time-integration floor of the relative error estimate, times rtol.
+INTEGRATION_FLOOR = 100.0
+
+
+def _estimate(fine: Run, coarse: Run, rtol: float):
+    """Error columns of C0, C1, C2 and their common relative size.
+
+    Every row gets the same relative bound, RICHARDSON times the largest relative difference
+    of the moments from half the section density over the run (plus 100 rtol): a row where
+    the two solves happen to cross is not taken as exact.
+    """
     n = min(fine.theta.size, coarse.theta.size)
-    cols, worst = {}, 0.0
-    for name, f, c in zip(("C0", "C1", "C2"), fine.moments, coarse.moments, strict=True):
-        err, rel = _relative_error(f, c, n)
-        cols[f"{name}_err"] = err
-        worst = max(worst, rel)
-    return cols, worst
+    worst = 0.0
+    for f, c in zip(fine.moments, coarse.moments, strict=True):
+        f, c = f[:n], c[:n]
+        ok = f > 0
+        if np.any(ok):
+            worst = max(worst, float(np.max(np.abs(f[ok] - c[ok]) / f[ok])))
+    rel = RICHARDSON * worst + INTEGRATION_FLOOR * rtol
+    cols = {f"{name}_err": rel * np.abs(f[:n])
+            for name, f in zip(("C0", "C1", "C2"), fine.moments, strict=True)}
+    return cols, rel
 
 
 def _first_rows(run: Run, n: int, stopped: Run) -> Run:
