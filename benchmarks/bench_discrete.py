@@ -1,10 +1,13 @@
-"""Speed and memory of the discrete (integer-size) solver, method "discrete".
+"""Speed, memory and accuracy of the discrete (integer-size) solver, method "discrete".
 
-Target (issue 5): the Figure 5 case (ν = 1, λ = 0, N = 2, α = 10, β = 0.05,
-C^avg_0 = 10^4) to θ = 10^4 in under 2 s and 200 MB, in the default sectional mode. Baseline,
-measured in the same process: the fully discrete mode (one class per integer size) at
-C^avg_0 = 10^3, against the sectional mode on the same truncated grid (max size 2000) and with
-its defaults.
+Targets (issue 17): the Figure 5 case (ν = 1, λ = 0, N = 2, α = 10, β = 0.05,
+C^avg_0 = 10^4) to θ = 10^4 in under 2 s and 200 MB at the default accuracy (1e-3); the
+first solve of a new model at most 2x the second; constant-kernel aggregation from
+monodisperse clusters (Scott's exact solution: M0 = M0_0/(1 + α M0_0 t), M2 = M2_0 + 2α M1² t)
+to t = 10 and 1000 at errors <= 1e-2, 3e-3, 1e-3 in M0 and M2, and a cold
+``granmix solve --method discrete`` of that case (spawn to result) under 1.5 s. Baseline,
+measured in the same process: the sectional mode at the first round's fixed density (16
+sections per doubling, no error estimate) on the same case.
 
 Run: ``.venv/bin/python benchmarks/run_all.py discrete``.
 """
@@ -12,10 +15,10 @@ Run: ``.venv/bin/python benchmarks/run_all.py discrete``.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
-import tracemalloc
 
 import numpy as np
 from timing import median_time
@@ -24,138 +27,117 @@ import granmix
 from granmix.model import MixingModel
 
 GRID = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 100)])
-REPEATS = 5
+REPEATS = 3
+SCOTT = ["--no-detachment", "--no-attachment", "--no-breakage", "--alpha", "0.5", "--c00",
+         "1", "--c10", "2"]
 
 
-def fig5(cavg0: float) -> MixingModel:
-    return MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1.0 / cavg0)
+def fig5(cavg0: float = 1e4, **kw) -> MixingModel:
+    return MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1.0 / cavg0,
+                       **kw)
 
 
-def _median_s(fn, repeats=REPEATS):
-    """Median wall time of ``repeats`` calls after one warm-up call (numba's cached code and
-    the fragment operator's cache), and the last result."""
-    fn()
-    timing = median_time(fn, repeats)
-    return timing.wall, timing.result
+def scott() -> MixingModel:
+    return MixingModel(alpha=0.5, c00=1.0, c10=2.0, detachment=False, attachment=False,
+                       breakage=False)
 
 
-def _cold_s(fn):
-    from granmix.solvers import discrete
-
-    discrete._fragments_cached.cache_clear()
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+def scott_errors(r, t):
+    """Largest relative error of M0 and M2 against Scott's exact solution at θ = t."""
+    m0 = 1.0 / (1.0 + 0.5 * t)
+    m2 = 4.0 + 2 * 0.5 * 4.0 * t
+    return float(max(abs(r.C0[-1] / m0 - 1), abs(r.C2[-1] / m2 - 1)))
 
 
 _CHILD = """
-import json, sys
-
-
-def hwm_kb():  # peak resident set of this process (VmHWM; reset by exec, unlike ru_maxrss)
+import json, sys, time
+t0 = time.perf_counter()
+def hwm_kb():
     with open("/proc/self/status") as fh:
         for line in fh:
             if line.startswith("VmHWM:"):
                 return int(line.split()[1])
-
-
 import numpy as np
 import granmix
 from granmix.model import MixingModel
-before = hwm_kb()
-if sys.argv[1] == "solve":
-    m = MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1e-4)
-    grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 100)])
-    granmix.solve(m, grid, method="discrete", compiled=sys.argv[2] == "numba")
-print(json.dumps({"imports_kb": before, "peak_kb": hwm_kb()}))
+m = MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1e-4)
+grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 100)])
+t1 = time.perf_counter()
+r = granmix.solve(m, grid, method="discrete")
+t2 = time.perf_counter()
+r2 = granmix.solve(m, grid, method="discrete")
+t3 = time.perf_counter()
+print(json.dumps({"peak_kb": hwm_kb(), "first": t2 - t1, "second": t3 - t2,
+                  "imports": t1 - t0, "classes": r.counters["classes"],
+                  "est": r.counters["error_estimate"], "density":
+                  r.settings["sections_per_doubling"]}))
 """
 
 
-def _child_rss(kind: str, engine: str = "numba") -> dict:
-    out = subprocess.run([sys.executable, "-c", _CHILD, kind, engine], capture_output=True,
-                         text=True, check=True)
+def fig5_child() -> dict:
+    out = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True,
+                         check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def cli_cold_s(theta: str) -> float:
+    env = dict(os.environ)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "granmix", "solve", "--method", "discrete", *SCOTT,
+                    "--theta", theta], capture_output=True, check=True, env=env)
+    return time.perf_counter() - t0
+
+
 def measure() -> dict:
-    res = {}
-    m4 = fig5(1e4)
-    solve4 = lambda: granmix.solve(m4, GRID, method="discrete")  # noqa: E731
-    res["fig5_cold"] = _cold_s(solve4)
-    res["fig5"], r4 = _median_s(solve4)
-    res["fig5_classes"] = r4.counters["classes"]
-    res["fig5_steps"] = r4.counters["nfev"]
-    res["fig5_defect"] = r4.counters["mass_defect"]
-    tracemalloc.start()
-    solve4()
-    res["fig5_traced_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
-    rss = _child_rss("solve", "numpy")
-    res["fig5_rss_mb"] = rss["peak_kb"] / 1024
-    res["imports_rss_mb"] = rss["imports_kb"] / 1024
-    res["fig5_rss_numba_mb"] = _child_rss("solve", "numba")["peak_kb"] / 1024
-    numba4 = lambda: granmix.solve(m4, GRID, method="discrete", compiled=True)  # noqa: E731
-    res["fig5_numba"], _ = _median_s(numba4, repeats=3)
-    # 10^6 particles in a few hundred classes
-    big = lambda: granmix.solve(m4, GRID, method="discrete", max_size=10**6)  # noqa: E731
-    res["big"], rb = _median_s(big, repeats=3)
-    res["big_classes"] = rb.counters["classes"]
-    # baseline: the fully discrete mode at C^avg_0 = 10^3
-    m3 = fig5(1e3)
-    full = lambda: granmix.solve(m3, GRID, method="discrete", mode="full",  # noqa: E731
-                                 max_size=2000)
-    same = lambda: granmix.solve(m3, GRID, method="discrete", max_size=2000)  # noqa: E731
-    dflt = lambda: granmix.solve(m3, GRID, method="discrete")  # noqa: E731
-    res["full3"], rf = _median_s(full, repeats=1)
-    res["full3_classes"] = rf.counters["classes"]
-    res["same3"], rs = _median_s(same, repeats=3)
-    res["same3_classes"] = rs.counters["classes"]
-    res["dflt3"], rd = _median_s(dflt, repeats=3)
-    res["dflt3_classes"] = rd.counters["classes"]
-    res["dflt3_max"] = rd.settings["max_size"]
-    sig = rf.C1 > 1e-6
-    res["same3_err"] = float(max(np.max(np.abs(rs.C0[sig] / rf.C0[sig] - 1)),
-                                 np.max(np.abs(rs.C1[sig] / rf.C1[sig] - 1))))
+    res = {"fig5": fig5_child()}
+    m = scott()
+    rows = []
+    for t in (10.0, 1000.0):
+        theta = [0.0, t]
+        base = median_time(lambda theta=theta: granmix.solve(
+            m, theta, method="discrete", sections_per_doubling=16), REPEATS)
+        for acc in (1e-2, 3e-3, 1e-3):
+            tm = median_time(lambda theta=theta, acc=acc: granmix.solve(
+                m, theta, method="discrete", accuracy=acc), REPEATS)
+            r = tm.result
+            rows.append({"t": t, "accuracy": acc, "s": tm.wall, "base_s": base.wall,
+                         "err": scott_errors(r, t), "est": r.counters["error_estimate"],
+                         "classes": r.counters["classes"],
+                         "density": r.settings["sections_per_doubling"]})
+    res["scott"] = rows
+    res["cli_cold"] = float(np.median([cli_cold_s("0,1000") for _ in range(3)]))
     return res
 
 
 def main() -> str:
     r = measure()
+    f5 = r["fig5"]
     lines = [
-        "## Discrete size distribution (discrete)",
+        "## Discrete size distribution (method `discrete`, issue 17)",
         "",
-        "Command: `.venv/bin/python benchmarks/run_all.py discrete`. Grid: θ = 0 and 100",
-        "log-spaced points in [1e-3, 1e4]. Medians of 5 (3 for the 10^6 and sectional 10^3 "
-        "rows, 1 for the full mode) after one warm-up call. Memory: peak resident set of a "
-        "fresh process that imports granmix and solves once (VmHWM), and the peak of "
-        "Python/numpy allocations during one solve (tracemalloc).",
+        "Command: `.venv/bin/python benchmarks/run_all.py discrete`. Medians of 3.",
         "",
-        "| solve | classes | median s | × full mode at 10^3 | note |",
-        "|---|---|---|---|---|",
-        f"| **Fig. 5 case, C^avg_0 = 10^4, sectional defaults** | {r['fig5_classes']} | "
-        f"**{r['fig5']:.2f}** | {r['fig5'] / r['full3']:.3f} | first call in a process "
-        f"{r['fig5_cold']:.2f} s (builds the fragment operator); {r['fig5_steps']} RHS calls; "
-        f"mass defect {r['fig5_defect']:.1e} |",
-        f"| same, numba loops (`compiled=True`) | {r['fig5_classes']} | "
-        f"{r['fig5_numba']:.2f} | {r['fig5_numba'] / r['full3']:.3f} | peak RSS "
-        f"{r['fig5_rss_numba_mb']:.0f} MB |",
-        f"| same, max size 10^6 | {r['big_classes']} | {r['big']:.2f} | "
-        f"{r['big'] / r['full3']:.3f} | clusters up to 10^6 particles |",
-        f"| baseline: full mode, C^avg_0 = 10^3, sizes 2..2000 | {r['full3_classes']} | "
-        f"{r['full3']:.2f} | 1 | dense Jacobian, one BLAS thread |",
-        f"| sectional, C^avg_0 = 10^3, same max size 2000 | {r['same3_classes']} | "
-        f"{r['same3']:.2f} | {r['same3'] / r['full3']:.3f} | max rel. difference of C0, C1 "
-        f"from full mode {r['same3_err']:.1e} (while C1 > 1e-6) |",
-        f"| sectional, C^avg_0 = 10^3, defaults (max size {r['dflt3_max']}) | "
-        f"{r['dflt3_classes']} | "
-        f"{r['dflt3']:.2f} | {r['dflt3'] / r['full3']:.3f} | |",
+        f"- **Figure 5 case** (C^avg_0 = 10^4, θ = 0 and 100 log-spaced points to 10^4), "
+        f"default accuracy 1e-3, in a fresh process: first solve **{f5['first']:.2f} s**, "
+        f"second {f5['second']:.2f} s (first/second = {f5['first'] / f5['second']:.2f}); "
+        f"{f5['classes']} classes at {f5['density']} sections per doubling, error "
+        f"estimate {f5['est']:.1e}; peak RSS **{f5['peak_kb'] / 1024:.0f} MB** (VmHWM); "
+        f"imports {f5['imports']:.2f} s.",
+        f"- **Cold CLI**, `granmix solve --method discrete` on Scott's case to θ = 1000 (spawn "
+        f"to result): {r['cli_cold']:.2f} s.",
         "",
-        f"Memory of the Fig. 5 solve (defaults): peak RSS **{r['fig5_rss_mb']:.0f} MB** for "
-        f"the whole process ({r['imports_rss_mb']:.0f} MB of it after importing granmix, "
-        f"numpy, scipy and xarray), {r['fig5_rss_numba_mb']:.0f} MB with the numba loops "
-        f"(numba's runtime and LLVM); {r['fig5_traced_mb']:.1f} MB allocated by the solve "
-        f"itself (tracemalloc).",
+        "Scott's constant-kernel case (α = 0.5, clusters of 2, C0_0 = 1): the error is the "
+        "largest relative error of M0 and M2 against the exact solution; the baseline is "
+        "the first round's fixed 16 sections per doubling without an error estimate.",
+        "",
+        "| θ | accuracy | sections/doubling | classes | error | estimate | median s | "
+        "× baseline |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    for row in r["scott"]:
+        lines.append(f"| {row['t']:g} | {row['accuracy']:g} | {row['density']} | "
+                     f"{row['classes']} | {row['err']:.1e} | {row['est']:.1e} | "
+                     f"{row['s']:.3f} | {row['s'] / row['base_s']:.2f} |")
     return "\n".join(lines) + "\n"
 
 

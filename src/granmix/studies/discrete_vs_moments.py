@@ -23,11 +23,13 @@ sizes :math:`C^{avg}_0 = 10^2, 10^3, 10^4`, this solves the integer-size populat
     :math:`2^\lambda C_2`), while detachment never changes the continuous model's cluster
     number. At λ = 0 a pair dissolves as fast as a large cluster loses one particle.
 
-Run ``python -m granmix.studies.discrete_vs_moments [figure.png]`` for the table (and figure).
+Run ``python -m granmix.studies.discrete_vs_moments [--figure FILE.png]`` for the table (and
+figure); ``--help`` lists the options (cases, sizes, θ grid).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 
@@ -35,7 +37,7 @@ import numpy as np
 
 from ..model import MixingModel
 from ..solvers import solve
-from ..solvers.discrete import fragment_operator, make_grid
+from ..solvers.discrete import SizeGrid, fragment_operator
 
 CASES = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0))
 CAVG0 = (1e2, 1e3, 1e4)
@@ -61,17 +63,22 @@ def _first_crossing(theta, y, level):
     return float(np.exp(np.log(theta[k - 1]) + w * (np.log(theta[k]) - np.log(theta[k - 1]))))
 
 
+def _at(theta, y, t):
+    """y at θ = t, interpolated linearly in log θ between the neighbouring grid points."""
+    k = int(np.searchsorted(theta, t))
+    if k == 0 or theta[k] == t or theta[k - 1] <= 0:
+        return float(y[k])
+    w = (np.log(t) - np.log(theta[k - 1])) / (np.log(theta[k]) - np.log(theta[k - 1]))
+    return float(y[k - 1] + w * (y[k] - y[k - 1]))
+
+
 def cluster_number_deficit(result) -> tuple[np.ndarray, np.ndarray]:
     """The two terms by which the discrete dC0/dθ falls short of the moment model's (Eq. 23)
     on the discrete state: (breakage into empty/single parts, dissolution of pairs)."""
     m = result.model
     dist = result.distribution
     sizes = dist["size"].values.astype(np.int64)
-    grid = make_grid(int(round(m.cavg0)), mode="full" if result.settings["mode"] == "full"
-                     else "sectional", exact_max=result.settings["exact_max"],
-                     sections_per_doubling=result.settings["sections_per_doubling"],
-                     max_size=result.settings["max_size"])
-    assert np.array_equal(grid.pivots, sizes)
+    grid = SizeGrid(sizes, int(dist.attrs["exact_classes"]))
     C = dist.values
     x = sizes.astype(float)
     if m.breakage and m.beta > 0:
@@ -108,26 +115,29 @@ def compare(nu: float, lam: float, cavg0: float, theta_max: float = 1e4,
            "early_difference": float(max(rel0[early].max(), rel1[early].max())),
            "parting_theta": parting, "factor2_theta": factor2,
            "moment_horizon": mom.horizon, "classes": disc.counters["classes"]}
+    # every measure at the interpolated crossing, not at the next grid point
     if parting is not None:
-        k = int(np.searchsorted(theta, parting))
-        total = brk[k] + dis[k]
-        out.update(cavg_discrete=float(disc.Cavg[k]), cavg_moments=float(mom.Cavg[k]),
-                   share_breakage=float(brk[k] / total) if total > 0 else 0.0,
-                   share_dissolution=float(dis[k] / total) if total > 0 else 0.0)
+        b, d = _at(theta, brk, parting), _at(theta, dis, parting)
+        out.update(cavg_discrete=_at(theta, disc.Cavg, parting),
+                   cavg_moments=_at(theta, mom.Cavg, parting),
+                   share_breakage=b / (b + d) if b + d > 0 else 0.0,
+                   share_dissolution=d / (b + d) if b + d > 0 else 0.0)
     if factor2 is not None:
-        k2 = int(np.searchsorted(theta, factor2))
-        out.update(cavg_moments_factor2=float(mom.Cavg[k2]),
-                   cavg_discrete_factor2=float(disc.Cavg[k2]))
-    # below the integration's absolute tolerance the discrete curves are noise
-    noise = disc.C0 < 1e3 * disc.settings["atol"] * model.c00
-    for key in ("C0", "C1", "Cavg"):
-        out["discrete"][key] = np.where(noise, np.nan, out["discrete"][key])
+        out.update(cavg_moments_factor2=_at(theta, mom.Cavg, factor2),
+                   cavg_discrete_factor2=_at(theta, disc.Cavg, factor2))
+    out["discrete_plateau"] = float(disc.Cavg[-1])
+    out["error_estimate"] = disc.counters["error_estimate"]
     return out
 
 
-def run(cases=CASES, cavg0s=CAVG0, **kw) -> list[dict]:
-    """:func:`compare` for every case and initial cluster size."""
-    return [compare(nu, lam, c, **kw) for nu, lam in cases for c in cavg0s]
+def run(cases=CASES, cavg0s=CAVG0, progress: bool = False, **kw) -> list[dict]:
+    """:func:`compare` for every case and initial cluster size (a tqdm bar on request)."""
+    jobs = [(nu, lam, c) for nu, lam in cases for c in cavg0s]
+    if progress:
+        from tqdm import tqdm
+
+        jobs = tqdm(jobs, desc="discrete vs moments", unit="case", disable=None)
+    return [compare(nu, lam, c, **kw) for nu, lam, c in jobs]
 
 
 def table(rows: list[dict]) -> str:
@@ -138,8 +148,8 @@ def table(rows: list[dict]) -> str:
     lines = ["| ν | λ | C^avg_0 | early diff. | θ parting (1 % in C0) | C^avg there, "
              "discrete / moments | θ where C0 halves vs moments | C^avg there, discrete / "
              "moments | moment horizon | share of the C0 deficit: breakage / dissolution | "
-             "classes | s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "discrete C^avg at the last θ | classes | s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['nu']:g} | {r['lam']:g} | {r['cavg0']:.0e} | {r['early_difference']:.1e} | "
@@ -148,19 +158,48 @@ def table(rows: list[dict]) -> str:
             f"{f(r.get('cavg_discrete_factor2'), '.1f')} / "
             f"{f(r.get('cavg_moments_factor2'), '.1f')} | "
             f"{f(r['moment_horizon'])} | {f(r.get('share_breakage'), '.2f')} / "
-            f"{f(r.get('share_dissolution'), '.2f')} | {r['classes']} | {r['seconds']:.1f} |")
+            f"{f(r.get('share_dissolution'), '.2f')} | {f(r.get('discrete_plateau'), '.4g')} | "
+            f"{r['classes']} | {r['seconds']:.1f} |")
     return "\n".join(lines)
 
 
+def _case(text: str) -> tuple[float, float]:
+    try:
+        nu, lam = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a case is NU,LAM, got {text!r}") from None
+    return nu, lam
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The study's command line (``python -m granmix.studies.discrete_vs_moments``)."""
+    p = argparse.ArgumentParser(
+        prog="python -m granmix.studies.discrete_vs_moments",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Where the particle-resolved (discrete) model and the moment equations "
+                    "part, for the paper's base case (alpha = 10, beta = 0.05, N = 2): a "
+                    "Markdown table on stdout, a progress bar on stderr.")
+    p.add_argument("--case", dest="cases", type=_case, action="append", metavar="NU,LAM",
+                   help="a case to run (repeatable; default: the four integer cases)")
+    p.add_argument("--cavg0", type=float, action="append", metavar="SIZE",
+                   help="initial cluster size C^avg_0 (repeatable; default: 1e2, 1e3, 1e4)")
+    p.add_argument("--theta-max", type=float, default=1e4, help="last theta")
+    p.add_argument("--points", type=int, default=121, help="theta points (geometric)")
+    p.add_argument("--figure", metavar="FILE.png", default=None,
+                   help="also draw the curves of every case to this file")
+    return p
+
+
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    rows = run()
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    rows = run(cases=args.cases or CASES, cavg0s=args.cavg0 or CAVG0, progress=True,
+               theta_max=args.theta_max, points=args.points)
     print(table(rows))
-    if argv:
+    if args.figure:
         from ..plotting.distribution import plot_discrete_vs_moments
 
-        plot_discrete_vs_moments(rows, path=argv[0])
-        print(f"figure written to {argv[0]}")
+        plot_discrete_vs_moments(rows, path=args.figure)
+        print(f"figure written to {args.figure}", file=sys.stderr)
     return 0
 
 
