@@ -244,6 +244,7 @@ def agreement(full, sect):
 THETA = np.concatenate([[0.0], np.geomspace(1e-2, 1e4, 33)])
 
 
+@pytest.mark.slow
 def test_sectional_agrees_with_full_mode_cavg100():
     runs = integer_case_runs(100, 400, (32,), THETA)
     for (nu, lam), (full, (sect,)) in runs.items():
@@ -268,7 +269,8 @@ def test_sectional_agrees_with_full_mode_cavg1000_and_converges():
 
 def test_mass_conserved_in_the_paper_case():
     m = MixingModel(nu=1, lam=0, alpha=10, beta=0.05, daughters=2, c00=1e-3)
-    r = solve(m, np.geomspace(1e-2, 1e3, 12), method="discrete", max_size=8000)
+    r = solve(m, np.geomspace(1e-2, 1e3, 12), method="discrete", max_size=8000,
+              sections_per_doubling=16)
     assert r.counters["mass_defect"] < 1e-10
     np.testing.assert_allclose(r.distribution.sum("size").values, r.C0, rtol=1e-12)
 
