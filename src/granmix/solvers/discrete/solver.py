@@ -55,6 +55,9 @@ TAIL_WARNING = 1e-6
 MAX_AUTO_TOP = 2**40
 #: The absolute tolerance of C follows C0: it is lowered each time C0 falls by this factor.
 FADE = 1e-3
+#: Below this share of C0_0 the cluster number is not followed further (far below one
+#: cluster in any real batch): the run stops and the later rows are omitted with a warning.
+RESOLVED_FLOOR = 1e-30
 #: Section densities tried by the adaptive refinement, in order (the first two always).
 SECTION_LADDER = (16, 32, 64, 128)
 #: Default relative accuracy of the moments.
@@ -64,8 +67,8 @@ DEFAULT_ACCURACY = 1e-3
 TRUNCATED = "truncated: mass reached the top of the grid"
 #: Status of a run stopped by ``max_steps`` or ``time_limit``.
 STOPPED_LIMIT = "stopped: step or time limit reached"
-#: Status of a run whose cluster number fell below the floating-point range.
-STOPPED_UNDERFLOW = "stopped: cluster number below the floating-point range"
+#: Status of a run whose cluster number fell below RESOLVED_FLOOR x C0_0.
+STOPPED_UNDERFLOW = "stopped: cluster number below 1e-30 C0_0, not followed further"
 
 _METHODS = ("BDF", "Radau", "LSODA")
 
@@ -163,8 +166,8 @@ def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: di
                     restart = "grow"
                 elif 0.0 < C0_now < FADE * scale * c00 and solver.status == "running":
                     scale = C0_now / c00
-                    if scale < 1e-290:
-                        run.reason = "C0 fell below 1e-290 C0_0"
+                    if scale < RESOLVED_FLOOR:
+                        run.reason = f"C0 fell below {RESOLVED_FLOOR:g} C0_0"
                     elif integrator == "LSODA":
                         restart = "fade"
                     else:
