@@ -204,8 +204,9 @@ def test_pure_detachment_death_process(lam):
     λ = 1: each particle leaves at rate 1, so the size is Binomial(n0, e^{-θ})."""
     n0, c00 = 40, 0.01
     m = only("detachment", lam=lam, c00=c00, c10=n0 * c00)
-    theta = np.array([0.0, 0.3, 5.0, 20.0, 38.0])
+    theta = np.array([0.0, 0.3, 5.0, 20.0, 30.0])  # λ = 1, θ = 30: C0 = 7e-24 C0_0
     r = solve(m, theta, method="discrete", mode="full", max_size=n0, rtol=1e-10)
+    assert r.success and r.theta.size == theta.size
     sizes = np.arange(2, n0 + 1)
     for k, t in enumerate(theta):
         if lam == 0:

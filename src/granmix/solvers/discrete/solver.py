@@ -115,6 +115,8 @@ def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: di
     n0 = initial_cluster_size(model)
     c00, c10 = model.c00, model.c10
     system = DiscreteSystem(model, grid, compiled=compiled)
+    if not (system.att_on or system.agg_on):
+        grow = None  # nothing carries mass upwards: the top is never reached
     y = system.initial_state(n0)
     t_end = float(theta[-1])
     rows_C, rows_S, rows_scale = [], [], []
@@ -336,7 +338,9 @@ class DiscreteSolver(Solver):
         defect = float(np.max(np.abs(fine.S + C1 - model.c10))) / model.c10 if n else 0.0
         warnings = []
         status, stopped_at = fine.status, fine.stopped_at
-        if tail > TAIL_WARNING and status == SUCCESS:
+        # only attachment and aggregation carry mass upwards, past a top that blocks them
+        upwards = model.attachment or (model.aggregation and model.alpha > 0)
+        if tail > TAIL_WARNING and status == SUCCESS and upwards:
             status = TRUNCATED
             warnings.append(f"{tail:.2g} of the mass reached the top octave of the grid "
                             f"(max size {top}): the aggregates that would pass it are not "
