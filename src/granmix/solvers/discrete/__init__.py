@@ -80,7 +80,15 @@ initial size a pivot), so that clusters of 10^6 particles take a few hundred cla
 The stiff system (rates up to :math:`\beta\,i_{max}^\nu` and :math:`i_{max}^\lambda`) is
 integrated by scipy's BDF with the exact dense Jacobian. Tiny negative values of the
 integration error (below the absolute tolerance) are set to zero in the output; a larger
-negative value is an error, never returned.
+negative value is an error, never returned. The driver (:mod:`.solver`) grows the grid's
+top during the integration, keeps the absolute tolerance relative to the current cluster
+number, stops with a status at ``max_steps``/``time_limit``, and estimates the error of
+each sectional result from half the section density.
+
+Modules: :mod:`.grid` (pivots), :mod:`.fragments` (where broken clusters' parts go),
+:mod:`.system` (right side and Jacobian), :mod:`.solver` (integration and result),
+:mod:`.output` (progress bar, xarray), :mod:`._numba` (compiled loops). The rate laws come
+from :mod:`granmix.rates`.
 
 Notes
 -----
