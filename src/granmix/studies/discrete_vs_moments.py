@@ -101,31 +101,34 @@ def compare(nu: float, lam: float, cavg0: float, theta_max: float = 1e4,
     disc = solve(model, theta, method="discrete")
     seconds = time.perf_counter() - t0
     mom = solve(model, theta, method="moments")
+    # the discrete run omits the rows past its decay floor (1e-30 C0_0): compare the rest
+    n = min(disc.theta.size, mom.theta.size)
+    theta = theta[:n]
+    disc_c, mom_c = ({k: getattr(r, k)[:n] for k in ("C0", "C1", "Cavg")} for r in (disc, mom))
     with np.errstate(divide="ignore", invalid="ignore"):
-        rel0 = np.abs(disc.C0 / mom.C0 - 1.0)
-        rel1 = np.abs(disc.C1 / mom.C1 - 1.0)
-        ratio = np.where(disc.C0 > 0, mom.C0 / disc.C0, np.inf)
+        rel0 = np.abs(disc_c["C0"] / mom_c["C0"] - 1.0)
+        rel1 = np.abs(disc_c["C1"] / mom_c["C1"] - 1.0)
+        ratio = np.where(disc_c["C0"] > 0, mom_c["C0"] / disc_c["C0"], np.inf)
     early = theta * model.beta * cavg0 ** nu <= 0.1
     parting = _first_crossing(theta, rel0, PARTING)
     factor2 = _first_crossing(theta, ratio, 2.0)
-    brk, dis = cluster_number_deficit(disc)
+    brk, dis = (v[:n] for v in cluster_number_deficit(disc))
     out = {"nu": nu, "lam": lam, "cavg0": cavg0, "theta": theta, "seconds": seconds,
-           "discrete": {"C0": disc.C0, "C1": disc.C1, "Cavg": disc.Cavg},
-           "moments": {"C0": mom.C0, "C1": mom.C1, "Cavg": mom.Cavg},
+           "discrete": disc_c, "moments": mom_c,
            "early_difference": float(max(rel0[early].max(), rel1[early].max())),
            "parting_theta": parting, "factor2_theta": factor2,
            "moment_horizon": mom.horizon, "classes": disc.counters["classes"]}
     # every measure at the interpolated crossing, not at the next grid point
     if parting is not None:
         b, d = _at(theta, brk, parting), _at(theta, dis, parting)
-        out.update(cavg_discrete=_at(theta, disc.Cavg, parting),
-                   cavg_moments=_at(theta, mom.Cavg, parting),
+        out.update(cavg_discrete=_at(theta, disc_c["Cavg"], parting),
+                   cavg_moments=_at(theta, mom_c["Cavg"], parting),
                    share_breakage=b / (b + d) if b + d > 0 else 0.0,
                    share_dissolution=d / (b + d) if b + d > 0 else 0.0)
     if factor2 is not None:
-        out.update(cavg_moments_factor2=_at(theta, mom.Cavg, factor2),
-                   cavg_discrete_factor2=_at(theta, disc.Cavg, factor2))
-    out["discrete_plateau"] = float(disc.Cavg[-1])
+        out.update(cavg_moments_factor2=_at(theta, mom_c["Cavg"], factor2),
+                   cavg_discrete_factor2=_at(theta, disc_c["Cavg"], factor2))
+    out["discrete_plateau"] = float(disc_c["Cavg"][-1])
     out["error_estimate"] = disc.counters["error_estimate"]
     return out
 
