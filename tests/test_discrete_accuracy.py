@@ -107,3 +107,18 @@ def test_step_limit_stops_with_a_status_and_omits_rows(capsys):
     assert r.status == STOPPED_LIMIT and not r.success
     assert r.theta.size < 4 and r.stopped_at is not None
     assert "max_steps = 30" in r.counters["warnings"]
+
+
+def test_loose_accuracy_takes_coarser_sections_and_its_estimate_covers_the_error():
+    m = MixingModel(alpha=0.5, c00=1.0, c10=2.0, detachment=False, attachment=False,
+                    breakage=False)
+    loose = solve(m, [0.0, 10.0, 100.0], method="discrete", accuracy=1e-2)
+    tight = solve(m, [0.0, 10.0, 100.0], method="discrete")
+    assert loose.settings["sections_per_doubling"] < tight.settings["sections_per_doubling"]
+    assert loose.counters["classes"] < tight.counters["classes"]
+    for r in (loose, tight):
+        exact_c0 = 1.0 / (1.0 + 0.5 * r.theta)
+        exact_c2 = 4.0 + 2 * 0.5 * 4.0 * r.theta
+        assert np.all(np.abs(r.C0 - exact_c0) <= r.extra["C0_err"] + 1e-12)
+        assert np.all(np.abs(r.C2 - exact_c2) <= r.extra["C2_err"] + 1e-9 * exact_c2)
+        assert r.counters["error_estimate"] <= r.settings["accuracy"]

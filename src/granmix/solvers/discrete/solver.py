@@ -59,7 +59,9 @@ FADE = 1e-3
 #: cluster in any real batch): the run stops and the later rows are omitted with a warning.
 RESOLVED_FLOOR = 1e-30
 #: Section densities tried by the adaptive refinement, in order (the first two always).
-SECTION_LADDER = (16, 32, 64, 128)
+SECTION_LADDER = (8, 16, 32, 64, 128)
+#: At or above this accuracy the ladder starts at 8 sections per doubling (else at 16).
+LOOSE_ACCURACY = 3e-3
 #: Default relative accuracy of the moments.
 DEFAULT_ACCURACY = 1e-3
 
@@ -227,7 +229,8 @@ class DiscreteSolver(Solver):
         (default): exact classes up to ``exact_max``, geometric sections above.
     accuracy : float
         Relative accuracy asked of C0, C1 and C2 (default 1e-3). In sectional mode the
-        section density is doubled (16, 32, 64, 128 per factor of two) until the error
+        section density is doubled (16, 32, 64, 128 per factor of two; from 8 for an
+        accuracy of 3e-3 or looser) until the error
         estimate from half the density, reported per row as ``C0_err``, ``C1_err``,
         ``C2_err``, is below ``accuracy`` times each moment; the result warns when 128 is
         not enough.
@@ -314,7 +317,7 @@ class DiscreteSolver(Solver):
             fine = run_at(density, progress)
             coarse = run_at(max(1, density // 2), False) if density > 1 else None
         else:
-            ladder = iter(SECTION_LADDER)
+            ladder = iter(SECTION_LADDER[0 if accuracy >= LOOSE_ACCURACY else 1:])
             density = next(ladder)
             coarse, fine = None, run_at(density, progress)
             for density in ladder:
