@@ -105,7 +105,7 @@ def _readme_data_commands():
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     text = text.replace("\\\n", " ")
     cmds = []
-    for block in re.findall(r"```\n(.*?)```", text, flags=re.S):
+    for block in re.findall(r"```[a-z]*\n(.*?)```", text, flags=re.S):
         for line in block.splitlines():
             if not line.startswith("granmix ") or "&&" in line:
                 continue
