@@ -72,7 +72,7 @@ def test_part_marginals_give_the_kernel_moments(kw):
     p = w1 * stats.betabinom.pmf(j, i, a1, b1)
     if w2:
         p = p + w2 * stats.betabinom.pmf(j, i, a2, b2)
-    assert np.allclose(p, m.fragmentation_kernel.part_count_pmf(i), rtol=1e-12, atol=1e-15)
+    assert np.allclose(p, m.fragmentation_kernel.expected_part_counts(i), rtol=1e-12, atol=1e-15)
     assert p.sum() == pytest.approx(m.daughters) and p @ j == pytest.approx(i)
 
 
