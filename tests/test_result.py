@@ -100,3 +100,11 @@ def test_repr_and_html(result):
     assert len(text) < 400
     html = result._repr_html_()
     assert "<table>" in html and "validity horizon" in html and html.count("<tr>") >= 8
+
+
+def test_every_solver_status_is_a_member():
+    from granmix.result import Status
+    from granmix.solvers.discrete import solver as discrete
+
+    for text in (discrete.TRUNCATED, discrete.STOPPED_LIMIT, discrete.STOPPED_UNDERFLOW):
+        assert Status(text) == text and not Status(text).covered

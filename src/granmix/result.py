@@ -49,7 +49,13 @@ class Status(enum.StrEnum):
     #: The solver stopped where a moment left the floating-point range (C0 grows without
     #: bound when clusters break and never aggregate, alpha = 0).
     STOPPED_OVERFLOW = "stopped: a moment exceeds the floating-point range"
-    #: The numerical method failed; the rows before the failure are kept.
+    #: The discrete size grid was too short: mass reached its fixed top (rows kept, warned).
+    TRUNCATED = "truncated: mass reached the top of the grid"
+    #: The solver stopped at its step or time limit.
+    STOPPED_LIMIT = "stopped: step or time limit reached"
+    #: The discrete model's decay was not followed below 1e-30 C0_0.
+    STOPPED_UNDERFLOW = "stopped: cluster number below 1e-30 C0_0, not followed further"
+    #: The numerical method failed; no rows are kept.
     FAILED = "failed"
 
     @property
