@@ -1,7 +1,8 @@
 """Output helpers: atomic file writes and the CSV/JSON table format of the CLI.
 
 Files are written to a temporary sibling and renamed into place, so a failure never leaves a
-half-written output file.
+half-written output file. Inside a :func:`transaction` (every CLI command runs in one) a
+failure also removes the outputs already finished and restores the files they replaced.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -26,24 +28,126 @@ def _umask() -> int:
     return mask
 
 
+class _Transaction:
+    """Outputs written by one command: kept together on success, all undone on failure.
+
+    Each write renames its finished temporary file into place at once (so later steps can
+    read it back, as the paper report does), keeping a hard link to the file it replaced.
+    :meth:`rollback` puts every replaced file back and removes every new one.
+    """
+
+    def __init__(self):
+        self.written: list[tuple[Path, Path | None]] = []  # (target, backup of old file)
+
+    def replace(self, tmp: Path, target: Path) -> None:
+        backup = None
+        if target.is_file():
+            backup = target.with_name(f".{target.name}.{os.getpid()}.{len(self.written)}.bak")
+            try:
+                os.link(target, backup)
+            except OSError:  # file systems without hard links
+                shutil.copy2(target, backup)
+        self.written.append((target, backup))
+        os.replace(tmp, target)
+
+    def commit(self) -> None:
+        for _, backup in self.written:
+            if backup is not None:
+                with contextlib.suppress(OSError):
+                    os.unlink(backup)
+        self.written.clear()
+
+    def rollback(self) -> None:
+        for target, backup in reversed(self.written):
+            with contextlib.suppress(OSError):
+                if backup is not None:
+                    os.replace(backup, target)
+                else:
+                    os.unlink(target)
+        self.written.clear()
+
+
+#: The running command's outputs (see :func:`transaction`), and temporary files being written.
+_transaction: _Transaction | None = None
+_temporaries: set[str] = set()
+
+
+@contextlib.contextmanager
+def transaction() -> Iterator[None]:
+    """All files written through :func:`atomic_path` inside the block, or none of them.
+
+    If the block raises (or the process is interrupted, see :func:`discard_partial_outputs`),
+    every output it wrote is removed and every file it replaced is restored.
+    """
+    global _transaction
+    outer, _transaction = _transaction, _Transaction()
+    try:
+        yield
+        _transaction.commit()
+    except BaseException:
+        _transaction.rollback()
+        raise
+    finally:
+        _transaction = outer
+
+
+def discard_partial_outputs() -> None:
+    """Remove temporary files being written and undo the running transaction (on a signal)."""
+    for tmp in list(_temporaries):
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    _temporaries.clear()
+    if _transaction is not None:
+        _transaction.rollback()
+
+
+def check_output_path(path: str | os.PathLike, extensions=None) -> Path:
+    """Refuse an output path that cannot be written, before any work is done.
+
+    The directory must exist and be writable, the target must not be a directory, and with
+    ``extensions`` (lower-case, with the dot) its suffix must be one of them. Raises
+    :class:`GranmixError` naming the path.
+    """
+    target = Path(path)
+    if not str(path).strip():
+        raise GranmixError("empty output path")
+    parent = target.parent if str(target.parent) else Path(".")
+    if target.is_dir() or str(path).endswith(os.sep):
+        raise GranmixError(f"cannot write {str(path)!r}: it is a directory, not a file")
+    if not parent.is_dir():
+        what = "is not a directory" if parent.exists() else "does not exist"
+        raise GranmixError(f"cannot write {str(path)!r}: directory {str(parent)!r} {what}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise GranmixError(f"cannot write {str(path)!r}: directory {str(parent)!r} is not "
+                           "writable")
+    if extensions is not None and target.suffix.lower() not in extensions:
+        raise GranmixError(f"cannot write {str(path)!r}: unknown extension "
+                           f"{target.suffix or '(none)'!r}; give an extension among "
+                           f"{', '.join(extensions)}")
+    return target
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
-    target = Path(path)
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise GranmixError(f"cannot write {target}: directory {parent} does not exist")
+    target = check_output_path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix or ".tmp",
-                               dir=parent)
+                               dir=target.parent if str(target.parent) else ".")
     os.close(fd)
+    _temporaries.add(tmp)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
     try:
         yield Path(tmp)
-        os.replace(tmp, target)
+        if _transaction is not None:
+            _transaction.replace(Path(tmp), target)
+        else:
+            os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    finally:
+        _temporaries.discard(tmp)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

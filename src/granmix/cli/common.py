@@ -1,8 +1,17 @@
-"""Options shared by several sub-commands: the model's parameters and the θ grid."""
+"""Shared pieces of the sub-commands: the model's parameters, the θ grid, option types that
+check values at parse time (output paths, finite numbers, bounded integers), and the signal
+and warning handling every command runs under (used by :func:`granmix.cli.main`)."""
 
 from __future__ import annotations
 
+import argparse
+import contextlib
+import math
+import os
+import signal
 import sys
+import time
+import warnings
 
 from ..errors import ParameterError
 from ..kernels import KERNELS
@@ -13,26 +22,27 @@ def add_model_arguments(parser, *, exponents: bool = True) -> None:
     """The dimensionless parameters of :class:`~granmix.model.MixingModel` as options."""
     g = parser.add_argument_group("model (dimensionless, Eq. 22)")
     if exponents:
-        g.add_argument("--nu", type=float, default=0.0,
+        g.add_argument("--nu", type=finite_float, default=0.0,
                        help="mass exponent of the breakage rate, k_b ∝ x^nu (>= 0)")
-        g.add_argument("--lam", type=float, default=0.0,
+        g.add_argument("--lam", type=finite_float, default=0.0,
                        help="mass exponent of attachment/detachment, k_d ∝ x^lam (>= 0; "
                             "2/3 = detachment at the cluster surface)")
-    g.add_argument("--alpha", type=float, default=10.0,
+    g.add_argument("--alpha", type=finite_float, default=10.0,
                    help="aggregation rate relative to detachment, alpha = k_a/(kappa_g x_m^lam)")
-    g.add_argument("--beta", type=float, default=0.05,
+    g.add_argument("--beta", type=finite_float, default=0.05,
                    help="breakage rate relative to detachment, beta = kappa_b x_m^(nu-lam)/kappa_d")
-    g.add_argument("--daughters", "-N", type=int, default=2, metavar="N",
+    g.add_argument("--daughters", "-N", type=bounded_int(MAX_DAUGHTERS), default=2,
+                   metavar="N",
                    help="fragments per breakage event (integer >= 2)")
     g.add_argument("--kernel", choices=KERNELS, default="product",
                    help="fragmentation kernel: power-law product (Eq. 5a), power-law sum "
                         "(Eq. 5b), random-binary (N=2, q=1) or equal (N equal fragments)")
-    g.add_argument("--q", type=float, default=1.0,
+    g.add_argument("--q", type=finite_float, default=1.0,
                    help="kernel shape q > 0 (larger q: more equal fragments)")
-    g.add_argument("--c00", type=float, default=1e-4,
+    g.add_argument("--c00", type=finite_float, default=1e-4,
                    help="initial scaled cluster number C0_0 = 1/(particles per lump "
                         "relative to m_f)")
-    g.add_argument("--c10", type=float, default=1.0,
+    g.add_argument("--c10", type=finite_float, default=1.0,
                    help="initial scaled cluster mass C1_0 (1 in the paper)")
     for p in PROCESSES:
         g.add_argument(f"--no-{p}", dest=f"no_{p}", action="store_true",
@@ -58,13 +68,13 @@ def add_theta_arguments(parser, *, default_max: float | None = None) -> None:
     g = parser.add_argument_group("time grid (dimensionless theta = t kappa_d x_m^lam)")
     g.add_argument("--theta", metavar="T1,T2,...",
                    help="explicit comma-separated, increasing list of theta values")
-    g.add_argument("--theta-max", type=float, default=default_max,
+    g.add_argument("--theta-max", type=finite_float, default=default_max,
                    help="last theta of a generated grid")
-    g.add_argument("--points", type=int, default=101,
+    g.add_argument("--points", type=bounded_int(MAX_POINTS), default=101,
                    help="number of grid points (with --log: besides theta = 0)")
     g.add_argument("--log", action="store_true",
                    help="geometric grid from --theta-min to --theta-max, plus theta = 0")
-    g.add_argument("--theta-min", type=float, default=None,
+    g.add_argument("--theta-min", type=finite_float, default=None,
                    help="first positive theta of a --log grid (default 1e-3 x theta-max)")
 
 
@@ -88,3 +98,254 @@ def theta_from_args(args):
 def warn(message: str) -> None:
     """One warning line on stderr."""
     print(f"granmix: warning: {message}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------------------------
+# Option types: refuse bad values at parse time (one line, exit 2), before any work is done.
+
+#: Largest number of fragments per breakage event the CLI accepts.
+MAX_DAUGHTERS = 10**6
+#: Largest number of θ grid points the CLI accepts (each point is a row of the output).
+MAX_POINTS = 10**7
+
+#: File extensions of the outputs (lower case, with the dot).
+FIGURE_EXTENSIONS = (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".tif", ".tiff", ".webp",
+                     ".eps", ".ps")
+NETCDF_EXTENSIONS = (".nc",)
+
+
+def finite_float(text: str) -> float:
+    """A float option that must be finite (``inf`` and ``nan`` are refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def bounded_int(high: int, low: int | None = None):
+    """An integer option type refusing values above ``high`` (and below ``low`` if given).
+
+    Only the extremes are refused here; the library's validators give the reasons for the
+    other values.
+    """
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be at most {high}, got {text}")
+        if low is not None and value < low:
+            raise argparse.ArgumentTypeError(f"must be at least {low}, got {text}")
+        return value
+
+    parse.__name__ = "int"
+    return parse
+
+
+class OutputPath(str):
+    """An output path that was checked at parse time (see :func:`output_file`)."""
+
+
+def output_file(*extensions: str, stdout: bool = False):
+    """An argparse ``type=`` for an output file, checked when the command line is parsed.
+
+    The directory must exist and be writable, the path must not be a directory and, if
+    ``extensions`` are given (``".nc"``, ``".png"``, ...), its extension must be one of them.
+    With ``stdout=True``, ``-`` means standard output.
+    """
+    from ..io import check_output_path
+
+    known = tuple(e.lower() for e in extensions) or None
+
+    def parse(text: str) -> str:
+        if stdout and text == "-":
+            return text
+        try:
+            check_output_path(text, known)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return OutputPath(text)
+
+    parse.__name__ = "output file"
+    return parse
+
+
+def output_directory(text: str) -> str:
+    """An argparse ``type=`` for an output folder that the command creates if missing.
+
+    The folder, if it exists, must be a writable directory; if not, its nearest existing
+    parent must be.
+    """
+    path = os.path.abspath(text) if text.strip() else ""
+    if not path:
+        raise argparse.ArgumentTypeError("empty output directory")
+    probe = path
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise argparse.ArgumentTypeError(f"cannot write into {text!r}: {probe!r} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"cannot write into {text!r}: {probe!r} is not "
+                                         "writable")
+    return OutputPath(text)
+
+
+# ---------------------------------------------------------------------------------------------
+# Warnings: only granmix's own UserWarnings reach the user; library warnings are kept off
+# stderr (shown with --debug).
+
+
+@contextlib.contextmanager
+def user_warnings(debug: bool = False):
+    """Route Python warnings raised while a command runs.
+
+    A ``UserWarning`` issued from granmix's own code is meant for the user and becomes one
+    ``granmix: warning:`` line. Every other warning (numpy's RuntimeWarning, scipy's
+    integration warnings, deprecations) is an implementation detail: dropped, or shown in
+    full with ``debug``.
+    """
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        ours = os.path.abspath(str(filename)).startswith(package + os.sep)
+        if ours and issubclass(category, UserWarning) and not debug:
+            warn(" ".join(str(message).split()))
+        elif debug:
+            sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.showwarning = show
+        yield
+
+
+# ---------------------------------------------------------------------------------------------
+# Signals: SIGINT and SIGTERM stop the command at once, end its worker processes, remove its
+# partial outputs and exit 130 / 143 with one line.
+
+#: Seconds a worker gets to end after SIGTERM before it is killed.
+WORKER_GRACE = 1.0
+
+
+def descendants(pid: int | None = None) -> list[int]:
+    """PIDs of every process descended from ``pid`` (default: this process), children first."""
+    pid = os.getpid() if pid is None else pid
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil comes with the dask extra
+        psutil = None
+    if psutil is not None:
+        try:
+            return [p.pid for p in psutil.Process(pid).children(recursive=True)]
+        except psutil.Error:
+            return []
+    parents: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc") if os.path.isdir("/proc") else ():
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            parents.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        kids = parents.get(todo.pop(), [])
+        out += kids
+        todo += kids
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        done, _ = os.waitpid(pid, os.WNOHANG)  # reap our own children
+        if done == pid:
+            return False
+    except ChildProcessError:
+        pass
+    except OSError:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:  # a zombie is as good as gone
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
+def end_workers(grace: float = WORKER_GRACE) -> int:
+    """Terminate every descendant process (pool workers, Dask nannies and workers).
+
+    SIGTERM first; whatever still runs after ``grace`` seconds is killed. Returns how many
+    processes were ended.
+    """
+    ended: set[int] = set()
+    for _ in range(3):  # a pool may start a replacement while we stop the others
+        pids = [p for p in descendants() if p not in ended]
+        if not pids:
+            break
+        for p in pids:
+            with contextlib.suppress(OSError):
+                os.kill(p, signal.SIGTERM)
+        ended.update(pids)
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(_alive(p) for p in pids):
+            time.sleep(0.02)
+        for p in pids:
+            if _alive(p):
+                with contextlib.suppress(OSError):
+                    os.kill(p, signal.SIGKILL)
+    for p in ended:
+        _alive(p)
+    return len(ended)
+
+
+@contextlib.contextmanager
+def interrupts(prog: str = "granmix"):
+    """Run a command so that SIGINT or SIGTERM end it cleanly within a second or two.
+
+    On the signal, the handler ends every process the command started (found as this
+    process's descendants, so pools and Dask local clusters need no registration), removes
+    partial outputs (:func:`granmix.io.discard_partial_outputs`), prints one line and exits
+    with 128 + the signal number (130 for SIGINT, 143 for SIGTERM) at once, without unwinding
+    through numerical code. A forked worker that inherits the handler just exits. Outside the
+    main thread (a server calling :func:`granmix.cli.main`) nothing is installed.
+    """
+    from .. import io
+
+    owner = os.getpid()
+
+    def handler(signum, frame):
+        if os.getpid() != owner:  # a forked worker: leave the clean-up to the parent
+            os._exit(128 + signum)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        n = end_workers()
+        io.discard_partial_outputs()
+        name = signal.Signals(signum).name
+        note = f"; ended {n} worker process(es)" if n else ""
+        with contextlib.suppress(Exception):
+            sys.stderr.write(f"{prog}: interrupted by {name}{note}; no output written\n")
+            sys.stderr.flush()
+        os._exit(128 + signum)
+
+    try:
+        previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)

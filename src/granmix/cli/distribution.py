@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args
+from .common import (
+    FIGURE_EXTENSIONS,
+    add_model_arguments,
+    add_theta_arguments,
+    model_from_args,
+    output_file,
+    theta_from_args,
+)
 
 
 def add_parser(sub):
@@ -41,9 +48,11 @@ def add_parser(sub):
                         "2x faster, about 100 MB more memory")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", metavar="FILE.nc", default="distribution.nc",
+                   type=output_file(".nc"),
                    help="NetCDF file with the distribution (dims theta, size), moments and "
                         "metadata")
     o.add_argument("--figure", metavar="FILE.png", default=None,
+                   type=output_file(*FIGURE_EXTENSIONS),
                    help="also draw the distribution's evolution to this file (.png, .pdf, .svg)")
     return p
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from .common import FIGURE_EXTENSIONS, output_file
+
 DESCRIPTION = """\
 Fit the cluster-kinetics model of McCoy & Madras (2005) to a measured mixing curve and
 tell which mass dependence of the rates fits (the paper's Table 1 cases by default).
@@ -67,10 +69,11 @@ def add_parser(sub):
     m.add_argument("--rtol", type=float, default=1e-9,
                    help="tolerance of the moment ODEs / QMOM during the fit")
     o = p.add_argument_group("output")
-    o.add_argument("--json", metavar="FILE", default=None,
+    o.add_argument("--json", metavar="FILE", default=None, type=output_file(),
                    help="write everything (best, indistinguishable, cases, baseline, "
                         "predictions, residuals) as JSON, atomically")
     o.add_argument("--plot", metavar="FILE", default=None,
+                   type=output_file(*FIGURE_EXTENSIONS),
                    help="figure of data, fits and residuals (format from the extension: "
                         ".png, .pdf, .svg)")
     o.add_argument("--quiet", action="store_true", help="do not print the table")

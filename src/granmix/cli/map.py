@@ -5,7 +5,7 @@ from __future__ import annotations
 from .. import io
 from ..errors import ParameterError
 from ..sweep import MEASURES, parameter_map, parse_axis
-from .common import add_model_arguments, model_from_args
+from .common import FIGURE_EXTENSIONS, add_model_arguments, model_from_args, output_file
 
 
 def add_parser(sub):
@@ -41,8 +41,10 @@ def add_parser(sub):
     x.add_argument("--chunk-size", type=int, default=16, help="grid points per task")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", default=None, metavar="FILE",
+                   type=output_file(".nc", ".csv", stdout=True),
                    help="NetCDF (.nc) or CSV (.csv) file; CSV to stdout if omitted")
-    o.add_argument("--plot", default=None, metavar="FILE", help="write a figure (PNG or SVG)")
+    o.add_argument("--plot", default=None, metavar="FILE", type=output_file(*FIGURE_EXTENSIONS),
+                   help="write a figure (PNG or SVG)")
     return p
 
 

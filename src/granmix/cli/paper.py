@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from .common import output_directory
+
 
 def add_parser(sub):
     from . import HelpFormatter
@@ -19,7 +21,7 @@ def add_parser(sub):
                     "  index.html           self-contained report: figures, Table 1, checks,\n"
                     "                       parameters, the printed paper's typos\n"
                     "  summary.json         parameters, package versions, timings, all numbers")
-    p.add_argument("--out", metavar="DIR", default="results/paper",
+    p.add_argument("--out", metavar="DIR", default="results/paper", type=output_directory,
                    help="output directory (created if missing; files are replaced atomically)")
     p.add_argument("--figures", metavar="KEYS", default=None,
                    help="comma-separated subset of figures to draw, e.g. fig2,fig5 "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ParameterError
-from .common import warn
+from .common import FIGURE_EXTENSIONS, output_file, warn
 
 DESCRIPTION = """\
 Measure the tracer clusters in particle snapshots (LAMMPS/LIGGGHTS text dumps, plain or .gz,
@@ -82,12 +82,13 @@ def add_parser(sub):
                    help="radius of every particle, for files without a radius or diameter "
                         "column")
     o = p.add_argument_group("output (all files are written, or none)")
-    o.add_argument("-o", "--output", metavar="FILE", default=None,
+    o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="CSV time series; None: stdout")
-    o.add_argument("--netcdf", metavar="FILE", default=None,
+    o.add_argument("--netcdf", metavar="FILE", default=None, type=output_file(".nc"),
                    help="cluster size distributions over time, NetCDF: cluster_count(step, "
                         "size) and its random baseline cluster_count_random")
     o.add_argument("--figure", metavar="FILE", default=None,
+                   type=output_file(*FIGURE_EXTENSIONS),
                    help="summary figure (.png, .pdf, .svg): measures and baselines against "
                         "time, size distributions, one snapshot coloured by cluster")
     o.add_argument("--no-progress", action="store_true",

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from .. import io
 from ..solvers import METHODS, solve
-from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args, warn
+from .common import (
+    add_model_arguments,
+    add_theta_arguments,
+    model_from_args,
+    output_file,
+    theta_from_args,
+    warn,
+)
 
 #: Method-specific options: (flag, option name passed to the solver, type, help).
 METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
@@ -23,7 +30,8 @@ METHOD_OPTIONS: list[tuple[str, str, type, str]] = [
                             "(default: fresh entropy, shown in the JSON metadata)"),
     ("--workers", "workers", int, "kmc: processes to spread the runs over (default: one per "
                                   "core)"),
-    ("--trajectories", "trajectories", str, "kmc: also write each run's trajectory to this "
+    ("--trajectories", "trajectories", output_file(), "kmc: also write each run's trajectory to "
+                                                     "this "
                                             "file (.nc: NetCDF, else CSV with columns run, "
                                             "theta, C0, C1, S, Cavg, Cavg_norm)"),
     ("--mode", "mode", str, "discrete: 'sectional' (default: exact integer classes up to "
@@ -63,7 +71,7 @@ def add_parser(sub):
     o = p.add_argument_group("output")
     o.add_argument("--format", choices=("csv", "json"), default="csv",
                    help="csv: one row per theta at full precision; json: columns and metadata")
-    o.add_argument("-o", "--output", metavar="FILE", default=None,
+    o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="write to FILE (atomically) instead of stdout")
     return p
 
