@@ -1,0 +1,91 @@
+"""SIGINT and SIGTERM end a long command within 5 s: exit 130/143 with one line, every process
+it started gone (checked by PID), and no output (nor temporary file) left behind."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+
+LONG_COMMANDS = {
+    "kmc": ["solve", "--method", "kmc", "--workers", "2", "--runs", "400", "--particles", "1e6",
+            "--nu", "1", "--theta-max", "1e4", "--points", "40", "--seed", "1", "-o", "out.csv"],
+    "map-processes": ["map", "--axis", "alpha=1:1000:300:log", "--axis", "beta=0.01:1:40:log",
+                      "--nu", "1", "--lam", "1", "--scheduler", "processes", "--workers", "2",
+                      "--chunk-size", "4", "-o", "out.nc"],
+    "map-dask": ["map", "--axis", "alpha=1:1000:300:log", "--axis", "beta=0.01:1:40:log",
+                 "--nu", "1", "--lam", "1", "--scheduler", "dask", "--workers", "2",
+                 "--chunk-size", "4", "-o", "out.nc"],
+    "map-serial": ["map", "--axis", "alpha=1:1000:300:log", "--axis", "beta=0.01:1:40:log",
+                   "--nu", "1", "--lam", "1", "--scheduler", "serial", "-o", "out.nc"],
+    "distribution": ["distribution", "--nu", "1", "--c00", "1e-6", "--theta-max", "1e6",
+                     "--log", "--points", "80", "--mode", "full", "-o", "out.nc"],
+}
+WORKERS = {"kmc": 2, "map-processes": 2, "map-dask": 2, "map-serial": 0, "distribution": 0}
+
+
+def start(argv, cwd):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    return subprocess.Popen([sys.executable, "-m", "granmix", *argv], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_workers(proc, n, timeout=60.0):
+    """PIDs of the command's worker processes once ``n`` are running (and the work started)."""
+    me = psutil.Process(proc.pid)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        kids = [p.pid for p in me.children(recursive=True)]
+        if len(kids) >= n:
+            time.sleep(2.0)  # let the workers start computing
+            return [p.pid for p in me.children(recursive=True)]
+        time.sleep(0.1)
+    raise AssertionError("the command did not start its workers")
+
+
+def alive(pid, wait=1.0):
+    """Whether ``pid`` still runs after ``wait`` seconds (zombies count as ended)."""
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            p = psutil.Process(pid)
+            running = p.status() != psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return False
+        if not running or time.monotonic() > deadline:
+            return running and f"{pid}: {p.status()} {' '.join(p.cmdline())}"
+        time.sleep(0.05)
+
+
+#: Cases in the default suite (about 8 s each); the others run with GRANMIX_SLOW=1.
+DEFAULT = {("kmc", signal.SIGTERM), ("map-processes", signal.SIGINT)}
+CASES = [pytest.param(name, sig, id=f"{name}-{sig.name}",
+                      marks=() if (name, sig) in DEFAULT else pytest.mark.slow)
+         for name in LONG_COMMANDS for sig in (signal.SIGINT, signal.SIGTERM)]
+
+
+@pytest.mark.parametrize(("name", "sig"), CASES)
+def test_interrupt_ends_workers_and_leaves_no_output(name, sig, tmp_path):
+    proc = start(LONG_COMMANDS[name], tmp_path)
+    workers = wait_for_workers(proc, WORKERS[name])
+    if not WORKERS[name]:
+        time.sleep(3.0)
+    assert proc.poll() is None, "the command finished before the signal: make it longer"
+    sent = time.monotonic()
+    proc.send_signal(sig)
+    try:
+        out, err = proc.communicate(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError(f"{name} did not exit within 5 s of {sig.name}") from None
+    assert time.monotonic() - sent < 5.0
+    assert proc.returncode == 128 + sig, err
+    assert len(err.strip().splitlines()) == 1 and "interrupted" in err, err
+    assert "Traceback" not in err
+    survivors = [p for p in workers if alive(p)]
+    assert not survivors, f"worker processes {survivors} survived"
+    assert sorted(os.listdir(tmp_path)) == [], "output or temporary file left behind"
