@@ -17,7 +17,16 @@ def test_measures_and_zero_clusters():
     assert metrics.mixing_effectiveness(C1).tolist() == [0.0, 0.75, 1.0]
     np.testing.assert_array_equal(metrics.scale_of_segregation(C0, C1), [1e4, 0.5, 0.0])
     np.testing.assert_array_equal(metrics.polydispersity(C0, C1, np.array([1e4, 0.25, 0])),
-                                  [1.0, 2.0, 0.0])
+                                  [1.0, 2.0, np.nan])  # no clusters: missing, not 0
+    assert "1 row(s)" in metrics.polydispersity_note(metrics.polydispersity(C0, C1, C1))
+
+
+def test_polydispersity_in_log_space_where_c1_squared_underflows():
+    # C1 = 1e-167: C1^2 underflows to 0, but the ratio 1e-10 * 1e-300 / 1e-334 = 1e24 is finite
+    p = metrics.polydispersity(np.array([1e-10]), np.array([1e-167]), np.array([1e-300]))
+    assert p[0] == pytest.approx(1e24, rel=1e-12)
+    assert np.isnan(metrics.polydispersity([1.0], [1e-200], [1.0])[0])  # 1e400: missing
+    assert metrics.polydispersity_note(p) is None
 
 
 def test_mixing_time_lam1_closed_form():

@@ -53,17 +53,43 @@ def normalized_scale_of_segregation(C0, C1, cavg0: float):
 
 
 def polydispersity(C0, C1, C2):
-    """:math:`C^{(2)}C^{(0)}/(C^{(1)})^2` (1 for a single size); 0 where C1 = 0.
+    """:math:`C^{(2)}C^{(0)}/(C^{(1)})^2` (1 for a single size), computed in log space.
 
-    It can exceed the float range (inf) when C1 has decayed by hundreds of decades while
-    C0 and C2 have not: far past the validity horizon of the continuous model.
+    ``log C2 + log C0 - 2 log C1`` never overflows or underflows in between, so every value
+    that a float can hold is found, however small C1 is (the plain quotient is used where
+    its steps stay in range, exact to rounding). Where it cannot be
+    represented it is reported **missing (NaN)**, never a bare inf or a spurious 0:
+
+    * C1 = 0 (the mass has dispersed, or C1 underflowed far past the validity horizon while
+      C0 and C2 did not): the ratio is undefined or beyond the float range;
+    * the ratio itself exceeds the float range (about 1.8e308).
+
+    :func:`polydispersity_note` words the note that goes with missing values. Where C0 or
+    C2 is 0 but C1 is not, the ratio is 0.
     """
-    C1 = np.asarray(C1, dtype=float)
-    num = np.asarray(C2, dtype=float) * np.asarray(C0, dtype=float)
-    out = np.zeros(np.broadcast(num, C1).shape)
-    with np.errstate(over="ignore"):
-        np.divide(num / np.where(C1 > 0, C1, 1.0), C1, out=out, where=C1 > 0)
+    C0, C1, C2 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (C0, C1, C2)))
+    out = np.zeros(C1.shape)
+    pos = (C0 > 0) & (C1 > 0) & (C2 > 0)
+    with np.errstate(over="ignore", under="ignore"):
+        direct = (C2[pos] / C1[pos]) * (C0[pos] / C1[pos])
+        logs = np.exp(np.log(C2[pos]) + np.log(C0[pos]) - 2.0 * np.log(C1[pos]))
+    # the direct quotient is exact to rounding where no step left the normal float range
+    out[pos] = np.where(np.isfinite(direct) & (direct >= np.finfo(float).tiny), direct, logs)
+    out[~(C1 > 0) | ~np.isfinite(out)] = np.nan
     return out
+
+
+def polydispersity_note(values, theta=None) -> str | None:
+    """The note for missing polydispersity values (see :func:`polydispersity`), or None."""
+    values = np.asarray(values, dtype=float)
+    missing = np.isnan(values)
+    if not missing.any():
+        return None
+    where = ""
+    if theta is not None:
+        where = f" from theta = {float(np.asarray(theta, dtype=float)[missing][0]):.6g}"
+    return (f"polydispersity missing (NaN) in {int(missing.sum())} row(s){where}: C1 is 0 "
+            "or so small that C2 C0 / C1^2 exceeds the float range")
 
 
 def validity_horizon(theta, C0, C1) -> float | None:
@@ -192,23 +218,42 @@ TABLE1 = {(nu, lam): table1(nu, lam) for nu in (0.0, 1.0) for lam in (0.0, 1.0)}
 def _fit_window(theta, y, theta_min, theta_max):
     theta = np.asarray(theta, dtype=float)
     y = np.asarray(y, dtype=float)
-    m = (theta >= theta_min) & (theta <= theta_max) & (y > 0) & np.isfinite(y)
+    m = (theta >= theta_min) & (theta <= theta_max) & (y > 0) & np.isfinite(y) \
+        & np.isfinite(theta)
     if np.count_nonzero(m) < 3:
         raise ParameterError(
             f"need at least 3 positive points in theta in [{theta_min:g}, {theta_max:g}]")
     return theta[m], y[m]
 
 
+def _slope(x, y, what: str) -> float:
+    """Least-squares slope of y on x, refusing a window where x does not vary.
+
+    Closed form (centred sums), so a degenerate window is refused with its reason instead
+    of failing inside LAPACK.
+    """
+    dx = x - x.mean()
+    sxx = float(np.dot(dx, dx))
+    if not (sxx > 0 and np.isfinite(sxx)):
+        raise ParameterError(f"cannot fit a {what}: the window's {len(x)} points do not "
+                             "spread in time")
+    return float(np.dot(dx, y - y.mean()) / sxx)
+
+
 def local_slope(theta, y, theta_min: float, theta_max: float) -> float:
     """Log-log slope d ln y / d ln θ, by least squares over θ in [theta_min, theta_max]."""
     t, v = _fit_window(theta, y, theta_min, theta_max)
-    return float(np.polyfit(np.log(t), np.log(v), 1)[0])
+    if not (t > 0).all():
+        t, v = t[t > 0], v[t > 0]
+        if t.size < 3:
+            raise ParameterError("need at least 3 points with theta > 0 for a log-log slope")
+    return _slope(np.log(t), np.log(v), "log-log slope")
 
 
 def exponential_rate(theta, y, theta_min: float, theta_max: float) -> float:
     """Decay rate k of y ~ e^{-kθ}, by least squares of ln y on θ over the window."""
     t, v = _fit_window(theta, y, theta_min, theta_max)
-    return float(-np.polyfit(t, np.log(v), 1)[0])
+    return -_slope(t, np.log(v), "decay rate")
 
 
 def measure_law(law: Law, theta, y, theta_min: float, theta_max: float) -> float:

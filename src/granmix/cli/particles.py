@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ParameterError
-from .common import FIGURE_EXTENSIONS, output_file, warn
+from .common import FIGURE_EXTENSIONS, bounded_int, finite_float, output_file, warn
+
+#: Most random relabellings per snapshot (each costs one cluster search).
+MAX_RELABELS = 1000
 
 DESCRIPTION = """\
 Measure the tracer clusters in particle snapshots (LAMMPS/LIGGGHTS text dumps, plain or .gz,
@@ -58,27 +61,27 @@ def add_parser(sub):
     p.add_argument("--tracer-type", "-T", required=True, metavar="T[,T2...]",
                    default=argparse.SUPPRESS, help="particle type(s) that are tracers")
     g = p.add_argument_group("analysis")
-    g.add_argument("--dt", type=float, default=None, metavar="SECONDS",
+    g.add_argument("--dt", type=finite_float, default=None, metavar="SECONDS",
                    help="time per timestep; t = (step - first step) x dt. None: t is the "
                         "files' own time if they have one (ITEM: TIME, a table's t), else "
                         "in timesteps")
-    g.add_argument("--time-origin", type=float, default=None, metavar="STEP",
+    g.add_argument("--time-origin", type=finite_float, default=None, metavar="STEP",
                    help="step (or time, for files with their own time) at which t = 0; "
                         "None: the first snapshot (the model's initial state)")
-    g.add_argument("--contact-factor", "-F", type=float, default=1.05, metavar="F",
+    g.add_argument("--contact-factor", "-F", type=finite_float, default=1.05, metavar="F",
                    help="particles touch when their centre distance is below F (r_i + r_j)")
-    g.add_argument("--relabels", "-R", type=int, default=1, metavar="R",
+    g.add_argument("--relabels", "-R", type=bounded_int(MAX_RELABELS), default=1, metavar="R",
                    help="random relabellings per snapshot for the random-mixture baseline "
                         "(more: less noise in S)")
     g.add_argument("--seed", type=int, default=0,
                    help="seed of the random relabellings")
-    g.add_argument("--cell", type=float, default=None, metavar="SIZE",
+    g.add_argument("--cell", type=finite_float, default=None, metavar="SIZE",
                    help="edge of the cubic grid cells for the Lacey and Danckwerts indices "
                         "[length unit of the files]; None: 3 mean particle diameters, "
                         "about 30 particles per cell in a dense bed")
     g.add_argument("--min-cell-count", type=int, default=1, metavar="N",
                    help="leave grid cells with fewer particles out of the indices")
-    g.add_argument("--radius", type=float, default=None,
+    g.add_argument("--radius", type=finite_float, default=None,
                    help="radius of every particle, for files without a radius or diameter "
                         "column")
     o = p.add_argument_group("output (all files are written, or none)")

@@ -63,7 +63,7 @@ def contact_pairs(x, radius, contact_factor: float, box_length=None, periodic=No
     cutoff = 2.0 * contact_factor * rmax
     # visit the points in a coarse spatial order: the tree walk then touches memory in
     # order (about 30 % faster for 10^6 particles)
-    cells = np.floor((x - x.min(axis=0)) / (4.0 * cutoff)).astype(np.int64)
+    cells = np.minimum(np.floor((x - x.min(axis=0)) / (4.0 * cutoff)), 2**20).astype(np.int64)
     ncell = cells.max(axis=0) + 1
     order = np.argsort((cells[:, 0] * ncell[1] + cells[:, 1]) * ncell[2] + cells[:, 2],
                        kind="stable")
@@ -128,6 +128,8 @@ class ContactGraph:
         r = np.asarray(radius, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 3 or r.shape != (pos.shape[0],):
             raise ParameterError("positions must have shape (n, 3) and radius shape (n,)")
+        if not (np.isfinite(pos).all() and np.isfinite(r).all() and (r > 0).all()):
+            raise ParameterError("particle positions must be finite and radii finite and > 0")
         if not (np.isfinite(contact_factor) and contact_factor > 0):
             raise ParameterError(f"contact factor must be > 0, got {contact_factor!r}")
         if strategy not in STRATEGIES:

@@ -72,20 +72,34 @@ def cell_counts(positions, is_tracer, cell: float, box_lo=None, box_length=None,
         x = wrap_positions(pos, box_lo, box_length, per)
     else:
         x = pos
+    if not np.isfinite(pos).all():
+        raise ParameterError("particle positions must be finite for the grid indices")
     idx = np.empty(pos.shape, dtype=np.int64)
     dims = np.empty(3, dtype=np.int64)
+    too_many = ParameterError(f"cell size {cell:g} too small for the extent of the particles "
+                              "(more than 2^62 grid cells)")
     for d in range(3):
         if per[d]:
-            nc = max(1, int(round(box_length[d] / cell)))
-            k = np.floor(x[:, d] * (nc / box_length[d])).astype(np.int64)
-            idx[:, d] = np.minimum(k, nc - 1)
+            length = float(box_length[d])
+            if not (np.isfinite(length) and length > 0):
+                raise ParameterError(f"periodic box length along {'xyz'[d]} must be > 0, "
+                                     f"got {length!r}")
+            ratio = length / cell
+            if not ratio < 2**62:
+                raise too_many
+            nc = max(1, int(round(ratio)))
+            k = np.floor(x[:, d] * (nc / length)).astype(np.int64)
+            idx[:, d] = np.clip(k, 0, nc - 1)
         else:
             lo = x[:, d].min() if x.shape[0] else 0.0
+            span = (x[:, d].max() - lo) / cell if x.shape[0] else 0.0
+            if not span < 2**62:
+                raise too_many
             idx[:, d] = np.floor((x[:, d] - lo) / cell).astype(np.int64)
             nc = int(idx[:, d].max()) + 1 if x.shape[0] else 1
         dims[d] = nc
     if np.prod(dims.astype(float)) > 2**62:
-        raise ParameterError("cell size too small for the extent of the particles")
+        raise too_many
     key = np.ravel_multi_index(idx.T, dims)
     uniq, inv = np.unique(key, return_inverse=True)
     n_k = np.bincount(inv, minlength=uniq.size)

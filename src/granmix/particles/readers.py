@@ -35,6 +35,7 @@ import glob
 import gzip
 import io
 import os
+import re
 import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -339,126 +340,162 @@ class _Lines:
         return line.rstrip(b"\r")
 
 
+#: The start of the next ``ITEM:`` line (LAMMPS allows blanks and tabs before it).
+_NEXT_ITEM = re.compile(rb"\n[ \t]*ITEM:")
+
+
+class _DumpHeader:
+    """The items of one snapshot read so far (``TIMESTEP``, ``TIME``, atoms, box)."""
+
+    def __init__(self):
+        self.step = self.n_atoms = self.time = self.box = None
+        self.start_line = 1
+
+
+def _need(cur: _Lines, source: str, what: str) -> str:
+    line = cur.next()
+    if line is None:
+        raise InputFileError(f"{source}:{cur.lineno + 1}: file ends inside the header "
+                             f"(expected {what})")
+    return line.decode("utf-8", errors="replace").strip()
+
+
+def _read_time(cur: _Lines, source: str) -> float:
+    tok = _need(cur, source, "time")
+    try:
+        value = float(tok)
+    except ValueError:
+        raise InputFileError(f"{source}:{cur.lineno}: time {tok!r} is not a number") from None
+    if not np.isfinite(value):
+        raise InputFileError(f"{source}:{cur.lineno}: time {tok!r} is not finite")
+    return value
+
+
+def _read_box(cur: _Lines, source: str, item: str, lineno: int):
+    """The three lines of ``ITEM: BOX BOUNDS [xy xz yz] [flags]``: (lo, hi, periodic)."""
+    flags = item[len("BOX BOUNDS"):].split()
+    triclinic = flags[:3] == ["xy", "xz", "yz"]
+    bflags = flags[3:] if triclinic else flags
+    if bflags and len(bflags) != 3:
+        raise InputFileError(f"{source}:{lineno}: expected three boundary flags "
+                             f"(e.g. 'pp pp ff'), found {' '.join(bflags)!r}")
+    periodic = np.array([f == "pp" for f in bflags] if bflags else [False] * 3)
+    lo, hi, tilt = np.zeros(3), np.zeros(3), np.zeros(3)
+    for d in range(3):
+        tok = _need(cur, source, "box bounds").split()
+        try:
+            v = [float(t) for t in tok]
+        except ValueError:
+            v = []
+        if len(v) != (3 if triclinic else 2) or not np.isfinite(v).all():
+            raise InputFileError(f"{source}:{cur.lineno}: malformed box bounds "
+                                 f"{' '.join(tok)!r}")
+        lo[d], hi[d] = v[0], v[1]
+        if triclinic:
+            tilt[d] = v[2]
+    if triclinic and np.any(tilt != 0) and periodic.any():
+        raise InputFileError(f"{source}:{lineno}: periodic triclinic boxes with "
+                             "non-zero tilt are not supported")
+    bad = np.nonzero(~(hi >= lo))[0]
+    if bad.size:
+        raise InputFileError(f"{source}:{lineno}: box bound lo > hi along {'xyz'[bad[0]]}")
+    bad = np.nonzero(periodic & ~(hi > lo))[0]
+    if bad.size:
+        raise InputFileError(f"{source}:{lineno}: periodic box has zero length along "
+                             f"{'xyz'[bad[0]]}")
+    return lo, hi, periodic
+
+
+def _read_atoms(data: bytes, cur: _Lines, head: _DumpHeader, item: str, lineno: int,
+                source: str, radius: float | None) -> Snapshot:
+    """The ``ITEM: ATOMS`` block of the current snapshot; moves ``cur`` past it."""
+    names = item[len("ATOMS"):].split()
+    missing = [w for w, v in (("TIMESTEP", head.step), ("NUMBER OF ATOMS", head.n_atoms),
+                              ("BOX BOUNDS", head.box)) if v is None]
+    if missing:
+        raise InputFileError(f"{source}:{lineno}: ITEM: ATOMS without ITEM: "
+                             f"{missing[0]} before it")
+    if len(set(names)) != len(names):
+        raise InputFileError(f"{source}:{lineno}: repeated column names in ITEM: ATOMS")
+    spec = _choose_columns(names, source, lineno, radius)
+    start = cur.pos
+    nxt = _NEXT_ITEM.search(data, max(start - 1, 0)) if start > 0 else None
+    end = len(data) if nxt is None else nxt.start() + 1
+    stop = end
+    while stop > start and data[stop - 1] in b" \t\r\n":
+        stop -= 1
+    n_lines = data.count(b"\n", start, stop) + 1 if stop > start else 0
+    step, n_atoms = head.step, head.n_atoms
+    if n_lines < n_atoms:
+        raise InputFileError(
+            f"{source}:{lineno + n_lines + 1}: truncated snapshot at step {step}: "
+            f"NUMBER OF ATOMS is {n_atoms} but the ATOMS block has {n_lines} rows")
+    if n_lines > n_atoms:
+        raise InputFileError(
+            f"{source}:{lineno + n_atoms + 1}: snapshot at step {step} has "
+            f"{n_lines} rows, more than NUMBER OF ATOMS = {n_atoms}")
+    vals = _parse_block(data[start:stop], names, spec["wanted"], source, lineno + 1,
+                        n_atoms, " ")
+    lo, hi, periodic = head.box
+    ids, types, positions, r = _columns_to_arrays(vals, spec, source, lineno + 1, radius,
+                                                  lo, hi)
+    cur.pos = end
+    cur.lineno = lineno + data.count(b"\n", start, end)   # rows and blank lines
+    return Snapshot(step=step, ids=ids, types=types, positions=positions, radius=r,
+                    box_lo=lo.copy(), box_hi=hi.copy(), periodic=periodic.copy(),
+                    time=head.time, source=source, line=head.start_line)
+
+
+def _read_item(cur: _Lines, head: _DumpHeader, item: str, lineno: int, source: str) -> None:
+    """One header item of a snapshot (everything but ``ATOMS``) into ``head``."""
+    if item == "TIMESTEP":
+        if head.step is not None:
+            raise InputFileError(f"{source}:{lineno}: snapshot at step {head.step} has no "
+                                 "ITEM: ATOMS block")
+        head.start_line = lineno
+        tok = _need(cur, source, "the timestep")
+        head.step = _integer(tok, f"{source}:{cur.lineno}: timestep")
+    elif item == "TIME":
+        head.time = _read_time(cur, source)
+    elif item == "UNITS":
+        _need(cur, source, "units")
+    elif item == "NUMBER OF ATOMS":
+        tok = _need(cur, source, "the number of atoms")
+        head.n_atoms = _integer(tok, f"{source}:{cur.lineno}: number of atoms")
+        if head.n_atoms < 0:
+            raise InputFileError(f"{source}:{cur.lineno}: negative number of atoms")
+    elif item.startswith("BOX BOUNDS"):
+        head.box = _read_box(cur, source, item, lineno)
+    else:
+        raise InputFileError(f"{source}:{lineno}: unknown item {'ITEM: ' + item!r}")
+
+
 def parse_dump(data: bytes, source: str = "<dump>", *, radius: float | None = None
                ) -> list[Snapshot]:
-    """Parse the text of a LAMMPS/LIGGGHTS dump into its snapshots (see module docstring)."""
+    """Parse the text of a LAMMPS/LIGGGHTS dump into its snapshots (see module docstring).
+
+    Any run of blanks and tabs separates words, on ``ITEM:`` lines as in the rows, as LAMMPS
+    itself reads them. Every loop advances through ``data``, so parsing ends for any input.
+    """
     cur = _Lines(data)
     snaps: list[Snapshot] = []
-    step = n_atoms = time = None
-    box = None
-    start_line = 1
-
-    def need(what):
-        line = cur.next()
-        if line is None:
-            raise InputFileError(f"{source}:{cur.lineno + 1}: file ends inside the header "
-                                 f"(expected {what})")
-        return line.decode("utf-8", errors="replace").strip()
-
-    while True:
-        line = cur.next()
-        if line is None:
-            break
+    head = _DumpHeader()
+    while (line := cur.next()) is not None:
         text = line.decode("utf-8", errors="replace").strip()
         if not text:
             continue
         if not text.startswith("ITEM:"):
             raise InputFileError(f"{source}:{cur.lineno}: expected an 'ITEM:' line, "
                                  f"found {text[:40]!r}")
-        item = text[5:].strip()
-        lineno = cur.lineno
-        if item == "TIMESTEP":
-            if step is not None:
-                raise InputFileError(f"{source}:{lineno}: snapshot at step {step} has no "
-                                     "ITEM: ATOMS block")
-            start_line = lineno
-            tok = need("the timestep")
-            step = _integer(tok, f"{source}:{cur.lineno}: timestep")
-        elif item in ("TIME", "UNITS"):
-            tok = need(item.lower())
-            if item == "TIME":
-                try:
-                    time = float(tok)
-                except ValueError:
-                    raise InputFileError(f"{source}:{cur.lineno}: time {tok!r} is not a "
-                                         "number") from None
-        elif item == "NUMBER OF ATOMS":
-            tok = need("the number of atoms")
-            n_atoms = _integer(tok, f"{source}:{cur.lineno}: number of atoms")
-            if n_atoms < 0:
-                raise InputFileError(f"{source}:{cur.lineno}: negative number of atoms")
-        elif item.startswith("BOX BOUNDS"):
-            flags = item[len("BOX BOUNDS"):].split()
-            triclinic = flags[:3] == ["xy", "xz", "yz"]
-            bflags = flags[3:] if triclinic else flags
-            if bflags and len(bflags) != 3:
-                raise InputFileError(f"{source}:{lineno}: expected three boundary flags "
-                                     f"(e.g. 'pp pp ff'), found {' '.join(bflags)!r}")
-            periodic = np.array([f == "pp" for f in bflags] if bflags else [False] * 3)
-            lo, hi, tilt = np.zeros(3), np.zeros(3), np.zeros(3)
-            for d in range(3):
-                tok = need("box bounds").split()
-                try:
-                    v = [float(t) for t in tok]
-                except ValueError:
-                    v = []
-                if len(v) != (3 if triclinic else 2) or not np.isfinite(v).all():
-                    raise InputFileError(f"{source}:{cur.lineno}: malformed box bounds "
-                                         f"{' '.join(tok)!r}")
-                lo[d], hi[d] = v[0], v[1]
-                if triclinic:
-                    tilt[d] = v[2]
-            if triclinic and np.any(tilt != 0) and periodic.any():
-                raise InputFileError(f"{source}:{lineno}: periodic triclinic boxes with "
-                                     "non-zero tilt are not supported")
-            bad = np.nonzero(periodic & ~(hi > lo))[0]
-            if bad.size:
-                raise InputFileError(f"{source}:{lineno}: periodic box has zero length along "
-                                     f"{'xyz'[bad[0]]}")
-            box = (lo, hi, periodic)
-        elif item.startswith("ATOMS"):
-            names = item[len("ATOMS"):].split()
-            missing = [w for w, v in (("TIMESTEP", step), ("NUMBER OF ATOMS", n_atoms),
-                                      ("BOX BOUNDS", box)) if v is None]
-            if missing:
-                raise InputFileError(f"{source}:{lineno}: ITEM: ATOMS without ITEM: "
-                                     f"{missing[0]} before it")
-            if len(set(names)) != len(names):
-                raise InputFileError(f"{source}:{lineno}: repeated column names in ITEM: ATOMS")
-            spec = _choose_columns(names, source, lineno, radius)
-            start = cur.pos
-            nxt = data.find(b"\nITEM:", start - 1) if start > 0 else data.find(b"ITEM:")
-            end = len(data) if nxt < 0 else nxt + 1
-            stop = end
-            while stop > start and data[stop - 1] in b" \t\r\n":
-                stop -= 1
-            n_lines = data.count(b"\n", start, stop) + 1 if stop > start else 0
-            if n_lines < n_atoms:
-                raise InputFileError(
-                    f"{source}:{lineno + n_lines + 1}: truncated snapshot at step {step}: "
-                    f"NUMBER OF ATOMS is {n_atoms} but the ATOMS block has {n_lines} rows")
-            if n_lines > n_atoms:
-                raise InputFileError(
-                    f"{source}:{lineno + n_atoms + 1}: snapshot at step {step} has "
-                    f"{n_lines} rows, more than NUMBER OF ATOMS = {n_atoms}")
-            vals = _parse_block(data[start:stop], names, spec["wanted"], source, lineno + 1,
-                                n_atoms, " ")
-            lo, hi, periodic = box
-            ids, types, positions, r = _columns_to_arrays(vals, spec, source, lineno + 1,
-                                                          radius, lo, hi)
-            snaps.append(Snapshot(step=step, ids=ids, types=types, positions=positions,
-                                  radius=r, box_lo=lo.copy(), box_hi=hi.copy(),
-                                  periodic=periodic.copy(), time=time, source=source,
-                                  line=start_line))
-            cur.pos = end
-            cur.lineno = lineno + data.count(b"\n", start, end)   # rows and blank lines
-            step = n_atoms = time = None
-            box = None
+        item = " ".join(text[5:].split())
+        if item.startswith("ATOMS"):
+            snaps.append(_read_atoms(data, cur, head, item, cur.lineno, source, radius))
+            head = _DumpHeader()
         else:
-            raise InputFileError(f"{source}:{lineno}: unknown item {text!r}")
-    if step is not None:
+            _read_item(cur, head, item, cur.lineno, source)
+    if head.step is not None:
         raise InputFileError(f"{source}:{cur.lineno}: file ends before the ITEM: ATOMS block "
-                             f"of step {step}")
+                             f"of step {head.step}")
     if not snaps:
         raise InputFileError(f"{source}: no snapshot (no ITEM: ATOMS block)")
     return snaps
