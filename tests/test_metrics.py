@@ -17,8 +17,10 @@ def test_measures_and_zero_clusters():
     assert metrics.mixing_effectiveness(C1).tolist() == [0.0, 0.75, 1.0]
     np.testing.assert_array_equal(metrics.scale_of_segregation(C0, C1), [1e4, 0.5, 0.0])
     np.testing.assert_array_equal(metrics.polydispersity(C0, C1, np.array([1e4, 0.25, 0])),
-                                  [1.0, 2.0, np.nan])  # no clusters: missing, not 0
-    assert "1 row(s)" in metrics.polydispersity_note(metrics.polydispersity(C0, C1, C1))
+                                  [1.0, 2.0, 0.0])  # no clusters left: 0, like Cavg
+    # C1 underflowed to 0 while clusters remain: missing, not a spurious 0
+    assert np.isnan(metrics.polydispersity([1e-3], [0.0], [1e-300])[0])
+    assert "1 row(s)" in metrics.polydispersity_note(metrics.polydispersity([1], [0], [1]))
 
 
 def test_polydispersity_in_log_space_where_c1_squared_underflows():

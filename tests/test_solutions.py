@@ -13,6 +13,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import granmix
+from granmix import metrics
 from granmix.metrics import final_state, table1
 from granmix.model import MixingModel
 
@@ -348,6 +349,9 @@ def test_never_negative_never_nan_random_parameters():
         )
         res = granmix.solve(m, theta)
         for name, col in res.columns().items():
+            if name == "polydispersity":  # missing (NaN) where C1 underflowed, with a note
+                assert np.isnan(col).any() == (metrics.polydispersity_note(col) is not None)
+                col = col[~np.isnan(col)]
             assert np.all(np.isfinite(col)), name
             if name != "theta":
                 assert np.all(col >= 0), name

@@ -60,12 +60,12 @@ def polydispersity(C0, C1, C2):
     its steps stay in range, exact to rounding). Where it cannot be
     represented it is reported **missing (NaN)**, never a bare inf or a spurious 0:
 
-    * C1 = 0 (the mass has dispersed, or C1 underflowed far past the validity horizon while
-      C0 and C2 did not): the ratio is undefined or beyond the float range;
+    * C1 = 0 while C0 or C2 is not (C1 underflowed far past the validity horizon): the
+      ratio is beyond the float range;
     * the ratio itself exceeds the float range (about 1.8e308).
 
-    :func:`polydispersity_note` words the note that goes with missing values. Where C0 or
-    C2 is 0 but C1 is not, the ratio is 0.
+    :func:`polydispersity_note` words the note that goes with missing values. Where no
+    cluster is left (C0 = C1 = C2 = 0, after dispersal) it is 0, like :math:`C^{avg}`.
     """
     C0, C1, C2 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (C0, C1, C2)))
     out = np.zeros(C1.shape)
@@ -76,6 +76,7 @@ def polydispersity(C0, C1, C2):
     # the direct quotient is exact to rounding where no step left the normal float range
     out[pos] = np.where(np.isfinite(direct) & (direct >= np.finfo(float).tiny), direct, logs)
     out[~(C1 > 0) | ~np.isfinite(out)] = np.nan
+    out[(C0 == 0) & (C1 == 0) & (C2 == 0)] = 0.0  # no clusters at all (dispersed), as Cavg
     return out
 
 

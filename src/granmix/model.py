@@ -42,7 +42,7 @@ PROCESSES = ("detachment", "attachment", "aggregation", "breakage")
 
 
 def check_real(name: str, value, *, minimum: float | None = None, strict: bool = False,
-               allow_inf: bool = False) -> float:
+               allow_inf: bool = False, maximum: float | None = None) -> float:
     """Return ``value`` as a float, or raise :class:`ParameterError` naming ``name``.
 
     Parameters
@@ -64,6 +64,8 @@ def check_real(name: str, value, *, minimum: float | None = None, strict: bool =
         raise ParameterError(f"{name} must be a number, got NaN")
     if math.isinf(x) and not (allow_inf and x > 0):
         raise ParameterError(f"{name} must be finite, got {x}")
+    if maximum is not None and not x <= maximum:
+        raise ParameterError(f"{name} must be <= {maximum:g}, got {x:g}")
     if minimum is not None:
         if strict and not x > minimum:
             raise ParameterError(f"{name} must be > {minimum:g}, got {x:g}")
@@ -85,6 +87,11 @@ def check_int(name: str, value, *, minimum: int) -> int:
     if int(x) < minimum:
         raise ParameterError(f"{name} must be an integer >= {minimum}, got {int(x)}")
     return int(x)
+
+
+#: Largest values the model accepts: beyond them the moments leave the float range within
+#: the first step (rates, exponents) or at θ = 0 (C2_0 = C1_0 x the initial size).
+MAX_RATE, MAX_EXPONENT, MAX_INITIAL_SIZE, MAX_DAUGHTERS = 1e100, 10.0, 1e150, 10**6
 
 
 @dataclass(frozen=True)
@@ -135,13 +142,21 @@ class MixingModel:
 
     def __post_init__(self):
         setf = object.__setattr__
-        setf(self, "alpha", check_real("alpha", self.alpha, minimum=0.0))
-        setf(self, "beta", check_real("beta", self.beta, minimum=0.0))
+        setf(self, "alpha", check_real("alpha", self.alpha, minimum=0.0, maximum=MAX_RATE))
+        setf(self, "beta", check_real("beta", self.beta, minimum=0.0, maximum=MAX_RATE))
         setf(self, "daughters", check_int("daughters (N)", self.daughters, minimum=2))
-        setf(self, "nu", check_real("nu", self.nu, minimum=0.0))
-        setf(self, "lam", check_real("lam (lambda)", self.lam, minimum=0.0))
+        if self.daughters > MAX_DAUGHTERS:
+            raise ParameterError(f"daughters (N) must be <= {MAX_DAUGHTERS}, "
+                                 f"got {self.daughters}")
+        setf(self, "nu", check_real("nu", self.nu, minimum=0.0, maximum=MAX_EXPONENT))
+        setf(self, "lam", check_real("lam (lambda)", self.lam, minimum=0.0,
+                                     maximum=MAX_EXPONENT))
         setf(self, "c00", check_real("c00 (C0_0)", self.c00, minimum=0.0, strict=True))
-        setf(self, "c10", check_real("c10 (C1_0)", self.c10, minimum=0.0, strict=True))
+        setf(self, "c10", check_real("c10 (C1_0)", self.c10, minimum=0.0, strict=True,
+                                     maximum=MAX_RATE))
+        if not self.c10 / self.c00 <= MAX_INITIAL_SIZE:
+            raise ParameterError(f"initial cluster size C1_0/C0_0 must be <= "
+                                 f"{MAX_INITIAL_SIZE:g} particles, got {self.c10 / self.c00:g}")
         if not isinstance(self.kernel, str) or self.kernel not in KERNELS:
             raise ParameterError(
                 f"kernel must be one of {', '.join(KERNELS)}, got {self.kernel!r}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .. import io
+from ..metrics import polydispersity_note
 from ..solvers import METHODS, solve
 from .common import (
     add_model_arguments,
@@ -103,6 +104,9 @@ def report_limits(result) -> None:
         runs = result.settings.get("runs", "?")
         warn(f"{extinct} of {runs} run(s) lost their last cluster within the grid: their "
              "C0 and C1 are 0 afterwards (counted as zeros in the means)")
+    if result.C2 is not None and (note := polydispersity_note(result.polydispersity,
+                                                               result.theta)):
+        warn(note)
     if result.dispersal_time is not None:
         warn(f"all cluster mass dispersed at theta = {result.dispersal_time:.10g} "
              "(continuous model, lam = 0, C1_0 < 1); C1 = 0 after it")

@@ -44,9 +44,9 @@ equation (NOTES.md) with these closed-form coefficients, in log variables.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..errors import ParameterError
 from ..model import MixingModel
@@ -180,7 +180,10 @@ def dispersal_time(model: MixingModel) -> float | None:
     if i_d is None:
         return None
     a, b, c00 = model.alpha_eff, model.beta_eff, model.c00
-    e = math.expm1(a * i_d) / a if a > 0 else i_d  # E at dispersal
+    try:
+        e = math.expm1(a * i_d) / a if a > 0 else i_d  # E at dispersal
+    except OverflowError:  # e^{a I_d} beyond the float range: dispersal never comes
+        return math.inf
     if math.isinf(e):
         return math.inf
     x = e / c00  # (e^{bθ} - 1)/b
@@ -266,16 +269,63 @@ def second_moment_linear(model, theta, t_disp, rtol):
                                        log_mass(model, t), w[0])]
 
     inside = theta <= t_end
-    sol = solve_ivp(rhs, (0.0, t_end), [math.log(c20)], method="LSODA", rtol=rtol,
-                    atol=rtol, t_eval=theta[inside], dense_output=False)
-    if not sol.success:  # pragma: no cover - numerical failure is reported, not hidden
-        raise RuntimeError(f"C2 integration failed: {sol.message}")
+    if negligible_span(t_end, rhs(0.0, [math.log(c20)])):
+        out[inside] = c20  # C2 is constant to rounding over a span of θ ~ 1e-300
+        return out, {"nfev_C2": 1}
+    log_c2, nfev = bounded_lsoda(rhs, t_end, math.log(c20), theta[inside], rtol)
     with np.errstate(over="ignore", under="ignore"):
-        out[inside] = np.exp(sol.y[0])
+        out[inside] = np.exp(log_c2)
     out[theta == 0] = c20
+    if np.isnan(out).any():
+        reached = float(theta[inside][np.isnan(out[inside])][0])
+        warnings.warn(f"C2 left out: its integration stopped after {C2_MAX_STEPS} steps "
+                      f"before theta = {reached:.6g} (a grid reaching far past the dynamics)",
+                      UserWarning, stacklevel=2)
+        return None, {"nfev_C2": nfev}
     if t_disp is not None:
         out[theta >= t_disp] = 0.0
-    return out, {"nfev_C2": int(sol.nfev)}
+    return out, {"nfev_C2": nfev}
+
+
+#: Most LSODA steps of the C2 integration; beyond them C2 is reported missing (NaN).
+C2_MAX_STEPS = 5_000
+
+
+def negligible_span(t_end: float, rates) -> bool:
+    """Whether a span ``[0, t_end]`` is too short for log-moments changing at ``rates`` to
+    move off their initial values (θ below 1e-250 and a change under 1e-30)."""
+    rate = float(np.max(np.abs(np.asarray(rates, dtype=float)), initial=0.0))
+    return t_end < 1e-250 and not t_end * rate >= 1e-30
+
+
+def bounded_lsoda(rhs, t_end: float, y0: float, t_eval, rtol: float):
+    """Integrate the scalar ``rhs`` with LSODA for at most :data:`C2_MAX_STEPS` steps.
+
+    Returns (values at ``t_eval``, NaN past where it stopped; number of evaluations). A
+    stationary solution far in θ (θ ~ 1e50) costs too many steps at rtol ~ 1e-13; the
+    bound turns that hang into missing values with a warning.
+    """
+    from scipy.integrate import LSODA
+
+    t_eval = np.asarray(t_eval, dtype=float)
+    out = np.full(t_eval.size, np.nan)
+    solver = LSODA(rhs, 0.0, [y0], t_end, rtol=rtol, atol=rtol)
+    j = 0
+    while j < t_eval.size and t_eval[j] <= 0.0:
+        out[j] = y0
+        j += 1
+    for _ in range(C2_MAX_STEPS):
+        if solver.status != "running" or j >= t_eval.size:
+            break
+        solver.step()
+        if solver.status == "failed":
+            break
+        dense = solver.dense_output()
+        k = j + int(np.searchsorted(t_eval[j:], solver.t, side="right"))
+        if k > j:
+            out[j:k] = dense(t_eval[j:k])[0]
+            j = k
+    return out, int(solver.nfev)
 
 
 def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:

@@ -48,7 +48,12 @@ from scipy.integrate import solve_ivp
 from ..errors import ParameterError
 from ..model import MixingModel
 from ..result import DISPERSED, SUCCESS, MixingResult
-from .analytic import dispersal_integral, log_mass_from_integral, second_moment_log_rate
+from .analytic import (
+    dispersal_integral,
+    log_mass_from_integral,
+    negligible_span,
+    second_moment_log_rate,
+)
 from .base import Solver, truncate_overflow
 
 
@@ -85,9 +90,9 @@ class MomentSystem:
         m = self.model
         log_c0, log_c1, log_c2 = self.log_moments(state)
         with np.errstate(over="ignore", under="ignore"):
-            C0, C1 = math.exp(log_c0), math.exp(log_c1)
+            C0, C1 = float(np.exp(log_c0)), float(np.exp(log_c1))  # inf, not OverflowError
             # d ln C0/dθ = b C^(ν)/C0 - α C0 (Eq. 23)
-            dy = self.b * (1.0 if m.nu == 0 else math.exp(log_c1 - log_c0)) - self.a * C0
+            dy = self.b * (1.0 if m.nu == 0 else float(np.exp(log_c1 - log_c0))) - self.a * C0
         if m.lam == 0:
             d1 = C0  # dI/dθ
         else:
@@ -181,6 +186,8 @@ class MomentSolver(Solver):
         states = np.empty((n, theta.size))
         nfev = njev = 0
         horizon = t_disp = None
+        if t_end > 0 and negligible_span(t_end, system.rhs(0.0, state0)):
+            t_end = 0.0  # nothing changes to rounding over so short a span (θ ~ 1e-300)
         if t_end > 0:
             sol, integrator = self._integrate(system, state0, t_end, rtol, atol, events,
                                               integrator)
