@@ -26,8 +26,13 @@ QUANTITIES = ("C0", "C1", "Cavg_norm")
 
 
 def mixing_effectiveness(C1, c10: float = 1.0):
-    """:math:`S = C^{(1)}_0 - C^{(1)}` (Eq. 16 with the mass balance, Eq. 26)."""
-    return c10 - np.asarray(C1, dtype=float)
+    r""":math:`S = C^{(1)}_0 - C^{(1)}` (Eq. 16 with the mass balance, Eq. 26).
+
+    :math:`C^{(1)} \le C^{(1)}_0` in the model, so S >= 0; a difference below zero by
+    rounding only (at most 1e-12 C1_0, at θ = 0) is returned as 0.
+    """
+    S = c10 - np.asarray(C1, dtype=float)
+    return np.where((S < 0) & (S > -1e-12 * c10), 0.0, S)
 
 
 def intensity_of_segregation(C1):

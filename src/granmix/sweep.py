@@ -226,11 +226,11 @@ def _run_dask(scheduler, workers, tasks, base_kw, names, theta, method, target_S
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                processes=True, dashboard_address=None, host="127.0.0.1")
         client = Client(cluster)
-    elif scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+    elif scheduler.startswith(("tcp://", "tls://", "ucx://")):  # inproc:// is this process
         cluster = None
         try:
             client = Client(scheduler, timeout="10s")
-        except OSError as exc:
+        except (OSError, ValueError, TimeoutError) as exc:
             raise ParameterError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") \
                 from None
     else:

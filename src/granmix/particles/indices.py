@@ -69,6 +69,9 @@ def cell_counts(positions, is_tracer, cell: float, box_lo=None, box_length=None,
     tr = np.asarray(is_tracer, dtype=bool)
     per = np.zeros(3, dtype=bool) if periodic is None else np.asarray(periodic, dtype=bool)
     if per.any():
+        length = np.asarray(box_length, dtype=np.float64)
+        if not (np.isfinite(length[per]).all() and (length[per] > 0).all()):
+            raise ParameterError(f"periodic box lengths must be > 0, got {length.tolist()}")
         x = wrap_positions(pos, box_lo, box_length, per)
     else:
         x = pos
@@ -84,7 +87,8 @@ def cell_counts(positions, is_tracer, cell: float, box_lo=None, box_length=None,
             if not (np.isfinite(length) and length > 0):
                 raise ParameterError(f"periodic box length along {'xyz'[d]} must be > 0, "
                                      f"got {length!r}")
-            ratio = length / cell
+            with np.errstate(over="ignore"):
+                ratio = length / cell
             if not ratio < 2**62:
                 raise too_many
             nc = max(1, int(round(ratio)))
@@ -92,7 +96,8 @@ def cell_counts(positions, is_tracer, cell: float, box_lo=None, box_length=None,
             idx[:, d] = np.clip(k, 0, nc - 1)
         else:
             lo = x[:, d].min() if x.shape[0] else 0.0
-            span = (x[:, d].max() - lo) / cell if x.shape[0] else 0.0
+            with np.errstate(over="ignore"):
+                span = (x[:, d].max() - lo) / cell if x.shape[0] else 0.0
             if not span < 2**62:
                 raise too_many
             idx[:, d] = np.floor((x[:, d] - lo) / cell).astype(np.int64)

@@ -92,7 +92,8 @@ class MomentSystem:
         with np.errstate(over="ignore", under="ignore"):
             C0, C1 = float(np.exp(log_c0)), float(np.exp(log_c1))  # inf, not OverflowError
             # d ln C0/dθ = b C^(ν)/C0 - α C0 (Eq. 23)
-            dy = self.b * (1.0 if m.nu == 0 else float(np.exp(log_c1 - log_c0))) - self.a * C0
+            ratio = float(np.exp(log_c1 - log_c0)) if log_c1 > -math.inf else 0.0  # C1/C0
+            dy = self.b * (1.0 if m.nu == 0 else ratio) - self.a * C0
         if m.lam == 0:
             d1 = C0  # dI/dθ
         else:

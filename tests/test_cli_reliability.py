@@ -1,0 +1,270 @@
+"""Regression tests of the robustness issue: every reproducer it lists, and the CLI contract
+(exit 0 or 2, 3 for a bug; one line on stderr; no output after a failure; no clobbering)."""
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import granmix
+from granmix import cli, metrics
+from granmix.cli import main
+from granmix.errors import GranmixError, ParameterError
+from granmix.model import MixingModel
+from granmix.particles import parse_dump
+from granmix.particles.indices import cell_counts, grid_indices
+from granmix.solvers import analytic
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_line_error(code, err, needle, status=2):
+    assert code == status, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err
+    assert needle in err, err
+
+
+def dump(n=40, seed=0, time_item=None, sep=" "):
+    """A small LAMMPS dump; ``sep`` joins the words of every line."""
+    rng = np.random.default_rng(seed)
+    pos = rng.random((n, 3)) * 10
+    lines = []
+    if time_item is not None:
+        lines += ["ITEM: TIME", time_item]
+    lines += ["ITEM: TIMESTEP", "0", "ITEM: NUMBER OF ATOMS", str(n),
+              "ITEM: BOX BOUNDS ff ff ff", "0 10", "0 10", "0 10",
+              "ITEM: ATOMS id type x y z radius"]
+    for i in range(n):
+        x, y, z = (float(v) for v in pos[i])
+        lines.append(f"{i + 1} {1 + i % 2} {x!r} {y!r} {z!r} 0.6")
+    return "\n".join(sep.join(line.split(" ")) for line in lines) + "\n"
+
+
+# --- output paths, checked before the work --------------------------------------------------
+@pytest.mark.parametrize("argv_tail, needle", [
+    (["-o", "{tmp}/missing/out.csv"], "does not exist"),
+    (["-o", "{tmp}"], "is a directory"),
+    (["-o", "{tmp}/file.txt/out.csv"], "is not a directory"),
+    (["--method", "kmc", "--trajectories", "{tmp}/nodir/t.nc"], "does not exist"),
+])
+def test_solve_output_path_refused_at_parse_time(argv_tail, needle, tmp_path, capsys):
+    (tmp_path / "file.txt").write_text("x")
+    argv = ["solve", "--theta", "0,1", *[a.format(tmp=tmp_path) for a in argv_tail]]
+    t0 = time.perf_counter()
+    code, out, err = run(argv, capsys)
+    one_line_error(code, err, needle)
+    assert out == ""
+    assert time.perf_counter() - t0 < 2.0  # refused before any work
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["map", "--axis", "alpha=1,2", "--plot", "{tmp}/m.bmp"], "unknown extension"),
+    (["map", "--axis", "alpha=1,2", "-o", "{tmp}/m.zip"], "unknown extension"),
+    (["distribution", "-o", "{tmp}/d.csv"], "unknown extension"),
+    (["distribution", "--figure", "{tmp}/no/d.png"], "does not exist"),
+    (["fit", "data.csv", "--json", "{tmp}"], "is a directory"),
+    (["particles", "x.dump", "-T", "2", "--netcdf", "{tmp}/x.txt"], "unknown extension"),
+    (["paper", "--out", "{tmp}/file.txt/sub"], "is a file"),
+])
+def test_every_command_checks_its_output_paths(argv, needle, tmp_path, capsys):
+    (tmp_path / "file.txt").write_text("x")
+    code, out, err = run([a.format(tmp=tmp_path) for a in argv], capsys)
+    one_line_error(code, err, needle)
+
+
+def test_failed_run_neither_leaves_nor_clobbers_outputs(tmp_path, capsys, monkeypatch):
+    """A run that fails after writing one output leaves the old files as they were."""
+    from granmix import io
+
+    old = tmp_path / "out.csv"
+    old.write_text("precious\n")
+    new = tmp_path / "new.csv"
+    from granmix.cli import solve as solve_cli
+
+    def failing_run(args):
+        io.emit("first output\n", args.output)
+        io.atomic_write_text(new, "second output\n")
+        raise ParameterError("failed after writing")
+
+    monkeypatch.setattr(solve_cli, "run", failing_run)
+    code, out, err = run(["solve", "--theta", "0,1", "-o", str(old)], capsys)
+    one_line_error(code, err, "failed after writing")
+    assert old.read_text() == "precious\n"
+    assert not new.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]  # no temporary left
+
+
+# --- the error funnel -------------------------------------------------------------------------
+def test_unexpected_exception_is_exit_3_with_log(tmp_path, capsys, monkeypatch):
+    from granmix.cli import solve as solve_cli
+
+    def buggy(args):
+        return 1 / 0
+
+    monkeypatch.setattr(solve_cli, "run", buggy)
+    monkeypatch.setenv("GRANMIX_LOG_DIR", str(tmp_path))
+    code, _, err = run(["solve", "--theta", "0,1"], capsys)
+    one_line_error(code, err, "ZeroDivisionError", status=3)
+    assert "bug" in err and cli.BUG_REPORT in err
+    (log,) = tmp_path.glob("granmix-bug-*.log")
+    assert "Traceback" in log.read_text() and str(log) in err
+    code, _, err = run(["solve", "--theta", "0,1", "--debug"], capsys)
+    assert code == 3 and "Traceback" in err  # --debug shows it
+
+
+def test_unknown_flag_gets_did_you_mean(capsys):
+    code, _, err = run(["solve", "--theta", "0,1", "--alpah", "3"], capsys)
+    one_line_error(code, err, "did you mean --alpha?")
+    code, _, err = run(["particles", "f", "-T", "1", "--relabls", "3"], capsys)
+    one_line_error(code, err, "did you mean --relabels?")
+
+
+def test_library_warnings_do_not_reach_stderr(capsys, monkeypatch):
+    import warnings
+
+    from granmix.cli import solve as solve_cli
+
+    def noisy(args):
+        warnings.warn("overflow encountered in exp", RuntimeWarning, stacklevel=1)
+        np.log(np.array([0.0]))  # numpy's own RuntimeWarning
+        return 0
+
+    monkeypatch.setattr(solve_cli, "run", noisy)
+    code, _, err = run(["solve", "--theta", "0,1"], capsys)
+    assert code == 0 and err == ""
+
+
+# --- extreme values -------------------------------------------------------------------------
+@pytest.mark.parametrize("argv, needle", [
+    (["solve", "--nu", "1e308", "--theta", "0,1"], "nu"),
+    (["solve", "--c00", "5e-324", "--theta", "0,1"], "initial cluster size"),
+    (["solve", "-N", "99999999999999999999", "--theta", "1"], "daughters"),
+    (["solve", "--points", "99999999999999999999", "--theta-max", "1"], "points"),
+    (["solve", "--alpha", "nan", "--theta", "1"], "alpha"),
+    (["distribution", "--lam", "1e12"], "lam"),
+    (["map", "--axis", "alpha=1,2", "--scheduler", "inproc://x"], "scheduler"),
+    (["particles", "x.dump", "-T", "2", "--time-origin", "nan"], "time-origin"),
+    (["particles", "x.dump", "-T", "2", "-R", "100000000"], "relabels"),
+])
+def test_extreme_values_are_refused(argv, needle, capsys):
+    code, out, err = run(argv, capsys)
+    one_line_error(code, err, needle)
+    assert out == ""
+
+
+def test_dump_with_infinite_time_is_refused(tmp_path, capsys):
+    p = tmp_path / "inf.dump"
+    p.write_text(dump(time_item="inf"))
+    code, out, err = run(["particles", str(p), "-T", "2"], capsys)
+    one_line_error(code, err, "not finite")
+
+
+# --- hangs ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("argv", [
+    ["solve", "--theta", "0,1e50"],
+    ["solve", "--theta", "0,1e-320"],
+    ["solve", "--nu", "1", "--theta-max", "1e-320", "--points", "10", "--log"],
+])
+def test_former_hangs_end_quickly(argv, capsys):
+    t0 = time.perf_counter()
+    code, out, err = run(argv, capsys)
+    assert time.perf_counter() - t0 < 20
+    assert code == 0, err
+    assert "Traceback" not in err and "nan" not in out.lower()
+
+
+def test_tiny_span_keeps_the_initial_state():
+    res = granmix.solve(MixingModel(), [0.0, 1e-320])
+    assert res.C1[-1] == res.C1[0] and res.C2[-1] == res.C2[0]
+
+
+# --- numerics ---------------------------------------------------------------------------------
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # scipy's trial steps; the CLI hides them
+def test_moments_rhs_no_overflow_error():
+    m = MixingModel(alpha=0.0457, beta=102.5, daughters=7, nu=1, lam=0, kernel="equal",
+                    c10=0.0211, c00=2.6e-10)
+    res = granmix.solve(m, np.concatenate([[0], np.geomspace(1e-6, 6403, 40)]),
+                        method="moments")
+    for name, col in res.columns().items():
+        assert np.all(np.isfinite(col)) and np.all(col >= 0), name
+
+
+def test_dispersal_time_no_overflow_error():
+    m = MixingModel(alpha=2.06e5, beta=2.0e-6, daughters=8, c10=0.0307, c00=1.06e-9)
+    t = analytic.dispersal_time(m)
+    assert t is None or t > 0  # e^{alpha I_d} overflows: dispersal never comes (inf)
+    res = granmix.solve(m, [0, 1, 10, 100])
+    assert np.all(np.isfinite(res.C1))
+
+
+def test_polydispersity_never_inf_or_spurious_zero():
+    m = MixingModel(alpha=733, beta=15819, daughters=11, kernel="equal", c00=0.0095)
+    res = granmix.solve(m, np.concatenate([[0], np.geomspace(1e-6, 1e4, 60)]))
+    p = res.polydispersity
+    assert not np.isinf(p).any()
+    kept = res.C1 > 0
+    assert np.all(p[kept & ~np.isnan(p)] >= 1 - 1e-9)  # Cauchy-Schwarz where defined
+    assert np.isnan(p).any() == (metrics.polydispersity_note(p) is not None)
+    m2 = MixingModel(lam=1, c10=0.5)
+    for th in (1450.0, 1480.0):
+        p2 = granmix.solve(m2, [0.0, th]).polydispersity
+        assert not np.isinf(p2).any() and not p2[-1] == 0.0
+
+
+def test_degenerate_series_refused_with_reason():
+    for t, y in (([1, 1, 1], [1, 2, 3]), ([0, 1], [1, 0.5]), ([0, 1, 2], [0, 0, 0])):
+        with pytest.raises(ParameterError):
+            metrics.exponential_rate(t, y, 0, math.inf)
+        with pytest.raises(ParameterError):
+            metrics.local_slope(t, y, 0, math.inf)
+
+
+def test_constant_series_fit_is_one_line(tmp_path, capsys):
+    p = tmp_path / "const.csv"
+    p.write_text("t,S\n" + "".join(f"{i},0.5\n" for i in range(12)))
+    code, _, err = run(["fit", str(p), "--cases", "0:0"], capsys)
+    assert code in (0, 2) and "Traceback" not in err and "DLASCL" not in err
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1
+
+
+# --- readers ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("sep", [" ", "\t", "  ", " \t "])
+def test_dump_whitespace_as_lammps_reads_it(sep):
+    ref = parse_dump(dump().encode(), "a")[0]
+    (s,) = parse_dump(dump(sep=sep).encode(), "b")
+    np.testing.assert_array_equal(s.positions, ref.positions)
+    np.testing.assert_array_equal(s.types, ref.types)
+
+
+def test_degenerate_boxes_refused():
+    pos = np.zeros((10, 3))
+    tracer = np.arange(10) % 2 == 0
+    with pytest.raises(ParameterError):
+        cell_counts(pos, tracer, 1.0, np.zeros(3), np.zeros(3), [True, False, False])
+    with pytest.raises(ParameterError):
+        cell_counts(np.array([[0, 0, 0], [1e300, 0, 0]]), [True, False], 1e-300)
+    with pytest.raises(ParameterError):  # every particle in one cell
+        grid_indices(pos, tracer, 1.0)
+    with pytest.raises(ParameterError):
+        cell_counts(np.array([[np.inf, 0, 0]]), [True], 1.0)
+    with pytest.raises(GranmixError, match="zero length"):
+        parse_dump(dump().replace("ITEM: BOX BOUNDS ff ff ff\n0 10", "ITEM: BOX BOUNDS pp ff ff\n"
+                                  "0 0").encode(), "z")
+
+
+def test_real_entry_point_bug_and_usage_statuses(tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), GRANMIX_LOG_DIR=str(tmp_path))
+    bad = subprocess.run([sys.executable, "-m", "granmix", "solve", "--thta", "1"],
+                         capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "did you mean --theta?" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
