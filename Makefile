@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint clean
+.PHONY: run test bench lint clean fuzz
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -24,6 +24,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
+
+# property and fuzz suite at length: FUZZ_EXAMPLES examples per test (counts in results/fuzz)
+FUZZ_EXAMPLES ?= 1000
+fuzz: $(STAMP)
+	GRANMIX_FUZZ_PROFILE=fuzz GRANMIX_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) \
+		$(BIN)/python -m pytest -q -p no:cacheprovider --hypothesis-show-statistics tests/fuzz
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

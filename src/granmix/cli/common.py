@@ -106,7 +106,7 @@ def warn(message: str) -> None:
 #: Largest number of fragments per breakage event the CLI accepts.
 MAX_DAUGHTERS = 10**6
 #: Largest number of θ grid points the CLI accepts (each point is a row of the output).
-MAX_POINTS = 10**7
+MAX_POINTS = 10**6
 
 #: File extensions of the outputs (lower case, with the dot).
 FIGURE_EXTENSIONS = (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".tif", ".tiff", ".webp",

@@ -73,7 +73,7 @@ def add_parser(sub):
     g.add_argument("--relabels", "-R", type=bounded_int(MAX_RELABELS), default=1, metavar="R",
                    help="random relabellings per snapshot for the random-mixture baseline "
                         "(more: less noise in S)")
-    g.add_argument("--seed", type=int, default=0,
+    g.add_argument("--seed", type=bounded_int(2**63 - 1, low=0), default=0,
                    help="seed of the random relabellings")
     g.add_argument("--cell", type=finite_float, default=None, metavar="SIZE",
                    help="edge of the cubic grid cells for the Lacey and Danckwerts indices "

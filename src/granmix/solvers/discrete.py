@@ -820,7 +820,7 @@ class _LogThetaBar:
         from tqdm import tqdm
 
         self.lo = math.log(min(1e-3, t_end))
-        self.span = math.log(t_end) - self.lo
+        self.span = (math.log(t_end) - self.lo) or 1.0  # t_end <= 1e-3: one log step
         self.bar = tqdm(total=1000, desc="discrete", unit="‰", disable=None, leave=False)
         self.done = 0
 

@@ -115,7 +115,8 @@ class MomentSystem:
     def horizon_event(self):
         def event(t, state):  # sign of ln(C1/C0), bounded so that C1 -> 0 stays finite
             log_c0, log_c1, _ = self.log_moments(state)
-            return math.tanh(float(log_c1 - log_c0))
+            # + 1e-12: a start at C1 = C0 to rounding is not yet a root (Cavg not below one)
+            return math.tanh(float(log_c1 - log_c0)) + 1e-12
 
         event.terminal = False
         event.direction = -1
@@ -130,6 +131,11 @@ class MomentSystem:
         event.terminal = True
         event.direction = -1
         return event
+
+
+def _never(t, state):
+    """An event that never fires (in place of one whose root is the initial state)."""
+    return 1.0
 
 
 class _OverBudget(Exception):
@@ -178,11 +184,13 @@ class MomentSolver(Solver):
             raise ParameterError(f"rtol must lie in [2.3e-14, 0.01) and atol in (0, 0.01), "
                                  f"got {rtol}, {atol}")
         system = MomentSystem(model)
-        events = [system.horizon_event(), system.overflow_event()]
+        state0 = system.initial_state()
+        lc0, lc1, _ = system.log_moments(state0)
+        at_horizon = lc1 - lc0 < -1e-12  # starting below one particle per cluster
+        events = [_never if at_horizon else system.horizon_event(), system.overflow_event()]
         if system.i_disp is not None:
             events.append(system.dispersal_event())
         t_end = float(theta[-1])
-        state0 = system.initial_state()
         n = len(state0)
         states = np.empty((n, theta.size))
         nfev = njev = 0
@@ -221,7 +229,7 @@ class MomentSolver(Solver):
                     arr[gone] = 0.0
             status = DISPERSED
             message = f"cluster mass reached zero at theta = {t_disp:.12g}"
-        if horizon is None and C1[0] < C0[0]:
+        if horizon is None and (C1[0] < C0[0] or at_horizon):
             horizon = 0.0
         fields = truncate_overflow(dict(theta=theta, C0=C0, C1=C1, C2=C2, status=status,
                                         message=message))

@@ -218,8 +218,14 @@ def _locate_stop(system, dense, t_old, t_new, *, cavg_ok, overflow, flag):
     """The earliest limit met inside the step (t_old, t_new]: (theta, status, message)."""
     candidates = []
     if not cavg_ok:
-        tc = brentq(lambda t: float(dense(t)[1] - dense(t)[0]), t_old, t_new,
-                    xtol=1e-14 * max(1.0, t_new), rtol=1e-14)
+        def gap(t):
+            return float(dense(t)[1] - dense(t)[0])
+
+        g_old, g_new = gap(t_old), gap(t_new)
+        if g_old <= 0 or g_new >= 0:  # no sign change inside: at the step's end it is
+            tc = t_old if g_old <= 0 else t_new
+        else:
+            tc = brentq(gap, t_old, t_new, xtol=1e-14 * max(1.0, t_new), rtol=1e-14)
         candidates.append((tc, STOPPED_CAVG, "mean cluster size C1/C0 fell below one "
                                              f"particle at theta = {tc:.6g}"))
     if overflow:

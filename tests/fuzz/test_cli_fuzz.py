@@ -1,0 +1,184 @@
+"""The CLI contract over mutated command lines, for every sub-command.
+
+Each run starts from a small valid command and mutates it (values, flags, output paths).
+Contract: exit 0 or 2 (3 is a bug, and so is 1 or an uncaught exception); after a failure
+exactly one line on stderr (besides ``granmix: warning:`` lines), no traceback, and the
+directory exactly as before (no output, no temporary file, nothing clobbered); no raw Python
+warning on stderr; no run longer than 60 s. Runs are in-process (``granmix.cli.main``).
+"""
+
+import contextlib
+import io
+import os
+import re
+import signal
+from pathlib import Path
+
+import pytest
+from fuzz_strategies import OUTPUT_FLAGS, csv_series_text, dump_text, mutate_argv
+from hypothesis import given
+
+from granmix.cli import main
+
+HANG_SECONDS = 60
+
+BASES = {
+    "solve": (["solve", "--theta-max", "100", "--points", "8", "--log", "-o", "{d}/out.csv"],
+              ["--nu", "--lam", "--alpha", "--beta", "-N", "--kernel", "--q", "--c00", "--c10",
+               "--theta", "--theta-max", "--points", "--log", "--theta-min", "--method",
+               "--rtol", "--nodes", "--format", "-o", "--particles", "--runs", "--seed"]),
+    "distribution": (["distribution", "--theta-max", "10", "--points", "4", "--c00", "0.05",
+                      "-o", "{d}/out.nc"],
+                     ["--nu", "--lam", "--alpha", "--beta", "-N", "--c00", "--c10",
+                      "--theta-max", "--points", "--mode", "--exact-max", "--max-size",
+                      "--rtol", "-o", "--figure", "--sections-per-doubling"]),
+    "fit": (["fit", "{d}/data.csv", "--cases", "0:0", "--quiet", "--json", "{d}/fit.json"],
+            ["--quantity", "--time-column", "--cases", "--c00", "--lump-size", "--fit-c00",
+             "--rtol", "--json", "--plot", "--sigma-column"]),
+    "particles": (["particles", "{d}/two.dump", "-T", "2", "--no-progress", "-o",
+                   "{d}/series.csv"],
+                  ["-T", "--dt", "--time-origin", "-F", "-R", "--seed", "--cell",
+                   "--min-cell-count", "--radius", "-o", "--netcdf", "--figure"]),
+    "map": (["map", "--axis", "alpha=1,10", "--scheduler", "serial", "--points", "20",
+             "-o", "{d}/map.csv"],
+            ["--axis", "--nu", "--lam", "--alpha", "--beta", "-N", "--theta-max", "--points",
+             "--method", "--target-s", "--chunk-size", "-o", "--plot", "--scheduler"]),
+    "paper": (["paper", "--out", "{d}/paper", "--figures", "fig2", "--no-checks", "--quiet"],
+              ["--out", "--figures", "--no-checks", "--dpi", "--no-svg", "--quiet"]),
+}
+
+RAW_WARNING = re.compile(r"\b\w*Warning\b|warnings\.warn")
+
+
+class Hang(Exception):
+    pass
+
+
+def prepare(d: Path) -> dict:
+    d.mkdir(parents=True, exist_ok=True)
+    for p in sorted(d.rglob("*"), reverse=True):
+        if p.is_file():
+            p.unlink()
+        elif p.is_dir():
+            p.rmdir()
+    (d / "existing.csv").write_text("precious\n")
+    (d / "data.csv").write_text(csv_series_text())
+    (d / "two.dump").write_text(dump_text(30, 0) + dump_text(30, 1).replace("TIMESTEP\n0",
+                                                                               "TIMESTEP\n100"))
+    (d / "ro").mkdir()
+    return snapshot(d)
+
+
+def snapshot(d: Path) -> dict:
+    return {str(p.relative_to(d)): (p.read_bytes() if p.is_file() else None)
+            for p in d.rglob("*")}
+
+
+def run_contract(argv, d: Path, tally: dict) -> None:
+    before = prepare(d)
+    argv = [a.replace("{d}", str(d)) for a in argv]
+    out, err = io.StringIO(), io.StringIO()
+
+    def alarm(signum, frame):
+        raise Hang
+
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(HANG_SECONDS)
+    cwd = os.getcwd()
+    try:
+        os.chdir(d)  # relative default outputs (distribution.nc) land in the run's folder
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as exc:  # --help / --version
+                code = exc.code
+    except Hang:
+        tally["hang"] = tally.get("hang", 0) + 1
+        raise AssertionError(f"hang over {HANG_SECONDS} s: {argv}") from None
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+        os.chdir(cwd)
+    tally["runs"] = tally.get("runs", 0) + 1
+    tally[f"exit {code}"] = tally.get(f"exit {code}", 0) + 1
+    text = err.getvalue()
+    lines = [line for line in text.splitlines() if line.strip()]
+    assert code in (0, 2), f"exit {code} for {argv}:\n{text}"
+    assert "Traceback" not in text, argv
+    leaked = [line for line in lines if RAW_WARNING.search(line)
+              and not line.startswith("granmix")]
+    if leaked:
+        tally["leaked warnings"] = tally.get("leaked warnings", 0) + 1
+    assert not leaked, f"warning leaked for {argv}: {leaked}"
+    after = snapshot(d)
+    hidden = [k for k in after if Path(k).name.startswith(".")]
+    assert not hidden, f"temporary file left by {argv}: {hidden}"
+    if code != 0:
+        errors = [line for line in lines if not line.startswith("granmix: warning")]
+        assert len(errors) == 1, f"{len(errors)} error lines for {argv}:\n{text}"
+        if after != before:
+            tally["partial or clobbered"] = tally.get("partial or clobbered", 0) + 1
+        assert after == before, f"failed run changed files: {argv}"
+        assert out.getvalue() == "" or not any(f in argv for f in OUTPUT_FLAGS), argv
+    else:
+        targeted = {a for a in argv}
+        for name, content in before.items():
+            if str(d / name) not in targeted and name in after:
+                assert after[name] == content, f"{name} clobbered by {argv}"
+
+
+@pytest.fixture
+def stub_paper(monkeypatch):
+    """``paper`` runs for minutes: its options and paths are fuzzed, its work is stubbed."""
+    import granmix.paper
+
+    def reproduce(out, **kw):
+        Path(out).mkdir(parents=True, exist_ok=True)
+        return {"passed": {"claims": {}, "table1": True}, "timings_s": {"total": 0.0}}
+
+    monkeypatch.setattr(granmix.paper, "reproduce", reproduce)
+
+
+#: Failing examples found by the fuzzer, kept as regression tests (sub-command, argv).
+REGRESSIONS = [
+    ("solve", ["solve", "--theta", "0,1e50"]),
+    ("solve", ["solve", "--theta-max", "100", "--points", "8", "--log", "-o", "{d}/ro"]),
+    ("map", ["map", "--axis", "alpha=1,10", "--scheduler", "inproc://x"]),
+    ("distribution", ["distribution", "--theta-max", "1e-300", "--points", "4", "--c00", "0.05",
+                      "-o", "{d}/out.nc"]),
+    ("particles", ["particles", "--seed", "-1", "{d}/two.dump", "-T", "2", "--no-progress",
+                   "-o", "{d}/series.csv"]),
+]
+
+
+@pytest.mark.parametrize(("name", "argv"), REGRESSIONS)
+def test_regressions(name, argv, tmp_path, counts, stub_paper):
+    run_contract(argv, tmp_path / "run", counts.setdefault(name, {}))
+
+
+def _make(name):
+    base, flags = BASES[name]
+
+    @given(argv=mutate_argv(base, flags))
+    def test(argv, tmp_path_factory, counts, stub_paper):
+        run_contract(argv, _workdir(tmp_path_factory, name), counts.setdefault(name, {}))
+
+    test.__name__ = f"test_cli_contract_{name}"
+    return test
+
+
+_DIRS: dict[str, Path] = {}
+
+
+def _workdir(factory, name) -> Path:
+    if name not in _DIRS:
+        _DIRS[name] = factory.mktemp(f"fuzz-{name}") / "run"
+    return _DIRS[name]
+
+
+test_cli_contract_solve = _make("solve")
+test_cli_contract_distribution = _make("distribution")
+test_cli_contract_fit = _make("fit")
+test_cli_contract_particles = _make("particles")
+test_cli_contract_map = _make("map")
+test_cli_contract_paper = _make("paper")
