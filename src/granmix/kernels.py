@@ -40,7 +40,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special, stats
 
 from .errors import ParameterError
 
@@ -67,6 +66,7 @@ class FragmentationKernel:
 
         Zero outside :math:`0 < x < x'`. Not defined for the equal-fragment limit (a delta).
         """
+        from scipy import stats  # lazily: a fast CLI start
         if self.equal_fragments:
             raise ParameterError("the equal-fragment kernel is a delta function; "
                                  "use g(n) or split() instead")
@@ -87,6 +87,7 @@ class FragmentationKernel:
 
         :math:`g(0) = N` and :math:`g(1) = 1` (Eq. 12a).
         """
+        from scipy import special  # lazily: a fast CLI start
         n = np.asarray(n, dtype=float)
         N, q = self.N, self.q
         if self.family == "product":
@@ -129,6 +130,7 @@ class FragmentationKernel:
         Each part's count is beta-binomial (binomial for equal fragments). The sum over j is
         N and :math:`\sum_j j\,p_j = i`: the discrete counterparts of Eq. 12a.
         """
+        from scipy import stats  # lazily: a fast CLI start
         j = np.arange(i + 1)
         N, q = self.N, self.q
         if self.equal_fragments:
