@@ -151,6 +151,8 @@ def test_library_warnings_do_not_reach_stderr(capsys, monkeypatch):
     (["solve", "--points", "99999999999999999999", "--theta-max", "1"], "points"),
     (["solve", "--alpha", "nan", "--theta", "1"], "alpha"),
     (["distribution", "--lam", "1e12"], "lam"),
+    (["distribution", "--c00", "1e-100", "-o", "x.nc"], "initial cluster size"),
+    (["solve", "--method", "discrete", "--c00", "1e-30", "--theta", "0,1"], "2^50"),
     (["map", "--axis", "alpha=1,2", "--scheduler", "inproc://x"], "scheduler"),
     (["particles", "x.dump", "-T", "2", "--time-origin", "nan"], "time-origin"),
     (["particles", "x.dump", "-T", "2", "-R", "100000000"], "relabels"),

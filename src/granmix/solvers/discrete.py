@@ -214,6 +214,9 @@ def make_grid(initial_size: int, *, mode: str = "sectional", exact_max: int = DE
     max_size : int, optional
         Largest cluster size represented; default 64 x initial_size. Must be >= initial_size.
     """
+    if initial_size > 2**50:  # the grid reaches 32 x the initial size, in int64
+        raise ParameterError(f"discrete: initial cluster size {initial_size:.3g} particles is "
+                             "beyond the integer grid (2^50); use method moments or qmom")
     if mode not in MODES:
         raise ParameterError(f"invalid mode {mode!r}: choose {' or '.join(MODES)}")
     n0 = check_int("initial cluster size", initial_size, minimum=2)
