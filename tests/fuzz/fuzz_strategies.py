@@ -73,13 +73,23 @@ OUTPUT_FLAGS = {"-o", "--output", "--json", "--plot", "--netcdf", "--figure", "-
                 "--out"}
 
 
-def dump_text(n: int, seed: int) -> str:
-    """A valid dump of ``n`` particles of types 1 and 2 in a 10^3 box."""
+def dump_text(n: int, seed: int, unmixed: bool = False) -> str:
+    """A valid dump of ``n`` particles of types 1 and 2 in a 10^3 box.
+
+    ``unmixed``: touching particles on a lattice, the tracers (type 2) in one half, so that
+    they form clusters (the unmixed first snapshot of a series); else types alternate at
+    random positions.
+    """
     rng = np.random.default_rng(seed)
     pos = rng.random((n, 3)) * 10
+    types = 1 + np.arange(n) % 2
+    if unmixed:
+        k = np.arange(n)
+        pos = np.column_stack([k % 4, (k // 4) % 4, k // 16]).astype(float) + 1.0
+        types = np.where(pos[:, 0] < 3, 2, 1)
     lines = ["ITEM: TIMESTEP", "0", "ITEM: NUMBER OF ATOMS", str(n), "ITEM: BOX BOUNDS pp ff ff",
              "0 10", "0 10", "0 10", "ITEM: ATOMS id type x y z radius"]
-    lines += [f"{i + 1} {1 + (i % 2)} {pos[i, 0]:.6f} {pos[i, 1]:.6f} {pos[i, 2]:.6f} 0.6"
+    lines += [f"{i + 1} {types[i]} {pos[i, 0]:.6f} {pos[i, 1]:.6f} {pos[i, 2]:.6f} 0.6"
               for i in range(n)]
     return "\n".join(lines) + "\n"
 

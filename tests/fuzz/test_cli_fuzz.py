@@ -50,7 +50,7 @@ BASES = {
 RAW_WARNING = re.compile(r"\b\w*Warning\b|warnings\.warn")
 
 
-class Hang(Exception):
+class Hang(BaseException):  # not an Exception: the error funnel must not catch it
     pass
 
 
@@ -63,8 +63,8 @@ def prepare(d: Path) -> dict:
             p.rmdir()
     (d / "existing.csv").write_text("precious\n")
     (d / "data.csv").write_text(csv_series_text())
-    (d / "two.dump").write_text(dump_text(30, 0) + dump_text(30, 1).replace("TIMESTEP\n0",
-                                                                               "TIMESTEP\n100"))
+    (d / "two.dump").write_text(dump_text(32, 0, unmixed=True)
+                                + dump_text(32, 1).replace("TIMESTEP\n0", "TIMESTEP\n100"))
     (d / "ro").mkdir()
     return snapshot(d)
 
@@ -148,6 +148,10 @@ REGRESSIONS = [
                       "-o", "{d}/out.nc"]),
     ("particles", ["particles", "--seed", "-1", "{d}/two.dump", "-T", "2", "--no-progress",
                    "-o", "{d}/series.csv"]),
+    pytest.param("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00",
+                                  "0.05", "-o", "{d}/out.nc"],
+                 marks=[pytest.mark.slow, pytest.mark.xfail(
+                     reason="the discrete solver has no time limit yet (its own issue)")]),
 ]
 
 
