@@ -7,8 +7,9 @@ import subprocess
 import sys
 import time
 
-import psutil
 import pytest
+
+psutil = pytest.importorskip("psutil")  # installed with the dask extra
 
 LONG_COMMANDS = {
     "kmc": ["solve", "--method", "kmc", "--workers", "2", "--runs", "400", "--particles", "1e6",
