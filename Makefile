@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint clean fuzz
+.PHONY: run test bench lint docs clean fuzz
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -31,8 +31,13 @@ fuzz: $(STAMP)
 	GRANMIX_FUZZ_PROFILE=fuzz GRANMIX_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) \
 		$(BIN)/python -m pytest -q -p no:cacheprovider --hypothesis-show-statistics tests/fuzz
 
+# the documentation site into site/, --strict, tutorials executed (GRANMIX_DOCS_EXECUTE=false
+# and GRANMIX_DOCS_FAST=1 for a quick build without them)
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache site .cache

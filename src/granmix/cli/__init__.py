@@ -30,7 +30,7 @@ import sys
 from ..errors import GranmixError
 
 #: Sub-command modules, in the order ``granmix --help`` lists them.
-COMMANDS = ("solve", "paper", "distribution", "fit", "particles", "map")
+COMMANDS = ("solve", "paper", "distribution", "fit", "particles", "map", "example", "explore")
 
 #: Exit statuses of the ``granmix`` command.
 EXIT_OK, EXIT_USAGE, EXIT_BUG = 0, 2, 3

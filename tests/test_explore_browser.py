@@ -1,0 +1,188 @@
+"""``granmix explore`` in a real browser: headless Chromium (Debian's ``chromium`` and
+``chromium-driver``) driven by Selenium.
+
+The page is read through Bokeh's document API (``Bokeh.documents[0]``) and its view index,
+since Bokeh draws its widgets inside shadow roots; the file upload goes through the real
+``<input type=file>`` inside the FileInput's shadow root. Every number read from the page is
+compared with ``granmix solve`` or ``granmix fit`` run apart.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granmix.cli import main as cli_main
+from granmix.errors import GranmixError
+from granmix.explore import browser
+
+REASON = browser.missing_browser()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"no headless browser: {REASON}")
+
+
+
+def example_series() -> Path:
+    """The docs' example particles series where the package ships it, else the test copy
+    (both made by ``granmix particles`` from drum snapshots)."""
+    try:
+        from granmix import example_data
+
+        return Path(example_data.path("drum-series"))
+    except (ImportError, GranmixError):
+        return Path(__file__).parent / "data" / "explore" / "drum_series.csv"
+
+
+DATA = example_series()
+
+
+def solve_csv(tmp_path, *args: str) -> dict[str, np.ndarray]:
+    """``granmix solve ARGS`` (the CLI, in process), its CSV read back."""
+    out = tmp_path / "solve.csv"
+    assert cli_main(["solve", *args, "-o", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    names = lines[0].split(",")
+    values = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    return {n: values[:, i] for i, n in enumerate(names)}
+
+
+def shadow_input(driver, model: str, css: str):
+    """An element inside the shadow root of a Bokeh widget's view."""
+    from selenium.webdriver.common.by import By
+
+    el = driver.execute_script("return Bokeh.index.find_one(gx.model(arguments[0])).el", model)
+    return el.shadow_root.find_element(By.CSS_SELECTOR, css)
+
+
+def page_curve(driver, source="main_source"):
+    return {c: np.array(driver.execute_script(f"return gx.column('{source}', '{c}')"),
+                        dtype=float) for c in ("theta", "C0", "C1", "Cavg_norm")}
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory):
+    proc, url = browser.start_server()
+    driver = browser.chromium(tmp_path_factory.mktemp("chromium-profile"))
+    try:
+        browser.install_helpers(driver, url, timeout=60)
+        yield driver, url
+    finally:
+        driver.quit()
+        assert browser.stop_server(proc) == 0
+        proc.stderr.close()
+
+
+def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
+    driver, url = page
+
+    # --- it renders the three plots ---------------------------------------------------
+    for q in ("C0", "Cavg_norm", "C1"):
+        assert browser.wait_for(driver, f"return gx.rendered('plot_{q}')"), q
+    before = page_curve(driver)
+    assert len(before["theta"]) == 301
+
+    # --- the beta slider: the plotted data change, and match granmix solve --------------
+    browser.set_and_wait(driver, "beta", "value", math.log10(0.2))
+    after = page_curve(driver)
+    assert not np.allclose(after["C1"], before["C1"])
+    ref = solve_csv(tmp_path, "--beta", "0.2", "--theta-max", "1e4", "--points", "300", "--log",
+                    "--theta-min", "1e-3")
+    for c in ("theta", "C0", "C1", "Cavg_norm"):
+        np.testing.assert_allclose(after[c], ref[c], rtol=1e-13, atol=0, err_msg=c)
+    browser.wait_for(driver, "return window.location.search.includes('beta=0.2')")
+    browser.wait_for(driver, "return gx.model('export').text.includes('--beta 0.2 ')")
+    # the export links of the page: the CSV's current curve is the plotted one
+    query = driver.execute_script("return window.location.search")
+    with urllib.request.urlopen(url + "export/curves.csv" + query, timeout=60) as response:
+        rows = [ln.split(",") for ln in response.read().decode().splitlines()]
+    assert rows[0] == ["curve", "theta", "C0", "C1", "S", "Cavg", "Cavg_norm"]
+    current = np.array([[float(v) for v in r[1:]] for r in rows[1:] if r[0] == "current"])
+    np.testing.assert_array_equal(current[:, 2], after["C1"])
+    with urllib.request.urlopen(url + "export/commands.sh" + query, timeout=60) as response:
+        assert "granmix solve --alpha 10.0 --beta 0.2 " in response.read().decode()
+
+    # --- a preset reproduces a paper figure family (Fig. 5: nu = 1, lam = 0) ------------
+    from granmix import solve
+    from granmix.paper.McCoy_Madras_2005.settings import FAMILIES
+
+    driver.execute_script("gx.model('preset').value = 'fig5'")
+    family = FAMILIES["fig5"]
+    browser.wait_for(driver, "const f = gx.model('family_source').data;"
+                             f"return f.xs.length == {len(family.curves)}", timeout=30)
+    assert driver.execute_script("return gx.model('nu').value") == 1.0
+    labels = driver.execute_script("return gx.model('family_source').data.label")
+    assert labels == [family.label(c, tex=False) for c in family.curves]
+    xs = driver.execute_script("return gx.model('family_source').data.xs.map(a => Array.from(a))")
+    c1 = driver.execute_script("return gx.model('family_source').data.C1.map(a => Array.from(a))")
+    for spec, x, y in zip(family.curves, xs, c1, strict=True):
+        ref = solve(family.model(spec), np.array(x), method=family.method_for(spec))
+        np.testing.assert_allclose(y, ref.C1, rtol=1e-6, atol=1e-14)
+    # late in time C1 follows Table 1's theta^-2 (Fig. 5c), with the dashed law drawn
+    law = driver.execute_script("return gx.model('asymptote_C1').data.law[0]")
+    assert "θ^-2" in law
+
+    # --- uploading the example series overlays it; Fit gives the verdict -----------------
+    driver.execute_script("gx.model('tabs').active = 3")
+    time.sleep(0.3)
+    shadow_input(driver, "upload", "input[type=file]").send_keys(str(DATA))
+    measured = np.genfromtxt(DATA, delimiter=",", names=True, comments="#")
+    browser.wait_for(driver, "return gx.model('data_C1').data.theta.length == "
+                             f"{len(measured)}")
+    overlay = np.array(driver.execute_script("return gx.column('data_C1', 'y')"))
+    np.testing.assert_allclose(overlay, 1 - measured["S"])  # S drawn as C1 = 1 - S
+    shadow_input(driver, "fit_button", "button").click()
+    browser.wait_for(driver, "return gx.model('verdict').text.includes('Best fit')", timeout=60)
+    verdict = driver.execute_script("return gx.model('verdict').text")
+    from granmix.fit import fit as run_fit
+    from granmix.fit import read_series
+
+    report = run_fit(read_series(DATA, "S"), progress=False)
+    best = report.best
+    best_text = (best.label if getattr(best, "nu", None) is None
+                 else f"ν = {best.nu:g}, λ = {best.lam:g}")
+    assert f"Best fit: {best_text}" in verdict
+    for key in ("verdict", "within_noise"):  # the fit issue's keys, where the report has them
+        if key in report.to_dict(arrays=False):
+            assert key.replace("_", " ") in verdict
+    theta_data = np.array(driver.execute_script("return gx.column('data_C1', 'theta')"))
+    tau = min(report.cases, key=lambda c: c.criteria.aic).params["tau"].value
+    np.testing.assert_allclose(theta_data, measured["t"] / tau, rtol=1e-6)
+
+    # --- a malformed upload: the CLI's message in the page, and the app keeps working ----
+    bad = tmp_path / "malformed.csv"
+    bad.write_text("t,S\n0,0\n1,0.4\n2,oops\n")
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert cli_main(["fit", "malformed.csv"]) == 2
+    message = capsys.readouterr().err.strip().split("error: ", 1)[1]
+    shadow_input(driver, "upload", "input[type=file]").send_keys(str(bad))
+    browser.wait_for(driver, "return gx.model('error').text.length > 0")
+    shown = driver.execute_script("const d = document.createElement('div');"
+                                  "d.innerHTML = gx.model('error').text; return d.textContent")
+    assert shown == f"error: {message}"
+    driver.execute_script("gx.model('tabs').active = 0")
+    browser.set_and_wait(driver, "beta", "value", math.log10(0.1))
+    again = page_curve(driver)
+    ref = solve_csv(tmp_path, "--nu", "1", "--beta", "0.1", "--theta-max", "1e5", "--points", "300",
+                    "--log", "--theta-min", "1e-4", "--method", "moments", "--rtol", "1e-10")
+    np.testing.assert_allclose(again["C1"], ref["C1"], rtol=1e-13)
+    assert driver.execute_script("return gx.model('error').text") == ""
+
+    # --- the address holds the view: opening it again shows the same curves -------------
+    browser.wait_for(driver, "return window.location.search.includes('beta=0.1')")
+    link = driver.execute_script("return window.location.href")
+    assert "preset=fig5" in link and "nu=1.0" in link
+    browser.install_helpers(driver, link, timeout=60)
+    browser.wait_for(driver, f"return gx.model('family_source').data.xs.length == "
+                             f"{len(family.curves)}")
+    np.testing.assert_array_equal(page_curve(driver)["C1"], again["C1"])
+    assert driver.execute_script("return gx.model('preset').value") == "fig5"
+
+    time.sleep(0.5)
+    shot = tmp_path / "explore.png"
+    driver.save_screenshot(str(shot))
+    assert shot.stat().st_size > 10_000
