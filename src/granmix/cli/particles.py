@@ -47,6 +47,8 @@ def _types(text: str) -> list[int]:
             from None
     if not out:
         raise ParameterError("--tracer-type needs at least one type")
+    if any(abs(t) > 2**62 for t in out):
+        raise ParameterError(f"--tracer-type values must be LAMMPS atom types, got {text!r}")
     return out
 
 
