@@ -188,7 +188,8 @@ def output_directory(text: str) -> str:
     while not os.path.exists(probe):
         probe = os.path.dirname(probe)
     if not os.path.isdir(probe):
-        raise argparse.ArgumentTypeError(f"cannot write into {text!r}: {probe!r} is a file")
+        raise argparse.ArgumentTypeError(f"cannot write into {text!r}: {probe!r} is a file, "
+                                         "not a directory")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"cannot write into {text!r}: {probe!r} is not "
                                          "writable")
