@@ -150,6 +150,8 @@ REGRESSIONS = [
                    "-o", "{d}/series.csv"]),
     ("particles", ["particles", "{d}/two.dump", "-T", "2", "-T", "99999999999999999999",
                    "--no-progress", "-o", "{d}/series.csv"]),
+    ("distribution", ["distribution", "--theta-max", "10", "--points", "961430", "--c00",
+                      "0.05", "-o", "{d}/out.nc"]),
     pytest.param("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00",
                                   "0.05", "-o", "{d}/out.nc"],
                  marks=[pytest.mark.slow, pytest.mark.xfail(

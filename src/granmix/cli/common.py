@@ -63,14 +63,15 @@ def model_from_args(args, **overrides) -> MixingModel:
     return MixingModel(**kw)
 
 
-def add_theta_arguments(parser, *, default_max: float | None = None) -> None:
+def add_theta_arguments(parser, *, default_max: float | None = None,
+                        max_points: int | None = None) -> None:
     """The θ grid: an explicit list, or --theta-max/--points [--log [--theta-min]]."""
     g = parser.add_argument_group("time grid (dimensionless theta = t kappa_d x_m^lam)")
     g.add_argument("--theta", metavar="T1,T2,...",
                    help="explicit comma-separated, increasing list of theta values")
     g.add_argument("--theta-max", type=finite_float, default=default_max,
                    help="last theta of a generated grid")
-    g.add_argument("--points", type=bounded_int(MAX_POINTS), default=101,
+    g.add_argument("--points", type=bounded_int(max_points or MAX_POINTS), default=101,
                    help="number of grid points (with --log: besides theta = 0)")
     g.add_argument("--log", action="store_true",
                    help="geometric grid from --theta-min to --theta-max, plus theta = 0")

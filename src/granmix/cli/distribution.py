@@ -28,7 +28,7 @@ def add_parser(sub):
                     "  granmix distribution --nu 1 --lam 0 --theta-max 1e4 --log --points 60 \\\n"
                     "      -o fig5.nc --figure fig5.png")
     add_model_arguments(p)
-    add_theta_arguments(p, default_max=1e4)
+    add_theta_arguments(p, default_max=1e4, max_points=10**4)  # rows of a (theta, size) array
     p.set_defaults(_theta_default=1e4)
     g = p.add_argument_group("discretisation")
     g.add_argument("--mode", choices=("sectional", "full"), default="sectional",
