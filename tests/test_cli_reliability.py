@@ -126,6 +126,10 @@ def test_unknown_flag_gets_did_you_mean(capsys):
     one_line_error(code, err, "did you mean --alpha?")
     code, _, err = run(["particles", "f", "-T", "1", "--relabls", "3"], capsys)
     one_line_error(code, err, "did you mean --relabels?")
+    code, _, err = run(["slove", "--theta", "0,1"], capsys)
+    one_line_error(code, err, "did you mean solve?")
+    code, _, err = run(["solve", "--kernel", "prodcut", "--theta", "0,1"], capsys)
+    one_line_error(code, err, "did you mean product?")
 
 
 def test_library_warnings_do_not_reach_stderr(capsys, monkeypatch):

@@ -25,6 +25,7 @@ import difflib
 import errno
 import importlib
 import os
+import re
 import sys
 
 from ..errors import GranmixError
@@ -51,6 +52,11 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def _suggestion(self, message: str) -> str:
         prefix = "unrecognized arguments: "
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if choice:  # a sub-command or a choice option (argparse lists the choices)
+            close = difflib.get_close_matches(choice.group(1),
+                                              re.findall(r"'([^']*)'", choice.group(2)), n=1)
+            return f" (did you mean {close[0]}?)" if close else ""
         if not message.startswith(prefix):
             return ""
         known = self._all_options()
