@@ -154,6 +154,7 @@ def test_library_warnings_do_not_reach_stderr(capsys, monkeypatch):
     (["solve", "-N", "99999999999999999999", "--theta", "1"], "daughters"),
     (["solve", "--points", "99999999999999999999", "--theta-max", "1"], "points"),
     (["solve", "--alpha", "nan", "--theta", "1"], "alpha"),
+    (["solve", "--c10", "1e-300", "--theta", "0,1"], "c10"),  # found by the fuzzer
     (["distribution", "--lam", "1e12"], "lam"),
     (["distribution", "--c00", "1e-100", "-o", "x.nc"], "initial cluster size"),
     (["solve", "--method", "discrete", "--c00", "1e-30", "--theta", "0,1"], "2^50"),

@@ -92,6 +92,8 @@ def check_int(name: str, value, *, minimum: int) -> int:
 #: Largest values the model accepts: beyond them the moments leave the float range within
 #: the first step (rates, exponents) or at θ = 0 (C2_0 = C1_0 x the initial size).
 MAX_RATE, MAX_EXPONENT, MAX_INITIAL_SIZE, MAX_DAUGHTERS = 1e100, 10.0, 1e150, 10**6
+#: Smallest C1_0: below it the dispersal comes within θ ~ 1e-70 and the ODEs stall there.
+MIN_C10 = 1e-30
 
 
 @dataclass(frozen=True)
@@ -154,6 +156,8 @@ class MixingModel:
         setf(self, "c00", check_real("c00 (C0_0)", self.c00, minimum=0.0, strict=True))
         setf(self, "c10", check_real("c10 (C1_0)", self.c10, minimum=0.0, strict=True,
                                      maximum=MAX_RATE))
+        if not self.c10 >= MIN_C10:
+            raise ParameterError(f"c10 (C1_0) must be >= {MIN_C10:g}, got {self.c10:g}")
         if not self.c10 / self.c00 <= MAX_INITIAL_SIZE:
             raise ParameterError(f"initial cluster size C1_0/C0_0 must be <= "
                                  f"{MAX_INITIAL_SIZE:g} particles, got {self.c10 / self.c00:g}")

@@ -258,7 +258,8 @@ def second_moment_log_rate(model: MixingModel, log_c0, log_c1, log_c2):
 def second_moment_linear(model, theta, t_disp, rtol):
     """Integrate ln C2 with closed-form C0, C1 (ν = 0); zero after dispersal."""
     t_end = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
-    c20 = model.c10 ** 2 / model.c00
+    log_c20 = 2.0 * math.log(model.c10) - math.log(model.c00)  # C1_0^2 may underflow
+    c20 = math.exp(log_c20) if log_c20 < 709.0 else math.inf
     out = np.zeros_like(theta)
     if t_end <= 0:
         out[theta == 0] = c20
@@ -269,10 +270,10 @@ def second_moment_linear(model, theta, t_disp, rtol):
                                        log_mass(model, t), w[0])]
 
     inside = theta <= t_end
-    if negligible_span(t_end, rhs(0.0, [math.log(c20)])):
+    if negligible_span(t_end, rhs(0.0, [log_c20])):
         out[inside] = c20  # C2 is constant to rounding over a span of θ ~ 1e-300
         return out, {"nfev_C2": 1}
-    log_c2, nfev = bounded_lsoda(rhs, t_end, math.log(c20), theta[inside], rtol)
+    log_c2, nfev = bounded_lsoda(rhs, t_end, log_c20, theta[inside], rtol)
     with np.errstate(over="ignore", under="ignore"):
         out[inside] = np.exp(log_c2)
     out[theta == 0] = c20

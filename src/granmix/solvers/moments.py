@@ -72,7 +72,7 @@ class MomentSystem:
         second = 0.0 if m.lam == 0 else math.log(m.c10)
         state = [math.log(m.c00), second]
         if self.has_c2:
-            state.append(math.log(m.c10 ** 2 / m.c00))
+            state.append(2.0 * math.log(m.c10) - math.log(m.c00))  # C1_0^2 may underflow
         return np.array(state)
 
     def log_moments(self, state: np.ndarray):
