@@ -6,6 +6,7 @@ from .common import (
     FIGURE_EXTENSIONS,
     add_model_arguments,
     add_theta_arguments,
+    bounded_int,
     model_from_args,
     output_file,
     theta_from_args,
@@ -34,11 +35,11 @@ def add_parser(sub):
     g.add_argument("--mode", choices=("sectional", "full"), default="sectional",
                    help="sectional: exact classes up to --exact-max, geometric sections above; "
                         "full: one class per integer size up to --max-size (the reference)")
-    g.add_argument("--exact-max", type=int, default=32,
+    g.add_argument("--exact-max", type=bounded_int(5000), default=32,
                    help="largest cluster size resolved exactly (sectional mode)")
     g.add_argument("--sections-per-doubling", type=int, default=16,
                    help="section pivots per factor of two in size above --exact-max")
-    g.add_argument("--max-size", type=int, default=None,
+    g.add_argument("--max-size", type=bounded_int(2**50), default=None,
                    help="largest cluster size on the grid (default: sectional 8 x the initial "
                         "size, extended 8-fold up to twice while mass reaches the top; full 4 x)")
     g.add_argument("--rtol", type=float, default=1e-7,
