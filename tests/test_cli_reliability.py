@@ -68,8 +68,8 @@ def test_solve_output_path_refused_at_parse_time(argv_tail, needle, tmp_path, ca
 
 @pytest.mark.parametrize("argv, needle", [
     (["map", "--axis", "alpha=1,2", "--plot", "{tmp}/m.bmp"], "unknown extension"),
-    (["map", "--axis", "alpha=1,2", "-o", "{tmp}/m.zip"], "unknown extension"),
-    (["distribution", "-o", "{tmp}/d.csv"], "unknown extension"),
+    (["map", "--axis", "alpha=1,2", "--plot", "{tmp}/file.txt/m.png"], "is not a directory"),
+    (["distribution", "-o", "{tmp}/d.txt"], "unknown extension"),
     (["distribution", "--figure", "{tmp}/no/d.png"], "does not exist"),
     (["fit", "data.csv", "--json", "{tmp}"], "is a directory"),
     (["particles", "x.dump", "-T", "2", "--netcdf", "{tmp}/x.txt"], "unknown extension"),
@@ -157,7 +157,7 @@ def test_library_warnings_do_not_reach_stderr(capsys, monkeypatch):
     (["solve", "--c10", "1e-300", "--theta", "0,1"], "c10"),  # found by the fuzzer
     (["distribution", "--lam", "1e12"], "lam"),
     (["distribution", "--c00", "1e-100", "-o", "x.nc"], "initial cluster size"),
-    (["solve", "--method", "discrete", "--c00", "1e-30", "--theta", "0,1"], "2^50"),
+    (["solve", "--method", "discrete", "--c00", "1e-30", "--theta", "0,1"], "too large"),
     (["map", "--axis", "alpha=1,2", "--scheduler", "inproc://x"], "scheduler"),
     (["particles", "x.dump", "-T", "2", "--time-origin", "nan"], "time-origin"),
     (["particles", "x.dump", "-T", "2", "-R", "100000000"], "relabels"),

@@ -40,6 +40,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import special
 
 from .errors import ParameterError
 
@@ -66,7 +67,6 @@ class FragmentationKernel:
 
         Zero outside :math:`0 < x < x'`. Not defined for the equal-fragment limit (a delta).
         """
-        from scipy import stats  # lazily: a fast CLI start
         if self.equal_fragments:
             raise ParameterError("the equal-fragment kernel is a delta function; "
                                  "use g(n) or split() instead")
@@ -75,6 +75,8 @@ class FragmentationKernel:
         u = x / xp
         inside = (u > 0) & (u < 1)
         u = np.where(inside, u, 0.5)
+        from scipy import stats
+
         N, q = self.N, self.q
         if self.family == "product":
             dens = stats.beta.pdf(u, q, q * (N - 1)) * N
@@ -87,7 +89,6 @@ class FragmentationKernel:
 
         :math:`g(0) = N` and :math:`g(1) = 1` (Eq. 12a).
         """
-        from scipy import special  # lazily: a fast CLI start
         n = np.asarray(n, dtype=float)
         N, q = self.N, self.q
         if self.family == "product":
@@ -124,31 +125,75 @@ class FragmentationKernel:
         """
         return rng.multinomial(int(i), self.split_fractions(rng))
 
-    def part_count_pmf(self, i: int) -> np.ndarray:
+    def part_marginals(self) -> tuple:
+        """The Beta marginals ``(w1, a1, b1, w2, a2, b2)`` of the parts of one break
+        (:func:`granmix.rates.part_marginals`)."""
+        from . import rates
+
+        code = rates.EQUAL if self.equal_fragments else (
+            rates.SUM if self.family == "sum" else rates.PRODUCT)
+        record = rates.Rates(lam=0.0, nu=0.0, detachment=0.0, attachment=0.0, alpha=0.0,
+                             beta=0.0, daughters=float(self.N), family=code, q=float(self.q),
+                             c00=1.0, c10=1.0)
+        return tuple(float(v) for v in rates.part_marginals(record))
+
+    def expected_part_counts(self, i: int) -> np.ndarray:
         r"""Expected number of parts holding exactly j particles, j = 0..i, for a parent of i.
 
-        Each part's count is beta-binomial (binomial for equal fragments). The sum over j is
-        N and :math:`\sum_j j\,p_j = i`: the discrete counterparts of Eq. 12a.
+        Not a probability: the sum over j is N (empty parts included) and
+        :math:`\sum_j j\,p_j = i`, the discrete counterparts of Eq. 12a. See
+        :func:`part_counts`.
         """
-        from scipy import stats  # lazily: a fast CLI start
-        j = np.arange(i + 1)
-        N, q = self.N, self.q
-        if self.equal_fragments:
-            return N * stats.binom.pmf(j, i, 1.0 / N)
-        if self.family == "product":
-            return N * stats.betabinom.pmf(j, i, q, q * (N - 1))
-        return (stats.betabinom.pmf(j, i, q, N - 1)
-                + (N - 1) * stats.betabinom.pmf(j, i, 1.0, q + N - 2))
+        return part_counts(int(i), *self.part_marginals())
 
     def unchanged_probability(self, i: int) -> float:
         """Probability that a split of i particles leaves all of them in one part.
 
         The parts' events "holds all i" are disjoint, so this is the j = i term of
-        :meth:`part_count_pmf`.
+        :meth:`expected_part_counts`.
         """
         if i <= 1:
             return 1.0
-        return float(self.part_count_pmf(i)[-1])
+        return float(self.expected_part_counts(i)[-1])
+
+
+def part_counts(i, w1, a1, b1, w2, a2, b2):
+    r"""Expected number of parts holding j particles, j = 0..i, when a cluster of i breaks.
+
+    The i particles go to the N parts multinomially with Dirichlet probabilities, so each
+    part's count is beta-binomial. ``(w1, a1, b1, w2, a2, b2)`` are the kernel's part
+    marginals (:func:`granmix.rates.part_marginals`): ``w1`` parts BetaBinomial(i, a1, b1)
+    and ``w2`` parts BetaBinomial(i, a2, b2). Product kernel (Eq. 5a): N parts
+    BetaBinomial(i, q, q(N-1)); sum kernel (Eq. 5b): one part BetaBinomial(i, q, N-1) and
+    N-1 parts BetaBinomial(i, 1, q+N-2); equal fragments (``a1 = inf``): ``w1`` = N parts
+    Binomial(i, 1/N). The sum over j is N; the j >= 1 entries are rescaled so that
+    :math:`\sum_j j\,p_j = i` to rounding.
+
+    Each pmf comes from the ratio recurrence p(j+1)/p(j) = (i-j)(j+a)/((j+1)(i-j-1+b)),
+    summed in logs (no factorial can under- or overflow), then normalised. This is the one
+    definition of the part counts: the discrete solver compiles this same function with
+    numba, so it uses plain numpy operations only.
+    """
+    out = np.zeros(i + 1)
+    if i == 0:
+        out[0] = w1 + w2
+        return out
+    j = np.arange(i).astype(np.float64)
+    for part in range(2):
+        a, b, weight = (a1, b1, w1) if part == 0 else (a2, b2, w2)
+        if weight == 0.0:
+            continue
+        if math.isinf(a):  # equal parts: binomial with p = 1/N, p/(1 - p) = 1/(N - 1)
+            logr = np.log(i - j) - np.log(j + 1.0) - math.log(weight - 1.0)
+        else:
+            logr = np.log(i - j) + np.log(j + a) - np.log(j + 1.0) - np.log(i - j - 1.0 + b)
+        logp = np.zeros(i + 1)
+        logp[1:] = np.cumsum(logr)
+        w = np.exp(logp - logp.max())
+        out += w * (weight / w.sum())
+    mass = (np.arange(1, i + 1).astype(np.float64) * out[1:]).sum()
+    out[1:] *= i / mass
+    return out
 
 
 def make_kernel(name: str, daughters: int, q: float) -> FragmentationKernel:

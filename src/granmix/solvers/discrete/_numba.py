@@ -16,93 +16,23 @@ parent of i particles hold exactly i particles.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
+from ...kernels import part_counts as _part_counts
 
-@njit(cache=True)
-def _add_normalised(tmp, weight, out):
-    """Add ``tmp``, rescaled to sum to ``weight``, to ``out``."""
-    total = 0.0
-    for j in range(tmp.size):
-        total += tmp[j]
-    scale = weight / total
-    for j in range(tmp.size):
-        out[j] += tmp[j] * scale
+#: :func:`granmix.kernels.part_counts` (the one definition), compiled.
+part_counts = njit(cache=True)(_part_counts)
 
 
 @njit(cache=True)
-def _betabinom_into(i, a, b, weight, out):
-    """Add ``weight`` x BetaBinomial(j; i, a, b), j = 0..i, to ``out`` (length i + 1).
-
-    ``a = inf`` is not used here; equal fragments call :func:`_binom_into`.
-    """
-    n = i + 1
-    tmp = np.empty(n)
-    j0 = int(i * a / (a + b))
-    if j0 > i:
-        j0 = i
-    tmp[j0] = 1.0
-    # upward: p(j+1)/p(j) = (i-j)(j+a) / ((j+1)(i-j-1+b))
-    for j in range(j0, i):
-        tmp[j + 1] = tmp[j] * (i - j) * (j + a) / ((j + 1.0) * (i - j - 1.0 + b))
-    # downward: p(j-1)/p(j) = j (i-j+b) / ((i-j+1)(j-1+a))
-    for j in range(j0, 0, -1):
-        tmp[j - 1] = tmp[j] * j * (i - j + b) / ((i - j + 1.0) * (j - 1.0 + a))
-    _add_normalised(tmp, weight, out)
-
-
-@njit(cache=True)
-def _binom_into(i, p, weight, out):
-    """Add ``weight`` x Binomial(j; i, p), j = 0..i, to ``out``."""
-    n = i + 1
-    tmp = np.empty(n)
-    j0 = int(i * p)
-    tmp[j0] = 1.0
-    r = p / (1.0 - p)
-    for j in range(j0, i):
-        tmp[j + 1] = tmp[j] * (i - j) / (j + 1.0) * r
-    for j in range(j0, 0, -1):
-        tmp[j - 1] = tmp[j] * j / ((i - j + 1.0) * r)
-    _add_normalised(tmp, weight, out)
-
-
-@njit(cache=True)
-def part_counts(i, family, N, q):
-    """Expected number of parts holding j particles, j = 0..i, for a parent of i particles.
-
-    ``family`` 0: power-law product kernel, Dirichlet(q, ..., q) (q = inf: equal fragments);
-    1: power-law sum kernel, Dirichlet(q, 1, ..., 1). The j >= 1 entries are rescaled so that
-    sum_j j p_j = i to rounding (the mass of the parent).
-    """
-    out = np.zeros(i + 1)
-    if family == 0:
-        if math.isinf(q):
-            _binom_into(i, 1.0 / N, float(N), out)
-        else:
-            _betabinom_into(i, q, q * (N - 1), float(N), out)
-    else:
-        _betabinom_into(i, q, N - 1.0, 1.0, out)
-        _betabinom_into(i, 1.0, q + N - 2.0, N - 1.0, out)
-    mass = 0.0
-    for j in range(1, i + 1):
-        mass += j * out[j]
-    fix = i / mass
-    for j in range(1, i + 1):
-        out[j] *= fix
-    return out
-
-
-@njit(cache=True)
-def fragment_column(i, pivots, family, N, q, col):
+def fragment_column(i, pivots, w1, a1, b1, w2, a2, b2, col):
     """Fixed-pivot fragment numbers of one parent of i particles, added into ``col``.
 
     ``pivots`` are the grid's integer sizes (increasing, starting at 2). Returns the
     expected number of free particles (parts of one particle). Empty parts vanish.
     """
-    p = part_counts(i, family, N, q)
+    p = part_counts(i, w1, a1, b1, w2, a2, b2)
     free = p[1] if i >= 1 else 0.0
     K = pivots.shape[0]
     lo = 0
@@ -120,7 +50,7 @@ def fragment_column(i, pivots, family, N, q, col):
 
 
 @njit(cache=True)
-def fragment_matrix(pivots, family, N, q):
+def fragment_matrix(pivots, w1, a1, b1, w2, a2, b2):
     """Fragment matrix F[l, k] (fragments placed at pivot l per break of a cluster at pivot k)
     and the free particles per break, for every pivot of the grid."""
     K = pivots.shape[0]
@@ -129,7 +59,7 @@ def fragment_matrix(pivots, family, N, q):
     col = np.zeros(K)
     for k in range(K):
         col[:] = 0.0
-        free[k] = fragment_column(pivots[k], pivots, family, N, q, col)
+        free[k] = fragment_column(pivots[k], pivots, w1, a1, b1, w2, a2, b2, col)
         F[:, k] = col
     return F, free
 
@@ -165,20 +95,21 @@ def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, row_start, floor, out):
 
 
 @njit(cache=True)
-def drift_rate(C, S, G, lo, hi, att, det, anti, dC):
+def drift_rate(C, S, G_att, G_det, lo, hi, anti, dC):
     """Detachment and attachment on the pivots, added into ``dC``; returns dS/dθ of them.
 
-    The same rule as :meth:`granmix.solvers.discrete.DiscreteSystem.drift_weights` and
+    The same rule as :meth:`granmix.solvers.discrete.system.DiscreteSystem.drift_weights` and
     ``_antidiffusion`` (three-point moves matching the mean and, where possible, the
     variance of the ±1 shifts; upwind with a limited anti-diffusive transfer elsewhere),
-    fused into one loop. ``hi[K-1]`` is ignored (no pivot above the top).
+    fused into one loop. ``G_att`` (per unit S) and ``G_det`` are the attachment and
+    detachment rates per cluster at each pivot (:mod:`granmix.rates`). ``hi[K-1]`` is
+    ignored (no pivot above the top).
     """
     K = C.shape[0]
     dS = 0.0
     for k in range(K):
-        g = G[k]
-        m = (att * S - det) * g
-        V = (att * S + det) * g
+        m = S * G_att[k] - G_det[k]
+        V = S * G_att[k] + G_det[k]
         top = k == K - 1
         if top:
             up = 0.0
