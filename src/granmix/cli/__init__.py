@@ -149,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
                 return int(args._run(args) or 0)
         except GranmixError as exc:
             return _fail(prog, exc)
+        except KeyboardInterrupt as exc:  # a command's own handler turned a signal into this
+            return _interrupted(prog, exc)
         except OSError as exc:
             if exc.filename is None and exc.errno not in _ENVIRONMENT_ERRNOS:
                 return _bug(prog, exc, debug)
@@ -165,6 +167,19 @@ def main(argv: list[str] | None = None) -> int:
 #: OSErrors without a file name that the environment, not granmix, causes.
 _ENVIRONMENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM,
                        errno.EPIPE, errno.EMFILE, errno.ENFILE}
+
+
+def _interrupted(prog: str, exc: KeyboardInterrupt) -> int:
+    """End the workers and report an interrupt that unwound as KeyboardInterrupt."""
+    import signal
+
+    from .common import end_workers
+
+    signum = signal.SIGTERM if str(exc) == f"signal {int(signal.SIGTERM)}" else signal.SIGINT
+    n = end_workers()
+    note = f"; ended {n} worker process(es)" if n else ""
+    print(f"{prog}: interrupted by {signum.name}{note}", file=sys.stderr)
+    return 128 + int(signum)
 
 
 def _fail(prog: str, exc) -> int:

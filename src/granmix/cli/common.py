@@ -286,29 +286,25 @@ def _alive(pid: int) -> bool:
 
 
 def end_workers(grace: float = WORKER_GRACE) -> int:
-    """Terminate every descendant process (pool workers, Dask nannies and workers).
+    """End every descendant process (pool workers, Dask nannies and workers) at once.
 
-    SIGTERM first; whatever still runs after ``grace`` seconds is killed. Returns how many
-    processes were ended.
+    All are first frozen (SIGSTOP), so that none reacts to another's end (a Dask nanny would
+    log and restart its worker), then killed (SIGKILL); workers hold no state worth saving.
+    Returns how many processes were ended; waits up to ``grace`` seconds for them to go.
     """
     ended: set[int] = set()
     for _ in range(3):  # a pool may start a replacement while we stop the others
         pids = [p for p in descendants() if p not in ended]
         if not pids:
             break
-        for p in pids:
-            with contextlib.suppress(OSError):
-                os.kill(p, signal.SIGTERM)
-        ended.update(pids)
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(_alive(p) for p in pids):
-            time.sleep(0.02)
-        for p in pids:
-            if _alive(p):
+        for sig in (signal.SIGSTOP, signal.SIGKILL):
+            for p in pids:
                 with contextlib.suppress(OSError):
-                    os.kill(p, signal.SIGKILL)
-    for p in ended:
-        _alive(p)
+                    os.kill(p, sig)
+        ended.update(pids)
+    deadline = time.monotonic() + grace
+    while time.monotonic() < deadline and any(_alive(p) for p in ended):
+        time.sleep(0.02)
     return len(ended)
 
 
