@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args
+from .common import (
+    FIGURE_EXTENSIONS,
+    add_model_arguments,
+    add_theta_arguments,
+    bounded_int,
+    model_from_args,
+    output_file,
+    theta_from_args,
+)
 
 #: Output formats by file suffix.
 FORMATS = {".nc": "NetCDF", ".csv": "CSV"}
@@ -24,7 +32,7 @@ def add_parser(sub):
                     "  granmix distribution --nu 1 --lam 0 --theta-max 1e4 --log --points 60 \\\n"
                     "      -o fig5.nc --figure fig5.png")
     add_model_arguments(p)
-    add_theta_arguments(p, default_max=1e4)
+    add_theta_arguments(p, default_max=1e4, max_points=10**4)  # rows of a (theta, size) array
     p.set_defaults(_theta_default=1e4)
     g = p.add_argument_group("discretisation (defaults: those of the discrete solver)")
     g.add_argument("--mode", choices=("sectional", "full"), default=None,
@@ -33,12 +41,12 @@ def add_parser(sub):
     g.add_argument("--accuracy", type=float, default=None,
                    help="relative accuracy of C0, C1, C2 (default 1e-3): the section density "
                         "is doubled until the difference from half of it meets it")
-    g.add_argument("--exact-max", type=int, default=None,
+    g.add_argument("--exact-max", type=bounded_int(5000), default=None,
                    help="largest cluster size resolved exactly (sectional mode; default 32)")
     g.add_argument("--sections-per-doubling", type=int, default=None,
                    help="fix the section pivots per factor of two in size above --exact-max "
                         "instead of choosing them from --accuracy")
-    g.add_argument("--max-size", type=int, default=None,
+    g.add_argument("--max-size", type=bounded_int(2**50), default=None,
                    help="fix the largest cluster size on the grid (default: it starts at 8 x "
                         "the initial size and grows during the integration as mass "
                         "approaches it); a fixed top that the mass reaches is a warning")
@@ -54,10 +62,12 @@ def add_parser(sub):
                         "faster for large grids, about 100 MB more memory")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", metavar="FILE", default="distribution.nc",
+                   type=output_file(*FORMATS),
                    help="distribution file: .nc (NetCDF: dims theta, size, with the moments "
                         "and metadata) or .csv (one row per theta and size: theta, size, "
                         "width, C)")
     o.add_argument("--figure", metavar="FILE.png", default=None,
+                   type=output_file(*FIGURE_EXTENSIONS),
                    help="also draw the distribution's evolution to this file (.png, .pdf, .svg)")
     o.add_argument("--strict", action="store_true",
                    help="exit with status 1 when the result is not a success (a truncated "

@@ -8,7 +8,7 @@ import textwrap
 from .. import io
 from ..errors import ParameterError
 from ..sweep import MEASURES, parameter_map, parse_axis
-from .common import add_model_arguments, model_from_args
+from .common import FIGURE_EXTENSIONS, add_model_arguments, model_from_args, output_file
 
 
 def add_parser(sub):
@@ -60,7 +60,8 @@ def add_parser(sub):
     o.add_argument("--resume", action="store_true",
                    help="complete the interrupted Zarr store given by -o, skipping the chunks "
                         "it already holds")
-    o.add_argument("--plot", default=None, metavar="FILE", help="write a figure (PNG or SVG)")
+    o.add_argument("--plot", default=None, metavar="FILE", type=output_file(*FIGURE_EXTENSIONS),
+                   help="write a figure (PNG or SVG)")
     return p
 
 

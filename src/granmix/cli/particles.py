@@ -6,7 +6,10 @@ import argparse
 
 from ..errors import ParameterError
 from ..particles.noise import DEFAULT_RELABELS
-from .common import warn
+from .common import FIGURE_EXTENSIONS, bounded_int, finite_float, output_file, warn
+
+#: Most random relabellings per snapshot (each costs one cluster search).
+MAX_RELABELS = 1000
 
 DESCRIPTION = """\
 Measure the tracer clusters in particle snapshots (LAMMPS/LIGGGHTS text dumps, plain or .gz,
@@ -52,6 +55,8 @@ def _types(text: str) -> list[int]:
             from None
     if not out:
         raise ParameterError("--tracer-type needs at least one type")
+    if any(abs(t) > 2**62 for t in out):
+        raise ParameterError(f"--tracer-type values must be LAMMPS atom types, got {text!r}")
     return out
 
 
@@ -66,44 +71,46 @@ def add_parser(sub):
     p.add_argument("--tracer-type", "-T", required=True, metavar="T[,T2...]",
                    default=argparse.SUPPRESS, help="particle type(s) that are tracers")
     g = p.add_argument_group("analysis")
-    g.add_argument("--dt", type=float, default=None, metavar="SECONDS",
+    g.add_argument("--dt", type=finite_float, default=None, metavar="SECONDS",
                    help="time per timestep; t = (step - first step) x dt. None: t is the "
                         "files' own time if they have one (ITEM: TIME, a table's t), else "
                         "in timesteps")
-    g.add_argument("--time-origin", type=float, default=None, metavar="STEP",
+    g.add_argument("--time-origin", type=finite_float, default=None, metavar="STEP",
                    help="step (or time, for files with their own time) at which t = 0; "
                         "None: the first snapshot (the model's initial state)")
-    g.add_argument("--contact-factor", "-F", type=float, default=1.05, metavar="F",
+    g.add_argument("--contact-factor", "-F", type=finite_float, default=1.05, metavar="F",
                    help="particles touch when their centre distance is below F (r_i + r_j)")
-    g.add_argument("--relabels", "-R", type=int, default=DEFAULT_RELABELS, metavar="R",
+    g.add_argument("--relabels", "-R", type=bounded_int(MAX_RELABELS),
+                   default=DEFAULT_RELABELS, metavar="R",
                    help="random relabellings per snapshot for the random-mixture baseline "
                         "and the sigma_* columns (>= 2); the default keeps the baseline's "
                         "share of sigma_S below a third for S <= 1.2 (R >= 8 S^2)")
-    g.add_argument("--period", type=float, default=None, metavar="SECONDS",
+    g.add_argument("--period", type=finite_float, default=None, metavar="SECONDS",
                    help="period of one drum revolution, in the unit of t: adds the column "
                         "revolutions = t / period")
     g.add_argument("--lump-size", type=int, default=None, metavar="TRACERS",
                    help="tracers in the initial lump, written to the metadata for granmix "
                         "fit (C0_0 = 1/TRACERS); None: the largest cluster of the first "
                         "snapshot")
-    g.add_argument("--seed", type=int, default=0,
+    g.add_argument("--seed", type=bounded_int(2**63 - 1, low=0), default=0,
                    help="seed of the random relabellings")
-    g.add_argument("--cell", type=float, default=None, metavar="SIZE",
+    g.add_argument("--cell", type=finite_float, default=None, metavar="SIZE",
                    help="edge of the cubic grid cells for the Lacey and Danckwerts indices "
                         "[length unit of the files]; None: 3 mean particle diameters, "
                         "about 30 particles per cell in a dense bed")
     g.add_argument("--min-cell-count", type=int, default=1, metavar="N",
                    help="leave grid cells with fewer particles out of the indices")
-    g.add_argument("--radius", type=float, default=None,
+    g.add_argument("--radius", type=finite_float, default=None,
                    help="radius of every particle, for files without a radius or diameter "
                         "column")
     o = p.add_argument_group("output (all files are written, or none)")
-    o.add_argument("-o", "--output", metavar="FILE", default=None,
+    o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="CSV time series; None: stdout")
-    o.add_argument("--netcdf", metavar="FILE", default=None,
+    o.add_argument("--netcdf", metavar="FILE", default=None, type=output_file(".nc"),
                    help="cluster size distributions over time, NetCDF: cluster_count(step, "
                         "size) and its random baseline cluster_count_random")
     o.add_argument("--figure", metavar="FILE", default=None,
+                   type=output_file(*FIGURE_EXTENSIONS),
                    help="summary figure (.png, .pdf, .svg): measures and baselines against "
                         "time, size distributions, one snapshot coloured by cluster")
     o.add_argument("--no-progress", action="store_true",

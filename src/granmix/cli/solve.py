@@ -11,8 +11,16 @@ import argparse
 
 from .. import io, physical
 from ..errors import GranmixError
+from ..metrics import polydispersity_note
 from ..solvers import METHODS, get_solver, solve
-from .common import add_model_arguments, add_theta_arguments, model_from_args, theta_from_args, warn
+from .common import (
+    add_model_arguments,
+    add_theta_arguments,
+    model_from_args,
+    output_file,
+    theta_from_args,
+    warn,
+)
 
 #: Help of options that a solver still declares as a bare default (no :class:`Option`).
 UNDECLARED_HELP = {
@@ -114,13 +122,15 @@ def add_parser(sub):
             kw["choices"] = choices
         elif kinds <= {"float", "int", "seed"}:
             kw["type"] = _number
+        elif kinds == {"output"}:  # a file to write: checked before the solve
+            kw["type"] = output_file()
         g.add_argument(flag, metavar=name.upper(), **kw)
     physical.add_cli_arguments(p)
     p.set_defaults(_defaults={a.dest: a.default for a in p._actions})
     o = p.add_argument_group("output")
     o.add_argument("--format", choices=("csv", "json"), default="csv",
                    help="csv: one row per theta at full precision; json: columns and metadata")
-    o.add_argument("-o", "--output", metavar="FILE", default=None,
+    o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="write to FILE (atomically) instead of stdout")
     o.add_argument("--strict", action="store_true",
                    help="exit with status 1 when the result is not a success (a truncated "
@@ -170,6 +180,9 @@ def report_limits(result) -> None:
         runs = result.settings.get("runs", "?")
         warn(f"{extinct} of {runs} run(s) lost their last cluster within the grid: their "
              "C0 and C1 are 0 afterwards (counted as zeros in the means)")
+    if result.C2 is not None and (note := polydispersity_note(result.polydispersity,
+                                                               result.theta)):
+        warn(note)
     if result.dispersal_time is not None:
         warn(f"all cluster mass dispersed at theta = {result.dispersal_time:.10g} "
              "(continuous model, lam = 0, C1_0 < 1); C1 = 0 after it")

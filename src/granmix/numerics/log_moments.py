@@ -99,3 +99,10 @@ def second_moment_log_rate(model: MixingModel, log_c0, log_c1, log_c2):
         agg = aggregation_rate(r) * np.exp(2 * log_c1 - log_c2)
     kb = r.beta * (model.g(2) - 1.0)
     return ((att + det) * lam_over_c2 + 2 * (att - det) * lam1_over_c2 + agg + kb)
+
+
+def negligible_span(t_end: float, rates) -> bool:
+    """Whether a span ``[0, t_end]`` is too short for log-moments changing at ``rates`` to
+    move off their initial values (θ below 1e-250 and a change under 1e-30)."""
+    rate = float(np.max(np.abs(np.asarray(rates, dtype=float)), initial=0.0))
+    return t_end < 1e-250 and not t_end * rate >= 1e-30

@@ -46,15 +46,16 @@ equation (NOTES.md) with these closed-form coefficients, in log variables.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..model import MixingModel
 from ..numerics.log_moments import (  # noqa: F401 - re-exported: they were defined here
     dispersal_integral,
     log_mass_from_integral,
     mass_from_integral,
+    negligible_span,
     phi,
     second_moment_log_rate,
 )
@@ -141,7 +142,10 @@ def dispersal_time(model: MixingModel) -> float | None:
         return None
     r = model.rates()
     alpha, gain, c00 = r.alpha, breakage_cluster_gain(r), r.c00
-    e = math.expm1(alpha * i_d) / alpha if alpha > 0 else i_d  # E at dispersal
+    try:
+        e = math.expm1(alpha * i_d) / alpha if alpha > 0 else i_d  # E at dispersal
+    except OverflowError:  # e^{α I_d} beyond the float range: dispersal never comes
+        return math.inf
     if math.isinf(e):
         return math.inf
     x = e / c00  # (e^{bθ} - 1)/b
@@ -197,7 +201,8 @@ class AnalyticSolver(Solver):
 def second_moment_linear(model, theta, t_disp, rtol):
     """Integrate ln C2 with closed-form C0, C1 (ν = 0); zero after dispersal."""
     t_end = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
-    c20 = model.c10 ** 2 / model.c00
+    log_c20 = 2.0 * math.log(model.c10) - math.log(model.c00)  # C1_0^2 may underflow
+    c20 = math.exp(log_c20) if log_c20 < 709.0 else math.inf
     out = np.zeros_like(theta)
     if t_end <= 0:
         out[theta == 0] = c20
@@ -208,16 +213,56 @@ def second_moment_linear(model, theta, t_disp, rtol):
                                        log_mass(model, t), w[0])]
 
     inside = theta <= t_end
-    sol = solve_ivp(rhs, (0.0, t_end), [math.log(c20)], method="LSODA", rtol=rtol,
-                    atol=rtol, t_eval=theta[inside], dense_output=False)
-    if not sol.success:  # pragma: no cover - numerical failure is reported, not hidden
-        raise RuntimeError(f"C2 integration failed: {sol.message}")
+    if negligible_span(t_end, rhs(0.0, [log_c20])):
+        out[inside] = c20  # C2 is constant to rounding over a span of θ ~ 1e-300
+        return out, {"nfev_C2": 1}
+    log_c2, nfev = bounded_lsoda(rhs, t_end, log_c20, theta[inside], rtol)
     with np.errstate(over="ignore", under="ignore"):
-        out[inside] = np.exp(sol.y[0])
+        out[inside] = np.exp(log_c2)
     out[theta == 0] = c20
+    if np.isnan(out).any():
+        reached = float(theta[inside][np.isnan(out[inside])][0])
+        warnings.warn(f"C2 left out: its integration stopped after {C2_MAX_STEPS} steps "
+                      f"before theta = {reached:.6g} (a grid reaching far past the dynamics)",
+                      UserWarning, stacklevel=2)
+        return None, {"nfev_C2": nfev}
     if t_disp is not None:
         out[theta >= t_disp] = 0.0
-    return out, {"nfev_C2": int(sol.nfev)}
+    return out, {"nfev_C2": nfev}
+
+
+#: Most LSODA steps of the C2 integration; beyond them C2 is reported missing (NaN).
+C2_MAX_STEPS = 5_000
+
+
+def bounded_lsoda(rhs, t_end: float, y0: float, t_eval, rtol: float):
+    """Integrate the scalar ``rhs`` with LSODA for at most :data:`C2_MAX_STEPS` steps.
+
+    Returns (values at ``t_eval``, NaN past where it stopped; number of evaluations). A
+    stationary solution far in θ (θ ~ 1e50) costs too many steps at rtol ~ 1e-13; the
+    bound turns that hang into missing values with a warning.
+    """
+    from scipy.integrate import LSODA
+
+    t_eval = np.asarray(t_eval, dtype=float)
+    out = np.full(t_eval.size, np.nan)
+    solver = LSODA(rhs, 0.0, [y0], t_end, rtol=rtol, atol=rtol)
+    j = 0
+    while j < t_eval.size and t_eval[j] <= 0.0:
+        out[j] = y0
+        j += 1
+    for _ in range(C2_MAX_STEPS):
+        if solver.status != "running" or j >= t_eval.size:
+            break
+        solver.step()
+        if solver.status == "failed":
+            break
+        dense = solver.dense_output()
+        k = j + int(np.searchsorted(t_eval[j:], solver.t, side="right"))
+        if k > j:
+            out[j:k] = dense(t_eval[j:k])[0]
+            j = k
+    return out, int(solver.nfev)
 
 
 def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:

@@ -49,6 +49,7 @@ from ..model import MixingModel
 from ..numerics.log_moments import (
     dispersal_integral,
     log_mass_from_integral,
+    negligible_span,
     second_moment_log_rate,
 )
 from ..rates import attachment_rate, breakage_cluster_gain, detachment_rate
@@ -73,7 +74,7 @@ class MomentSystem:
         second = 0.0 if m.lam == 0 else math.log(m.c10)
         state = [math.log(m.c00), second]
         if self.has_c2:
-            state.append(math.log(m.c10 ** 2 / m.c00))
+            state.append(2.0 * math.log(m.c10) - math.log(m.c00))  # C1_0^2 may underflow
         return np.array(state)
 
     def log_moments(self, state: np.ndarray):
@@ -91,9 +92,10 @@ class MomentSystem:
         m = self.model
         log_c0, log_c1, log_c2 = self.log_moments(state)
         with np.errstate(over="ignore", under="ignore"):
-            C0, C1 = math.exp(log_c0), math.exp(log_c1)
+            C0, C1 = float(np.exp(log_c0)), float(np.exp(log_c1))  # inf, not OverflowError
             # d ln C0/dθ = b C^(ν)/C0 - α C0 (Eq. 23)
-            dy = self.gain * (1.0 if m.nu == 0 else math.exp(log_c1 - log_c0)) - self.alpha * C0
+            ratio = float(np.exp(log_c1 - log_c0)) if log_c1 > -math.inf else 0.0  # C1/C0
+            dy = self.gain * (1.0 if m.nu == 0 else ratio) - self.alpha * C0
         if m.lam == 0:
             d1 = C0  # dI/dθ
         else:
@@ -115,7 +117,8 @@ class MomentSystem:
     def horizon_event(self):
         def event(t, state):  # sign of ln(C1/C0), bounded so that C1 -> 0 stays finite
             log_c0, log_c1, _ = self.log_moments(state)
-            return math.tanh(float(log_c1 - log_c0))
+            # + 1e-12: a start at C1 = C0 to rounding is not yet a root (Cavg not below one)
+            return math.tanh(float(log_c1 - log_c0)) + 1e-12
 
         event.terminal = False
         event.direction = -1
@@ -130,6 +133,11 @@ class MomentSystem:
         event.terminal = True
         event.direction = -1
         return event
+
+
+def _never(t, state):
+    """An event that never fires (in place of one whose root is the initial state)."""
+    return 1.0
 
 
 class _OverBudget(Exception):
@@ -184,15 +192,19 @@ class MomentSolver(Solver):
 
     def _solve(self, model, theta, rtol, atol, integrator):
         system = MomentSystem(model)
-        events = [system.horizon_event(), system.overflow_event()]
+        state0 = system.initial_state()
+        lc0, lc1, _ = system.log_moments(state0)
+        at_horizon = lc1 - lc0 < -1e-12  # starting below one particle per cluster
+        events = [_never if at_horizon else system.horizon_event(), system.overflow_event()]
         if system.i_disp is not None:
             events.append(system.dispersal_event())
         t_end = float(theta[-1])
-        state0 = system.initial_state()
         n = len(state0)
         states = np.empty((n, theta.size))
         nfev = njev = 0
         horizon = t_disp = None
+        if t_end > 0 and negligible_span(t_end, system.rhs(0.0, state0)):
+            t_end = 0.0  # nothing changes to rounding over so short a span (θ ~ 1e-300)
         if t_end > 0:
             sol, integrator = self._integrate(system, state0, t_end, rtol, atol, events,
                                               integrator)
@@ -225,7 +237,7 @@ class MomentSolver(Solver):
                     arr[gone] = 0.0
             status = DISPERSED
             message = f"cluster mass reached zero at theta = {t_disp:.12g}"
-        if horizon is None and C1[0] < C0[0]:
+        if horizon is None and (C1[0] < C0[0] or at_horizon):
             horizon = 0.0
         fields = truncate_overflow(dict(theta=theta, C0=C0, C1=C1, C2=C2, status=status,
                                         message=message))
