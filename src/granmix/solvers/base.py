@@ -219,6 +219,8 @@ def default_theta_min(theta_max: float, model: MixingModel | None = None) -> flo
         rate = fastest_initial_rate(model.rates())
         if rate > 0 and math.isfinite(rate):
             tmin = min(tmin, LOG_GRID_LEAD / rate)
+    if not tmin > 0.0:  # a θ_max near the bottom of the float range: the smallest float
+        tmin = math.ulp(0.0)
     return tmin
 
 
