@@ -15,6 +15,7 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from granmix.cli import main as cli_main
@@ -129,7 +130,7 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     driver.execute_script("gx.model('tabs').active = 3")
     time.sleep(0.3)
     shadow_input(driver, "upload", "input[type=file]").send_keys(str(DATA))
-    measured = np.genfromtxt(DATA, delimiter=",", names=True, comments="#")
+    measured = pd.read_csv(DATA, comment="#")  # the first line may hold the series' metadata
     browser.wait_for(driver, "return gx.model('data_C1').data.theta.length == "
                              f"{len(measured)}")
     overlay = np.array(driver.execute_script("return gx.column('data_C1', 'y')"))

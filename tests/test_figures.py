@@ -95,7 +95,7 @@ def test_snapshot_panel_has_units_and_a_cluster_key(tmp_path, with_dt):
 
     files = sorted(example_data.path("drum").glob("dump*.gz"))[:12]
     kw = {"dt": 2e-5} if with_dt else {}
-    series = analyze_particles(files, 2, relabels=1, seed=1, **kw)
+    series = analyze_particles(files, 2, relabels=2, seed=1, **kw)
     fig = plot_series(series)
     assert isinstance(fig, Figure)
     snap = fig.axes[5]
