@@ -109,3 +109,17 @@ def test_lam23_rows_are_labelled():
 
     assert figures.row_labels(settings.FIGURES["fig_lam23"]) == [r"$\nu = 0$", r"$\nu = 1$"]
     assert figures.row_labels(settings.FIGURES["fig3"]) is None  # one family per panel
+
+
+def test_fit_figure_titles_what_it_plots_and_gives_the_time_unit(tmp_path):
+    """The S panel plots 1 - S and says so; the time axis carries the series' unit."""
+    from granmix import example_data
+    from granmix.fit import fit, read_series
+    from granmix.plotting.fit import plot_fit
+
+    series = read_series(example_data.path("drum-series"), quantities=("S",))
+    report = fit(series, cases="1:0", onset=0.0)
+    fig = plot_fit(report, tmp_path / "fit.png")
+    assert isinstance(fig, Figure) and (tmp_path / "fit.png").stat().st_size > 0
+    assert fig.axes[0].get_title().startswith("1 - S")
+    assert fig.axes[1].get_xlabel().endswith("[s]")

@@ -6,6 +6,10 @@ import numpy as np
 
 from . import pyplot
 
+#: Panel titles: what is plotted, which for S is the intensity 1 - S.
+TITLES = {"S": "1 - S (intensity, from S)", "intensity": "intensity C1",
+          "scale": "scale of segregation", "clusters": "cluster number C0"}
+
 YLABELS = {
     "S": r"intensity of segregation $1 - S$",
     "intensity": r"intensity of segregation $C^{(1)}$",
@@ -27,6 +31,14 @@ def check_plot_path(path) -> str:
         raise GranmixError(f"cannot write the figure {text}: give an extension among "
                            f"{', '.join(sorted(formats))}")
     return suffix
+
+
+def time_label(series) -> str:
+    """The time axis' label with its unit: the metadata's ``time_unit`` where the series has
+    one (``granmix particles`` writes it), else the column's name alone, said to be as given."""
+    unit = (getattr(series, "metadata", None) or {}).get("time_unit")
+    unit = f"[{unit}]" if unit else "(units of the data)"
+    return f"time {series.time_column} {unit}"
 
 
 def plot_fit(report, path=None, *, figsize=None):
@@ -97,12 +109,14 @@ def plot_fit(report, path=None, *, figsize=None):
         ax.set_yscale("linear" if linear else "log")
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_ylabel(YLABELS[ch.quantity])
-        title = ch.quantity if ch.column == ch.quantity else f"{ch.quantity} (column {ch.column})"
+        title = TITLES.get(ch.quantity, ch.quantity)
+        if ch.column != ch.quantity:
+            title += f" (column {ch.column})"
         ax.set_title(title, fontsize="medium")
         axr.axhline(0.0, color="0.6", lw=0.8)
         axr.set_xscale("log")
         axr.xaxis.set_minor_formatter(NullFormatter())
-        axr.set_xlabel(f"time {series.time_column}")
+        axr.set_xlabel(time_label(series))
         axr.set_ylabel(("(model - data)" if linear else "residual of ln z")
                        + (" / sigma" if series.has_sigma else " / s"))
         if j == 0:
@@ -113,5 +127,7 @@ def plot_fit(report, path=None, *, figsize=None):
     suffix = check_plot_path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=suffix, dpi=150)
+    plt.close(fig)  # written: free pyplot's reference, the caller still gets the Figure
+    return fig
     plt.close(fig)
     return None
