@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint docs clean fuzz
+.PHONY: run test test-system bench lint docs clean fuzz
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -21,6 +21,10 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# the end-to-end checks in a real browser (Debian's chromium and chromium-driver)
+test-system: $(STAMP)
+	GRANMIX_SYSTEM=1 $(BIN)/python -m pytest -q -m system
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

@@ -23,7 +23,8 @@ from granmix.errors import GranmixError
 from granmix.explore import browser
 
 REASON = browser.missing_browser()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"no headless browser: {REASON}")
+pytestmark = [pytest.mark.system,
+              pytest.mark.skipif(REASON is not None, reason=f"no headless browser: {REASON}")]
 
 
 

@@ -50,7 +50,7 @@ rc = main(["particles", "drum/dump*.liggghts.gz", "--tracer-type", "2", "--dt", 
 
 import pandas as pd
 
-series = pd.read_csv("series.csv")
+series = pd.read_csv("series.csv", comment="#")  # line 1: the metadata that fit reads
 series[["t", "n_clusters", "mean_cluster_size", "S", "scale", "lacey"]].iloc[::5]
 
 # %%

@@ -69,7 +69,7 @@ fig = plot_map(ds, measures=("mixing_time", "horizon"))
 # %%
 from distributed import LocalCluster
 
-with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                   dashboard_address=None) as cluster:
     on_dask = parameter_map(base, axes, theta_max=1e5, points=200,
                             scheduler=cluster.scheduler_address, progress=False)
