@@ -109,6 +109,8 @@ def _readme_data_commands():
         for line in block.splitlines():
             if not line.startswith("granmix ") or "&&" in line:
                 continue
+            if line.startswith("granmix explore"):  # a server that runs until stopped: its
+                continue                             # --data is tested in the real browser
             if re.search(r"drum/|drum_series\.csv|curve\.csv|series\.csv", line):
                 cmds.append(shlex.split(line, comments=True)[1:])
     return cmds
