@@ -24,6 +24,9 @@ from ..errors import ParameterError
 from ..kernels import KERNELS
 from ..model import PROCESSES, MixingModel
 
+#: MixingModel with every parameter at its default: the explorer starts there.
+_MODEL_DEFAULTS = MixingModel()
+
 #: Methods of the method menu; ``auto`` as in ``granmix solve``.
 METHOD_CHOICES = ("auto", "analytic", "moments", "qmom", "discrete", "kmc")
 #: Methods that run in a separate process, with a progress indicator and a cancel button.
@@ -68,19 +71,20 @@ class ExploreState:
         θ at which the size distribution of the discrete method is shown.
     """
 
-    alpha: float = 10.0
-    beta: float = 0.05
-    daughters: int = 2
-    nu: float = 0.0
-    lam: float = 0.0
-    kernel: str = "product"
-    q: float = 1.0
-    c00: float = 1e-4
-    c10: float = 1.0
-    detachment: bool = True
-    attachment: bool = True
-    aggregation: bool = True
-    breakage: bool = True
+    # the model's parameters start at MixingModel's own defaults (defined there, once)
+    alpha: float = _MODEL_DEFAULTS.alpha
+    beta: float = _MODEL_DEFAULTS.beta
+    daughters: int = _MODEL_DEFAULTS.daughters
+    nu: float = _MODEL_DEFAULTS.nu
+    lam: float = _MODEL_DEFAULTS.lam
+    kernel: str = _MODEL_DEFAULTS.kernel
+    q: float = _MODEL_DEFAULTS.q
+    c00: float = _MODEL_DEFAULTS.c00
+    c10: float = _MODEL_DEFAULTS.c10
+    detachment: bool = _MODEL_DEFAULTS.detachment
+    attachment: bool = _MODEL_DEFAULTS.attachment
+    aggregation: bool = _MODEL_DEFAULTS.aggregation
+    breakage: bool = _MODEL_DEFAULTS.breakage
     method: str = "auto"
     particles: float = 1e5
     runs: int = 8
