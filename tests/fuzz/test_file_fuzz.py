@@ -31,19 +31,26 @@ def time_limit():
     signal.signal(signal.SIGALRM, old)
 
 
+def _snapshots_or_refused(reader, text, name):
+    """The reader's snapshots, each with finite positions and radii > 0, or [] when it refused
+    the text with an error naming the file. Any warning fails the test."""
+    try:
+        snaps = reader(text.encode(), name)
+    except GranmixError as exc:
+        assert name in str(exc)
+        return []
+    for s in snaps:
+        assert np.isfinite(s.positions).all() and (s.radius > 0).all()
+    return snaps
+
+
 @given(text=mutated_text(DUMP))
 @example(text=DUMP.replace(" ", "\t"))
 @example(text=DUMP.replace("ITEM: TIMESTEP\n0", "ITEM: TIME\ninf\nITEM: TIMESTEP\n0"))
 def test_mutated_dump(text, time_limit):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        try:
-            snaps = parse_dump(text.encode(), "m.dump")
-        except GranmixError as exc:
-            assert "m.dump" in str(exc)
-            return
-        for s in snaps:
-            assert np.isfinite(s.positions).all() and (s.radius > 0).all()
+        for s in _snapshots_or_refused(parse_dump, text, "m.dump"):
             assert s.time is None or np.isfinite(s.time)
             tracer = s.types == 2
             try:
@@ -62,13 +69,7 @@ TABLE = "step,id,type,x,y,z,radius\n" + "".join(
 def test_mutated_particle_table(text, time_limit):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        try:
-            snaps = parse_table(text.encode(), "m.csv")
-        except GranmixError as exc:
-            assert "m.csv" in str(exc)
-            return
-        for s in snaps:
-            assert np.isfinite(s.positions).all() and (s.radius > 0).all()
+        _snapshots_or_refused(parse_table, text, "m.csv")
 
 
 @given(text=mutated_text(csv_series_text()))
