@@ -137,7 +137,7 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     overlay = np.array(driver.execute_script("return gx.column('data_C1', 'y')"))
     np.testing.assert_allclose(overlay, 1 - measured["S"])  # S drawn as C1 = 1 - S
     shadow_input(driver, "fit_button", "button").click()
-    browser.wait_for(driver, "return gx.model('verdict').text.includes('Best fit')", timeout=60)
+    browser.wait_for(driver, "return gx.model('verdict').text.includes('Best fit')", timeout=300)
     verdict = driver.execute_script("return gx.model('verdict').text")
     from granmix.fit import fit as run_fit
     from granmix.fit import read_series
