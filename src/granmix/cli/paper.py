@@ -18,6 +18,9 @@ def add_parser(sub):
                     "the paper's text, and write into DIR:\n"
                     "  fig2..fig6.png/.svg  figures; fig_lam23: lambda = 2/3 (beyond the paper)\n"
                     "  table1.csv/.md       Table 1: theory and measured exponents, rates, limits\n"
+                    "  table1_particle_resolved.csv\n"
+                    "                       Table 1's laws in the particle-resolved model, with\n"
+                    "                       a finite-batch (kmc, P = 1e6) check (with the checks)\n"
                     "  index.html           self-contained report: figures, Table 1, checks,\n"
                     "                       parameters, the printed paper's typos\n"
                     "  summary.json         parameters, package versions, timings, all numbers")
@@ -27,8 +30,12 @@ def add_parser(sub):
                    help="comma-separated subset of figures to draw, e.g. fig2,fig5 "
                         "(default: all; Table 1 and the checks always run)")
     p.add_argument("--no-checks", action="store_true",
-                   help="skip the checks of the claims of the paper's text (about half the "
-                        "run time); figures and Table 1 are still made")
+                   help="skip the checks of the claims of the paper's text and the "
+                        "particle-resolved Table 1 (most of the run time); figures and "
+                        "Table 1 are still made")
+    p.add_argument("--no-particle-resolved", action="store_true",
+                   help="skip only the particle-resolved Table 1 (discrete model and kmc "
+                        "check, about a minute); the checks of the text still run")
     p.add_argument("--dpi", type=int, default=110, help="resolution of the PNG figures")
     p.add_argument("--no-svg", action="store_true", help="write PNG figures only")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no closing line")
@@ -42,7 +49,8 @@ def run(args) -> int:
                                                   if k.strip()]
     summary = reproduce(args.out, figures=figures, claims=not args.no_checks, dpi=args.dpi,
                         formats=("png",) if args.no_svg else ("png", "svg"),
-                        progress=False if args.quiet else None)
+                        progress=False if args.quiet else None,
+                        particle_resolved=False if args.no_particle_resolved else None)
     if not args.quiet:
         claims = summary["passed"]["claims"]
         table1 = "within tolerance" if summary["passed"]["table1"] else "OUT OF TOLERANCE"

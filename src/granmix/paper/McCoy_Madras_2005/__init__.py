@@ -6,6 +6,7 @@ The layout follows PySDM's paper examples:
   list, as named data;
 * :mod:`.simulation` — a pure :func:`run` computing every number;
 * :mod:`.claims` — the checks of the claims of the text;
+* :mod:`.particle_resolved` — Table 1's laws measured in the particle-resolved model;
 * :mod:`.figures` — the figures (matplotlib imported there, inside functions);
 * :mod:`.report` — table1.csv, table1.md, index.html and summary.json.
 
@@ -25,7 +26,8 @@ __all__ = ["reproduce", "run", "steps", "settings", "PaperRun"]
 
 
 def reproduce(out="results/paper", *, figures=None, claims: bool = True, dpi: int = 110,
-              formats=("png", "svg"), progress: bool | None = None) -> dict:
+              formats=("png", "svg"), progress: bool | None = None,
+              particle_resolved: bool | None = None) -> dict:
     """Recompute the paper and write its figures, Table 1 and the report into ``out``.
 
     Parameters
@@ -45,6 +47,9 @@ def reproduce(out="results/paper", *, figures=None, claims: bool = True, dpi: in
     progress : bool or None
         Show a tqdm progress bar on stderr: True always, False never, None when stderr is
         a terminal.
+    particle_resolved : bool or None
+        Measure Table 1's laws in the particle-resolved model with a finite-batch check
+        (:mod:`.particle_resolved`; about a minute). None: when ``claims`` is true.
 
     Returns
     -------
@@ -70,7 +75,7 @@ def reproduce(out="results/paper", *, figures=None, claims: bool = True, dpi: in
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise GranmixError(f"cannot create output directory {out}: {exc.strerror}") from None
-    total = steps(keys, claims=claims) + len(keys) + 1
+    total = steps(keys, claims=claims, particle_resolved=particle_resolved) + len(keys) + 1
     disable = None if progress is None else not progress
     timings = {}
     t_start = time.perf_counter()
@@ -81,7 +86,7 @@ def reproduce(out="results/paper", *, figures=None, claims: bool = True, dpi: in
             bar.update(1)
 
         t0 = time.perf_counter()
-        result = run(keys, claims=claims, progress=tick)
+        result = run(keys, claims=claims, progress=tick, particle_resolved=particle_resolved)
         timings["compute"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         files = figures_mod.save_figures(result, out, dpi=dpi, formats=formats, tick=tick)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ... import io
+from . import particle_resolved as PR
 from . import settings as S
 from .figures import panel_caption
 
@@ -100,6 +101,91 @@ def table1_markdown(run) -> str:
                      f"{'yes' if r.passed else 'no'} |")
     lines += ["", TABLE1_NOTE, ""]
     return "\n".join(lines)
+
+
+def table1_particle_resolved_csv(run) -> str:
+    """``nu,lam,quantity,kind,value,window_lo,window_hi``: Table 1's laws in the
+    particle-resolved model (kind: power, exp_rate or plateau; C^avg in particles)."""
+    rows = PR.rows(run.particle_resolved)
+    return io.table_to_csv({k: (np.array([r[k] for r in rows]) if k not in ("quantity", "kind")
+                                else [r[k] for r in rows])
+                            for k in ("nu", "lam", "quantity", "kind", "value", "window_lo",
+                                      "window_hi")})
+
+
+PR_KIND_TEXT = {"power": "power law, exponent", "exp_rate": "exponential, rate",
+                "plateau": "levels off at", "limit": "levels off at"}
+
+PR_NOTE = (
+    "Particle-resolved: the integer-size population balance (method discrete, sectional) at "
+    "the paper's base parameters and C^avg_0 = 10^4. Each late window ends where C^(0) has "
+    "fallen to 1e-20 of its maximum and spans a factor 3 in θ; a quantity levels off when "
+    "ln y varies by less than 1e-3 there, and is otherwise a power law or an exponential, "
+    "whichever straight line (ln y against ln θ or against θ) fits better. C^avg is in "
+    "particles; the moment model's entry for it is Table 1's law for C^avg/C^avg_0. Once "
+    "clusters are rare, aggregation stops and S = C^(1)_0: what is left is linear in the "
+    "cluster numbers, and its leading eigenpair makes every C_i decay at one rate and fixes "
+    "the mean cluster size.")
+
+
+def _pr_kmc_cell(c, info) -> str:
+    if c is None:
+        return "—"
+    ok = _verdict(c.agrees, "agrees", "differs")
+    return (f"θ ∈ [{c.window[0]:.4g}, {c.window[1]:.4g}] ({info['clusters_per_batch'][0]:.0f} "
+            f"→ {info['clusters_per_batch'][1]:.0f} clusters per batch): kmc {c.kmc:.4g} ± "
+            f"{c.se:.2g}, discrete {c.discrete:.4g} (z = {c.z:+.2f}, {ok}); the discrete "
+            f"curve there: {c.discrete_kind}")
+
+
+def _table1_pr_html(run) -> str:
+    cases = run.particle_resolved
+    if not cases:
+        return ("<p>Not measured in this run (the particle-resolved section runs with the "
+                "checks of the text).</p>")
+    cfg = S.TABLE1_PARTICLE_RESOLVED["kmc"]
+    body = ""
+    for c in cases:
+        checks = {k.quantity: k for k in c.kmc}
+        for q, f in c.laws.items():
+            law = c.moment_laws[q]
+            body += (f"<tr><td>{c.nu:g}</td><td>{c.lam:g}</td><td>{_e(PR.QUANTITIES[q])}</td>"
+                     f"<td>{_e(law.text)} ({_e(PR_KIND_TEXT[law.kind])} {law.value:.6g})</td>"
+                     f"<td>{_e(PR_KIND_TEXT[f.kind])} {f.value:.6g}</td>"
+                     f"<td>[{f.window[0]:.4g}, {f.window[1]:.4g}]</td>"
+                     f"<td>{_e(_pr_kmc_cell(checks.get(q), c.kmc_info))}</td></tr>")
+    dep = ""
+    for c in cases:
+        cells = ""
+        for d in c.departures:
+            if d["theta"] is None:
+                cells += "<td>never</td>"
+                continue
+            extra = (f" (coarser sections: {d['theta_coarse']:.4g}); C^avg there "
+                     f"{d['cavg_discrete']:.4g} discrete, {d['cavg_moments']:.4g} moments"
+                     if "cavg_discrete" in d else "")
+            cells += f"<td>{d['theta']:.4g}{_e(extra)}</td>"
+        h = run.horizons.get(f"nu={c.nu:g},lam={c.lam:g}")
+        dep += (f"<tr><td>{c.nu:g}</td><td>{c.lam:g}</td>{cells}"
+                f"<td>{'—' if h is None else f'{h:.4g}'}</td></tr>")
+    heads = "".join(f"<th>θ where C^(0) departs by {lv:.0%}</th>"
+                    for lv in S.TABLE1_PARTICLE_RESOLVED["departures"])
+    n_ok = sum(k.agrees for c in cases for k in c.kmc)
+    n_k = sum(len(c.kmc) for c in cases)
+    mc = (f"Finite batch: the ensemble mean of {cfg['runs']} exact stochastic runs (kmc) of "
+          f"P = {cfg['particles']:.0e} tracers (100 initial clusters of 10^4), over the "
+          f"window where the discrete model holds {cfg['counts'][0]:g} down to "
+          f"{cfg['counts'][1]:g} clusters per batch (later, a batch has lost its clusters). "
+          f"The law of the discrete model is measured the same way on both curves; the Monte "
+          f"Carlo error is the standard error over {cfg['bootstrap']} bootstrap resamples of "
+          f"the runs, and 'agrees' means within {cfg['z_max']:g} of them: {n_ok} of {n_k}.")
+    return (f"<p><b>{_e(PR.sentence(cases))}</b></p><table><tr><th>ν</th><th>λ</th>"
+            f"<th>quantity</th><th>moment model (Table 1)</th><th>particle-resolved</th>"
+            f"<th>window (θ)</th><th>check against kmc</th></tr>{body}</table>"
+            f"<p class='note'>{_e(PR_NOTE)}</p><p class='note'>{_e(mc)}</p>"
+            f"<p>Where the particle-resolved C^(0) leaves the moment model, beside the moment "
+            f"model's validity horizon (C^avg = 1):</p><table><tr><th>ν</th><th>λ</th>{heads}"
+            f"<th>moment horizon</th></tr>{dep}</table>")
 
 
 # --- HTML ---------------------------------------------------------------------------------
@@ -239,6 +325,8 @@ def index_html(run, files: dict, out_dir, timings: dict) -> str:
     ver = versions()
     figs = "".join(_figure_html(run, key, files, out_dir) for key in run.figures)
     tim = ", ".join(f"{k} {v:.1f} s" for k, v in timings.items())
+    pr_link = (' <a href="table1_particle_resolved.csv">table1_particle_resolved.csv</a>,'
+               if run.particle_resolved else "")
     claims_text = (f"Claims of the text: {n_cl} of {len(run.claims)} borne out."
                    if run.claims else "The claims of the text were not checked in this run.")
     return f"""<!DOCTYPE html>
@@ -252,11 +340,12 @@ Table 1: {n_t1} of {len(run.table1)} cells within tolerance.
 <p class="note">{_e(HORIZON_NOTE)}</p>
 <h2>Figures</h2>{figs}
 <h2>Table 1: long-time behaviour</h2>{_table1_html(run)}
+<h2>Table 1 in the particle-resolved model</h2>{_table1_pr_html(run)}
 <h2>Claims of the text, checked</h2>{_claims_html(run)}
 <h2>Parameters</h2>{_parameters_html()}
 <h2>Typos in the printed paper</h2>{_typos_html()}
 <h2>This run</h2><p>Versions: {_e(', '.join(f'{k} {v}' for k, v in ver.items()))}.
-Timings: {_e(tim)}. Files: <a href="table1.csv">table1.csv</a>,
+Timings: {_e(tim)}. Files: <a href="table1.csv">table1.csv</a>,{pr_link}
 <a href="table1.md">table1.md</a>, <a href="summary.json">summary.json</a>.</p>
 </body></html>
 """
@@ -267,17 +356,23 @@ def summary(run, files: dict, timings: dict) -> dict:
     return {"source": S.SOURCE, "citation": S.CITATION, "versions": versions(),
             "parameters": parameters(), "timings_s": timings,
             "files": sorted(Path(p).name for v in files.values() for p in v.values())
-            + ["index.html", "summary.json", "table1.csv", "table1.md"],
+            + ["index.html", "summary.json", "table1.csv", "table1.md"]
+            + (["table1_particle_resolved.csv"] if run.particle_resolved else []),
             "passed": {"table1": all(r.passed for r in run.table1),
+                       "table1_particle_resolved_kmc": [k.agrees for c in run.particle_resolved
+                                                        for k in c.kmc],
                        "claims": {c.key: c.passed for c in run.claims}},
             "numbers": run.numbers()}
 
 
 def write_tables(run, out_dir) -> None:
-    """table1.csv and table1.md."""
+    """table1.csv and table1.md (and table1_particle_resolved.csv when measured)."""
     out = Path(out_dir)
     io.atomic_write_text(out / "table1.csv", table1_csv(run))
     io.atomic_write_text(out / "table1.md", table1_markdown(run))
+    if run.particle_resolved:
+        io.atomic_write_text(out / "table1_particle_resolved.csv",
+                             table1_particle_resolved_csv(run))
 
 
 def write_report(run, files: dict, out_dir, timings: dict) -> dict:

@@ -373,3 +373,32 @@ TYPOS = (
     ("after Eq. 30", "C^avg(θ) = 1/[(1+θ)C^(0)(θ)] in the ν = 0 paragraph",
      "holds for λ = 1 only (C^(1) = 1/(1+θ), Eq. 28)", "for λ = 0, C^(1) is Eq. 32"),
 )
+
+# --- Table 1 in the particle-resolved model -----------------------------------------------
+#: How :mod:`.particle_resolved` measures Table 1's laws in the discrete (integer-size) model
+#: at the paper's initial state (C^avg_0 = 1e4) and base parameters:
+#:
+#: * ``grid``: θ = 0, then ``points_per_decade`` geometric points from ``theta_min`` to
+#:   ``theta_max``; the discrete solver omits the rows past C0 < 1e-30 C0_0.
+#: * ``solver``: options of the discrete solver. 16 sections per doubling give the late rates
+#:   to 2e-6 and the plateaus to 1e-6 of 32 (the late mode lives on the exact small sizes),
+#:   at half the cost.
+#: * ``late_drop``, ``late_span``: the late window ends where C0 has fallen to ``late_drop``
+#:   times its maximum and spans a factor ``late_span`` in θ.
+#: * ``flat``: a quantity whose ln varies by less than this over the window levels off.
+#: * ``departures``: relative differences of C0 from the moment model that are reported,
+#:   measured on a second solve with ``departure_solver`` up to ``departure_span`` times the
+#:   last departure of the first; the difference between the two is the stated uncertainty.
+#: * ``kmc``: the finite-batch check, P = 1e6 tracers (100 initial clusters of 1e4). Its
+#:   window is where the discrete model holds ``counts`` clusters per batch (from the first
+#:   to the second, after the maximum), on ``points`` points; the Monte Carlo error is the
+#:   standard error from ``bootstrap`` resamples of the runs.
+TABLE1_PARTICLE_RESOLVED = MappingProxyType({
+    "grid": MappingProxyType({"theta_min": 1e-4, "theta_max": 1e5, "points_per_decade": 40}),
+    "solver": MappingProxyType({"sections_per_doubling": 16}),
+    "late_drop": 1e-20, "late_span": 3.0, "flat": 1e-3,
+    "departures": (0.01, 0.1),
+    "departure_solver": MappingProxyType({"sections_per_doubling": 32}), "departure_span": 3.0,
+    "kmc": MappingProxyType({"particles": 10**6, "runs": 8, "seed": 2005, "counts": (400.0, 20.0),
+                             "points": 24, "bootstrap": 400, "z_max": 3.0}),
+})

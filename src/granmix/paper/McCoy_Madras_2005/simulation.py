@@ -22,6 +22,7 @@ from ...errors import GranmixError, ParameterError
 from ...result import MixingResult
 from ...solvers import get_solver, solve
 from . import claims as claims_mod
+from . import particle_resolved as pr_mod
 from . import settings as S
 from .common import solve_quick
 
@@ -97,6 +98,7 @@ class PaperRun:
     table1: list[Table1Row]
     claims: list[claims_mod.Claim]
     horizons: dict[str, float | None]
+    particle_resolved: list[pr_mod.CaseResult] = field(default_factory=list)
 
     def figure_skipped(self, key: str) -> str | None:
         """Why a figure cannot be drawn (one of its families was skipped), or None."""
@@ -123,6 +125,7 @@ class PaperRun:
             "claims": [c.to_dict() for c in self.claims],
             "horizons": self.horizons,
             "families": fams,
+            "table1_particle_resolved": [c.to_dict() for c in self.particle_resolved],
         }
 
 
@@ -191,7 +194,8 @@ def measure_table1(nu: float, lam: float):
 
 
 def run(figures: Iterable[str] | None = None, *, claims: bool = True,
-        progress: Callable[[str], None] | None = None) -> PaperRun:
+        progress: Callable[[str], None] | None = None,
+        particle_resolved: bool | None = None) -> PaperRun:
     """Compute every figure's curves, Table 1 and the checks of the paper's claims.
 
     Parameters
@@ -202,6 +206,9 @@ def run(figures: Iterable[str] | None = None, *, claims: bool = True,
         Also check the claims of the text (:mod:`.claims`).
     progress : callable, optional
         Called with a short step name after each step (``len(steps(...))`` calls).
+    particle_resolved : bool or None
+        Also measure Table 1 in the particle-resolved model (:mod:`.particle_resolved`;
+        about a minute). None: when ``claims`` is true.
 
     Returns
     -------
@@ -227,11 +234,18 @@ def run(figures: Iterable[str] | None = None, *, claims: bool = True,
         for check in claims_mod.CHECKS:
             checked.append(check())
             tick(check.__name__)
-    return PaperRun(families, figures, rows, checked, horizons)
+    pr = pr_mod.run(progress=tick) if _with_pr(claims, particle_resolved) else []
+    return PaperRun(families, figures, rows, checked, horizons, pr)
 
 
-def steps(figures: Iterable[str] | None = None, *, claims: bool = True) -> int:
+def _with_pr(claims: bool, particle_resolved: bool | None) -> bool:
+    return bool(claims) if particle_resolved is None else bool(particle_resolved)
+
+
+def steps(figures: Iterable[str] | None = None, *, claims: bool = True,
+          particle_resolved: bool | None = None) -> int:
     """Number of progress steps of :func:`run` with the same arguments."""
     figures = check_figures(figures)
     n_fam = len(dict.fromkeys(f for key in figures for f in S.FIGURES[key].families))
-    return n_fam + len(S.TABLE1_CASES) + (len(claims_mod.CHECKS) if claims else 0)
+    n_pr = len(S.TABLE1_CASES) if _with_pr(claims, particle_resolved) else 0
+    return n_fam + len(S.TABLE1_CASES) + (len(claims_mod.CHECKS) if claims else 0) + n_pr
