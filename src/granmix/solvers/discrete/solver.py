@@ -30,9 +30,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ...errors import GranmixError, ParameterError
-from ...model import MixingModel, check_int, check_real
+from ...model import MixingModel
 from ...result import SUCCESS, MixingResult
-from ..base import Solver
+from ..base import Option, Solver
 from .grid import (
     AUTO_MAX_SIZE_FACTOR,
     DEFAULT_EXACT_MAX,
@@ -267,10 +267,44 @@ class DiscreteSolver(Solver):
     """
 
     name = "discrete"
-    options = {"mode": "sectional", "accuracy": DEFAULT_ACCURACY, "exact_max": DEFAULT_EXACT_MAX,
-               "sections_per_doubling": None, "max_size": None, "rtol": None, "atol": 1e-12,
-               "integrator": "BDF", "max_steps": 200_000, "time_limit": 600.0,
-               "progress": False, "compiled": False}
+    options = {
+        "mode": Option("sectional", "'sectional': exact integer classes up to --exact-max, "
+                                    "geometric sections above; 'full': one class per integer "
+                                    "size up to --max-size (the reference, slow above ~2000)",
+                       kind="choice", choices=MODES),
+        "accuracy": Option(DEFAULT_ACCURACY, "relative accuracy of C0, C1, C2: the section "
+                                             "density is doubled until the error estimate "
+                                             "from half of it (C0_err, C1_err, C2_err) meets "
+                                             "it; also sets the default rtol",
+                           kind="float", low=0.0, low_open=True, high=0.1),
+        "exact_max": Option(DEFAULT_EXACT_MAX, "largest cluster size resolved exactly in "
+                                               "sectional mode", kind="int", low=2),
+        "sections_per_doubling": Option(None, "fix the section pivots per factor of two in "
+                                              "size above --exact-max instead of choosing "
+                                              "them from --accuracy (C0_err, ... then from "
+                                              "half this density)", kind="int", low=1),
+        "max_size": Option(None, "fix the largest cluster size on the grid (default: it starts "
+                                 "at 8 x the initial size C1_0/C0_0 and grows during the "
+                                 "integration as mass approaches it); a fixed top that the "
+                                 "mass reaches is a warning and status 'truncated'",
+                           kind="int", low=2),
+        "rtol": Option(None, "relative tolerance of the stiff integration (default: "
+                             "accuracy/1e4, at most 1e-6)", kind="float", low=0.0,
+                       low_open=True, high=1e-2),
+        "atol": Option(1e-12, "absolute tolerance of C relative to the current cluster number "
+                              "(and of S relative to C1_0)", kind="float", low=0.0,
+                       low_open=True, high=1e-2, cli=False),
+        "integrator": Option("BDF", "stiff scipy method that uses the Jacobian", kind="choice",
+                             choices=_METHODS, cli=False),
+        "max_steps": Option(200_000, "most integration steps; the rows past the step reached "
+                                     "are omitted", kind="int", low=1),
+        "time_limit": Option(600.0, "most seconds of integration; the rows past it are "
+                                    "omitted", kind="float", low=0.0, low_open=True),
+        "progress": Option(False, "tqdm bar on stderr (hidden when stderr is not a terminal)",
+                           kind="bool", cli=False),
+        "compiled": Option(False, "use the numba loops instead of numpy (same numbers)",
+                           kind="bool", cli=False),
+    }
 
     def supports(self, model: MixingModel) -> str | None:
         try:
@@ -281,24 +315,9 @@ class DiscreteSolver(Solver):
 
     def _solve(self, model, theta, mode, accuracy, exact_max, sections_per_doubling, max_size,
                rtol, atol, integrator, max_steps, time_limit, progress, compiled):
-        accuracy = check_real("accuracy", accuracy, minimum=0.0, strict=True)
-        if not accuracy < 0.1:
-            raise ParameterError(f"accuracy must lie in (0, 0.1), got {accuracy}")
+        # the options arrive validated against their declarations (solvers/base.py)
         rtol = min(1e-6, 1e-4 * accuracy) if rtol is None else rtol
-        rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
-        atol = check_real("atol", atol, minimum=0.0, strict=True)
-        if not (rtol < 1e-2 and atol < 1e-2):
-            raise ParameterError(f"rtol and atol must lie in (0, 0.01), got {rtol}, {atol}")
-        if integrator not in _METHODS:
-            raise ParameterError(f"integrator must be BDF, Radau or LSODA, got {integrator!r}")
-        if mode not in MODES:
-            raise ParameterError(f"invalid mode {mode!r}: choose {' or '.join(MODES)}")
-        max_steps = check_int("max_steps", max_steps, minimum=1)
-        time_limit = check_real("time_limit", time_limit, minimum=0.0, strict=True)
-        exact_max = check_int("exact_max", exact_max, minimum=2)
         n0 = initial_cluster_size(model)
-        if max_size is not None:
-            max_size = check_int("max_size", max_size, minimum=2)
         common = {"rtol": rtol, "atol": atol, "integrator": integrator, "compiled": compiled,
                   "max_steps": max_steps, "time_limit": time_limit}
 
@@ -313,7 +332,7 @@ class DiscreteSolver(Solver):
         if mode == "full":
             fine, coarse, density = run_at(1, progress), None, None
         elif sections_per_doubling is not None:
-            density = check_int("sections_per_doubling", sections_per_doubling, minimum=1)
+            density = sections_per_doubling
             fine = run_at(density, progress)
             coarse = run_at(max(1, density // 2), False) if density > 1 else None
         else:
