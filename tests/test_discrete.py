@@ -153,7 +153,8 @@ def test_scott_constant_kernel_aggregation():
     c00, alpha = 0.05, 1.0
     m = only("aggregation", alpha=alpha, c00=c00, c10=2 * c00)
     theta = np.array([0.0, 1.0, 5.0, 20.0])
-    r = solve(m, theta, method="discrete", mode="full", max_size=300, rtol=1e-10)
+    r = solve(m, theta, method="discrete", mode="full", max_size=300, rtol=1e-10,
+              atol=1e-13)
     tau = alpha * c00 * theta
     dist = r.distribution
     for k in range(1, 30):
@@ -205,7 +206,8 @@ def test_pure_detachment_death_process(lam):
     n0, c00 = 40, 0.01
     m = only("detachment", lam=lam, c00=c00, c10=n0 * c00)
     theta = np.array([0.0, 0.3, 5.0, 20.0, 30.0])  # λ = 1, θ = 30: C0 = 7e-24 C0_0
-    r = solve(m, theta, method="discrete", mode="full", max_size=n0, rtol=1e-10)
+    r = solve(m, theta, method="discrete", mode="full", max_size=n0, rtol=1e-10,
+              atol=1e-13)
     assert r.success and r.theta.size == theta.size
     sizes = np.arange(2, n0 + 1)
     for k, t in enumerate(theta):

@@ -52,7 +52,7 @@ def add_parser(sub):
                         "approaches it); a fixed top that the mass reaches is a warning")
     g.add_argument("--rtol", type=float, default=None,
                    help="relative tolerance of the stiff (BDF) integration (default "
-                        "accuracy/1e4)")
+                        "accuracy/1e3)")
     g.add_argument("--max-steps", type=int, default=None,
                    help="most integration steps (default 200000)")
     g.add_argument("--time-limit", type=float, default=None,

@@ -33,6 +33,7 @@ from ...errors import GranmixError, ParameterError
 from ...model import MixingModel
 from ...result import SUCCESS, MixingResult
 from ..base import Option, Solver
+from .eigenmode import leading_mode
 from .grid import (
     AUTO_MAX_SIZE_FACTOR,
     DEFAULT_EXACT_MAX,
@@ -58,10 +59,20 @@ FADE = 1e-3
 #: Below this share of C0_0 the cluster number is not followed further (far below one
 #: cluster in any real batch): the run stops and the later rows are omitted with a warning.
 RESOLVED_FLOOR = 1e-30
+#: While C0 falls, the state is tested for its leading eigenmode each time C0 has fallen by
+#: this factor (from a tenth of its largest value on).
+LOOK_EVERY = 0.3
+#: Below this C0 the eigenmode's rows would leave the floating-point range: they are omitted.
+FLOAT_FLOOR = 1e-290
 #: Section densities tried by the adaptive refinement, in order (the first two always).
-SECTION_LADDER = (8, 16, 32, 64, 128)
-#: At or above this accuracy the ladder starts at 8 sections per doubling (else at 16).
+SECTION_LADDER = (4, 8, 16, 32, 64, 128)
+#: At or above this accuracy the ladder starts at 4 sections per doubling (else at 8).
 LOOSE_ACCURACY = 3e-3
+#: Default rtol of the time integration, times the accuracy (at most 1e-6): its global
+#: error is 7-22 rtol on the Figure 5 case (rtol 1e-7 to 1e-5).
+RTOL_SHARE = 1e-3
+#: The eigenmode switch's tolerance, times the accuracy.
+EIGEN_SHARE = 1e-2
 #: Default relative accuracy of the moments.
 DEFAULT_ACCURACY = 1e-3
 
@@ -88,6 +99,7 @@ class Run:
     stopped_at: float | None = None
     reason: str = ""
     extensions: int = 0
+    eigenmode_from: float | None = None
 
     @property
     def moments(self):
@@ -103,120 +115,215 @@ def _rate_floor(system, atol_abs, t_end):
     return 0.0
 
 
+class _Integration:
+    """One run of :func:`integrate`: the stiff solver stepped by hand on a grid that may grow."""
+
+    def __init__(self, model, theta, grid, grow, *, rtol, atol, integrator, compiled,
+                 max_steps, time_limit, eigen_tol):
+        from scipy.integrate import BDF, LSODA, Radau
+
+        self.method = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}[integrator]
+        self.model, self.theta, self.grid, self.grow = model, theta, grid, grow
+        self.rtol, self.atol, self.integrator, self.compiled = rtol, atol, integrator, compiled
+        self.max_steps, self.time_limit, self.eigen_tol = max_steps, time_limit, eigen_tol
+        self.n0 = initial_cluster_size(model)
+        self.t_end = float(theta[-1])
+        self.system = DiscreteSystem(model, grid, compiled=compiled)
+        if not (self.system.att_on or self.system.agg_on):
+            self.grow = None  # nothing carries mass upwards: the top is never reached
+        self.rows_C, self.rows_S, self.rows_scale = [], [], []
+        self.scale = 1.0  # the absolute tolerance of C is atol * scale * C0_0
+        self.reason = ""
+        self.extensions = 0
+        self.mode = None
+        self.look_below = 0.0  # C0 below which the next look for the eigenmode is taken
+        self.c0_max = model.c00
+        self.work = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "restarts": 0,
+                     "rescales": 0, "mode_looks": 0}
+        self.start = time.perf_counter()
+
+    # --- rows --------------------------------------------------------------------------
+    def _emit(self, C, S):
+        self.rows_C.append(np.array(C))
+        self.rows_S.append(float(S))
+        self.rows_scale.append(self.scale)
+
+    def _due(self, t):
+        n = len(self.rows_C)
+        return n < self.theta.size and self.theta[n] <= t
+
+    def _output(self, solver):
+        if self._due(solver.t):
+            dense = solver.dense_output()
+            while self._due(solver.t):
+                yi = dense(self.theta[len(self.rows_C)])
+                self._emit(yi[:-1], yi[-1])
+
+    # --- the stiff solver ----------------------------------------------------------------
+    def _atol_vector(self):
+        v = np.full(self.system.K + 1, self.atol * self.scale * self.model.c00)
+        v[-1] = self.atol * self.model.c10
+        return v
+
+    def _new_solver(self, t, y, first_step):
+        self.system.rate_floor = _rate_floor(self.system, self.atol * self.scale
+                                             * self.model.c00, self.t_end)
+        return self.method(self.system.rhs, t, y, self.t_end, rtol=self.rtol,
+                           atol=self._atol_vector(), jac=self.system.jac,
+                           first_step=first_step)
+
+    def _step(self, solver):
+        solver.step()
+        if solver.status == "failed":
+            raise GranmixError(f"discrete integration failed at theta = {solver.t:.6g}: step "
+                               "size too small; tighten rtol/atol")
+        self.work["steps"] += 1
+        if not np.all(np.isfinite(solver.y)):
+            raise GranmixError("discrete integration produced non-finite values; "
+                               "tighten rtol/atol")
+        self._output(solver)
+
+    def _fade(self, solver, C0_now):
+        """Lower the absolute tolerance with C0; returns "fade" when the solver must restart."""
+        self.scale = C0_now / self.model.c00
+        if self.scale < RESOLVED_FLOOR:
+            self.reason = f"C0 fell below {RESOLVED_FLOOR:g} C0_0"
+            return None
+        if self.integrator == "LSODA":
+            return "fade"
+        # BDF and Radau read their absolute tolerance at every step: lower it in place and
+        # keep the solver's order and step history
+        solver.atol = self._atol_vector()
+        self.system.rate_floor = _rate_floor(self.system, self.atol * self.scale
+                                             * self.model.c00, self.t_end)
+        self.work["rescales"] += 1
+        return None
+
+    def _look_for_mode(self, solver, C0_now):
+        """Switch to the closed-form eigenmode decay when the state has reached it."""
+        self.look_below = C0_now * LOOK_EVERY
+        self.work["mode_looks"] += 1
+        self.mode = leading_mode(self.system, float(solver.t), solver.y, self.eigen_tol)
+
+    def _after_step(self, solver):
+        """Grid growth, tolerance, eigenmode and limits after one step; a restart or None."""
+        running = solver.status == "running"
+        C_now = solver.y[:-1]
+        C0_now = float(C_now.sum())
+        self.c0_max = max(self.c0_max, C0_now)
+        restart = None
+        if self.grow is not None and running and self.grid.pivots[-1] < MAX_AUTO_TOP \
+                and self.system.top_octave_mass(C_now) > GROW_AT:
+            return "grow"
+        if running and 0.0 < C0_now < FADE * self.scale * self.model.c00:
+            restart = self._fade(solver, C0_now)
+        if running and self.eigen_tol and not self.reason \
+                and C0_now < min(self.look_below or np.inf, LOOK_EVERY * self.c0_max):
+            self._look_for_mode(solver, C0_now)
+        if self.work["steps"] >= self.max_steps:
+            self.reason = f"max_steps = {self.max_steps} steps taken"
+        elif self.time_limit is not None and time.perf_counter() - self.start > self.time_limit:
+            self.reason = f"time_limit = {self.time_limit:g} s passed"
+        return restart
+
+    def _advance(self, solver, bar):
+        """Step until the end, a stop, the eigenmode or a restart ("grow", "fade")."""
+        while solver.status == "running" and not self.reason and self.mode is None:
+            self._step(solver)
+            if bar is not None:
+                bar.update(solver.t)
+            restart = self._after_step(solver)
+            if restart is not None:
+                return restart
+        return None
+
+    def _restart(self, solver, restart):
+        self.work["restarts"] += 1
+        t, y = float(solver.t), solver.y.copy()
+        first_step = max(float(solver.step_size or 0.0), 1e-12 * max(t, 1.0))
+        first_step = min(first_step, self.t_end - t) if self.t_end > t else None
+        if restart == "grow":
+            grow = self.grow
+            top = auto_top(self.n0, int(self.grid.pivots[-1]) * GROWTH[grow["mode"]], **grow)
+            self.grid = make_grid(self.n0, max_size=top, **grow)
+            self.system = DiscreteSystem(self.model, self.grid, compiled=self.compiled)
+            y = np.concatenate([y[:-1], np.zeros(self.grid.size + 1 - y.size), y[-1:]])
+            self.extensions += 1
+        return t, y, first_step
+
+    def _follow_mode(self):
+        """The rows after the switch, from the eigenmode (until C0 leaves the float range)."""
+        x = self.system.x
+        while len(self.rows_C) < self.theta.size:
+            th = float(self.theta[len(self.rows_C)])
+            C, S = self.mode.at(th, x)
+            if not C.sum() > FLOAT_FLOOR:
+                self.reason = f"C0 fell below {FLOAT_FLOOR:g} (the floating-point range)"
+                return th
+            self.scale = float(C.sum()) / self.model.c00
+            self._emit(C, S)
+        return None
+
+    def run(self, progress: bool) -> Run:
+        y = self.system.initial_state(self.n0)
+        while self._due(0.0):
+            self._emit(y[:-1], y[-1])
+        t, first_step, solver = 0.0, None, None
+        # dense LU and mat-vecs of a few hundred: one BLAS thread is faster than many (a
+        # trial step that the solver rejects can overflow inside scipy; accepted steps are
+        # checked)
+        with threadpool_limits(limits=1, user_api="blas"), \
+                progress_bar(progress, self.t_end) as bar, \
+                np.errstate(over="ignore", invalid="ignore"):
+            while len(self.rows_C) < self.theta.size:
+                solver = self._new_solver(t, y, first_step)
+                restart = self._advance(solver, bar)
+                for key in ("nfev", "njev", "nlu"):
+                    self.work[key] += int(getattr(solver, key, 0))
+                if self.reason or self.mode is not None or restart is None:
+                    break
+                t, y, first_step = self._restart(solver, restart)
+        stopped_at = float(solver.t) if self.reason and solver is not None else None
+        if self.mode is not None:
+            stopped_at = self._follow_mode()
+        return self._finish(stopped_at)
+
+    def _finish(self, stopped_at) -> Run:
+        K = self.grid.size
+        C = np.zeros((len(self.rows_C), K))
+        for r, row in enumerate(self.rows_C):
+            C[r, :row.size] = row
+        scales = np.asarray(self.rows_scale)
+        neg = C < 0
+        if np.any(neg):
+            worst = np.max(np.where(neg, -C, 0.0) / scales[:, None])
+            if worst > 1e3 * self.atol * self.model.c00:
+                raise GranmixError(f"discrete integration went negative ({-worst:.3g} x the "
+                                   "tolerance scale); tighten rtol/atol")
+            C[neg] = 0.0
+        run = Run(self.grid, self.theta[:len(self.rows_C)], C,
+                  np.asarray(self.rows_S, dtype=float), self.work, extensions=self.extensions)
+        run.eigenmode_from = None if self.mode is None else self.mode.theta0
+        if self.reason:
+            run.reason, run.stopped_at = self.reason, stopped_at
+            run.status = STOPPED_UNDERFLOW if self.reason.startswith("C0 fell") \
+                else STOPPED_LIMIT
+        return run
+
+
 def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: dict | None,
               rtol: float, atol: float, integrator: str = "BDF", compiled: bool = False,
               progress: bool = False, max_steps: int = 200_000,
-              time_limit: float | None = None) -> Run:
+              time_limit: float | None = None, eigen_tol: float = 0.0) -> Run:
     """Integrate the discrete system on ``grid`` to every θ of ``theta`` (see module doc).
 
     ``grow`` holds :func:`make_grid`'s arguments for a grid that may grow (None: fixed top).
+    ``eigen_tol`` > 0 lets the late decay switch to its leading eigenmode
+    (:func:`~granmix.solvers.discrete.eigenmode.leading_mode`) at that tolerance.
     """
-    from scipy.integrate import BDF, LSODA, Radau
-
-    method = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}[integrator]
-    n0 = initial_cluster_size(model)
-    c00, c10 = model.c00, model.c10
-    system = DiscreteSystem(model, grid, compiled=compiled)
-    if not (system.att_on or system.agg_on):
-        grow = None  # nothing carries mass upwards: the top is never reached
-    y = system.initial_state(n0)
-    t_end = float(theta[-1])
-    rows_C, rows_S, rows_scale = [], [], []
-    scale = 1.0
-    i_out = 0
-    while i_out < theta.size and theta[i_out] <= 0.0:
-        rows_C.append(y[:-1].copy())
-        rows_S.append(y[-1])
-        rows_scale.append(scale)
-        i_out += 1
-    work = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "restarts": 0, "rescales": 0}
-    run = Run(grid, theta, np.empty((0, grid.size)), np.empty(0), work)
-    start = time.perf_counter()
-    t, first_step = 0.0, None
-    # dense LU and mat-vecs of a few hundred: one BLAS thread is faster than many (a trial
-    # step that the solver rejects can overflow inside scipy; accepted steps are checked)
-    with threadpool_limits(limits=1, user_api="blas"), progress_bar(progress, t_end) as bar, \
-            np.errstate(over="ignore", invalid="ignore"):
-        while i_out < theta.size:
-            atol_vec = np.full(system.K + 1, atol * scale * c00)
-            atol_vec[-1] = atol * c10
-            system.rate_floor = _rate_floor(system, atol * scale * c00, t_end)
-            solver = method(system.rhs, t, y, t_end, rtol=rtol, atol=atol_vec,
-                            jac=system.jac, first_step=first_step)
-            restart = None
-            while solver.status == "running" and restart is None and run.reason == "":
-                solver.step()
-                if solver.status == "failed":
-                    raise GranmixError(f"discrete integration failed at theta = {solver.t:.6g}:"
-                                       " step size too small; tighten rtol/atol")
-                work["steps"] += 1
-                if not np.all(np.isfinite(solver.y)):
-                    raise GranmixError("discrete integration produced non-finite values; "
-                                       "tighten rtol/atol")
-                if i_out < theta.size and theta[i_out] <= solver.t:
-                    dense = solver.dense_output()
-                    while i_out < theta.size and theta[i_out] <= solver.t:
-                        yi = dense(theta[i_out])
-                        rows_C.append(yi[:-1])
-                        rows_S.append(yi[-1])
-                        rows_scale.append(scale)
-                        i_out += 1
-                if bar is not None:
-                    bar.update(solver.t)
-                C_now = solver.y[:-1]
-                C0_now = float(C_now.sum())
-                if grow is not None and system.top_octave_mass(C_now) > GROW_AT \
-                        and grid.pivots[-1] < MAX_AUTO_TOP and solver.status == "running":
-                    restart = "grow"
-                elif 0.0 < C0_now < FADE * scale * c00 and solver.status == "running":
-                    scale = C0_now / c00
-                    if scale < RESOLVED_FLOOR:
-                        run.reason = f"C0 fell below {RESOLVED_FLOOR:g} C0_0"
-                    elif integrator == "LSODA":
-                        restart = "fade"
-                    else:
-                        # BDF and Radau read their absolute tolerance at every step: lower
-                        # it in place and keep the solver's order and step history
-                        solver.atol = np.concatenate([np.full(system.K, atol * scale * c00),
-                                                      [atol * c10]])
-                        system.rate_floor = _rate_floor(system, atol * scale * c00, t_end)
-                        work["rescales"] += 1
-                if work["steps"] >= max_steps:
-                    run.reason = f"max_steps = {max_steps} steps taken"
-                elif time_limit is not None and time.perf_counter() - start > time_limit:
-                    run.reason = f"time_limit = {time_limit:g} s passed"
-            for key in ("nfev", "njev", "nlu"):
-                work[key] += int(getattr(solver, key, 0))
-            if run.reason or restart is None:
-                break
-            work["restarts"] += 1
-            t, y = float(solver.t), solver.y.copy()
-            first_step = max(float(solver.step_size or 0.0), 1e-12 * max(t, 1.0))
-            first_step = min(first_step, t_end - t) if t_end > t else None
-            if restart == "grow":
-                top = auto_top(n0, int(grid.pivots[-1]) * GROWTH[grow["mode"]], **grow)
-                grid = make_grid(n0, max_size=top, **grow)
-                system = DiscreteSystem(model, grid, compiled=compiled)
-                y = np.concatenate([y[:-1], np.zeros(grid.size + 1 - y.size), y[-1:]])
-                run.extensions += 1
-    if run.reason:
-        run.status = STOPPED_UNDERFLOW if run.reason.startswith("C0 fell") else STOPPED_LIMIT
-        run.stopped_at = float(solver.t)
-    K = grid.size
-    C = np.zeros((len(rows_C), K))
-    for r, row in enumerate(rows_C):
-        C[r, :row.size] = row
-    scales = np.asarray(rows_scale)
-    neg = C < 0
-    if np.any(neg):
-        worst = np.max(np.where(neg, -C, 0.0) / scales[:, None])
-        if worst > 1e3 * atol * c00:
-            raise GranmixError(f"discrete integration went negative ({-worst:.3g} x the "
-                               "tolerance scale); tighten rtol/atol")
-        C[neg] = 0.0
-    run.grid, run.C, run.S = grid, C, np.asarray(rows_S, dtype=float)
-    run.theta = theta[:len(rows_C)]
-    return run
+    return _Integration(model, theta, grid, grow, rtol=rtol, atol=atol, integrator=integrator,
+                        compiled=compiled, max_steps=max_steps, time_limit=time_limit,
+                        eigen_tol=eigen_tol).run(progress)
 
 
 class DiscreteSolver(Solver):
@@ -234,7 +341,7 @@ class DiscreteSolver(Solver):
         estimate from half the density, reported per row as ``C0_err``, ``C1_err``,
         ``C2_err``, is below ``accuracy`` times each moment; the result warns when 128 is
         not enough.
-        It also sets the default ``rtol`` (accuracy/1e4).
+        It also sets the default ``rtol`` (accuracy/1e3, at most 1e-6).
     exact_max : int
         Largest size resolved exactly in sectional mode (default 32).
     sections_per_doubling : int
@@ -245,7 +352,7 @@ class DiscreteSolver(Solver):
         size (full mode 4 x) and grows during the integration while mass approaches its top.
         A fixed max_size that the mass reaches gives the status "truncated".
     rtol, atol : float
-        Tolerances of the stiff integration (defaults accuracy/1e4 and 1e-12); atol is
+        Tolerances of the stiff integration (defaults accuracy/1e3 and 1e-10); atol is
         relative to the current cluster number (for C) and to C1_0 (for S).
     integrator : str
         A stiff method of scipy that uses the Jacobian ("BDF", "Radau" or "LSODA").
@@ -289,9 +396,9 @@ class DiscreteSolver(Solver):
                                  "mass reaches is a warning and status 'truncated'",
                            kind="int", low=2),
         "rtol": Option(None, "relative tolerance of the stiff integration (default: "
-                             "accuracy/1e4, at most 1e-6)", kind="float", low=0.0,
+                             "accuracy/1e3, at most 1e-6)", kind="float", low=0.0,
                        low_open=True, high=1e-2),
-        "atol": Option(1e-12, "absolute tolerance of C relative to the current cluster number "
+        "atol": Option(1e-10, "absolute tolerance of C relative to the current cluster number "
                               "(and of S relative to C1_0)", kind="float", low=0.0,
                        low_open=True, high=1e-2, cli=False),
         "integrator": Option("BDF", "stiff scipy method that uses the Jacobian", kind="choice",
@@ -300,6 +407,10 @@ class DiscreteSolver(Solver):
                                      "are omitted", kind="int", low=1),
         "time_limit": Option(600.0, "most seconds of integration; the rows past it are "
                                     "omitted", kind="float", low=0.0, low_open=True),
+        "eigenmode": Option(True, "follow the late decay of a dispersing system by its leading "
+                                  "eigenmode once the state has reached it (exact for the "
+                                  "discretised operator), instead of integrating it",
+                            kind="bool", cli=False),
         "progress": Option(False, "tqdm bar on stderr (hidden when stderr is not a terminal)",
                            kind="bool", cli=False),
         "compiled": Option(False, "use the numba loops instead of numpy (same numbers)",
@@ -314,12 +425,13 @@ class DiscreteSolver(Solver):
         return None
 
     def _solve(self, model, theta, mode, accuracy, exact_max, sections_per_doubling, max_size,
-               rtol, atol, integrator, max_steps, time_limit, progress, compiled):
+               rtol, atol, integrator, max_steps, time_limit, eigenmode, progress, compiled):
         # the options arrive validated against their declarations (solvers/base.py)
-        rtol = min(1e-6, 1e-4 * accuracy) if rtol is None else rtol
+        rtol = min(1e-6, RTOL_SHARE * accuracy) if rtol is None else rtol
         n0 = initial_cluster_size(model)
         common = {"rtol": rtol, "atol": atol, "integrator": integrator, "compiled": compiled,
-                  "max_steps": max_steps, "time_limit": time_limit}
+                  "max_steps": max_steps, "time_limit": time_limit,
+                  "eigen_tol": EIGEN_SHARE * accuracy if eigenmode else 0.0}
 
         def run_at(density, show):
             spec = {"mode": mode, "exact_max": exact_max, "sections_per_doubling": density}
@@ -383,9 +495,11 @@ class DiscreteSolver(Solver):
         settings = {"mode": mode, "accuracy": accuracy, "exact_max": exact_max,
                     "sections_per_doubling": density, "max_size": top, **common}
         settings.pop("compiled")
+        settings["eigenmode"] = settings.pop("eigen_tol") > 0.0
         counters = {"classes": grid.size, "exact_classes": grid.n_exact, **fine.work,
                     "mass_defect": defect, "top_octave_mass": tail,
                     "max_size_extensions": fine.extensions,
+                    "eigenmode_from": fine.eigenmode_from,
                     "error_estimate": est, "warnings": "\n".join(warnings)}
         message = (f"{mode}: {grid.size} classes ({grid.n_exact} exact) up to size {top}"
                    + (f", {density} sections per doubling" if density else "")

@@ -39,6 +39,7 @@ class DiscreteSystem:
         self.d_lo = np.concatenate([[1.0], np.diff(x)])   # to the pivot below (or size 1)
         self.d_hi = np.concatenate([np.diff(x), [np.inf]])  # to the pivot above
         self._hi_finite = np.concatenate([np.diff(x), [1.0]])
+        self._hi_or_zero = np.concatenate([np.diff(x), [0.0]])
         # --- breakage -------------------------------------------------------------------
         self.brk_on = r.beta > 0
         if self.brk_on:
@@ -83,33 +84,57 @@ class DiscreteSystem:
         (each upwind) would spread the sizes by a random walk of section width.
         From the smallest class (2 particles) the move down is the cluster's dissolution.
         """
-        lo = self.d_lo
-        top = np.isinf(self.d_hi)
-        hi = np.where(top, 1.0, self.d_hi)  # placeholder at the top, where w+ = 0
-        m, V = S * self.G_att - self.G_det, S * self.G_att + self.G_det
-        dm = dV = self.G_att
-        up = np.where(top, 0.0, (V + m * lo) / (hi * (hi + lo)))
-        dup = np.where(top, 0.0, (dV + dm * lo) / (hi * (hi + lo)))
-        down = np.where(top, -m / lo, (V - m * hi) / (lo * (hi + lo)))
-        ddown = np.where(top, -dm / lo, (dV - dm * hi) / (lo * (hi + lo)))
+        c = self._drift_coefficients()
+        top = c["top"]
+        m = S * self.G_att - self.G_det
+        # the three-point weights are linear in S: w = S a + b
+        up, dup = S * c["up_a"] + c["up_b"], c["up_a"]
+        down, ddown = S * c["dn_a"] + c["dn_b"], c["dn_a"]
         # where matching V needs a negative weight, move upwind and keep the missing
         # (negative) weight as the coefficient of a limited anti-diffusive transfer
         clip = up < 0
-        anti_dn = np.where(clip, -up, 0.0)
-        up, dup = np.where(clip, 0.0, up), np.where(clip, 0.0, dup)
-        down, ddown = np.where(clip, -m / lo, down), np.where(clip, -dm / lo, ddown)
+        if clip.any():
+            anti_dn = np.where(clip, -up, 0.0)
+            up, dup = np.where(clip, 0.0, up), np.where(clip, 0.0, dup)
+            down = np.where(clip, -m * c["inv_lo"], down)
+            ddown = np.where(clip, -self.G_att * c["inv_lo"], ddown)
+        else:
+            anti_dn = c["zeros"]
         clip = down < 0
-        anti_up = np.where(clip & ~top, -down, 0.0)
-        up = np.where(clip, np.where(top, 0.0, m / hi), up)
-        dup = np.where(clip, np.where(top, 0.0, dm / hi), dup)
-        down, ddown = np.where(clip, 0.0, down), np.where(clip, 0.0, ddown)
+        if clip.any():
+            anti_up = np.where(clip & ~top, -down, 0.0)
+            up = np.where(clip, m * c["inv_hi"], up)
+            dup = np.where(clip, self.G_att * c["inv_hi"], dup)
+            down, ddown = np.where(clip, 0.0, down), np.where(clip, 0.0, ddown)
+        else:
+            anti_up = c["zeros"]
         if not self.antidiffusion:
-            anti_dn = anti_up = np.zeros_like(up)
+            anti_dn = anti_up = c["zeros"]
         # the largest limiter weights that keep every concentration non-negative
         with np.errstate(divide="ignore", invalid="ignore"):
-            lim_dn = np.where(anti_dn > 0, -m / (hi * anti_dn), 1.0)
-            lim_up = np.where(anti_up > 0, m / (lo * anti_up), 1.0)
+            lim_dn = np.where(anti_dn > 0, -m * c["inv_hi"] / anti_dn, 1.0)
+            lim_up = np.where(anti_up > 0, m * c["inv_lo"] / anti_up, 1.0)
         return up, down, dup, ddown, (anti_dn, anti_up, lim_dn, lim_up)
+
+    def _drift_coefficients(self):
+        """The S-independent parts of :meth:`drift_weights` (computed once per grid)."""
+        c = getattr(self, "_drift_c", None)
+        if c is not None:
+            return c
+        lo = self.d_lo
+        top = np.isinf(self.d_hi)
+        hi = np.where(top, 1.0, self.d_hi)  # placeholder at the top, where w+ = 0
+        Ga, Gd = self.G_att, self.G_det
+        # w+ = (V + m lo)/(hi (hi + lo)), w- = (V - m hi)/(lo (hi + lo)), with
+        # m = S Ga - Gd and V = S Ga + Gd; at the top w+ = 0 and w- = -m/lo
+        up_a = np.where(top, 0.0, Ga * (1.0 + lo) / (hi * (hi + lo)))
+        up_b = np.where(top, 0.0, Gd * (1.0 - lo) / (hi * (hi + lo)))
+        dn_a = np.where(top, -Ga / lo, Ga * (1.0 - hi) / (lo * (hi + lo)))
+        dn_b = np.where(top, Gd / lo, Gd * (1.0 + hi) / (lo * (hi + lo)))
+        self._drift_c = c = {"top": top, "up_a": up_a, "up_b": up_b, "dn_a": dn_a,
+                             "dn_b": dn_b, "inv_lo": 1.0 / lo,
+                             "inv_hi": np.where(top, 0.0, 1.0 / hi), "zeros": np.zeros_like(lo)}
+        return c
 
     def _antidiffusion(self, C, anti, jac=None, S=None):
         r"""The limited anti-diffusive transfers of wide sections, added to dC/dθ (or to J).
@@ -180,8 +205,7 @@ class DiscreteSystem:
     def _drift_free(self, up, down):
         """Free particles made per unit C_k by the moves: mass moved down minus mass moved up
         (a cluster of 2 that moves down dissolves: both its particles become free)."""
-        hi = np.where(np.isinf(self.d_hi), 0.0, self.d_hi)
-        free = down * self.d_lo - up * hi
+        free = down * self.d_lo - up * self._hi_or_zero
         free[0] += down[0]  # the remnant single particle of a dissolved pair
         return free
 
@@ -201,17 +225,16 @@ class DiscreteSystem:
         # the same as a sparse map from the products C_k C_l (k <= l) to dC/dθ
         from scipy import sparse
 
-        col = kk * K + ll
-        self._agg_matrix = sparse.csr_matrix(
-            (np.concatenate([coef * w, coef * (1.0 - w), -coef, -coef]),
-             (np.concatenate([t, t1, kk, ll]), np.tile(col, 4))), shape=(K, K * K))
+        # gains: a sparse map from the pair products C_k C_l (k <= l) to the pivots they
+        # go to; losses: each cluster meets every partner whose aggregate fits the grid
+        P = kk.size
+        self._gain_matrix = sparse.csr_matrix(
+            (np.concatenate([coef * w, coef * (1.0 - w)]),
+             (np.concatenate([t, t1]), np.tile(np.arange(P), 2))), shape=(K, P))
         self.pself = kk == ll
-        # pairs whose product would pass the top pivot: not formed (reported)
-        kx, lx = np.triu_indices(K)
-        self.excluded = np.zeros((K, K), dtype=bool)
-        bad = ~((x[kx] + x[lx]) <= x[-1])
-        self.excluded[kx[bad], lx[bad]] = True
-        self.excluded[lx[bad], kx[bad]] = True
+        # pairs whose product would pass the top pivot are not formed (reported): the
+        # partners of pivot k whose aggregate fits are the first n_k pivots
+        self._n_allowed = np.searchsorted(x, x[-1] - x, side="right")
 
     def _allowed_sum(self, C):
         """For each k, the sum of C_j over the partners j whose aggregate fits the grid."""
@@ -221,7 +244,7 @@ class DiscreteSystem:
             csum = np.concatenate([[0.0], np.cumsum(C)])
             limit = np.clip(top - self.grid.pivots - 1, 0, self.K)  # number of allowed j
             return csum[limit]
-        return C.sum() - self.excluded @ C
+        return np.concatenate([[0.0], np.cumsum(C)])[self._n_allowed]
 
     def aggregation_rate(self, C):
         """Aggregation part of dC/dθ (number- and mass-conserving fixed-pivot convolution)."""
@@ -233,7 +256,8 @@ class DiscreteSystem:
             gain[2:] = self.alpha * conv[:K - 2]
             return gain - 2.0 * self.alpha * C * self._allowed_sum(C)
         if not self.compiled:
-            return self._agg_matrix @ np.outer(C, C).ravel()
+            gain = self._gain_matrix @ (C[self.pk] * C[self.pl])
+            return gain - 2.0 * self.alpha * C * self._allowed_sum(C)
         from ._numba import aggregation_rate
 
         out = np.zeros(K)
@@ -275,38 +299,43 @@ class DiscreteSystem:
 
     def rhs_numpy(self, t, y):
         """The drift part of :meth:`rhs` (attachment and detachment) in numpy."""
-        C, S = y[:-1], y[-1]
-        dC = np.zeros(self.K)
+        out = np.zeros(self.K + 1)
+        self._drift_into(y[:-1], y[-1], out)
+        return out
+
+    def _drift_into(self, C, S, out):
+        """Add the drift part of dy/dθ (attachment and detachment) into ``out``."""
         up, down, _, _, anti = self.drift_weights(S)
-        dC -= (up + down) * C
-        dC[1:] += (up * C)[:-1]
-        dC[:-1] += (down * C)[1:]
-        dS = self._drift_free(up, down) @ C
-        if self.antidiffusion:
+        dC = out[:-1]
+        uC, dnC = up * C, down * C
+        dC -= uC + dnC
+        dC[1:] += uC[:-1]
+        dC[:-1] += dnC[1:]
+        out[-1] += self._drift_free(up, down) @ C
+        if self.antidiffusion and (anti[0].any() or anti[1].any()):
             dC += self._antidiffusion(C, anti)
-        return np.concatenate([dC, [dS]])
 
     def rhs(self, t, y):
         C, S = y[:-1], y[-1]
-        dC = np.zeros(self.K)
-        dS = 0.0
+        out = np.zeros(self.K + 1)
+        dC = out[:-1]
         if (self.det_on or self.att_on) and self.compiled:
             from ._numba import drift_rate
 
-            dS += drift_rate(np.ascontiguousarray(C), float(S), self.G_att, self.G_det,
-                             self.d_lo, self._hi_finite, self.antidiffusion, dC)
+            out[-1] += drift_rate(np.ascontiguousarray(C), float(S), self.G_att, self.G_det,
+                                  self.d_lo, self._hi_finite, self.antidiffusion, dC)
         elif self.det_on or self.att_on:
-            drift = self.rhs_numpy(t, y)
-            dC += drift[:-1]
-            dS += drift[-1]
+            self._drift_into(C, S, out)
         if self.brk_on:
             dC += self.brk @ C
-            dS += self.brk_free @ C
+            out[-1] += self.brk_free @ C
         if self.agg_on:
             dC += self.aggregation_rate(C)
-        return np.concatenate([dC, [dS]])
+        return out
 
-    def jac(self, t, y):
+    def jac(self, t, y, aggregation=True):
+        """The exact Jacobian of :meth:`rhs` (without the aggregation part when
+        ``aggregation`` is False: the limit operator of the late decay)."""
         C, S = y[:-1], y[-1]
         K = self.K
         J = np.zeros((K + 1, K + 1))
@@ -326,7 +355,7 @@ class DiscreteSystem:
         if self.brk_on:
             J[:K, :K] += self.brk
             J[K, :K] += self.brk_free
-        if self.agg_on:
+        if self.agg_on and aggregation:
             J[:K, :K] += self.aggregation_jacobian(C)
         return J
 
