@@ -321,14 +321,24 @@ def test_compiled_drift_matches_numpy(S):
 
 
 @pytest.mark.parametrize("kernel,N,q", [("product", 3, 2.5), ("sum", 3, 0.7),
-                                        ("equal", 4, math.inf)])
-def test_numpy_and_numba_fragment_operators_agree(kernel, N, q):
+                                        ("equal", 4, math.inf), ("product", 2, 30.0),
+                                        ("sum", 20, 0.18)])
+def test_quadrature_fragment_operator_matches_the_sum_over_every_size(kernel, N, q):
+    """Parents above EXACT_PARENT take O(classes) per column (exact ends, graded quadrature);
+    the compiled loop sums the pmf over every fragment size (O(i)): they agree to 1e-9."""
+    from granmix import rates
+    from granmix.solvers.discrete._numba import fragment_matrix
+    from granmix.solvers.discrete.fragments import EXACT_PARENT
+
     m = MixingModel(kernel=kernel, daughters=N, q=q)
-    g = make_grid(3000, exact_max=12, sections_per_doubling=5, max_size=9000)
-    Fa, fa = fragment_operator(g, m, compiled=True)
-    Fb, fb = fragment_operator(g, m, compiled=False)
-    np.testing.assert_allclose(Fb, Fa, rtol=1e-9, atol=1e-14)
-    np.testing.assert_allclose(fb, fa, rtol=1e-9, atol=1e-14)
+    g = make_grid(10000, exact_max=12, sections_per_doubling=5, max_size=40000)
+    assert g.pivots[-1] > 4 * EXACT_PARENT
+    F, free = fragment_operator(g, m)
+    Fa, fa = fragment_matrix(g.pivots, *rates.part_marginals(rates.rates_of(m)))
+    np.testing.assert_allclose(F, Fa, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(free, fa, rtol=1e-9, atol=1e-14)
+    x = g.pivots.astype(float)
+    np.testing.assert_allclose(x @ F + free, x, rtol=1e-13)
 
 
 def test_numpy_and_numba_solves_agree():
