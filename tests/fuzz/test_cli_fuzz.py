@@ -152,10 +152,8 @@ REGRESSIONS = [
                    "--no-progress", "-o", "{d}/series.csv"]),
     ("distribution", ["distribution", "--theta-max", "10", "--points", "961430", "--c00",
                       "0.05", "-o", "{d}/out.nc"]),
-    pytest.param("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00",
-                                  "0.05", "-o", "{d}/out.nc"],
-                 marks=[pytest.mark.slow, pytest.mark.xfail(
-                     reason="the discrete solver has no time limit yet (its own issue)")]),
+    ("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00", "0.05",
+                      "-o", "{d}/out.nc"]),
 ]
 
 

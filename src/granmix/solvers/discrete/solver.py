@@ -64,6 +64,10 @@ RESOLVED_FLOOR = 1e-30
 LOOK_EVERY = 0.3
 #: Below this C0 the eigenmode's rows would leave the floating-point range: they are omitted.
 FLOAT_FLOOR = 1e-290
+#: A run that has taken STALL_STEPS steps shorter than STALL_STEP x theta has stalled (at
+#: that size it would need 1e9 steps per decade of theta): it stops with a status.
+STALL_STEP = 1e-9
+STALL_STEPS = 500
 #: Section densities tried by the adaptive refinement, in order (the first two always).
 SECTION_LADDER = (4, 8, 16, 32, 64, 128)
 #: At or above this accuracy the ladder starts at 4 sections per doubling (else at 8).
@@ -138,6 +142,7 @@ class _Integration:
         self.mode = None
         self.look_below = 0.0  # C0 below which the next look for the eigenmode is taken
         self.c0_max = model.c00
+        self.tiny_steps = 0  # steps shorter than STALL_STEP theta
         self.work = {"nfev": 0, "njev": 0, "nlu": 0, "steps": 0, "restarts": 0,
                      "rescales": 0, "mode_looks": 0}
         self.start = time.perf_counter()
@@ -220,11 +225,21 @@ class _Integration:
         if running and self.eigen_tol and not self.reason \
                 and C0_now < min(self.look_below or np.inf, LOOK_EVERY * self.c0_max):
             self._look_for_mode(solver, C0_now)
+        self._check_limits(solver)
+        return restart
+
+    def _check_limits(self, solver):
+        """Stop at max_steps, time_limit, or when the step size has collapsed."""
+        h, t = float(solver.step_size or 0.0), float(solver.t)
+        self.tiny_steps += 1 if 0.0 < h < STALL_STEP * t else 0
         if self.work["steps"] >= self.max_steps:
             self.reason = f"max_steps = {self.max_steps} steps taken"
         elif self.time_limit is not None and time.perf_counter() - self.start > self.time_limit:
             self.reason = f"time_limit = {self.time_limit:g} s passed"
-        return restart
+        elif self.tiny_steps >= STALL_STEPS:
+            self.reason = (f"the step size collapsed ({STALL_STEPS} steps shorter than "
+                           f"{STALL_STEP:g} theta): the rates on the grid span more than "
+                           "double precision can integrate (a large lam or nu, or a high top)")
 
     def _advance(self, solver, bar):
         """Step until the end, a stop, the eigenmode or a restart ("grow", "fade")."""
@@ -405,8 +420,9 @@ class DiscreteSolver(Solver):
                              choices=_METHODS, cli=False),
         "max_steps": Option(200_000, "most integration steps; the rows past the step reached "
                                      "are omitted", kind="int", low=1),
-        "time_limit": Option(600.0, "most seconds of integration; the rows past it are "
-                                    "omitted", kind="float", low=0.0, low_open=True),
+        "time_limit": Option(600.0, "most seconds of integration, for all the solves of the "
+                                    "accuracy ladder together; the rows past it are omitted",
+                             kind="float", low=0.0, low_open=True),
         "eigenmode": Option(True, "follow the late decay of a dispersing system by its leading "
                                   "eigenmode once the state has reached it (exact for the "
                                   "discretised operator), instead of integrating it",
@@ -433,28 +449,19 @@ class DiscreteSolver(Solver):
                   "max_steps": max_steps, "time_limit": time_limit,
                   "eigen_tol": EIGEN_SHARE * accuracy if eigenmode else 0.0}
 
+        deadline = time.perf_counter() + time_limit  # for all the solves together
+
         def run_at(density, show):
             spec = {"mode": mode, "exact_max": exact_max, "sections_per_doubling": density}
             top = max_size if max_size is not None else auto_top(
                 n0, AUTO_MAX_SIZE_FACTOR[mode] * n0, **spec)
             grid = make_grid(n0, max_size=top, **spec)
             return integrate(model, theta, grid, grow=None if max_size is not None else spec,
-                             progress=show, **common)
+                             progress=show, **dict(common, time_limit=max(
+                                 deadline - time.perf_counter(), 1e-3)))
 
-        if mode == "full":
-            fine, coarse, density = run_at(1, progress), None, None
-        elif sections_per_doubling is not None:
-            density = sections_per_doubling
-            fine = run_at(density, progress)
-            coarse = run_at(max(1, density // 2), False) if density > 1 else None
-        else:
-            ladder = iter(SECTION_LADDER[0 if accuracy >= LOOSE_ACCURACY else 1:])
-            density = next(ladder)
-            coarse, fine = None, run_at(density, progress)
-            for density in ladder:
-                coarse, fine = fine, run_at(density, progress)
-                if _estimate(fine, coarse, rtol)[1] <= accuracy or not fine.status == SUCCESS:
-                    break
+        fine, coarse, density = _densities(run_at, mode, sections_per_doubling, accuracy, rtol,
+                                           progress)
         return self._result(model, theta, fine, coarse, mode, density, accuracy, max_size,
                             common, exact_max)
 
@@ -545,6 +552,31 @@ def _estimate(fine: Run, coarse: Run, rtol: float):
     cols = {f"{name}_err": rel * np.abs(f[:n])
             for name, f in zip(("C0", "C1", "C2"), fine.moments, strict=True)}
     return cols, rel
+
+
+def _densities(run_at, mode, fixed, accuracy, rtol, progress):
+    """The fine solve, the half-density one (None in full mode) and the density chosen.
+
+    A fixed density gets its half; otherwise the ladder doubles the density until the
+    estimate meets ``accuracy``. A solve that stops early ends the ladder there.
+    """
+    if mode == "full":
+        return run_at(1, progress), None, None
+    if fixed is not None:
+        fine = run_at(fixed, progress)
+        coarse = run_at(max(1, fixed // 2), False) if fixed > 1 and fine.status == SUCCESS \
+            else None
+        return fine, coarse, fixed
+    ladder = iter(SECTION_LADDER[0 if accuracy >= LOOSE_ACCURACY else 1:])
+    density = next(ladder)
+    coarse, fine = None, run_at(density, progress)
+    for nxt in ladder:
+        if fine.status != SUCCESS:
+            break
+        coarse, fine, density = fine, run_at(nxt, progress), nxt
+        if _estimate(fine, coarse, rtol)[1] <= accuracy:
+            break
+    return fine, coarse, density
 
 
 def _first_rows(run: Run, n: int, stopped: Run) -> Run:
