@@ -10,9 +10,13 @@ The integration (:func:`integrate`) steps scipy's stiff solver itself, so that i
   ``atol`` times the current cluster number (not the initial one), lowered each time
   :math:`C^{(0)}` falls by :data:`FADE`, so that the late exponential decay of a dispersing
   system stays resolved to ``rtol`` over any number of decades;
-* **stop honestly**: on ``max_steps`` or ``time_limit`` it returns the rows it reached with a
-  non-success status; a fixed ``max_size`` that the mass reaches gives the status
-  :data:`TRUNCATED`.
+* **follow the late decay in closed form**: once the state is the leading eigenmode of the
+  limit operator (:func:`~granmix.solvers.discrete.eigenmode.leading_mode`, tested each time
+  C0 has fallen by :data:`LOOK_EVERY`), the later rows are :math:`C_* e^{\lambda_1(\theta -
+  \theta_*)}`;
+* **stop honestly**: on ``max_steps``, ``time_limit`` or a collapsed step size it returns the
+  rows it reached with a non-success status; a fixed ``max_size`` that the mass reaches
+  gives the status :data:`TRUNCATED`.
 
 Sectional results carry an error estimate per row (``C0_err``, ``C1_err``, ``C2_err``): one
 relative bound for the whole run, half the largest relative difference from a solve with
@@ -351,7 +355,7 @@ class DiscreteSolver(Solver):
         (default): exact classes up to ``exact_max``, geometric sections above.
     accuracy : float
         Relative accuracy asked of C0, C1 and C2 (default 1e-3). In sectional mode the
-        section density is doubled (16, 32, 64, 128 per factor of two; from 8 for an
+        section density is doubled (8, 16, 32, 64, 128 per factor of two; from 4 for an
         accuracy of 3e-3 or looser) until the error
         estimate from half the density, reported per row as ``C0_err``, ``C1_err``,
         ``C2_err``, is below ``accuracy`` times each moment; the result warns when 128 is
@@ -374,7 +378,12 @@ class DiscreteSolver(Solver):
     max_steps : int
         Most integration steps (default 200000); reaching it stops with a status.
     time_limit : float
-        Most seconds of integration (default 600); passing it stops with a status.
+        Most seconds of integration, all the solves together (default 600); passing it
+        stops with a status. So does a step size that collapses (STALL_STEPS steps shorter
+        than STALL_STEP θ).
+    eigenmode : bool
+        Follow the late decay by its leading eigenmode once the state has reached it
+        (:mod:`.eigenmode`; default True); ``counters["eigenmode_from"]`` gives the θ.
     progress : bool
         Show a tqdm bar on stderr (progress in log θ; hidden when stderr is not a terminal).
     compiled : bool
@@ -453,8 +462,8 @@ class DiscreteSolver(Solver):
 
         def run_at(density, show):
             spec = {"mode": mode, "exact_max": exact_max, "sections_per_doubling": density}
-            top = max_size if max_size is not None else auto_top(
-                n0, AUTO_MAX_SIZE_FACTOR[mode] * n0, **spec)
+            factor = AUTO_MAX_SIZE_FACTOR[mode] if _upwards(model) else 1
+            top = max_size if max_size is not None else auto_top(n0, factor * n0, **spec)
             grid = make_grid(n0, max_size=top, **spec)
             return integrate(model, theta, grid, grow=None if max_size is not None else spec,
                              progress=show, **dict(common, time_limit=max(
@@ -479,9 +488,7 @@ class DiscreteSolver(Solver):
         defect = float(np.max(np.abs(fine.S + C1 - model.c10))) / model.c10 if n else 0.0
         warnings = []
         status, stopped_at = fine.status, fine.stopped_at
-        # only attachment and aggregation carry mass upwards, past a top that blocks them
-        upwards = model.attachment or (model.aggregation and model.alpha > 0)
-        if tail > TAIL_WARNING and status == SUCCESS and upwards:
+        if tail > TAIL_WARNING and status == SUCCESS and _upwards(model):
             status = TRUNCATED
             warnings.append(f"{tail:.2g} of the mass reached the top octave of the grid "
                             f"(max size {top}): the aggregates that would pass it are not "
@@ -552,6 +559,12 @@ def _estimate(fine: Run, coarse: Run, rtol: float):
     cols = {f"{name}_err": rel * np.abs(f[:n])
             for name, f in zip(("C0", "C1", "C2"), fine.moments, strict=True)}
     return cols, rel
+
+
+def _upwards(model: MixingModel) -> bool:
+    """Whether anything carries mass upwards (attachment, aggregation): else no cluster ever
+    exceeds the initial size, and the automatic grid ends there."""
+    return bool(model.attachment or (model.aggregation and model.alpha > 0))
 
 
 def _densities(run_at, mode, fixed, accuracy, rtol, progress):

@@ -1,0 +1,98 @@
+"""The discrete solver's defaults against independent references (issue 17, "right by default").
+
+* the fully discrete mode (one class per integer size, integrated to rtol 1e-9) for the four
+  integer cases at initial sizes 100 and 1000;
+* a converged sectional solve (128 sections per doubling) at C^avg_0 = 10^4 (Figure 5);
+* the exact moments of pure random binary breakage, from the series solution of the
+  integer-size equations (``random_binary_series``, independent of the solver's code);
+* the late decay without an isolated eigenmode (ν = 0, λ = 1), against a solve at 100x
+  tighter tolerances: the rows printed are values, not integration noise.
+
+The default suite runs the pure-breakage check at 1000 particles; the rest are slow
+(the full mode at 100 particles takes 10 s to several minutes per case).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_discrete import only, random_binary_series
+
+from granmix.model import MixingModel
+from granmix.solvers import solve
+
+THETA = np.concatenate([[0.0], np.geomspace(0.1, 1000.0, 9)])
+
+
+def largest_error(r, ref, floor=1e-12):
+    """Largest relative difference of C0, C1, C2 over the common rows (C0 above floor C0_0)."""
+    n = min(r.theta.size, ref.theta.size)
+    ok = ref.C0[:n] > floor * ref.C0[0]
+    return max(float(np.max(np.abs(a[:n][ok] / b[:n][ok] - 1)))
+               for a, b in ((r.C0, ref.C0), (r.C1, ref.C1), (r.C2, ref.C2)))
+
+
+def assert_within_estimate(r, exact, names=("C0", "C1", "C2")):
+    for name, value in zip(names, exact, strict=True):
+        got = getattr(r, name)
+        assert np.all(np.abs(got - value) <= r.extra[f"{name}_err"] + 1e-12 * np.abs(value))
+
+
+@pytest.mark.parametrize("L,theta", [
+    (1000, [0.0, 1.0, 4.0, 10.0]),
+    pytest.param(10000, [0.0, 1.0, 4.0, 10.0, 30.0], marks=pytest.mark.slow),
+])
+def test_pure_breakage_moments_are_exact_to_the_accuracy(L, theta):
+    """Random binary breakage at rate β per cluster (ν = 0): C0, C1, C2 from the series."""
+    beta = 0.5
+    m = only("breakage", beta=beta, daughters=2, kernel="random-binary", c00=1.0 / L,
+             c10=1.0)
+    r = solve(m, theta, method="discrete")
+    assert r.success
+    sizes = np.arange(2, L + 1.0)
+    exact = np.array([[u.sum(), sizes @ u, (sizes * sizes) @ u] for u in (
+        random_binary_series(L, beta * t, L, terms=int(2 * beta * t) + 60) / L
+        for t in theta)]).T
+    for got, ref in zip((r.C0, r.C1, r.C2), exact, strict=True):
+        assert np.max(np.abs(got / ref - 1)) < 1e-3
+    assert_within_estimate(r, exact)
+    assert r.counters["error_estimate"] <= 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n0", [100, 1000])
+@pytest.mark.parametrize("nu,lam", [(1.0, 1.0), (1.0, 0.0), (0.0, 0.0), (0.0, 1.0)])
+def test_default_meets_the_accuracy_against_the_full_mode(nu, lam, n0):
+    m = MixingModel(nu=nu, lam=lam, c00=1.0 / n0)
+    theta = THETA if n0 == 100 else THETA[THETA <= 10.0]
+    full = solve(m, theta, method="discrete", mode="full", rtol=1e-9, atol=1e-13,
+                 time_limit=3000.0)
+    r = solve(m, theta, method="discrete")
+    assert r.success and full.theta.size >= 4
+    assert largest_error(r, full) < 1e-3
+    assert r.counters["error_estimate"] <= 1e-3
+
+
+@pytest.mark.slow
+def test_figure5_default_against_a_converged_sectional_reference():
+    m = MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1e-4)
+    theta = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 40)])
+    ref = solve(m, theta, method="discrete", sections_per_doubling=128, rtol=1e-9,
+                atol=1e-13)
+    r = solve(m, theta, method="discrete")
+    assert r.success and r.theta.size == theta.size
+    assert largest_error(r, ref, floor=1e-300) < 1e-3
+
+
+@pytest.mark.slow
+def test_late_decay_without_an_isolated_mode_is_values_not_noise():
+    """ν = 0, λ = 1 (the leading mode moves with the top of the grid: no eigenmode check);
+    the issue's noise command's rows against 100x tighter tolerances."""
+    m = MixingModel(nu=0.0, lam=1.0, c00=0.01)
+    theta = [0.0, 100.0, 300.0, 1000.0]
+    r = solve(m, theta, method="discrete")
+    tight = solve(m, theta, method="discrete", sections_per_doubling=r.settings[
+        "sections_per_doubling"], rtol=1e-8, atol=1e-12)
+    assert r.success and r.theta.size == 4
+    assert largest_error(r, tight) < 1e-3
+    assert r.counters["eigenmode_from"] is None
