@@ -82,10 +82,13 @@ integrated by scipy's BDF with the exact dense Jacobian. Tiny negative values of
 integration error (below the absolute tolerance) are set to zero in the output; a larger
 negative value is an error, never returned. The driver (:mod:`.solver`) grows the grid's
 top during the integration, keeps the absolute tolerance relative to the current cluster
-number, stops with a status at ``max_steps``/``time_limit``, and estimates the error of
+number, follows the late decay of a dispersing system in closed form once it has reached
+its leading eigenmode (:mod:`.eigenmode`), stops with a status at
+``max_steps``/``time_limit`` or when the step size collapses, and estimates the error of
 each sectional result from half the section density.
 
-Modules: :mod:`.grid` (pivots), :mod:`.fragments` (where broken clusters' parts go),
+Modules: :mod:`.grid` (pivots), :mod:`.fragments` (where broken clusters' parts go, built
+in O(classes²)), :mod:`.eigenmode` (the late decay),
 :mod:`.system` (right side and Jacobian), :mod:`.solver` (integration and result),
 :mod:`.output` (progress bar, xarray), :mod:`._numba` (compiled loops). The rate laws come
 from :mod:`granmix.rates`.
