@@ -66,9 +66,14 @@ def add_parser(sub):
                    help="linear: Gaussian in each quantity's own space with its sigma; log: "
                         "the earlier log-space fit, for curves over many decades")
     m = p.add_argument_group("model")
-    m.add_argument("--cases", default="0:0,0:1,1:0,1:1", metavar="NU:LAM[,...]",
+    m.add_argument("--cases", default=None, metavar="[m|d]NU:LAM[,...]",
                    help="candidate exponents nu:lam (breakage ~ x^nu, attachment/detachment "
-                        "~ x^lam); fractional ones use the QMOM solver")
+                        "~ x^lam) with a model prefix: m (or none) the moment model, whose "
+                        "fractional cases use the QMOM solver; d the discrete integer-size "
+                        "model at the data's lump (--lump-size or the metadata), e.g. "
+                        "0:1,d0:1,d0.5:0.667 [default: the four integer cases 0:0,0:1,1:0,1:1 "
+                        "of both models for a series of granmix particles, of the moment "
+                        "model otherwise]")
     c = m.add_mutually_exclusive_group()
     c.add_argument("--c00", type=float, default=None,
                    help="initial scaled cluster number C0_0 = 1/(tracer particles in the "

@@ -45,7 +45,7 @@ import os
 from ..errors import ParameterError
 from ..model import check_real
 from .baseline import BaselineFit, fit_baseline
-from .cases import DEFAULT_CASES, DEGENERACIES, case_label, parse_cases, predict, qmom_available
+from .cases import DEFAULT_CASES, DEGENERACIES, parse_cases, predict, qmom_available
 from .core import CaseFit, CaseFitError, Estimate, fit_case
 from .data import OBJECTIVES, QUANTITIES, MeasuredSeries, read_series, series_from_arrays
 from .report import FitReport
@@ -88,7 +88,15 @@ def default_onset(series: MeasuredSeries) -> str | float:
     return "fit" if series.metadata else 0.0
 
 
-def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None,
+def default_candidates(series: MeasuredSeries) -> list:
+    """Table 1's four integer cases; of both models for a series of ``granmix particles``."""
+    from .discrete_case import CandidateSpec
+
+    models = ("moments", "discrete") if series.metadata else ("moments",)
+    return [CandidateSpec(m, nu, lam) for m in models for nu, lam in DEFAULT_CASES]
+
+
+def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
         lump_size: float | None = None, fit_c00: bool = False, onset=None,
         rtol: float = 1e-9, n_starts: int | None = None,
         progress: bool | None = None) -> FitReport:
@@ -98,9 +106,11 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     ----------
     series : MeasuredSeries
         From :func:`read_series` or :func:`series_from_arrays`.
-    cases : sequence of (nu, lam) or str
-        Candidates, e.g. ``"0:0,0:1,1:0,1:1"`` (the default, Table 1's cases). Fractional
-        exponents use the QMOM solver.
+    cases : sequence of (nu, lam) or str, optional
+        Candidates, e.g. ``"0:0,0:1,d1:0,d0.5:0.667"``: a bare or ``m``-prefixed pair is
+        the moment model (fractional exponents use the QMOM solver), ``d`` the discrete
+        integer-size model at the data's lump (:mod:`granmix.fit.discrete_case`). Default
+        (None): :func:`default_candidates`.
     c00 : float, optional
         :math:`C^{(0)}_0`, one over the tracer particles in the initial lump (Eq. 25);
         fixed unless ``fit_c00``, then the starting value. Default 1e-4.
@@ -125,13 +135,14 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     """
     from tqdm.auto import tqdm
 
-    if isinstance(cases, str):
-        cases = parse_cases(cases)
-    else:
-        cases = parse_cases(list(cases))
+    from .discrete_case import fit_spec, parse_candidates
+
+    cases = default_candidates(series) if cases is None else parse_candidates(cases)
     if c00 is None and lump_size is None:  # a series of granmix particles knows its lump
         lump_size = series.metadata.get("lump_size")
+    c00_given = c00
     c00 = initial_cluster_number(c00, lump_size)
+    lump = lump_size if lump_size is not None else (None if c00_given is None else 1.0 / c00)
     onset = default_onset(series) if onset is None else parse_onset(onset)
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
@@ -140,19 +151,21 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     bar = tqdm(cases, desc="granmix fit", unit="case", disable=(None if progress is None
                                                                    else not progress),
                leave=False)
-    for nu, lam in bar:
-        bar.set_postfix_str(case_label(nu, lam))
+    moment_fits: dict = {}  # the warm starts of the discrete cases
+    for spec in bar:
+        bar.set_postfix_str(spec.label)
         try:
-            fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, onset=onset,
-                                 rtol=rtol, n_starts=n_starts))
+            fits.append(fit_spec(series, spec, moment_fits, c00=c00, lump_size=lump,
+                                 fit_c00=fit_c00, onset=onset, rtol=rtol, n_starts=n_starts))
         except CaseFitError as exc:  # one candidate's solver fails: rank the others
             if len(cases) == 1:
                 raise
-            failed.append({"nu": nu, "lam": lam, "message": str(exc)})
+            failed.append({"nu": spec.nu, "lam": spec.lam, "model": spec.model,
+                           "label": spec.label, "message": str(exc)})
     bar.close()
     if not fits:
         raise ParameterError("no case could be fitted: " + "; ".join(
-            f"{case_label(f['nu'], f['lam'])}: {f['message']}" for f in failed))
+            f"{f['label']}: {f['message']}" for f in failed))
     baselines = [fit_baseline(series)]
     if onset == "fit":
         baselines.append(fit_baseline(series, onset=True))
@@ -167,7 +180,7 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
 
 
 def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
-        sigma_columns=None, cases="0:0,0:1,1:0,1:1", c00: float | None = None,
+        sigma_columns=None, cases=None, c00: float | None = None,
         lump_size: float | None = None, fit_c00: bool = False, onset=None,
         objective: str = "linear", rtol: float = 1e-9, json_path=None, plot_path=None,
         progress: bool | None = None) -> FitReport:
@@ -189,7 +202,10 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
         from ..plotting.fit import check_plot_path
 
         check_plot_path(plot_path)
-    cases = parse_cases(cases)
+    if cases is not None:
+        from .discrete_case import parse_candidates
+
+        cases = parse_candidates(cases)
     series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns,
                          objective=objective)
     report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, onset=onset,
@@ -218,4 +234,4 @@ __all__ = ["fit", "run", "fit_case", "fit_baseline", "read_series", "series_from
            "parse_cases", "predict", "tail_comparison", "initial_cluster_number",
            "MeasuredSeries", "FitReport", "CaseFit", "BaselineFit", "Estimate",
            "DEFAULT_CASES", "DEGENERACIES", "QUANTITIES", "OBJECTIVES", "qmom_available",
-           "parse_onset", "default_onset"]
+           "parse_onset", "default_onset", "default_candidates"]

@@ -73,6 +73,9 @@ S_RANGE = (-0.2, 1.2)
 OBJECTIVES = ("linear", "log")
 #: First-line prefix of the metadata that ``granmix particles`` writes.
 METADATA_PREFIX = "# granmix particles metadata: "
+#: Columns of ``granmix particles`` read beside the quantities when present: the random
+#: baseline, which the discrete candidates add to the model (:mod:`granmix.fit.discrete_case`).
+EXTRA_COLUMNS = ("frac_single_random", "mean_cluster_size_random", "mean_cluster_size")
 #: Lowest measured scale of segregation accepted as noise around 0 (e.g. the random-baseline
 #: corrected ``scale_excess`` of ``granmix particles``).
 SCALE_FLOOR = -0.2
@@ -200,6 +203,9 @@ class MeasuredSeries:
     #: Where the sigma came from: "given", "columns sigma_..." (found beside the quantities)
     #: or None.
     sigma_source: str | None = None
+    #: Other columns of the file that a candidate reads (:data:`EXTRA_COLUMNS`: the random
+    #: baseline of ``granmix particles``), in time order.
+    columns: dict = field(default_factory=dict)
 
     @property
     def quantities(self) -> list[str]:
@@ -405,7 +411,8 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
     for col in wanted:
         if col not in index:
             raise InputFileError(f"{where}: no column {col!r} (columns: {', '.join(header)})")
-    data = _numbers(lines, rows, header, index, wanted, where)
+    extra = [c for c in EXTRA_COLUMNS if c in index and c not in wanted]
+    data = _numbers(lines, rows, header, index, wanted + extra, where)
     if not data[time_column]:
         raise InputFileError(f"{where}: no data rows after the header")
     values = {q: (c, data[c]) for q, c in pairs}
@@ -417,6 +424,8 @@ def read_series(path: str | os.PathLike, quantities="S", *, time_column: str = "
                                 metadata=metadata)
     if auto_sigma:
         series.sigma_source = "columns " + ", ".join(sig_names)
+    order = np.argsort(np.asarray(data[time_column], dtype=float), kind="stable")
+    series.columns = {c: np.asarray(data[c], dtype=float)[order] for c in extra}
     return series
 
 

@@ -74,7 +74,7 @@ class FitReport:
             c.aic_weight = float(wi)
         self.indistinguishable = [self._tie(c) for c in self.ranked[1:]]
         self.indistinguishable = [t for t in self.indistinguishable if t is not None]
-        lam1 = [c for c in self.cases if c.lam == 1.0]
+        lam1 = [c for c in self.cases if c.lam == 1.0 and c.model_kind == "moments"]
         if len(lam1) > 1 and set(self.series.quantities) <= {"S", "intensity"}:
             self.notes.append("for lam = 1, C1 = 1/(1 + theta) whatever nu, alpha, beta and N "
                               "(Eq. 28): S alone cannot tell the cases "

@@ -1,0 +1,348 @@
+r"""Particle-resolved candidates: the discrete integer-size model fitted like a moment case.
+
+A ``d``-prefixed case of ``--cases`` (``d0:1``, ``d0.5:0.667``) is the population balance
+over whole cluster sizes of :mod:`granmix.solvers.discrete` (the integer form of Eqs. 3-4
+and 9 of McCoy & Madras 2005), solved at the data's own initial lump of :math:`n_0` tracer
+particles: :math:`C^{(1)}_0 = 1`, :math:`C^{(0)}_0 = 1/n_0`, so that
+:math:`C^{(1)}_0/C^{(0)}_0 = n_0` particles. There is no continuous mass and no
+:math:`C^{(0)}_0` to choose; ``--fit-c00`` does not apply. The fitted parameters are those of
+the moment cases, τ (:math:`t = t_0 + \tau\theta`, Eq. 22), α, β_eff = (N−1)β with N = 2 and
+the onset :math:`t_0`.
+
+What the model predicts is what ``granmix particles`` measures
+----------------------------------------------------------------
+With :math:`C^{(1)}_0 = 1` the discrete model's free-particle variable S is the fraction of
+tracers that are single, and :math:`C^{(1)}/C^{(0)}` (clusters of two or more only) the
+mean size of the clusters of two or more, the very definitions of ``frac_single`` and
+``mean_cluster_size`` in :mod:`granmix.particles.series`.
+
+The measured series is normalised by a random mixture, the model has none. In a random
+mixture tracers still touch by chance: a fraction :math:`f_r` (``frac_single_random``) of
+them is single, and the chance clusters hold :math:`m_r` (``mean_cluster_size_random``)
+tracers on average. The model's free particles are the tracers that have left their
+cluster and are spread at random through the bulk, so the random baseline is *added to the
+model*, with chance contacts independent of the kinetics:
+
+* a free tracer of the model is single with probability :math:`f_r`, so the predicted
+  ``frac_single`` is :math:`S f_r` and the predicted normalised
+  :math:`S_\mathrm{meas} = \mathrm{frac\_single}/f_r` is the model's S itself: for S (and
+  the intensity) adding the baseline and fitting the normalised series are the same;
+* the free tracers that touch by chance, :math:`S(1-f_r)`, form
+  :math:`S(1-f_r)/m_r` chance clusters, so the predicted mean size of clusters of two or
+  more is :math:`(C^{(1)} + S(1-f_r))/(C^{(0)} + S(1-f_r)/m_r)`, divided by the first
+  snapshot's measured mean size for ``scale``, and the predicted ``clusters`` is
+  :math:`C^{(0)} + S(1-f_r)/m_r`.
+
+Fitting the normalised scale against :math:`C^{avg}/C^{avg}_0` alone would not do: at late
+times the measured mean size tends to the chance clusters' :math:`m_r` (2-3 tracers), the
+model's to the plateau of its last surviving clusters (5-11 particles); on a 400-tracer
+series that gap is fifty times σ of scale. Where the series has no baseline columns
+(synthetic data, another tool's CSV), :math:`f_r = 1`: no chance contacts.
+
+Numerics and speed
+------------------
+Each prediction integrates the sectional grid (exact classes up to :data:`EXACT_MAX`,
+:data:`SECTIONS` pivots per doubling above, numba loops, the grid grown as mass rises)
+once, at every data time and its τ-shifted copy together (:class:`~.objective.Objective`),
+with no error-estimate rerun; the other parameters' sensitivities are forward differences
+of step :data:`FD_STEP` in ln p (the optimum for a relative tolerance :data:`RTOL`). The
+local fit starts from the same (ν, λ) fitted with the moment model (the two agree while
+clusters are large), a warm start that saves the grid scan of the moment cases. The 95 %
+intervals are Wald intervals in ln p, scaled like the moment cases' standard errors; a
+profile of τ would cost some hundred solves more.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..model import MixingModel
+from .cases import Prediction, case_label, parse_cases
+from .core import CaseFit, assess, case_warnings, fit_candidate, split
+from .data import MeasuredSeries
+from .objective import Candidate, Objective
+
+#: The model prefixes of ``--cases`` and the JSON's ``model``.
+MODELS = {"m": "moments", "d": "discrete", "k": "kmc"}
+#: Exact integer classes and section pivots per doubling of the grid used while fitting.
+EXACT_MAX, SECTIONS = 32, 8
+#: Relative tolerance of the stiff integration while fitting.
+RTOL = 1e-5
+#: Forward-difference step in ln p (about 3 sqrt(RTOL)).
+FD_STEP = 1e-2
+#: Residual evaluations of the local fit.
+MAX_NFEV = 40
+#: Columns of ``granmix particles`` that carry the random baseline.
+BASELINE_COLUMNS = ("frac_single_random", "mean_cluster_size_random", "mean_cluster_size")
+#: α and β_eff tried beside the warm start (their ratio to it).
+START_FACTORS = ((1.0, 1.0), (0.1, 1.0), (10.0, 1.0), (1.0, 0.1), (1.0, 10.0))
+#: τ (times the last measured time) of the starts that do not lean on the moment fit
+#: (α = 1, β_eff = 0.01): a moment fit at a degenerate optimum is no guide.
+GENERIC_TAU = (0.01, 0.1)
+
+
+@dataclass(frozen=True)
+class CandidateSpec:
+    """One entry of ``--cases``: the model (moments, discrete, kmc) and its (ν, λ)."""
+
+    model: str
+    nu: float
+    lam: float
+
+    @property
+    def label(self) -> str:
+        base = case_label(self.nu, self.lam)
+        return base if self.model == "moments" else f"{self.model[0]}{base}"
+
+
+def parse_candidates(text) -> list[CandidateSpec]:
+    """``"m0:1,d0:1,0.5:0.667"`` → moment 0:1, discrete 0:1, moment 0.5:0.667.
+
+    A bare ``nu:lam`` is the moment model; ``m`` the moment model, ``d`` the discrete
+    integer-size model, ``k`` the stochastic finite batch (not available as a fit candidate).
+    """
+    items = text.split(",") if isinstance(text, str) else list(text)
+    out: list[CandidateSpec] = []
+    for item in items:
+        if isinstance(item, CandidateSpec):
+            spec = item
+        else:
+            if not isinstance(item, str):  # a (nu, lam) pair: the moment model
+                nu, lam = parse_cases([item])[0]
+                spec = CandidateSpec("moments", nu, lam)
+            else:
+                item = item.strip()
+                if not item:
+                    continue
+                prefix = item[0].lower() if item[0].isalpha() else "m"
+                if item[0].isalpha() and prefix not in MODELS:
+                    raise ParameterError(f"--cases: unknown model prefix {item[0]!r} in "
+                                         f"{item!r}: m (moments), d (discrete) or k (kmc)")
+                nu, lam = parse_cases(item[1:] if item[0].isalpha() else item)[0]
+                spec = CandidateSpec(MODELS[prefix], nu, lam)
+        if spec.model == "kmc":
+            raise ParameterError(f"--cases: {spec.label}: kmc ensemble-mean candidates are not "
+                                 "available; use d (the discrete model at the same lump)")
+        if spec in out:
+            raise ParameterError(f"--cases: case {spec.label} given twice")
+        out.append(spec)
+    if not out:
+        raise ParameterError("--cases needs at least one nu:lam pair")
+    return out
+
+
+def lump_particles(lump_size, c00=None) -> int:
+    """The initial lump :math:`n_0 = C^{(1)}_0/C^{(0)}_0` as a whole number of particles >= 2."""
+    n = lump_size if lump_size is not None else (None if c00 is None else 1.0 / c00)
+    if n is None:
+        raise ParameterError("a discrete candidate needs the lump size: give --lump-size "
+                             "(or a series of granmix particles, whose metadata has it)")
+    n = float(n)
+    k = int(round(n)) if math.isfinite(n) else 0
+    if k < 2 or abs(n - k) > 1e-6 * max(1.0, n):
+        raise ParameterError(f"a discrete candidate needs a whole lump of >= 2 particles, got "
+                             f"{n:g} (C1_0/C0_0 must be an integer)")
+    return k
+
+
+def random_baseline(series: MeasuredSeries) -> dict | None:
+    """The random-mixture columns of ``series`` (:data:`BASELINE_COLUMNS`), or None."""
+    cols = getattr(series, "columns", {}) or {}
+    if not all(c in cols for c in BASELINE_COLUMNS[:2]):
+        return None
+    return {c: np.asarray(cols[c], dtype=float) for c in BASELINE_COLUMNS if c in cols}
+
+
+def predict_discrete(nu: float, lam: float, values: dict, t_eff: np.ndarray, quantities,
+                     n0: int, baseline: dict | None = None, times=None,
+                     rtol: float = RTOL) -> Prediction:
+    r"""The discrete model's z of each quantity at effective times ``t_eff`` (sorted).
+
+    ``baseline`` holds the series' random-mixture columns at its times ``times`` (real
+    times; ``t_eff + t0`` is looked up there): see the module docstring for how it enters.
+    """
+    from ..solvers.discrete.grid import auto_top, make_grid
+    from ..solvers.discrete.solver import integrate
+
+    model = MixingModel(alpha=values["alpha"], beta=values["beta_eff"], daughters=2, nu=nu,
+                        lam=lam, c00=1.0 / n0, c10=1.0)
+    theta = np.asarray(t_eff, dtype=float) / values["tau"]
+    spec = {"mode": "sectional", "exact_max": EXACT_MAX, "sections_per_doubling": SECTIONS}
+    grid = make_grid(n0, max_size=auto_top(n0, 8 * n0, **spec), **spec)
+    run = integrate(model, theta, grid, grow=spec, rtol=rtol, atol=1e-12, compiled=True)
+    n = run.theta.size
+    if n == 0:
+        raise ParameterError("the discrete solver returned no rows")
+    C0, C1, _ = run.moments
+    S = run.S
+    if baseline is not None:
+        t_real = theta[:n] * values["tau"] + values.get("t0", 0.0)
+        f_r = np.interp(t_real, times, baseline["frac_single_random"])
+        m_r = np.maximum(np.interp(t_real, times, baseline["mean_cluster_size_random"]), 2.0)
+        chance = np.maximum(S, 0.0) * (1.0 - f_r)
+        first = float(baseline.get("mean_cluster_size", [n0])[0]) or float(n0)
+    else:
+        chance, m_r, first = np.zeros(n), np.full(n, 2.0), float(n0)
+    z = {}
+    for q in quantities:
+        if q in ("S", "intensity"):
+            v = 1.0 - S
+        elif q == "scale":
+            v = (C1 + chance) / (C0 + chance / m_r) / first
+        elif q == "clusters":
+            v = C0 + chance / m_r
+        else:
+            raise ParameterError(f"invalid quantity {q!r}")
+        if n < theta.size:
+            v = np.concatenate([v, np.full(theta.size - n, v[-1])])
+        z[q] = v
+    return Prediction(z=z, held=theta.size - n, stopped_at=run.stopped_at, status=run.status)
+
+
+def discrete_candidate(series: MeasuredSeries, nu: float, lam: float, *, n0: int, onset,
+                       rtol: float = RTOL) -> Candidate:
+    """The :class:`~.objective.Candidate` of the discrete case (ν, λ) at a lump of n0."""
+    free = ["tau", "alpha", "beta_eff"]
+    fixed = {"c00": 1.0 / n0, "c10": 1.0, "daughters": 2}
+    if onset == "fit":
+        free.append("t0")
+    elif onset:
+        fixed["t0"] = float(onset)
+    baseline = random_baseline(series)
+    quantities, times = series.quantities, series.t
+
+    def predict_case(values, t_eff):
+        return predict_discrete(nu, lam, values, t_eff, quantities, n0, baseline, times, rtol)
+
+    return Candidate(label="d" + case_label(nu, lam), free=free, fixed=fixed,
+                     predict=predict_case, time_scale="tau",
+                     extra={"nu": nu, "lam": lam, "method": "discrete", "n0": n0,
+                            "baseline": baseline is not None})
+
+
+def _starts(obj: Objective, start: dict, n_best: int = 2) -> list[np.ndarray]:
+    """The warm start and a few (α, β_eff) around it, best first by their χ²."""
+    cand = obj.candidate
+    t_max = float(obj.series.t.max()) or 1.0
+    points = [dict(start, alpha=start["alpha"] * fa, beta_eff=start["beta_eff"] * fb)
+              for fa, fb in START_FACTORS]
+    points += [dict(start, tau=f * t_max, alpha=1.0, beta_eff=1e-2) for f in GENERIC_TAU]
+    trials = []
+    for v in points:
+        x = cand.to_x({k: v[k] for k in cand.free})
+        r = obj(x)
+        trials.append((float(r @ r), x))
+    trials.sort(key=lambda c: c[0])
+    return [x for _, x in trials[:n_best]]
+
+
+def warm_start(moment_fit: CaseFit | None, series: MeasuredSeries, onset) -> dict:
+    """Start values from the moment fit of the same (ν, λ), or the moment fits' defaults."""
+    v = {"tau": 0.1 * float(series.t.max()) or 1.0, "alpha": 1.0, "beta_eff": 1e-2,
+         "t0": 0.0}
+    if moment_fit is not None:
+        v.update({k: float(moment_fit.values[k]) for k in ("tau", "alpha", "beta_eff", "t0")
+                  if k in moment_fit.values})
+    if onset == "fit":
+        v["t0"] = min(max(v["t0"], 0.0), 0.45 * float(series.t.max()))
+    return v
+
+
+def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
+                      onset=0.0, start: dict | None = None, rtol: float = RTOL,
+                      max_nfev: int = MAX_NFEV) -> CaseFit:
+    r"""Fit the discrete integer-size model (ν, λ) at a lump of ``n0`` particles.
+
+    Parameters
+    ----------
+    series : MeasuredSeries
+        The data; its random-baseline columns are used when present (module docstring).
+    nu, lam : float
+        Mass exponents of breakage and of attachment/detachment (Eq. 8).
+    n0 : int
+        The initial lump in particles (:math:`C^{(1)}_0/C^{(0)}_0`).
+    onset : "fit", float or None
+        As for the moment cases: :math:`t = t_0 + \tau\theta`.
+    start : dict, optional
+        tau, alpha, beta_eff (and t0): the warm start (default: :func:`warm_start` of no
+        moment fit).
+    rtol : float
+        Relative tolerance of the stiff integration.
+    max_nfev : int
+        Residual evaluations of the local fit.
+
+    Returns
+    -------
+    CaseFit
+        With ``model_kind = "discrete"`` and label ``d<nu>:<lam>``.
+    """
+    cand = discrete_candidate(series, nu, lam, n0=n0, onset=onset, rtol=rtol)
+    k = len(cand.free)
+    if series.n_points - series.n_censored <= k:
+        raise ParameterError(f"{series.source}: {series.n_points} data points but {k} "
+                             f"parameters to fit for case {cand.label}")
+    obj = Objective(series, cand, FD_STEP)
+    starts = _starts(obj, start or warm_start(None, series, onset))
+    fitted = fit_candidate(series, cand, starts, h=FD_STEP, k_eff=k, max_nfev=max_nfev,
+                           obj=obj)
+    a = assess(series, fitted, k, None, profiled=())
+    fixed = {key: (float(v) if key != "daughters" else v) for key, v in cand.fixed.items()}
+    warnings = case_warnings(fitted, a, [], None, series.quantities, None)
+    if series.metadata and not cand.extra["baseline"] and any(
+            q in ("scale", "clusters") for q in series.quantities):
+        warnings.append("no random-baseline columns (frac_single_random, "
+                        "mean_cluster_size_random): the scale is predicted without chance "
+                        "contacts")
+    fit = CaseFit(nu=nu, lam=lam, method="discrete", params=a.params, fixed=fixed,
+                  not_identifiable=[], criteria=a.criteria, correlation=a.corr, z=fitted.z,
+                  residuals=split(series, fitted.r), gof=a.gof, warnings=warnings,
+                  success=bool(fitted.result.success), message=str(fitted.result.message),
+                  nfev=obj.nfev, starts=fitted.starts, held=fitted.held, c00_input=1.0 / n0,
+                  solver_options={"mode": "sectional", "exact_max": EXACT_MAX,
+                                  "sections_per_doubling": SECTIONS, "rtol": rtol},
+                  model_kind="discrete", name=cand.label,
+                  predictor=lambda values, te, _c=cand: _c.predict(values, te))
+    fit.tail = _tail(series, fit)
+    return fit
+
+
+def _tail(series: MeasuredSeries, fit: CaseFit) -> list[dict]:
+    """The tail slopes of data and fit; Table 1's laws are the moment model's, left out."""
+    from .core import noise_sd
+    from .tail import tail_comparison
+
+    out = tail_comparison(series, fit, noise_sd(series, fit))
+    for entry in out:
+        entry.pop("table1", None)
+        entry.pop("data_last", None)
+    return out
+
+
+def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, c00: float,
+             lump_size, fit_c00: bool, onset, rtol: float, n_starts=None) -> CaseFit:
+    """Fit one entry of ``--cases``; a discrete one starts from the moment fit of its (ν, λ).
+
+    ``moment_fits`` maps (ν, λ) to the moment fits made so far (filled here); where the
+    same (ν, λ) has no moment fit yet, one is made as the warm start and not reported.
+    """
+    from .core import fit_case
+
+    key = (spec.nu, spec.lam)
+    if spec.model == "moments":
+        f = fit_case(series, spec.nu, spec.lam, c00=c00, fit_c00=fit_c00, onset=onset,
+                     rtol=rtol, n_starts=n_starts)
+        moment_fits[key] = f
+        return f
+    n0 = lump_particles(lump_size)
+    if key not in moment_fits:
+        try:
+            moment_fits[key] = fit_case(series, spec.nu, spec.lam, c00=1.0 / n0,
+                                        onset=onset, rtol=rtol, n_starts=n_starts)
+        except ParameterError:
+            moment_fits[key] = None
+    return fit_discrete_case(series, spec.nu, spec.lam, n0=n0, onset=onset,
+                             start=warm_start(moment_fits[key], series, onset))

@@ -1,0 +1,159 @@
+"""Particle-resolved (discrete) candidates of granmix fit: parsing, predictions, recovery,
+ranking against the moment model, and the CLI."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from granmix.cli import main
+from granmix.errors import ParameterError
+from granmix.fit import fit
+from granmix.fit.data import series_from_arrays
+from granmix.fit.discrete_case import (
+    CandidateSpec,
+    fit_discrete_case,
+    lump_particles,
+    parse_candidates,
+    predict_discrete,
+)
+from granmix.model import MixingModel
+from granmix.solvers import solve
+
+TRUTH = {"tau": 2.0, "alpha": 10.0, "beta_eff": 0.05}
+
+
+def reference(nu, lam, n0, t, tau=2.0, alpha=10.0, beta=0.05):
+    """S (free fraction) and C1/C0/n0 of the discrete solver's public path, in full mode (every integer size)."""
+    m = MixingModel(alpha=alpha, beta=beta, daughters=2, nu=nu, lam=lam, c00=1 / n0, c10=1.0)
+    r = solve(m, np.asarray(t) / tau, method="discrete", mode="full", rtol=1e-8)
+    return r.extra["S_free"], r.C1 / r.C0 / n0, r.C0
+
+
+def test_parse_candidates_prefixes():
+    specs = parse_candidates("0:1,m1:0,d0:1,d0.5:0.667")
+    assert specs == [CandidateSpec("moments", 0.0, 1.0), CandidateSpec("moments", 1.0, 0.0),
+                     CandidateSpec("discrete", 0.0, 1.0), CandidateSpec("discrete", 0.5, 0.667)]
+    assert [s.label for s in specs] == ["0:1", "1:0", "d0:1", "d0.5:0.667"]
+    assert parse_candidates([(1, 1)]) == [CandidateSpec("moments", 1.0, 1.0)]
+    for bad, match in [("x0:1", "prefix"), ("k0:1", "kmc"), ("d0:1,d0:1", "twice"),
+                       ("d0", "pairs"), ("", "at least one")]:
+        with pytest.raises(ParameterError, match=match):
+            parse_candidates(bad)
+    assert lump_particles(400.0) == 400
+    for bad in (None, 1.0, 20.5, math.inf):
+        with pytest.raises(ParameterError):
+            lump_particles(bad)
+
+
+@pytest.mark.parametrize("nu,lam", [(0.0, 1.0)])
+def test_prediction_is_the_discrete_solution_and_adds_the_random_baseline(nu, lam):
+    t = np.linspace(0.0, 20.0, 11)
+    S, scale, C0 = reference(nu, lam, 10, t)
+    p = predict_discrete(nu, lam, TRUTH, t, ["S", "scale", "clusters"], 10)
+    assert np.max(np.abs((1 - p.z["S"]) - S)) < 1e-4  # z of S is 1 - S
+    assert np.max(np.abs(p.z["scale"] / scale - 1)) < 2e-3
+    assert np.max(np.abs(p.z["clusters"] / C0 - 1)) < 2e-3
+    # a random mixture where 60 % of tracers are single and chance clusters hold 2.5
+    base = {"frac_single_random": np.full(t.size, 0.6),
+            "mean_cluster_size_random": np.full(t.size, 2.5),
+            "mean_cluster_size": np.r_[10.0, np.ones(t.size - 1)]}
+    q = predict_discrete(nu, lam, TRUTH, t, ["S", "scale", "clusters"], 10, base, t)
+    np.testing.assert_allclose(q.z["S"], p.z["S"])  # normalised S = the model's S
+    Sq = 1 - q.z["S"]
+    chance = Sq * 0.4
+    C1 = p.z["scale"] * 10 * p.z["clusters"]  # C1 = Cavg C0
+    np.testing.assert_allclose(q.z["clusters"], p.z["clusters"] + chance / 2.5)
+    np.testing.assert_allclose(q.z["scale"], (C1 + chance) / (p.z["clusters"] + chance / 2.5)
+                               / 10.0, rtol=1e-12)
+    assert q.z["scale"][0] == pytest.approx(1.0)
+
+
+def test_noise_free_discrete_data_are_recovered():
+    """A small lump (5 particles), ν = 1, λ = 0: recovered to 1e-4 from data of a finer grid."""
+    t = np.linspace(0.0, 30.0, 10)
+    S, scale, _ = reference(1.0, 0.0, 5, t)
+    s = series_from_arrays(t, {"S": S, "scale": scale},
+                           {"S": np.full(t.size, 0.01), "scale": np.full(t.size, 0.001)})
+    f = fit_discrete_case(s, 1.0, 0.0, n0=5, onset=0.0,
+                          start={"tau": 2.5, "alpha": 7.0, "beta_eff": 0.07})
+    assert f.model_kind == "discrete" and f.label == "d1:0"
+    for name, v in TRUTH.items():
+        assert f.params[name].value == pytest.approx(v, rel=1e-4)
+        lo, hi = f.params[name].ci95
+        assert lo < v < hi
+
+
+def test_cli_refuses_bad_discrete_cases_with_one_line(tmp_path, capsys):
+    path = tmp_path / "d.csv"
+    path.write_text("t,S\n" + "".join(f"{k},{k / 20}\n" for k in range(20)))
+    for args, match in [(["--cases", "d1:0"], "lump size"), (["--cases", "q1:0"], "prefix"),
+                        (["--cases", "d1:0", "--lump-size", "6.5"], "whole lump"),
+                        (["--cases", "k1:0", "--lump-size", "6"], "kmc")]:
+        assert main(["fit", str(path), "--onset", "0", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and match in err, err
+
+
+@pytest.mark.slow
+def test_cli_ranks_discrete_and_moment_cases_together(tmp_path):
+    t = np.linspace(0.0, 30.0, 16)
+    S, scale, _ = reference(1.0, 0.0, 6, t)
+    rng = np.random.default_rng(3)
+    path = tmp_path / "d.csv"
+    rows = ["t,S,scale,sigma_S,sigma_scale"] + [
+        f"{a:.6g},{b + 0.01 * rng.standard_normal():.6g},"
+        f"{c + 0.001 * rng.standard_normal():.6g},0.01,0.001"
+        for a, b, c in zip(t, S, scale, strict=True)]
+    path.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "f.json"
+    assert main(["fit", str(path), "--quantity", "S,scale", "--cases", "1:0,d1:0",
+                 "--lump-size", "6", "--onset", "0", "--json", str(out), "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    models = {c["label"]: c["model"] for c in d["cases"]}
+    assert models == {"1:0": "moments", "d1:0": "discrete"}
+    assert {r["label"] for r in d["ranking"]} >= {"1:0", "d1:0", "exp"}
+    assert d["best"]["label"] == "d1:0"
+
+
+def _lump400(nu, lam, quantities=("S",), seed=None, t_max=None):
+    """Discrete-model data at a lump of 400 with the noise of a 400-tracer drum run."""
+    from granmix.fit.synthetic import DRUM_NOISE, ar1_noise
+
+    t = np.linspace(0.0, t_max or 60.0, 200)
+    S, scale, _ = reference(nu, lam, 400, t)
+    values = {"S": S, "scale": scale}
+    sig = DRUM_NOISE["sigma"]
+    rng = np.random.default_rng(seed)
+    noisy = {}
+    for q in quantities:
+        z = values[q] if seed is None else values[q] + sig[q] * ar1_noise(rng, t.size,
+                                                                          DRUM_NOISE["rho"])
+        noisy[q] = z
+    return series_from_arrays(t, noisy, {q: np.full(t.size, sig[q]) for q in quantities})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("nu,lam", [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)])
+def test_lump_400_noise_free_recovery(nu, lam):
+    s = _lump400(nu, lam, ("S", "scale"))
+    f = fit_discrete_case(s, nu, lam, n0=400, onset=0.0,
+                          start={"tau": 1.5, "alpha": 5.0, "beta_eff": 0.1})
+    tol = 1e-4 if nu == 1.0 else 5e-3  # nu = 0: the fit grid's section error (see docs)
+    for name, v in TRUTH.items():
+        assert f.params[name].value == pytest.approx(v, rel=tol), name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("nu,lam", [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)])
+def test_lump_400_discrete_data_rank_the_discrete_case_first(nu, lam):
+    wins = 0
+    for seed in range(3):
+        s = _lump400(nu, lam, ("S", "scale"), seed=seed)
+        r = fit(s, [CandidateSpec("moments", nu, lam), CandidateSpec("discrete", nu, lam)],
+                lump_size=400, onset=0.0, progress=False)
+        by = {c.label: c.criteria.aic for c in r.cases}
+        d_label = "d" + r.cases[0].label
+        wins += by[d_label] < by[r.cases[0].label]
+    assert wins == 3
