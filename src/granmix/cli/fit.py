@@ -41,6 +41,8 @@ examples:
   granmix fit series.csv --quantity S,scale --json fit.json --plot fit.png
   granmix fit curve.csv --lump-size 1000 --onset 0
   granmix fit curve.csv --sigma-column dS --cases 0:0,0:1,0.5:0.667
+  granmix fit series.csv --cases 1:0,d1:0      # moment and discrete model, same (nu, lam)
+  granmix fit A1.csv A2.csv A3.csv --cases 0:0,1:0   # replicates, fitted jointly
 """
 
 
@@ -50,7 +52,11 @@ def add_parser(sub):
 
     p = sub.add_parser("fit", formatter_class=HelpFormatter, description=DESCRIPTION,
                        help="fit measured mixing curves and rank the rate laws (nu, lam)")
-    p.add_argument("data", metavar="DATA.csv", help="CSV file with the measured series")
+    p.add_argument("data", metavar="DATA.csv", nargs="+",
+                   help="CSV file with the measured series; several files are replicate runs "
+                        "of one condition, fitted jointly (shared tau, alpha, beta_eff; an "
+                        "onset and a lump size per series), with the noise estimated from "
+                        "their scatter beside the sigma columns'")
     g = p.add_argument_group("data")
     g.add_argument("--quantity", default="S", metavar="Q[,Q...]",
                    help="measured quantities, comma-separated, from S, intensity, scale, "
@@ -109,11 +115,32 @@ def run(args) -> int:
     from ..fit import run as fit_run
     from .common import warn
 
-    report = fit_run(args.data, quantity=args.quantity, time_column=args.time_column,
+    if len(args.data) > 1:
+        return _run_replicates(args)
+    report = fit_run(args.data[0], quantity=args.quantity, time_column=args.time_column,
                      sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
                      lump_size=args.lump_size, fit_c00=args.fit_c00, onset=args.onset,
                      objective=args.objective, rtol=args.rtol, json_path=args.json,
                      plot_path=args.plot)
+    for w in report.user_warnings:
+        warn(w)
+    if not args.quiet:
+        sys.stdout.write(report.to_text())
+    return 0
+
+
+def _run_replicates(args) -> int:
+    from ..errors import ParameterError
+    from ..fit.replicates import run as replicates_run
+    from .common import warn
+
+    if args.plot is not None or args.fit_c00:
+        raise ParameterError("--plot and --fit-c00 take one series; for replicates use "
+                             "granmix compare's figure")
+    report = replicates_run(args.data, quantity=args.quantity, time_column=args.time_column,
+                            sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
+                            lump_size=args.lump_size, onset=args.onset,
+                            objective=args.objective, rtol=args.rtol, json_path=args.json)
     for w in report.user_warnings:
         warn(w)
     if not args.quiet:

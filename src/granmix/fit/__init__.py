@@ -133,9 +133,7 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     -------
     FitReport
     """
-    from tqdm.auto import tqdm
-
-    from .discrete_case import fit_spec, parse_candidates
+    from .discrete_case import exponential_baselines, fit_each, fit_spec, parse_candidates
 
     cases = default_candidates(series) if cases is None else parse_candidates(cases)
     if c00 is None and lump_size is None:  # a series of granmix particles knows its lump
@@ -147,28 +145,11 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
-    fits, failed = [], []
-    bar = tqdm(cases, desc="granmix fit", unit="case", disable=(None if progress is None
-                                                                   else not progress),
-               leave=False)
     moment_fits: dict = {}  # the warm starts of the discrete cases
-    for spec in bar:
-        bar.set_postfix_str(spec.label)
-        try:
-            fits.append(fit_spec(series, spec, moment_fits, c00=c00, lump_size=lump,
-                                 fit_c00=fit_c00, onset=onset, rtol=rtol, n_starts=n_starts))
-        except CaseFitError as exc:  # one candidate's solver fails: rank the others
-            if len(cases) == 1:
-                raise
-            failed.append({"nu": spec.nu, "lam": spec.lam, "model": spec.model,
-                           "label": spec.label, "message": str(exc)})
-    bar.close()
-    if not fits:
-        raise ParameterError("no case could be fitted: " + "; ".join(
-            f"{f['label']}: {f['message']}" for f in failed))
-    baselines = [fit_baseline(series)]
-    if onset == "fit":
-        baselines.append(fit_baseline(series, onset=True))
+    fits, failed = fit_each(cases, lambda spec: fit_spec(
+        series, spec, moment_fits, c00=c00, lump_size=lump, fit_c00=fit_c00, onset=onset,
+        rtol=rtol, n_starts=n_starts), desc="granmix fit", progress=progress)
+    baselines = exponential_baselines(series, onset)
     report = FitReport(series=series, cases=fits, baselines=baselines, failed=failed)
     if not series.has_sigma:
         report.notes.insert(0, "no sigma given: the noise of each quantity was estimated from "
@@ -234,4 +215,4 @@ __all__ = ["fit", "run", "fit_case", "fit_baseline", "read_series", "series_from
            "parse_cases", "predict", "tail_comparison", "initial_cluster_number",
            "MeasuredSeries", "FitReport", "CaseFit", "BaselineFit", "Estimate",
            "DEFAULT_CASES", "DEGENERACIES", "QUANTITIES", "OBJECTIVES", "qmom_available",
-           "parse_onset", "default_onset", "default_candidates"]
+           "parse_onset", "default_onset", "default_candidates", "CaseFitError"]

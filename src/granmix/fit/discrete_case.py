@@ -329,7 +329,7 @@ def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, 
     ``moment_fits`` maps (ν, λ) to the moment fits made so far (filled here); where the
     same (ν, λ) has no moment fit yet, one is made as the warm start and not reported.
     """
-    from .core import fit_case
+    from . import fit_case  # the package's name, which tests may replace
 
     key = (spec.nu, spec.lam)
     if spec.model == "moments":
@@ -346,3 +346,41 @@ def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, 
             moment_fits[key] = None
     return fit_discrete_case(series, spec.nu, spec.lam, n0=n0, onset=onset,
                              start=warm_start(moment_fits[key], series, onset))
+
+
+def fit_each(specs, fit_one, *, desc: str, progress: bool | None = None) -> tuple[list, list]:
+    """``fit_one(spec)`` for every candidate, with a progress bar: (fits, failed).
+
+    A candidate whose solver fails (:class:`~.core.CaseFitError`) is listed in ``failed``
+    and the others are ranked; with one candidate, or when none can be fitted, it raises.
+    """
+    from tqdm.auto import tqdm
+
+    from .core import CaseFitError
+
+    fits, failed, labels = [], [], []
+    bar = tqdm(specs, desc=desc, unit="case", leave=False,
+               disable=None if progress is None else not progress)
+    for spec in bar:
+        bar.set_postfix_str(spec.label)
+        try:
+            fits.append(fit_one(spec))
+        except CaseFitError as exc:  # one candidate's solver fails: rank the others
+            if len(specs) == 1:
+                raise
+            failed.append({"nu": spec.nu, "lam": spec.lam, "message": str(exc)}
+                          | ({} if spec.model == "moments" else {"model": spec.model}))
+            labels.append(spec.label)
+    bar.close()
+    if not fits:
+        raise ParameterError("no case could be fitted: " + "; ".join(
+            f"{label}: {f['message']}" for label, f in zip(labels, failed, strict=True)))
+    return fits, failed
+
+
+def exponential_baselines(series: MeasuredSeries, onset) -> list[CaseFit]:
+    """The exponential curve, and its delayed form when the onset is fitted."""
+    from .baseline import fit_baseline
+
+    return [fit_baseline(series)] + ([fit_baseline(series, onset=True)] if onset == "fit"
+                                     else [])
