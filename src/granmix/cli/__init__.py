@@ -31,7 +31,8 @@ import sys
 from ..errors import GranmixError
 
 #: Sub-command modules, in the order ``granmix --help`` lists them.
-COMMANDS = ("solve", "paper", "distribution", "fit", "particles", "map", "example", "explore")
+COMMANDS = ("solve", "paper", "distribution", "fit", "particles", "map", "example", "explore",
+            "compare")
 
 #: Exit statuses of the ``granmix`` command.
 EXIT_OK, EXIT_USAGE, EXIT_BUG = 0, 2, 3

@@ -335,6 +335,20 @@ class ReplicateReport(FitReport):
         return "\n".join(lines) + "\n"
 
 
+def series_lumps(series_list, c00=None, lump_size=None) -> tuple[list, list]:
+    """Each series' lump (particles, or None) and C0_0: ``lump_size`` or ``c00`` for all,
+    else each series' metadata (the paper's 1e-4 where there is none)."""
+    from . import initial_cluster_number
+
+    lumps, c00s = [], []
+    for s in series_list:
+        lump = lump_size if lump_size is not None or c00 is not None else s.metadata.get(
+            "lump_size")
+        c00s.append(initial_cluster_number(c00, lump))
+        lumps.append(lump if lump is not None else (None if c00 is None else 1.0 / c00))
+    return lumps, c00s
+
+
 def fit_replicates(series_list, cases=None, *, c00: float | None = None,
                    lump_size: float | None = None, onset=None, rtol: float = 1e-9,
                    progress: bool | None = None) -> ReplicateReport:
@@ -343,19 +357,14 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
     Parameters are those of :func:`granmix.fit.fit`; ``lump_size`` (or ``c00``) applies to
     every series, else each series' metadata gives its own lump.
     """
-    from . import default_candidates, default_onset, initial_cluster_number, parse_onset
+    from . import default_candidates, default_onset, parse_onset
 
     if len(series_list) < 2:
         raise ParameterError("give two or more replicate series for a joint fit")
     pooled = pooled_series(series_list)
     specs = default_candidates(pooled) if cases is None else parse_candidates(cases)
     onset = default_onset(pooled) if onset is None else parse_onset(onset)
-    lumps, c00s = [], []
-    for s in series_list:
-        lump = lump_size if lump_size is not None or c00 is not None else s.metadata.get(
-            "lump_size")
-        c00s.append(initial_cluster_number(c00, lump))
-        lumps.append(lump if lump is not None else (None if c00 is None else 1.0 / c00))
+    lumps, c00s = series_lumps(series_list, c00, lump_size)
     individual: dict = {}
     warm: list[dict] = [{} for _ in series_list]
 

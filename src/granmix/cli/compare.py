@@ -1,0 +1,95 @@
+"""``granmix compare``: do two conditions mix at different rates? Replicates of each, fitted."""
+
+from __future__ import annotations
+
+import sys
+
+from .common import FIGURE_EXTENSIONS, output_file
+
+DESCRIPTION = """\
+Compare two conditions (e.g. a cohesive and a dry drum), each given as one or more
+replicate series of `granmix particles`: does the same rate law with the same rates
+describe both, and if not, by how much do they differ?
+
+Each group is fitted with the candidates of `granmix fit` (jointly over its replicates:
+shared tau, alpha, beta_eff, an onset and a lump size per series). The rate law of lowest
+AIC summed over the groups is then fitted to all series with shared rates, and a
+likelihood-ratio test of "same rates" gives p_same (its chi2 scaled by the fit's covariance
+scale where the model misses the noise or the residuals are correlated). It prints the
+ratios of tau, alpha and beta_eff (first group over second) with 95 % intervals, and the
+model-free mixing times t50 and t90 (S reaches 0.5 and 0.9) of each group and their
+difference, with bootstrap intervals.
+
+examples:
+  granmix compare --group cohesive A1.csv A2.csv A3.csv --group dry B1.csv B2.csv B3.csv
+  granmix compare --group wet W*.csv --group dry D*.csv --cases 0:0,1:0 --json cmp.json \\
+      --plot cmp.png
+"""
+
+
+def add_parser(sub):
+    from ..fit.data import OBJECTIVES
+    from . import HelpFormatter
+
+    p = sub.add_parser("compare", formatter_class=HelpFormatter, description=DESCRIPTION,
+                       help="compare two conditions' replicate series: same rates?")
+    p.add_argument("--group", nargs="+", action="append", required=True,
+                   metavar=("NAME", "FILE"),
+                   help="a condition: its name, then its series (CSV files of granmix "
+                        "particles); give --group twice")
+    g = p.add_argument_group("data")
+    g.add_argument("--quantity", default="S", metavar="Q[,Q...]",
+                   help="measured quantities, as for granmix fit (S, intensity, scale, "
+                        "clusters); t50 and t90 need S or the intensity")
+    g.add_argument("--time-column", default="t", metavar="NAME",
+                   help="name of the time column")
+    g.add_argument("--sigma-column", default=None, metavar="NAME[,NAME...]",
+                   help="standard deviation columns, one per quantity (default: the "
+                        "sigma_<column> columns of granmix particles)")
+    g.add_argument("--objective", choices=OBJECTIVES, default="linear",
+                   help="space of the fit, as for granmix fit")
+    m = p.add_argument_group("model")
+    m.add_argument("--cases", default=None, metavar="[m|d]NU:LAM[,...]",
+                   help="candidates, as for granmix fit (m or none: the moment model; d: "
+                        "the discrete model) [default: as granmix fit: the integer cases of "
+                        "both models for series of granmix particles]")
+    c = m.add_mutually_exclusive_group()
+    c.add_argument("--c00", type=float, default=None,
+                   help="C0_0 for every series [default: each series' lump from its "
+                        "metadata]")
+    c.add_argument("--lump-size", type=float, default=None, metavar="PARTICLES",
+                   help="tracer particles in the initial lump, for every series")
+    m.add_argument("--onset", default=None, metavar="fit|0|SECONDS",
+                   help="delay t0 before the model starts, one per series [default: fit "
+                        "for series of granmix particles, 0 otherwise]")
+    m.add_argument("--rtol", type=float, default=1e-9,
+                   help="tolerance of the moment ODEs / QMOM during the fits")
+    m.add_argument("--bootstrap", type=int, default=400, metavar="N",
+                   help="bootstrap resamples of the mixing times t50 and t90")
+    m.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    o = p.add_argument_group("output")
+    o.add_argument("--json", metavar="FILE", default=None, type=output_file(),
+                   help="write p_same, ratios, mixing_times and each group's fit as JSON")
+    o.add_argument("--plot", metavar="FILE", default=None,
+                   type=output_file(*FIGURE_EXTENSIONS),
+                   help="figure: both groups' curves with their fits, and the parameters' "
+                        "95 % intervals side by side")
+    o.add_argument("--quiet", action="store_true", help="do not print the table")
+    return p
+
+
+def run(args) -> int:
+    from ..errors import ParameterError
+    from ..fit.compare import run as compare_run
+
+    if args.bootstrap < 20:
+        raise ParameterError(f"--bootstrap must be at least 20, got {args.bootstrap}")
+    report = compare_run([(g[0], g[1:]) for g in args.group], quantity=args.quantity,
+                         time_column=args.time_column, sigma_columns=args.sigma_column,
+                         cases=args.cases, c00=args.c00, lump_size=args.lump_size,
+                         onset=args.onset, objective=args.objective, rtol=args.rtol,
+                         n_boot=args.bootstrap, seed=args.seed, json_path=args.json,
+                         plot_path=args.plot)
+    if not args.quiet:
+        sys.stdout.write(report.to_text())
+    return 0

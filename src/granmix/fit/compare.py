@@ -1,0 +1,372 @@
+r"""Two conditions compared: ``granmix compare --group NAME FILES... --group NAME FILES...``.
+
+Each group (one condition, one or more replicate runs) is fitted on its own: jointly when
+it has several series (:mod:`granmix.fit.replicates`), as one series otherwise. The rate law
+of the test is the candidate with the lowest AIC summed over the groups.
+
+Same rates? A likelihood-ratio test
+-----------------------------------
+Under H0 the two groups share τ, α and β_eff (every series keeps its own onset and lump):
+one joint fit of all series. Under H1 each group has its own: the groups' fits. With σ
+given, :math:`\Delta\chi^2 = \chi^2_{H0} - \chi^2_{H1}` is :math:`\chi^2_d` distributed
+(d: the shared rate parameters) when the model describes the data within their noise.
+Where it does not, or the residuals are correlated, the likelihood is a quasi-likelihood:
+:math:`\Delta\chi^2/s^2` is referred to :math:`\chi^2_d`, with the covariance scale of H1,
+:math:`s^2 = \max(1, \chi^2_{H1}/\mathrm{dof})(1+\rho)/(1-\rho)`
+(:func:`granmix.fit.uncertainty.inflation`), the same correction the standard errors carry.
+Without σ, the F test :math:`F = (\Delta\mathrm{RSS}/d)/(\mathrm{RSS}_{H1}/\mathrm{dof})`.
+``p_same`` is its p-value.
+
+Ratios and mixing times
+-----------------------
+The ratios τ, α, β_eff of the first group over the second have 95 % intervals
+:math:`\exp(\ln r \pm 1.96\sqrt{se_1^2 + se_2^2})` from the groups' independent fits
+(standard errors of ln p). The model-free mixing times :math:`t_{50}` and :math:`t_{90}`,
+where S first reaches 0.5 and 0.9, are read from the isotonic (non-decreasing) regression of
+all the group's measured S on t, interpolated linearly; their 95 % intervals are the 2.5 and
+97.5 percentiles over bootstrap resamples of the measured points within each series
+(:data:`N_BOOTSTRAP`, seeded). A time that S does not reach is ``null``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from ..errors import ParameterError
+from . import uncertainty as unc
+
+#: Bootstrap resamples of the mixing times.
+N_BOOTSTRAP = 400
+#: The model-free mixing times: the level of S each marks.
+MIXING_LEVELS = {"t50": 0.5, "t90": 0.9}
+#: The rate parameters compared.
+RATE_PARAMETERS = ("tau", "alpha", "beta_eff")
+
+
+def crossing_time(t: np.ndarray, S: np.ndarray, level: float) -> float | None:
+    """Where the isotonic regression of S on t first reaches ``level`` (linear between the
+    fitted points), or None."""
+    from scipy.optimize import isotonic_regression
+
+    order = np.argsort(t, kind="stable")
+    t, S = t[order], S[order]
+    fitted = isotonic_regression(S).x
+    above = np.nonzero(fitted >= level)[0]
+    if above.size == 0:
+        return None
+    j = int(above[0])
+    if j == 0 or fitted[j] == fitted[j - 1]:
+        return float(t[j])
+    w = (level - fitted[j - 1]) / (fitted[j] - fitted[j - 1])
+    return float(t[j - 1] + w * (t[j] - t[j - 1]))
+
+
+def mixing_times(series_list, *, n_boot: int = N_BOOTSTRAP, seed: int = 0
+                 ) -> tuple[dict, dict]:
+    """t50 and t90 of one group, ``{name: {value, ci95}}``, and the bootstrap draws of each
+    (NaN where a resample does not reach the level), see the module docstring."""
+    ch = [next((c for c in s.channels if c.quantity in ("S", "intensity")), None)
+          for s in series_list]
+    if any(c is None for c in ch):
+        return ({name: {"value": None, "ci95": [None, None],
+                        "note": "S (or the intensity) not measured"} for name in MIXING_LEVELS},
+                {})
+    t = [s.t for s in series_list]
+    S = [1.0 - c.z for c in ch]  # S from z = 1 - S (the intensity's z is 1 - S too)
+    rng = np.random.default_rng(seed)
+    draws = [[rng.integers(0, ti.size, ti.size) for ti in t] for _ in range(n_boot)]
+    out, boots = {}, {}
+    for name, level in MIXING_LEVELS.items():
+        value = crossing_time(np.concatenate(t), np.concatenate(S), level)
+        b = []
+        for idx in draws:
+            v = crossing_time(np.concatenate([ti[i] for ti, i in zip(t, idx, strict=True)]),
+                              np.concatenate([si[i] for si, i in zip(S, idx, strict=True)]),
+                              level)
+            b.append(math.nan if v is None else v)
+        boots[name] = np.array(b)
+        reached = boots[name][np.isfinite(boots[name])]
+        if value is None or reached.size < 0.95 * n_boot:
+            ci = [None, None]
+        else:
+            ci = [float(np.percentile(reached, 2.5)), float(np.percentile(reached, 97.5))]
+        out[name] = {"value": value, "ci95": ci, "bootstrap": int(n_boot)}
+    return out, boots
+
+
+def _ratio(e1, e2) -> dict:
+    if e1 is None or e2 is None:
+        return {"value": None, "ci95": [None, None], "note": "not fitted in both groups"}
+    value = e1.value / e2.value
+    s1, s2 = e1.stderr / e1.value, e2.stderr / e2.value
+    if not (e1.identified and e2.identified and math.isfinite(s1) and math.isfinite(s2)):
+        return {"value": value, "ci95": [None, None],
+                "note": "not identified in both groups"}
+    se = math.sqrt(s1 * s1 + s2 * s2)
+    ci = unc.wald_interval(math.log(value), se, False, 0.0)
+    return {"value": value, "ci95": ci}
+
+
+def same_rates_test(h0, h1_fits, has_sigma: bool) -> dict:
+    """The likelihood-ratio (quasi-likelihood) test of H0: the same rates (module doc)."""
+    chi2_1 = sum(f.gof["chi2"] for f in h1_fits)
+    dof_1 = sum(f.gof["dof"] for f in h1_fits)
+    k1 = sum(len([n for n in f.params if n in RATE_PARAMETERS]) for f in h1_fits)
+    d = k1 - len([n for n in h0.params if n in RATE_PARAMETERS])
+    chi2_0 = h0.gof["chi2"]
+    delta = max(chi2_0 - chi2_1, 0.0)
+    n_all = sum(f.criteria.n_points for f in h1_fits)
+    rho = sum(f.gof["lag1"] * f.criteria.n_points for f in h1_fits) / n_all
+    out = {"chi2_same": chi2_0, "chi2_separate": chi2_1, "delta_chi2": delta, "df": d,
+           "dof_separate": dof_1}
+    if d <= 0:
+        return dict(out, p_same=None, test="none: no shared rate parameter")
+    if has_sigma:
+        s2 = unc.inflation({"chi2_dof": chi2_1 / dof_1, "lag1": rho})
+        out.update(p_same=float(stats.chi2.sf(delta / s2, d)), scale=s2,
+                   test="likelihood ratio, chi2 scaled by the covariance scale s2")
+    else:
+        F = (delta / d) / (chi2_1 / dof_1)
+        out.update(p_same=float(stats.f.sf(F, d, dof_1)), F=F, test="F test (no sigma)")
+    return out
+
+
+@dataclass
+class CompareReport:
+    """Both groups' fits, the joint fit under H0, the test, ratios and mixing times."""
+
+    names: list
+    groups: dict
+    case: str
+    joint: object
+    test: dict
+    ratios: dict
+    mixing: dict
+    boots: dict = field(default_factory=dict, repr=False)
+    notes: list = field(default_factory=list)
+    user_warnings: list = field(default_factory=list)
+
+    @property
+    def p_same(self):
+        return self.test.get("p_same")
+
+    def group_fit(self, name):
+        """The fit of the compared case in group ``name``."""
+        return next(c for c in self.groups[name].cases if c.label == self.case)
+
+    def to_dict(self) -> dict:
+        a, b = self.names
+        return {
+            "groups_order": self.names, "case": self.case,
+            "p_same": self.p_same, "test": self.test,
+            "ratios": self.ratios, "ratio_of": f"{a} / {b}",
+            "mixing_times": {name: {g: self.mixing[g][name] for g in self.names}
+                             for name in MIXING_LEVELS},
+            "mixing_time_differences": self.differences(),
+            "joint": {"params": {k: v.to_dict() for k, v in self.joint.params.items()},
+                      "chi2": self.joint.gof["chi2"], "dof": self.joint.gof["dof"]},
+            "groups": {g: self.groups[g].to_dict() for g in self.names},
+            "notes": self.notes,
+        }
+
+    def differences(self) -> dict:
+        """t(first) − t(second) for t50 and t90, with the interval of the two bootstraps."""
+        a, b = self.names
+        out = {}
+        for name in MIXING_LEVELS:
+            ma, mb = self.mixing[a][name], self.mixing[b][name]
+            if ma["value"] is None or mb["value"] is None:
+                out[name] = {"value": None, "ci95": [None, None]}
+                continue
+            ci = [None, None]
+            if None not in ma["ci95"] + mb["ci95"]:
+                dd = self.boots[a][name] - self.boots[b][name]
+                dd = dd[np.isfinite(dd)]
+                ci = [float(np.percentile(dd, 2.5)), float(np.percentile(dd, 97.5))]
+            out[name] = {"value": ma["value"] - mb["value"], "ci95": ci}
+        return out
+
+    def to_text(self) -> str:
+        a, b = self.names
+        p = self.p_same
+        p_text = "n/a" if p is None else ("< 1e-6" if p < 1e-6 else f"{p:.3g}")
+        lines = [f"granmix compare: {a} ({len(self.groups[a].members or [0])} series) vs "
+                 f"{b} ({len(self.groups[b].members or [0])} series); case {self.case}",
+                 f"same rates? p_same = {p_text} ({self.test.get('test', '')}; delta chi2 = "
+                 f"{self.test['delta_chi2']:.4g} on {self.test['df']} df)", ""]
+        head = ["quantity", a, b, f"{a} / {b} [95 %]"]
+        rows = []
+        for name in RATE_PARAMETERS:
+            ea = self.group_fit(a).params.get(name)
+            eb = self.group_fit(b).params.get(name)
+            r = self.ratios[name]
+            rows.append([name, _est(ea), _est(eb), _ratio_text(r)])
+        diffs = self.differences()
+        for name in MIXING_LEVELS:
+            ma, mb = self.mixing[a][name], self.mixing[b][name]
+            d = diffs[name]
+            rows.append([f"{name} (model-free)", _mt(ma), _mt(mb),
+                         "difference " + ("n/a" if d["value"] is None else
+                                          f"{d['value']:.4g} [{_end(d['ci95'][0])}, "
+                                          f"{_end(d['ci95'][1])}]")])
+        widths = [max(len(r[i]) for r in [head] + rows) for i in range(len(head))]
+        lines.append("  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)))
+        lines.append("  ".join("-" * w for w in widths))
+        lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip()
+                  for r in rows]
+        lines.append("")
+        for g in self.names:
+            lines.append(f"{g}: verdict: {self.groups[g].verdict}")
+        lines += [f"note: {n}" for n in self.notes]
+        return "\n".join(lines) + "\n"
+
+
+def _end(v) -> str:
+    return "open" if v is None else f"{v:.4g}"
+
+
+def _est(e) -> str:
+    if e is None:
+        return "-"
+    return f"{e.value:.4g} [{_end(e.ci95[0])}, {_end(e.ci95[1])}]"
+
+
+def _ratio_text(r) -> str:
+    if r["value"] is None:
+        return "n/a"
+    return f"{r['value']:.4g} [{_end(r['ci95'][0])}, {_end(r['ci95'][1])}]"
+
+
+def _mt(m) -> str:
+    if m["value"] is None:
+        return "not reached"
+    return f"{m['value']:.4g} [{_end(m['ci95'][0])}, {_end(m['ci95'][1])}]"
+
+
+def _fit_group(series_list, cases, **kw):
+    from . import fit
+    from .replicates import ReplicateReport, fit_replicates
+
+    if len(series_list) > 1:
+        return fit_replicates(series_list, cases, **kw)
+    r = fit(series_list[0], cases, **kw)
+    return ReplicateReport(series=r.series, cases=r.cases, baselines=r.baselines,
+                           notes=r.notes, failed=r.failed, members=list(series_list),
+                           individual={c.label: [c] for c in r.cases})
+
+
+def compare(groups: dict, cases=None, *, c00: float | None = None,
+            lump_size: float | None = None, onset=None, rtol: float = 1e-9,
+            n_boot: int = N_BOOTSTRAP, seed: int = 0,
+            progress: bool | None = None) -> CompareReport:
+    """Compare two groups of replicate series (module docstring).
+
+    Parameters
+    ----------
+    groups : dict
+        ``{name: [MeasuredSeries, ...]}``, exactly two groups, in order (ratios are the
+        first over the second).
+    cases, c00, lump_size, onset, rtol, progress
+        As for :func:`granmix.fit.fit`.
+    n_boot, seed : int
+        Bootstrap resamples of the mixing times, and their seed.
+    """
+    from . import default_onset, parse_onset
+    from .discrete_case import lump_particles, parse_candidates
+    from .replicates import fit_joint, series_lumps
+
+    names = list(groups)
+    if len(names) != 2:
+        raise ParameterError(f"compare takes exactly two groups, got {len(names)}")
+    for g, members in groups.items():
+        if not members:
+            raise ParameterError(f"group {g!r} has no series")
+    specs = None if cases is None else parse_candidates(cases)
+    kw = {"c00": c00, "lump_size": lump_size, "onset": onset, "rtol": rtol,
+          "progress": progress}
+    fits = {g: _fit_group(groups[g], specs, **kw) for g in names}
+    common = [c.label for c in fits[names[0]].cases
+              if any(d.label == c.label for d in fits[names[1]].cases)]
+    if not common:
+        raise ParameterError("no rate law could be fitted in both groups")
+
+    def total_aic(label):
+        return sum(next(c for c in fits[g].cases if c.label == label).criteria.aic
+                   for g in names)
+
+    case = min(common, key=total_aic)
+    spec = case_spec(fits[names[0]], case)
+    everyone = [s for g in names for s in groups[g]]
+    individual = [f for g in names for f in fits[g].individual[case]]
+    lumps, c00s = series_lumps(everyone, c00, lump_size)
+    on = default_onset(everyone[0]) if onset is None else parse_onset(onset)
+    n0s = [lump_particles(n) if spec.model == "discrete" else None for n in lumps]
+    joint = fit_joint(everyone, spec, individual, c00s=c00s, lumps=n0s, onset=on, rtol=rtol)
+    h1 = [next(c for c in fits[g].cases if c.label == case) for g in names]
+    test = same_rates_test(joint, h1, everyone[0].has_sigma)
+    ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p)) for p in RATE_PARAMETERS}
+    mixing, boots = {}, {}
+    for k, g in enumerate(names):
+        mixing[g], boots[g] = mixing_times(groups[g], n_boot=n_boot, seed=seed + k)
+    report = CompareReport(names=names, groups=fits, case=case, joint=joint, test=test,
+                           ratios=ratios, mixing=mixing, boots=boots)
+    report.notes.append(f"the test uses {case}, the rate law of lowest AIC summed over the "
+                        "groups; each series keeps its own onset under both hypotheses")
+    if not all(f.gof.get("within_noise") for f in h1):
+        report.notes.append("the case does not describe every group within its noise: the "
+                            "test is a quasi-likelihood test, its chi2 scaled by s2")
+    return report
+
+
+def case_spec(report, label: str):
+    """The :class:`~.discrete_case.CandidateSpec` of the case ``label`` in ``report``."""
+    from .discrete_case import CandidateSpec
+
+    c = next(c for c in report.cases if c.label == label)
+    return CandidateSpec(c.model_kind, c.nu, c.lam)
+
+
+def run(groups: list, *, quantity="S", time_column: str = "t", sigma_columns=None,
+        cases=None, c00=None, lump_size=None, onset=None, objective: str = "linear",
+        rtol: float = 1e-9, n_boot: int = N_BOOTSTRAP, seed: int = 0, json_path=None,
+        plot_path=None, progress: bool | None = None) -> CompareReport:
+    """``granmix compare``: ``groups`` is [(name, [path, ...]), ...], exactly two."""
+    from .. import io
+    from .data import read_series
+
+    if len(groups) != 2:
+        raise ParameterError(f"give exactly two --group NAME FILE... options, got "
+                             f"{len(groups)}")
+    names = [g for g, _ in groups]
+    if names[0] == names[1]:
+        raise ParameterError(f"the two groups have the same name {names[0]!r}")
+    for g, paths in groups:
+        if not paths:
+            raise ParameterError(f"--group {g}: give the group's series after its name")
+        if g.lower().endswith((".csv", ".txt")):
+            raise ParameterError(f"--group {g}: the first word of --group is the group's "
+                                 "name, then its files")
+    if plot_path is not None:
+        from ..plotting.fit import check_plot_path
+
+        check_plot_path(plot_path)
+    data = {g: [read_series(p, quantity, time_column=time_column,
+                            sigma_columns=sigma_columns, objective=objective) for p in paths]
+            for g, paths in groups}
+    if cases is not None:
+        from .discrete_case import parse_candidates
+
+        cases = parse_candidates(cases)
+    report = compare(data, cases, c00=c00, lump_size=lump_size, onset=onset, rtol=rtol,
+                     n_boot=n_boot, seed=seed, progress=progress)
+    if json_path is not None:
+        io.atomic_write_text(json_path, io.to_json(report.to_dict()))
+    if plot_path is not None:
+        from ..plotting.compare import plot_compare
+
+        plot_compare(report, plot_path)
+    return report
