@@ -24,6 +24,7 @@ nav:
       - paper: commands/paper.md
       - distribution: commands/distribution.md
       - fit: commands/fit.md
+      - compare: commands/compare.md
       - particles: commands/particles.md
       - map: commands/map.md
       - example: commands/example.md

@@ -7,7 +7,8 @@ closed forms without C2) on the same grid, measured in the same process: the rat
 many solves a fit costs.
 
 Run: ``.venv/bin/python benchmarks/run_all.py fit`` (``GRANMIX_BENCH_QUICK=1`` for 10 trials
-instead of 50; ``GRANMIX_BENCH_ONLY=likelihood`` for the issue-11 speed table alone).
+instead of 50; ``GRANMIX_BENCH_ONLY=likelihood`` for the issue-11 speed table alone,
+``GRANMIX_BENCH_ONLY=discrete`` for the issue-12 discrete candidates' table alone).
 """
 
 from __future__ import annotations
@@ -133,7 +134,46 @@ def likelihood_speed() -> list[str]:
     return rows
 
 
+def discrete_speed() -> list[str]:
+    """Issue 12: one discrete (particle-resolved) case on 200 points at a lump of 400 (S and
+    scale, the drum's noise, the onset fitted), against one solve of the same case in the same
+    process (the ratio counts the solves a fit costs). The fit starts from the moment fit of
+    the same (nu, lam), timed apart; both on one core (single-threaded BLAS and numba)."""
+    from granmix.fit.discrete_case import fit_discrete_case, predict_discrete, warm_start
+    from granmix.fit.synthetic import DRUM_NOISE, ar1_noise
+
+    times = np.linspace(0.0, 60.0, 200)
+    truth = {"tau": 2.0, "alpha": 10.0, "beta_eff": 0.05, "t0": 3.0}
+    rows = ["| case | moment warm start [s] | discrete fit [s] | one solve [s] | ratio | "
+            "nfev |", "|---|---|---|---|---|---|"]
+    rng = np.random.default_rng(1)
+    for case in CASES:
+        p = predict_discrete(*case, truth, np.maximum(times - truth["t0"], 0.0),
+                             ["S", "scale"], 400)
+        sig = DRUM_NOISE["sigma"]
+        values = {"S": 1 - p.z["S"] - sig["S"] * ar1_noise(rng, times.size, DRUM_NOISE["rho"]),
+                  "scale": p.z["scale"] + sig["scale"] * ar1_noise(rng, times.size,
+                                                                   DRUM_NOISE["rho"])}
+        s = gf.series_from_arrays(times, values, {q: np.full(times.size, sig[q])
+                                                  for q in values})
+        t_m = _median_time(lambda s=s, case=case: gf.fit_case(s, *case, c00=1 / 400,
+                                                              onset="fit"), repeats=1)
+        start = warm_start(gf.fit_case(s, *case, c00=1 / 400, onset="fit"), s, "fit")
+        fits = []
+        t_d = _median_time(lambda s=s, case=case, start=start, fits=fits: fits.append(
+            fit_discrete_case(
+                s, *case, n0=400, onset="fit", start=start)), repeats=1)
+        t_1 = _median_time(lambda case=case: predict_discrete(
+            *case, truth, times, ["S", "scale"], 400), repeats=3)
+        rows.append(f"| d{case[0]:g}:{case[1]:g} | {t_m:.2f} | {t_d:.2f} | {t_1:.3f} | "
+                    f"{t_d / t_1:.0f} | {fits[-1].nfev} |")
+    return rows
+
+
 def main() -> str:
+    if os.environ.get("GRANMIX_BENCH_ONLY") == "discrete":
+        return "\n".join(["## granmix fit: discrete candidates (issue 12)", ""]
+                         + discrete_speed()) + "\n"
     if os.environ.get("GRANMIX_BENCH_ONLY") == "likelihood":
         return "\n".join(["## granmix fit: the likelihood (issue 11)", ""]
                          + likelihood_speed()) + "\n"
@@ -152,6 +192,7 @@ def main() -> str:
     out += ["", f"### Coverage of the standard errors ({trials} seeded trials per case)", ""]
     out += coverage(trials)
     out += ["", "### The likelihood (issue 11)", ""] + likelihood_speed()
+    out += ["", "### Discrete candidates (issue 12)", ""] + discrete_speed()
     return "\n".join(out) + "\n"
 
 
