@@ -69,6 +69,32 @@ def run(cmd, cwd, log=None) -> None:
     print(f"  ({time.perf_counter() - t0:.1f} s)", flush=True)
 
 
+def nice_prefix(level: int = 10) -> list[str]:
+    """``nice -n LEVEL`` where ``nice`` exists (the DEM run shares the machine), else []."""
+    exe = shutil.which("nice")
+    return [exe, "-n", str(level)] if exe else []
+
+
+def simulate(exe, out, *, nrev, cohesion, seed=None, relabels=12, nice=10) -> Path:
+    """One drum run into ``out``: the mesh, LIGGGHTS (``nice -n nice``; ``seed``: the
+    insertion seed, a prime above 10000; None keeps in.drum's) and ``granmix particles``.
+    Returns the path of ``series.csv``."""
+    out = Path(out).resolve()
+    (out / "post").mkdir(parents=True, exist_ok=True)
+    for old in (out / "post").glob("dump*.liggghts"):
+        old.unlink()
+    shutil.copy(HERE / "in.drum", out / "in.drum")
+    (out / "drum.stl").write_text(make_drum_stl.stl_text())
+    seed_var = [] if seed is None else ["-var", "seed", seed]
+    run([*nice_prefix(nice), exe, "-var", "nrev", nrev, "-var", "cohesion", cohesion,
+         *seed_var, "-var", "dt", DT, "-in", "in.drum"], cwd=out, log=out / "screen.txt")
+    granmix = [sys.executable, "-m", "granmix"]
+    run([*granmix, "particles", "post", "--tracer-type", "2", "--dt", DT,
+         "--period", PERIOD, "--relabels", relabels, "-o", "series.csv",
+         "--netcdf", "sizes.nc", "--figure", "particles.png", "--no-progress"], cwd=out)
+    return out / "series.csv"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -76,6 +102,8 @@ def main(argv=None) -> int:
     ap.add_argument("--nrev", type=float, default=4, help="drum revolutions after marking")
     ap.add_argument("--cohesion", type=float, default=6e4,
                     help="cohesion energy density [J/m^3] (sjkr)")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="insertion seed of the bed, a prime above 10000 (default: in.drum's)")
     ap.add_argument("--relabels", type=int, default=12,
                     help="random relabellings per snapshot (granmix particles -R; 12 keeps "
                          "the baseline's share of sigma_S below a third)")
@@ -89,17 +117,9 @@ def main(argv=None) -> int:
               "apt-get install liggghts", file=sys.stderr)
         return 2
     out = Path(args.out).resolve()
-    (out / "post").mkdir(parents=True, exist_ok=True)
-    for old in (out / "post").glob("dump*.liggghts"):
-        old.unlink()
-    shutil.copy(HERE / "in.drum", out / "in.drum")
-    (out / "drum.stl").write_text(make_drum_stl.stl_text())
-    run([exe, "-var", "nrev", args.nrev, "-var", "cohesion", args.cohesion,
-         "-var", "dt", DT, "-in", "in.drum"], cwd=out, log=out / "screen.txt")
+    simulate(exe, out, nrev=args.nrev, cohesion=args.cohesion, seed=args.seed,
+             relabels=args.relabels)
     granmix = [sys.executable, "-m", "granmix"]
-    run([*granmix, "particles", "post", "--tracer-type", "2", "--dt", DT,
-         "--period", PERIOD, "--relabels", args.relabels, "-o", "series.csv",
-         "--netcdf", "sizes.nc", "--figure", "particles.png", "--no-progress"], cwd=out)
     if not args.no_fit:
         # series.csv carries the metadata (lump size, dt, relabellings) and the sigma_*
         # columns: granmix fit needs no other option
