@@ -162,6 +162,7 @@ def test_report_section_and_csv():
                         "1,0,Cavg,plateau,5,300,900"]
     html = report._table1_pr_html(run)
     assert "levels off at 5" in html and "never" in html and "z = +0.50" in html
+    assert "<span class=\"pass\">agrees</span>" in html and "is an exponential" in html
     assert run.numbers()["table1_particle_resolved"][0]["laws"]["Cavg"]["kind"] == "plateau"
     assert "Not measured" in report._table1_pr_html(simulation.PaperRun({}, (), [], [], {}))
 

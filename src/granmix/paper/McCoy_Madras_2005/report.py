@@ -128,14 +128,18 @@ PR_NOTE = (
     "the mean cluster size.")
 
 
+PR_SHAPE_TEXT = {"power": "a power law", "exp_rate": "an exponential", "plateau": "flat"}
+
+
 def _pr_kmc_cell(c, info) -> str:
+    """One law's finite-batch check, as HTML (the text escaped, the verdict marked up)."""
     if c is None:
         return "—"
-    ok = _verdict(c.agrees, "agrees", "differs")
-    return (f"θ ∈ [{c.window[0]:.4g}, {c.window[1]:.4g}] ({info['clusters_per_batch'][0]:.0f} "
+    text = (f"θ ∈ [{c.window[0]:.4g}, {c.window[1]:.4g}] ({info['clusters_per_batch'][0]:.0f} "
             f"→ {info['clusters_per_batch'][1]:.0f} clusters per batch): kmc {c.kmc:.4g} ± "
-            f"{c.se:.2g}, discrete {c.discrete:.4g} (z = {c.z:+.2f}, {ok}); the discrete "
-            f"curve there: {c.discrete_kind}")
+            f"{c.se:.2g}, discrete {c.discrete:.4g} (z = {c.z:+.2f}, ")
+    shape = f"); the discrete curve there is {PR_SHAPE_TEXT[c.discrete_kind]}"
+    return _e(text) + _verdict(c.agrees, "agrees", "differs") + _e(shape)
 
 
 def _table1_pr_html(run) -> str:
@@ -153,7 +157,7 @@ def _table1_pr_html(run) -> str:
                      f"<td>{_e(law.text)} ({_e(PR_KIND_TEXT[law.kind])} {law.value:.6g})</td>"
                      f"<td>{_e(PR_KIND_TEXT[f.kind])} {f.value:.6g}</td>"
                      f"<td>[{f.window[0]:.4g}, {f.window[1]:.4g}]</td>"
-                     f"<td>{_e(_pr_kmc_cell(checks.get(q), c.kmc_info))}</td></tr>")
+                     f"<td>{_pr_kmc_cell(checks.get(q), c.kmc_info)}</td></tr>")
     dep = ""
     for c in cases:
         cells = ""
@@ -176,7 +180,8 @@ def _table1_pr_html(run) -> str:
           f"P = {cfg['particles']:.0e} tracers (100 initial clusters of 10^4), over the "
           f"window where the discrete model holds {cfg['counts'][0]:g} down to "
           f"{cfg['counts'][1]:g} clusters per batch (later, a batch has lost its clusters). "
-          f"The law of the discrete model is measured the same way on both curves; the Monte "
+          f"The late law of the discrete model is measured the same way on both curves (the "
+          f"window may come before the curve has reached that law); the Monte "
           f"Carlo error is the standard error over {cfg['bootstrap']} bootstrap resamples of "
           f"the runs, and 'agrees' means within {cfg['z_max']:g} of them: {n_ok} of {n_k}.")
     return (f"<p><b>{_e(PR.sentence(cases))}</b></p><table><tr><th>ν</th><th>λ</th>"
