@@ -1,6 +1,7 @@
 """The solver contract: declared options are validated and become CLI flags; the registry
 and choose_method are the one way to a solver."""
 
+import json
 import math
 
 import numpy as np
@@ -98,3 +99,74 @@ def test_a_failure_is_one_error_line_on_the_command_line(monkeypatch, capsys):
     out = capsys.readouterr()
     assert out.out == "" and out.err.strip() == ("granmix solve: error: failing failed: "
                                                  "overflow in the right side")
+
+
+def test_validate_options_is_the_one_check_of_passed_options():
+    v = base.validate_options
+    assert v("qmom", {"nodes": "5", "rtol": 1e-9, "max_steps": None}) == {"nodes": 5,
+                                                                          "rtol": 1e-9}
+    # "auto": an option of any candidate, valid for each candidate that declares it
+    assert v("auto", {"nodes": 3, "atol": 1e-12}) == {"nodes": 3, "atol": 1e-12}
+    with pytest.raises(ParameterError, match="method 'analytic': rtol must lie in"):
+        v("auto", {"rtol": 0.5})
+    with pytest.raises(ParameterError, match="none of the methods analytic, moments, qmom "
+                                             "takes option 'foo'.*qmom: error_estimate"):
+        v("auto", {"foo": 1})
+    with pytest.raises(ParameterError, match="method 'moments' does not take option 'nodes'"):
+        v("moments", {"nodes": 3})
+    with pytest.raises(ParameterError, match="invalid method 'nope'"):
+        v("nope", {})
+    with pytest.raises(ParameterError, match="rtol must be a number"):
+        v("moments", {"rtol": True})  # a bool is not a number here
+    # a command line sets neither output files nor undeclared options
+    assert v("kmc", {"trajectories": "t.csv"}) == {"trajectories": "t.csv"}
+    with pytest.raises(ParameterError, match="kmc' does not take option 'trajectories'"):
+        v("kmc", {"trajectories": "t.csv"}, command_line=True)
+    assert base.declared_options("analytic", {"nodes": 3, "rtol": 1e-12}) == {"rtol": 1e-12}
+
+
+def test_fit_map_and_paper_read_the_declarations(monkeypatch, capsys):
+    from granmix.fit.cases import solver_options
+    from granmix.paper.McCoy_Madras_2005 import settings
+
+    settings.check_solver_settings()
+    bad = dict(settings.SOLVER_OPTIONS, moments={"rtol": 1.0})
+    monkeypatch.setattr(settings, "SOLVER_OPTIONS", bad)
+    with pytest.raises(ParameterError, match="method 'moments': rtol must lie in"):
+        settings.check_solver_settings()
+    # fit: each case's method takes the given options it declares, over the fit's own
+    given = base.validate_options("auto", {"nodes": 3, "rtol": 1e-8})
+    assert solver_options("qmom", 1e-9, given) == {"rtol": 1e-8, "error_estimate": False,
+                                                   "nodes": 3}
+    assert solver_options("analytic", 1e-9, given) == {"second_moment": False, "rtol": 1e-8}
+    # the command lines: --option NAME=VALUE, refused before any work with one line
+    assert cli_main(["fit", "missing.csv", "--option", "nodes=0"]) == 2
+    assert capsys.readouterr().err.strip() == ("granmix fit: error: method 'qmom': nodes must "
+                                               "be an integer >= 1, got 0")
+    assert cli_main(["map", "--axis", "beta=0.1,0.2", "--option", "error-estimate=maybe"]) == 2
+    assert "error_estimate must be True or False, got 'maybe'" in capsys.readouterr().err
+    assert cli_main(["map", "--axis", "beta=0.1", "--option", "nodes"]) == 2
+    assert "expected NAME=VALUE" in capsys.readouterr().err
+    # a new solver's options reach map's --option without touching map
+    monkeypatch.setitem(METHODS, "constant", f"{__name__}:Constant")
+    with pytest.raises(SystemExit):
+        cli_main(["map", "--help"])
+    assert "constant: scale" in " ".join(capsys.readouterr().out.split())
+
+
+def test_map_passes_the_options_to_its_ordinary_solvers():
+    from granmix.sweep import parameter_map
+
+    kw = dict(theta_max=50.0, points=12, scheduler="serial", progress=False)
+    base_model = MixingModel(nu=0.0, lam=0.5)
+    three = parameter_map(base_model, {"beta": [0.05]}, options={"nodes": 3,
+                                                                 "error_estimate": False}, **kw)
+    four = parameter_map(base_model, {"beta": [0.05]}, options={"error_estimate": False}, **kw)
+    assert json.loads(three.attrs["solver_options"]) == {"nodes": "3",
+                                                         "error_estimate": "False"}
+    for ds, nodes in ((three, 3), (four, 4)):  # each as the solver itself gives it
+        direct = granmix.solve(base_model, [0.0, 50.0], method="qmom", nodes=nodes,
+                               error_estimate=False)
+        assert float(ds["intensity_end"][0]) == pytest.approx(direct.C1[-1], rel=1e-8)
+    assert float(three["intensity_end"][0]) != pytest.approx(float(four["intensity_end"][0]),
+                                                             rel=1e-4)

@@ -47,7 +47,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .model import MixingModel
-from .solvers.base import theta_grid
+from .solvers.base import theta_grid, validate_options
 from .solvers.batch import MEASURES as SOLUTION_MEASURES
 from .solvers.batch import METHOD_CODES, MIXING_STATUS, STATUS, default_theta_min
 
@@ -359,7 +359,7 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     block = block_shape(shape, chunk_size)
     regions = list(_blocks(shape, block))
     base_kw = base.to_dict()
-    options = dict(options or {})
+    options = validate_options(method, options)  # before any work is distributed
     settings = {"axes": {n: v.tolist() for n, v in zip(names, values, strict=True)},
                 "base": {k: (str(v) if isinstance(v, bool) else v) for k, v in base_kw.items()},
                 "theta_max": float(theta_max), "theta_min": float(theta_min),
@@ -437,6 +437,8 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     ds.attrs.update({f"base_{k}": v for k, v in settings["base"].items()})
     ds.attrs.update({k: settings[k] for k in ("theta_max", "theta_min", "points", "method",
                                               "target_S", "rtol")})
+    if options:  # what the ordinary solvers were given, as in a Zarr store's settings
+        ds.attrs["solver_options"] = json.dumps(settings["options"])
     if store is not None:
         store.finish()
     return ds

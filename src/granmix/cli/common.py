@@ -98,6 +98,54 @@ def theta_from_args(args, model: MixingModel | None = None):
                       model=model)
 
 
+def add_solver_options(group, methods="auto", *, applies: str = "") -> None:
+    """``--option NAME=VALUE`` (repeatable): solver options checked against the declarations
+    of ``methods`` (:func:`granmix.solvers.validate_options`), as ``granmix solve`` derives
+    its flags from them. The help lists the names each method declares."""
+    from ..solvers.base import _solvers_of
+
+    names = "; ".join(f"{s.name}: {s.option_names(command_line=True)}"
+                      for s in _solvers_of(methods))
+    group.add_argument("--option", action="append", type=solver_option, default=None,
+                       dest="solver_options", metavar="NAME=VALUE",
+                       help=f"an option of the solver{applies}, as the method declares it "
+                            "(granmix solve --help gives each one's meaning, default and "
+                            f"range); repeat for several. Names: {names}".replace("%", "%%"))
+
+
+def solver_option(text: str) -> tuple[str, object]:
+    """A ``NAME=VALUE`` of ``--option``: the name (dashes as underscores) and the value as a
+    Python literal (:func:`literal_value`), for the solver's declaration to check."""
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip().replace("-", "_"), literal_value(value)
+
+
+def literal_value(text: str):
+    """A command-line value as the literal it spells: an exact int, a float, True, False or
+    None; any other text stays a string (a choice, a path)."""
+    word = text.strip()
+    words = {"true": True, "yes": True, "on": True, "false": False, "no": False,
+             "off": False, "none": None, "null": None}
+    if word.lower() in words:
+        return words[word.lower()]
+    for kind in (int, float):  # integers stay exact (seeds beyond 2^53), then 1e6, 0.5
+        try:
+            return kind(word)
+        except ValueError:
+            pass
+    return word
+
+
+def solver_options_from_args(args, methods) -> dict:
+    """The ``--option`` values of the parsed command line, validated for ``methods``."""
+    from ..solvers import validate_options
+
+    given = dict(getattr(args, "solver_options", None) or [])
+    return validate_options(methods, given, command_line=True)
+
+
 def warn(message: str) -> None:
     """One warning line on stderr."""
     print(f"granmix: warning: {message}", file=sys.stderr)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .common import FIGURE_EXTENSIONS, output_file
+from .common import FIGURE_EXTENSIONS, add_solver_options, output_file
 
 DESCRIPTION = """\
 Fit the cluster-kinetics model of McCoy & Madras (2005) to a measured mixing curve and
@@ -88,6 +88,8 @@ def add_parser(sub):
                         "particles (it has metadata), 0 otherwise]")
     m.add_argument("--rtol", type=float, default=1e-9,
                    help="tolerance of the moment ODEs / QMOM during the fit")
+    add_solver_options(m, "auto", applies=" of each candidate's method (closed forms for "
+                       "nu = 0, moment ODEs, QMOM for fractional exponents)")
     o = p.add_argument_group("output")
     o.add_argument("--json", metavar="FILE", default=None, type=output_file(),
                    help="write everything (best, indistinguishable, cases, baseline, "
@@ -102,13 +104,14 @@ def add_parser(sub):
 
 def run(args) -> int:
     from ..fit import run as fit_run
-    from .common import warn
+    from .common import solver_options_from_args, warn
 
     report = fit_run(args.data, quantity=args.quantity, time_column=args.time_column,
                      sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
                      lump_size=args.lump_size, fit_c00=args.fit_c00, onset=args.onset,
                      objective=args.objective, rtol=args.rtol, json_path=args.json,
-                     plot_path=args.plot)
+                     plot_path=args.plot,
+                     options=solver_options_from_args(args, "auto"))
     for w in report.user_warnings:
         warn(w)
     if not args.quiet:

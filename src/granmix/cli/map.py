@@ -7,8 +7,16 @@ import textwrap
 
 from .. import io
 from ..errors import ParameterError
+from ..solvers import METHODS
 from ..sweep import MEASURES, parameter_map, parse_axis
-from .common import FIGURE_EXTENSIONS, add_model_arguments, model_from_args, output_file
+from .common import (
+    FIGURE_EXTENSIONS,
+    add_model_arguments,
+    add_solver_options,
+    model_from_args,
+    output_file,
+    solver_options_from_args,
+)
 
 
 def add_parser(sub):
@@ -43,6 +51,8 @@ def add_parser(sub):
                    help="relative tolerance of the batch moment integrator")
     g.add_argument("--target-s", type=float, default=0.99,
                    help="mixing effectiveness S that defines the mixing time")
+    add_solver_options(g, tuple(METHODS), applies=" of the points that an ordinary solver "
+                       "solves (QMOM, discrete, ...; not the compiled batch or closed forms)")
     x = p.add_argument_group("execution")
     x.add_argument("--scheduler", default="processes",
                    help="serial, processes (local cores), dask (a local Dask cluster), or "
@@ -85,7 +95,8 @@ def run(args) -> int:
                        theta_min=args.theta_min, points=args.points, method=args.method,
                        target_S=args.target_s, rtol=args.rtol, scheduler=args.scheduler,
                        workers=args.workers, chunk_size=args.chunk_size, retries=args.retries,
-                       output=out if zarr_out else None, resume=args.resume, report=_say)
+                       output=out if zarr_out else None, resume=args.resume, report=_say,
+                       options=solver_options_from_args(args, args.method))
     if out is not None and out.endswith(".nc"):
         with io.atomic_path(out) as tmp:
             ds.to_netcdf(tmp, engine="scipy")

@@ -16,6 +16,7 @@ from ..solvers import METHODS, get_solver, solve
 from .common import (
     add_model_arguments,
     add_theta_arguments,
+    literal_value,
     model_from_args,
     output_file,
     theta_from_args,
@@ -46,14 +47,10 @@ SHARED_HELP = {"rtol": "relative tolerance of the method's integration"}
 
 def _number(text: str):
     """A CLI number: integers stay exact (seeds beyond 2^53), others are floats (1e6 too)."""
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    value = literal_value(text)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}")
+    return value
 
 
 def method_flags() -> dict[str, dict]:

@@ -91,7 +91,7 @@ def default_onset(series: MeasuredSeries) -> str | float:
 def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None,
         lump_size: float | None = None, fit_c00: bool = False, onset=None,
         rtol: float = 1e-9, n_starts: int | None = None,
-        progress: bool | None = None) -> FitReport:
+        progress: bool | None = None, options: dict | None = None) -> FitReport:
     r"""Fit each candidate (ν, λ) to ``series`` and rank them.
 
     Parameters
@@ -118,12 +118,18 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
         the closed forms, 2 for the ODE solvers).
     progress : bool, optional
         tqdm progress bar on stderr (None: only on a terminal).
+    options : dict, optional
+        Solver options, checked against the declarations of the methods the cases use
+        (:func:`~granmix.solvers.validate_options`); each case's method takes those it
+        declares, over the fit's own (``rtol`` included).
 
     Returns
     -------
     FitReport
     """
     from tqdm.auto import tqdm
+
+    from ..solvers import validate_options
 
     if isinstance(cases, str):
         cases = parse_cases(cases)
@@ -136,6 +142,7 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
+    options = validate_options("auto", options)
     fits, failed = [], []
     bar = tqdm(cases, desc="granmix fit", unit="case", disable=(None if progress is None
                                                                    else not progress),
@@ -144,7 +151,7 @@ def fit(series: MeasuredSeries, cases=DEFAULT_CASES, *, c00: float | None = None
         bar.set_postfix_str(case_label(nu, lam))
         try:
             fits.append(fit_case(series, nu, lam, c00=c00, fit_c00=fit_c00, onset=onset,
-                                 rtol=rtol, n_starts=n_starts))
+                                 rtol=rtol, n_starts=n_starts, options=options))
         except CaseFitError as exc:  # one candidate's solver fails: rank the others
             if len(cases) == 1:
                 raise
@@ -170,7 +177,7 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
         sigma_columns=None, cases="0:0,0:1,1:0,1:1", c00: float | None = None,
         lump_size: float | None = None, fit_c00: bool = False, onset=None,
         objective: str = "linear", rtol: float = 1e-9, json_path=None, plot_path=None,
-        progress: bool | None = None) -> FitReport:
+        progress: bool | None = None, options: dict | None = None) -> FitReport:
     """Read ``path``, fit, and write the JSON report and the figure if asked: ``granmix fit``.
 
     Returns the :class:`FitReport`; its :meth:`~FitReport.to_text` is the terminal table.
@@ -193,7 +200,7 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
     series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns,
                          objective=objective)
     report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, onset=onset,
-                 rtol=rtol, progress=progress)
+                 rtol=rtol, progress=progress, options=options)
     if c00 is None and lump_size is None:
         meta_lump = series.metadata.get("lump_size")
         if meta_lump is not None:

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model import MixingModel
-from ..solvers import choose_method, get_solver, solve
+from ..solvers import choose_method, declared_options, get_solver, solve
 from .data import model_value
 
 #: The four integer cases of the paper (Table 1), as (ν, λ).
@@ -122,16 +122,18 @@ def method_for(nu: float, lam: float) -> str:
     return choose_method(MixingModel(nu=nu, lam=lam))
 
 
-def solver_options(method: str, rtol: float) -> dict:
+def solver_options(method: str, rtol: float, given: dict | None = None) -> dict:
     """Solver options used while fitting: no C2 for the closed forms, ``rtol`` otherwise
-    (and no error-estimate rerun for QMOM)."""
+    (and no error-estimate rerun for QMOM); then the ``given`` options (validated by
+    :func:`~granmix.solvers.validate_options`) that ``method`` declares."""
     if method == "analytic":
-        return {"second_moment": False}
-    declared = get_solver(method).options
-    out = {k: rtol for k in ("rtol", "atol") if k in declared}
-    if "error_estimate" in declared:  # QMOM's K+1-node rerun: not needed for a fit
-        out["error_estimate"] = False
-    return out
+        out = {"second_moment": False}
+    else:
+        declared = get_solver(method).options
+        out = {k: rtol for k in ("rtol", "atol") if k in declared}
+        if "error_estimate" in declared:  # QMOM's K+1-node rerun: not needed for a fit
+            out["error_estimate"] = False
+    return {**out, **declared_options(method, given or {})}
 
 
 def structural_parameters(nu: float, lam: float, quantities, fit_c00: bool) -> tuple[list, list]:

@@ -359,10 +359,11 @@ def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes, better, cov) ->
 
 # --- one rate law -------------------------------------------------------------------------------
 def model_candidate(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
-                    fit_c00: bool, onset, rtol: float) -> tuple[Candidate, list]:
+                    fit_c00: bool, onset, rtol: float,
+                    given: dict | None = None) -> tuple[Candidate, list]:
     """The :class:`Candidate` of case (ν, λ) and the parameters that do not enter."""
     method = method_for(nu, lam)
-    options = solver_options(method, rtol)
+    options = solver_options(method, rtol, given)
     quantities = series.quantities
     free, absent = structural_parameters(nu, lam, quantities, fit_c00)
     fixed = {"c10": 1.0, "daughters": 2, "alpha": 1.0, "beta_eff": 1.0}
@@ -396,7 +397,8 @@ def _check_counts(series, n_free, label):
 
 def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
              fit_c00: bool = False, onset: float | str | None = 0.0, rtol: float = 1e-9,
-             n_starts: int | None = None, max_nfev: int = 60) -> CaseFit:
+             n_starts: int | None = None, max_nfev: int = 60,
+             options: dict | None = None) -> CaseFit:
     r"""Fit one candidate (ν, λ) to a measured series.
 
     Parameters
@@ -419,13 +421,16 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
         forms, 2 where each solve integrates ODEs).
     max_nfev : int
         Residual evaluations per local fit.
+    options : dict, optional
+        Solver options (validated by :func:`~granmix.solvers.validate_options`); each case
+        uses those its method declares, over the fit's own.
 
     Returns
     -------
     CaseFit
     """
     cand, absent = model_candidate(series, nu, lam, c00=c00, fit_c00=fit_c00, onset=onset,
-                                   rtol=rtol)
+                                   rtol=rtol, given=options)
     method = cand.extra["method"]
     free = cand.free
     degeneracy = exact_degeneracy(nu, lam, series.quantities, free)
@@ -436,7 +441,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     start_values = {"alpha": 1.0, "beta_eff": 1e-2, "c00": c00, "tau": 1.0,
                     "t0": cand.fixed.get("t0", 0.0)}
     starts = scan_starts(obj, start_values, n_starts or (3 if method == "analytic" else 2),
-                         solver_options(method, max(rtol, 1e-6)),
+                         solver_options(method, max(rtol, 1e-6), options),
                          SCAN_GRIDS.get(method, SCAN_GRIDS["qmom"]))
     fitted = fit_candidate(series, cand, starts, h=h, k_eff=k_eff, max_nfev=max_nfev, obj=obj)
     null = None

@@ -13,7 +13,7 @@ import importlib
 from ..errors import ParameterError
 from ..model import DimensionalModel, MixingModel
 from ..result import MixingResult
-from .base import Solver, check_theta, theta_grid
+from .base import Solver, check_theta, declared_options, theta_grid, validate_options
 
 METHODS: dict[str, str] = {
     "analytic": "granmix.solvers.analytic:AnalyticSolver",
@@ -107,4 +107,4 @@ def solve(model: MixingModel | dict, theta=None, method: str = "auto", *, t=None
 
 
 __all__ = ["METHODS", "AUTO_ORDER", "Solver", "solve", "get_solver", "choose_method",
-           "check_theta", "theta_grid"]
+           "check_theta", "theta_grid", "validate_options", "declared_options"]

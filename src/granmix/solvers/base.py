@@ -4,7 +4,9 @@ Every method of granmix (closed forms, moment ODEs, quadrature method of moments
 size distribution, stochastic simulation, the reference integrator) is a subclass of
 :class:`Solver`, one module each, listed in the registry :data:`granmix.solvers.METHODS`.
 Adding a method is one new module and one registry line: the command line (``granmix
-solve``'s flags), ``fit``, ``map`` and the paper read everything else from the class.
+solve``'s flags, the ``--option NAME=VALUE`` of ``granmix map`` and ``granmix fit``), ``fit``,
+``map`` and the paper read everything else from the class, and check the options they pass
+with :func:`validate_options` before any work starts.
 
 A solver must
 
@@ -38,6 +40,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -112,6 +115,12 @@ class Option:
         return cls(default=default, kind=kind, cli=False)
 
     @property
+    def offered(self) -> bool:
+        """Whether a command line may set it: declared for the CLI, and not an output file
+        (each command names its own outputs)."""
+        return self.cli and self.kind != "output"
+
+    @property
     def range_text(self) -> str:
         """The range in interval notation, e.g. ``[1e-13, 0.01)``, or ``""``."""
         if self.low is None and self.high is None:
@@ -133,6 +142,8 @@ class Option:
     def _check_float(self, name, value):
         from ..model import check_real
 
+        if isinstance(value, (bool, np.bool_)):  # True is an int to Python, not a number here
+            raise ParameterError(f"{name} must be a number, got {value!r}")
         x = check_real(name, value, allow_inf=self.high is None)
         self._check_range(name, x)
         return x
@@ -333,6 +344,14 @@ class Solver:
     def _solve(self, model: MixingModel, theta: np.ndarray, **options):
         raise NotImplementedError  # pragma: no cover - abstract
 
+    def check_option(self, name: str, value):
+        """``value`` of the declared option ``name`` validated (:meth:`Option.validate`), or
+        :class:`ParameterError` saying whose option it is (``rtol`` is shared)."""
+        try:
+            return self.options[name].validate(name, value)
+        except ParameterError as exc:
+            raise ParameterError(f"method {self.name!r}: {exc}") from None
+
     def resolve_options(self, options: dict) -> dict[str, Any]:
         """Every declared option: the given ones validated, the others at their default.
 
@@ -340,17 +359,16 @@ class Solver:
         """
         unknown = sorted(set(options) - set(self.options))
         if unknown:
-            known = ", ".join(sorted(self.options)) or "none"
             raise ParameterError(f"method {self.name!r} does not take option(s) "
-                                 f"{', '.join(unknown)} (it takes: {known})")
-        out = {}
-        for key, opt in self.options.items():
-            value = options.get(key)
-            try:
-                out[key] = opt.default if value is None else opt.validate(key, value)
-            except ParameterError as exc:  # say whose option it is (--rtol is shared)
-                raise ParameterError(f"method {self.name!r}: {exc}") from None
-        return out
+                                 f"{', '.join(unknown)} (it takes: {self.option_names()})")
+        return {key: opt.default if options.get(key) is None
+                else self.check_option(key, options[key]) for key, opt in self.options.items()}
+
+    def option_names(self, command_line: bool = False) -> str:
+        """The declared option names, comma-separated (``"none"`` if there are none); with
+        ``command_line``, those :func:`validate_options` accepts from a command line."""
+        names = [k for k, o in self.options.items() if not command_line or o.offered]
+        return ", ".join(sorted(names)) or "none"
 
     def solve(self, model: MixingModel, theta, **options) -> MixingResult:
         """Validate, then solve ``model`` on ``theta``: the public entry of every solver."""
@@ -393,3 +411,75 @@ class Solver:
                             stop_reason=message, theta_requested=theta, validity_horizon=None,
                             settings={k: v for k, v in options.items()
                                       if v is None or isinstance(v, (str, int, float, bool))})
+
+
+def _solvers_of(method) -> list[Solver]:
+    """The solvers that ``method`` stands for: one name, class or instance, ``"auto"`` (the
+    available methods of :data:`~granmix.solvers.AUTO_ORDER`) or a sequence of these."""
+    from . import AUTO_ORDER, get_solver
+
+    if isinstance(method, (str, Solver, type)):
+        if not (isinstance(method, str) and method == "auto"):
+            return [get_solver(method)]
+        out = []
+        for name in AUTO_ORDER:  # a method missing from this build is simply not a candidate
+            try:
+                out.append(get_solver(name))
+            except ParameterError:
+                continue
+        return out
+    return [s for m in method for s in _solvers_of(m)]
+
+
+def validate_options(method, options: Mapping[str, Any] | None = None, *,
+                     command_line: bool = False) -> dict[str, Any]:
+    """Solver ``options`` checked against the declarations of ``method``, before any work.
+
+    The one validation path of the options that ``granmix map``, ``granmix fit``, the
+    paper's settings and :meth:`Solver.solve` pass to a solver.
+
+    Parameters
+    ----------
+    method : str, Solver, or a sequence of them
+        A registry name (or Solver class or instance); ``"auto"`` for the methods
+        :func:`~granmix.solvers.choose_method` may take; a sequence for a command that uses
+        several methods (``fit``: one per rate law). An option must be declared by at least
+        one of them, and its value must be valid for each that declares it.
+    options : mapping
+        Option name -> value. ``None`` means "not given" and is dropped.
+    command_line : bool
+        Accept only the options a command line may set (:attr:`Option.offered`).
+
+    Returns
+    -------
+    dict
+        The given options, validated and converted to their kinds.
+
+    Raises
+    ------
+    ParameterError
+        One line naming the option and the method, with the names it accepts.
+    """
+    solvers = _solvers_of(method)
+    out = {}
+    for name, value in (options or {}).items():
+        owners = [s for s in solvers if name in s.options
+                  and (not command_line or s.options[name].offered)]
+        if not owners:
+            takes = "; ".join(f"{s.name}: {s.option_names(command_line)}" for s in solvers)
+            whose = (f"method {solvers[0].name!r} does not take" if len(solvers) == 1
+                     else f"none of the methods {', '.join(s.name for s in solvers)} takes")
+            raise ParameterError(f"{whose} option {name!r} (options: {takes})")
+        if value is not None:
+            for s in owners:
+                out[name] = s.check_option(name, value)
+    return out
+
+
+def declared_options(method, options: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``options`` that ``method`` declares: for a command whose options serve several
+    methods (after :func:`validate_options` over all of them), the part one method takes."""
+    from . import get_solver
+
+    declared = get_solver(method).options
+    return {k: v for k, v in options.items() if k in declared}

@@ -53,7 +53,7 @@ from ..errors import ParameterError
 from ..model import MixingModel
 from ..result import DISPERSED, STOPPED_OVERFLOW, SUCCESS
 from . import choose_method, solve
-from .base import check_theta
+from .base import check_theta, declared_options, validate_options
 
 #: Per-point measures, in output order.
 MEASURES = ("mixing_time", "horizon", "clusters_max", "theta_clusters_max", "intensity_end",
@@ -286,6 +286,8 @@ def solution_measures(model: MixingModel, theta, method: str = "auto", target_S:
     """
     theta = check_theta(theta)
     name = choose_method(model) if method == "auto" else method
+    if method == "auto":  # options checked for every candidate: this one takes its own
+        options = declared_options(name, options)
     res = solve(model, theta, method=name, **options) if result is None else result
     with np.errstate(divide="ignore", invalid="ignore"):  # ln 0 = -inf where mass is gone
         return _refined_measures(model, theta, name, target_S, res, options)
@@ -498,6 +500,7 @@ def solve_batch(models: Sequence[MixingModel], theta, *, method: str = "auto",
         raise ParameterError(f"target S must be > 0, got {target_S}")
     if max_steps < 1:
         raise ParameterError("max_steps must be >= 1")
+    options = validate_options(method, options)
     routes = [_route(m, method) for m in models]
     points: list[dict | None] = [None] * len(models)
     batch_idx = [i for i, r in enumerate(routes) if r == "batch-moments"]

@@ -296,6 +296,18 @@ FIGURES: MappingProxyType = MappingProxyType({f.key: f for f in (
 SOLVER_OPTIONS = MappingProxyType({"moments": {"rtol": 1e-10, "atol": 1e-10},
                                    "analytic": {"second_moment": False}})
 
+
+def check_solver_settings() -> None:
+    """Check every family's methods and :data:`SOLVER_OPTIONS` against the solvers'
+    declarations (:func:`granmix.solvers.validate_options`): a bad name or value is a
+    :class:`~granmix.errors.ParameterError` before any curve is solved."""
+    from ...solvers import validate_options
+
+    for family in FAMILIES.values():
+        validate_options((family.method, family.fractional_method))
+    for method, options in SOLVER_OPTIONS.items():
+        validate_options(method, options)
+
 # --- Table 1 ----------------------------------------------------------------------------
 #: The (ν, λ) cases of Table 1, in the paper's column order.
 TABLE1_CASES = ((0.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, 0.0))

@@ -209,6 +209,7 @@ def run(figures: Iterable[str] | None = None, *, claims: bool = True,
         Pure data; nothing is written or drawn.
     """
     figures = check_figures(figures)
+    S.check_solver_settings()
     tick = progress or (lambda step: None)
     fam_names = [f for key in figures for f in S.FIGURES[key].families]
     families = {}
