@@ -23,24 +23,6 @@ from .common import (
     warn,
 )
 
-#: Help of options that a solver still declares as a bare default (no :class:`Option`).
-UNDECLARED_HELP = {
-    "mode": "'sectional' (exact integer classes up to --exact-max, geometric sections "
-            "above) or 'full' (one class per integer size up to --max-size; the reference, "
-            "slow above ~2000)",
-    "exact_max": "largest cluster size resolved exactly in sectional mode",
-    "accuracy": "relative accuracy of C0, C1, C2: the section density is doubled until the "
-                "difference from half of it, given as C0_err, C1_err, C2_err, meets it",
-    "sections_per_doubling": "fix the section pivots per factor of two in size above "
-                             "--exact-max instead of choosing them from --accuracy (C0_err, "
-                             "... then from half this density)",
-    "max_size": "fix the largest cluster size on the grid (default: it starts at 8 x the "
-                "initial size C1_0/C0_0 and grows during the integration as mass approaches "
-                "it); a fixed top that the mass reaches is a warning",
-    "max_steps": "most integration steps; the rows past the step reached are omitted",
-    "time_limit": "most seconds of integration; the rows past it are omitted",
-    "rtol": "relative tolerance of the ODE integration",
-}
 #: Help of a flag that several methods share.
 SHARED_HELP = {"rtol": "relative tolerance of the method's integration"}
 
@@ -57,8 +39,8 @@ def method_flags() -> dict[str, dict]:
     """Every solver option offered on the command line: ``{name: {methods, options}}``.
 
     Options come from each registered method's declarations (``Solver.options``): those
-    declared with ``cli=True``, and bare defaults that :data:`UNDECLARED_HELP` describes.
-    A name shared by several methods (``rtol``) is one flag.
+    declared with ``cli=True`` and a help text. A name shared by several methods (``rtol``)
+    is one flag.
     """
     flags: dict[str, dict] = {}
     for method in METHODS:
@@ -67,7 +49,7 @@ def method_flags() -> dict[str, dict]:
         except GranmixError:  # a method not available in this build
             continue
         for name, opt in solver.options.items():
-            if not (opt.cli and opt.help) and name not in UNDECLARED_HELP:
+            if not (opt.cli and opt.help):
                 continue
             entry = flags.setdefault(name, {"methods": [], "options": []})
             entry["methods"].append(method)
@@ -77,7 +59,7 @@ def method_flags() -> dict[str, dict]:
 
 def _flag_help(name: str, entry: dict) -> str:
     opts = entry["options"]
-    text = next((o.help for o in opts if o.help), UNDECLARED_HELP.get(name, ""))
+    text = next(o.help for o in opts if o.help)
     if len(opts) > 1 and name in SHARED_HELP:
         text = SHARED_HELP[name]
     parts = []
