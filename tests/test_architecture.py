@@ -34,3 +34,32 @@ def test_equation_table_points_at_real_functions():
             break
         else:  # pragma: no cover
             pytest.fail(f"{ref} not importable")
+
+
+#: Modules that only the work itself may load, not the start of the command (issue 14, 18).
+HEAVY = ("numba", "scipy", "xarray", "matplotlib", "dask", "pandas", "bokeh", "zarr")
+
+_START = """
+import contextlib, io, sys
+from granmix.cli import main
+for argv in ({argvs}):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+        main(list(argv))
+print(" ".join(sorted({{m for m in sys.modules if m.split(".")[0] in {heavy}}})))
+"""
+
+
+def test_the_command_starts_without_heavy_modules():
+    """``granmix --help``, every sub-command's parser and a closed-form solve without C2
+    import none of the heavy libraries: each is imported where it is used."""
+    import os
+    import subprocess
+    import sys
+
+    argvs = (("--help",), ("solve", "--help"),
+             ("solve", "--theta", "0,1,10", "--no-second-moment"))
+    code = _START.format(argvs=", ".join(map(repr, argvs)), heavy=repr(set(HEAVY)))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), *sys.path]))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True, timeout=120)
+    assert out.stdout.split() == [], f"imported at start: {out.stdout.strip()}"

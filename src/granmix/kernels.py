@@ -40,7 +40,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
 
 from .errors import ParameterError
 
@@ -89,6 +88,7 @@ class FragmentationKernel:
 
         :math:`g(0) = N` and :math:`g(1) = 1` (Eq. 12a).
         """
+        from scipy import special  # on first use: reading a model needs no scipy
 
         n = np.asarray(n, dtype=float)
         N, q = self.N, self.q

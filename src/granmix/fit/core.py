@@ -26,7 +26,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..errors import ParameterError
 from ..model import MixingModel
@@ -249,6 +248,8 @@ def fit_candidate(series: MeasuredSeries, cand: Candidate, starts, *, h: float, 
     lo, hi = bounds(cand.free, float(series.t.max()))
 
     def local_fit(x0, budget):
+        from scipy.optimize import least_squares
+
         return least_squares(obj, np.clip(x0, lo + 1e-9, hi - 1e-9), jac=obj.jacobian,
                              bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-6,
                              xtol=1e-10, gtol=1e-13, max_nfev=budget)

@@ -41,10 +41,9 @@ its interval has an open end or spans more than a factor :data:`IDENTIFIED_SPAN`
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import numpy as np
-from scipy import stats
-from scipy.optimize import least_squares
 
 #: Relative singular value below which a direction counts as undetermined.
 RANK_TOL = 1e-6
@@ -53,7 +52,7 @@ P_WITHIN_NOISE = 0.01
 #: Largest lag-1 correlation used in the corrections (beyond it the data hold ~1 point).
 RHO_MAX = 0.9
 #: Quantile of χ²_1 for a 95 % interval.
-CHI2_95 = float(stats.chi2.ppf(0.95, 1))
+CHI2_95 = NormalDist().inv_cdf(0.975) ** 2  # χ²_1 is z²: no scipy.stats at import
 #: An interval spanning more than this factor does not identify the parameter.
 IDENTIFIED_SPAN = 1e4
 #: Steps out and bisections of the profile search, per side.
@@ -92,6 +91,8 @@ def goodness(r_by_channel, dof: int, has_sigma: bool) -> dict:
     if has_sigma and dof > 0:
         rc = min(max(rho, 0.0), RHO_MAX)
         c = (1 + rc * rc) / (1 - rc * rc)
+        from scipy import stats
+
         out["p_value"] = float(stats.chi2.sf(chi2 / c, dof / c))
         out["within_noise"] = bool(out["p_value"] >= P_WITHIN_NOISE)
     return out
@@ -195,6 +196,8 @@ class Profile:
             r = self.obj(x)
             chi2 = float(r @ r)
         else:
+            from scipy.optimize import least_squares
+
             lo, hi = self.lo[self.others], self.hi[self.others]
             res = least_squares(lambda y: self.obj(self.full(xj, y)), self._start(xj),
                                 jac=lambda y: self.obj.jacobian(self.full(xj, y))[:, self.others],

@@ -74,19 +74,36 @@ random relabelling), :mod:`.indices` (Lacey, Danckwerts), :mod:`.noise` (the sta
 deviations), :mod:`.series` (the driver).
 """
 
-from .clusters import (
-                       ClusterStatistics,
-                       ContactGraph,
-                       contact_pairs,
-                       random_relabellings,
-                       tracer_clusters,
-)
-from .indices import GridIndices, default_cell, grid_indices
-from .readers import Snapshot, expand_paths, iter_snapshots, parse_dump, parse_table, read_snapshots
-from .series import COLUMNS, ParticleSeries, analyze_particles, analyze_snapshot, run_particles
+import importlib
+
+#: Where each public name lives; a module is imported when one of its names is first used,
+#: so that ``granmix --help`` (which reads only constants of :mod:`.noise`) loads no pandas,
+#: scipy or numba.
+_EXPORTS = {
+    **dict.fromkeys(("ContactGraph", "contact_pairs", "ClusterStatistics", "tracer_clusters",
+                     "random_relabellings"), "clusters"),
+    **dict.fromkeys(("GridIndices", "grid_indices", "default_cell"), "indices"),
+    **dict.fromkeys(("Snapshot", "read_snapshots", "iter_snapshots", "expand_paths",
+                     "parse_dump", "parse_table"), "readers"),
+    **dict.fromkeys(("COLUMNS", "ParticleSeries", "analyze_particles", "analyze_snapshot",
+                     "run_particles"), "series"),
+}
 
 __all__ = ["Snapshot", "read_snapshots", "iter_snapshots", "expand_paths", "parse_dump",
            "parse_table", "ContactGraph", "contact_pairs", "ClusterStatistics",
            "tracer_clusters", "random_relabellings", "GridIndices", "grid_indices",
            "default_cell", "COLUMNS", "ParticleSeries", "analyze_particles", "analyze_snapshot",
            "run_particles"]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -267,8 +267,6 @@ def bounded_lsoda(rhs, t_end: float, y0: float, t_eval, rtol: float):
 
 def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:
     """First θ on the grid's span where C1 = C0 (Cavg = 1), refined by Brent's method."""
-    from scipy.optimize import brentq
-
     def gap(t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return log_mass(model, t) - log_cluster_number(model, t)
@@ -285,6 +283,8 @@ def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:
     k = int(neg[0])
     if k == 0:
         return 0.0
+    from scipy.optimize import brentq  # only where there is a crossing to refine
+
     lo, hi = pts[k - 1], pts[k]
     if not np.isfinite(vals[k]):  # mass gone at hi (dispersal): C1 - C0 changes sign
         return float(brentq(lambda t: float(mass_at(t) - np.exp(log_cluster_number(model, t))),

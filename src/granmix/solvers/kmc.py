@@ -60,6 +60,7 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -67,10 +68,15 @@ from ..errors import ParameterError
 from ..io import write_trajectories
 from ..metrics import scale_of_segregation
 from ..model import MixingModel, check_int
+from ..numerics import lazy_module
 from ..rates import EQUAL, PRODUCT, Rates, initial_cluster_size
 from ..result import SUCCESS, MixingResult
-from . import _kmc_numba as K
 from .base import Option, Solver
+
+if TYPE_CHECKING:  # the import graph (import-linter) sees it; it is loaded on first use
+    from . import _kmc_numba  # noqa: F401 - an edge of the import graph only
+#: The compiled event loop (numba): imported by the first simulation, not by reading options.
+K = lazy_module("granmix.solvers._kmc_numba")
 
 #: Largest system the solver accepts (the size array holds up to P/2 clusters).
 MAX_PARTICLES = 10**8

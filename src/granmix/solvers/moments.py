@@ -43,7 +43,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..model import MixingModel
 from ..numerics.log_moments import (
@@ -172,6 +171,8 @@ class MomentSolver(Solver):
         dispersal can occur without C2 (λ = 0, C1_0 < 1, ν = 1): there the global error of
         ∫C0 sets C1's absolute error near dispersal, and DOP853 keeps it near 1e-16; if it
         turns out stiff (over :attr:`EXPLICIT_BUDGET` evaluations) LSODA takes over."""
+        from scipy.integrate import solve_ivp
+
         kw = dict(rtol=rtol, atol=atol, dense_output=True, events=events)
         if integrator == "auto" and system.i_disp is not None and not system.has_c2:
             count = [0]

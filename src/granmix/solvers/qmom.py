@@ -92,33 +92,32 @@ fractional ν, on a population of sizes >= one particle, converges much faster.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.integrate import LSODA
-from scipy.optimize import brentq
-from scipy.special import comb
 
 from ..model import MixingModel
-from ..numerics.quadrature import (
-    LOG_LIMIT,
-    NEGATIVE_B,
-    NEGATIVE_NODE,
-    NOT_FINITE,
-    REALIZABLE,
-    qmom_inversion,
-    qmom_rates,
-)
+from ..numerics import lazy_module
 from ..rates import as_array
 from ..result import STOPPED_CAVG, STOPPED_OVERFLOW, STOPPED_UNREALIZABLE, SUCCESS, MixingResult
 from .base import Option, Solver
+
+if TYPE_CHECKING:  # the import graph (import-linter) sees it; it is loaded on first use
+    from ..numerics import quadrature  # noqa: F401 - an edge of the import graph only
+#: The compiled QMOM numerics (numba): imported by the first solve, not by reading options.
+Q = lazy_module("granmix.numerics.quadrature")
 
 #: Largest node count accepted. The Hankel inversion loses digits fast with K: from K = 7 on
 #: the solves of the Figure 2 families already crawl or lose realizability early.
 MAX_NODES = 8
 
-_FLAG_TEXT = {NEGATIVE_B: "a recurrence coefficient b_k became negative",
-              NEGATIVE_NODE: "a quadrature node reached zero or negative size",
-              NOT_FINITE: "the moments are not finite"}
+
+
+def _flag_text(flag: int, default: str) -> str:
+    """What a realizability flag of :func:`~granmix.numerics.quadrature.qmom_inversion` means."""
+    return {Q.NEGATIVE_B: "a recurrence coefficient b_k became negative",
+            Q.NEGATIVE_NODE: "a quadrature node reached zero or negative size",
+            Q.NOT_FINITE: "the moments are not finite"}.get(flag, default)
 
 
 class QMOMSystem:
@@ -129,7 +128,8 @@ class QMOMSystem:
         self.k = nodes
         n = 2 * nodes
         self.n_track = n
-        self.binom = np.array([[comb(i, j) for j in range(n)] for i in range(n)], dtype=float)
+        self.binom = np.array([[math.comb(i, j) for j in range(n)] for i in range(n)],
+                              dtype=float)
         # β (g(n) - 1): breakage's rate per unit C^(n+ν) (Eq. 11), 0 when breakage is off
         self.breakage = model.rates().beta * (np.asarray(model.g(np.arange(n, dtype=float)),
                                                          dtype=float) - 1.0)
@@ -153,7 +153,7 @@ class QMOMSystem:
 
     def rhs(self, t, y):
         self.nfev += 1
-        return qmom_rates(y, self.k, self._rates_array, self.delta, self.trusted_nodes,
+        return Q.qmom_rates(y, self.k, self._rates_array, self.delta, self.trusted_nodes,
                           self.breakage, self.binom)
 
     def trust(self, k: int) -> None:
@@ -170,15 +170,15 @@ class QMOMSystem:
     def supported_nodes(self, y) -> int:
         """Nodes the state supports with every new :math:`b_k` above ``trust_margin`` times
         the noise, so that a node joins only once its position is well determined."""
-        _, nodes, _, _ = qmom_inversion(y, self.k, self.delta * self.trust_margin,
-                                        self.trusted_nodes)
+        _, nodes, _, _ = Q.qmom_inversion(y, self.k, self.delta * self.trust_margin,
+                                          self.trusted_nodes)
         return int(nodes.size)
 
     def check(self, y) -> tuple[int, int, float]:
         """(flag, nodes used, smallest node in particles) of a state."""
         if not np.all(np.isfinite(y)):
-            return NOT_FINITE, 0, math.nan
-        _, nodes, _, flag = qmom_inversion(y, self.k, self.delta, self.trusted_nodes)
+            return Q.NOT_FINITE, 0, math.nan
+        _, nodes, _, flag = Q.qmom_inversion(y, self.k, self.delta, self.trusted_nodes)
         return int(flag), int(nodes.size), float(nodes.min() * math.exp(y[1] - y[0]))
 
     def moments(self, states: np.ndarray):
@@ -198,8 +198,8 @@ class QMOMSystem:
         logs = [state[0], state[1]]
         if self.n_track > 2:
             logs.append(self.log_c2(state))
-        return bool(np.max(np.abs(logs)) > LOG_LIMIT or np.max(np.abs(state[2:]), initial=0.0)
-                    > LOG_LIMIT)
+        return bool(np.max(np.abs(logs)) > Q.LOG_LIMIT
+                    or np.max(np.abs(state[2:]), initial=0.0) > Q.LOG_LIMIT)
 
 
 def _locate(fun, t0, t1, *, xtol):
@@ -216,6 +216,8 @@ def _locate(fun, t0, t1, *, xtol):
 
 def _locate_stop(system, dense, t_old, t_new, *, cavg_ok, overflow, flag):
     """The earliest limit met inside the step (t_old, t_new]: (theta, status, message)."""
+    from scipy.optimize import brentq
+
     candidates = []
     if not cavg_ok:
         def gap(t):
@@ -232,11 +234,11 @@ def _locate_stop(system, dense, t_old, t_new, *, cavg_ok, overflow, flag):
         tc = _locate(lambda t: not system.overflows(dense(t)), t_old, t_new, xtol=1e-12)
         candidates.append((tc, STOPPED_OVERFLOW,
                            f"a moment left the floating-point range at theta = {tc:.6g}"))
-    elif flag != REALIZABLE:
-        tc = _locate(lambda t: system.check(dense(t))[0] == REALIZABLE, t_old, t_new,
+    elif flag != Q.REALIZABLE:
+        tc = _locate(lambda t: system.check(dense(t))[0] == Q.REALIZABLE, t_old, t_new,
                      xtol=1e-12)
         f2, _, _ = system.check(dense(tc))
-        why = _FLAG_TEXT.get(f2, _FLAG_TEXT.get(flag, "realizability check failed"))
+        why = _flag_text(f2, _flag_text(flag, "realizability check failed"))
         candidates.append((tc, STOPPED_UNREALIZABLE,
                            f"moments stop being realizable at theta = {tc:.6g}: {why} "
                            f"(K = {system.k})"))
@@ -245,6 +247,8 @@ def _locate_stop(system, dense, t_old, t_new, *, cavg_ok, overflow, flag):
 
 def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int):
     """Step LSODA over the grid; stop at the horizon. Returns a dict of raw outputs."""
+    from scipy.integrate import LSODA
+
     y0 = system.initial_state()
     n = y0.size
     states = np.empty((n, theta.size))
@@ -288,11 +292,11 @@ def integrate(system: QMOMSystem, theta: np.ndarray, rtol: float, max_steps: int
             y_new = solver.y
             dense = None
             bad_overflow = system.overflows(y_new)
-            flag, k_new, _ = system.check(y_new) if not bad_overflow else (NOT_FINITE, 0, 0.0)
+            flag, k_new, _ = system.check(y_new) if not bad_overflow else (Q.NOT_FINITE, 0, 0.0)
             cavg_ok = y_new[1] >= y_new[0]
-            if flag == REALIZABLE and k_new > system.trusted_nodes:
+            if flag == Q.REALIZABLE and k_new > system.trusted_nodes:
                 system.trust(system.supported_nodes(y_new))
-            if bad_overflow or flag != REALIZABLE or not cavg_ok:
+            if bad_overflow or flag != Q.REALIZABLE or not cavg_ok:
                 dense = solver.dense_output()
                 stop = _locate_stop(system, dense, t_old, t_new, cavg_ok=cavg_ok,
                                     overflow=bad_overflow, flag=flag)

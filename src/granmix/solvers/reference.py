@@ -24,7 +24,6 @@ and its flags come from here.
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..model import MixingModel
 from ..rates import attachment_rate, breakage_cluster_gain, detachment_rate
@@ -69,6 +68,8 @@ class ReferenceSolver(Solver):
         later = theta > 0
         count("nfev", 0)  # the base class counts the right side's evaluations
         if later.any():
+            from scipy.integrate import solve_ivp
+
             sol = solve_ivp(counted(rhs), (0.0, float(theta[-1])), [r.c00, r.c10],
                             method=integrator, t_eval=theta[later], rtol=rtol, atol=atol)
             if not sol.success:
