@@ -78,3 +78,27 @@ def test_validity_horizon_interpolates():
     # log Cavg: ln 2 at 1, ln 0.5 at 2 -> crosses zero half-way
     assert metrics.validity_horizon(th, C0, C1) == pytest.approx(1.5)
     assert metrics.validity_horizon(th, C0, C1 * 10) is None
+
+
+@pytest.mark.parametrize("c10", [0.5, 1.0, 1.5])
+def test_final_state_without_attachment_disperses_all_mass(c10):
+    """Attachment off: dC1/dθ = -C^(λ) (Eq. 24), so every detached particle stays free and
+    S_f = C1_0 (not min(C1_0, 1)). For ν = λ = 0 the mass runs out where
+    I(θ) = ∫C0 = ln(1 + α C0_0 (e^{bθ} - 1)/b)/α (Eq. 30 integrated) reaches C1_0."""
+    alpha, beta, c00 = 10.0, 0.05, 1e-4
+    m = MixingModel(nu=0, lam=0, alpha=alpha, beta=beta, c00=c00, c10=c10, attachment=False)
+    assert metrics.final_state(m) == {"S": c10, "C1": 0.0, "C0": 0.0}
+    b = beta  # (N - 1) beta with N = 2
+    theta_d = math.log1p(b * math.expm1(alpha * c10) / (alpha * c00)) / b  # I(θ_d) = C1_0
+    res = granmix.solve(m, [0.0, 0.5 * theta_d, 2.0 * theta_d])
+    assert res.dispersal_time == pytest.approx(theta_d, rel=1e-12)
+    assert (res.S[-1], res.C1[-1], res.C0[-1]) == (c10, 0.0, 0.0)
+    # λ = 1: C1 = C1_0 e^{-θ}, no finite dispersal; C0 keeps its ν = 0 limit (Eq. 37)
+    m1 = m.with_(lam=1.0)
+    f = metrics.final_state(m1)
+    assert (f["S"], f["C1"]) == (c10, 0.0) and f["C0"] == pytest.approx(b / alpha)
+    res = granmix.solve(m1, [0.0, 10.0, 800.0])
+    assert res.C1[1] == pytest.approx(c10 * math.exp(-10.0), rel=1e-12)
+    assert res.S[-1] == pytest.approx(c10, rel=1e-15) and res.C0[-1] == pytest.approx(f["C0"])
+    # detachment off too: nothing leaves the clusters
+    assert metrics.final_state(m.with_(detachment=False))["S"] == 0.0

@@ -21,6 +21,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .model import MixingModel
+from .rates import dispersal_integral, final_intensity
 
 QUANTITIES = ("C0", "C1", "Cavg_norm")
 
@@ -123,18 +124,26 @@ def validity_horizon(theta, C0, C1) -> float | None:
 def final_state(model: MixingModel) -> dict[str, float]:
     r"""The θ → ∞ state of the moment model (Eqs. 20, 21, 31, 37).
 
-    * S_f = min(C1_0, 1): all mass dispersed for :math:`C^{(1)}_0 \le 1`; otherwise the free
-      particles saturate at S = 1 and :math:`C^{(1)}_f = C^{(1)}_0 - 1` stays in clusters.
+    * :math:`C^{(1)}_f` from :func:`granmix.rates.final_intensity` and S_f =
+      :math:`C^{(1)}_0 - C^{(1)}_f`: min(C1_0, 1) with both attachment and detachment (all
+      mass dispersed for :math:`C^{(1)}_0 \le 1`; otherwise the free particles saturate at
+      S = 1 and :math:`C^{(1)}_0 - 1` stays in clusters), C1_0 without attachment, 0
+      without detachment.
     * ν = 0: :math:`C^{(0)}_f = (N-1)\beta/\alpha` (Eq. 31, Eq. 37).
     * ν = 1: :math:`C^{(0)}_f = [(N-1)\beta C^{(1)}_f/\alpha]^{1/2}` (Eq. 21).
+    * :math:`C^{(0)}_f = 0` where the mass runs out at a finite θ (λ = 0 and
+      :func:`granmix.rates.dispersal_integral`), as the solvers report after it.
 
     Infinite where α = 0 and clusters keep breaking.
     """
-    c1f = max(model.c10 - 1.0, 0.0) if model.detachment else model.c10
+    r = model.rates()
+    c1f = final_intensity(r)
     sf = model.c10 - c1f
     b, a = model.beta_eff, model.alpha_eff
     if model.nu not in (0.0, 1.0):
         raise ParameterError("final_state is known in closed form for nu in {0, 1} only")
+    if model.lam == 0 and dispersal_integral(r) is not None:  # no mass left, no clusters
+        return {"S": sf, "C1": 0.0, "C0": 0.0}
     # breakage source of Eq. 23 at the final state: b C^(nu)_f
     source = b if model.nu == 0 else b * c1f
     if a > 0:

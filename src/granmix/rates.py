@@ -145,6 +145,37 @@ def breakage_cluster_gain(r: Rates) -> float:
     return (r.daughters - 1.0) * r.beta
 
 
+def final_intensity(r: Rates) -> float:
+    r""":math:`C^{(1)}` as θ → ∞, from Eq. 24 with the mass balance :math:`S = C^{(1)}_0 -
+    C^{(1)}` (Eq. 26): :math:`dC^{(1)}/d\theta = (a_t S - d_t)\,C^{(\lambda)}`.
+
+    * detachment off: nothing leaves the clusters, :math:`C^{(1)}_0`;
+    * attachment off: every detached particle stays free, so all the mass disperses: 0;
+    * both on: the free particles saturate at S = 1, leaving
+      :math:`\max(C^{(1)}_0 - 1, 0)` in clusters (Eqs. 20, 21).
+    """
+    if not r.detachment:
+        return r.c10
+    if not r.attachment:
+        return 0.0
+    return max(r.c10 - 1.0, 0.0)
+
+
+def dispersal_integral(r: Rates) -> float | None:
+    r"""For λ = 0, the value of :math:`I = \int_0^\theta C^{(0)}` at which :math:`C^{(1)}`
+    reaches 0 in finite θ, or None where the mass never runs out (Eq. 24).
+
+    :math:`C^{(1)}_0` without attachment (:math:`C^{(1)} = C^{(1)}_0 - I`),
+    :math:`-\ln(1 - C^{(1)}_0)` with it (:math:`C^{(1)} = C^{(1)}_0 - 1 + e^{-I}`) for
+    :math:`C^{(1)}_0 < 1`; None for :math:`C^{(1)}_0 \ge 1` or without detachment.
+    """
+    if not r.detachment:
+        return None
+    if not r.attachment:
+        return r.c10
+    return -math.log1p(-r.c10) if r.c10 < 1.0 else None
+
+
 def fastest_initial_rate(r: Rates) -> float:
     r"""The fastest relative rate of change of the initial state (Eq. 13), per unit θ.
 
@@ -266,5 +297,5 @@ def initial_cluster_size(model, method: str) -> int:
 
 __all__ = ["Rates", "rates_of", "PRODUCT", "SUM", "EQUAL", "detachment_rate",
            "attachment_rate", "aggregation_rate", "breakage_rate", "breakage_cluster_gain",
-           "fastest_initial_rate", "part_marginals", "dirichlet_shape",
-           "initial_cluster_size", "enable_numba", "as_array", "from_array"]
+           "fastest_initial_rate", "final_intensity", "dispersal_integral", "part_marginals",
+           "dirichlet_shape", "initial_cluster_size", "enable_numba", "as_array", "from_array"]

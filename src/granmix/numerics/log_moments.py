@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from .. import rates
 from ..model import MixingModel
 from ..rates import aggregation_rate, attachment_rate, detachment_rate
 
@@ -29,19 +30,9 @@ def phi(rate: float, theta: np.ndarray) -> np.ndarray:
 
 
 def dispersal_integral(model: MixingModel) -> float | None:
-    r"""Value of :math:`I = \int C^{(0)}` at which :math:`C^{(1)}` reaches 0 (λ = 0), or None.
-
-    :math:`-\ln(1 - C^{(1)}_0)` with attachment, :math:`C^{(1)}_0` without; None when the
-    mass never reaches zero (:math:`C^{(1)}_0 \ge 1`, or detachment off).
-    """
-    r = model.rates()
-    if not r.detachment:
-        return None
-    if not r.attachment:
-        return model.c10
-    if model.c10 < 1.0:
-        return -math.log1p(-model.c10)
-    return None
+    r"""Value of :math:`I = \int C^{(0)}` at which :math:`C^{(1)}` reaches 0 (λ = 0), or None
+    (:func:`granmix.rates.dispersal_integral`)."""
+    return rates.dispersal_integral(model.rates())
 
 
 def log_mass_from_integral(model: MixingModel, integral) -> np.ndarray:

@@ -51,6 +51,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model import MixingModel
+from ..rates import final_intensity
 from ..result import DISPERSED, STOPPED_OVERFLOW, SUCCESS
 from . import choose_method, solve
 from .base import check_theta, declared_options, validate_options
@@ -112,10 +113,9 @@ def default_theta_min(models: MixingModel | Sequence[MixingModel]) -> float:
 
 
 def _s_final(model: MixingModel) -> float:
-    """The θ → ∞ mixing effectiveness: min(C1_0, 1), all of C1_0 without attachment."""
-    if not model.detachment:
-        return 0.0
-    return model.c10 if not model.attachment else min(model.c10, 1.0)
+    """The θ → ∞ mixing effectiveness: min(C1_0, 1), all of C1_0 without attachment
+    (:func:`granmix.rates.final_intensity`)."""
+    return model.c10 - final_intensity(model.rates())
 
 
 def _params_row(model: MixingModel, target_S: float) -> np.ndarray:
