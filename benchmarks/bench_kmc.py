@@ -32,7 +32,7 @@ THETA = np.concatenate([[0.0], np.geomspace(1e-2, 1e4, 61)])
 
 
 @njit(cache=True)
-def gillespie_direct(cluster_size, clusters, particles, omega, det_on, att_on, alpha, beta,
+def gillespie_direct(cluster_size, clusters, particles, omega, det_on, att_on, alpha, beta,  # noqa: C901 - the baseline hot loop stays one compiled function
                      lam, nu, n_parts, family, q, theta, max_events, seed):
     """Straightforward direct-method Gillespie over a list of clusters (the baseline)."""
     np.random.seed(seed)

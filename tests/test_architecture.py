@@ -63,3 +63,21 @@ def test_the_command_starts_without_heavy_modules():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True, timeout=120)
     assert out.stdout.split() == [], f"imported at start: {out.stdout.strip()}"
+
+
+@pytest.mark.xfail(strict=True, reason="five functions of the map and discrete work are still "
+                   "above 15 (plot_map, sweep.parameter_map, _batch_numba._solve_point, "
+                   "batch._refined_measures, discrete/solver.integrate); being split")
+def test_no_function_is_too_complex():
+    """ruff's C901 at max-complexity 15 (pyproject.toml) over src/: a longer function is
+    split, and a hot numba kernel that must stay one function says why with a noqa."""
+    import shutil
+    import subprocess
+    import sys
+
+    ruff = shutil.which("ruff") or str(Path(sys.executable).with_name("ruff"))
+    if not Path(ruff).exists():
+        pytest.skip("ruff is not installed")
+    out = subprocess.run([ruff, "check", "--select", "C901", "--output-format", "concise",
+                          "src"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout
