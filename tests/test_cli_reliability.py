@@ -2,6 +2,7 @@
 (exit 0 or 2, 3 for a bug; one line on stderr; no output after a failure; no clobbering)."""
 
 import math
+import re
 import os
 import subprocess
 import sys
@@ -275,3 +276,74 @@ def test_real_entry_point_bug_and_usage_statuses(tmp_path):
                          capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and "did you mean --theta?" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+# --- the issue's remaining reproducers ------------------------------------------------------
+NON_FINITE = re.compile(r"(?<![\w.])-?(nan|inf|infinity)(?![\w.])", re.IGNORECASE)
+
+
+@pytest.mark.parametrize("argv", [
+    ["solve", "--lam", "1", "--c10", "0.5", "--theta", "0,1450,1480"],  # C1 underflows
+    ["solve", "--alpha", "733", "--beta", "15819", "-N", "11", "--kernel", "equal", "--c00",
+     "0.0095", "--theta-max", "1e4", "--points", "5", "--log"],  # polydispersity was inf
+])
+def test_solve_never_prints_nan_or_inf(argv, capsys):
+    for fmt in ("csv", "json"):
+        code, out, err = run([*argv, "--format", fmt], capsys)
+        assert code == 0, err
+        assert not NON_FINITE.search(out), out
+        assert "polydispersity missing" in err  # ... and the warning says why
+    rows = [line.split(",") for line in run(argv, capsys)[1].splitlines()]
+    assert rows[-1][rows[0].index("polydispersity")] == ""  # an empty field: missing
+
+
+@pytest.mark.parametrize("kw", [
+    dict(alpha=6.95e6, beta=3e-6, daughters=11, lam=1.0, c00=2.79e-5, c10=1.61e-3),
+    dict(alpha=2.01e5, beta=2764.0, daughters=18, lam=0.0, c00=1.06e-3, c10=0.193),
+    pytest.param(dict(alpha=1.81e7, beta=61.1, daughters=12, lam=0.0, c00=3.09e-8, c10=1.49e-3),
+                 marks=pytest.mark.slow),
+    dict(alpha=1e7, beta=0.05, lam=0.0, c00=0.01, c10=0.01),  # Cavg_0 = 1: none after 0
+])
+def test_closed_forms_and_moment_odes_agree_on_the_horizon_at_extreme_alpha(kw):
+    """The issue found None against 0.0132, and 0.0 against 4.03, at extreme alpha: the
+    horizon (Cavg = 1) of the closed forms and of the moment ODEs, two solvers of one model."""
+    m = MixingModel(**kw)
+    theta = np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 28)])
+    a = granmix.solve(m, theta, method="analytic")
+    b = granmix.solve(m, theta, method="moments")
+    assert (a.horizon is None) == (b.horizon is None) == (m.c00 == m.c10)
+    if a.horizon is not None:
+        assert a.horizon == pytest.approx(b.horizon, rel=1e-6)
+
+
+def test_qmom_stop_without_a_sign_change_inside_the_step():
+    """qmom._locate_stop raised ValueError (brentq without a bracket) when C^avg was below one
+    at the end of a step but the dense output put both ends on the same side."""
+    from granmix.solvers import qmom
+
+    system = qmom.QMOMSystem(MixingModel(lam=0.5), 2, 1e-10)
+    for ends in ((0.5, 0.2), (-0.1, -0.3)):  # ln C1 - ln C0 at both ends: no crossing inside
+
+        def dense(t, ends=ends):
+            state = system.initial_state()
+            state[1] = state[0] + (ends[0] if t <= 1.0 else ends[1])
+            return state
+
+        tc, status, _ = qmom._locate_stop(system, dense, 1.0, 2.0, cavg_ok=False,
+                                          overflow=False, flag=qmom.Q.REALIZABLE)
+        assert tc == (2.0 if ends[0] > 0 else 1.0) and status == qmom.STOPPED_CAVG
+
+
+@pytest.mark.slow
+def test_discrete_time_limit_and_mass_balance_reproducers():
+    """The issue's discrete case that ran for minutes stops at its time limit with a status
+    that says so; the mass defect of its mass-balance case stays below 1e-10."""
+    m = MixingModel(alpha=43, beta=0.47, daughters=20, nu=1, lam=1, q=0.18, c10=0.115,
+                    c00=0.115 / 3)
+    t0 = time.perf_counter()
+    res = granmix.solve(m, [0.0, 1.0, 10.0, 100.0], method="discrete", time_limit=1.0)
+    assert time.perf_counter() - t0 < 60
+    assert "limit" in res.status and "time_limit" in res.message
+    theta = np.concatenate([[0.0], np.geomspace(1e-4, 1e4, 20)])
+    res = granmix.solve(MixingModel(lam=1, c00=0.1), theta, method="discrete")
+    assert res.counters["mass_defect"] < 1e-10

@@ -156,19 +156,24 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text)
 
 
-def _fmt(v) -> str:
+def _fmt(v, missing: str | None = None) -> str:
     if isinstance(v, (float, np.floating)):
-        return "%.17g" % float(v)
+        f = float(v)
+        return "%.17g" % f if missing is None or math.isfinite(f) else missing
     return str(v)
 
 
-def table_to_csv(columns: dict[str, np.ndarray]) -> str:
-    """CSV text of equal-length columns, floats at full precision (``%.17g``)."""
+def table_to_csv(columns: dict[str, np.ndarray], missing: str | None = None) -> str:
+    """CSV text of equal-length columns, floats at full precision (``%.17g``).
+
+    With ``missing`` (``""`` for ``granmix solve``), a non-finite value is written as it,
+    an empty field that CSV readers take as missing, instead of ``nan`` or ``inf``.
+    """
     names = list(columns)
     arrays = [np.asarray(columns[n]) for n in names]
     lines = [",".join(names)]
     for row in zip(*arrays, strict=True):
-        lines.append(",".join(_fmt(v) for v in row))
+        lines.append(",".join(_fmt(v, missing) for v in row))
     return "\n".join(lines) + "\n"
 
 

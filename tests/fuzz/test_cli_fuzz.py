@@ -48,6 +48,7 @@ BASES = {
 }
 
 RAW_WARNING = re.compile(r"\b\w*Warning\b|warnings\.warn")
+NON_FINITE = re.compile(r"(?<![\w.])-?(nan|inf|infinity)(?![\w.])", re.IGNORECASE)
 
 
 class Hang(BaseException):  # not an Exception: the error funnel must not catch it
@@ -125,6 +126,10 @@ def run_contract(argv, d: Path, tally: dict) -> None:
         for name, content in before.items():
             if str(d / name) not in targeted and name in after:
                 assert after[name] == content, f"{name} clobbered by {argv}"
+        if argv[0] == "solve":  # a number a user reads is finite, or missing with a warning
+            written = [after[k].decode() for k in after if k not in before and after[k]]
+            for text in (out.getvalue(), *written):
+                assert not NON_FINITE.search(text), f"nan or inf printed by {argv}"
 
 
 @pytest.fixture

@@ -131,7 +131,7 @@ def run(args) -> int:
     if result.status == "failed":
         raise GranmixError(result.message)
     if args.format == "csv":
-        text = io.table_to_csv(columns)
+        text = io.table_to_csv(columns, missing="")  # never nan or inf: an empty field
     else:
         text = io.to_json({"metadata": result.metadata(json_safe=True), "columns": columns})
     io.emit(text, args.output)
