@@ -2,8 +2,8 @@
 (exit 0 or 2, 3 for a bug; one line on stderr; no output after a failure; no clobbering)."""
 
 import math
-import re
 import os
+import re
 import subprocess
 import sys
 import time
