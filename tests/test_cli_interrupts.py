@@ -11,6 +11,9 @@ import pytest
 
 psutil = pytest.importorskip("psutil")  # installed with the dask extra
 
+#: The example data shipped with granmix (a particles series and drum dumps).
+EXAMPLES = os.path.join(os.path.dirname(__import__("granmix").__file__), "example_data")
+
 LONG_COMMANDS = {
     "kmc": ["solve", "--method", "kmc", "--workers", "2", "--runs", "400", "--particles", "1e6",
             "--nu", "1", "--theta-max", "1e4", "--points", "40", "--seed", "1", "-o", "out.csv"],
@@ -25,8 +28,15 @@ LONG_COMMANDS = {
     "distribution": ["distribution", "--nu", "1", "--lam", "1", "--c00", "1e-6",
                      "--theta-max", "1e6", "--log", "--points", "80", "--accuracy", "1e-5",
                      "-o", "out.nc"],
+    # long commands without workers: the signal still ends them at once and leaves nothing
+    "fit": ["fit", os.path.join(EXAMPLES, "drum_series.csv"), "--quantity", "S,scale",
+            "--json", "fit.json", "--quiet"],
+    "particles": ["particles", os.path.join(EXAMPLES, "drum"), "-T", "2", "-R", "1000",
+                  "--no-progress", "-o", "series.csv"],
+    "paper": ["paper", "--out", "paper", "--quiet"],
 }
-WORKERS = {"kmc": 2, "map-processes": 2, "map-dask": 2, "map-serial": 0, "distribution": 0}
+WORKERS = {"kmc": 2, "map-processes": 2, "map-dask": 2, "map-serial": 0, "distribution": 0,
+           "fit": 0, "particles": 0, "paper": 0}
 
 
 def start(argv, cwd):

@@ -347,3 +347,20 @@ def test_discrete_time_limit_and_mass_balance_reproducers():
     theta = np.concatenate([[0.0], np.geomspace(1e-4, 1e4, 20)])
     res = granmix.solve(MixingModel(lam=1, c00=0.1), theta, method="discrete")
     assert res.counters["mass_defect"] < 1e-10
+
+
+def test_a_failed_run_removes_the_folders_it_created(tmp_path):
+    """``paper --out`` creates its folder: a failure or an interrupt removes it again, with
+    the files written into it, and leaves a folder that existed before."""
+    from granmix import io
+
+    with pytest.raises(ParameterError), io.transaction():
+        out = io.make_directory(tmp_path / "new" / "paper")
+        io.atomic_write_text(out / "table1.csv", "x\n")
+        raise ParameterError("failed mid-way")
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "old").mkdir()
+    with pytest.raises(ParameterError), io.transaction():
+        io.atomic_write_text(io.make_directory(tmp_path / "old") / "a.csv", "x\n")
+        raise ParameterError("failed mid-way")
+    assert [p.name for p in tmp_path.iterdir()] == ["old"] and not any((tmp_path / "old").iterdir())

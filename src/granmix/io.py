@@ -38,6 +38,7 @@ class _Transaction:
 
     def __init__(self):
         self.written: list[tuple[Path, Path | None]] = []  # (target, backup of old file)
+        self.folders: list[Path] = []  # created by the command, parents first
 
     def replace(self, tmp: Path, target: Path) -> None:
         backup = None
@@ -56,6 +57,7 @@ class _Transaction:
                 with contextlib.suppress(OSError):
                     os.unlink(backup)
         self.written.clear()
+        self.folders.clear()
 
     def rollback(self) -> None:
         for target, backup in reversed(self.written):
@@ -65,6 +67,10 @@ class _Transaction:
                 else:
                     os.unlink(target)
         self.written.clear()
+        for folder in reversed(self.folders):  # only if empty: never a file we did not write
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        self.folders.clear()
 
 
 #: The running command's outputs (see :func:`transaction`), and temporary files being written.
@@ -89,6 +95,24 @@ def transaction() -> Iterator[None]:
         raise
     finally:
         _transaction = outer
+
+
+def make_directory(path: str | os.PathLike) -> Path:
+    """Create the output folder ``path`` and its missing parents.
+
+    Inside a :func:`transaction` the folders it created are outputs too: a failed or
+    interrupted command removes them again (once empty), as ``granmix paper --out`` needs.
+    """
+    path = Path(path)
+    missing = []
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        missing.append(probe)
+        probe = probe.parent
+    path.mkdir(parents=True, exist_ok=True)
+    if _transaction is not None:
+        _transaction.folders.extend(reversed(missing))
+    return path
 
 
 def discard_partial_outputs() -> None:

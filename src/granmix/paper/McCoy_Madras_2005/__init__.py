@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from ... import io
 from ...errors import GranmixError
 from . import settings
 from .simulation import PaperRun, check_figures, run, steps
@@ -67,7 +68,7 @@ def reproduce(out="results/paper", *, figures=None, claims: bool = True, dpi: in
     if out.exists() and not out.is_dir():
         raise GranmixError(f"output directory {out} exists and is not a directory")
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        io.make_directory(out)  # removed again if the run fails or is interrupted
     except OSError as exc:
         raise GranmixError(f"cannot create output directory {out}: {exc.strerror}") from None
     total = steps(keys, claims=claims) + len(keys) + 1
