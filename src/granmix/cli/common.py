@@ -146,6 +146,14 @@ def solver_options_from_args(args, methods) -> dict:
     return validate_options(methods, given, command_line=True)
 
 
+def add_strict_argument(group, written: str) -> None:
+    """``--strict``: exit status 1 when the result is not a success
+    (:func:`granmix.cli.solve.exit_status`); ``written`` says what is still written."""
+    group.add_argument("--strict", action="store_true",
+                       help="exit with status 1 when the result is not a success (a truncated "
+                            f"grid, an early stop); {written} still written")
+
+
 def warn(message: str) -> None:
     """One warning line on stderr."""
     print(f"granmix: warning: {message}", file=sys.stderr)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from .common import (
     FIGURE_EXTENSIONS,
     add_model_arguments,
+    add_strict_argument,
     add_theta_arguments,
     bounded_int,
     model_from_args,
@@ -69,9 +70,7 @@ def add_parser(sub):
     o.add_argument("--figure", metavar="FILE.png", default=None,
                    type=output_file(*FIGURE_EXTENSIONS),
                    help="also draw the distribution's evolution to this file (.png, .pdf, .svg)")
-    o.add_argument("--strict", action="store_true",
-                   help="exit with status 1 when the result is not a success (a truncated "
-                        "grid, an early stop); the files are still written")
+    add_strict_argument(o, "the files are")
     return p
 
 

@@ -15,6 +15,7 @@ from ..metrics import polydispersity_note
 from ..solvers import METHODS, get_solver, solve
 from .common import (
     add_model_arguments,
+    add_strict_argument,
     add_theta_arguments,
     literal_value,
     model_from_args,
@@ -111,10 +112,9 @@ def add_parser(sub):
                    help="csv: one row per theta at full precision; json: columns and metadata")
     o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="write to FILE (atomically) instead of stdout")
-    o.add_argument("--strict", action="store_true",
-                   help="exit with status 1 when the result is not a success (a truncated "
-                        "grid, an early stop); the output is still written")
+    add_strict_argument(o, "the output is")
     return p
+
 
 
 def run(args) -> int:
