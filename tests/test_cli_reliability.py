@@ -364,3 +364,22 @@ def test_a_failed_run_removes_the_folders_it_created(tmp_path):
         io.atomic_write_text(io.make_directory(tmp_path / "old") / "a.csv", "x\n")
         raise ParameterError("failed mid-way")
     assert [p.name for p in tmp_path.iterdir()] == ["old"] and not any((tmp_path / "old").iterdir())
+
+
+@pytest.mark.slow
+def test_map_outputs_for_every_axis_name(tmp_path, capsys):
+    """The issue's KeyError in cli/map.py was not seen again: every way to name an axis (N
+    as an alias of daughters) and every output (CSV to stdout or a file, NetCDF, a figure
+    over one and over two axes) ends with exit 0, and the files exist."""
+    base = ["map", "--scheduler", "serial", "--points", "12", "--theta-max", "100"]
+    for axes in (["--axis", "N=2,3"], ["--axis", "daughters=2,3", "--axis", "c00=1e-4,1e-3"],
+                 ["--axis", "q=0.5,1", "--axis", "nu=0,1"]):
+        for out in ([], ["-o", str(tmp_path / "m.csv")], ["-o", str(tmp_path / "m.nc"),
+                                                         "--plot", str(tmp_path / "m.png")]):
+            code, stdout, err = run([*base, *axes, *out], capsys)
+            assert code == 0, err
+            assert "Traceback" not in err and all(line.startswith("granmix") for line in
+                                                  err.splitlines())
+            if not out:
+                assert stdout.splitlines()[0].split(",")[0] in ("N", "daughters", "q")
+    assert {p.name for p in tmp_path.iterdir()} == {"m.csv", "m.nc", "m.png"}
