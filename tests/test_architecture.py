@@ -65,9 +65,14 @@ def test_the_command_starts_without_heavy_modules():
     assert out.stdout.split() == [], f"imported at start: {out.stdout.strip()}"
 
 
-@pytest.mark.xfail(strict=True, reason="five functions of the map and discrete work are still "
-                   "above 15 (plot_map, sweep.parameter_map, _batch_numba._solve_point, "
-                   "batch._refined_measures, discrete/solver.integrate); being split")
+#: Functions still above 15 on main, being split on their owners' branches (map: the first
+#: four, discrete: the last). Any other is a failure; these make the test an expected failure
+#: until they are split, and then it passes. Remove an entry once it is split.
+BEING_SPLIT = {"plotting/sweep.py:plot_map", "sweep.py:parameter_map",
+               "solvers/_batch_numba.py:_solve_point", "solvers/batch.py:_refined_measures",
+               "solvers/discrete/solver.py:integrate"}
+
+
 def test_no_function_is_too_complex():
     """ruff's C901 at max-complexity 15 (pyproject.toml) over src/: a longer function is
     split, and a hot numba kernel that must stay one function says why with a noqa."""
@@ -80,4 +85,9 @@ def test_no_function_is_too_complex():
         pytest.skip("ruff is not installed")
     out = subprocess.run([ruff, "check", "--select", "C901", "--output-format", "concise",
                           "src"], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stdout
+    found = {f"{m.group(1)}:{m.group(2)}" for m in re.finditer(
+        r"src/granmix/(\S+?):\d+:\d+: C901 `(\w+)`", out.stdout)}
+    assert out.returncode == 0 or found, out.stdout + out.stderr
+    assert found <= BEING_SPLIT, f"too complex (> 15): {sorted(found - BEING_SPLIT)}"
+    if found:
+        pytest.xfail(f"still being split: {', '.join(sorted(found))}")
