@@ -30,7 +30,11 @@ def models(draw, nu=(0.0, 1.0), lam=(0.0, 1.0)):
 #: Values that break naive parsing and numerics.
 NASTY_VALUES = ["0", "-1", "1e308", "-1e308", "5e-324", "1e-320", "nan", "inf", "-inf", "",
                 "99999999999999999999", "1.5", "abc", "0x10", "1e50", "-0", "2", "1,2", "::",
-                "=", "-", "--", "0:0", "1:0", "1e-300", "3", "10"]
+                "=", "-", "--", "0:0", "1:0", "1e-300", "3", "10",
+                # solver options (--option NAME=VALUE of map and fit)
+                "nodes=3", "nodes=99", "rtol=nan", "rtol=1e-300", "error_estimate=maybe",
+                "error-estimate=false", "second_moment=no", "integrator=BDF", "mode=full",
+                "trajectories={d}/t.csv", "=1", "seed=-1"]
 
 #: Paths an output option may point at ({d} is the run's directory).
 NASTY_PATHS = ["{d}/out.csv", "{d}/existing.csv", "{d}/missing/out.csv", "{d}", "{d}/out.bmp",

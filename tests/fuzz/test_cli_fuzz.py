@@ -34,7 +34,7 @@ BASES = {
                       "--rtol", "-o", "--figure", "--sections-per-doubling"]),
     "fit": (["fit", "{d}/data.csv", "--cases", "0:0", "--quiet", "--json", "{d}/fit.json"],
             ["--quantity", "--time-column", "--cases", "--c00", "--lump-size", "--fit-c00",
-             "--rtol", "--json", "--plot", "--sigma-column"]),
+             "--rtol", "--json", "--plot", "--sigma-column", "--option"]),
     "particles": (["particles", "{d}/two.dump", "-T", "2", "--no-progress", "-o",
                    "{d}/series.csv"],
                   ["-T", "--dt", "--time-origin", "-F", "-R", "--seed", "--cell",
@@ -42,7 +42,8 @@ BASES = {
     "map": (["map", "--axis", "alpha=1,10", "--scheduler", "serial", "--points", "20",
              "-o", "{d}/map.csv"],
             ["--axis", "--nu", "--lam", "--alpha", "--beta", "-N", "--theta-max", "--points",
-             "--method", "--target-s", "--chunk-size", "-o", "--plot", "--scheduler"]),
+             "--method", "--target-s", "--chunk-size", "-o", "--plot", "--scheduler",
+             "--option"]),
     "paper": (["paper", "--out", "{d}/paper", "--figures", "fig2", "--no-checks", "--quiet"],
               ["--out", "--figures", "--no-checks", "--dpi", "--no-svg", "--quiet"]),
 }
