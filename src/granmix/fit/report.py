@@ -211,7 +211,8 @@ class FitReport:
              "residual_sd": crit.residual_sd,
              "residual_sd_by_quantity": crit.residual_sd_by_quantity,
              "n_censored": self.series.n_censored,
-             "method": c.method, "not_identifiable": c.not_identifiable,
+             "method": c.method, "solver_options": c.solver_options,
+             "not_identifiable": c.not_identifiable,
              "degeneracy": c.degeneracy,
              "correlation": {"names": names,
                              "matrix": [[(None if not math.isfinite(v) else float(v))
