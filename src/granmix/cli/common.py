@@ -102,10 +102,10 @@ def add_solver_options(group, methods="auto", *, applies: str = "") -> None:
     """``--option NAME=VALUE`` (repeatable): solver options checked against the declarations
     of ``methods`` (:func:`granmix.solvers.validate_options`), as ``granmix solve`` derives
     its flags from them. The help lists the names each method declares."""
-    from ..solvers.base import _solvers_of
+    from ..solvers.base import solvers_of
 
     names = "; ".join(f"{s.name}: {s.option_names(command_line=True)}"
-                      for s in _solvers_of(methods))
+                      for s in solvers_of(methods))
     group.add_argument("--option", action="append", type=solver_option, default=None,
                        dest="solver_options", metavar="NAME=VALUE",
                        help=f"an option of the solver{applies}, as the method declares it "

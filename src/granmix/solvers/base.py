@@ -413,7 +413,7 @@ class Solver:
                                       if v is None or isinstance(v, (str, int, float, bool))})
 
 
-def _solvers_of(method) -> list[Solver]:
+def solvers_of(method) -> list[Solver]:
     """The solvers that ``method`` stands for: one name, class or instance, ``"auto"`` (the
     available methods of :data:`~granmix.solvers.AUTO_ORDER`) or a sequence of these."""
     from . import AUTO_ORDER, get_solver
@@ -428,7 +428,7 @@ def _solvers_of(method) -> list[Solver]:
             except ParameterError:
                 continue
         return out
-    return [s for m in method for s in _solvers_of(m)]
+    return [s for m in method for s in solvers_of(m)]
 
 
 def validate_options(method, options: Mapping[str, Any] | None = None, *,
@@ -460,7 +460,7 @@ def validate_options(method, options: Mapping[str, Any] | None = None, *,
     ParameterError
         One line naming the option and the method, with the names it accepts.
     """
-    solvers = _solvers_of(method)
+    solvers = solvers_of(method)
     out = {}
     for name, value in (options or {}).items():
         owners = [s for s in solvers if name in s.options
