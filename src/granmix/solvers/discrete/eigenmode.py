@@ -31,7 +31,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg
 
 #: Share of the eigenvector's mass in the top octave of the grid above which the mode is
 #: taken as not isolated (it would move with the top of the grid).
@@ -67,6 +66,8 @@ def _small(residual, C, weights, scale):
 
 
 def _inverse_iteration(lu, start, trans=0):
+    from scipy import linalg  # here, not at import: the CLI starts without scipy
+
     v = start / np.abs(start).max()
     for _ in range(ITERATIONS):
         new = linalg.lu_solve(lu, v, trans=trans, check_finite=False)
@@ -104,6 +105,8 @@ def leading_mode(system, t: float, y: np.ndarray, tol: float) -> Eigenmode | Non
     L = system.jac(t, np.append(C, S_inf), aggregation=False)[:-1, :-1]
     if not _small(f - L @ C, C, weights, tol * -rate):
         return None  # aggregation or the missing free particles still matter
+    from scipy import linalg
+
     lu = linalg.lu_factor(L - rate * np.eye(x.size), check_finite=False)
     v = _inverse_iteration(lu, C)
     u = _inverse_iteration(lu, np.ones_like(C), trans=1)
