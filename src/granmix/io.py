@@ -38,6 +38,7 @@ class _Transaction:
 
     def __init__(self):
         self.written: list[tuple[Path, Path | None]] = []  # (target, backup of old file)
+        self.folders: list[Path] = []  # created by the command, parents first
 
     def replace(self, tmp: Path, target: Path) -> None:
         backup = None
@@ -56,6 +57,7 @@ class _Transaction:
                 with contextlib.suppress(OSError):
                     os.unlink(backup)
         self.written.clear()
+        self.folders.clear()
 
     def rollback(self) -> None:
         for target, backup in reversed(self.written):
@@ -65,6 +67,10 @@ class _Transaction:
                 else:
                     os.unlink(target)
         self.written.clear()
+        for folder in reversed(self.folders):  # only if empty: never a file we did not write
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        self.folders.clear()
 
 
 #: The running command's outputs (see :func:`transaction`), and temporary files being written.
@@ -89,6 +95,24 @@ def transaction() -> Iterator[None]:
         raise
     finally:
         _transaction = outer
+
+
+def make_directory(path: str | os.PathLike) -> Path:
+    """Create the output folder ``path`` and its missing parents.
+
+    Inside a :func:`transaction` the folders it created are outputs too: a failed or
+    interrupted command removes them again (once empty), as ``granmix paper --out`` needs.
+    """
+    path = Path(path)
+    missing = []
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        missing.append(probe)
+        probe = probe.parent
+    path.mkdir(parents=True, exist_ok=True)
+    if _transaction is not None:
+        _transaction.folders.extend(reversed(missing))
+    return path
 
 
 def discard_partial_outputs() -> None:
@@ -156,19 +180,24 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text)
 
 
-def _fmt(v) -> str:
+def _fmt(v, missing: str | None = None) -> str:
     if isinstance(v, (float, np.floating)):
-        return "%.17g" % float(v)
+        f = float(v)
+        return "%.17g" % f if missing is None or math.isfinite(f) else missing
     return str(v)
 
 
-def table_to_csv(columns: dict[str, np.ndarray]) -> str:
-    """CSV text of equal-length columns, floats at full precision (``%.17g``)."""
+def table_to_csv(columns: dict[str, np.ndarray], missing: str | None = None) -> str:
+    """CSV text of equal-length columns, floats at full precision (``%.17g``).
+
+    With ``missing`` (``""`` for ``granmix solve``), a non-finite value is written as it,
+    an empty field that CSV readers take as missing, instead of ``nan`` or ``inf``.
+    """
     names = list(columns)
     arrays = [np.asarray(columns[n]) for n in names]
     lines = [",".join(names)]
     for row in zip(*arrays, strict=True):
-        lines.append(",".join(_fmt(v) for v in row))
+        lines.append(",".join(_fmt(v, missing) for v in row))
     return "\n".join(lines) + "\n"
 
 

@@ -15,53 +15,33 @@ from ..metrics import polydispersity_note
 from ..solvers import METHODS, get_solver, solve
 from .common import (
     add_model_arguments,
+    add_strict_argument,
     add_theta_arguments,
+    literal_value,
     model_from_args,
     output_file,
     theta_from_args,
     warn,
 )
 
-#: Help of options that a solver still declares as a bare default (no :class:`Option`).
-UNDECLARED_HELP = {
-    "mode": "'sectional' (exact integer classes up to --exact-max, geometric sections "
-            "above) or 'full' (one class per integer size up to --max-size; the reference, "
-            "slow above ~2000)",
-    "exact_max": "largest cluster size resolved exactly in sectional mode",
-    "accuracy": "relative accuracy of C0, C1, C2: the section density is doubled until the "
-                "difference from half of it, given as C0_err, C1_err, C2_err, meets it",
-    "sections_per_doubling": "fix the section pivots per factor of two in size above "
-                             "--exact-max instead of choosing them from --accuracy (C0_err, "
-                             "... then from half this density)",
-    "max_size": "fix the largest cluster size on the grid (default: it starts at 8 x the "
-                "initial size C1_0/C0_0 and grows during the integration as mass approaches "
-                "it); a fixed top that the mass reaches is a warning",
-    "max_steps": "most integration steps; the rows past the step reached are omitted",
-    "time_limit": "most seconds of integration; the rows past it are omitted",
-    "rtol": "relative tolerance of the ODE integration",
-}
 #: Help of a flag that several methods share.
 SHARED_HELP = {"rtol": "relative tolerance of the method's integration"}
 
 
 def _number(text: str):
     """A CLI number: integers stay exact (seeds beyond 2^53), others are floats (1e6 too)."""
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    value = literal_value(text)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}")
+    return value
 
 
 def method_flags() -> dict[str, dict]:
     """Every solver option offered on the command line: ``{name: {methods, options}}``.
 
     Options come from each registered method's declarations (``Solver.options``): those
-    declared with ``cli=True``, and bare defaults that :data:`UNDECLARED_HELP` describes.
-    A name shared by several methods (``rtol``) is one flag.
+    declared with ``cli=True`` and a help text. A name shared by several methods (``rtol``)
+    is one flag.
     """
     flags: dict[str, dict] = {}
     for method in METHODS:
@@ -70,7 +50,7 @@ def method_flags() -> dict[str, dict]:
         except GranmixError:  # a method not available in this build
             continue
         for name, opt in solver.options.items():
-            if not (opt.cli and opt.help) and name not in UNDECLARED_HELP:
+            if not (opt.cli and opt.help):
                 continue
             entry = flags.setdefault(name, {"methods": [], "options": []})
             entry["methods"].append(method)
@@ -80,7 +60,7 @@ def method_flags() -> dict[str, dict]:
 
 def _flag_help(name: str, entry: dict) -> str:
     opts = entry["options"]
-    text = next((o.help for o in opts if o.help), UNDECLARED_HELP.get(name, ""))
+    text = next(o.help for o in opts if o.help)
     if len(opts) > 1 and name in SHARED_HELP:
         text = SHARED_HELP[name]
     parts = []
@@ -132,10 +112,9 @@ def add_parser(sub):
                    help="csv: one row per theta at full precision; json: columns and metadata")
     o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="write to FILE (atomically) instead of stdout")
-    o.add_argument("--strict", action="store_true",
-                   help="exit with status 1 when the result is not a success (a truncated "
-                        "grid, an early stop); the output is still written")
+    add_strict_argument(o, "the output is")
     return p
+
 
 
 def run(args) -> int:
@@ -152,7 +131,7 @@ def run(args) -> int:
     if result.status == "failed":
         raise GranmixError(result.message)
     if args.format == "csv":
-        text = io.table_to_csv(columns)
+        text = io.table_to_csv(columns, missing="")  # never nan or inf: an empty field
     else:
         text = io.to_json({"metadata": result.metadata(json_safe=True), "columns": columns})
     io.emit(text, args.output)

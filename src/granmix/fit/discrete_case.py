@@ -323,8 +323,11 @@ def _tail(series: MeasuredSeries, fit: CaseFit) -> list[dict]:
 
 
 def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, c00: float,
-             lump_size, fit_c00: bool, onset, rtol: float, n_starts=None) -> CaseFit:
+             lump_size, fit_c00: bool, onset, rtol: float, n_starts=None,
+             options: dict | None = None) -> CaseFit:
     """Fit one entry of ``--cases``; a discrete one starts from the moment fit of its (ν, λ).
+
+    ``options``: solver options of the moment fits (validated ones, as ``fit_case`` takes).
 
     ``moment_fits`` maps (ν, λ) to the moment fits made so far (filled here); where the
     same (ν, λ) has no moment fit yet, one is made as the warm start and not reported.
@@ -334,14 +337,15 @@ def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, 
     key = (spec.nu, spec.lam)
     if spec.model == "moments":
         f = fit_case(series, spec.nu, spec.lam, c00=c00, fit_c00=fit_c00, onset=onset,
-                     rtol=rtol, n_starts=n_starts)
+                     rtol=rtol, n_starts=n_starts, options=options)
         moment_fits[key] = f
         return f
     n0 = lump_particles(lump_size)
     if key not in moment_fits:
         try:
             moment_fits[key] = fit_case(series, spec.nu, spec.lam, c00=1.0 / n0,
-                                        onset=onset, rtol=rtol, n_starts=n_starts)
+                                        onset=onset, rtol=rtol, n_starts=n_starts,
+                                        options=options)
         except ParameterError:
             moment_fits[key] = None
     return fit_discrete_case(series, spec.nu, spec.lam, n0=n0, onset=onset,
