@@ -79,3 +79,12 @@ def test_replicates_run_fit_and_compare(tmp_path):
     assert set(doc["groups"]) == {"cohesive", "dry"}
     assert (tmp_path / "compare.png").stat().st_size > 0
     assert "p_same" in (tmp_path / "compare.txt").read_text()
+
+
+def test_liggghts_runs_at_niceness_10_not_more(monkeypatch):
+    mod = _script()
+    monkeypatch.setattr(mod.run_drum.os, "nice", lambda inc: 0)
+    prefix = mod.run_drum.nice_prefix()
+    assert prefix[1:] == ["-n", "10"] or prefix == []  # [] only without a nice executable
+    monkeypatch.setattr(mod.run_drum.os, "nice", lambda inc: 10)
+    assert mod.run_drum.nice_prefix() == []

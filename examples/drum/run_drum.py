@@ -70,9 +70,12 @@ def run(cmd, cwd, log=None) -> None:
 
 
 def nice_prefix(level: int = 10) -> list[str]:
-    """``nice -n LEVEL`` where ``nice`` exists (the DEM run shares the machine), else []."""
+    """The ``nice`` prefix that runs a child at niceness ``level`` (the DEM run shares the
+    machine): none where this process is already that nice (``nice`` adds to the current
+    niceness, and at 19 LIGGGHTS would barely run) or where ``nice`` is missing."""
     exe = shutil.which("nice")
-    return [exe, "-n", str(level)] if exe else []
+    step = level - os.nice(0)
+    return [exe, "-n", str(step)] if exe and step > 0 else []
 
 
 def simulate(exe, out, *, nrev, cohesion, seed=None, relabels=12, nice=10) -> Path:
