@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="random relabellings per snapshot (granmix particles -R)")
     ap.add_argument("--quantity", default="S",
                     help="measured quantities to fit (granmix fit --quantity)")
-    ap.add_argument("--cases", default="0:1,1:0",
+    ap.add_argument("--cases", default="0:0,0:1",
                     help="candidate rate laws of fit and compare (their --cases)")
     ap.add_argument("--bootstrap", type=int, default=200,
                     help="bootstrap resamples of compare's mixing times")
