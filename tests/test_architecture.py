@@ -65,12 +65,11 @@ def test_the_command_starts_without_heavy_modules():
     assert out.stdout.split() == [], f"imported at start: {out.stdout.strip()}"
 
 
-#: Functions still above 15 on main, being split on their owners' branches (map: the first
-#: four, discrete: the last). Any other is a failure; these make the test an expected failure
-#: until they are split, and then it passes. Remove an entry once it is split.
+#: Functions still above 15 on main, being split on their owner's branch (the map work).
+#: Any other is a failure; these make the test an expected failure until they are split, and
+#: then it passes. Remove an entry once it is split.
 BEING_SPLIT = {"plotting/sweep.py:plot_map", "sweep.py:parameter_map",
-               "solvers/_batch_numba.py:_solve_point", "solvers/batch.py:_refined_measures",
-               "solvers/discrete/solver.py:integrate"}
+               "solvers/_batch_numba.py:_solve_point", "solvers/batch.py:_refined_measures"}
 
 
 def test_no_function_is_too_complex():
