@@ -52,7 +52,16 @@ def accuracy(c1, ref):
     return float(np.median(err)), float(np.quantile(err, 0.99))
 
 
+#: Batch tolerances tried for the equal-accuracy comparison, tightest first.
+BATCH_RTOLS = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4)
+
+
 def bench_batch_vs_loop():
+    """The batch solver against a loop of LSODA at rtol 1e-8 on the raw equations, one core.
+
+    Both sides' accuracy is measured against the scalar moment ODEs at rtol 3e-14 on every
+    50th point; the batch runs at each of BATCH_RTOLS, and the loosest whose median and 99th
+    percentile error are both no worse than the loop's is the equal-accuracy comparison."""
     import numba
 
     n_loop = int(os.environ.get("GRANMIX_BENCH_LOOP", 10_000))
@@ -64,19 +73,20 @@ def bench_batch_vs_loop():
     t0 = time.perf_counter()
     solve_batch(models[:2], theta)
     first = time.perf_counter() - t0
-    batch = median_time(lambda: solve_batch(models, theta), 3)
-    loop = median_time(lambda: raw_loop(models[:n_loop], theta), 1)
-    per_batch, per_loop = batch.wall / n, loop.wall / n_loop
-    cpu_batch, cpu_loop = batch.cpu / n, loop.cpu / n_loop
-    # accuracy on 200 points against the scalar moment ODEs at rtol 3e-14
-    idx = np.arange(0, n, n // 200)
+    idx = np.arange(0, n, 50)
     ref = np.array([granmix.solve(models[i], theta).C1 for i in idx])
-    b_med, b_99 = accuracy(batch.result["C1"].values[idx], ref)
-    sub = [i for i in idx if i < n_loop]
-    l_med, l_99 = accuracy(loop.result[sub],
-                           ref[:len(sub)])
+    loop = median_time(lambda: raw_loop(models[:n_loop], theta), 1)
+    loop_acc = accuracy(raw_loop([models[i] for i in idx], theta), ref)
+    batch = {}
+    for rtol in BATCH_RTOLS:
+        t = median_time(lambda rtol=rtol: solve_batch(models, theta, rtol=rtol), 3)
+        batch[rtol] = (t.wall / n, t.cpu / n, accuracy(t.result["C1"].values[idx], ref),
+                       float(t.result["steps"].mean()))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    return (per_batch, per_loop, cpu_batch, cpu_loop, first, b_med, b_99, l_med, l_99, n_loop)
+    equal = max((r for r, (*_, acc, _s) in batch.items()
+                 if acc[0] <= loop_acc[0] and acc[1] <= loop_acc[1]), default=None)
+    return {"loop": (loop.wall / n_loop, loop.cpu / n_loop, loop_acc), "batch": batch,
+            "equal": equal, "first": first, "n_loop": n_loop, "n_ref": idx.size}
 
 
 def four_case_axes(n):
@@ -126,9 +136,23 @@ def bench_workers():
     return times
 
 
+def _batch_table(b) -> list[str]:
+    wall_loop, cpu_loop, (l_med, l_99) = b["loop"]
+    rows = ["| | wall per point | CPU per point | ratio (wall, CPU) | C1 error (median) | "
+            "C1 error (99 %) | steps per point (mean) |",
+            "|---|---|---|---|---|---|---|",
+            f"| loop of solve_ivp (LSODA, rtol 1e-8) | {wall_loop * 1e3:.3f} ms | "
+            f"{cpu_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | {l_99:.1e} | |"]
+    for rtol, (wall, cpu, (med, q99), steps) in b["batch"].items():
+        mark = " (equal accuracy)" if rtol == b["equal"] else ""
+        rows.append(f"| solve_batch (rtol {rtol:g}){mark} | {wall * 1e3:.4f} ms | "
+                    f"{cpu * 1e3:.4f} ms | {wall_loop / wall:.0f}×, {cpu_loop / cpu:.0f}× | "
+                    f"{med:.1e} | {q99:.1e} | {steps:.0f} |")
+    return rows
+
+
 def main() -> str:
-    (per_batch, per_loop, cpu_batch, cpu_loop, first, b_med, b_99, l_med, l_99,
-     n_loop) = bench_batch_vs_loop()
+    b = bench_batch_vs_loop()
     total, cpu_total, points, status = bench_map()
     workers = bench_workers()
     full = total / points * 1e6
@@ -140,26 +164,19 @@ def main() -> str:
         "## Parameter maps at scale (`solve_batch`, `granmix map`, issue 14)",
         "",
         "Command: `.venv/bin/python benchmarks/run_all.py sweep` (environment "
-        f"GRANMIX_BENCH_LOOP={n_loop}, GRANMIX_BENCH_MAP={points} in this run); "
+        f"GRANMIX_BENCH_LOOP={b['n_loop']}, GRANMIX_BENCH_MAP={points} in this run); "
         f"{os.cpu_count()} cores, load average {load:.1f} at the end; medians of 3 unless "
         "said. Wall times grow with the load; CPU times of one thread much less so.",
         "",
         "**Batch solver against a loop of `solve_ivp`** (10^4 random ν = 1 points, λ ∈ {0, 1}, "
         "θ to 1e4 on 51 points, one core: numba threads = 1). The loop runs LSODA at rtol 1e-8 "
-        f"on the raw C0, C1 equations over {n_loop} of the points (one run). Accuracy: the "
-        "largest relative error of C1 over θ, median and 99th percentile over 200 points, "
-        "against the scalar moment ODEs at rtol 3e-14.",
+        f"on the raw C0, C1 equations over {b['n_loop']} of the points (one run). Accuracy: "
+        "the largest relative error of C1 over θ, median and 99th percentile over "
+        f"{b['n_ref']} points, against the scalar moment ODEs at rtol 3e-14, for both sides.",
         "",
-        "| | wall per point | CPU per point | ratio (wall, CPU) | C1 error (median) | "
-        "C1 error (99 %) |",
-        "|---|---|---|---|---|---|",
-        f"| loop of solve_ivp (LSODA, rtol 1e-8) | {per_loop * 1e3:.3f} ms | "
-        f"{cpu_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | {l_99:.1e} |",
-        f"| solve_batch (rtol 1e-8) | {per_batch * 1e3:.4f} ms | {cpu_batch * 1e3:.4f} ms | "
-        f"{per_loop / per_batch:.0f}×, {cpu_loop / cpu_batch:.0f}× faster | {b_med:.1e} | "
-        f"{b_99:.1e} |",
+        *_batch_table(b),
         "",
-        f"First call (compilation, or loading numba's on-disk cache): {first:.1f} s, not "
+        f"First call (compilation, or loading numba's on-disk cache): {b['first']:.1f} s, not "
         "included above.",
         "",
         f"**Four-case map**: {points} points (α, β, N, C0_0; each of the four integer (ν, λ) "

@@ -2,8 +2,12 @@ r"""Compiled adaptive integrator of the moment ODEs over a batch of parameter se
 
 Each point integrates Eqs. 23-24 (with Eqs. 26-27) for ν, λ ∈ {0, 1} in the log variables of
 :mod:`granmix.solvers.moments` (:math:`y = \ln C^{(0)}`; :math:`I = \int C^{(0)}` for λ = 0,
-:math:`z = \ln C^{(1)}` for λ = 1) with the Dormand-Prince 5(4) pair and its continuous
-extension (the coefficients of scipy's ``RK45``). Points run in parallel (``prange``).
+:math:`z = \ln C^{(1)}` for λ = 1) with the Dormand-Prince 8(5,3) method and its 7th-order
+continuous extension (scipy's ``DOP853``: its coefficients, error norm and step-size control).
+Points run in parallel (``prange``). The three extra stages of the continuous extension are
+computed only in a step that holds a grid point, an event or a maximum; the higher order
+takes about a third of the right-hand-side evaluations of a 5(4) pair at the tolerances used
+here (benchmarks/bench_sweep.py).
 
 The error of a step is measured against ``tol`` in absolute terms on the log variables, which
 is ``tol`` relative on :math:`C^{(0)}` and :math:`C^{(1)}` (for λ = 0, :math:`\ln C^{(1)}`
@@ -26,33 +30,19 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from scipy.integrate._ivp import dop853_coefficients as _dop
 
-# Dormand-Prince 5(4) (scipy.integrate.RK45): nodes, stages, weights, error, dense output
-_C = np.array([0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0])
-_A = np.array([
-    [0.0, 0.0, 0.0, 0.0, 0.0],
-    [0.2, 0.0, 0.0, 0.0, 0.0],
-    [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0],
-    [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0],
-    [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0],
-    [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0]])
-_B = np.array([35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0,
-               11.0 / 84.0])
-_E = np.array([-71.0 / 57600.0, 0.0, 71.0 / 16695.0, -71.0 / 1920.0, 17253.0 / 339200.0,
-               -22.0 / 525.0, 1.0 / 40.0])
-_P = np.array([
-    [1.0, -8048581381.0 / 2820520608.0, 8663915743.0 / 2820520608.0,
-     -12715105075.0 / 11282082432.0],
-    [0.0, 0.0, 0.0, 0.0],
-    [0.0, 131558114200.0 / 32700410799.0, -68118460800.0 / 10900136933.0,
-     87487479700.0 / 32700410799.0],
-    [0.0, -1754552775.0 / 470086768.0, 14199869525.0 / 1410260304.0,
-     -10690763975.0 / 1880347072.0],
-    [0.0, 127303824393.0 / 49829197408.0, -318862633887.0 / 49829197408.0,
-     701980252875.0 / 199316789632.0],
-    [0.0, -282668133.0 / 205662961.0, 2019193451.0 / 616988883.0,
-     -1453857185.0 / 822651844.0],
-    [0.0, 40617522.0 / 29380423.0, -110615467.0 / 29380423.0, 69997945.0 / 29380423.0]])
+# Dormand-Prince 8(5,3) (scipy.integrate.DOP853): the twelve stages of a step, its 5th- and
+# 3rd-order error estimates, and the three extra stages and weights of the 7th-order dense
+# output. scipy's own coefficient table, so that the two integrators cannot drift apart.
+_A = np.ascontiguousarray(_dop.A)
+_B = np.ascontiguousarray(_dop.B)
+_E3 = np.ascontiguousarray(_dop.E3)
+_E5 = np.ascontiguousarray(_dop.E5)
+_D = np.ascontiguousarray(_dop.D)
+N_STAGES = _dop.N_STAGES
+N_STAGES_EXTENDED = _dop.N_STAGES_EXTENDED
+N_DENSE = _dop.INTERPOLATOR_POWER
 
 #: Layout of the parameter rows: b = (N-1)β, a = α, C1_0, attachment, detachment, ν, λ,
 #: the λ = 0 form of C1(I) (see :func:`log_mass_of_state`), I_d, ln(C1_0 - S_target).
@@ -73,7 +63,7 @@ ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
 LOG_OVERFLOW = 690.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def log_mass_of_state(p, s1):
     """ln C1 from the second state variable (I for λ = 0, ln C1 for λ = 1)."""
     if p[P_LAM] == 1.0:
@@ -92,7 +82,7 @@ def log_mass_of_state(p, s1):
     return math.log(c10 - 1.0 + math.exp(-s1))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def log_mass_rate(p, log_c0, log_c1):
     r""":math:`d\ln C^{(1)}/d\theta = (a_t S - d_t)\,C^{(\lambda)}/C^{(1)}` (Eqs. 24, 26).
 
@@ -108,29 +98,111 @@ def log_mass_rate(p, log_c0, log_c1):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rhs(p, s0, s1, out):
+    """The right-hand side into out (see :func:`_rates`)."""
+    out[0], out[1] = _rates(p, s0, s1)
+
+
+@njit(cache=True, error_model="numpy")
+def _rates(p, s0, s1):
+    """Eqs. 23-24 (with 26-27) in the log variables: d ln C0/dθ = b C^(ν)/C0 - a C0, and
+    d ln C1/dθ = a_t C1_0 - d_t - a_t C1 for λ = 1, dI/dθ = C0 for λ = 0. Two exponentials
+    per call (C1 = (C1/C0) C0 for ν = λ = 1)."""
+    c0 = math.exp(s0)
     log_c1 = log_mass_of_state(p, s1)
-    source = p[P_B] if p[P_NU] == 0.0 else p[P_B] * math.exp(log_c1 - s0)
-    out[0] = source - p[P_A] * math.exp(s0)  # d ln C0/dθ (Eq. 23)
-    if p[P_LAM] == 1.0:
-        out[1] = p[P_ATT] * p[P_C10] - p[P_DET] - p[P_ATT] * math.exp(s1)  # S - 1 (Eq. 24)
+    if p[P_NU] == 0.0:
+        ratio = math.exp(s1) / c0 if p[P_LAM] == 1.0 else 0.0
+        d0 = p[P_B] - p[P_A] * c0
     else:
-        out[1] = math.exp(s0)  # dI/dθ
+        ratio = math.exp(log_c1 - s0)  # C1/C0
+        d0 = p[P_B] * ratio - p[P_A] * c0
+    if p[P_LAM] == 1.0:
+        return d0, p[P_ATT] * p[P_C10] - p[P_DET] - p[P_ATT] * (ratio * c0)
+    return d0, c0
 
 
-@njit(cache=True)
-def _dense(y, K, h, sigma, out):
-    """State at the fraction ``sigma`` of the step from y (continuous extension)."""
-    s2, s3, s4 = sigma * sigma, sigma ** 3, sigma ** 4
+@njit(cache=True, error_model="numpy")
+def _fast_rate(p, y):
+    """|∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0, the rate of the stiff mode of
+    Eq. 23."""
+    c0 = math.exp(y[0])
+    if p[P_NU] == 0.0:
+        return p[P_A] * c0
+    return p[P_B] * math.exp(log_mass_of_state(p, y[1]) - y[0]) + p[P_A] * c0
+
+
+@njit(cache=True, error_model="numpy")
+def _stage(p, y, K, h, s):
+    """K[s] = f(y + h Σ_{j<s} A[s, j] K[j]), the stage s of a step."""
+    a0 = 0.0
+    a1 = 0.0
+    for j in range(s):
+        a0 += _A[s, j] * K[j, 0]
+        a1 += _A[s, j] * K[j, 1]
+    K[s, 0], K[s, 1] = _rates(p, y[0] + h * a0, y[1] + h * a1)
+
+
+@njit(cache=True, error_model="numpy")
+def _step(p, y, h, tol, K, ynew, tmp):
+    """One DOP853 step of size h from y, with K[0] = f(y): the stages K[1..12] (K[12] is
+    f(ynew)), ynew, and the error norm of scipy's DOP853 (its 5th- and 3rd-order estimates
+    combined) against ``tol`` in the log variables."""
+    for s in range(1, N_STAGES):
+        _stage(p, y, K, h, s)
+    b0 = 0.0
+    b1 = 0.0
+    for j in range(N_STAGES):
+        b0 += _B[j] * K[j, 0]
+        b1 += _B[j] * K[j, 1]
+    ynew[0], ynew[1] = y[0] + h * b0, y[1] + h * b1
+    K[N_STAGES, 0], K[N_STAGES, 1] = _rates(p, ynew[0], ynew[1])
+    e5 = 0.0
+    e3 = 0.0
+    for i in range(2):
+        a5 = 0.0
+        a3 = 0.0
+        for j in range(N_STAGES + 1):
+            a5 += _E5[j] * K[j, i]
+            a3 += _E3[j] * K[j, i]
+        sc = tol + 1e-14 * max(abs(y[i]), abs(ynew[i]))
+        e5 += (a5 / sc) ** 2
+        e3 += (a3 / sc) ** 2
+    if e5 == 0.0 and e3 == 0.0:
+        return 0.0
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * 2.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _prepare_dense(p, y, ynew, h, K, F, tmp):
+    """The 7th-order continuous extension of the step y → ynew: three more stages, then the
+    coefficients F of scipy's ``Dop853DenseOutput``."""
+    for s in range(N_STAGES + 1, N_STAGES_EXTENDED):
+        _stage(p, y, K, h, s)
+    for i in range(2):
+        dy = ynew[i] - y[i]
+        F[0, i] = dy
+        F[1, i] = h * K[0, i] - dy
+        F[2, i] = 2.0 * dy - h * (K[N_STAGES, i] + K[0, i])
+        for r in range(N_DENSE - 3):
+            acc = 0.0
+            for j in range(N_STAGES_EXTENDED):
+                acc += _D[r, j] * K[j, i]
+            F[3 + r, i] = h * acc
+
+
+@njit(cache=True, error_model="numpy")
+def _dense(y, F, x, out):
+    """State at the fraction ``x`` of the step from y (continuous extension)."""
     for i in range(2):
         acc = 0.0
-        for j in range(7):
-            acc += K[j, i] * (_P[j, 0] * sigma + _P[j, 1] * s2 + _P[j, 2] * s3 + _P[j, 3] * s4)
-        out[i] = y[i] + h * acc
+        for k in range(N_DENSE):
+            acc += F[N_DENSE - 1 - k, i]
+            acc *= x if k % 2 == 0 else 1.0 - x
+        out[i] = y[i] + acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _event_value(kind, p, state, work):
     if kind == 0:  # horizon: ln C1 - ln C0
         return log_mass_of_state(p, state[1]) - state[0]
@@ -144,19 +216,20 @@ def _event_value(kind, p, state, work):
     return LOG_OVERFLOW - state[0]  # overflow
 
 
-@njit(cache=True)
-def _locate(kind, p, y, K, h, g0, g1, tmp, work):
-    """Fraction of the step where event ``kind`` changes sign (Illinois regula falsi)."""
-    lo, hi, glo, ghi = 0.0, 1.0, g0, g1
+@njit(cache=True, error_model="numpy")
+def _locate(kind, p, y, F, hi, g0, g1, tmp, work):
+    """Fraction in [0, hi] of the step where event ``kind`` changes sign from g0 to g1
+    (Illinois regula falsi on the continuous extension)."""
+    lo, glo, ghi = 0.0, g0, g1
     side = 0
-    sigma = 1.0
+    sigma = hi
     for _ in range(100):
         if ghi == glo:
             break
         sigma = (lo * ghi - hi * glo) / (ghi - glo)
         if not (lo < sigma < hi):
             sigma = 0.5 * (lo + hi)
-        _dense(y, K, h, sigma, tmp)
+        _dense(y, F, sigma, tmp)
         g = _event_value(kind, p, tmp, work)
         if g == 0.0 or hi - lo < 4e-16:
             break
@@ -175,159 +248,215 @@ def _locate(kind, p, y, K, h, g0, g1, tmp, work):
     return sigma
 
 
-@njit(cache=True)
-def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
-    n_out = theta.size
-    t_end = theta[n_out - 1]
-    y = np.empty(2)
-    y[0], y[1] = y0[0], y0[1]
-    ynew = np.empty(2)
-    tmp = np.empty(2)
-    work = np.empty(2)
-    K = np.empty((7, 2))
-    f = np.empty(2)
+@njit(cache=True, error_model="numpy")
+def _terminal_fraction(p, y, ynew, F, res, tmp, work):
+    """Fraction of the step where a dispersal or an overflow ends the integration (with the
+    status set), or 2 where neither happens. Needs the continuous extension in F."""
+    frac = 2.0
+    g0, g1 = p[P_ID] - y[1], p[P_ID] - ynew[1]
+    if p[P_LAM] == 0.0 and p[P_ID] > 0.0 and math.isfinite(p[P_ID]) and g0 > 0.0 >= g1:
+        frac = _locate(3, p, y, F, 1.0, g0, g1, tmp, work)
+        res[R_STATUS] = ST_DISPERSED
+    if ynew[0] >= LOG_OVERFLOW:
+        fr = _locate(4, p, y, F, 1.0, LOG_OVERFLOW - y[0], LOG_OVERFLOW - ynew[0], tmp, work)
+        if fr < frac:
+            frac = fr
+            res[R_STATUS] = ST_OVERFLOW
+    return frac
+
+
+@njit(cache=True, error_model="numpy")
+def _terminal_possible(p, y, ynew):
+    disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and p[P_ID] - y[1] > 0.0 >= p[P_ID] - ynew[1]
+    return disp or ynew[0] >= LOG_OVERFLOW
+
+
+@njit(cache=True, error_model="numpy")
+def _events_ahead(p, ynew, res, g, work):
+    """Event values of the horizon and the mixing time at ynew into g[2], g[3] (g[0], g[1]
+    hold them at the step's start); whether one of them, not yet found, changed sign."""
+    ahead = False
+    for kind, slot in ((0, R_HORIZON), (1, R_MIXING)):
+        if math.isnan(res[slot]):
+            g1 = _event_value(kind, p, ynew, work)
+            g[2 + kind] = g1
+            ahead = ahead or g1 < 0.0 or (kind == 1 and g1 == 0.0)
+    return ahead
+
+
+@njit(cache=True, error_model="numpy")
+def _crossings(p, t, h, frac, y, F, g, res, tmp, work):
+    """Locate the horizon and the mixing time where they fall in [t, t + frac h] (F ready),
+    from the event values in g (see :func:`_events_ahead`); g[0], g[1] move to the end."""
+    for kind, slot in ((0, R_HORIZON), (1, R_MIXING)):
+        if not math.isnan(res[slot]):
+            continue
+        g1 = g[2 + kind]
+        if g1 < 0.0 or (kind == 1 and g1 == 0.0):
+            res[slot] = t + _locate(kind, p, y, F, frac, g[kind], g1, tmp, work) * h
+        g[kind] = g1
+
+
+@njit(cache=True, error_model="numpy")
+def _interior_maximum(p, t, h, frac, y, d0, d1, F, res, tmp, work):
+    """Keep the maximum of ln C0 inside the step where d ln C0/dθ goes from + (d0) to − (d1)."""
+    fr = _locate(2, p, y, F, frac, d0, d1, tmp, work)
+    _dense(y, F, fr, tmp)
+    if tmp[0] > res[R_LOG_C0_MAX]:
+        res[R_LOG_C0_MAX], res[R_THETA_C0_MAX] = tmp[0], t + fr * h
+
+
+@njit(cache=True, error_model="numpy")
+def _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, log_c1, tmp):
+    """The grid values inside [t, t_stop]; returns the next grid index."""
+    while k_out < theta.size and theta[k_out] <= t_stop:
+        if theta[k_out] == t_new and not stop:
+            tmp[0], tmp[1] = ynew[0], ynew[1]
+        else:
+            _dense(y, F, (theta[k_out] - t) / h, tmp)
+        log_c0[k_out], log_c1[k_out] = tmp[0], log_mass_of_state(p, tmp[1])
+        k_out += 1
+    return k_out
+
+
+@njit(cache=True, error_model="numpy")
+def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, tmp, work):
+    """Events and output of the accepted step [t, t + h] (ynew holds its end, K its stages).
+
+    Returns the grid index reached, the θ where the step ends and whether a terminal event
+    ended the integration there; on return ynew holds the state at that θ and K[N_STAGES]
+    its derivative. The continuous extension is built only for a step that needs it (a grid
+    point, an event or a maximum inside it).
+    """
+    t_new = t + h if t + h < t_end else t_end
+    t_tenth = 0.1 * t_end
+    d0, d1 = K[0, 0], K[N_STAGES, 0]
+    crossing = _events_ahead(p, ynew, res, g, work)
+    terminal = _terminal_possible(p, y, ynew)
+    if not (crossing or terminal or d0 > 0.0 >= d1
+            or (k_out < theta.size and theta[k_out] <= t_new)
+            or (math.isnan(res[R_LC0_TENTH]) and t_tenth <= t_new)):
+        g[0], g[1] = g[2], g[3]
+        return k_out, t_new, False
+    _prepare_dense(p, y, ynew, h, K, F, tmp)
+    frac = _terminal_fraction(p, y, ynew, F, res, tmp, work) if terminal else 2.0
+    stop = frac <= 1.0
+    t_stop = t_new
+    if stop:
+        t_stop = t + frac * h
+        _dense(y, F, frac, ynew)
+        K[N_STAGES, 0], K[N_STAGES, 1] = _rates(p, ynew[0], ynew[1])
+        d1 = K[N_STAGES, 0]
+        _events_ahead(p, ynew, res, g, work)
+    else:
+        frac = 1.0
+    _crossings(p, t, h, frac, y, F, g, res, tmp, work)
+    if d0 > 0.0 >= d1:
+        _interior_maximum(p, t, h, frac, y, d0, d1, F, res, tmp, work)
+    if math.isnan(res[R_LC0_TENTH]) and t_tenth <= t_stop:
+        _dense(y, F, (t_tenth - t) / h, tmp)
+        res[R_LC0_TENTH], res[R_LC1_TENTH] = tmp[0], log_mass_of_state(p, tmp[1])
+    k_out = _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, log_c1,
+                        tmp)
+    return k_out, t_stop, stop
+
+
+@njit(cache=True, error_model="numpy")
+def _start(p, y, theta, log_c0, log_c1, g, res, work):
+    """Results reset, the events already true at θ = 0, and the grid rows at θ = 0."""
     for i in range(N_RESULTS):
         res[i] = math.nan
     res[R_STATUS] = ST_SUCCESS
     res[R_LOG_C0_MAX] = -math.inf  # interior maxima only; the ends are compared in Python
-    has_disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and math.isfinite(p[P_ID])
-    found_h = False
-    found_m = False
-    g_h = _event_value(0, p, y, work)
-    g_m = _event_value(1, p, y, work)
-    if g_h < 0.0:
-        res[R_HORIZON], found_h = 0.0, True
-    if g_m <= 0.0:
-        res[R_MIXING], found_m = 0.0, True
-    t_tenth = 0.1 * t_end
-    tenth_done = False
+    g[0] = _event_value(0, p, y, work)
+    g[1] = _event_value(1, p, y, work)
+    if g[0] < 0.0:
+        res[R_HORIZON] = 0.0
+    if g[1] <= 0.0:
+        res[R_MIXING] = 0.0
     k_out = 0
-    while k_out < n_out and theta[k_out] <= 0.0:
+    while k_out < theta.size and theta[k_out] <= 0.0:
         log_c0[k_out], log_c1[k_out] = y[0], log_mass_of_state(p, y[1])
         k_out += 1
-    t = 0.0
-    _rhs(p, y[0], y[1], f)
-    scale = max(abs(f[0]), abs(f[1]), 1e-300)
-    h = min(t_end, 1e-3 * tol ** 0.2 / scale) if t_end > 0 else 0.0
-    steps = 0
-    stop = False
-    while t < t_end and not stop:
-        if steps >= max_steps:
-            res[R_STATUS] = ST_BUDGET
-            break
-        h = min(h, t_end - t)
-        for i in range(2):
-            K[0, i] = f[i]
-        for s in range(1, 6):
-            for i in range(2):
-                acc = 0.0
-                for j in range(s):
-                    acc += _A[s, j] * K[j, i]
-                tmp[i] = y[i] + h * acc
-            _rhs(p, tmp[0], tmp[1], work)
-            K[s, 0], K[s, 1] = work[0], work[1]
-        for i in range(2):
-            acc = 0.0
-            for j in range(6):
-                acc += _B[j] * K[j, i]
-            ynew[i] = y[i] + h * acc
-        _rhs(p, ynew[0], ynew[1], work)
-        K[6, 0], K[6, 1] = work[0], work[1]
-        err = 0.0
-        for i in range(2):
-            acc = 0.0
-            for j in range(7):
-                acc += _E[j] * K[j, i]
-            sc = tol + 1e-14 * max(abs(y[i]), abs(ynew[i]))
-            err += (h * acc / sc) ** 2
-        err = math.sqrt(0.5 * err)
-        if not math.isfinite(err):
-            h *= 0.2
-            steps += 1
-            continue
-        if err > 1.0:
-            h *= max(0.2, 0.9 * err ** -0.2)
-            steps += 1
-            continue
-        steps += 1
-        t_new = t + h if t + h < t_end else t_end
-        # terminal events end the step early
-        frac_stop = 2.0
-        if has_disp:
-            g0, g1 = p[P_ID] - y[1], p[P_ID] - ynew[1]
-            if g0 > 0.0 and g1 <= 0.0:
-                frac_stop = _locate(3, p, y, K, h, g0, g1, tmp, work)
-                res[R_STATUS] = ST_DISPERSED
-        if ynew[0] >= LOG_OVERFLOW:
-            fr = _locate(4, p, y, K, h, LOG_OVERFLOW - y[0], LOG_OVERFLOW - ynew[0], tmp,
-                         work)
-            if fr < frac_stop:
-                frac_stop = fr
-                res[R_STATUS] = ST_OVERFLOW
-        t_stop = t_new if frac_stop > 1.0 else t + frac_stop * h
-        if frac_stop <= 1.0:
-            _dense(y, K, h, frac_stop, ynew)
-            stop = True
-        # non-terminal events inside [t, t_stop]
-        if not found_h:
-            g1 = _event_value(0, p, ynew, work)
-            if g1 < 0.0:
-                fr = _locate(0, p, y, K, h, g_h, g1, tmp, work)
-                res[R_HORIZON], found_h = t + fr * h, True
-            g_h = g1
-        if not found_m:
-            g1 = _event_value(1, p, ynew, work)
-            if g1 <= 0.0:
-                fr = _locate(1, p, y, K, h, g_m, g1, tmp, work)
-                res[R_MIXING], found_m = t + fr * h, True
-            g_m = g1
-        d0 = f[0]
-        _rhs(p, ynew[0], ynew[1], work)
-        d1 = work[0]
-        if d0 > 0.0 and d1 <= 0.0:
-            fr = _locate(2, p, y, K, h, d0, d1, tmp, work)
-            _dense(y, K, h, fr, tmp)
-            if tmp[0] > res[R_LOG_C0_MAX]:
-                res[R_LOG_C0_MAX], res[R_THETA_C0_MAX] = tmp[0], t + fr * h
-        if not tenth_done and t_tenth <= t_stop:
-            _dense(y, K, h, (t_tenth - t) / h, tmp)
-            res[R_LC0_TENTH], res[R_LC1_TENTH] = tmp[0], log_mass_of_state(p, tmp[1])
-            tenth_done = True
-        while k_out < n_out and theta[k_out] <= t_stop:
-            if theta[k_out] == t_new and not stop:
-                tmp[0], tmp[1] = ynew[0], ynew[1]
-            else:
-                _dense(y, K, h, (theta[k_out] - t) / h, tmp)
-            log_c0[k_out], log_c1[k_out] = tmp[0], log_mass_of_state(p, tmp[1])
-            k_out += 1
-        y[0], y[1] = ynew[0], ynew[1]
-        t = t_stop
-        f[0], f[1] = work[0], work[1]
-        if stop:
-            _rhs(p, y[0], y[1], f)
-        h *= min(10.0, 0.9 * max(err, 1e-10) ** -0.2)
+    return k_out
+
+
+@njit(cache=True, error_model="numpy")
+def _finish(p, y, t, steps, k_out, log_c0, log_c1, res):
+    """End values, the dispersal's consequences, and the rows past the end (0 after a
+    dispersal, NaN after any other early stop)."""
     res[R_STEPS] = steps
     res[R_THETA_END] = t
-    status = res[R_STATUS]
-    if status == ST_DISPERSED:
+    fill = math.nan
+    if res[R_STATUS] == ST_DISPERSED:
         res[R_DISPERSAL] = t
-        if not found_m and p[P_LTARGET] == -math.inf:
+        if math.isnan(res[R_MIXING]) and p[P_LTARGET] == -math.inf:
             res[R_MIXING] = t  # S reaches C1_0 when the last mass leaves the clusters
-        if not found_h:
+        if math.isnan(res[R_HORIZON]):
             res[R_HORIZON] = t
-        while k_out < n_out:
-            log_c0[k_out], log_c1[k_out] = -math.inf, -math.inf
-            k_out += 1
-    else:
-        while k_out < n_out:
-            log_c0[k_out], log_c1[k_out] = math.nan, math.nan
-            k_out += 1
+        fill = -math.inf
+    for k in range(k_out, log_c0.size):
+        log_c0[k], log_c1[k] = fill, fill
     res[R_LC0_END], res[R_LC1_END] = y[0], log_mass_of_state(p, y[1])
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, error_model="numpy")
+def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
+    """Integrate one point (a row of parameters) from y0 over ``theta``: the adaptive DOP853
+    loop with scipy's step-size control (exponent 1/8, factors 0.2 to 10, no growth right
+    after a rejection). Where a step is long against the stiff mode of Eq. 23 (h |J| > 1) it
+    ends on the next grid point instead of interpolating to it: the continuous extension is
+    not controlled by the error estimate and errs there by up to 1e-7 (the step's ends do
+    not)."""
+    t_end = theta[theta.size - 1]
+    y = y0.copy()
+    ynew, tmp, work, g = np.empty(2), np.empty(2), np.empty(2), np.empty(4)
+    K = np.empty((N_STAGES_EXTENDED, 2))
+    F = np.empty((N_DENSE, 2))
+    k_out = _start(p, y, theta, log_c0, log_c1, g, res, work)
+    t = 0.0
+    K[0, 0], K[0, 1] = _rates(p, y[0], y[1])
+    scale = max(abs(K[0, 0]), abs(K[0, 1]), 1e-300)
+    h = min(t_end, 1e-2 * tol ** 0.125 / scale) if t_end > 0 else 0.0
+    steps = 0
+    rejected = False
+    while t < t_end:
+        if steps >= max_steps:
+            res[R_STATUS] = ST_BUDGET
+            break
+        steps += 1
+        h = min(h, t_end - t)
+        if k_out < theta.size and theta[k_out] < t + h and h * _fast_rate(p, y) > 1.0:
+            h = theta[k_out] - t  # the continuous extension is poor across a stiff step
+        err = _step(p, y, h, tol, K, ynew, tmp)
+        if not err <= 1.0:  # too large, or not finite
+            h *= max(0.2, 0.9 * err ** -0.125) if math.isfinite(err) else 0.2
+            rejected = True
+            continue
+        k_out, t, stop = _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0,
+                                 log_c1, tmp, work)
+        y[0], y[1] = ynew[0], ynew[1]
+        K[0, 0], K[0, 1] = K[N_STAGES, 0], K[N_STAGES, 1]
+        if stop:
+            break
+        grow = 10.0 if err == 0.0 else min(10.0, 0.9 * err ** -0.125)
+        h *= min(grow, 1.0) if rejected else grow
+        rejected = False
+    _finish(p, y, t, steps, k_out, log_c0, log_c1, res)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
 def integrate_batch(params, states0, theta, tol, max_steps, log_c0, log_c1, results):
     """Integrate every row of ``params`` (see the P_* layout) on ``theta``, in parallel."""
     for k in prange(params.shape[0]):
         _solve_point(params[k], states0[k], theta, tol, max_steps, log_c0[k], log_c1[k],
                      results[k])
+
+
+@njit(cache=True, error_model="numpy")
+def log_mass_rates(params, log_c0, log_c1):
+    """:func:`log_mass_rate` for every row of ``params``."""
+    out = np.empty(params.shape[0])
+    for k in range(params.shape[0]):
+        out[k] = log_mass_rate(params[k], log_c0[k], log_c1[k])
+    return out

@@ -66,23 +66,30 @@ STATUS = ("success", "dispersed", "stopped: overflow", "stopped early")
 #: Methods by code in the ``method`` variable.
 METHOD_CODES = ("batch-moments", "analytic", "moments", "qmom", "discrete", "kmc")
 _ZOOM_POINTS = 257
-#: The compiled integrator holds each step's error to rtol x this: the global error of C1 over
-#: θ to 1e4 is then below rtol for the median point and below 10 rtol for 99 % of random
-#: ν = 1 points (benchmarks/bench_sweep.py); per-step control at rtol itself gave 40 rtol.
-LOCAL_TOLERANCE = 0.01
+#: The compiled integrator holds each step's error to rtol x this. With DOP853 in the log
+#: variables (and stiff steps ending on grid points) per-step control at rtol itself leaves a
+#: global error of C1 over θ to 1e4 of about rtol/40 for the median point and below rtol for
+#: 99 % of random ν = 1 points (benchmarks/bench_sweep.py); the 5(4) pair needed rtol/100.
+LOCAL_TOLERANCE = 1.0
 #: An interior maximum of C0 counts where it stands above both ends by this much in ln C0;
 #: otherwise C0 rises to a plateau (or falls from the start) and the maximum is at an end.
 PLATEAU = 1e-7
 
 
-def largest_cluster_number(log_start: float, log_end: float, theta_end: float,
-                           log_interior: float = -math.inf, theta_interior: float = math.nan):
-    """(max C0, θ of it) from ln C0 at both ends of [0, θ_end] and at an interior maximum."""
-    log_ends = max(log_start, log_end)
-    if log_interior > log_ends + PLATEAU:
-        return math.exp(log_interior), theta_interior
-    return (math.exp(log_start), 0.0) if log_start >= log_end else (math.exp(log_end),
-                                                                     theta_end)
+def largest_cluster_number(log_start, log_end, theta_end, log_interior=-math.inf,
+                           theta_interior=math.nan):
+    """(max C0, θ of it) from ln C0 at both ends of [0, θ_end] and at an interior maximum
+    (scalars or arrays of points)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        log_start, log_end = np.asarray(log_start, float), np.asarray(log_end, float)
+        log_interior = np.asarray(log_interior, float)
+        interior = log_interior > np.maximum(log_start, log_end) + PLATEAU
+        start = log_start >= log_end
+        value = np.exp(np.where(interior, log_interior, np.where(start, log_start, log_end)))
+        where = np.where(interior, theta_interior, np.where(start, 0.0, theta_end))
+    if value.ndim == 0:
+        return float(value), float(where)
+    return value, where
 
 
 def initial_rates(model: MixingModel) -> dict[str, float]:
@@ -111,57 +118,83 @@ def default_theta_min(models: MixingModel | Sequence[MixingModel]) -> float:
     return 10.0 ** math.floor(math.log10(0.05 / fastest) + 1e-9)
 
 
-def _s_final(model: MixingModel) -> float:
-    """The θ → ∞ mixing effectiveness: min(C1_0, 1), all of C1_0 without attachment."""
-    if not model.detachment:
-        return 0.0
-    return model.c10 if not model.attachment else min(model.c10, 1.0)
+#: Fields of a model read by the compiled integrator, in the columns of :func:`_model_table`.
+_TABLE = ("nu", "lam", "alpha_eff", "beta_eff", "c00", "c10", "attachment", "detachment")
+
+
+def _model_table(models: Sequence[MixingModel]) -> dict[str, np.ndarray]:
+    """The fields of :data:`_TABLE` as arrays over the models (one pass over the objects)."""
+    rows = np.array([tuple(getattr(m, f) for f in _TABLE) for m in models],
+                    dtype=float).reshape(len(models), len(_TABLE))
+    table = {name: rows[:, k] for k, name in enumerate(_TABLE)}
+    table["attachment"] = table["attachment"] > 0
+    table["detachment"] = table["detachment"] > 0
+    return table
+
+
+def _params_table(table: dict, target_S: float) -> np.ndarray:
+    """Parameter rows of the compiled integrator (the P_* layout), one per model."""
+    from . import _batch_numba as nb
+
+    c10, att, det = table["c10"], table["attachment"], table["detachment"]
+    rows = np.zeros((c10.size, nb.N_PARAMS))
+    rows[:, nb.P_B], rows[:, nb.P_A], rows[:, nb.P_C10] = (table["beta_eff"],
+                                                           table["alpha_eff"], c10)
+    rows[:, nb.P_ATT], rows[:, nb.P_DET] = att, det
+    rows[:, nb.P_NU], rows[:, nb.P_LAM] = table["nu"], table["lam"]
+    rows[:, nb.P_MODE] = np.select(
+        [~det, ~att, c10 == 1.0, c10 < 1.0],
+        [nb.MODE_CONSTANT, nb.MODE_LINEAR, nb.MODE_UNIT, nb.MODE_DISPERSING],
+        nb.MODE_SATURATING)
+    # I_d, where C1 reaches 0 for lam = 0 (numerics.log_moments.dispersal_integral)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        i_d = np.where(att, -np.log1p(-np.minimum(c10, 1.0)), c10)
+        gap = c10 - target_S
+        # above C1_0 the target is never reached (NaN never crosses); at C1_0, at dispersal
+        rows[:, nb.P_LTARGET] = np.where(gap > 0, np.log(np.maximum(gap, 1e-300)),
+                                         np.where(gap == 0, -np.inf, np.nan))
+    rows[:, nb.P_ID] = np.where(det & (table["lam"] == 0) & (~att | (c10 < 1.0)), i_d, -1.0)
+    return rows
 
 
 def _params_row(model: MixingModel, target_S: float) -> np.ndarray:
-    from . import _batch_numba as nb
-    from . import analytic
-
-    row = np.zeros(nb.N_PARAMS)
-    row[nb.P_B], row[nb.P_A], row[nb.P_C10] = model.beta_eff, model.alpha_eff, model.c10
-    row[nb.P_ATT], row[nb.P_DET] = float(model.attachment), float(model.detachment)
-    row[nb.P_NU], row[nb.P_LAM] = model.nu, model.lam
-    if not model.detachment:
-        mode = nb.MODE_CONSTANT
-    elif not model.attachment:
-        mode = nb.MODE_LINEAR
-    elif model.c10 == 1.0:
-        mode = nb.MODE_UNIT
-    else:
-        mode = nb.MODE_DISPERSING if model.c10 < 1.0 else nb.MODE_SATURATING
-    row[nb.P_MODE] = mode
-    i_d = analytic.dispersal_integral(model) if model.lam == 0 else None
-    row[nb.P_ID] = -1.0 if i_d is None else i_d
-    gap = model.c10 - target_S
-    # above C1_0 the target is never reached (NaN never crosses); at C1_0, at dispersal
-    row[nb.P_LTARGET] = math.log(gap) if gap > 0 else (-math.inf if gap == 0 else math.nan)
-    return row
+    return _params_table(_model_table([model]), target_S)[0]
 
 
-def tail_law(rate_end: float, rate_tenth: float, theta_end: float) -> tuple[float, float]:
+def tail_law(rate_end, rate_tenth, theta_end):
     r"""(exponent, rate) of the tail of :math:`C^{(1)}` from :math:`k = -d\ln C^{(1)}/d\theta`
-    at θ_end and θ_end/10: a power law where k fell more than :math:`\sqrt{10}`-fold over the
-    decade (exponent :math:`-\theta k`, rate NaN), an exponential otherwise (rate k,
-    exponent NaN); both NaN where C1 does not decay (it levels off where C1_0 > 1):
-    :math:`\theta k < 10^{-3}` at the end, less than 0.1 % per e-fold of θ."""
-    if not (rate_end > 0 and rate_tenth > 0 and theta_end > 0) or theta_end * rate_end < 1e-3:
-        return math.nan, math.nan
-    if rate_end / rate_tenth < 10 ** -0.5:
-        return -theta_end * rate_end, math.nan
-    return math.nan, rate_end
+    at θ_end and θ_end/10 (scalars or arrays of points): a power law where k fell more than
+    :math:`\sqrt{10}`-fold over the decade (exponent :math:`-\theta k`, rate NaN), an
+    exponential otherwise (rate k, exponent NaN); both NaN where C1 does not decay (it levels
+    off where C1_0 > 1): :math:`\theta k < 10^{-3}` at the end, less than 0.1 % per e-fold
+    of θ."""
+    k, k10, t = (np.asarray(v, float) for v in (rate_end, rate_tenth, theta_end))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        decays = (k > 0) & (k10 > 0) & (t > 0) & (t * k >= 1e-3)
+        power = decays & (k / k10 < 10 ** -0.5)
+        exponent = np.where(power, -t * k, np.nan)
+        rate = np.where(decays & ~power, k, np.nan)
+    if exponent.ndim == 0:
+        return float(exponent), float(rate)
+    return exponent, rate
 
 
-def _mixing_status(model, t_mix, horizon, stopped, target_S) -> int:
-    if math.isfinite(t_mix):
-        return 1 if horizon is not None and math.isfinite(horizon) and t_mix > horizon else 0
-    if target_S >= _s_final(model) and not (target_S == model.c10 and model.c10 < 1):
-        return 3
-    return 4 if stopped else 2
+def mixing_status(mixing_time, horizon, status, c10, attachment, detachment, target_S):
+    """``mixing_status`` codes (:data:`MIXING_STATUS`), for scalars or arrays of points.
+
+    The θ → ∞ mixing effectiveness is min(C1_0, 1), all of C1_0 without attachment, 0
+    without detachment: a target at or above it is never reached (except S = C1_0 < 1,
+    reached when the mass disperses)."""
+    c10, attachment, detachment = (np.asarray(v) for v in (c10, attachment, detachment))
+    s_final = np.where(~detachment, 0.0, np.where(attachment, np.minimum(c10, 1.0), c10))
+    with np.errstate(invalid="ignore"):
+        reached = np.isfinite(mixing_time)
+        late = reached & np.isfinite(np.asarray(horizon, float)) & (
+            np.asarray(mixing_time, float) > np.asarray(horizon, float))
+        never = (target_S >= s_final) & ~((target_S == c10) & (c10 < 1))
+        stopped = np.isin(status, (2, 3))
+    return np.where(reached, np.where(late, 1, 0),
+                    np.where(never, 3, np.where(stopped, 4, 2))).astype(np.int8)
 
 
 def _empty_point(n_theta: int) -> dict:
@@ -174,9 +207,9 @@ def _empty_point(n_theta: int) -> dict:
 def _finish_point(model, out, rate_end, rate_tenth, target_S):
     """Tail law, end values and mixing status from the log moments at the end."""
     out["tail_exponent"], out["tail_rate"] = tail_law(rate_end, rate_tenth, out["theta_end"])
-    stopped = out["status"] in (2, 3)
-    out["mixing_status"] = _mixing_status(model, out["mixing_time"], out["horizon"], stopped,
-                                          target_S)
+    out["mixing_status"] = int(mixing_status(
+        out["mixing_time"], out["horizon"], out["status"], model.c10, model.attachment,
+        model.detachment, target_S))
 
 
 # --- the ν = 0 closed forms ----------------------------------------------------------------
@@ -499,64 +532,93 @@ def solve_batch(models: Sequence[MixingModel], theta, *, method: str = "auto",
     if max_steps < 1:
         raise ParameterError("max_steps must be >= 1")
     routes = [_route(m, method) for m in models]
-    points: list[dict | None] = [None] * len(models)
-    batch_idx = [i for i, r in enumerate(routes) if r == "batch-moments"]
+    cols = _columns(len(models), theta.size)
+    batch_idx = np.array([i for i, r in enumerate(routes) if r == "batch-moments"], dtype=int)
     fallbacks = 0
-    if batch_idx:
-        from . import _batch_numba as nb
-
-        params = np.array([_params_row(models[i], target_S) for i in batch_idx])
-        states0 = np.array([[math.log(models[i].c00),
-                             0.0 if models[i].lam == 0 else math.log(models[i].c10)]
-                            for i in batch_idx])
-        lc0 = np.empty((len(batch_idx), theta.size))
-        lc1 = np.empty_like(lc0)
-        info = np.empty((len(batch_idx), nb.N_RESULTS))
-        nb.integrate_batch(params, states0, theta, float(rtol) * LOCAL_TOLERANCE,
-                           int(max_steps), lc0, lc1, info)
-        for j, i in enumerate(batch_idx):
-            m, r = models[i], info[j]
-            if r[nb.R_STATUS] == nb.ST_BUDGET:
-                points[i] = solution_measures(m, theta, "moments", target_S)
-                fallbacks += 1
-                continue
-            out = _empty_point(theta.size)
-            out.update(log_c0=lc0[j], log_c1=lc1[j], status=int(r[nb.R_STATUS]),
-                       steps=int(r[nb.R_STEPS]), method=0)
-            out["mixing_time"], out["horizon"] = r[nb.R_MIXING], r[nb.R_HORIZON]
-            out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
-                states0[j, 0], r[nb.R_LC0_END], r[nb.R_THETA_END], r[nb.R_LOG_C0_MAX],
-                r[nb.R_THETA_C0_MAX])
-            out["theta_end"], out["dispersal_time"] = r[nb.R_THETA_END], r[nb.R_DISPERSAL]
-            rate_end = rate_tenth = math.nan
-            if out["status"] == nb.ST_DISPERSED:
-                out["intensity_end"] = out["scale_end"] = 0.0
-            else:
-                with np.errstate(over="ignore", under="ignore"):
-                    out["intensity_end"] = math.exp(min(r[nb.R_LC1_END], 709.0))
-                    out["scale_end"] = math.exp(min(r[nb.R_LC1_END] - r[nb.R_LC0_END],
-                                                    709.0)) / m.cavg0
-                if out["status"] == nb.ST_SUCCESS:
-                    rate_end = -nb.log_mass_rate(params[j], r[nb.R_LC0_END], r[nb.R_LC1_END])
-                    rate_tenth = -nb.log_mass_rate(params[j], r[nb.R_LC0_TENTH],
-                                                   r[nb.R_LC1_TENTH])
-            _finish_point(m, out, rate_end, rate_tenth, target_S)
-            points[i] = out
+    if batch_idx.size:
+        part, budget = _moment_points([models[i] for i in batch_idx], theta, rtol, target_S,
+                                      max_steps)
+        _put(cols, batch_idx, part)
+        for j in budget:  # a stiff corner: the scalar solver
+            i = int(batch_idx[j])
+            _put(cols, i, solution_measures(models[i], theta, "moments", target_S))
+        fallbacks = len(budget)
     for i, route in enumerate(routes):
         if route == "analytic":
-            points[i] = _closed_form_point(models[i], theta, target_S, second_moment, rtol)
+            _put(cols, i, _closed_form_point(models[i], theta, target_S, second_moment, rtol))
         elif route == "solver":
-            points[i] = solution_measures(models[i], theta, method, target_S, **options)
-    return _to_dataset(models, theta, points, method=method, rtol=rtol, target_S=target_S,
+            _put(cols, i, solution_measures(models[i], theta, method, target_S, **options))
+    return _to_dataset(models, theta, cols, method=method, rtol=rtol, target_S=target_S,
                        fallbacks=fallbacks)
 
 
-def _to_dataset(models, theta, points, **attrs):
+def _moment_points(models, theta, rtol, target_S, max_steps):
+    """The compiled integrator over ``models``: the columns of their points (see
+    :func:`_columns`) and the positions whose step budget ran out."""
+    from . import _batch_numba as nb
+
+    table = _model_table(models)
+    params = _params_table(table, target_S)
+    states0 = np.column_stack([np.log(table["c00"]),
+                               np.where(table["lam"] == 0, 0.0, np.log(table["c10"]))])
+    n = len(models)
+    lc0, lc1 = np.empty((n, theta.size)), np.empty((n, theta.size))
+    info = np.empty((n, nb.N_RESULTS))
+    nb.integrate_batch(params, states0, theta, float(rtol) * LOCAL_TOLERANCE, int(max_steps),
+                       lc0, lc1, info)
+    r = info.T
+    status = r[nb.R_STATUS].astype(np.int8)
+    part = {"log_c0": lc0, "log_c1": lc1, "status": status, "steps": r[nb.R_STEPS],
+            "method": 0, "mixing_time": r[nb.R_MIXING], "horizon": r[nb.R_HORIZON],
+            "theta_end": r[nb.R_THETA_END], "dispersal_time": r[nb.R_DISPERSAL]}
+    part["clusters_max"], part["theta_clusters_max"] = largest_cluster_number(
+        np.log(table["c00"]), r[nb.R_LC0_END], r[nb.R_THETA_END], r[nb.R_LOG_C0_MAX],
+        r[nb.R_THETA_C0_MAX])
+    dispersed, success = status == nb.ST_DISPERSED, status == nb.ST_SUCCESS
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        part["intensity_end"] = np.where(dispersed, 0.0,
+                                         np.exp(np.minimum(r[nb.R_LC1_END], 709.0)))
+        part["scale_end"] = np.where(dispersed, 0.0, np.exp(np.minimum(
+            r[nb.R_LC1_END] - r[nb.R_LC0_END], 709.0)) * table["c00"] / table["c10"])
+        rate_end = np.where(success, -nb.log_mass_rates(params, r[nb.R_LC0_END],
+                                                         r[nb.R_LC1_END]), np.nan)
+        rate_tenth = np.where(success, -nb.log_mass_rates(params, r[nb.R_LC0_TENTH],
+                                                           r[nb.R_LC1_TENTH]), np.nan)
+    part["tail_exponent"], part["tail_rate"] = tail_law(rate_end, rate_tenth,
+                                                        part["theta_end"])
+    part["mixing_status"] = mixing_status(part["mixing_time"], part["horizon"], status,
+                                          table["c10"], table["attachment"],
+                                          table["detachment"], target_S)
+    return part, np.nonzero(status == nb.ST_BUDGET)[0]
+
+
+def _columns(n: int, n_theta: int) -> dict:
+    """Empty columns of a batch of n points: grid rows, measures and codes."""
+    cols = {m: np.full(n, math.nan) for m in MEASURES}
+    cols.update(log_c0=np.full((n, n_theta), math.nan), log_c1=np.full((n, n_theta), math.nan),
+                C2=None, status=np.zeros(n, np.int8), mixing_status=np.zeros(n, np.int8),
+                method=np.zeros(n, np.int8), steps=np.zeros(n, np.int64))
+    return cols
+
+
+def _put(cols: dict, index, part: dict) -> None:
+    """Write one point's results (or arrays over the points ``index``) into ``cols``."""
+    for key, value in part.items():
+        if key not in cols:
+            continue  # e.g. the solved result of solution_measures
+        if key == "C2":
+            if value is None:
+                continue
+            if cols["C2"] is None:
+                cols["C2"] = np.full(cols["log_c0"].shape, math.nan)
+        cols[key][index] = value
+
+
+def _to_dataset(models, theta, cols, **attrs):
     import xarray as xr
 
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-        lc0 = np.array([p["log_c0"] for p in points])
-        lc1 = np.array([p["log_c1"] for p in points])
+        lc0, lc1 = cols["log_c0"], cols["log_c1"]
         C0, C1 = np.exp(lc0), np.exp(lc1)
         c10 = np.array([m.c10 for m in models])[:, None]
         cavg0 = np.array([m.cavg0 for m in models])[:, None]
@@ -564,19 +626,17 @@ def _to_dataset(models, theta, points, **attrs):
     data = {"C0": (("point", "theta"), C0), "C1": (("point", "theta"), C1),
             "S": (("point", "theta"), c10 - C1), "Cavg": (("point", "theta"), cavg),
             "Cavg_norm": (("point", "theta"), cavg / cavg0)}
-    if any(p["C2"] is not None for p in points):
-        c2 = np.array([p["C2"] if p["C2"] is not None else np.full(theta.size, np.nan)
-                       for p in points])
-        data["C2"] = (("point", "theta"), c2, {"note": "NaN where C2 does not close (nu != 0) "
-                                                       "or was not computed"})
+    if cols["C2"] is not None:
+        data["C2"] = (("point", "theta"), cols["C2"],
+                      {"note": "NaN where C2 does not close (nu != 0) or was not computed"})
     for name in MEASURES:
-        data[name] = ("point", np.array([p[name] for p in points], dtype=float))
+        data[name] = ("point", cols[name].astype(float))
     for name, meanings in (("status", STATUS), ("mixing_status", MIXING_STATUS),
                            ("method", METHOD_CODES)):
-        data[name] = ("point", np.array([p[name] for p in points], dtype=np.int8),
+        data[name] = ("point", cols[name].astype(np.int8),
                       {"flag_values": list(range(len(meanings))),
                        "flag_meanings": "; ".join(meanings)})
-    data["steps"] = ("point", np.array([p["steps"] for p in points], dtype=np.int64))
+    data["steps"] = ("point", cols["steps"].astype(np.int64))
     ds = xr.Dataset(data, coords={"point": np.arange(len(models)), "theta": theta})
     ds.attrs.update({k: v for k, v in attrs.items() if v is not None})
     return ds
