@@ -319,43 +319,18 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     xarray.Dataset
         One variable per measure and code, dims = the swept parameters, attrs = the settings.
     """
-    import xarray as xr
     from tqdm.auto import tqdm
 
     say = report or log.info
-    if not isinstance(base, MixingModel):
-        raise ParameterError("base must be a MixingModel")
-    if not axes:
-        raise ParameterError("give at least one parameter axis to sweep")
-    if not 0 < target_S <= 1.0:
-        raise ParameterError(f"target S must lie in (0, 1], got {target_S}")
-    if chunk_size is not None and chunk_size < 1:
-        raise ParameterError("chunk size must be >= 1")
-    if retries < 0:
-        raise ParameterError("retries must be >= 0")
-    if not 1e-14 <= rtol < 1e-2:
-        raise ParameterError(f"rtol must lie in [1e-14, 0.01), got {rtol}")
-    if resume and output is None:
-        raise ParameterError("--resume needs the store to complete (-o map.zarr)")
-    names = list(axes)
-    for n in names:
-        if n not in _SWEEPABLE:
-            raise ParameterError(f"cannot sweep {n!r}")
-    values = [np.asarray(axes[n], dtype=float) for n in names]
-    # validate every value before distributing work: errors name the parameter at once
-    for n, v in zip(names, values, strict=True):
-        if n == "daughters" and np.any(v != np.round(v)):
-            raise ParameterError(f"daughters must be integers, got {v[v != np.round(v)][0]}")
-        for x in v:
-            base.with_(**_changes([n], [x]))
+    names, values = _checked_axes(base, axes, target_S, chunk_size, retries, rtol, resume,
+                                  output)
     if theta_min is None:
         theta_min = min(default_theta_min(_corners(base, names, values)), 1e-3 * theta_max)
     theta = theta_grid(theta_max, points, log=True, theta_min=theta_min)
     shape = tuple(v.size for v in values)
-    n_points = int(np.prod(shape))
     n_workers = 1 if scheduler == "serial" else (workers or os.cpu_count() or 1)
     if chunk_size is None:
-        chunk_size = max(1, min(4096, math.ceil(n_points / (4 * n_workers))))
+        chunk_size = max(1, min(4096, math.ceil(int(np.prod(shape)) / (4 * n_workers))))
     block = block_shape(shape, chunk_size)
     regions = list(_blocks(shape, block))
     base_kw = base.to_dict()
@@ -370,21 +345,10 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     arrays.update({c: np.full(shape, -1, dtype=np.int8) for c in CODES})
     store = None
     if output is not None:
-        if not str(output).endswith(".zarr"):
-            raise ParameterError(f"chunked output goes to a Zarr store (.zarr), got {output}")
         store = _Store(output, names, values, block, len(regions), settings, resume)
-    todo = list(range(len(regions)))
-    if store is not None and store.done.any():
-        skipped = [i for i in todo if store.done[i]]
-        todo = [i for i in todo if not store.done[i]]
-        say(f"resume: skipping {len(skipped)} of {len(regions)} finished chunks "
-            f"({_ranges(skipped)}); computing {len(todo)}")
-        for i in skipped:
-            for name in arrays:
-                arrays[name][regions[i]] = store.group[name][regions[i]]
+    todo = _resume_todo(store, regions, arrays, say)
     bar = tqdm(total=sum(_size(regions[i]) for i in todo), desc="parameter map", unit="point",
                disable=None if progress is None else not progress, leave=False)
-
     terminate = _Terminate()
 
     def store_chunk(index, result):
@@ -402,26 +366,9 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
 
     try:
         with terminate:
-            if scheduler == "serial":
-                for i in todo:
-                    store_chunk(i, _evaluate_block(*task(i)))
-            elif scheduler == "processes":
-                pool = ProcessPoolExecutor(max_workers=n_workers)
-                try:
-                    futs = {pool.submit(_evaluate_block, *task(i), threads=1): i for i in todo}
-                    for fut in local_as_completed(futs):
-                        store_chunk(futs[fut], fut.result())
-                finally:
-                    pool.shutdown(wait=False, cancel_futures=True)
-            else:
-                _run_dask(scheduler, workers, todo, task, store_chunk, retries, say)
+            _run_chunks(scheduler, n_workers, workers, todo, task, store_chunk, retries, say)
     except KeyboardInterrupt:
-        if store is not None:
-            if store.discard_if_empty():
-                say(f"interrupted before the first chunk: removed {store.path}")
-            else:
-                say(f"interrupted: {int(store.done.sum())} of {len(regions)} chunks are in "
-                    f"{store.path}; complete it with --resume")
+        _interrupted(store, len(regions), say)
         raise
     except Exception:
         if store is not None:
@@ -429,6 +376,90 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
         raise
     finally:
         bar.close()
+    ds = _map_dataset(names, values, arrays, settings)
+    if store is not None:
+        store.finish()
+    return ds
+
+
+def _checked_axes(base, axes, target_S, chunk_size, retries, rtol, resume, output):
+    """The swept names and their values, every argument and value validated before any work
+    is distributed (errors name the parameter at once)."""
+    if not isinstance(base, MixingModel):
+        raise ParameterError("base must be a MixingModel")
+    if not axes:
+        raise ParameterError("give at least one parameter axis to sweep")
+    if not 0 < target_S <= 1.0:
+        raise ParameterError(f"target S must lie in (0, 1], got {target_S}")
+    if chunk_size is not None and chunk_size < 1:
+        raise ParameterError("chunk size must be >= 1")
+    if retries < 0:
+        raise ParameterError("retries must be >= 0")
+    if not 1e-14 <= rtol < 1e-2:
+        raise ParameterError(f"rtol must lie in [1e-14, 0.01), got {rtol}")
+    if resume and output is None:
+        raise ParameterError("--resume needs the store to complete (-o map.zarr)")
+    if output is not None and not str(output).endswith(".zarr"):
+        raise ParameterError(f"chunked output goes to a Zarr store (.zarr), got {output}")
+    names = list(axes)
+    for n in names:
+        if n not in _SWEEPABLE:
+            raise ParameterError(f"cannot sweep {n!r}")
+    values = [np.asarray(axes[n], dtype=float) for n in names]
+    for n, v in zip(names, values, strict=True):
+        if n == "daughters" and np.any(v != np.round(v)):
+            raise ParameterError(f"daughters must be integers, got {v[v != np.round(v)][0]}")
+        for x in v:
+            base.with_(**_changes([n], [x]))
+    return names, values
+
+
+def _resume_todo(store, regions, arrays, say) -> list[int]:
+    """The chunks still to compute; a resumed store's finished chunks are read into arrays."""
+    todo = list(range(len(regions)))
+    if store is None or not store.done.any():
+        return todo
+    skipped = [i for i in todo if store.done[i]]
+    todo = [i for i in todo if not store.done[i]]
+    say(f"resume: skipping {len(skipped)} of {len(regions)} finished chunks "
+        f"({_ranges(skipped)}); computing {len(todo)}")
+    for i in skipped:
+        for name in arrays:
+            arrays[name][regions[i]] = store.group[name][regions[i]]
+    return todo
+
+
+def _run_chunks(scheduler, n_workers, workers, todo, task, store_chunk, retries, say):
+    """Run the chunks ``todo`` serially, on local processes or on Dask."""
+    if scheduler == "serial":
+        for i in todo:
+            store_chunk(i, _evaluate_block(*task(i)))
+    elif scheduler == "processes":
+        pool = ProcessPoolExecutor(max_workers=n_workers)
+        try:
+            futs = {pool.submit(_evaluate_block, *task(i), threads=1): i for i in todo}
+            for fut in local_as_completed(futs):
+                store_chunk(futs[fut], fut.result())
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+    else:
+        _run_dask(scheduler, workers, todo, task, store_chunk, retries, say)
+
+
+def _interrupted(store, n_chunks, say):
+    """A signal: keep a store that holds a finished chunk (marked incomplete), else remove it."""
+    if store is None:
+        return
+    if store.discard_if_empty():
+        say(f"interrupted before the first chunk: removed {store.path}")
+    else:
+        say(f"interrupted: {int(store.done.sum())} of {n_chunks} chunks are in "
+            f"{store.path}; complete it with --resume")
+
+
+def _map_dataset(names, values, arrays, settings):
+    import xarray as xr
+
     data = {m: (names, arrays[m]) for m in MEASURES}
     for c, meanings in CODES.items():
         data[c] = (names, arrays[c], {"flag_values": list(range(len(meanings))),
@@ -437,8 +468,6 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     ds.attrs.update({f"base_{k}": v for k, v in settings["base"].items()})
     ds.attrs.update({k: settings[k] for k in ("theta_max", "theta_min", "points", "method",
                                               "target_S", "rtol")})
-    if store is not None:
-        store.finish()
     return ds
 
 

@@ -57,8 +57,6 @@ def plot_map(ds, measures=None, path=None):
     curve), with the reason in its legend; each panel's note says why its blank cells are
     blank.
     """
-    from matplotlib.patches import Patch
-
     plt = pyplot()
     if measures is None:
         from ..sweep import MEASURES
@@ -74,68 +72,13 @@ def plot_map(ds, measures=None, path=None):
     status = ds["mixing_status"].values if "mixing_status" in ds else None
     for ax, name in zip(axes.ravel(), measures, strict=False):
         z = np.asarray(ds[name].values, dtype=float)
+        marks = status if name == "mixing_time" else None
         if len(dims) == 1:
-            x = ds[dims[0]].values
-            ax.plot(x, z, "o-")
-            ax.set_xlabel(dims[0])
-            if _is_log(x):
-                ax.set_xscale("log")
-            edges = _edges(x)
-            ax.set_xlim(edges[0], edges[-1])
-            positive = np.isfinite(z) & (z > 0)
-            if name.startswith(_LOG_SCALE) and positive.any():
-                ax.set_yscale("log")
-            if name == "mixing_time" and status is not None:
-                for code, (_, why) in MARKS.items():
-                    hit = status == code
-                    if hit.any():
-                        ax.plot(x[hit], np.where(np.isfinite(z[hit]), z[hit],
-                                                 np.nanmax(z) if np.isfinite(z).any() else 1),
-                                "x", ms=9, label=why)
-                if (status > 0).any():
-                    ax.legend(fontsize=7)
+            _curve_panel(ax, ds[dims[0]].values, z, name, marks, dims[0])
         else:
-            from matplotlib.colors import ListedColormap, LogNorm
-
-            y, x = ds[dims[0]].values, ds[dims[1]].values
-            ex, ey = _edges(x), _edges(y)
-            positive = np.isfinite(z) & (z > 0)
-            norm = LogNorm() if name.startswith(_LOG_SCALE) and positive.any() else None
-            if norm is not None:
-                z = np.where(z > 0, z, np.nan)
-            if np.isfinite(z).any():
-                mesh = ax.pcolormesh(ex, ey, np.ma.masked_invalid(z), norm=norm)
-                fig.colorbar(mesh, ax=ax)
-            if name == "mixing_time" and status is not None:
-                handles = []
-                for code, (hatch, why) in MARKS.items():
-                    hit = status == code
-                    if hit.any():
-                        ax.pcolor(ex, ey, np.ma.masked_where(~hit, hit.astype(float)),
-                                  cmap=ListedColormap(["none"]), hatch=hatch,
-                                  edgecolors="0.2", linewidth=0.0)
-                        handles.append(Patch(facecolor="white", edgecolor="k", hatch=hatch,
-                                             label=why))
-                if handles:
-                    ax.legend(handles=handles, fontsize=7, loc="upper right")
-            for vals, setter in ((x, ax.set_xscale), (y, ax.set_yscale)):
-                if _is_log(vals):
-                    setter("log")
-            ax.set_xlim(ex[0], ex[-1])
-            ax.set_ylim(ey[0], ey[-1])
-            ax.set_xlabel(dims[1])
-            ax.set_ylabel(dims[0])
+            _map_panel(fig, ax, ds[dims[1]].values, ds[dims[0]].values, z, name, marks, dims)
         ax.set_title(TITLES.get(name, name), fontsize=9)
-        raw = np.asarray(ds[name].values, dtype=float)
-        notes = []
-        if (~np.isfinite(raw)).any() and name in BLANK:
-            notes.append(f"{int((~np.isfinite(raw)).sum())} cell(s) {BLANK[name]}")
-        if name.startswith(_LOG_SCALE) and (raw <= 0).any():
-            notes.append(f"{int((raw <= 0).sum())} cell(s) blank: 0 (below 1e-308, or no "
-                         "mass left) on the log scale")
-        if notes:
-            ax.text(0.01, 0.01, "\n".join(notes), fontsize=6.5, transform=ax.transAxes,
-                    va="bottom", ha="left")
+        _blank_note(ax, name, z)
     for ax in axes.ravel()[len(measures):]:
         ax.set_visible(False)
     if path is not None:
@@ -145,3 +88,76 @@ def plot_map(ds, measures=None, path=None):
         fmt = str(path).rsplit(".", 1)[-1] if "." in str(path) else "png"
         save_figure(fig, stem, formats=(fmt,))
     return fig
+
+
+def _curve_panel(ax, x, z, name, status, label):
+    """A measure over one swept parameter; markers where the mixing time is missing."""
+    ax.plot(x, z, "o-")
+    ax.set_xlabel(label)
+    if _is_log(x):
+        ax.set_xscale("log")
+    edges = _edges(x)
+    ax.set_xlim(edges[0], edges[-1])
+    if name.startswith(_LOG_SCALE) and (np.isfinite(z) & (z > 0)).any():
+        ax.set_yscale("log")
+    if status is None:
+        return
+    for code, (_, why) in MARKS.items():
+        hit = status == code
+        if hit.any():
+            top = np.nanmax(z) if np.isfinite(z).any() else 1
+            ax.plot(x[hit], np.where(np.isfinite(z[hit]), z[hit], top), "x", ms=9, label=why)
+    if (status > 0).any():
+        ax.legend(fontsize=7)
+
+
+def _map_panel(fig, ax, x, y, z, name, status, dims):
+    """A heat map over two swept parameters; hatching where the mixing time is missing."""
+    from matplotlib.colors import LogNorm
+
+    ex, ey = _edges(x), _edges(y)
+    norm = LogNorm() if name.startswith(_LOG_SCALE) and (np.isfinite(z) & (z > 0)).any() \
+        else None
+    if norm is not None:
+        z = np.where(z > 0, z, np.nan)
+    if np.isfinite(z).any():
+        mesh = ax.pcolormesh(ex, ey, np.ma.masked_invalid(z), norm=norm)
+        fig.colorbar(mesh, ax=ax)
+    if status is not None:
+        _hatch_status(ax, ex, ey, status)
+    for vals, setter in ((x, ax.set_xscale), (y, ax.set_yscale)):
+        if _is_log(vals):
+            setter("log")
+    ax.set_xlim(ex[0], ex[-1])
+    ax.set_ylim(ey[0], ey[-1])
+    ax.set_xlabel(dims[1])
+    ax.set_ylabel(dims[0])
+
+
+def _hatch_status(ax, ex, ey, status):
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    handles = []
+    for code, (hatch, why) in MARKS.items():
+        hit = status == code
+        if hit.any():
+            ax.pcolor(ex, ey, np.ma.masked_where(~hit, hit.astype(float)),
+                      cmap=ListedColormap(["none"]), hatch=hatch, edgecolors="0.2",
+                      linewidth=0.0)
+            handles.append(Patch(facecolor="white", edgecolor="k", hatch=hatch, label=why))
+    if handles:
+        ax.legend(handles=handles, fontsize=7, loc="upper right")
+
+
+def _blank_note(ax, name, raw):
+    """Say in the panel why its blank cells are blank."""
+    notes = []
+    if (~np.isfinite(raw)).any() and name in BLANK:
+        notes.append(f"{int((~np.isfinite(raw)).sum())} cell(s) {BLANK[name]}")
+    if name.startswith(_LOG_SCALE) and (raw <= 0).any():
+        notes.append(f"{int((raw <= 0).sum())} cell(s) blank: 0 (below 1e-308, or no "
+                     "mass left) on the log scale")
+    if notes:
+        ax.text(0.01, 0.01, "\n".join(notes), fontsize=6.5, transform=ax.transAxes,
+                va="bottom", ha="left")

@@ -325,8 +325,6 @@ def solution_measures(model: MixingModel, theta, method: str = "auto", target_S:
 
 
 def _refined_measures(model, theta, name, target_S, res, options):
-    from ._batch_numba import LOG_OVERFLOW
-
     out = _empty_point(theta.size)
     out["method"] = METHOD_CODES.index(name) if name in METHOD_CODES else len(METHOD_CODES)
     n = res.theta.size
@@ -335,8 +333,7 @@ def _refined_measures(model, theta, name, target_S, res, options):
     if res.C2 is not None:
         out["C2"] = np.full(theta.size, math.nan)
         out["C2"][:n] = res.C2
-    th = res.theta
-    t_stop = float(th[-1])
+    t_stop = float(res.theta[-1])
     out["theta_end"] = t_stop
     out["status"] = {SUCCESS: 0, DISPERSED: 1, STOPPED_OVERFLOW: 2}.get(res.status, 3)
     t_disp = res.dispersal_time
@@ -344,119 +341,16 @@ def _refined_measures(model, theta, name, target_S, res, options):
         out["dispersal_time"] = out["theta_end"] = t_stop = t_disp
     else:
         t_disp = None
-    live = th if t_disp is None else th[th < t_disp]
 
     def run(ts):
         ts = np.unique(np.concatenate([[0.0], ts]))
         r = solve(model, ts, method=name, **options)
         return r.theta, r
 
-    gap = model.c10 - target_S
-    jobs = {}
-    if gap > 0:
-        hit = np.nonzero(res.S >= target_S)[0]
-        if hit.size:
-            jobs["mixing_time"] = ("down", int(hit[0]), lambda r: r.C1 - gap)
-    elif gap == 0 and t_disp is not None:
-        out["mixing_time"] = t_disp
-    cavg_gap = np.log(res.C1[:live.size]) - np.log(res.C0[:live.size]) \
-        if live.size else np.array([])
-    below = np.nonzero(cavg_gap < 0)[0]
-    if below.size:
-        with np.errstate(divide="ignore"):
-            jobs["horizon"] = ("down", int(below[0]),
-                               lambda r: np.log(r.C1) - np.log(r.C0))
-    elif t_disp is not None and live.size:
-        out["horizon"] = t_disp
-    if res.horizon is not None and name in ("moments", "analytic"):
-        jobs.pop("horizon", None)
-        out["horizon"] = res.horizon  # located by the solver's own event or root finding
-    kmax = int(np.argmax(res.C0[:max(live.size, 1)]))
-    log_start = math.log(res.C0[0])
-    log_end = math.log(res.C0[live.size - 1]) if live.size else log_start
-    if t_disp is not None:  # C0 just before the mass is gone
-        ts, r = run(np.array([t_disp * (1 - 1e-13)]))
-        log_end = math.log(r.C0[-1])
-    last = {}  # the right end of a maximum's bracket, where the grid's last point is past it
-    if 0 < kmax < live.size - 1:
-        jobs["clusters_max"] = ("max", kmax, lambda r: np.log(r.C0))
-    elif 0 < kmax == live.size - 1 and t_disp is not None:  # a maximum just before dispersal
-        jobs["clusters_max"] = ("max", kmax, lambda r: np.log(r.C0))
-        last["clusters_max"] = t_disp * (1 - 1e-13)
-    out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
-        log_start, log_end, t_stop)
-    brackets = {}
-    for key, (kind, k, fn) in jobs.items():
-        if k == 0:
-            out[key] = 0.0
-            continue
-        brackets[key] = (th[k - 1], last.get(key, th[min(k + 1, n - 1)]) if kind == "max"
-                         else th[k])
-        if kind == "down":  # the grid's estimate stands if the solver cannot zoom in
-            v0, v1 = fn(res)[k - 1:k + 1]
-            w = v0 / (v0 - v1) if np.isfinite(v1) and v0 != v1 else 1.0
-            out[key] = float(th[k - 1] + w * (th[k] - th[k - 1]))
-        else:
-            out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
-                log_start, log_end, t_stop, math.log(res.C0[k]), float(th[k]))
-    for level in range(3):
-        if not brackets:
-            break
-        grids = {key: np.linspace(lo, hi, _ZOOM_POINTS) for key, (lo, hi) in brackets.items()}
-        ts, r = run(np.concatenate(list(grids.values())))
-        for key in list(brackets):
-            kind, _, fn = jobs[key]
-            g = grids[key]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                vals = np.interp(g, ts, fn(r)) if r.theta.size == ts.size else None
-            if vals is None or not np.all(np.isfinite(vals)):
-                del brackets[key]
-                continue
-            if kind == "down":
-                j = int(np.nonzero(vals <= 0)[0][0]) if np.any(vals <= 0) else g.size - 1
-                j = max(j, 1)
-                if level == 2 or g[j] - g[j - 1] < 1e-15 * g[j]:
-                    v0, v1 = vals[j - 1], vals[j]
-                    w = v0 / (v0 - v1) if v0 != v1 else 1.0
-                    out[key] = float(g[j - 1] + w * (g[j] - g[j - 1]))
-                    del brackets[key]
-                else:
-                    brackets[key] = (g[j - 1], g[j])
-            else:
-                j_max = int(np.argmax(vals))
-                if j_max in (0, g.size - 1):  # no interior maximum: C0 is largest at an end
-                    out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
-                        log_start, log_end, t_stop, float(vals[j_max]), float(g[j_max]))
-                    del brackets[key]
-                    continue
-                j = j_max
-                if level == 2:
-                    # the vertex of the parabola through the three points around the maximum
-                    x, y = g[j - 1:j + 2], vals[j - 1:j + 2]
-                    denom = (y[0] - 2 * y[1] + y[2])
-                    dx = 0.5 * (y[0] - y[2]) / denom if denom < 0 else 0.0
-                    out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
-                        log_start, log_end, t_stop, float(y[1] - 0.25 * (y[0] - y[2]) * dx),
-                        float(x[1] + dx * (x[2] - x[1])))
-                    del brackets[key]
-                else:
-                    brackets[key] = (g[j - 1], g[j + 1])
-    # tail: d ln C1/dθ at θ_end and θ_end/10 by second-order one-sided differences
-    rate_end = rate_tenth = math.nan
-    if t_disp is None and t_stop > 0 and np.log(res.C1[-1]) > -LOG_OVERFLOW:
-        eps = 1e-4
-        pts = np.array([0.1 * t_stop * (1 - 2 * eps), 0.1 * t_stop * (1 - eps), 0.1 * t_stop,
-                        t_stop * (1 - 2 * eps), t_stop * (1 - eps), t_stop])
-        ts, r = run(pts)
-        if r.theta.size == ts.size:
-            with np.errstate(divide="ignore"):
-                lc1 = np.log(np.interp(pts, ts, r.C1))
-            for i, t in ((0, 0.1 * t_stop), (3, t_stop)):
-                d = (3 * lc1[i + 2] - 4 * lc1[i + 1] + lc1[i]) / (2 * eps * t)
-                if i == 0:
-                    rate_tenth = -d
-                else:
-                    rate_end = -d
+    zoom = _Zoom(res, t_stop, t_disp, run)
+    jobs = zoom.jobs(model, name, target_S, out)
+    zoom.refine(jobs, out)
+    rate_end, rate_tenth = _tail_rates(res, t_stop, t_disp, run)
     if t_disp is not None:
         out["intensity_end"], out["scale_end"] = 0.0, 0.0
     else:
@@ -465,6 +359,138 @@ def _refined_measures(model, theta, name, target_S, res, options):
     out["result"] = res
     _finish_point(model, out, rate_end, rate_tenth, target_S)
     return out
+
+
+class _Zoom:
+    """The crossings and the maximum of C0 of one solved result, bracketed on its grid and
+    refined by solving again on :data:`_ZOOM_POINTS` points inside each bracket (twice), then
+    interpolated (a crossing) or fitted by a parabola (the maximum)."""
+
+    def __init__(self, res, t_stop, t_disp, run):
+        self.res, self.t_stop, self.t_disp, self.run = res, t_stop, t_disp, run
+        th = res.theta
+        self.live = th if t_disp is None else th[th < t_disp]
+        self.log_start = math.log(res.C0[0])
+        self.log_end = math.log(res.C0[self.live.size - 1]) if self.live.size else \
+            self.log_start
+        if t_disp is not None:  # C0 just before the mass is gone (if the solver resolves it)
+            _, r = run(np.array([t_disp * (1 - 1e-13)]))
+            if r.C0[-1] > 0:
+                self.log_end = math.log(r.C0[-1])
+        self.last = {}  # a maximum's bracket end where the grid's last point is past it
+
+    def jobs(self, model, name, target_S, out) -> dict:
+        """(kind, grid index, function of a result) per measure to refine; measures that need
+        no refinement are written into ``out``."""
+        res, live, t_disp = self.res, self.live, self.t_disp
+        gap = model.c10 - target_S
+        jobs = {}
+        if gap > 0:
+            hit = np.nonzero(res.S >= target_S)[0]
+            if hit.size:
+                jobs["mixing_time"] = ("down", int(hit[0]), lambda r: r.C1 - gap)
+        elif gap == 0 and t_disp is not None:
+            out["mixing_time"] = t_disp
+        below = np.nonzero(np.log(res.C1[:live.size]) - np.log(res.C0[:live.size]) < 0)[0]
+        if res.horizon is not None and name in ("moments", "analytic"):
+            out["horizon"] = res.horizon  # located by the solver's own event or root finding
+        elif below.size:
+            jobs["horizon"] = ("down", int(below[0]), lambda r: np.log(r.C1) - np.log(r.C0))
+        elif t_disp is not None and live.size:
+            out["horizon"] = t_disp
+        kmax = int(np.argmax(res.C0[:max(live.size, 1)]))
+        if 0 < kmax < live.size - 1 or (0 < kmax == live.size - 1 and t_disp is not None):
+            jobs["clusters_max"] = ("max", kmax, lambda r: np.log(r.C0))
+            if kmax == live.size - 1:  # a maximum just before dispersal
+                self.last["clusters_max"] = t_disp * (1 - 1e-13)
+        self._set_max(out)
+        return jobs
+
+    def _set_max(self, out, log_interior=-math.inf, theta_interior=math.nan):
+        out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
+            self.log_start, self.log_end, self.t_stop, log_interior, theta_interior)
+
+    def refine(self, jobs, out):
+        th, n = self.res.theta, self.res.theta.size
+        brackets = {}
+        for key, (kind, k, fn) in jobs.items():
+            if k == 0:
+                out[key] = 0.0
+                continue
+            hi = self.last.get(key, th[min(k + 1, n - 1)]) if kind == "max" else th[k]
+            brackets[key] = (th[k - 1], hi)
+            if kind == "down":  # the grid's estimate stands if the solver cannot zoom in
+                v0, v1 = fn(self.res)[k - 1:k + 1]
+                w = v0 / (v0 - v1) if np.isfinite(v1) and v0 != v1 else 1.0
+                out[key] = float(th[k - 1] + w * (th[k] - th[k - 1]))
+            else:
+                self._set_max(out, math.log(self.res.C0[k]), float(th[k]))
+        for level in range(3):
+            if not brackets:
+                break
+            grids = {key: np.linspace(lo, hi, _ZOOM_POINTS) for key, (lo, hi) in brackets.items()}
+            ts, r = self.run(np.concatenate(list(grids.values())))
+            for key in list(brackets):
+                kind, _, fn = jobs[key]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    vals = np.interp(grids[key], ts, fn(r)) if r.theta.size == ts.size else None
+                if vals is None or not np.all(np.isfinite(vals)):
+                    new = None
+                elif kind == "down":
+                    new = self._zoom_crossing(key, grids[key], vals, level == 2, out)
+                else:
+                    new = self._zoom_maximum(grids[key], vals, level == 2, out)
+                if new is None:
+                    del brackets[key]
+                else:
+                    brackets[key] = new
+
+    @staticmethod
+    def _zoom_crossing(key, g, vals, final, out):
+        """The next bracket of a crossing, or None once it is located (into out)."""
+        j = max(int(np.nonzero(vals <= 0)[0][0]) if np.any(vals <= 0) else g.size - 1, 1)
+        if final or g[j] - g[j - 1] < 1e-15 * g[j]:
+            v0, v1 = vals[j - 1], vals[j]
+            w = v0 / (v0 - v1) if v0 != v1 else 1.0
+            out[key] = float(g[j - 1] + w * (g[j] - g[j - 1]))
+            return None
+        return g[j - 1], g[j]
+
+    def _zoom_maximum(self, g, vals, final, out):
+        """The next bracket of the maximum of ln C0, or None once it is located (into out)."""
+        j = int(np.argmax(vals))
+        if j in (0, g.size - 1):  # no interior maximum: C0 is largest at an end
+            self._set_max(out, float(vals[j]), float(g[j]))
+            return None
+        if not final:
+            return g[j - 1], g[j + 1]
+        # the vertex of the parabola through the three points around the maximum
+        x, y = g[j - 1:j + 2], vals[j - 1:j + 2]
+        denom = (y[0] - 2 * y[1] + y[2])
+        dx = 0.5 * (y[0] - y[2]) / denom if denom < 0 else 0.0
+        self._set_max(out, float(y[1] - 0.25 * (y[0] - y[2]) * dx),
+                      float(x[1] + dx * (x[2] - x[1])))
+        return None
+
+
+def _tail_rates(res, t_stop, t_disp, run):
+    """-d ln C1/dθ at θ_end and θ_end/10, by second-order one-sided differences over
+    1e-4 θ (NaN after a dispersal or below the float range)."""
+    from ._batch_numba import LOG_OVERFLOW
+
+    if t_disp is not None or t_stop <= 0 or not np.log(res.C1[-1]) > -LOG_OVERFLOW:
+        return math.nan, math.nan
+    eps = 1e-4
+    pts = np.array([0.1 * t_stop * (1 - 2 * eps), 0.1 * t_stop * (1 - eps), 0.1 * t_stop,
+                    t_stop * (1 - 2 * eps), t_stop * (1 - eps), t_stop])
+    ts, r = run(pts)
+    if r.theta.size != ts.size:
+        return math.nan, math.nan
+    with np.errstate(divide="ignore"):
+        lc1 = np.log(np.interp(pts, ts, r.C1))
+    rates = [-(3 * lc1[i + 2] - 4 * lc1[i + 1] + lc1[i]) / (2 * eps * t)
+             for i, t in ((3, t_stop), (0, 0.1 * t_stop))]
+    return rates[0], rates[1]
 
 
 # --- the batch -----------------------------------------------------------------------------
