@@ -49,7 +49,7 @@ def test_sigterm_then_resume_equals_uninterrupted(tmp_path):
     assert proc.poll() is None, "the map finished before it could be interrupted"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 143, err  # 128 + SIGTERM
     assert "complete it with --resume" in err
     before = done_chunks(store)
     assert 3 <= before < 20  # 40 x 25 points in chunks of 2 x 25

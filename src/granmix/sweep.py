@@ -235,23 +235,45 @@ def open_map(path):
 
 
 class _Terminate:
-    """Turn SIGTERM into KeyboardInterrupt for the duration (main thread only), held back
-    while a chunk is being written so that a store never holds half a chunk marked done."""
+    """SIGINT and SIGTERM during a map (main thread only): the store is settled first (kept,
+    marked incomplete, once it holds a finished chunk; removed before that), then the signal
+    goes on to the handler that was installed before (the CLI's, which ends every worker
+    process at once and exits 130/143), or becomes a KeyboardInterrupt. Held back while a
+    chunk is being written, so that a store never holds half a chunk marked done."""
 
-    def __init__(self):
+    def __init__(self, store=None, n_chunks=0, say=log.info):
+        self.store, self.n_chunks, self.say = store, n_chunks, say
         self.holding = False
         self.pending = None
+        self.settled = False
+        self.previous = {}
+
+    def settle(self):
+        """Keep or remove the store, once."""
+        if not self.settled:
+            self.settled = True
+            _interrupted(self.store, self.n_chunks, self.say)
+
+    def _forward(self, signum, frame):
+        self.settle()
+        previous = self.previous.get(signum)
+        if callable(previous) and previous is not signal.default_int_handler:
+            previous(signum, frame)  # the CLI's handler: ends the workers and exits
+        raise KeyboardInterrupt(f"signal {signum}")
 
     def __enter__(self):
-        self.previous = None
+        owner = os.getpid()
         if threading.current_thread() is threading.main_thread():
             def handler(signum, frame):
+                if os.getpid() != owner:  # a forked pool worker: the parent settles the store
+                    os._exit(128 + signum)
                 if self.holding:
                     self.pending = signum
                     return
-                raise KeyboardInterrupt(f"signal {signum}")
+                self._forward(signum, frame)
 
-            self.previous = signal.signal(signal.SIGTERM, handler)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.previous[sig] = signal.signal(sig, handler)
         return self
 
     @contextlib.contextmanager
@@ -262,11 +284,11 @@ class _Terminate:
         finally:
             self.holding = False
         if self.pending is not None:
-            raise KeyboardInterrupt(f"signal {self.pending}")
+            self._forward(self.pending, None)
 
     def __exit__(self, *exc):
-        if self.previous is not None:
-            signal.signal(signal.SIGTERM, self.previous)
+        for sig, previous in self.previous.items():
+            signal.signal(sig, previous)
         return False
 
 
@@ -349,7 +371,7 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     todo = _resume_todo(store, regions, arrays, say)
     bar = tqdm(total=sum(_size(regions[i]) for i in todo), desc="parameter map", unit="point",
                disable=None if progress is None else not progress, leave=False)
-    terminate = _Terminate()
+    terminate = _Terminate(store, len(regions), say)
 
     def store_chunk(index, result):
         region = regions[index]
@@ -368,7 +390,7 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
         with terminate:
             _run_chunks(scheduler, n_workers, workers, todo, task, store_chunk, retries, say)
     except KeyboardInterrupt:
-        _interrupted(store, len(regions), say)
+        terminate.settle()
         raise
     except Exception:
         if store is not None:

@@ -132,6 +132,9 @@ def add_parser(sub):
                    help="csv: one row per theta at full precision; json: columns and metadata")
     o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="write to FILE (atomically) instead of stdout")
+    o.add_argument("--target-s", type=float, default=0.99, metavar="S",
+                   help="mixing effectiveness S that defines the mixing time of the json "
+                        "metadata (found by root finding on the solver, as in granmix map)")
     o.add_argument("--strict", action="store_true",
                    help="exit with status 1 when the result is not a success (a truncated "
                         "grid, an early stop); the output is still written")
@@ -146,15 +149,20 @@ def run(args) -> int:
     else:
         physical.refuse_si_without_physical(args)
         model = model_from_args(args)
-        result = solve(model, theta_from_args(args, model=model), method=args.method,
-                       **options)
+        theta = theta_from_args(args, model=model)
+        result = solve(model, theta, method=args.method, **options)
         columns = result.columns()
     if result.status == "failed":
         raise GranmixError(result.message)
     if args.format == "csv":
         text = io.table_to_csv(columns)
     else:
-        text = io.to_json({"metadata": result.metadata(json_safe=True), "columns": columns})
+        metadata = result.metadata(json_safe=True)
+        if not args.physical:
+            from ..solvers.batch import cli_measures
+
+            metadata.update(cli_measures(model, theta, result, args.target_s, options))
+        text = io.to_json({"metadata": metadata, "columns": columns})
     io.emit(text, args.output)
     report_limits(result)
     return exit_status(result, args.strict)

@@ -32,6 +32,8 @@ import numpy as np
 from numba import njit, prange
 from scipy.integrate._ivp import dop853_coefficients as _dop
 
+from .batch import LOG_OVERFLOW
+
 # Dormand-Prince 8(5,3) (scipy.integrate.DOP853): the twelve stages of a step, its 5th- and
 # 3rd-order error estimates, and the three extra stages and weights of the 7th-order dense
 # output. scipy's own coefficient table, so that the two integrators cannot drift apart.
@@ -60,7 +62,6 @@ MODE_CONSTANT, MODE_LINEAR, MODE_UNIT, MODE_DISPERSING, MODE_SATURATING = range(
 N_RESULTS = 12
 #: Status codes: covered the grid, dispersed, overflowed (C0 > 1e300), step budget spent.
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
-LOG_OVERFLOW = 690.0
 
 
 @njit(cache=True, error_model="numpy")

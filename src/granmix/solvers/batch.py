@@ -71,6 +71,8 @@ _ZOOM_POINTS = 257
 #: global error of C1 over θ to 1e4 of about rtol/40 for the median point and below rtol for
 #: 99 % of random ν = 1 points (benchmarks/bench_sweep.py); the 5(4) pair needed rtol/100.
 LOCAL_TOLERANCE = 1.0
+#: ln C0 where the compiled integrator stops (overflow), and below which ln C1 has no tail.
+LOG_OVERFLOW = 690.0
 #: An interior maximum of C0 counts where it stands above both ends by this much in ln C0;
 #: otherwise C0 rises to a plateau (or falls from the start) and the maximum is at an end.
 PLATEAU = 1e-7
@@ -476,8 +478,6 @@ class _Zoom:
 def _tail_rates(res, t_stop, t_disp, run):
     """-d ln C1/dθ at θ_end and θ_end/10, by second-order one-sided differences over
     1e-4 θ (NaN after a dispersal or below the float range)."""
-    from ._batch_numba import LOG_OVERFLOW
-
     if t_disp is not None or t_stop <= 0 or not np.log(res.C1[-1]) > -LOG_OVERFLOW:
         return math.nan, math.nan
     eps = 1e-4
@@ -491,6 +491,25 @@ def _tail_rates(res, t_stop, t_disp, run):
     rates = [-(3 * lc1[i + 2] - 4 * lc1[i + 1] + lc1[i]) / (2 * eps * t)
              for i, t in ((3, t_stop), (0, 0.1 * t_stop))]
     return rates[0], rates[1]
+
+
+#: Methods whose result can be solved again on finer grids for the measures (deterministic,
+#: and quick enough to run several times).
+_REFINABLE = ("analytic", "moments", "qmom")
+
+
+def cli_measures(model: MixingModel, theta, result, target_S: float, options: dict) -> dict:
+    """The mixing time and the maximum of C0 of one solve, as ``granmix solve`` reports them
+    (found like the map's, by :func:`solution_measures` on the solver itself, not read off
+    the grid); None where missing, and nothing for a method that cannot be refined."""
+    if result.method not in _REFINABLE or not 0 < target_S:
+        return {}
+    m = solution_measures(model, theta, result.method, target_S, result=result, **options)
+    keys = ("mixing_time", "clusters_max", "theta_clusters_max")
+    out = {k: (float(m[k]) if math.isfinite(m[k]) else None) for k in keys}
+    out["mixing_target_S"] = float(target_S)
+    out["mixing_status"] = MIXING_STATUS[m["mixing_status"]]
+    return out
 
 
 # --- the batch -----------------------------------------------------------------------------
