@@ -68,8 +68,9 @@ METHOD_CODES = ("batch-moments", "analytic", "moments", "qmom", "discrete", "kmc
 _ZOOM_POINTS = 257
 #: The compiled integrator holds each step's error to rtol x this. With DOP853 in the log
 #: variables (and stiff steps ending on grid points) per-step control at rtol itself leaves a
-#: global error of C1 over θ to 1e4 of about rtol/40 for the median point and below rtol for
-#: 99 % of random ν = 1 points (benchmarks/bench_sweep.py); the 5(4) pair needed rtol/100.
+#: global error of C1 over θ to 1e4 of about rtol/40 for the median random ν = 1 point and
+#: about rtol for the 99th percentile (benchmarks/bench_sweep.py); the 5(4) pair needed
+#: rtol/100 for that.
 LOCAL_TOLERANCE = 1.0
 #: ln C0 where the compiled integrator stops (overflow), and below which ln C1 has no tail.
 LOG_OVERFLOW = 690.0
