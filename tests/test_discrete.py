@@ -153,7 +153,8 @@ def test_scott_constant_kernel_aggregation():
     c00, alpha = 0.05, 1.0
     m = only("aggregation", alpha=alpha, c00=c00, c10=2 * c00)
     theta = np.array([0.0, 1.0, 5.0, 20.0])
-    r = solve(m, theta, method="discrete", mode="full", max_size=300, rtol=1e-10)
+    r = solve(m, theta, method="discrete", mode="full", max_size=300, rtol=1e-10,
+              atol=1e-13)
     tau = alpha * c00 * theta
     dist = r.distribution
     for k in range(1, 30):
@@ -205,7 +206,8 @@ def test_pure_detachment_death_process(lam):
     n0, c00 = 40, 0.01
     m = only("detachment", lam=lam, c00=c00, c10=n0 * c00)
     theta = np.array([0.0, 0.3, 5.0, 20.0, 30.0])  # λ = 1, θ = 30: C0 = 7e-24 C0_0
-    r = solve(m, theta, method="discrete", mode="full", max_size=n0, rtol=1e-10)
+    r = solve(m, theta, method="discrete", mode="full", max_size=n0, rtol=1e-10,
+              atol=1e-13)
     assert r.success and r.theta.size == theta.size
     sizes = np.arange(2, n0 + 1)
     for k, t in enumerate(theta):
@@ -319,14 +321,24 @@ def test_compiled_drift_matches_numpy(S):
 
 
 @pytest.mark.parametrize("kernel,N,q", [("product", 3, 2.5), ("sum", 3, 0.7),
-                                        ("equal", 4, math.inf)])
-def test_numpy_and_numba_fragment_operators_agree(kernel, N, q):
+                                        ("equal", 4, math.inf), ("product", 2, 30.0),
+                                        ("sum", 20, 0.18)])
+def test_quadrature_fragment_operator_matches_the_sum_over_every_size(kernel, N, q):
+    """Parents above EXACT_PARENT take O(classes) per column (exact ends, graded quadrature);
+    the compiled loop sums the pmf over every fragment size (O(i)): they agree to 1e-9."""
+    from granmix import rates
+    from granmix.solvers.discrete._numba import fragment_matrix
+    from granmix.solvers.discrete.fragments import EXACT_PARENT
+
     m = MixingModel(kernel=kernel, daughters=N, q=q)
-    g = make_grid(3000, exact_max=12, sections_per_doubling=5, max_size=9000)
-    Fa, fa = fragment_operator(g, m, compiled=True)
-    Fb, fb = fragment_operator(g, m, compiled=False)
-    np.testing.assert_allclose(Fb, Fa, rtol=1e-9, atol=1e-14)
-    np.testing.assert_allclose(fb, fa, rtol=1e-9, atol=1e-14)
+    g = make_grid(10000, exact_max=12, sections_per_doubling=5, max_size=40000)
+    assert g.pivots[-1] > 4 * EXACT_PARENT
+    F, free = fragment_operator(g, m)
+    Fa, fa = fragment_matrix(g.pivots, *rates.part_marginals(rates.rates_of(m)))
+    np.testing.assert_allclose(F, Fa, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(free, fa, rtol=1e-9, atol=1e-14)
+    x = g.pivots.astype(float)
+    np.testing.assert_allclose(x @ F + free, x, rtol=1e-13)
 
 
 def test_numpy_and_numba_solves_agree():

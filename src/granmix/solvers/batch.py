@@ -53,7 +53,7 @@ from ..errors import ParameterError
 from ..model import MixingModel
 from ..result import DISPERSED, STOPPED_OVERFLOW, SUCCESS
 from . import choose_method, solve
-from .base import check_theta
+from .base import check_theta, declared_options, validate_options
 
 #: Per-point measures, in output order.
 MEASURES = ("mixing_time", "horizon", "clusters_max", "theta_clusters_max", "intensity_end",
@@ -185,9 +185,9 @@ def tail_law(rate_end, rate_tenth, theta_end):
 def mixing_status(mixing_time, horizon, status, c10, attachment, detachment, target_S):
     """``mixing_status`` codes (:data:`MIXING_STATUS`), for scalars or arrays of points.
 
-    The θ → ∞ mixing effectiveness is min(C1_0, 1), all of C1_0 without attachment, 0
-    without detachment: a target at or above it is never reached (except S = C1_0 < 1,
-    reached when the mass disperses)."""
+    The θ → ∞ mixing effectiveness C1_0 - :func:`granmix.rates.final_intensity` (over arrays)
+    is min(C1_0, 1), all of C1_0 without attachment, 0 without detachment: a target at or
+    above it is never reached (except S = C1_0 < 1, reached when the mass disperses)."""
     c10, attachment, detachment = (np.asarray(v) for v in (c10, attachment, detachment))
     s_final = np.where(~detachment, 0.0, np.where(attachment, np.minimum(c10, 1.0), c10))
     with np.errstate(invalid="ignore"):
@@ -322,6 +322,8 @@ def solution_measures(model: MixingModel, theta, method: str = "auto", target_S:
     """
     theta = check_theta(theta)
     name = choose_method(model) if method == "auto" else method
+    if method == "auto":  # options checked for every candidate: this one takes its own
+        options = declared_options(name, options)
     res = solve(model, theta, method=name, **options) if result is None else result
     with np.errstate(divide="ignore", invalid="ignore"):  # ln 0 = -inf where mass is gone
         return _refined_measures(model, theta, name, target_S, res, options)
@@ -577,6 +579,7 @@ def solve_batch(models: Sequence[MixingModel], theta, *, method: str = "auto",
         raise ParameterError(f"target S must be > 0, got {target_S}")
     if max_steps < 1:
         raise ParameterError("max_steps must be >= 1")
+    options = validate_options(method, options)
     routes = [_route(m, method) for m in models]
     cols = _columns(len(models), theta.size)
     batch_idx = np.array([i for i, r in enumerate(routes) if r == "batch-moments"], dtype=int)
