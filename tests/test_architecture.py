@@ -65,11 +65,9 @@ def test_the_command_starts_without_heavy_modules():
     assert out.stdout.split() == [], f"imported at start: {out.stdout.strip()}"
 
 
-#: Functions still above 15 on main, being split on their owner's branch (the map work).
-#: Any other is a failure; these make the test an expected failure until they are split, and
-#: then it passes. Remove an entry once it is split.
-BEING_SPLIT = {"plotting/sweep.py:plot_map", "sweep.py:parameter_map",
-               "solvers/_batch_numba.py:_solve_point", "solvers/batch.py:_refined_measures"}
+#: Functions allowed above 15 while being split on a branch (none now): any other is a
+#: failure, and a listed one makes the test an expected failure until it is split.
+BEING_SPLIT: set[str] = set()
 
 
 def test_no_function_is_too_complex():
