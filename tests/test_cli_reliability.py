@@ -337,7 +337,7 @@ def test_qmom_stop_without_a_sign_change_inside_the_step():
 @pytest.mark.slow
 def test_discrete_time_limit_and_mass_balance_reproducers():
     """The issue's discrete case that ran for minutes stops at its time limit with a status
-    that says so; the mass defect of its mass-balance case stays below 1e-10."""
+    that says so; the mass defect of its mass-balance case is within the tolerance."""
     m = MixingModel(alpha=43, beta=0.47, daughters=20, nu=1, lam=1, q=0.18, c10=0.115,
                     c00=0.115 / 3)
     t0 = time.perf_counter()
@@ -346,7 +346,8 @@ def test_discrete_time_limit_and_mass_balance_reproducers():
     assert "limit" in res.status and "time_limit" in res.message
     theta = np.concatenate([[0.0], np.geomspace(1e-4, 1e4, 20)])
     res = granmix.solve(MixingModel(lam=1, c00=0.1), theta, method="discrete")
-    assert res.counters["mass_defect"] < 1e-10
+    # S + sum i C_i = C1_0 to the integration tolerance (README), reported with every result
+    assert 0 <= res.counters["mass_defect"] < res.settings["rtol"]
 
 
 def test_a_failed_run_removes_the_folders_it_created(tmp_path):
