@@ -112,6 +112,9 @@ def add_parser(sub):
                    help="csv: one row per theta at full precision; json: columns and metadata")
     o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="write to FILE (atomically) instead of stdout")
+    o.add_argument("--target-s", type=float, default=0.99, metavar="S",
+                   help="mixing effectiveness S that defines the mixing time of the json "
+                        "metadata (found by root finding on the solver, as in granmix map)")
     add_strict_argument(o, "the output is")
     return p
 
@@ -125,15 +128,20 @@ def run(args) -> int:
     else:
         physical.refuse_si_without_physical(args)
         model = model_from_args(args)
-        result = solve(model, theta_from_args(args, model=model), method=args.method,
-                       **options)
+        theta = theta_from_args(args, model=model)
+        result = solve(model, theta, method=args.method, **options)
         columns = result.columns()
     if result.status == "failed":
         raise GranmixError(result.message)
     if args.format == "csv":
         text = io.table_to_csv(columns, missing="")  # never nan or inf: an empty field
     else:
-        text = io.to_json({"metadata": result.metadata(json_safe=True), "columns": columns})
+        metadata = result.metadata(json_safe=True)
+        if not args.physical:
+            from ..solvers.batch import cli_measures
+
+            metadata.update(cli_measures(model, theta, result, args.target_s, options))
+        text = io.to_json({"metadata": metadata, "columns": columns})
     io.emit(text, args.output)
     report_limits(result)
     return exit_status(result, args.strict)
