@@ -39,6 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model import MixingModel
+from ..result import STOPPED_OVERFLOW, SUCCESS
 from ..solvers import choose_method, get_solver, solve
 from .data import model_value
 
@@ -170,26 +171,94 @@ class Prediction:
     status: str = "success"
 
 
+def _model(nu: float, lam: float, values: dict[str, float]) -> MixingModel:
+    return MixingModel(alpha=values["alpha"], beta=values["beta_eff"], daughters=2, nu=nu,
+                       lam=lam, c00=values["c00"], c10=1.0)
+
+
+#: For ν = 1 the relaxation rate of ln C0 near the balance of breakage and aggregation is
+#: :math:`2\sqrt{\alpha (N-1)\beta C^{(1)}} \le 2\sqrt{\alpha (N-1)\beta}` (Eq. 23); an
+#: explicit integrator needs about a fifth of that rate times θ_max in steps. Above this
+#: product the problem is stiff and is solved by the scalar moment solver (LSODA) instead.
+STIFF_SPAN = 3e4
+#: z of each quantity from the moments of :func:`granmix.solve_batch`.
+_BATCH_FIELDS = {"S": "C1", "intensity": "C1", "scale": "Cavg_norm", "clusters": "C0"}
+
+
+def is_stiff(model: MixingModel, theta_max: float) -> bool:
+    """Whether the moment ODEs of ``model`` to ``theta_max`` are stiff (:data:`STIFF_SPAN`)."""
+    return theta_max * 2.0 * math.sqrt(model.alpha_eff * model.beta_eff) > STIFF_SPAN
+
+
 def predict(nu: float, lam: float, values: dict[str, float], t: np.ndarray, quantities,
             method: str, options: dict) -> Prediction:
     r"""Solve the case at times ``t`` (θ = t/τ) and return the fitted variables.
 
     ``values`` holds tau, alpha, beta_eff and c00. Where a solver stops before the last
     θ (QMOM past its horizon, a moment overflow), the points after the stop are predicted
-    as the last computed value and counted in ``held``.
+    as the last computed value and counted in ``held``. The moment ODEs (ν = 1) go through
+    :func:`predict_batch`.
     """
-    model = MixingModel(alpha=values["alpha"], beta=values["beta_eff"], daughters=2, nu=nu,
-                        lam=lam, c00=values["c00"], c10=1.0)
-    theta = np.asarray(t, dtype=float) / values["tau"]
+    if method == "moments":
+        return predict_batch(nu, lam, [values], [t], quantities, method, options)[0]
+    return _predict_one(_model(nu, lam, values), np.asarray(t, dtype=float) / values["tau"],
+                        quantities, method, options)
+
+
+def _predict_one(model, theta, quantities, method, options) -> Prediction:
+    """One solve of :func:`granmix.solve` on ``theta``, with the rows past a stop held."""
     result = solve(model, theta, method=method, **options)
     n = len(result.theta)
     if n == 0:
         raise ParameterError("the solver returned no rows")
-    z = {}
-    for q in quantities:
-        v = np.asarray(model_value(q, result), dtype=float)
-        if n < theta.size:
-            v = np.concatenate([v, np.full(theta.size - n, v[-1])])
-        z[q] = v
-    return Prediction(z=z, held=theta.size - n, stopped_at=result.stopped_at,
-                      status=result.status)
+    return _held({q: np.asarray(model_value(q, result), dtype=float) for q in quantities},
+                 theta, n, result.status)
+
+
+def _held(z: dict, theta: np.ndarray, n: int, status: str) -> Prediction:
+    """The first n rows of z, and the last of them repeated to the size of ``theta``."""
+    if n < theta.size:
+        z = {q: np.concatenate([v[:n], np.full(theta.size - n, v[n - 1])])
+             for q, v in z.items()}
+    return Prediction(z=z, held=theta.size - n,
+                      stopped_at=float(theta[n]) if n < theta.size else None, status=status)
+
+
+def predict_batch(nu: float, lam: float, values_list, t_list, quantities, method: str,
+                  options: dict) -> list[Prediction]:
+    r""":func:`predict` for many parameter sets of one case at once.
+
+    For the moment ODEs (``method="moments"``, ν = 1) the sets are integrated in one call of
+    :func:`granmix.solve_batch` (the compiled Dormand-Prince 5(4) integrator of Eqs. 23-24
+    in log variables, at ``options["rtol"]``) on the union of their θ = t/τ grids; each set
+    then reads its own θ. Stiff sets (:func:`is_stiff`) and other methods are solved one
+    after the other by :func:`granmix.solve`.
+    """
+    models = [_model(nu, lam, v) for v in values_list]
+    thetas = [np.asarray(t, dtype=float) / v["tau"] for v, t in zip(values_list, t_list,
+                                                                   strict=True)]
+    batch = [i for i, (m, th) in enumerate(zip(models, thetas, strict=True))
+             if method == "moments" and not is_stiff(m, float(th[-1]))]
+    out: list[Prediction | None] = [None] * len(models)
+    if batch:
+        from ..solvers.batch import solve_batch
+
+        grid = np.unique(np.concatenate([thetas[i] for i in batch]))
+        ds = solve_batch([models[i] for i in batch], grid, method="moments",
+                         rtol=options.get("rtol", 1e-9), second_moment=False)
+        arrays = {name: ds[name].values for name in {_BATCH_FIELDS[q] for q in quantities}}
+        for row, i in enumerate(batch):
+            cols = np.searchsorted(grid, thetas[i])
+            z = {q: arrays[_BATCH_FIELDS[q]][row, cols] for q in quantities}
+            bad = np.zeros(thetas[i].size, dtype=bool)
+            for v in z.values():
+                bad |= ~np.isfinite(v)
+            n = int(np.argmax(bad)) if bad.any() else thetas[i].size
+            if n == 0:
+                raise ParameterError("the moments overflow the floating-point range at the "
+                                     "first theta")
+            out[i] = _held(z, thetas[i], n, SUCCESS if not bad.any() else STOPPED_OVERFLOW)
+    for i, m in enumerate(models):
+        if out[i] is None:
+            out[i] = _predict_one(m, thetas[i], quantities, method, options)
+    return out

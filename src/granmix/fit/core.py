@@ -36,6 +36,7 @@ from .cases import (
     exact_degeneracy,
     method_for,
     predict,
+    predict_batch,
     solver_options,
     structural_parameters,
 )
@@ -376,8 +377,12 @@ def model_candidate(series: MeasuredSeries, nu: float, lam: float, *, c00: float
     def predict_case(values, t_eff):
         return predict(nu, lam, values, t_eff, quantities, method, options)
 
+    def predict_many(values_list, t_eff_list):
+        return predict_batch(nu, lam, values_list, t_eff_list, quantities, method, options)
+
     cand = Candidate(label=case_label(nu, lam), free=free, fixed=fixed, predict=predict_case,
                      time_scale="tau",
+                     predict_many=predict_many if method == "moments" else None,
                      extra={"nu": nu, "lam": lam, "method": method, "options": options})
     return cand, absent
 

@@ -57,6 +57,9 @@ class Candidate:
     predict: Callable
     time_scale: str | None = None
     extra: dict = field(default_factory=dict)
+    #: ``predict_many(values_list, t_eff_list) -> list of Prediction``: many parameter sets
+    #: in one call (the compiled batch integrator of the moment ODEs), for the Jacobian.
+    predict_many: Callable | None = None
 
     def values(self, x) -> dict[str, float]:
         v = dict(self.fixed)
@@ -170,11 +173,42 @@ class Objective:
     def __call__(self, x) -> np.ndarray:
         return self._pair(x)[0]
 
+    def _prefetch(self, xs) -> None:
+        """Residuals at every uncached x of ``xs`` from one ``predict_many`` call."""
+        many = self.candidate.predict_many
+        xs = [x for x in xs if np.asarray(x, dtype=float).tobytes() not in self._cache]
+        if many is None or len(xs) < 2:
+            return
+        values = [self.values(x) for x in xs]
+        t_eff = [effective_time(self.series.t, v) for v in values]
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                preds = many(values, t_eff)
+        except (GranmixError, RuntimeError, FloatingPointError, ZeroDivisionError,
+                OverflowError, ValueError, Warning):
+            return  # one of them fails: each is evaluated on its own
+        if len(self._cache) > 64:
+            self._cache.clear()
+        for x, pred in zip(xs, preds, strict=True):
+            self.nfev += 1
+            self._cache[np.asarray(x, dtype=float).tobytes()] = (
+                self._residuals_of(pred.z), None)
+
     def jacobian(self, x, central: bool = False) -> np.ndarray:
         """d residuals / d x by forward (or central) differences; τ from the cached shift."""
         x = np.asarray(x, dtype=float)
         base, shifted = self._pair(x)
         J = np.empty((self.n, x.size))
+        trials = []
+        for j, name in enumerate(self.free):
+            if name == self.candidate.time_scale and shifted is not None and not central:
+                continue
+            for sign in ((1.0, -1.0) if central else (1.0,)):
+                xp = x.copy()
+                xp[j] += sign * self._steps[j]
+                trials.append(xp)
+        self._prefetch(trials)
         for j, name in enumerate(self.free):
             h = self._steps[j]
             if name == self.candidate.time_scale and shifted is not None and not central:

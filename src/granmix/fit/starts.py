@@ -94,11 +94,34 @@ def _scan_residuals(series, z: dict) -> np.ndarray:
                            for c in series.channels])
 
 
+_SCAN_FAILURES = (GranmixError, RuntimeError, FloatingPointError, ValueError, Warning)
+
+
+def _scan_predictions(nu, lam, method, values_list, quantities, options) -> list:
+    """The model of each grid point on :data:`SCAN_THETA` (None where its solver fails):
+    one :func:`~granmix.fit.cases.predict_batch` call (the compiled moment integrator of
+    :func:`granmix.solve_batch` for ν = 1), each point alone if that fails."""
+    from .cases import predict, predict_batch
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            return predict_batch(nu, lam, values_list, [SCAN_THETA] * len(values_list),
+                                 quantities, method, options)
+        except _SCAN_FAILURES:
+            pass
+        out = []
+        for vals in values_list:
+            try:
+                out.append(predict(nu, lam, vals, SCAN_THETA, quantities, method, options))
+            except _SCAN_FAILURES:
+                out.append(None)
+        return out
+
+
 def scan_starts(obj, start_values: dict, n_best: int, scan_options: dict,
                 grid: tuple = (ALPHA_GRID, BETA_GRID)) -> list[np.ndarray]:
     """Starting vectors x for the case of ``obj``: best first, at most ``n_best``."""
-    from .cases import predict
-
     series, cand = obj.series, obj.candidate
     nu, lam, method = cand.extra["nu"], cand.extra["lam"], cand.extra["method"]
     try:
@@ -109,20 +132,17 @@ def scan_starts(obj, start_values: dict, n_best: int, scan_options: dict,
         start_values.get("t0", 0.0)]
     alphas = grid[0] if "alpha" in cand.free else (start_values["alpha"],)
     betas = grid[1] if "beta_eff" in cand.free else (start_values["beta_eff"],)
+    grid_points = [(a, b) for a in alphas for b in betas]
+    preds = _scan_predictions(nu, lam, method, [dict(start_values, alpha=a, beta_eff=b,
+                                                     tau=1.0) for a, b in grid_points],
+                              series.quantities, scan_options)
     candidates = []
-    for a in alphas:
-        for b in betas:
-            vals = dict(start_values, alpha=a, beta_eff=b, tau=1.0)
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("error")
-                    pred = predict(nu, lam, vals, SCAN_THETA, series.quantities, method,
-                                   scan_options)
-            except (GranmixError, RuntimeError, FloatingPointError, ValueError, Warning):
-                continue
-            logz = {q: np.log(np.maximum(v, 1e-300)) for q, v in pred.z.items()}
-            candidates += [(c, a, b, tau, t0) for c, tau, t0 in
-                           _scan_costs(series, logz, taus, onsets)]
+    for (a, b), pred in zip(grid_points, preds, strict=True):
+        if pred is None:
+            continue
+        logz = {q: np.log(np.maximum(v, 1e-300)) for q, v in pred.z.items()}
+        candidates += [(c, a, b, tau, t0) for c, tau, t0 in
+                       _scan_costs(series, logz, taus, onsets)]
     if not candidates:
         from .core import CaseFitError
 

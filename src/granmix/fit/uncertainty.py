@@ -32,7 +32,10 @@ For τ and the onset: the profile likelihood,
 found from a first refit at the Jacobian's 1.96 standard errors (where the profile has
 risen there by between half and twice the threshold it is locally quadratic, and the end is
 interpolated), else by stepping out and bisecting; an end that the profile does not reach
-before the parameter's bound is open (``null``). It stays right where the parameters are
+before the parameter's bound, or for τ within a factor :data:`IDENTIFIED_SPAN` of its
+estimate, is open (``null``): a closed end farther out would not make the parameter
+identified, and the search would spend its refits in corners of the parameter space where
+the moment ODEs are stiff. It stays right where the parameters are
 nearly degenerate, where the Jacobian's standard error does not. Other parameters:
 :math:`\exp(\ln p \pm 1.96\,\mathrm{se}(\ln p))`. A parameter is ``identified: false`` when
 its interval has an open end or spans more than a factor :data:`IDENTIFIED_SPAN`.
@@ -247,6 +250,8 @@ def profile_interval(profile: Profile, x_hat: float, chi2_min: float, delta: flo
     """The 95 % profile-likelihood interval of one parameter (``None`` for an open end)."""
     ends = []
     for sign, bound in ((-1, profile.lo[profile.j]), (1, profile.hi[profile.j])):
+        if not linear:  # an end beyond this factor leaves the parameter unidentified anyway
+            bound = sign * min(sign * bound, sign * x_hat + math.log(IDENTIFIED_SPAN))
         profile.y = profile.best_found[1][profile.others].copy()
         ends.append(_profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound))
     lo, hi = ends
