@@ -7,7 +7,9 @@ closed forms without C2) on the same grid, measured in the same process: the rat
 many solves a fit costs.
 
 Run: ``.venv/bin/python benchmarks/run_all.py fit`` (``GRANMIX_BENCH_QUICK=1`` for 10 trials
-instead of 50; ``GRANMIX_BENCH_ONLY=likelihood`` for the issue-11 speed table alone).
+instead of 50; ``GRANMIX_BENCH_ONLY=likelihood`` for the issue-11 speed table alone;
+``GRANMIX_BENCH_ONLY=drum`` for the example drum's default fit against the code of commit
+:data:`DRUM_BASELINE_COMMIT`).
 """
 
 from __future__ import annotations
@@ -133,7 +135,73 @@ def likelihood_speed() -> list[str]:
     return rows
 
 
+#: The fit before the compiled batch predictions (main at the start of the third round).
+DRUM_BASELINE_COMMIT = "3a9b2da"
+_DRUM_SCRIPT = """
+import json, os, sys, time
+import granmix.example_data as e
+from granmix.fit import fit, read_series
+s = read_series(e.path("drum-series"), "S")
+t = time.perf_counter()
+r = fit(s, progress=False)
+print(json.dumps({"wall": time.perf_counter() - t, "load": os.getloadavg()[0],
+                  "best": r.best.label, "file": __import__("granmix").__file__}))
+"""
+
+
+def _baseline_source() -> str:
+    """The src/ tree of :data:`DRUM_BASELINE_COMMIT`, extracted under results/."""
+    import subprocess
+    import tarfile
+    from io import BytesIO
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    dest = root / "results" / f"bench_fit_baseline_{DRUM_BASELINE_COMMIT}"
+    if not (dest / "src" / "granmix").is_dir():
+        tar = subprocess.run(["git", "-C", str(root), "archive", DRUM_BASELINE_COMMIT, "src"],
+                             check=True, capture_output=True).stdout
+        dest.mkdir(parents=True, exist_ok=True)
+        with tarfile.open(fileobj=BytesIO(tar)) as tf:
+            tf.extractall(dest, filter="data")
+    return str(dest / "src")
+
+
+def drum_speed(repeats: int = 3) -> list[str]:
+    """``granmix fit`` with its defaults on the example drum series (what the explorer's Fit
+    button runs), this code against :data:`DRUM_BASELINE_COMMIT`: each run a fresh process
+    (imports and numba's cached code load excluded from the timed fit, which includes the
+    first batch call), the two alternating so that they share the load."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src_new = str(Path(__file__).resolve().parent.parent / "src")
+    src_old = _baseline_source()
+    runs = {"new": [], "baseline": []}
+    loads = []
+    for _ in range(repeats):
+        for name, src in (("new", src_new), ("baseline", src_old)):
+            env = dict(os.environ, PYTHONPATH=src)
+            out = subprocess.run([sys.executable, "-c", _DRUM_SCRIPT], env=env, check=True,
+                                 capture_output=True, text=True).stdout
+            rec = json.loads(out.strip().splitlines()[-1])
+            runs[name].append(rec["wall"])
+            loads.append(rec["load"])
+    new, old = statistics.median(runs["new"]), statistics.median(runs["baseline"])
+    return ["| fit | median [s] | runs [s] |", "|---|---|---|",
+            f"| this code | {new:.2f} | {', '.join(f'{v:.1f}' for v in runs['new'])} |",
+            f"| baseline {DRUM_BASELINE_COMMIT} | {old:.2f} | "
+            f"{', '.join(f'{v:.1f}' for v in runs['baseline'])} |", "",
+            f"ratio this/baseline: {new / old:.3f}; load average during the runs "
+            f"{min(loads):.1f}-{max(loads):.1f}"]
+
+
 def main() -> str:
+    if os.environ.get("GRANMIX_BENCH_ONLY") == "drum":
+        return "\n".join(["## granmix fit: the example drum, default options", ""]
+                         + drum_speed()) + "\n"
     if os.environ.get("GRANMIX_BENCH_ONLY") == "likelihood":
         return "\n".join(["## granmix fit: the likelihood (issue 11)", ""]
                          + likelihood_speed()) + "\n"
