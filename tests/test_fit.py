@@ -260,3 +260,26 @@ def test_points_past_the_qmom_horizon_are_held_with_a_warning():
     assert any("predicted as the last computed value" in w for w in f.warnings)
     for name, true in [("tau", 2.0), ("alpha", 10.0), ("beta_eff", 0.05)]:
         assert f.params[name].value == pytest.approx(true, rel=1e-4)
+
+
+def test_batch_predictions_agree_with_the_scalar_moment_solver():
+    """The fit's moment predictions (compiled Dormand-Prince batch; stiff sets by LSODA)
+    against LSODA at rtol 1e-12 on each set's own θ = t/τ grid: 1e-7 relative."""
+    import granmix
+    from granmix.fit.cases import is_stiff, predict_batch
+
+    t = np.linspace(0.0, 4.0, 41)
+    sets = [{"tau": 0.5, "alpha": 2.0, "beta_eff": 0.05, "c00": 1 / 82},
+            {"tau": 186.0, "alpha": 1.8, "beta_eff": 3.6e4, "c00": 1 / 82},
+            {"tau": 0.6, "alpha": 1e6, "beta_eff": 1.6e5, "c00": 1 / 82}]  # stiff
+    for lam in (0.0, 1.0):
+        preds = predict_batch(1.0, lam, sets, [t] * 3, ("S", "scale"), "moments",
+                              {"rtol": 1e-9})
+        for v, p in zip(sets, preds, strict=True):
+            m = granmix.MixingModel(nu=1.0, lam=lam, alpha=v["alpha"], beta=v["beta_eff"],
+                                    daughters=2, c00=v["c00"], c10=1.0)
+            ref = granmix.solve(m, t / v["tau"], method="moments", rtol=1e-12, atol=1e-12)
+            assert p.held == 0
+            np.testing.assert_allclose(p.z["S"], ref.C1, rtol=1e-7)
+            np.testing.assert_allclose(p.z["scale"], ref.Cavg_norm, rtol=1e-7)
+    assert is_stiff(granmix.MixingModel(nu=1, lam=0, alpha=1e6, beta=1.6e5), 6.5)
