@@ -178,11 +178,13 @@ def coverage_of_generating_case(case, trials, seed0=1000):
 
 
 #: Cases whose measured coverage does not yet pass (seeds 1000-1199, drum noise at 400):
-#: 0:0 tau 172/200, alpha 144/156, beta_eff 145/155 (along the (tau, alpha, beta_eff)
-#: valley tau is often not identified, and its interval then misses), 0:1 tau 181/200, alpha 179/198, beta_eff 184/200 (about 91 %;
-#: 91-94 % even with the true lag-1 correlation in the inflation, so the AR(1) correction
-#: alone is not the cause). 1:0 passes (185/200, 187/200, 184/200).
-KNOWN_UNDERCOVERAGE = {(0.0, 0.0): "tau 172/200", (0.0, 1.0): "tau 181/200, alpha 179/198"}
+#: 0:1 tau 181/200, alpha 179/198, beta_eff 184/200 (about 91 %; 91-94 % even with the true
+#: lag-1 correlation in the inflation, so the AR(1) correction alone is not the cause).
+#: 0:0 passes since a profile end of tau beyond a factor 1e4 is open (tau 185/200, alpha
+#: 144/156, beta_eff 145/155; before, 172/200 for tau: along the (tau, alpha, beta_eff)
+#: valley the far end was closed where tau is not identified, and missed); 1:0 passed
+#: before that change (185/200, 187/200, 184/200; not re-measured since).
+KNOWN_UNDERCOVERAGE = {(0.0, 1.0): "tau 181/200, alpha 179/198"}
 
 
 @pytest.mark.slow
