@@ -40,7 +40,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model import MixingModel
 from ..result import STOPPED_OVERFLOW, SUCCESS
-from ..solvers import choose_method, get_solver, solve
+from ..solvers import choose_method, declared_options, get_solver, solve
 from .data import model_value
 
 #: The four integer cases of the paper (Table 1), as (ν, λ).
@@ -123,16 +123,18 @@ def method_for(nu: float, lam: float) -> str:
     return choose_method(MixingModel(nu=nu, lam=lam))
 
 
-def solver_options(method: str, rtol: float) -> dict:
+def solver_options(method: str, rtol: float, given: dict | None = None) -> dict:
     """Solver options used while fitting: no C2 for the closed forms, ``rtol`` otherwise
-    (and no error-estimate rerun for QMOM)."""
+    (and no error-estimate rerun for QMOM); then the ``given`` options (validated by
+    :func:`~granmix.solvers.validate_options`) that ``method`` declares."""
     if method == "analytic":
-        return {"second_moment": False}
-    declared = get_solver(method).options
-    out = {k: rtol for k in ("rtol", "atol") if k in declared}
-    if "error_estimate" in declared:  # QMOM's K+1-node rerun: not needed for a fit
-        out["error_estimate"] = False
-    return out
+        out = {"second_moment": False}
+    else:
+        declared = get_solver(method).options
+        out = {k: rtol for k in ("rtol", "atol") if k in declared}
+        if "error_estimate" in declared:  # QMOM's K+1-node rerun: not needed for a fit
+            out["error_estimate"] = False
+    return {**out, **declared_options(method, given or {})}
 
 
 def structural_parameters(nu: float, lam: float, quantities, fit_c00: bool) -> tuple[list, list]:
@@ -231,14 +233,16 @@ def predict_batch(nu: float, lam: float, values_list, t_list, quantities, method
     For the moment ODEs (``method="moments"``, ν = 1) the sets are integrated in one call of
     :func:`granmix.solve_batch` (the compiled Dormand-Prince 5(4) integrator of Eqs. 23-24
     in log variables, at ``options["rtol"]``) on the union of their θ = t/τ grids; each set
-    then reads its own θ. Stiff sets (:func:`is_stiff`) and other methods are solved one
-    after the other by :func:`granmix.solve`.
+    then reads its own θ. Stiff sets (:func:`is_stiff`), moment solves given options other
+    than the tolerances (``--option integrator=...``) and other methods are solved one after
+    the other by :func:`granmix.solve`.
     """
     models = [_model(nu, lam, v) for v in values_list]
     thetas = [np.asarray(t, dtype=float) / v["tau"] for v, t in zip(values_list, t_list,
                                                                    strict=True)]
+    compiled = method == "moments" and set(options) <= {"rtol", "atol"}  # no other option
     batch = [i for i, (m, th) in enumerate(zip(models, thetas, strict=True))
-             if method == "moments" and not is_stiff(m, float(th[-1]))]
+             if compiled and not is_stiff(m, float(th[-1]))]
     out: list[Prediction | None] = [None] * len(models)
     if batch:
         from ..solvers.batch import solve_batch
