@@ -189,6 +189,8 @@ def drum_speed(repeats: int = 3) -> list[str]:
             rec = json.loads(out.strip().splitlines()[-1])
             runs[name].append(rec["wall"])
             loads.append(rec["load"])
+            print(f"drum fit, {name}: {rec['wall']:.1f} s at load {rec['load']:.1f}",
+                  file=sys.stderr, flush=True)
     new, old = statistics.median(runs["new"]), statistics.median(runs["baseline"])
     return ["| fit | median [s] | runs [s] |", "|---|---|---|",
             f"| this code | {new:.2f} | {', '.join(f'{v:.1f}' for v in runs['new'])} |",
@@ -200,8 +202,9 @@ def drum_speed(repeats: int = 3) -> list[str]:
 
 def main() -> str:
     if os.environ.get("GRANMIX_BENCH_ONLY") == "drum":
+        repeats = int(os.environ.get("GRANMIX_BENCH_REPEATS", "3"))
         return "\n".join(["## granmix fit: the example drum, default options", ""]
-                         + drum_speed()) + "\n"
+                          + drum_speed(repeats)) + "\n"
     if os.environ.get("GRANMIX_BENCH_ONLY") == "likelihood":
         return "\n".join(["## granmix fit: the likelihood (issue 11)", ""]
                          + likelihood_speed()) + "\n"
