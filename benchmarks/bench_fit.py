@@ -144,8 +144,8 @@ def discrete_speed() -> list[str]:
 
     times = np.linspace(0.0, 60.0, 200)
     truth = {"tau": 2.0, "alpha": 10.0, "beta_eff": 0.05, "t0": 3.0}
-    rows = ["| case | moment warm start [s] | discrete fit [s] | one solve [s] | ratio | "
-            "nfev |", "|---|---|---|---|---|---|"]
+    rows = ["| case | moment warm start [s] | discrete fit: wall [s] | CPU [s] | one solve: "
+            "wall [s] | CPU [s] | ratio (CPU) | nfev |", "|---|---|---|---|---|---|---|---|"]
     rng = np.random.default_rng(1)
     for case in CASES:
         p = predict_discrete(*case, truth, np.maximum(times - truth["t0"], 0.0),
@@ -156,17 +156,16 @@ def discrete_speed() -> list[str]:
                                                                    DRUM_NOISE["rho"])}
         s = gf.series_from_arrays(times, values, {q: np.full(times.size, sig[q])
                                                   for q in values})
-        t_m = _median_time(lambda s=s, case=case: gf.fit_case(s, *case, c00=1 / 400,
-                                                              onset="fit"), repeats=1)
-        start = warm_start(gf.fit_case(s, *case, c00=1 / 400, onset="fit"), s, "fit")
-        fits = []
-        t_d = _median_time(lambda s=s, case=case, start=start, fits=fits: fits.append(
-            fit_discrete_case(
-                s, *case, n0=400, onset="fit", start=start)), repeats=1)
-        t_1 = _median_time(lambda case=case: predict_discrete(
-            *case, truth, times, ["S", "scale"], 400), repeats=3)
-        rows.append(f"| d{case[0]:g}:{case[1]:g} | {t_m:.2f} | {t_d:.2f} | {t_1:.3f} | "
-                    f"{t_d / t_1:.0f} | {fits[-1].nfev} |")
+        m = median_time(lambda s=s, case=case: gf.fit_case(s, *case, c00=1 / 400,
+                                                           onset="fit"), 1)
+        start = warm_start(m.result, s, "fit")
+        d = median_time(lambda s=s, case=case, start=start: fit_discrete_case(
+            s, *case, n0=400, onset="fit", start=start), 1)
+        one = median_time(lambda case=case: predict_discrete(
+            *case, truth, times, ["S", "scale"], 400), 3)
+        rows.append(f"| d{case[0]:g}:{case[1]:g} | {m.wall:.2f} | {d.wall:.2f} | {d.cpu:.2f} | "
+                    f"{one.wall:.3f} | {one.cpu:.3f} | {d.cpu / one.cpu:.0f} | "
+                    f"{d.result.nfev} |")
     return rows
 
 

@@ -64,7 +64,7 @@ from ..model import MixingModel
 from .cases import Prediction, case_label, parse_cases
 from .core import CaseFit, assess, case_warnings, fit_candidate, split
 from .data import MeasuredSeries
-from .objective import Candidate, Objective
+from .objective import FAIL_RESIDUAL, Candidate, Objective
 
 #: The model prefixes of ``--cases`` and the JSON's ``model``.
 MODELS = {"m": "moments", "d": "discrete", "k": "kmc"}
@@ -79,10 +79,10 @@ MAX_NFEV = 40
 #: Columns of ``granmix particles`` that carry the random baseline.
 BASELINE_COLUMNS = ("frac_single_random", "mean_cluster_size_random", "mean_cluster_size")
 #: α and β_eff tried beside the warm start (their ratio to it).
-START_FACTORS = ((1.0, 1.0), (0.1, 1.0), (10.0, 1.0), (1.0, 0.1), (1.0, 10.0))
+START_FACTORS = ((1.0, 1.0), (0.1, 1.0), (1.0, 0.1))
 #: τ (times the last measured time) of the starts that do not lean on the moment fit
 #: (α = 1, β_eff = 0.01): a moment fit at a degenerate optimum is no guide.
-GENERIC_TAU = (0.01, 0.1)
+GENERIC_TAU = (0.1,)
 
 
 @dataclass(frozen=True)
@@ -224,6 +224,69 @@ def discrete_candidate(series: MeasuredSeries, nu: float, lam: float, *, n0: int
                             "baseline": baseline is not None})
 
 
+class DiscreteObjective(Objective):
+    """:class:`~.objective.Objective` whose one solve also gives the onset's column.
+
+    Each evaluation solves at the effective times, at those times :math:`e^{h}` (ln τ
+    decreased by h) and at the times with t0 increased by its step, all in one integration,
+    so that the forward-difference Jacobian costs one solve per rate parameter (α, β_eff)
+    and none for τ and t0.
+    """
+
+    def __init__(self, series, candidate, h):
+        super().__init__(series, candidate, h)
+        self._onset_shifted: dict = {}
+
+    def _shifted_pair(self, x):
+        if "t0" not in self.free:
+            return super()._shifted_pair(x)
+        values = self.values(x)
+        key = np.asarray(x, dtype=float).tobytes()
+        step = self._steps[self.free.index("t0")]
+        te = np.maximum(self.series.t - values["t0"], 0.0)
+        grids = np.concatenate([te, te * math.exp(self.h),
+                                np.maximum(self.series.t - values["t0"] - step, 0.0)])
+        order = np.argsort(grids, kind="stable")
+        z = self.predict_values(values, grids[order])
+        if len(self._onset_shifted) > 64:
+            self._onset_shifted.clear()
+        if z is None:
+            fail = np.full(self.n, FAIL_RESIDUAL)
+            self._onset_shifted[key] = fail
+            return fail, fail
+        inv = np.empty_like(order)
+        inv[order] = np.arange(order.size)
+        m = te.size
+        parts = [self._residuals_of({q: v[inv][k * m:(k + 1) * m] for q, v in z.items()})
+                 for k in range(3)]
+        self._onset_shifted[key] = parts[2]
+        return parts[0], parts[1]
+
+    def jacobian(self, x, central: bool = False) -> np.ndarray:
+        """Forward differences; τ and t0 from the shifted copies of the base solve."""
+        if "t0" not in self.free or central:
+            return super().jacobian(x, central)
+        x = np.asarray(x, dtype=float)
+        key = x.tobytes()
+        base, tau_shifted = self._pair(x)
+        if key not in self._onset_shifted:  # evicted from the cache: solve again
+            self._cache.pop(key, None)
+            base, tau_shifted = self._pair(x)
+        onset_shifted = self._onset_shifted[key]
+        J = np.empty((self.n, x.size))
+        for j, name in enumerate(self.free):
+            h = self._steps[j]
+            if name == "tau":
+                J[:, j] = (base - tau_shifted) / h  # tau_shifted: residuals at ln τ - h
+            elif name == "t0":
+                J[:, j] = (onset_shifted - base) / h
+            else:
+                xp = x.copy()
+                xp[j] += h
+                J[:, j] = (self._pair(xp)[0] - base) / h
+        return J
+
+
 def _starts(obj: Objective, start: dict, n_best: int = 2) -> list[np.ndarray]:
     """The warm start and a few (α, β_eff) around it, best first by their χ²."""
     cand = obj.candidate
@@ -285,7 +348,7 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
     if series.n_points - series.n_censored <= k:
         raise ParameterError(f"{series.source}: {series.n_points} data points but {k} "
                              f"parameters to fit for case {cand.label}")
-    obj = Objective(series, cand, FD_STEP)
+    obj = DiscreteObjective(series, cand, FD_STEP)
     starts = _starts(obj, start or warm_start(None, series, onset))
     fitted = fit_candidate(series, cand, starts, h=FD_STEP, k_eff=k, max_nfev=max_nfev,
                            obj=obj)
