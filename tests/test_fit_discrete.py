@@ -25,9 +25,12 @@ TRUTH = {"tau": 2.0, "alpha": 10.0, "beta_eff": 0.05}
 
 
 def reference(nu, lam, n0, t, tau=2.0, alpha=10.0, beta=0.05):
-    """S (free fraction) and C1/C0/n0 of the discrete solver's public path, in full mode (every integer size)."""
+    """S (free fraction) and C1/C0/n0 of the discrete solver's public path: in full mode
+    (every integer size) for small lumps, else with 32 sections per doubling (4x the fit's)."""
     m = MixingModel(alpha=alpha, beta=beta, daughters=2, nu=nu, lam=lam, c00=1 / n0, c10=1.0)
-    r = solve(m, np.asarray(t) / tau, method="discrete", mode="full", rtol=1e-8)
+    grid = {"mode": "full"} if n0 <= 50 else {"sections_per_doubling": 32}
+    r = solve(m, np.asarray(t) / tau, method="discrete", rtol=1e-8, **grid)
+    assert r.theta.size == np.size(t), r.message
     return r.extra["S_free"], r.C1 / r.C0 / n0, r.C0
 
 
