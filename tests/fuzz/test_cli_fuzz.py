@@ -34,7 +34,7 @@ BASES = {
                       "--rtol", "-o", "--figure", "--sections-per-doubling"]),
     "fit": (["fit", "{d}/data.csv", "--cases", "0:0", "--quiet", "--json", "{d}/fit.json"],
             ["--quantity", "--time-column", "--cases", "--c00", "--lump-size", "--fit-c00",
-             "--rtol", "--json", "--plot", "--sigma-column"]),
+             "--rtol", "--json", "--plot", "--sigma-column", "--option"]),
     "particles": (["particles", "{d}/two.dump", "-T", "2", "--no-progress", "-o",
                    "{d}/series.csv"],
                   ["-T", "--dt", "--time-origin", "-F", "-R", "--seed", "--cell",
@@ -42,12 +42,14 @@ BASES = {
     "map": (["map", "--axis", "alpha=1,10", "--scheduler", "serial", "--points", "20",
              "-o", "{d}/map.csv"],
             ["--axis", "--nu", "--lam", "--alpha", "--beta", "-N", "--theta-max", "--points",
-             "--method", "--target-s", "--chunk-size", "-o", "--plot", "--scheduler"]),
+             "--method", "--target-s", "--chunk-size", "-o", "--plot", "--scheduler",
+             "--option"]),
     "paper": (["paper", "--out", "{d}/paper", "--figures", "fig2", "--no-checks", "--quiet"],
               ["--out", "--figures", "--no-checks", "--dpi", "--no-svg", "--quiet"]),
 }
 
 RAW_WARNING = re.compile(r"\b\w*Warning\b|warnings\.warn")
+NON_FINITE = re.compile(r"(?<![\w.])-?(nan|inf|infinity)(?![\w.])", re.IGNORECASE)
 
 
 class Hang(BaseException):  # not an Exception: the error funnel must not catch it
@@ -125,6 +127,10 @@ def run_contract(argv, d: Path, tally: dict) -> None:
         for name, content in before.items():
             if str(d / name) not in targeted and name in after:
                 assert after[name] == content, f"{name} clobbered by {argv}"
+        if argv[0] == "solve":  # a number a user reads is finite, or missing with a warning
+            written = [after[k].decode() for k in after if k not in before and after[k]]
+            for text in (out.getvalue(), *written):
+                assert not NON_FINITE.search(text), f"nan or inf printed by {argv}"
 
 
 @pytest.fixture
@@ -152,10 +158,8 @@ REGRESSIONS = [
                    "--no-progress", "-o", "{d}/series.csv"]),
     ("distribution", ["distribution", "--theta-max", "10", "--points", "961430", "--c00",
                       "0.05", "-o", "{d}/out.nc"]),
-    pytest.param("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00",
-                                  "0.05", "-o", "{d}/out.nc"],
-                 marks=[pytest.mark.slow, pytest.mark.xfail(
-                     reason="the discrete solver has no time limit yet (its own issue)")]),
+    ("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00", "0.05",
+                      "-o", "{d}/out.nc"]),
 ]
 
 

@@ -99,7 +99,7 @@ def default_candidates(series: MeasuredSeries) -> list:
 def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
         lump_size: float | None = None, fit_c00: bool = False, onset=None,
         rtol: float = 1e-9, n_starts: int | None = None,
-        progress: bool | None = None) -> FitReport:
+        progress: bool | None = None, options: dict | None = None) -> FitReport:
     r"""Fit each candidate (ν, λ) to ``series`` and rank them.
 
     Parameters
@@ -128,11 +128,16 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
         the closed forms, 2 for the ODE solvers).
     progress : bool, optional
         tqdm progress bar on stderr (None: only on a terminal).
+    options : dict, optional
+        Solver options, checked against the declarations of the methods the cases use
+        (:func:`~granmix.solvers.validate_options`); each case's method takes those it
+        declares, over the fit's own (``rtol`` included).
 
     Returns
     -------
     FitReport
     """
+    from ..solvers import validate_options
     from .discrete_case import exponential_baselines, fit_each, fit_spec, parse_candidates
 
     cases = default_candidates(series) if cases is None else parse_candidates(cases)
@@ -145,10 +150,11 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
+    options = validate_options("auto", options)
     moment_fits: dict = {}  # the warm starts of the discrete cases
     fits, failed = fit_each(cases, lambda spec: fit_spec(
         series, spec, moment_fits, c00=c00, lump_size=lump, fit_c00=fit_c00, onset=onset,
-        rtol=rtol, n_starts=n_starts), desc="granmix fit", progress=progress)
+        rtol=rtol, n_starts=n_starts, options=options), desc="granmix fit", progress=progress)
     baselines = exponential_baselines(series, onset)
     report = FitReport(series=series, cases=fits, baselines=baselines, failed=failed)
     if not series.has_sigma:
@@ -164,7 +170,7 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
         sigma_columns=None, cases=None, c00: float | None = None,
         lump_size: float | None = None, fit_c00: bool = False, onset=None,
         objective: str = "linear", rtol: float = 1e-9, json_path=None, plot_path=None,
-        progress: bool | None = None) -> FitReport:
+        progress: bool | None = None, options: dict | None = None) -> FitReport:
     """Read ``path``, fit, and write the JSON report and the figure if asked: ``granmix fit``.
 
     Returns the :class:`FitReport`; its :meth:`~FitReport.to_text` is the terminal table.
@@ -190,7 +196,7 @@ def run(path: str | os.PathLike, *, quantity="S", time_column: str = "t",
     series = read_series(path, quantity, time_column=time_column, sigma_columns=sigma_columns,
                          objective=objective)
     report = fit(series, cases, c00=c00, lump_size=lump_size, fit_c00=fit_c00, onset=onset,
-                 rtol=rtol, progress=progress)
+                 rtol=rtol, progress=progress, options=options)
     if c00 is None and lump_size is None:
         meta_lump = series.metadata.get("lump_size")
         if meta_lump is not None:

@@ -386,7 +386,8 @@ def _tail(series: MeasuredSeries, fit: CaseFit) -> list[dict]:
 
 
 def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, c00: float,
-             lump_size, fit_c00: bool, onset, rtol: float, n_starts=None) -> CaseFit:
+             lump_size, fit_c00: bool, onset, rtol: float, n_starts=None,
+             options: dict | None = None) -> CaseFit:
     """Fit one entry of ``--cases``; a discrete one starts from the moment fit of its (ν, λ).
 
     ``moment_fits`` maps (ν, λ) to the moment fits made so far (filled here); where the
@@ -397,7 +398,7 @@ def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, 
     key = (spec.nu, spec.lam)
     if spec.model == "moments":
         f = fit_case(series, spec.nu, spec.lam, c00=c00, fit_c00=fit_c00, onset=onset,
-                     rtol=rtol, n_starts=n_starts)
+                     rtol=rtol, n_starts=n_starts, options=options)
         moment_fits[key] = f
         return f
     n0 = lump_particles(lump_size)
