@@ -7,10 +7,10 @@ closed forms without C2) on the same grid, measured in the same process: the rat
 many solves a fit costs.
 
 Run: ``.venv/bin/python benchmarks/run_all.py fit`` (``GRANMIX_BENCH_QUICK=1`` for 10 trials
-instead of 50; ``GRANMIX_BENCH_ONLY=likelihood`` for the issue-11 speed table alone,
-``GRANMIX_BENCH_ONLY=discrete`` for the issue-12 discrete candidates' table alone,
+instead of 50; ``GRANMIX_BENCH_ONLY=likelihood`` for the issue-11 speed table alone;
 ``GRANMIX_BENCH_ONLY=drum`` for the example drum's default fit against the code of commit
-:data:`DRUM_BASELINE_COMMIT`).
+:data:`DRUM_BASELINE_COMMIT`; ``GRANMIX_BENCH_ONLY=discrete`` for the issue-12 discrete
+candidates' table alone).
 """
 
 from __future__ import annotations
@@ -146,8 +146,8 @@ def discrete_speed() -> list[str]:
 
     times = np.linspace(0.0, 60.0, 200)
     truth = {"tau": 2.0, "alpha": 10.0, "beta_eff": 0.05, "t0": 3.0}
-    rows = ["| case | moment warm start [s] | discrete fit [s] | one solve [s] | ratio | "
-            "nfev |", "|---|---|---|---|---|---|"]
+    rows = ["| case | moment warm start [s] | discrete fit: wall [s] | CPU [s] | one solve: "
+            "wall [s] | CPU [s] | ratio (CPU) | nfev |", "|---|---|---|---|---|---|---|---|"]
     rng = np.random.default_rng(1)
     for case in CASES:
         p = predict_discrete(*case, truth, np.maximum(times - truth["t0"], 0.0),
@@ -158,17 +158,16 @@ def discrete_speed() -> list[str]:
                                                                    DRUM_NOISE["rho"])}
         s = gf.series_from_arrays(times, values, {q: np.full(times.size, sig[q])
                                                   for q in values})
-        t_m = _median_time(lambda s=s, case=case: gf.fit_case(s, *case, c00=1 / 400,
-                                                              onset="fit"), repeats=1)
-        start = warm_start(gf.fit_case(s, *case, c00=1 / 400, onset="fit"), s, "fit")
-        fits = []
-        t_d = _median_time(lambda s=s, case=case, start=start, fits=fits: fits.append(
-            fit_discrete_case(
-                s, *case, n0=400, onset="fit", start=start)), repeats=1)
-        t_1 = _median_time(lambda case=case: predict_discrete(
-            *case, truth, times, ["S", "scale"], 400), repeats=3)
-        rows.append(f"| d{case[0]:g}:{case[1]:g} | {t_m:.2f} | {t_d:.2f} | {t_1:.3f} | "
-                    f"{t_d / t_1:.0f} | {fits[-1].nfev} |")
+        m = median_time(lambda s=s, case=case: gf.fit_case(s, *case, c00=1 / 400,
+                                                           onset="fit"), 1)
+        start = warm_start(m.result, s, "fit")
+        d = median_time(lambda s=s, case=case, start=start: fit_discrete_case(
+            s, *case, n0=400, onset="fit", start=start), 1)
+        one = median_time(lambda case=case: predict_discrete(
+            *case, truth, times, ["S", "scale"], 400), 3)
+        rows.append(f"| d{case[0]:g}:{case[1]:g} | {m.wall:.2f} | {d.wall:.2f} | {d.cpu:.2f} | "
+                    f"{one.wall:.3f} | {one.cpu:.3f} | {d.cpu / one.cpu:.0f} | "
+                    f"{d.result.nfev} |")
     return rows
 
 
@@ -238,13 +237,13 @@ def drum_speed(repeats: int = 3) -> list[str]:
 
 
 def main() -> str:
+    if os.environ.get("GRANMIX_BENCH_ONLY") == "discrete":
+        return "\n".join(["## granmix fit: discrete candidates (issue 12)", ""]
+                         + discrete_speed()) + "\n"
     if os.environ.get("GRANMIX_BENCH_ONLY") == "drum":
         repeats = int(os.environ.get("GRANMIX_BENCH_REPEATS", "3"))
         return "\n".join(["## granmix fit: the example drum, default options", ""]
                           + drum_speed(repeats)) + "\n"
-    if os.environ.get("GRANMIX_BENCH_ONLY") == "discrete":
-        return "\n".join(["## granmix fit: discrete candidates (issue 12)", ""]
-                         + discrete_speed()) + "\n"
     if os.environ.get("GRANMIX_BENCH_ONLY") == "likelihood":
         return "\n".join(["## granmix fit: the likelihood (issue 11)", ""]
                          + likelihood_speed()) + "\n"
