@@ -128,3 +128,11 @@ def test_power_tau_30_percent_apart_told_apart_in_80_percent():
     power = float(np.mean(ps < 0.05))
     print(f"power at tau ratio 1.3: {power:.2f} over {ps.size} trials")
     assert power >= 0.8
+
+
+def test_help_explains_every_option(capsys):
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    out = capsys.readouterr().out
+    for opt in ("--group", "--cases", "--bootstrap", "--json", "--plot", "--onset"):
+        assert opt in out

@@ -73,7 +73,7 @@ def add_parser(sub):
     o.add_argument("--plot", metavar="FILE", default=None,
                    type=output_file(*FIGURE_EXTENSIONS),
                    help="figure: both groups' curves with their fits, and the parameters' "
-                        "95 % intervals side by side")
+                        "95 %% intervals side by side")
     o.add_argument("--quiet", action="store_true", help="do not print the table")
     return p
 
