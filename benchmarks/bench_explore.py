@@ -3,10 +3,11 @@
 Targets (issue 16): median < 100 ms for a closed-form or moment-ODE case, < 300 ms for a
 QMOM case. Measured in headless Chromium (Debian's ``chromium``, Selenium): the page sets
 the β slider's value through Bokeh's document API, the server solves and sends the new curve,
-and the clock stops two animation frames after the curve's data source changed in the page
-(the frame that paints it). The baseline, measured in the same process, is the solve
-itself (``compute_view``, in process, no browser): the ratio is what the round trip and the
-redraw add.
+and the clock stops at the animation frame after all three plots have been repainted with
+it. Baselines, measured in the same run: an empty round trip (a property change the server
+applies without a callback, until its reply, plus one animation frame; interleaved with the
+moves, so that both see the same load), and the solve alone (``compute_view``, in process,
+no browser).
 
 Run: ``.venv/bin/python benchmarks/run_all.py explore`` (needs ``apt-get install chromium
 chromium-driver``; reports the reason and measures nothing without them).
@@ -59,12 +60,17 @@ def measure() -> list[dict]:
         for label, query, target in CASES:
             browser.install_helpers(driver, url + "?" + urllib.parse.urlencode(query), 60)
             browser.set_and_wait(driver, "beta", "value", -1.25)  # warm-up
-            lat = [browser.set_and_wait(driver, "beta", "value", b)
-                   for _ in range(REPEATS) for b in BETAS]
+            load = os.getloadavg()[0]
+            lat, ping = [], []
+            for _ in range(REPEATS):
+                for b in BETAS:
+                    ping.append(browser.ping(driver))
+                    lat.append(browser.set_and_wait(driver, "beta", "value", b))
             lat.sort()
             rows.append({"label": label, "median": statistics.median(lat),
                          "p90": lat[math.ceil(0.9 * len(lat)) - 1], "n": len(lat),
-                         "solve": _solve_ms(query), "target": target})
+                         "ping": statistics.median(ping), "solve": _solve_ms(query),
+                         "target": target, "load": (load, os.getloadavg()[0])})
     finally:
         driver.quit()
         browser.stop_server(proc)
@@ -82,17 +88,21 @@ def main() -> str:
     rows = measure()
     lines = [head,
              "Median and 90th percentile of the latency from a β slider change in headless "
-             f"Chromium to two animation frames after the new curve arrived, over {len(BETAS)} "
-             f"× {REPEATS} moves per case (300 θ points, log grid to θ = 1e4); baseline: the "
-             "same solve in process, no browser (`compute_view`). Load average at the start: "
-             f"{load:.1f}.\n",
-             "| case | median ms | p90 ms | target | solve alone ms | latency / solve |",
-             "|---|---|---|---|---|---|"]
+             "Chromium to the animation frame after the three plots were repainted with the "
+             f"new curve, over {len(BETAS)} × {REPEATS} moves per case (300 θ points, log grid "
+             "to θ = 1e4), one move right after the other as in a drag. Baselines in the same "
+             "run: an empty round trip to the server plus one frame, before each move "
+             "(median), and the same solve in process, no browser (`compute_view`). Load "
+             f"average (1 min) at the start: {load:.1f}.\n",
+             "| case | median ms | p90 ms | target | empty round trip ms | latency / round "
+             "trip | solve alone ms | load during |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ok = "met" if r["median"] < r["target"] else "**missed**"
         lines.append(f"| {r['label']} | {r['median']:.0f} | {r['p90']:.0f} | "
-                     f"< {r['target']:.0f} ({ok}) | {r['solve']:.1f} | "
-                     f"{r['median'] / max(r['solve'], 1e-3):.0f}x |")
+                     f"< {r['target']:.0f} ({ok}) | {r['ping']:.0f} | "
+                     f"{r['median'] / max(r['ping'], 1e-3):.1f} | {r['solve']:.1f} | "
+                     f"{r['load'][0]:.1f}–{r['load'][1]:.1f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -393,3 +393,42 @@ def test_difference_of_two_methods_on_their_common_rows():
     q = compute.solve_state(state.with_(lam=2 / 3))
     d = compute.difference(q, compute.solve_state(state.with_(lam=2 / 3), "qmom"))
     assert d["rows"] == len(q["theta"]) and d["C1"] == 0.0
+
+
+def test_a_slider_move_sends_only_what_changes_the_curves():
+    """What a β move sends to the page (Bokeh's change events): the curve's four columns, the
+    Table 1 lines and the horizon; no axis range while the curves fit the axes, no kmc band,
+    and no Div text (a Div's new text makes the page lay itself out again). The horizon is
+    the solver's."""
+    from bokeh.document import Document
+    from bokeh.document.events import ColumnDataChangedEvent, ModelChangedEvent
+
+    from granmix.explore.app import Explorer, _log_range
+
+    assert _log_range((1e-8, 2.0), 5e-8, 1.0) == (1e-8, 2.0)  # still fits: kept
+    assert _log_range((1e-8, 2.0), 1e-7, 3.0) == pytest.approx((1e-7 / 1.5, 4.5))  # too small
+    assert _log_range((1e-8, 20.0), 1e-7, 1.0) == pytest.approx((1e-7 / 1.5, 1.5))  # too wide
+    doc = Document()
+    app = Explorer(doc)
+    events = []
+    try:
+        app._flush_text()
+        laws = [app.asymptote_sources[q].data["law"] for q in ("C0", "Cavg_norm", "C1")]
+        doc.on_change(events.append)
+        app.widgets["beta"].value = math.log10(0.06)
+        changed = {(e.model.name, getattr(e, "attr", None)) for e in events
+                   if isinstance(e, ModelChangedEvent | ColumnDataChangedEvent)}
+        assert changed == {("beta", "value"), ("main_source", "data"),
+                           ("horizon_source", "data")} | {
+                               (f"asymptote_{q}", "data") for q in ("C0", "Cavg_norm", "C1")}
+        assert sorted(app.main_source.data) == ["C0", "C1", "Cavg_norm", "theta"]
+        ref = solve(ExploreState(beta=0.06).model(), ExploreState().theta(), method="analytic")
+        assert list(app.horizon_source.data["x"]) == [ref.horizon]
+        app._flush_text()
+        # the legends keep their texts (a new one would lay the plot out again): the laws'
+        # rates at these parameters are in the status
+        assert laws == [app.asymptote_sources[q].data["law"] for q in ("C0", "Cavg_norm", "C1")]
+        rate = 0.06 / ExploreState().alpha  # (N - 1) β / α, N = 2 (Table 1, ν = λ = 0)
+        assert f"rate {rate:.4g}" in app.status.html
+    finally:
+        app._destroyed(None)

@@ -96,7 +96,7 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     for c in ("theta", "C0", "C1", "Cavg_norm"):
         np.testing.assert_allclose(after[c], ref[c], rtol=1e-13, atol=0, err_msg=c)
     browser.wait_for(driver, "return window.location.search.includes('beta=0.2')")
-    browser.wait_for(driver, "return gx.model('export').text.includes('--beta 0.2 ')")
+    browser.wait_for(driver, "return gx.model('export').html.includes('--beta 0.2 ')")
     # the export links of the page: the CSV's current curve is the plotted one
     query = driver.execute_script("return window.location.search")
     with urllib.request.urlopen(url + "export/curves.csv" + query, timeout=60) as response:

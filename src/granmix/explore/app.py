@@ -33,14 +33,15 @@ from bokeh.models import (
     FileInput,
     LinearColorMapper,
     NumericInput,
+    Pane,
     Range1d,
     Select,
     Slider,
-    Span,
     TabPanel,
     Tabs,
     TextInput,
 )
+from bokeh.models.dom import HTML
 from bokeh.palettes import Category10_10, Viridis256
 from bokeh.plotting import figure
 
@@ -72,27 +73,58 @@ TEXT_DELAY_MS = 120
 _LOG_FORMAT = "return Number(Math.pow(10, tick).toPrecision(3)).toString()"
 _WIDTH = 360
 _QUANTITIES = tuple(compute.MEASURES)
-_URL_JS = ("const q = cb_obj.text; "
+_URL_JS = ("const q = cb_obj.html; "
            "window.history.replaceState(null, '', q ? '?' + q : window.location.pathname);")
 
 
 def _empty_curve() -> dict:
-    cols = {"theta": []}
-    for q in _QUANTITIES:
-        cols[q] = []
-        cols[f"{q}_lo"] = []
-        cols[f"{q}_hi"] = []
-    return cols
+    return {"theta": [], **{q: [] for q in _QUANTITIES}}
+
+
+def _empty_band() -> dict:
+    return {"theta": [], **{f"{q}_{end}": [] for q in _QUANTITIES for end in ("lo", "hi")}}
 
 
 def _curve_columns(curve: dict) -> dict:
-    cols = {"theta": np.asarray(curve["theta"])}
-    nan = np.full(len(cols["theta"]), np.nan)
+    """The curve's θ and measures: all a slider move sends (the kmc bands go apart)."""
+    return {"theta": np.asarray(curve["theta"]), **{q: np.asarray(curve[q]) for q in _QUANTITIES}}
+
+
+def _band_columns(curve: dict) -> dict:
+    """The kmc band of each measure, or NaN where a measure has none."""
+    theta = np.asarray(curve["theta"])
+    nan = np.full(len(theta), np.nan)
+    cols = {"theta": theta}
     for q in _QUANTITIES:
-        cols[q] = np.asarray(curve[q])
         lo, hi = curve["bands"].get(q, (nan, nan))
         cols[f"{q}_lo"], cols[f"{q}_hi"] = np.asarray(lo), np.asarray(hi)
     return cols
+
+
+def _log_range(current: tuple[float, float], low: float, high: float) -> tuple[float, float]:
+    """A log axis's new (start, end) for values in [low, high]: the current range while it
+    holds them with less than a decade to spare at either end, else [low/1.5, high·1.5].
+
+    A slider move then rarely changes the axes, whose new tick labels would make the plot
+    lay itself out again and delay its redraw.
+    """
+    start, end = current
+    if start > 0 and start <= low and high <= end and low / start < 10 and end / high < 10:
+        return start, end
+    return low / 1.5, high * 1.5
+
+
+def _live_text(name, width, height):
+    """An HTML text that changes with every move, and the pane that shows it.
+
+    Its ``html`` is redrawn in place. A Div's new ``text`` would make Bokeh lay out the
+    whole page again (20–100 ms of the browser's time here), which delays the next redraw
+    of the curves.
+    """
+    text = HTML(html="", name=name)
+    pane = Pane(elements=[text], styles={"width": f"{width}px", "height": f"{height}px",
+                                         "overflow": "hidden", "font-size": "13px"})
+    return text, pane
 
 
 def _set(model, **props):
@@ -190,6 +222,9 @@ class Explorer:
         s = self.state
         self.main_source = ColumnDataSource(_empty_curve(), name="main_source")
         self.compare_source = ColumnDataSource(_empty_curve(), name="compare_source")
+        # the kmc bands: sent only when there is a band, not with every slider move
+        self.band_sources = {k: ColumnDataSource(_empty_band(), name=f"{k}_band_source")
+                             for k in ("main", "compare")}
         self.family_source = ColumnDataSource(
             {"xs": [], "label": [], "color": [], **{q: [] for q in _QUANTITIES}},
             name="family_source")
@@ -198,9 +233,8 @@ class Explorer:
                                   for q in _QUANTITIES}
         self.data_sources = {q: ColumnDataSource({"theta": [], "y": [], "label": []},
                                                  name=f"data_{q}") for q in _QUANTITIES}
-        self.horizons = {q: Span(location=0.0, dimension="height", line_dash="dotted",
-                                 line_color="firebrick", line_width=2, visible=False,
-                                 name=f"horizon_{q}") for q in _QUANTITIES}
+        # the validity horizon, one source for the three plots (one message per move)
+        self.horizon_source = ColumnDataSource({"x": []}, name="horizon_source")
 
         w = {}
         self.preset = Select(title="Preset: a figure family of the paper", name="preset",
@@ -264,17 +298,18 @@ class Explorer:
         w["yscale"].on_change("value", self._on("yscale", str))
         self.widgets = w
 
-        self.status = Div(name="status", width=_WIDTH, height=110)
-        self.accuracy = Div(name="accuracy", width=_WIDTH, height=36)
-        self.comparison = Div(name="comparison", width=_WIDTH, height=36)
+        self.status, status = _live_text("status", _WIDTH, 110)
+        self.accuracy, accuracy = _live_text("accuracy", _WIDTH, 36)
+        self.comparison, comparison = _live_text("comparison", _WIDTH, 36)
         self.error = Div(name="error", width=_WIDTH, height=40, styles={"color": "#b00020"})
-        self.progress = Div(name="progress", width=_WIDTH - 90, height=30)
+        self.progress, progress = _live_text("progress", _WIDTH - 90, 30)
         self.cancel = Button(label="Cancel", name="cancel", button_type="warning",
                              visible=False, width=80)
         self.cancel.on_click(self._cancel)
-        self.url_state = Div(name="url_state", visible=False)
-        self.url_state.js_on_change("text", CustomJS(code=_URL_JS))
-        self.export = Div(name="export", width=_WIDTH, height=150)
+        self.url_state, url_state = _live_text("url_state", 0, 0)
+        url_state.visible = False
+        self.url_state.js_on_change("html", CustomJS(code=_URL_JS))
+        self.export, export = _live_text("export", _WIDTH, 150)
         self.figure_format = Select(title="figure format of the plots' save tool",
                                     options=[("canvas", "PNG"), ("svg", "SVG")],
                                     value="canvas", name="figure_format", width=_WIDTH // 2)
@@ -286,11 +321,11 @@ class Explorer:
             row(w["kernel"], w["q"]), self.processes, row(w["method"], w["compare"]),
             row(w["particles"], w["runs"], w["seed"]),
             row(w["theta_min"], w["theta_max"], w["points"]), row(w["xscale"], w["yscale"]),
-            row(self.progress, self.cancel), self.status, self.accuracy, self.comparison,
+            row(progress, self.cancel), status, accuracy, comparison,
             self.error,
-            self.export,
+            export,
             self.figure_format,
-            self.url_state, width=_WIDTH + 20)
+            url_state, width=_WIDTH + 20)
 
         self.curves_panel = row(*self._figures(), name="curves")
         tabs = Tabs(tabs=[TabPanel(child=self.curves_panel, title="Curves"),
@@ -308,11 +343,11 @@ class Explorer:
                    **extra,
                    tools="pan,wheel_zoom,box_zoom,reset,save", x_axis_label="θ")
         self.bands.setdefault("compare", []).append(
-            p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.compare_source,
+            p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.band_sources["compare"],
                     fill_alpha=0.2, fill_color="darkorange", visible=False))
         self.bands.setdefault("main", []).append(
-            p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.main_source, fill_alpha=0.2,
-                    visible=False))
+            p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.band_sources["main"],
+                    fill_alpha=0.2, visible=False))
         p.multi_line("xs", q, source=self.family_source, line_color="color", line_width=1.2,
                      line_alpha=0.8, legend_field="label")
         p.multi_line("xs", "ys", source=self.asymptote_sources[q], line_dash="dashed",
@@ -323,7 +358,8 @@ class Explorer:
                legend_label="current")
         p.scatter("theta", "y", source=self.data_sources[q], size=7, color="crimson",
                   legend_label="measured")
-        p.add_layout(self.horizons[q])
+        p.vspan(x="x", source=self.horizon_source, line_dash="dotted", line_color="firebrick",
+                line_width=2)
         p.legend.location = "top_right" if q == "C0" else "bottom_left"
         p.legend.label_text_font_size = "7pt"
         p.legend.label_height = 9
@@ -506,6 +542,7 @@ class Explorer:
             self.lanes["compare"].cancel()
             self.compare_curve = None
             _set_empty(self.compare_source, _empty_curve())
+            self._show_bands("compare", None)
             self._defer(self.comparison, "")
         if recompute_family or self._family_key != s.preset:
             self._family_key = s.preset
@@ -539,8 +576,7 @@ class Explorer:
     def _draw_main(self, curve):
         self.curve = curve
         self.main_source.data = _curve_columns(curve)
-        for r in self.bands["main"]:
-            _set(r, visible=bool(curve["bands"]))
+        self._show_bands("main", curve)
         for q in _QUANTITIES:
             a = curve["asymptotes"].get(q)
             if a:
@@ -548,10 +584,7 @@ class Explorer:
                                                   "law": [a["law"]]}
             else:
                 _set_empty(self.asymptote_sources[q], {"xs": [], "ys": [], "law": []})
-            h = curve["horizon"]
-            _set(self.horizons[q], visible=h is not None)
-            if h is not None:
-                _set(self.horizons[q], location=h)
+        self._show_horizon(curve["horizon"])
         parts = [f"<b>{curve['method']}</b>: {html.escape(curve['status'])}"]
         if curve["horizon"] is not None:
             parts.append(f"validity horizon θ = {curve['horizon']:.4g} (red dotted line): "
@@ -565,7 +598,9 @@ class Explorer:
         if not self.state.model().is_integer_case():
             parts.append("Table 1 covers ν, λ ∈ {0, 1} only: no asymptotes drawn")
         else:
-            parts.append("dashed: Table 1's long-time laws, through the last point")
+            laws = "; ".join(f"{html.escape(a['law'].removeprefix('Table 1: '))}, "
+                             f"{a['detail']}" for a in curve["asymptotes"].values())
+            parts.append(f"dashed: Table 1's long-time laws, through the last point ({laws})")
         self._set_ranges()
         self._defer(self.status, "<br>".join(parts))
         self._show_difference()
@@ -596,8 +631,9 @@ class Explorer:
         """The current parameters have no curve: say why, and draw none (not a stale one)."""
         self.curve = None
         _set_empty(self.main_source, _empty_curve())
+        self._show_bands("main", None)
+        self._show_horizon(None)
         for q in _QUANTITIES:
-            _set(self.horizons[q], visible=False)
             _set_empty(self.asymptote_sources[q], {"xs": [], "ys": [], "law": []})
         self._defer(self.status, "no curve for these parameters")
         self._show_error(message, info)
@@ -606,8 +642,7 @@ class Explorer:
         self.compare_curve = curve
         self.compare_source.data = _curve_columns(curve)
         self._show_difference()
-        for r in self.bands["compare"]:
-            _set(r, visible=bool(curve["bands"]))
+        self._show_bands("compare", curve)
         self._set_ranges()
         self._show_distribution()
 
@@ -621,8 +656,26 @@ class Explorer:
         self.family_curves = curves
         self._set_ranges()
 
+    def _show_bands(self, which, curve):
+        """The kmc band of the ``which`` curve ("main" or "compare"), or none."""
+        has = curve is not None and bool(curve["bands"])
+        for r in self.bands[which]:
+            _set(r, visible=has)
+        if has:
+            self.band_sources[which].data = _band_columns(curve)
+        else:
+            _set_empty(self.band_sources[which], _empty_band())
+
+    def _show_horizon(self, horizon):
+        """The validity horizon on the three plots (dotted), or none."""
+        if horizon is None:
+            _set_empty(self.horizon_source, {"x": []})
+        elif list(self.horizon_source.data["x"]) != [horizon]:
+            self.horizon_source.data = {"x": [horizon]}
+
     def _set_ranges(self):
-        """Log y axes: from 1e-8 of the largest value (or the smallest, if higher) up."""
+        """Log y axes: from 1e-8 of the largest value (or the smallest, if higher) up,
+        kept while they still fit the values (:func:`_log_range`)."""
         if self.state.yscale != "log":
             return
         for q, p in self.figures.items():
@@ -634,11 +687,11 @@ class Explorer:
                 continue
             top = float(allv.max())
             bottom = max(float(allv.min()), top * 1e-8)
-            _set(p.y_range, start=bottom / 1.5, end=top * 1.5)
+            start, end = _log_range((p.y_range.start, p.y_range.end), bottom, top)
+            _set(p.y_range, start=start, end=end)
 
     def _defer(self, div, text):
-        """Set a Div's text a moment later, after the curves: a new text makes the page lay
-        itself out again, which would delay the redraw of a slider move."""
+        """Set a live text (:func:`_live_text`) a moment later, after the curves."""
         self._text_updates[div] = text
         if not self._text_pending:
             self._text_pending = True
@@ -648,7 +701,7 @@ class Explorer:
         self._text_pending = False
         updates, self._text_updates = self._text_updates, {}
         for div, text in updates.items():
-            _set(div, text=text)
+            _set(div, html=text)
 
     def _show_error(self, message, info):
         self.error.text = html.escape(f"error: {message}")
@@ -659,11 +712,11 @@ class Explorer:
     def _tick(self):
         running = [(lane.name, lane.busy) for lane in self.lanes.values() if lane.busy]
         if running:
-            self.progress.text = "; ".join(
+            self.progress.html = "; ".join(
                 f"computing {name} ({info}) … {t:.1f} s" for name, (t, info) in running)
             self.cancel.visible = True
         else:
-            _set(self.progress, text=self._notice)
+            _set(self.progress, html=self._notice)
             _set(self.cancel, visible=False)
 
     def _cancel(self):

@@ -90,6 +90,7 @@ def chromium(profile_dir: str | os.PathLike):
         opts.add_argument(flag)
     opts.add_argument(f"--user-data-dir={profile_dir}")
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    driver.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": SOCKET_TAP})
     driver.set_script_timeout(60)
     return driver
 
@@ -112,18 +113,59 @@ window.gx = {
     const r = view.el.getBoundingClientRect();
     return view.has_finished() && r.width > 0 && r.height > 0;
   },
-  next_change(name, done) {
+  // Calls done(ms since now) once `name` has changed, every plot in `plots` has repainted
+  // after that change, and the next animation frame has begun (the repainted frame is
+  // on screen by then).
+  next_redraw(name, plots, done) {
     const src = gx.model(name);
     const t0 = performance.now();
+    const views = plots.map((p) => Bokeh.index.find_one(gx.model(p)));
     const handler = () => {
       src.change.disconnect(handler);
-      requestAnimationFrame(() => requestAnimationFrame(() => done(performance.now() - t0)));
+      let waiting = views.length;
+      for (const view of views) {
+        const painted = () => {
+          view.repainted.disconnect(painted);
+          if (--waiting == 0)
+            requestAnimationFrame(() => done(performance.now() - t0));
+        };
+        view.repainted.connect(painted);
+      }
     };
     src.change.connect(handler);
     return t0;
   },
+  // An empty round trip: a property change the server applies without a callback, until
+  // its reply arrives, and then the next animation frame (the baseline of a redraw).
+  ping(done) {
+    const t0 = performance.now();
+    gx_socket.on_ok = () => {
+      gx_socket.on_ok = null;
+      requestAnimationFrame(() => done(performance.now() - t0));
+    };
+    const m = gx.model('url_state');
+    m.tags = [(m.tags[0] || 0) + 1];
+  },
 };
 """
+#: Installed before the page's scripts (CDP): calls ``gx_socket.on_ok`` when the server
+#: acknowledges a message (Bokeh's "OK" reply to a document patch).
+SOCKET_TAP = r"""
+window.gx_socket = {on_ok: null};
+const GxSocket = window.WebSocket;
+window.WebSocket = function (...args) {
+  const ws = new GxSocket(...args);
+  ws.addEventListener('message', (ev) => {
+    if (typeof ev.data == 'string' && ev.data.includes('"msgtype": "OK"') && gx_socket.on_ok)
+      gx_socket.on_ok();
+  });
+  return ws;
+};
+window.WebSocket.prototype = GxSocket.prototype;
+Object.assign(window.WebSocket, GxSocket);
+"""
+#: The three plots of the curves tab.
+PLOTS = ("plot_C0", "plot_Cavg_norm", "plot_C1")
 
 
 def install_helpers(driver, url: str, timeout: float = 30.0) -> None:
@@ -147,13 +189,20 @@ def wait_for(driver, script: str, timeout: float = 30.0, poll: float = 0.05):
         time.sleep(poll)
 
 
-def set_and_wait(driver, model: str, prop: str, value, source: str = "main_source") -> float:
-    """Set ``model.prop = value`` in the page and wait for ``source`` to be redrawn.
+def set_and_wait(driver, model: str, prop: str, value, source: str = "main_source",
+                 plots=PLOTS) -> float:
+    """Set ``model.prop = value`` in the page and wait until ``source`` has changed and
+    every one of ``plots`` has been repainted with it.
 
-    Returns the milliseconds from the change to two animation frames after the new data
-    arrived (the slider-event-to-redraw latency).
+    Returns the milliseconds from the change to the animation frame after the last
+    repaint (the slider-event-to-redraw latency).
     """
     return driver.execute_async_script(
         "const done = arguments[arguments.length - 1];"
-        f"gx.next_change({source!r}, done);"
+        f"gx.next_redraw({source!r}, {list(plots)!r}, done);"
         f"gx.model({model!r})[{prop!r}] = arguments[0];", value)
+
+
+def ping(driver) -> float:
+    """Milliseconds of an empty round trip to the server and one animation frame."""
+    return driver.execute_async_script("gx.ping(arguments[arguments.length - 1]);")

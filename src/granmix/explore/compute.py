@@ -70,7 +70,9 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
     Returns
     -------
     dict
-        ``{quantity: {"theta", "y", "law"}}``; empty when Table 1 does not cover ν, λ.
+        ``{quantity: {"theta", "y", "law", "detail"}}``: ``law`` names the law (the
+        legend's text, the same while a slider moves), ``detail`` gives its exponent, rate
+        or limit at these parameters; empty when Table 1 does not cover ν, λ.
     """
     if not state.model().is_integer_case():
         return {}
@@ -90,18 +92,18 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
             t = np.linspace(t_end / 2, t_end, 60)
         if law.kind == "power":
             line = y_end * (t / t_end) ** law.value
-            text = f"Table 1: {q} ~ {law.text}"
+            text, detail = f"Table 1: {q} ~ {law.text}", f"exponent {law.value:g}"
         elif law.kind == "exp_rate":
             with np.errstate(over="ignore"):
                 line = y_end * np.exp(-law.value * (t - t_end))
-            text = f"Table 1: {q} ~ {law.text}, rate {law.value:.4g}"
+            text, detail = f"Table 1: {q} ~ {law.text}", f"rate {law.value:.4g}"
         else:
             if not (math.isfinite(law.value) and law.value > 0):
                 continue
             line = np.full_like(t, law.value)
-            text = f"Table 1: {q} → {law.text} = {law.value:.4g}"
+            text, detail = f"Table 1: {q} → {law.text}", f"limit {law.value:.4g}"
         keep = np.isfinite(line) & (line > 0)
-        out[q] = {"theta": t[keep], "y": line[keep], "law": text}
+        out[q] = {"theta": t[keep], "y": line[keep], "law": text, "detail": detail}
     return out
 
 
