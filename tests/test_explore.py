@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -20,7 +21,7 @@ from granmix import solve
 from granmix.cli import main as cli_main
 from granmix.errors import GranmixError, ParameterError
 from granmix.explore import compute, export
-from granmix.explore.jobs import Lane
+from granmix.explore.jobs import Lane, Superseded
 from granmix.explore.presets import PRESETS
 from granmix.explore.server import is_loopback
 from granmix.explore.state import ExploreState, snap_exponent, snap_log
@@ -224,6 +225,39 @@ def test_lane_delivers_only_the_newest_result():
         while got != [16] and time.monotonic() < deadline:
             time.sleep(0.02)
         assert got == [16]
+    finally:
+        lane.close()
+
+
+def test_a_newer_request_stops_a_qmom_solve_inside_the_solver():
+    """QMOM runs in the lane's thread (a process start would cost more than its 300 ms
+    target); a newer request stops it where it is, inside the solve, and the newer result
+    is delivered."""
+    got, stopped, started = [], [], threading.Event()
+    state = ExploreState(lam=2 / 3, points=2000)
+
+    def qmom_until_stopped():
+        started.set()
+        try:
+            while True:
+                compute.solve_state(state)
+        except Superseded:
+            stopped.append(traceback.extract_tb(sys.exc_info()[2])[-1].filename)
+            raise
+
+    compute.warm_up()  # as the server does before it serves: the solvers' imports
+    lane = Lane("test", lambda r, info: got.append(r), lambda m, info: got.append(m))
+    try:
+        lane.submit(qmom_until_stopped)
+        assert started.wait(30)
+        time.sleep(0.05)
+        lane.submit(math.factorial, (5,))
+        deadline = time.monotonic() + 30
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert got == [120] and len(stopped) == 1
+        assert stopped[0] != __file__  # in the solver (granmix or scipy), not between solves
+        assert not lane.cancel()  # nothing left running
     finally:
         lane.close()
 

@@ -59,6 +59,13 @@ def solve_state(state: ExploreState, method: str | None = None) -> dict:
     return out
 
 
+def warm_up() -> None:
+    """Solve a small case with each in-thread method once, so that the modules they import
+    are loaded before any computation can be superseded (:mod:`.jobs`)."""
+    for lam, method in ((0.0, None), (0.0, "moments"), (2 / 3, None)):  # closed, ODEs, QMOM
+        compute_view(ExploreState(lam=lam, points=5, theta_max=10.0), method)
+
+
 def asymptotes(state: ExploreState, curve: dict) -> dict:
     r"""Table 1's long-time laws of ``curve``'s model, as lines over the end of the θ range.
 

@@ -2,15 +2,27 @@
 
 A lane runs at most one computation at a time, in a background thread, and keeps only the
 newest request waiting: while the user drags a slider, the intermediate values that were
-never started are dropped, and the result of one that was overtaken is discarded. Slow work
-(the discrete and kmc methods, fits, maps) runs in a separate process that a newer request
-or the cancel button stops at once (:meth:`Lane.cancel`). Results and errors are handed to
-callbacks, which the explorer schedules onto its Bokeh document.
+never started are dropped. A computation that a newer request (or the cancel button,
+:meth:`Lane.cancel`) overtakes is stopped:
+
+- in the lane's thread (closed forms, moments, QMOM, presets), by raising
+  :class:`Superseded` in that thread, which Python does at the thread's next bytecode
+  (``PyThreadState_SetAsyncExc``): inside the solver's right-hand side or its integrator's
+  step loop, within milliseconds; a solver's own error handling does not catch it, as it
+  is not an :class:`Exception`. A thread that is importing a module is left to finish
+  (its result is dropped): the server imports the solvers as it starts
+  (:func:`~.compute.warm_up`), so this is only the first solve of a process;
+- in a separate process (the discrete and kmc methods, fits, maps), by ending the process.
+
+Results and errors are handed to callbacks, which the explorer schedules onto its Bokeh
+document.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
+import sys
 import threading
 import time
 import traceback
@@ -40,6 +52,34 @@ class Cancelled(Exception):
     """The computation was overtaken by a newer request or cancelled."""
 
 
+class Superseded(BaseException):  # noqa: N818 - not an error: a newer request came
+    """Raised inside a lane's thread to stop the computation a newer request overtook.
+
+    A :class:`BaseException`, so that a solver's ``except Exception`` does not turn it
+    into a failed result.
+    """
+
+
+def _importing(thread: threading.Thread) -> bool:
+    """True while ``thread`` runs an import (a first solve imports its modules)."""
+    frame = sys._current_frames().get(thread.ident)
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _raise_in(thread: threading.Thread, exc_type: type[BaseException]) -> bool:
+    """Make ``thread`` raise ``exc_type`` at its next Python bytecode, unless it is
+    importing a module (which would then stay half made); True if it was asked to."""
+    if _importing(thread):
+        return False
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread.ident),
+                                               ctypes.py_object(exc_type))
+    return True
+
+
 class Lane:
     """One queue of computations of one kind (main curve, comparison, fit, map).
 
@@ -63,6 +103,7 @@ class Lane:
         self._generation = 0
         self._process = None
         self._running_slow = None  # (started, info) of a running slow computation
+        self._running = None  # generation of the computation running in the thread
         self._closed = False
         self._thread = threading.Thread(target=self._loop, name=f"granmix-explore-{name}",
                                         daemon=True)
@@ -75,17 +116,18 @@ class Lane:
         with self._lock:
             self._generation += 1
             self._pending = (self._generation, fn, args, slow, info)
-            self._stop_process()
+            self._stop_running()
             self._lock.notify()
             return self._generation
 
     def cancel(self) -> bool:
         """Drop the waiting request and stop a running slow one; True if there was one."""
         with self._lock:
-            had = self._pending is not None or self._running_slow is not None
+            had = (self._pending is not None or self._running is not None
+                   or self._running_slow is not None)
             self._generation += 1
             self._pending = None
-            self._stop_process()
+            self._stop_running()
             return had
 
     @property
@@ -100,38 +142,61 @@ class Lane:
             self._closed = True
             self._generation += 1  # a computation still running is never delivered
             self._pending = None
-            self._stop_process()
+            self._stop_running()
             self._lock.notify()
         if self in _ALL_LANES:
             _ALL_LANES.remove(self)
 
     # --- the worker ------------------------------------------------------------------------
-    def _stop_process(self):
+    def _stop_running(self):
+        """Stop the running computation (called with the lock held)."""
         p = self._process
         if p is not None and p.is_alive():
             p.terminate()
+        elif self._running is not None:
+            # in the thread: only while it runs fn (self._running is cleared under the
+            # lock), so the exception lands in fn or in _step's bookkeeping, never later.
+            # During an import it runs on, and its result is dropped (_deliver).
+            _raise_in(self._thread, Superseded)
+            self._running = None
 
     def _loop(self):
         while True:
-            with self._lock:
-                while self._pending is None and not self._closed:
-                    self._lock.wait()
-                if self._closed:
+            try:
+                if not self._step():
                     return
-                generation, fn, args, slow, info = self._pending
-                self._pending = None
+            except Superseded:  # overtaken: the newer request is pending already
+                continue
+
+    def _step(self) -> bool:
+        """Run the next request; False once the lane is closed."""
+        with self._lock:
+            while self._pending is None and not self._closed:
+                self._lock.wait()
+            if self._closed:
+                return False
+            generation, fn, args, slow, info = self._pending
+            self._pending = None
+            # a slow computation's process is ended instead (_run_process checks first)
+            self._running = None if slow else generation
+        try:
             try:
                 result = self._run_process(generation, fn, args, info) if slow else fn(*args)
-            except Cancelled:
-                continue
-            except GranmixError as exc:
-                self._deliver(generation, self.on_error, str(exc), info)
-                continue
-            except Exception as exc:  # noqa: BLE001 - shown in the page; the app keeps working
-                traceback.print_exc()
-                self._deliver(generation, self.on_error, f"{type(exc).__name__}: {exc}", info)
-                continue
-            self._deliver(generation, self.on_result, result, info)
+            finally:
+                with self._lock:
+                    if self._running == generation:
+                        self._running = None
+        except Cancelled:
+            return True
+        except GranmixError as exc:
+            self._deliver(generation, self.on_error, str(exc), info)
+            return True
+        except Exception as exc:  # noqa: BLE001 - shown in the page; the app keeps working
+            traceback.print_exc()
+            self._deliver(generation, self.on_error, f"{type(exc).__name__}: {exc}", info)
+            return True
+        self._deliver(generation, self.on_result, result, info)
+        return True
 
     def _deliver(self, generation, callback, value, info):
         with self._lock:
