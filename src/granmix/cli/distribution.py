@@ -5,6 +5,7 @@ from __future__ import annotations
 from .common import (
     FIGURE_EXTENSIONS,
     add_model_arguments,
+    add_strict_argument,
     add_theta_arguments,
     bounded_int,
     model_from_args,
@@ -52,7 +53,7 @@ def add_parser(sub):
                         "approaches it); a fixed top that the mass reaches is a warning")
     g.add_argument("--rtol", type=float, default=None,
                    help="relative tolerance of the stiff (BDF) integration (default "
-                        "accuracy/1e4)")
+                        "accuracy/1e3)")
     g.add_argument("--max-steps", type=int, default=None,
                    help="most integration steps (default 200000)")
     g.add_argument("--time-limit", type=float, default=None,
@@ -69,9 +70,7 @@ def add_parser(sub):
     o.add_argument("--figure", metavar="FILE.png", default=None,
                    type=output_file(*FIGURE_EXTENSIONS),
                    help="also draw the distribution's evolution to this file (.png, .pdf, .svg)")
-    o.add_argument("--strict", action="store_true",
-                   help="exit with status 1 when the result is not a success (a truncated "
-                        "grid, an early stop); the files are still written")
+    add_strict_argument(o, "the files are")
     return p
 
 
