@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 import urllib.request
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -65,27 +66,54 @@ def page_curve(driver, source="main_source"):
                         dtype=float) for c in ("theta", "C0", "C1", "Cavg_norm")}
 
 
+def reference_fit():
+    """``granmix fit`` of the example series, run apart from the page (with its defaults)."""
+    from granmix.fit import fit, read_series
+
+    return fit(read_series(DATA, "S"), progress=False)
+
+
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
+    # the reference fit (the slowest step) runs beside the server, the browser and the page's
+    # own fit, which the test starts first and reads last
+    pool = ThreadPoolExecutor(1)
+    reference = pool.submit(reference_fit)
     proc, url = browser.start_server()
     driver = browser.chromium(tmp_path_factory.mktemp("chromium-profile"))
     try:
         browser.install_helpers(driver, url, timeout=60)
-        yield driver, url
+        yield driver, url, reference
     finally:
         driver.quit()
+        pool.shutdown(wait=False, cancel_futures=True)
         assert browser.stop_server(proc) == 0
         proc.stderr.close()
 
 
 def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
-    driver, url = page
+    driver, url, reference = page
 
     # --- it renders the three plots ---------------------------------------------------
     for q in ("C0", "Cavg_norm", "C1"):
         assert browser.wait_for(driver, f"return gx.rendered('plot_{q}')"), q
     before = page_curve(driver)
     assert len(before["theta"]) == 301
+
+    # --- uploading the example series overlays it; Fit starts (its verdict is read below) -
+    driver.execute_script("gx.model('tabs').active = 3")
+    browser.wait_for(driver, "return gx.rendered('upload')")
+    shadow_input(driver, "upload", "input[type=file]").send_keys(str(DATA))
+    measured = pd.read_csv(DATA, comment="#")  # the first line may hold the series' metadata
+    browser.wait_for(driver, "return gx.model('data_C1').data.theta.length == "
+                             f"{len(measured)}")
+    overlay = np.array(driver.execute_script("return gx.column('data_C1', 'y')"))
+    np.testing.assert_allclose(overlay, 1 - measured["S"])  # S drawn as C1 = 1 - S
+    browser.wait_for(driver, "return !gx.model('fit_button').disabled")
+    shadow_input(driver, "fit_button", "button").click()
+    browser.wait_for(driver, "return gx.model('verdict').text.includes('fitting')")
+    driver.execute_script("gx.model('tabs').active = 0")
+    browser.wait_for(driver, "return gx.rendered('plot_C1')")
 
     # --- the beta slider: the plotted data change, and match granmix solve --------------
     browser.set_and_wait(driver, "beta", "value", math.log10(0.2))
@@ -114,7 +142,7 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     driver.execute_script("gx.model('preset').value = 'fig5'")
     family = FAMILIES["fig5"]
     browser.wait_for(driver, "const f = gx.model('family_source').data;"
-                             f"return f.xs.length == {len(family.curves)}", timeout=30)
+                             f"return f.xs.length == {len(family.curves)}", timeout=120)
     assert driver.execute_script("return gx.model('nu').value") == 1.0
     labels = driver.execute_script("return gx.model('family_source').data.label")
     assert labels == [family.label(c, tex=False) for c in family.curves]
@@ -127,22 +155,13 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     law = driver.execute_script("return gx.model('asymptote_C1').data.law[0]")
     assert "θ^-2" in law
 
-    # --- uploading the example series overlays it; Fit gives the verdict -----------------
+    # --- the Fit button gives the verdict of granmix fit run apart -----------------------
     driver.execute_script("gx.model('tabs').active = 3")
-    time.sleep(0.3)
-    shadow_input(driver, "upload", "input[type=file]").send_keys(str(DATA))
-    measured = pd.read_csv(DATA, comment="#")  # the first line may hold the series' metadata
-    browser.wait_for(driver, "return gx.model('data_C1').data.theta.length == "
-                             f"{len(measured)}")
-    overlay = np.array(driver.execute_script("return gx.column('data_C1', 'y')"))
-    np.testing.assert_allclose(overlay, 1 - measured["S"])  # S drawn as C1 = 1 - S
-    shadow_input(driver, "fit_button", "button").click()
-    browser.wait_for(driver, "return gx.model('verdict').text.includes('Best fit')", timeout=300)
-    verdict = driver.execute_script("return gx.model('verdict').text")
-    from granmix.fit import fit as run_fit
-    from granmix.fit import read_series
-
-    report = run_fit(read_series(DATA, "S"), progress=False)
+    verdict = browser.wait_for(driver, "const v = gx.model('verdict').text; return "
+                                       "(v.includes('Best fit') || v.includes('fit failed')) && v",
+                               timeout=600)
+    assert "Best fit" in verdict, verdict
+    report = reference.result(timeout=600)
     best = report.best
     best_text = (best.label if getattr(best, "nu", None) is None
                  else f"ν = {best.nu:g}, λ = {best.lam:g}")

@@ -107,8 +107,19 @@ window.gx = {
     const s = Bokeh.documents[0].get_model_by_name('main_source');
     return s != null && s.data.theta != null && s.data.theta.length > 0;
   },
+  // The view of the model called `name` that is on the page (a rebuilt plot's old model
+  // stays in the document for a moment, under the same name).
+  view(name) {
+    for (const m of Bokeh.documents[0].all_models) {
+      if (m.name == name) {
+        const view = Bokeh.index.find_one(m);
+        if (view != null) return view;
+      }
+    }
+    return null;
+  },
   rendered(name) {
-    const view = Bokeh.index.find_one(gx.model(name));
+    const view = gx.view(name);
     if (view == null) return false;
     const r = view.el.getBoundingClientRect();
     return view.has_finished() && r.width > 0 && r.height > 0;
@@ -119,7 +130,7 @@ window.gx = {
   next_redraw(name, plots, done) {
     const src = gx.model(name);
     const t0 = performance.now();
-    const views = plots.map((p) => Bokeh.index.find_one(gx.model(p)));
+    const views = plots.map((p) => gx.view(p));
     const handler = () => {
       src.change.disconnect(handler);
       let waiting = views.length;
