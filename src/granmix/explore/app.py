@@ -123,7 +123,7 @@ def _live_text(name, width, height):
     """
     text = HTML(html="", name=name)
     pane = Pane(elements=[text], styles={"width": f"{width}px", "height": f"{height}px",
-                                         "overflow": "hidden", "font-size": "13px"})
+                                         "overflow": "auto", "font-size": "13px"})
     return text, pane
 
 
@@ -298,7 +298,7 @@ class Explorer:
         w["yscale"].on_change("value", self._on("yscale", str))
         self.widgets = w
 
-        self.status, status = _live_text("status", _WIDTH, 110)
+        self.status, status = _live_text("status", _WIDTH, 190)
         self.accuracy, accuracy = _live_text("accuracy", _WIDTH, 36)
         self.comparison, comparison = _live_text("comparison", _WIDTH, 36)
         self.error = Div(name="error", width=_WIDTH, height=40, styles={"color": "#b00020"})
