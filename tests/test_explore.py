@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -20,7 +21,7 @@ from granmix import solve
 from granmix.cli import main as cli_main
 from granmix.errors import GranmixError, ParameterError
 from granmix.explore import compute, export
-from granmix.explore.jobs import Lane
+from granmix.explore.jobs import Lane, Superseded
 from granmix.explore.presets import PRESETS
 from granmix.explore.server import is_loopback
 from granmix.explore.state import ExploreState, snap_exponent, snap_log
@@ -228,6 +229,39 @@ def test_lane_delivers_only_the_newest_result():
         lane.close()
 
 
+def test_a_newer_request_stops_a_qmom_solve_inside_the_solver():
+    """QMOM runs in the lane's thread (a process start would cost more than its 300 ms
+    target); a newer request stops it where it is, inside the solve, and the newer result
+    is delivered."""
+    got, stopped, started = [], [], threading.Event()
+    state = ExploreState(lam=2 / 3, points=2000)
+
+    def qmom_until_stopped():
+        started.set()
+        try:
+            while True:
+                compute.solve_state(state)
+        except Superseded:
+            stopped.append(traceback.extract_tb(sys.exc_info()[2])[-1].filename)
+            raise
+
+    compute.warm_up()  # as the server does before it serves: the solvers' imports
+    lane = Lane("test", lambda r, info: got.append(r), lambda m, info: got.append(m))
+    try:
+        lane.submit(qmom_until_stopped)
+        assert started.wait(30)
+        time.sleep(0.05)
+        lane.submit(math.factorial, (5,))
+        deadline = time.monotonic() + 30
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert got == [120] and len(stopped) == 1
+        assert stopped[0] != __file__  # in the solver (granmix or scipy), not between solves
+        assert not lane.cancel()  # nothing left running
+    finally:
+        lane.close()
+
+
 def test_lane_cancel_stops_a_slow_process():
     got, busy = [], []
     lane = Lane("test", lambda r, info: got.append(r), lambda m, info: got.append(m),
@@ -393,3 +427,42 @@ def test_difference_of_two_methods_on_their_common_rows():
     q = compute.solve_state(state.with_(lam=2 / 3))
     d = compute.difference(q, compute.solve_state(state.with_(lam=2 / 3), "qmom"))
     assert d["rows"] == len(q["theta"]) and d["C1"] == 0.0
+
+
+def test_a_slider_move_sends_only_what_changes_the_curves():
+    """What a β move sends to the page (Bokeh's change events): the curve's four columns, the
+    Table 1 lines and the horizon; no axis range while the curves fit the axes, no kmc band,
+    and no Div text (a Div's new text makes the page lay itself out again). The horizon is
+    the solver's."""
+    from bokeh.document import Document
+    from bokeh.document.events import ColumnDataChangedEvent, ModelChangedEvent
+
+    from granmix.explore.app import Explorer, _log_range
+
+    assert _log_range((1e-8, 2.0), 5e-8, 1.0) == (1e-8, 2.0)  # still fits: kept
+    assert _log_range((1e-8, 2.0), 1e-7, 3.0) == pytest.approx((1e-7 / 1.5, 4.5))  # too small
+    assert _log_range((1e-8, 20.0), 1e-7, 1.0) == pytest.approx((1e-7 / 1.5, 1.5))  # too wide
+    doc = Document()
+    app = Explorer(doc)
+    events = []
+    try:
+        app._flush_text()
+        laws = [app.asymptote_sources[q].data["law"] for q in ("C0", "Cavg_norm", "C1")]
+        doc.on_change(events.append)
+        app.widgets["beta"].value = math.log10(0.06)
+        changed = {(e.model.name, getattr(e, "attr", None)) for e in events
+                   if isinstance(e, ModelChangedEvent | ColumnDataChangedEvent)}
+        assert changed == {("beta", "value"), ("main_source", "data"),
+                           ("horizon_source", "data")} | {
+                               (f"asymptote_{q}", "data") for q in ("C0", "Cavg_norm", "C1")}
+        assert sorted(app.main_source.data) == ["C0", "C1", "Cavg_norm", "theta"]
+        ref = solve(ExploreState(beta=0.06).model(), ExploreState().theta(), method="analytic")
+        assert list(app.horizon_source.data["x"]) == [ref.horizon]
+        app._flush_text()
+        # the legends keep their texts (a new one would lay the plot out again): the laws'
+        # rates at these parameters are in the status
+        assert laws == [app.asymptote_sources[q].data["law"] for q in ("C0", "Cavg_norm", "C1")]
+        rate = 0.06 / ExploreState().alpha  # (N - 1) β / α, N = 2 (Table 1, ν = λ = 0)
+        assert f"rate {rate:.4g}" in app.status.html
+    finally:
+        app._destroyed(None)

@@ -59,6 +59,13 @@ def solve_state(state: ExploreState, method: str | None = None) -> dict:
     return out
 
 
+def warm_up() -> None:
+    """Solve a small case with each in-thread method once, so that the modules they import
+    are loaded before any computation can be superseded (:mod:`.jobs`)."""
+    for lam, method in ((0.0, None), (0.0, "moments"), (2 / 3, None)):  # closed, ODEs, QMOM
+        compute_view(ExploreState(lam=lam, points=5, theta_max=10.0), method)
+
+
 def asymptotes(state: ExploreState, curve: dict) -> dict:
     r"""Table 1's long-time laws of ``curve``'s model, as lines over the end of the θ range.
 
@@ -70,7 +77,9 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
     Returns
     -------
     dict
-        ``{quantity: {"theta", "y", "law"}}``; empty when Table 1 does not cover ν, λ.
+        ``{quantity: {"theta", "y", "law", "detail"}}``: ``law`` names the law (the
+        legend's text, the same while a slider moves), ``detail`` gives its exponent, rate
+        or limit at these parameters; empty when Table 1 does not cover ν, λ.
     """
     if not state.model().is_integer_case():
         return {}
@@ -90,18 +99,18 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
             t = np.linspace(t_end / 2, t_end, 60)
         if law.kind == "power":
             line = y_end * (t / t_end) ** law.value
-            text = f"Table 1: {q} ~ {law.text}"
+            text, detail = f"Table 1: {q} ~ {law.text}", f"exponent {law.value:g}"
         elif law.kind == "exp_rate":
             with np.errstate(over="ignore"):
                 line = y_end * np.exp(-law.value * (t - t_end))
-            text = f"Table 1: {q} ~ {law.text}, rate {law.value:.4g}"
+            text, detail = f"Table 1: {q} ~ {law.text}", f"rate {law.value:.4g}"
         else:
             if not (math.isfinite(law.value) and law.value > 0):
                 continue
             line = np.full_like(t, law.value)
-            text = f"Table 1: {q} → {law.text} = {law.value:.4g}"
+            text, detail = f"Table 1: {q} → {law.text}", f"limit {law.value:.4g}"
         keep = np.isfinite(line) & (line > 0)
-        out[q] = {"theta": t[keep], "y": line[keep], "law": text}
+        out[q] = {"theta": t[keep], "y": line[keep], "law": text, "detail": detail}
     return out
 
 
