@@ -457,6 +457,7 @@ def _run_chunks(scheduler, n_workers, workers, todo, task, store_chunk, retries,
         for i in todo:
             store_chunk(i, _evaluate_block(*task(i)))
     elif scheduler == "processes":
+        _quiet_resource_tracker()
         pool = ProcessPoolExecutor(max_workers=n_workers)
         try:
             futs = {pool.submit(_evaluate_block, *task(i), threads=1): i for i in todo}
@@ -508,6 +509,37 @@ def _ranges(indices) -> str:
     return ", ".join(parts)
 
 
+@contextlib.contextmanager
+def _stderr_to_null():
+    """File descriptor 2 on the null device while the body runs (Python's ``sys.stderr``
+    writes there too): processes started meanwhile keep it as their stderr."""
+    null = os.open(os.devnull, os.O_WRONLY)
+    saved = os.dup(2)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def _quiet_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker with its stderr on the null device.
+
+    The tracker is a helper process shared by the worker processes of a map. When an
+    interrupt ends those workers at once, it reports their semaphores with tracebacks and
+    leak warnings of its own; they say nothing the user can act on, and the interrupt's own
+    one-line message is what the user needs. A tracker already running is left as it is.
+    """
+    from multiprocessing import resource_tracker
+
+    if getattr(resource_tracker._resource_tracker, "_fd", None) is not None:
+        return
+    with _stderr_to_null():
+        resource_tracker.ensure_running()
+
+
 def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
     try:
         from distributed import Client, LocalCluster, as_completed
@@ -515,8 +547,15 @@ def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
         raise ParameterError("scheduler 'dask' needs the dask extra: "
                              "pip install 'granmix[dask]'") from None
     if scheduler == "dask":
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address=None, host="127.0.0.1")
+        # the worker processes (and any helper process they start) write their logs to the
+        # null device: a task's error comes back through its future, and an interrupt that
+        # ends the workers at once must leave only granmix's own line on stderr
+        with _stderr_to_null():
+            _quiet_resource_tracker()
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
+                                   threads_per_worker=1, processes=True,
+                                   dashboard_address=None, host="127.0.0.1",
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
     elif scheduler.startswith(("tcp://", "tls://", "ucx://")):  # inproc:// is this process
         cluster = None
