@@ -28,8 +28,8 @@ examples:
 
 
 def add_parser(sub):
-    from ..fit.data import OBJECTIVES
     from . import HelpFormatter
+    from .fit import add_data_options
 
     p = sub.add_parser("compare", formatter_class=HelpFormatter, description=DESCRIPTION,
                        help="compare two conditions' replicate series: same rates?")
@@ -37,17 +37,7 @@ def add_parser(sub):
                    metavar=("NAME", "FILE"),
                    help="a condition: its name, then its series (CSV files of granmix "
                         "particles); give --group twice")
-    g = p.add_argument_group("data")
-    g.add_argument("--quantity", default="S", metavar="Q[,Q...]",
-                   help="measured quantities, as for granmix fit (S, intensity, scale, "
-                        "clusters); t50 and t90 need S or the intensity")
-    g.add_argument("--time-column", default="t", metavar="NAME",
-                   help="name of the time column")
-    g.add_argument("--sigma-column", default=None, metavar="NAME[,NAME...]",
-                   help="standard deviation columns, one per quantity (default: the "
-                        "sigma_<column> columns of granmix particles)")
-    g.add_argument("--objective", choices=OBJECTIVES, default="linear",
-                   help="space of the fit, as for granmix fit")
+    add_data_options(p)
     m = p.add_argument_group("model")
     m.add_argument("--cases", default=None, metavar="[m|d]NU:LAM[,...]",
                    help="candidates, as for granmix fit (m or none: the moment model; d: "

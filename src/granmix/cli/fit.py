@@ -46,17 +46,11 @@ examples:
 """
 
 
-def add_parser(sub):
-    from ..fit.data import OBJECTIVES
-    from . import HelpFormatter
 
-    p = sub.add_parser("fit", formatter_class=HelpFormatter, description=DESCRIPTION,
-                       help="fit measured mixing curves and rank the rate laws (nu, lam)")
-    p.add_argument("data", metavar="DATA.csv", nargs="+",
-                   help="CSV file with the measured series; several files are replicate runs "
-                        "of one condition, fitted jointly (shared tau, alpha, beta_eff; an "
-                        "onset and a lump size per series), with the noise estimated from "
-                        "their scatter beside the sigma columns'")
+def add_data_options(p):
+    """The options that read a measured series (shared by ``granmix fit`` and ``compare``)."""
+    from ..fit.data import OBJECTIVES
+
     g = p.add_argument_group("data")
     g.add_argument("--quantity", default="S", metavar="Q[,Q...]",
                    help="measured quantities, comma-separated, from S, intensity, scale, "
@@ -71,6 +65,19 @@ def add_parser(sub):
     g.add_argument("--objective", choices=OBJECTIVES, default="linear",
                    help="linear: Gaussian in each quantity's own space with its sigma; log: "
                         "the earlier log-space fit, for curves over many decades")
+    return g
+
+def add_parser(sub):
+    from . import HelpFormatter
+
+    p = sub.add_parser("fit", formatter_class=HelpFormatter, description=DESCRIPTION,
+                       help="fit measured mixing curves and rank the rate laws (nu, lam)")
+    p.add_argument("data", metavar="DATA.csv", nargs="+",
+                   help="CSV file with the measured series; several files are replicate runs "
+                        "of one condition, fitted jointly (shared tau, alpha, beta_eff; an "
+                        "onset and a lump size per series), with the noise estimated from "
+                        "their scatter beside the sigma columns'")
+    add_data_options(p)
     m = p.add_argument_group("model")
     m.add_argument("--cases", default=None, metavar="[m|d]NU:LAM[,...]",
                    help="candidate exponents nu:lam (breakage ~ x^nu, attachment/detachment "
