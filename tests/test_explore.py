@@ -408,6 +408,9 @@ def test_app_refuses_a_bad_value_by_name_and_keeps_the_view():
         app.widgets["lam"].value = 0.66667  # snapped to 2/3: the moment ODEs refuse it
         assert app.state.lam == 2 / 3
         assert "moments" in app.error.text and len(app.main_source.data["C1"]) == 0
+        with pytest.raises(ParameterError) as refused:  # refused at once, in solve's words
+            solve(app.state.model(), app.state.theta(), method="moments")
+        assert app.error.text == f"error: {refused.value}".replace("'", "&#x27;")
         app.figure_format.value = "svg"  # the plots' save tool then writes SVG
         assert {p.output_backend for p in app.figures.values()} == {"svg"}
         app.widgets["xscale"].value = "linear"  # rebuilt plots keep the format
@@ -430,39 +433,47 @@ def test_difference_of_two_methods_on_their_common_rows():
 
 
 def test_a_slider_move_sends_only_what_changes_the_curves():
-    """What a β move sends to the page (Bokeh's change events): the curve's four columns, the
-    Table 1 lines and the horizon; no axis range while the curves fit the axes, no kmc band,
-    and no Div text (a Div's new text makes the page lay itself out again). The horizon is
-    the solver's."""
+    """What a β move sends to the page (Bokeh's change events): one data source, holding the
+    curve, its Table 1 lines and its horizon, so that the page gets one message and repaints
+    each plot once; no axis range (the page sets it), no kmc band, no legend and no text
+    (those follow later). The horizon is the solver's; the lines cover the last two decades
+    of θ and end on the curve's last point."""
     from bokeh.document import Document
     from bokeh.document.events import ColumnDataChangedEvent, ModelChangedEvent
 
-    from granmix.explore.app import Explorer, _log_range
+    from granmix.explore.app import Explorer
 
-    assert _log_range((1e-8, 2.0), 5e-8, 1.0) == (1e-8, 2.0)  # still fits: kept
-    assert _log_range((1e-8, 2.0), 1e-7, 3.0) == pytest.approx((1e-7 / 1.5, 4.5))  # too small
-    assert _log_range((1e-8, 20.0), 1e-7, 1.0) == pytest.approx((1e-7 / 1.5, 1.5))  # too wide
     doc = Document()
     app = Explorer(doc)
     events = []
     try:
         app._flush_text()
-        laws = [app.asymptote_sources[q].data["law"] for q in ("C0", "Cavg_norm", "C1")]
+        laws = [app.law_items[q].label for q in ("C0", "Cavg_norm", "C1")]
         doc.on_change(events.append)
         app.widgets["beta"].value = math.log10(0.06)
         changed = {(e.model.name, getattr(e, "attr", None)) for e in events
                    if isinstance(e, ModelChangedEvent | ColumnDataChangedEvent)}
-        assert changed == {("beta", "value"), ("main_source", "data"),
-                           ("horizon_source", "data")} | {
-                               (f"asymptote_{q}", "data") for q in ("C0", "Cavg_norm", "C1")}
-        assert sorted(app.main_source.data) == ["C0", "C1", "Cavg_norm", "theta"]
-        ref = solve(ExploreState(beta=0.06).model(), ExploreState().theta(), method="analytic")
-        assert list(app.horizon_source.data["x"]) == [ref.horizon]
+        assert changed == {("beta", "value"), ("main_source", "data")}
+        data = app.main_source.data
+        assert sorted(data) == ["C0", "C0_law", "C1", "C1_law", "Cavg_norm", "Cavg_norm_law",
+                                "horizon", "theta"]
+        state = ExploreState(beta=0.06)
+        ref = solve(state.model(), state.theta(), method="analytic")
+        assert data["horizon"][0] == ref.horizon and np.isnan(data["horizon"][1:]).all()
+        for q in ("C0", "Cavg_norm", "C1"):
+            drawn = ~np.isnan(data[f"{q}_law"])
+            assert data["theta"][drawn].min() >= 1e4 / 100 and drawn[-1]
+            assert data[f"{q}_law"][-1] == pytest.approx(data[q][-1], rel=1e-12)
         app._flush_text()
         # the legends keep their texts (a new one would lay the plot out again): the laws'
         # rates at these parameters are in the status
-        assert laws == [app.asymptote_sources[q].data["law"] for q in ("C0", "Cavg_norm", "C1")]
+        assert laws == [app.law_items[q].label for q in ("C0", "Cavg_norm", "C1")]
+        assert [app.law_items[q].visible for q in ("C0", "Cavg_norm", "C1")] == [True] * 3
         rate = 0.06 / ExploreState().alpha  # (N - 1) β / α, N = 2 (Table 1, ν = λ = 0)
         assert f"rate {rate:.4g}" in app.status.html
+        app.widgets["lam"].value = 2 / 3  # outside Table 1: no lines, no legend entries
+        app._show_main(compute.compute_view(app.state), None)
+        assert np.isnan(app.main_source.data["C1_law"]).all()
+        assert not any(app.law_items[q].visible for q in ("C0", "Cavg_norm", "C1"))
     finally:
         app._destroyed(None)

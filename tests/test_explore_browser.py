@@ -123,6 +123,12 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
                     "--theta-min", "1e-3")
     for c in ("theta", "C0", "C1", "Cavg_norm"):
         np.testing.assert_allclose(after[c], ref[c], rtol=1e-13, atol=0, err_msg=c)
+    # the log axes, which the page sets itself, hold the new curves (down to 1e-8 of the top)
+    for q in ("C0", "Cavg_norm", "C1"):
+        start, end = driver.execute_script(
+            f"const r = gx.model('plot_{q}').y_range; return [r.start, r.end]")
+        positive = after[q][after[q] > 0]
+        assert start <= max(positive.min(), 1e-8 * positive.max()) and positive.max() <= end, q
     browser.wait_for(driver, "return window.location.search.includes('beta=0.2')")
     browser.wait_for(driver, "return gx.model('export').html.includes('--beta 0.2 ')")
     # the export links of the page: the CSV's current curve is the plotted one
@@ -152,8 +158,12 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         ref = solve(family.model(spec), np.array(x), method=family.method_for(spec))
         np.testing.assert_allclose(y, ref.C1, rtol=1e-6, atol=1e-14)
     # late in time C1 follows Table 1's theta^-2 (Fig. 5c), with the dashed law drawn
-    law = driver.execute_script("return gx.model('asymptote_C1').data.law[0]")
+    law = driver.execute_script(
+        "return gx.model('law_C1').get_labels_list_from_label_prop()[0]")
     assert "θ^-2" in law
+    drawn = np.array(driver.execute_script("return gx.column('main_source', 'C1_law')"),
+                     dtype=float)
+    assert np.isfinite(drawn).sum() > 10
 
     # --- the Fit button gives the verdict of granmix fit run apart -----------------------
     driver.execute_script("gx.model('tabs').active = 3")

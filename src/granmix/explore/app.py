@@ -4,10 +4,11 @@
 :class:`~.state.ExploreState`; every change is written to the page's URL and starts the
 computations it needs on :class:`~.jobs.Lane` threads (slow methods in a process), whose
 results are drawn on the document's next tick. Models the browser test reads carry a
-``name``: ``plot_C0``, ``plot_Cavg_norm``, ``plot_C1``, ``main_source``, ``compare_source``,
-``family_source``, ``data_source``, ``fit_source``, ``status``, ``error``, ``verdict``,
-``progress``, ``cancel``, ``upload``, ``fit_button``, the sliders by field name and
-``preset``.
+``name``: ``plot_C0``, ``plot_Cavg_norm``, ``plot_C1``, ``main_source`` (the curve, its
+Table 1 lines and its horizon), ``law_C0``, ``law_Cavg_norm``, ``law_C1`` (the lines' legend
+items), ``compare_source``, ``family_source``, ``data_source``, ``fit_source``, ``status``,
+``error``, ``verdict``, ``progress``, ``cancel``, ``upload``, ``fit_button``, the sliders by
+field name and ``preset``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import urllib.parse
 from pathlib import Path
 
 import numpy as np
+from bokeh.core.properties import field, value
 from bokeh.layouts import column, row
 from bokeh.models import (
     Button,
@@ -31,6 +33,8 @@ from bokeh.models import (
     CustomJSTickFormatter,
     Div,
     FileInput,
+    Legend,
+    LegendItem,
     LinearColorMapper,
     NumericInput,
     Pane,
@@ -63,12 +67,15 @@ from .state import (
 #: Log sliders: field -> (log10 start, log10 end, title).
 LOG_SLIDERS = {"alpha": (-3.0, 4.0, "α (aggregation)"), "beta": (-3.0, 2.0, "β (breakage)"),
                "c00": (-6.0, 0.0, "C⁽⁰⁾₀ (initial clusters)")}
-#: Methods fast enough (closed forms: < 1 ms; moment ODEs: ~20 ms) to solve inside the
-#: slider's callback, without the hop through a lane thread and back to the event loop.
-INLINE_METHODS = ("analytic", "moments")
+#: Methods fast enough (the closed forms: under 1 ms) to solve inside the slider's callback,
+#: without the hop through a lane thread and back to the event loop. The moment ODEs
+#: (30-100 ms) go to the lane like QMOM: while a slider is dragged, the values that arrive
+#: during a solve are dropped but the newest, and the server keeps reading the page's
+#: messages in the meantime.
+INLINE_METHODS = ("analytic",)
 #: Milliseconds a QMOM view must stay unchanged before its K + 1 error estimate runs.
 CHECK_DELAY_MS = 400
-#: Milliseconds by which the texts (status, export, address) follow the curves.
+#: Milliseconds the view must rest before the texts (status, export, address) follow it.
 TEXT_DELAY_MS = 120
 _LOG_FORMAT = "return Number(Math.pow(10, tick).toPrecision(3)).toString()"
 _WIDTH = 360
@@ -77,17 +84,39 @@ _URL_JS = ("const q = cb_obj.html; "
            "window.history.replaceState(null, '', q ? '?' + q : window.location.pathname);")
 
 
-def _empty_curve() -> dict:
-    return {"theta": [], **{q: [] for q in _QUANTITIES}}
+def _empty_curve(overlays: bool = False) -> dict:
+    names = ["theta", *_QUANTITIES]
+    if overlays:
+        names += [f"{q}_law" for q in _QUANTITIES] + ["horizon"]
+    return {name: [] for name in names}
 
 
 def _empty_band() -> dict:
     return {"theta": [], **{f"{q}_{end}": [] for q in _QUANTITIES for end in ("lo", "hi")}}
 
 
-def _curve_columns(curve: dict) -> dict:
-    """The curve's θ and measures: all a slider move sends (the kmc bands go apart)."""
-    return {"theta": np.asarray(curve["theta"]), **{q: np.asarray(curve[q]) for q in _QUANTITIES}}
+def _curve_columns(curve: dict, overlays: bool = False) -> dict:
+    """The curve's θ and measures; with ``overlays``, also its Table 1 lines (``{q}_law``,
+    NaN off the rows they cover) and its validity horizon (``horizon``: the first row, NaN
+    after it, drawn by a span that skips NaN).
+
+    All that a slider move changes on the three plots is then one data source, which Bokeh
+    sends as one message that the page applies and repaints once (the kmc bands go apart).
+    """
+    theta = np.asarray(curve["theta"])
+    cols = {"theta": theta, **{q: np.asarray(curve[q]) for q in _QUANTITIES}}
+    if overlays:
+        for q in _QUANTITIES:
+            line = np.full(theta.size, np.nan)
+            a = curve["asymptotes"].get(q)
+            if a:
+                line[a["rows"]] = a["y"]
+            cols[f"{q}_law"] = line
+        horizon = np.full(theta.size, np.nan)
+        if curve["horizon"] is not None and theta.size:
+            horizon[0] = curve["horizon"]
+        cols["horizon"] = horizon
+    return cols
 
 
 def _band_columns(curve: dict) -> dict:
@@ -101,17 +130,44 @@ def _band_columns(curve: dict) -> dict:
     return cols
 
 
-def _log_range(current: tuple[float, float], low: float, high: float) -> tuple[float, float]:
-    """A log axis's new (start, end) for values in [low, high]: the current range while it
-    holds them with less than a decade to spare at either end, else [low/1.5, high·1.5].
+#: The log y axes' ranges, set in the page when a curve's data arrive (no message of their
+#: own, and one repaint with the data): from 1e-8 of the largest value (or the smallest, if
+#: higher) up, [low/1.5, high·1.5], and kept while they hold the values with less than a
+#: decade to spare at either end. A slider move then rarely changes the axes, whose new tick
+#: labels would make the plot lay itself out again and delay its redraw. The models are
+#: found by name, not passed as arguments: a reference from a data source to the plots
+#: would make their legends rebuild with every change of anything (see :meth:`_figure`).
+_RANGE_JS = """
+const doc = cb_obj.document;
+const [main, compare, family] = ["main_source", "compare_source", "family_source"].map(
+  (name) => doc.get_model_by_name(name));
+for (const fig of doc.get_model_by_name("curves").children) {
+  if (!fig.tags.includes("log_y")) continue;
+  const q = fig.name.slice("plot_".length);
+  let low = Infinity, high = 0;
+  const scan = (col) => {
+    for (const v of col ?? []) if (v > 0 && Number.isFinite(v)) {
+      if (v < low) low = v;
+      if (v > high) high = v;
+    }
+  };
+  scan(main.data[q]);
+  scan(compare.data[q]);
+  for (const col of family.data[q] ?? []) scan(col);
+  if (!(high > 0)) continue;
+  low = Math.max(low, high * 1e-8);
+  const r = fig.y_range;
+  if (r.start > 0 && r.start <= low && high <= r.end && low / r.start < 10 && r.end / high < 10)
+    continue;
+  r.setv({start: low / 1.5, end: high * 1.5});
+}
+"""
 
-    A slider move then rarely changes the axes, whose new tick labels would make the plot
-    lay itself out again and delay its redraw.
-    """
-    start, end = current
-    if start > 0 and start <= low and high <= end and low / start < 10 and end / high < 10:
-        return start, end
-    return low / 1.5, high * 1.5
+
+#: A legend click hides or shows a stand-in (after this callback); its curve follows.
+_FOLLOW_JS = """
+setTimeout(() => stand_ins.forEach((s, i) => { curves[i].visible = s.visible; }));
+"""
 
 
 def _live_text(name, width, height):
@@ -158,7 +214,7 @@ class Explorer:
         self._loop = IOLoop.current()
         self._syncing = False
         self._notice = ""  # shown where the progress goes when nothing runs
-        self._text_updates, self._text_pending = {}, False
+        self._text_updates, self._text_timer = {}, None
         self.series = None
         self.fit_result = None
         self.curve = None
@@ -220,7 +276,7 @@ class Explorer:
     # --- layout ------------------------------------------------------------------------
     def _build(self):
         s = self.state
-        self.main_source = ColumnDataSource(_empty_curve(), name="main_source")
+        self.main_source = ColumnDataSource(_empty_curve(overlays=True), name="main_source")
         self.compare_source = ColumnDataSource(_empty_curve(), name="compare_source")
         # the kmc bands: sent only when there is a band, not with every slider move
         self.band_sources = {k: ColumnDataSource(_empty_band(), name=f"{k}_band_source")
@@ -228,13 +284,9 @@ class Explorer:
         self.family_source = ColumnDataSource(
             {"xs": [], "label": [], "color": [], **{q: [] for q in _QUANTITIES}},
             name="family_source")
-        self.asymptote_sources = {q: ColumnDataSource({"xs": [], "ys": [], "law": []},
-                                                      name=f"asymptote_{q}")
-                                  for q in _QUANTITIES}
+        self.law_items = {}  # the Table 1 lines' legend items, by quantity
         self.data_sources = {q: ColumnDataSource({"theta": [], "y": [], "label": []},
                                                  name=f"data_{q}") for q in _QUANTITIES}
-        # the validity horizon, one source for the three plots (one message per move)
-        self.horizon_source = ColumnDataSource({"x": []}, name="horizon_source")
 
         w = {}
         self.preset = Select(title="Preset: a figure family of the paper", name="preset",
@@ -328,6 +380,9 @@ class Explorer:
             url_state, width=_WIDTH + 20)
 
         self.curves_panel = row(*self._figures(), name="curves")
+        ranges = CustomJS(code=_RANGE_JS)
+        for source in (self.main_source, self.compare_source, self.family_source):
+            source.js_on_change("data", ranges)
         tabs = Tabs(tabs=[TabPanel(child=self.curves_panel, title="Curves"),
                           TabPanel(child=self._distribution_view(), title="Size distribution"),
                           TabPanel(child=self._map_view(), title="Parameter map"),
@@ -340,7 +395,7 @@ class Explorer:
         backend = self.figure_format.value if hasattr(self, "figure_format") else "canvas"
         p = figure(name=f"plot_{q}", title=compute.MEASURES[q], x_axis_type=xscale,
                    y_axis_type=yscale, width=width, height=height, output_backend=backend,
-                   **extra,
+                   tags=["log_y"] if yscale == "log" else [], **extra,
                    tools="pan,wheel_zoom,box_zoom,reset,save", x_axis_label="θ")
         self.bands.setdefault("compare", []).append(
             p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.band_sources["compare"],
@@ -348,26 +403,38 @@ class Explorer:
         self.bands.setdefault("main", []).append(
             p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.band_sources["main"],
                     fill_alpha=0.2, visible=False))
-        p.multi_line("xs", q, source=self.family_source, line_color="color", line_width=1.2,
-                     line_alpha=0.8, legend_field="label")
-        p.multi_line("xs", "ys", source=self.asymptote_sources[q], line_dash="dashed",
-                     line_color="black", line_width=1.5, legend_field="law")
-        p.line("theta", q, source=self.compare_source, line_dash="dotdash",
-               line_color="darkorange", line_width=2.5, legend_label="comparison")
-        p.line("theta", q, source=self.main_source, line_width=2.5, line_color="#1f3b73",
-               legend_label="current")
-        p.scatter("theta", "y", source=self.data_sources[q], size=7, color="crimson",
-                  legend_label="measured")
-        p.vspan(x="x", source=self.horizon_source, line_dash="dotted", line_color="firebrick",
-                line_width=2)
-        p.legend.location = "top_right" if q == "C0" else "bottom_left"
-        p.legend.label_text_font_size = "7pt"
-        p.legend.label_height = 9
-        p.legend.glyph_height = 9
-        p.legend.spacing = 0
-        p.legend.padding = 3
-        p.legend.background_fill_alpha = 0.5
-        p.legend.click_policy = "hide"
+        family = p.multi_line("xs", q, source=self.family_source, line_color="color",
+                              line_width=1.2, line_alpha=0.8)
+        styles = {"law": dict(line_dash="dashed", line_color="black", line_width=1.5),
+                  "comparison": dict(line_dash="dotdash", line_color="darkorange",
+                                     line_width=2.5),
+                  "current": dict(line_width=2.5, line_color="#1f3b73")}
+        curves = {"law": p.line("theta", f"{q}_law", source=self.main_source, **styles["law"]),
+                  "comparison": p.line("theta", q, source=self.compare_source,
+                                       **styles["comparison"]),
+                  "current": p.line("theta", q, source=self.main_source, **styles["current"])}
+        measured = p.scatter("theta", "y", source=self.data_sources[q], size=7, color="crimson")
+        p.vspan(x="horizon", source=self.main_source, line_dash="dotted",
+                line_color="firebrick", line_width=2)
+        # The entries of the curves that change with every move are drawn by stand-ins with
+        # data of their own, which never change: a legend rebuilds its entries (and lays
+        # itself out again) whenever anything its items refer to changes, data included.
+        stand_ins = {k: p.line(x=[], y=[], **styles[k]) for k in curves}
+        law = LegendItem(label="Table 1", renderers=[stand_ins["law"]], name=f"law_{q}",
+                         visible=False)
+        self.law_items[q] = law
+        legend = Legend(items=[LegendItem(label=field("label"), renderers=[family]), law,
+                               LegendItem(label="comparison", renderers=[stand_ins["comparison"]]),
+                               LegendItem(label="current", renderers=[stand_ins["current"]]),
+                               LegendItem(label="measured", renderers=[measured])],
+                        location="top_right" if q == "C0" else "bottom_left",
+                        label_text_font_size="7pt", label_height=9, glyph_height=9, spacing=0,
+                        padding=3, background_fill_alpha=0.5, click_policy="hide")
+        # a click hides the stand-in; the curve follows it
+        legend.js_on_event("legend_item_click", CustomJS(
+            args={"stand_ins": list(stand_ins.values()), "curves": list(curves.values())},
+            code=_FOLLOW_JS))
+        p.add_layout(legend)
         return p
 
     def _set_backend(self, backend):
@@ -526,15 +593,7 @@ class Explorer:
             self.doc.add_timeout_callback(lambda: self._check(s), CHECK_DELAY_MS)
         else:
             self._defer(self.accuracy, "")
-        if method in INLINE_METHODS:
-            self.lanes["main"].cancel()
-            try:
-                self._show_main(compute.compute_view(s), method)
-            except GranmixError as exc:
-                self._show_main_error(str(exc), None)
-        else:
-            self.lanes["main"].submit(compute.compute_view, (s,), slow=method in SLOW_METHODS,
-                                      info=method)
+        self._solve_main(s, method)
         if s.compare != "none":
             self.lanes["compare"].submit(compute.compute_view, (s, s.compare),
                                          slow=s.compare in SLOW_METHODS, info=s.compare)
@@ -553,6 +612,23 @@ class Explorer:
                                                 **{q: [] for q in _QUANTITIES}})
         self._show_distribution()
 
+    def _solve_main(self, s, method):
+        """The main curve: the closed forms here and now, the rest on the main lane; a
+        model the method cannot solve is refused at once, with the solver's reason."""
+        why = compute.refusal(s, method)
+        if why is not None or method in INLINE_METHODS:
+            self.lanes["main"].cancel()
+        if why is not None:
+            self._show_main_error(why, None)
+        elif method in INLINE_METHODS:
+            try:
+                self._show_main(compute.compute_view(s), method)
+            except GranmixError as exc:
+                self._show_main_error(str(exc), None)
+        else:
+            self.lanes["main"].submit(compute.compute_view, (s,), slow=method in SLOW_METHODS,
+                                      info=method)
+
     def _show_export(self, query):
         q = f"?{query}" if query else ""
         cmd = html.escape(self.state.solve_command())
@@ -567,24 +643,13 @@ class Explorer:
 
     # --- results -----------------------------------------------------------------------
     def _show_main(self, curve, info):
-        self.doc.hold("combine")  # one message to the page for the whole redraw
-        try:
-            self._draw_main(curve)
-        finally:
-            self.doc.unhold()
-
-    def _draw_main(self, curve):
+        """Draw a new main curve: one change of ``main_source`` (the curve, its Table 1
+        lines and its horizon: one message, one repaint of each plot); the legends only
+        where the laws change (ν, λ), the texts a moment later (:meth:`_defer`)."""
         self.curve = curve
-        self.main_source.data = _curve_columns(curve)
+        self.main_source.data = _curve_columns(curve, overlays=True)
         self._show_bands("main", curve)
-        for q in _QUANTITIES:
-            a = curve["asymptotes"].get(q)
-            if a:
-                self.asymptote_sources[q].data = {"xs": [a["theta"]], "ys": [a["y"]],
-                                                  "law": [a["law"]]}
-            else:
-                _set_empty(self.asymptote_sources[q], {"xs": [], "ys": [], "law": []})
-        self._show_horizon(curve["horizon"])
+        self._show_laws(curve["asymptotes"])
         parts = [f"<b>{curve['method']}</b>: {html.escape(curve['status'])}"]
         if curve["horizon"] is not None:
             parts.append(f"validity horizon θ = {curve['horizon']:.4g} (red dotted line): "
@@ -601,7 +666,6 @@ class Explorer:
             laws = "; ".join(f"{html.escape(a['law'].removeprefix('Table 1: '))}, "
                              f"{a['detail']}" for a in curve["asymptotes"].values())
             parts.append(f"dashed: Table 1's long-time laws, through the last point ({laws})")
-        self._set_ranges()
         self._defer(self.status, "<br>".join(parts))
         self._show_difference()
         self._show_distribution()
@@ -630,11 +694,9 @@ class Explorer:
     def _show_main_error(self, message, info):
         """The current parameters have no curve: say why, and draw none (not a stale one)."""
         self.curve = None
-        _set_empty(self.main_source, _empty_curve())
+        _set_empty(self.main_source, _empty_curve(overlays=True))
         self._show_bands("main", None)
-        self._show_horizon(None)
-        for q in _QUANTITIES:
-            _set_empty(self.asymptote_sources[q], {"xs": [], "ys": [], "law": []})
+        self._show_laws({})
         self._defer(self.status, "no curve for these parameters")
         self._show_error(message, info)
 
@@ -643,7 +705,6 @@ class Explorer:
         self.compare_source.data = _curve_columns(curve)
         self._show_difference()
         self._show_bands("compare", curve)
-        self._set_ranges()
         self._show_distribution()
 
     def _show_family(self, curves, info):
@@ -654,7 +715,6 @@ class Explorer:
             data[q] = [c[q] for c in curves]
         self.family_source.data = data
         self.family_curves = curves
-        self._set_ranges()
 
     def _show_bands(self, which, curve):
         """The kmc band of the ``which`` curve ("main" or "compare"), or none."""
@@ -666,39 +726,25 @@ class Explorer:
         else:
             _set_empty(self.band_sources[which], _empty_band())
 
-    def _show_horizon(self, horizon):
-        """The validity horizon on the three plots (dotted), or none."""
-        if horizon is None:
-            _set_empty(self.horizon_source, {"x": []})
-        elif list(self.horizon_source.data["x"]) != [horizon]:
-            self.horizon_source.data = {"x": [horizon]}
-
-    def _set_ranges(self):
-        """Log y axes: from 1e-8 of the largest value (or the smallest, if higher) up,
-        kept while they still fit the values (:func:`_log_range`)."""
-        if self.state.yscale != "log":
-            return
-        for q, p in self.figures.items():
-            values = [np.asarray(src.data.get(q, []), dtype=float)
-                      for src in (self.main_source, self.compare_source)]
-            values += [np.asarray(v, dtype=float) for v in self.family_source.data.get(q, [])]
-            allv = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in values] or [[]])
-            if allv.size == 0:
-                continue
-            top = float(allv.max())
-            bottom = max(float(allv.min()), top * 1e-8)
-            start, end = _log_range((p.y_range.start, p.y_range.end), bottom, top)
-            _set(p.y_range, start=start, end=end)
+    def _show_laws(self, asymptotes):
+        """Each plot's legend entry of its Table 1 line: the law's name, shown only where
+        there is a line (the name changes with ν, λ only, not while β or α move)."""
+        for q, item in self.law_items.items():
+            a = asymptotes.get(q)
+            label = a["law"].removeprefix("Table 1: ") if a else "Table 1"
+            _set(item, label=value(label), visible=a is not None)
 
     def _defer(self, div, text):
-        """Set a live text (:func:`_live_text`) a moment later, after the curves."""
+        """Set a live text (:func:`_live_text`) once the view has rested for
+        :data:`TEXT_DELAY_MS`: while a slider is dragged, the page spends its time on the
+        curves, and the texts (status, export, address) follow when the drag pauses."""
         self._text_updates[div] = text
-        if not self._text_pending:
-            self._text_pending = True
-            self.doc.add_timeout_callback(self._flush_text, TEXT_DELAY_MS)
+        if self._text_timer is not None:
+            self.doc.remove_timeout_callback(self._text_timer)
+        self._text_timer = self.doc.add_timeout_callback(self._flush_text, TEXT_DELAY_MS)
 
     def _flush_text(self):
-        self._text_pending = False
+        self._text_timer = None
         updates, self._text_updates = self._text_updates, {}
         for div, text in updates.items():
             _set(div, html=text)

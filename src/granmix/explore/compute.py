@@ -59,6 +59,16 @@ def solve_state(state: ExploreState, method: str | None = None) -> dict:
     return out
 
 
+def refusal(state: ExploreState, method: str | None = None) -> str | None:
+    """Why the solver of ``method`` (the state's own if None) cannot solve the state's model,
+    in the words of :func:`granmix.solve`'s error; None when it can."""
+    from ..solvers import get_solver
+
+    name = state.resolved_method(method)
+    reason = get_solver(name).supports(state.model())
+    return None if reason is None else f"method {name!r} cannot solve this model: {reason}"
+
+
 def warm_up() -> None:
     """Solve a small case with each in-thread method once, so that the modules they import
     are loaded before any computation can be superseded (:mod:`.jobs`)."""
@@ -72,14 +82,18 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
     For ν, λ ∈ {0, 1} (:func:`granmix.metrics.table1`, the laws' exponents, rates and limits
     as data): a power law :math:`y \propto \theta^p` and an exponential
     :math:`y \propto e^{-k\theta}` are drawn through the last computed point of the curve
-    (Table 1 gives the law, not its prefactor); a limit is drawn at its value.
+    (Table 1 gives the law, not its prefactor); a limit is drawn at its value. Each line is
+    evaluated on the curve's own θ rows over the end of the range (the last
+    :data:`ASYMPTOTE_DECADES` decades on a log axis, the last half on a linear one), so
+    that it travels to the page in the curve's data source, as columns of equal length.
 
     Returns
     -------
     dict
-        ``{quantity: {"theta", "y", "law", "detail"}}``: ``law`` names the law (the
-        legend's text, the same while a slider moves), ``detail`` gives its exponent, rate
-        or limit at these parameters; empty when Table 1 does not cover ν, λ.
+        ``{quantity: {"theta", "y", "rows", "law", "detail"}}``: ``rows`` are the indices of
+        ``theta`` in the curve's θ grid; ``law`` names the law (the legend's text, the same
+        while a slider moves), ``detail`` gives its exponent, rate or limit at these
+        parameters; empty when Table 1 does not cover ν, λ.
     """
     if not state.model().is_integer_case():
         return {}
@@ -93,10 +107,9 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
             continue
         k = int(np.nonzero(ok)[0][-1])
         t_end, y_end = float(theta[k]), float(y[k])
-        if state.xscale == "log":
-            t = np.geomspace(t_end / 10 ** ASYMPTOTE_DECADES, t_end, 60)
-        else:
-            t = np.linspace(t_end / 2, t_end, 60)
+        t_start = t_end / (10 ** ASYMPTOTE_DECADES if state.xscale == "log" else 2.0)
+        rows = np.nonzero((theta >= t_start) & (np.arange(theta.size) <= k))[0]
+        t = theta[rows]
         if law.kind == "power":
             line = y_end * (t / t_end) ** law.value
             text, detail = f"Table 1: {q} ~ {law.text}", f"exponent {law.value:g}"
@@ -110,7 +123,8 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
             line = np.full_like(t, law.value)
             text, detail = f"Table 1: {q} → {law.text}", f"limit {law.value:.4g}"
         keep = np.isfinite(line) & (line > 0)
-        out[q] = {"theta": t[keep], "y": line[keep], "law": text, "detail": detail}
+        out[q] = {"theta": t[keep], "y": line[keep], "rows": rows[keep], "law": text,
+                  "detail": detail}
     return out
 
 
