@@ -39,16 +39,18 @@ BETAS = (-1.3, -1.0, -1.6, -0.8, -1.2, -1.9, -0.7, -1.4, -1.1, -1.7, -0.9, -1.5)
 REPEATS = 2  # passes over BETAS
 
 
-def _solve_ms(query: dict) -> float:
+def _solve_ms(query: dict) -> tuple[float, float]:
+    """Median wall and CPU milliseconds of the same solves in this process."""
     state = ExploreState.from_query(query)
     compute_view(state)  # warm-up
-    times = []
+    wall, cpu = [], []
     for b in BETAS:
         s = state.with_(beta=snap_log(b))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         compute_view(s)
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def measure() -> list[dict]:
@@ -61,15 +63,18 @@ def measure() -> list[dict]:
             browser.install_helpers(driver, url + "?" + urllib.parse.urlencode(query), 60)
             browser.set_and_wait(driver, "beta", "value", -1.25)  # warm-up
             load = os.getloadavg()[0]
-            lat, ping = [], []
+            lat, ping, sent = [], [], []
             for _ in range(REPEATS):
                 for b in BETAS:
                     ping.append(browser.ping(driver))
+                    before = browser.patches(driver)
                     lat.append(browser.set_and_wait(driver, "beta", "value", b))
+                    sent.append(browser.patches(driver) - before)
             lat.sort()
             rows.append({"label": label, "median": statistics.median(lat),
                          "p90": lat[math.ceil(0.9 * len(lat)) - 1], "n": len(lat),
                          "ping": statistics.median(ping), "solve": _solve_ms(query),
+                         "messages": statistics.median(sent),
                          "target": target, "load": (load, os.getloadavg()[0])})
     finally:
         driver.quit()
@@ -92,17 +97,20 @@ def main() -> str:
              f"new curve, over {len(BETAS)} × {REPEATS} moves per case (300 θ points, log grid "
              "to θ = 1e4), one move right after the other as in a drag. Baselines in the same "
              "run: an empty round trip to the server plus one frame, before each move "
-             "(median), and the same solve in process, no browser (`compute_view`). Load "
-             f"average (1 min) at the start: {load:.1f}.\n",
+             "(median), and the same solve in process, no browser (`compute_view`; its wall and "
+             "CPU time: under load the CPU time is the quiet machine's). "
+             "Messages: the server's document patches that reached the page by the redraw "
+             f"(median per move). Load average (1 min) at the start: {load:.1f}.\n",
              "| case | median ms | p90 ms | target | empty round trip ms | latency / round "
-             "trip | solve alone ms | load during |",
-             "|---|---|---|---|---|---|---|---|"]
+             "trip | solve alone ms (CPU) | messages | load during |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ok = "met" if r["median"] < r["target"] else "**missed**"
         lines.append(f"| {r['label']} | {r['median']:.0f} | {r['p90']:.0f} | "
                      f"< {r['target']:.0f} ({ok}) | {r['ping']:.0f} | "
-                     f"{r['median'] / max(r['ping'], 1e-3):.1f} | {r['solve']:.1f} | "
-                     f"{r['load'][0]:.1f}–{r['load'][1]:.1f} |")
+                     f"{r['median'] / max(r['ping'], 1e-3):.1f} | "
+                     f"{r['solve'][0]:.1f} ({r['solve'][1]:.1f}) | "
+                     f"{r['messages']:g} | {r['load'][0]:.1f}–{r['load'][1]:.1f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -375,6 +375,25 @@ def test_port_in_use_is_one_line(capsys):
     assert f"port {port}" in err and "in use" in err
 
 
+def test_host_beyond_loopback_is_warned_about(capsys):
+    """--host binds elsewhere with a printed warning (here the port is taken, so the server
+    stops right after it); the default loopback prints none."""
+    import socket
+
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("0.0.0.0", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert cli_main(["explore", "--no-browser", "--port", str(port),
+                         "--host", "0.0.0.0"]) == 2
+        warned = capsys.readouterr().err
+        assert cli_main(["explore", "--no-browser", "--port", str(port)]) == 2
+        quiet = capsys.readouterr().err
+    assert "warning: serving on 0.0.0.0, not loopback" in warned and "in use" in warned
+    assert "warning" not in quiet and "in use" in quiet
+
+
 
 def test_qmom_check_is_the_solvers_error_estimate():
     """The explorer's slider path skips QMOM's K + 1 run (same C0, C1, tested by the command

@@ -158,8 +158,10 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         ref = solve(family.model(spec), np.array(x), method=family.method_for(spec))
         np.testing.assert_allclose(y, ref.C1, rtol=1e-6, atol=1e-14)
     # late in time C1 follows Table 1's theta^-2 (Fig. 5c), with the dashed law drawn
-    law = driver.execute_script(
-        "return gx.model('law_C1').get_labels_list_from_label_prop()[0]")
+    law = driver.execute_script(  # the legend of the plot on the page (rebuilt by the preset)
+        "const legend = gx.view('plot_C1').model.center.find((r) => r.items != null);"
+        "return legend.items.find((i) => i.name == 'law_C1')"
+        ".get_labels_list_from_label_prop()[0]")
     assert "θ^-2" in law
     drawn = np.array(driver.execute_script("return gx.column('main_source', 'C1_law')"),
                      dtype=float)

@@ -160,15 +160,17 @@ window.gx = {
 };
 """
 #: Installed before the page's scripts (CDP): calls ``gx_socket.on_ok`` when the server
-#: acknowledges a message (Bokeh's "OK" reply to a document patch).
+#: acknowledges a message (Bokeh's "OK" reply to a document patch), and counts the server's
+#: document patches (``gx_socket.patches``).
 SOCKET_TAP = r"""
-window.gx_socket = {on_ok: null};
+window.gx_socket = {on_ok: null, patches: 0};
 const GxSocket = window.WebSocket;
 window.WebSocket = function (...args) {
   const ws = new GxSocket(...args);
   ws.addEventListener('message', (ev) => {
-    if (typeof ev.data == 'string' && ev.data.includes('"msgtype": "OK"') && gx_socket.on_ok)
-      gx_socket.on_ok();
+    if (typeof ev.data != 'string') return;
+    if (ev.data.includes('"msgtype": "PATCH-DOC"')) gx_socket.patches++;
+    if (ev.data.includes('"msgtype": "OK"') && gx_socket.on_ok) gx_socket.on_ok();
   });
   return ws;
 };
@@ -212,6 +214,11 @@ def set_and_wait(driver, model: str, prop: str, value, source: str = "main_sourc
         "const done = arguments[arguments.length - 1];"
         f"gx.next_redraw({source!r}, {list(plots)!r}, done);"
         f"gx.model({model!r})[{prop!r}] = arguments[0];", value)
+
+
+def patches(driver) -> int:
+    """How many document patches the server has sent to the page so far."""
+    return driver.execute_script("return gx_socket.patches")
 
 
 def ping(driver) -> float:
