@@ -10,9 +10,10 @@ compared with ``granmix solve`` or ``granmix fit`` run apart.
 from __future__ import annotations
 
 import math
+import threading
 import time
 import urllib.request
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
@@ -73,12 +74,25 @@ def reference_fit():
     return fit(read_series(DATA, "S"), progress=False)
 
 
+def in_background(fn) -> Future:
+    """``fn()`` on a daemon thread: a failed test does not wait for it to finish."""
+    future = Future()
+
+    def run():
+        try:
+            future.set_result(fn())
+        except BaseException as exc:  # noqa: BLE001 - handed to the test through the future
+            future.set_exception(exc)
+
+    threading.Thread(target=run, name="reference-fit", daemon=True).start()
+    return future
+
+
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
     # the reference fit (the slowest step) runs beside the server, the browser and the page's
     # own fit, which the test starts first and reads last
-    pool = ThreadPoolExecutor(1)
-    reference = pool.submit(reference_fit)
+    reference = in_background(reference_fit)
     proc, url = browser.start_server()
     driver = browser.chromium(tmp_path_factory.mktemp("chromium-profile"))
     try:
@@ -86,7 +100,6 @@ def page(tmp_path_factory):
         yield driver, url, reference
     finally:
         driver.quit()
-        pool.shutdown(wait=False, cancel_futures=True)
         assert browser.stop_server(proc) == 0
         proc.stderr.close()
 
