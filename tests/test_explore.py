@@ -262,6 +262,15 @@ def test_a_newer_request_stops_a_qmom_solve_inside_the_solver():
         lane.close()
 
 
+def test_solves_wait_for_the_servers_warm_up():
+    """The server's warm-up loads the solvers' modules on a thread; a session's solve that
+    comes meanwhile waits for it (two threads must not load one lazy module at once)."""
+    compute.start_warm_up()
+    assert compute._WARMING.is_set()
+    curve = compute.solve_state(ExploreState(lam=2 / 3, points=5, theta_max=10.0))
+    assert not compute._WARMING.is_set() and curve["method"] == "qmom"
+
+
 def test_lane_cancel_stops_a_slow_process():
     got, busy = [], []
     lane = Lane("test", lambda r, info: got.append(r), lambda m, info: got.append(m),
@@ -490,8 +499,8 @@ def test_a_slider_move_sends_only_what_changes_the_curves():
         assert [app.law_items[q].visible for q in ("C0", "Cavg_norm", "C1")] == [True] * 3
         rate = 0.06 / ExploreState().alpha  # (N - 1) β / α, N = 2 (Table 1, ν = λ = 0)
         assert f"rate {rate:.4g}" in app.status.html
-        app.widgets["lam"].value = 2 / 3  # outside Table 1: no lines, no legend entries
-        app._show_main(compute.compute_view(app.state), None)
+        # outside Table 1 (QMOM): no lines, no legend entries
+        app._show_main(compute.compute_view(ExploreState(lam=2 / 3)), None)
         assert np.isnan(app.main_source.data["C1_law"]).all()
         assert not any(app.law_items[q].visible for q in ("C0", "Cavg_norm", "C1"))
     finally:

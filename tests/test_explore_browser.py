@@ -88,6 +88,24 @@ def in_background(fn) -> Future:
     return future
 
 
+#: Clicks the "current" entry of the C1 plot's legend twice; the current curve's visibility
+#: after each click.
+LEGEND_CLICKS = """
+const done = arguments[arguments.length - 1];
+const plot = gx.view('plot_C1').model;
+const legend = Bokeh.index.find_one(plot.center.find((r) => r.items != null));
+const entry = legend.entries.find((e) => e.label == 'current');
+const curve = plot.renderers.find((r) => r.data_source === gx.model('main_source')
+                                         && r.glyph.y?.field == 'C1');
+const seen = [];
+const click = (then) => {
+  entry.el.dispatchEvent(new PointerEvent('pointerdown', {bubbles: true}));
+  setTimeout(() => { seen.push(curve.visible); then(); }, 50);
+};
+click(() => click(() => done(seen)));
+"""
+
+
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
     # the reference fit (the slowest step) runs beside the server, the browser and the page's
@@ -112,6 +130,8 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         assert browser.wait_for(driver, f"return gx.rendered('plot_{q}')"), q
     before = page_curve(driver)
     assert len(before["theta"]) == 301
+    # a click on a legend entry (drawn by a stand-in glyph) hides its curve, a second shows it
+    assert driver.execute_async_script(LEGEND_CLICKS) == [False, True]
 
     # --- uploading the example series overlays it; Fit starts (its verdict is read below) -
     driver.execute_script("gx.model('tabs').active = 3")

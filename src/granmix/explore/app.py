@@ -408,25 +408,30 @@ class Explorer:
         styles = {"law": dict(line_dash="dashed", line_color="black", line_width=1.5),
                   "comparison": dict(line_dash="dotdash", line_color="darkorange",
                                      line_width=2.5),
-                  "current": dict(line_width=2.5, line_color="#1f3b73")}
+                  "current": dict(line_width=2.5, line_color="#1f3b73"),
+                  "measured": dict(size=7, color="crimson")}
         curves = {"law": p.line("theta", f"{q}_law", source=self.main_source, **styles["law"]),
                   "comparison": p.line("theta", q, source=self.compare_source,
                                        **styles["comparison"]),
                   "current": p.line("theta", q, source=self.main_source, **styles["current"])}
-        measured = p.scatter("theta", "y", source=self.data_sources[q], size=7, color="crimson")
+        curves["measured"] = p.scatter("theta", "y", source=self.data_sources[q],
+                                       **styles["measured"])
         p.vspan(x="horizon", source=self.main_source, line_dash="dotted",
                 line_color="firebrick", line_width=2)
-        # The entries of the curves that change with every move are drawn by stand-ins with
-        # data of their own, which never change: a legend rebuilds its entries (and lays
-        # itself out again) whenever anything its items refer to changes, data included.
-        stand_ins = {k: p.line(x=[], y=[], **styles[k]) for k in curves}
+        # The entries of the curves are drawn by stand-ins with data of their own, one NaN
+        # row (drawn in the legend, nowhere on the plot), which never change: a legend
+        # rebuilds its entries (and lays itself out again) whenever anything its items
+        # refer to changes, data included.
+        stand_ins = {k: (p.scatter if k == "measured" else p.line)(x=[math.nan], y=[math.nan],
+                                                                   **styles[k])
+                     for k in curves}
         law = LegendItem(label="Table 1", renderers=[stand_ins["law"]], name=f"law_{q}",
                          visible=False)
         self.law_items[q] = law
         legend = Legend(items=[LegendItem(label=field("label"), renderers=[family]), law,
                                LegendItem(label="comparison", renderers=[stand_ins["comparison"]]),
                                LegendItem(label="current", renderers=[stand_ins["current"]]),
-                               LegendItem(label="measured", renderers=[measured])],
+                               LegendItem(label="measured", renderers=[stand_ins["measured"]])],
                         location="top_right" if q == "C0" else "bottom_left",
                         label_text_font_size="7pt", label_height=9, glyph_height=9, spacing=0,
                         padding=3, background_fill_alpha=0.5, click_policy="hide")
@@ -731,7 +736,7 @@ class Explorer:
         there is a line (the name changes with ν, λ only, not while β or α move)."""
         for q, item in self.law_items.items():
             a = asymptotes.get(q)
-            label = a["law"].removeprefix("Table 1: ") if a else "Table 1"
+            label = a["law"] if a else "Table 1"
             _set(item, label=value(label), visible=a is not None)
 
     def _defer(self, div, text):

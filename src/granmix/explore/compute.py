@@ -11,6 +11,8 @@ the same call that the exported ``granmix solve`` command makes.
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 import numpy as np
 
@@ -25,6 +27,12 @@ MEASURES = {"C0": "scaled cluster number C⁽⁰⁾",
 EXPORT_COLUMNS = ("theta", "C0", "C1", "S", "Cavg", "Cavg_norm")
 #: Fraction of a log θ range (decades from its end) over which a Table 1 law is drawn.
 ASYMPTOTE_DECADES = 2.0
+#: Set while the server's :func:`warm_up` runs: solves wait for it. The solvers load some
+#: modules on first use (:func:`granmix.numerics.lazy_module`), which Python 3.11 does not
+#: make safe for two threads at once; the explorer's lanes are threads. (A flag polled, not
+#: a lock waited on: a lane's thread can be stopped by an exception at any bytecode, which
+#: must not leave a lock held.)
+_WARMING = threading.Event()
 
 
 def solve_state(state: ExploreState, method: str | None = None) -> dict:
@@ -40,6 +48,7 @@ def solve_state(state: ExploreState, method: str | None = None) -> dict:
     """
     from ..solvers import solve
 
+    _after_warm_up()
     name = state.resolved_method(method)
     result = solve(state.model(), state.theta(), method=name, **state.solver_options(name))
     out = {"theta": result.theta, "C0": result.C0, "C1": result.C1,
@@ -69,11 +78,33 @@ def refusal(state: ExploreState, method: str | None = None) -> str | None:
     return None if reason is None else f"method {name!r} cannot solve this model: {reason}"
 
 
+def _after_warm_up() -> None:
+    """Return once :func:`start_warm_up`'s warm-up has finished (at once if none runs)."""
+    while _WARMING.is_set():
+        time.sleep(0.01)
+
+
+def start_warm_up() -> threading.Thread:
+    """Run :func:`warm_up` on a thread; the solves of this module wait until it is done."""
+    _WARMING.set()
+    thread = threading.Thread(target=warm_up, name="granmix-explore-warm-up", daemon=True)
+    thread.start()
+    return thread
+
+
 def warm_up() -> None:
     """Solve a small case with each in-thread method once, so that the modules they import
-    are loaded before any computation can be superseded (:mod:`.jobs`)."""
-    for lam, method in ((0.0, None), (0.0, "moments"), (2 / 3, None)):  # closed, ODEs, QMOM
-        compute_view(ExploreState(lam=lam, points=5, theta_max=10.0), method)
+    are loaded before any computation can be superseded (:mod:`.jobs`) and before two
+    lanes can load one at the same time."""
+    from ..solvers import solve
+
+    try:
+        for lam, method in ((0.0, "analytic"), (0.0, "moments"), (2 / 3, "qmom")):
+            state = ExploreState(lam=lam, points=5, theta_max=10.0)
+            solve(state.model(), state.theta(), method=method,
+                  **state.solver_options(method))
+    finally:
+        _WARMING.clear()
 
 
 def asymptotes(state: ExploreState, curve: dict) -> dict:
@@ -144,6 +175,7 @@ def qmom_check(state: ExploreState, method: str | None = None) -> dict:
     """
     from ..solvers import solve
 
+    _after_warm_up()
     opts = state.solver_options("qmom", work=False)
     result = solve(state.model(), state.theta(), method="qmom", **opts)
     out = {"nodes": result.settings.get("nodes"), "label": method or state.method}

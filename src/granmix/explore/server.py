@@ -83,12 +83,10 @@ def serve(*, port: int = DEFAULT_PORT, host: str = DEFAULT_HOST, open_browser: b
         origins = ["*"]
 
     _check_port(host, port)
-    import threading
-
-    from .compute import warm_up
+    from .compute import start_warm_up
 
     # the solvers' imports, early: a computation interrupted while importing runs on
-    threading.Thread(target=warm_up, name="granmix-explore-warm-up", daemon=True).start()
+    start_warm_up()
 
     def make_document(doc):
         Explorer(doc, data)
