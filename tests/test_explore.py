@@ -109,8 +109,8 @@ def test_preset_curves_are_the_paper_family():
     assert [c["label"] for c in curves] == [family.label(c, tex=False) for c in family.curves]
     for c, spec in zip(curves, family.curves, strict=True):
         ref = solve(family.model(spec), state.theta(), method=family.method_for(spec))
-        np.testing.assert_allclose(c["C1"], ref.C1, rtol=1e-7, atol=1e-14)
-        np.testing.assert_allclose(c["C0"], ref.C0, rtol=1e-7, atol=1e-14)
+        np.testing.assert_allclose(c["C1"], ref.C1, rtol=2e-6, atol=1e-14)
+        np.testing.assert_allclose(c["C0"], ref.C0, rtol=2e-6, atol=1e-14)
 
 
 # --- Table 1 asymptotes -----------------------------------------------------------------

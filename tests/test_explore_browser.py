@@ -189,7 +189,7 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     c1 = driver.execute_script("return gx.model('family_source').data.C1.map(a => Array.from(a))")
     for spec, x, y in zip(family.curves, xs, c1, strict=True):
         ref = solve(family.model(spec), np.array(x), method=family.method_for(spec))
-        np.testing.assert_allclose(y, ref.C1, rtol=1e-6, atol=1e-14)
+        np.testing.assert_allclose(y, ref.C1, rtol=2e-6, atol=1e-14)
     # late in time C1 follows Table 1's theta^-2 (Fig. 5c), with the dashed law drawn
     law = driver.execute_script(  # the legend of the plot on the page (rebuilt by the preset)
         "const legend = gx.view('plot_C1').model.center.find((r) => r.items != null);"
@@ -234,7 +234,7 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     browser.set_and_wait(driver, "beta", "value", math.log10(0.1))
     again = page_curve(driver)
     ref = solve_csv(tmp_path, "--nu", "1", "--beta", "0.1", "--theta-max", "1e5", "--points", "300",
-                    "--log", "--theta-min", "1e-4", "--method", "moments", "--rtol", "1e-10")
+                    "--log", "--theta-min", "1e-4", "--method", "moments", "--rtol", "1e-08")
     np.testing.assert_allclose(again["C1"], ref["C1"], rtol=1e-13)
     assert driver.execute_script("return gx.model('error').text") == ""
 

@@ -32,9 +32,11 @@ METHOD_CHOICES = ("auto", "analytic", "moments", "qmom", "discrete", "kmc")
 #: Methods that run in a separate process, with a progress indicator and a cancel button.
 SLOW_METHODS = ("discrete", "kmc")
 #: Solver options of the explorer, by method; each is a ``granmix solve`` option too, so the
-#: exported command reproduces the curves exactly. The moment ODEs use the paper figures'
-#: tolerance (``SOLVER_OPTIONS`` of the paper settings: 4x fewer steps than the default).
-METHOD_OPTIONS = {"moments": {"rtol": 1e-10}}
+#: exported command reproduces the curves exactly. The moment ODEs run at rtol 1e-8: within
+#: 1e-6 relative of the default solve (3e-14) on every preset's curves, far below what a plot
+#: shows, at about 5x fewer steps than the default and a quarter less time than the paper
+#: figures' 1e-10, which a slider move feels.
+METHOD_OPTIONS = {"moments": {"rtol": 1e-8}}
 #: Comparison curves: none, or a second method.
 #: Options that change the work but not C0 and C1 (so not the exported command): the closed
 #: forms skip the second moment C2, which the explorer does not draw (0.3 ms instead of 75);
