@@ -271,6 +271,24 @@ def test_solves_wait_for_the_servers_warm_up():
     assert not compute._WARMING.is_set() and curve["method"] == "qmom"
 
 
+def test_lane_says_while_a_computation_is_in_its_thread():
+    """The page's texts wait while the curve's solve is in the lane's thread."""
+    release = threading.Event()
+    done = []
+    lane = Lane("test", lambda r, info: done.append(r), lambda m, info: done.append(m))
+    try:
+        assert not lane.in_thread
+        lane.submit(release.wait, (30,))
+        assert lane.in_thread
+        release.set()
+        deadline = time.monotonic() + 30
+        while not done and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert done == [True] and not lane.in_thread
+    finally:
+        lane.close()
+
+
 def test_lane_cancel_stops_a_slow_process():
     got, busy = [], []
     lane = Lane("test", lambda r, info: got.append(r), lambda m, info: got.append(m),

@@ -741,14 +741,18 @@ class Explorer:
 
     def _defer(self, div, text):
         """Set a live text (:func:`_live_text`) once the view has rested for
-        :data:`TEXT_DELAY_MS`: while a slider is dragged, the page spends its time on the
-        curves, and the texts (status, export, address) follow when the drag pauses."""
+        :data:`TEXT_DELAY_MS` and its curve has arrived: while a slider is dragged, the page
+        spends its time on the curves, and the texts (status, export, address) follow when
+        the drag pauses."""
         self._text_updates[div] = text
         if self._text_timer is not None:
             self.doc.remove_timeout_callback(self._text_timer)
         self._text_timer = self.doc.add_timeout_callback(self._flush_text, TEXT_DELAY_MS)
 
     def _flush_text(self):
+        if self.lanes["main"].in_thread:  # the curve first: its solve is still on its way
+            self._text_timer = self.doc.add_timeout_callback(self._flush_text, TEXT_DELAY_MS)
+            return
         self._text_timer = None
         updates, self._text_updates = self._text_updates, {}
         for div, text in updates.items():

@@ -131,6 +131,12 @@ class Lane:
             return had
 
     @property
+    def in_thread(self) -> bool:
+        """True while a computation waits or runs in the lane's thread (not in a process)."""
+        pending = self._pending
+        return self._running is not None or (pending is not None and not pending[3])
+
+    @property
     def busy(self):
         """(seconds running, info) of a running slow computation, or None."""
         r = self._running_slow
