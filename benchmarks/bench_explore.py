@@ -7,7 +7,9 @@ and the clock stops at the animation frame after all three plots have been repai
 it. Baselines, measured in the same run: an empty round trip (a property change the server
 applies without a callback, until its reply, plus one animation frame; interleaved with the
 moves, so that both see the same load), and the solve alone (``compute_view``, in process,
-no browser).
+no browser; wall and CPU time). Also per move: the server's messages that reached the page
+before the redraw, and the CPU time of the page's main thread (from ``/proc``), which the
+machine's load inflates far less than the latency.
 
 Run: ``.venv/bin/python benchmarks/run_all.py explore`` (needs ``apt-get install chromium
 chromium-driver``; reports the reason and measures nothing without them).
@@ -64,17 +66,20 @@ def measure() -> list[dict]:
             browser.set_and_wait(driver, "beta", "value", -1.25)  # warm-up
             load = os.getloadavg()[0]
             lat, ping, sent = [], [], []
+            cpu0 = browser.page_cpu_seconds(driver)
             for _ in range(REPEATS):
                 for b in BETAS:
                     ping.append(browser.ping(driver))
                     before = browser.patches(driver)
                     lat.append(browser.set_and_wait(driver, "beta", "value", b))
                     sent.append(browser.patches(driver) - before)
+            cpu1 = browser.page_cpu_seconds(driver)
+            page = None if None in (cpu0, cpu1) else 1e3 * (cpu1 - cpu0) / len(lat)
             lat.sort()
             rows.append({"label": label, "median": statistics.median(lat),
                          "p90": lat[math.ceil(0.9 * len(lat)) - 1], "n": len(lat),
                          "ping": statistics.median(ping), "solve": _solve_ms(query),
-                         "messages": statistics.median(sent),
+                         "messages": statistics.median(sent), "page_cpu": page,
                          "target": target, "load": (load, os.getloadavg()[0])})
     finally:
         driver.quit()
@@ -100,17 +105,21 @@ def main() -> str:
              "(median), and the same solve in process, no browser (`compute_view`; its wall and "
              "CPU time: under load the CPU time is the quiet machine's). "
              "Messages: the server's document patches that reached the page by the redraw "
-             f"(median per move). Load average (1 min) at the start: {load:.1f}.\n",
+             "(median per move). Page CPU: the CPU time of the page's main thread (Chromium's "
+             "renderer) per move, pings included, which the load inflates far less than the "
+             f"wall times. Load average (1 min) at the start: {load:.1f}.\n",
              "| case | median ms | p90 ms | target | empty round trip ms | latency / round "
-             "trip | solve alone ms (CPU) | messages | load during |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "trip | solve alone ms (CPU) | messages | page CPU ms | load during |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ok = "met" if r["median"] < r["target"] else "**missed**"
         lines.append(f"| {r['label']} | {r['median']:.0f} | {r['p90']:.0f} | "
                      f"< {r['target']:.0f} ({ok}) | {r['ping']:.0f} | "
                      f"{r['median'] / max(r['ping'], 1e-3):.1f} | "
                      f"{r['solve'][0]:.1f} ({r['solve'][1]:.1f}) | "
-                     f"{r['messages']:g} | {r['load'][0]:.1f}–{r['load'][1]:.1f} |")
+                     f"{r['messages']:g} | "
+                     f"{'–' if r['page_cpu'] is None else format(r['page_cpu'], '.0f')} | "
+                     f"{r['load'][0]:.1f}–{r['load'][1]:.1f} |")
     return "\n".join(lines) + "\n"
 
 

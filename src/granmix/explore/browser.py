@@ -221,6 +221,50 @@ def patches(driver) -> int:
     return driver.execute_script("return gx_socket.patches")
 
 
+def _proc_stat(pid: str) -> list[str]:
+    with open(f"/proc/{pid}/task/{pid}/stat") as f:  # the main thread's
+        return f.read().rsplit(")", 1)[1].split()
+
+
+def page_cpu_seconds(driver) -> float | None:
+    """CPU seconds used so far by the main thread of the busiest renderer process that
+    ``driver``'s Chromium started (the page's; Linux ``/proc``), or None where that cannot
+    be read.
+
+    Unlike the latency, this hardly grows with the machine's load: the benchmark reports it
+    per move beside the wall times.
+    """
+    try:
+        root = driver.service.process.pid
+        stats = {}
+        for pid in os.listdir("/proc"):
+            if pid.isdigit():
+                try:
+                    stats[pid] = _proc_stat(pid)
+                except OSError:
+                    continue
+    except (AttributeError, OSError):
+        return None
+    children: dict[str, list[str]] = {}
+    for pid, fields in stats.items():
+        children.setdefault(fields[1], []).append(pid)
+    ticks, best, todo = os.sysconf("SC_CLK_TCK"), None, [str(root)]
+    while todo:
+        pid = todo.pop()
+        todo += children.get(pid, [])
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                if b"--type=renderer" not in f.read():
+                    continue
+        except OSError:
+            continue
+        fields = stats.get(pid)
+        if fields is not None:
+            seconds = (int(fields[11]) + int(fields[12])) / ticks
+            best = seconds if best is None else max(best, seconds)
+    return best
+
+
 def ping(driver) -> float:
     """Milliseconds of an empty round trip to the server and one animation frame."""
     return driver.execute_async_script("gx.ping(arguments[arguments.length - 1]);")
