@@ -218,10 +218,21 @@ def solve_dimensional(model, theta=None, method: str = "auto", *, t=None, **opti
 
 
 def time_grid(t_max: float, points: int = 101, *, log: bool = False,
-              t_min: float | None = None) -> np.ndarray:
-    """A grid of seconds: like :func:`~granmix.solvers.theta_grid`, in seconds."""
+              t_min: float | None = None, model: DimensionalModel | None = None) -> np.ndarray:
+    """A grid of seconds: like :func:`~granmix.solvers.theta_grid`, in seconds.
+
+    A ``log`` grid without ``t_min`` starts, as the θ grid does, early enough to show the
+    first dynamics: with a ``model``, at :func:`~granmix.solvers.base.default_theta_min` of
+    its dimensionless form, converted to seconds by Eq. 22 (θ = t κ_d x_m^λ).
+    """
     from .solvers import theta_grid
 
+    if log and t_min is None and model is not None:
+        from .solvers.base import default_theta_min
+
+        t_max = check_real("t-max", t_max, minimum=0.0, strict=True)
+        theta_min = default_theta_min(float(model.theta(t_max)), model.to_dimensionless())
+        t_min = float(model.time(theta_min))
     return theta_grid(t_max, points, log=log, theta_min=t_min)
 
 
@@ -307,7 +318,8 @@ def from_cli_args(args, parser_defaults: dict) -> tuple[DimensionalModel, np.nda
             raise ParameterError(f"--t must be comma-separated numbers, got {si['t']!r}") \
                 from None
     elif si["t_max"] is not None:
-        seconds = time_grid(si["t_max"], args.points, log=args.log, t_min=si["t_min"])
+        seconds = time_grid(si["t_max"], args.points, log=args.log, t_min=si["t_min"],
+                            model=model)
     else:
         raise ParameterError("--physical needs --t T1,T2,... or --t-max SECONDS")
     return model, seconds

@@ -84,6 +84,53 @@ COLUMN_ATTRS = {
     "C2": ("scaled second moment C^(2)", "1"),
     "polydispersity": ("polydispersity C^(2) C^(0)/(C^(1))^2", "1"),
 }
+#: CF ``long_name`` and ``units`` of the other variables and coordinates of granmix's netCDF
+#: files (the distribution, the map's measures and axes, the particles' cluster counts); flag
+#: variables (``flag_values``) carry a long name only, as CF has it. See :func:`cf_attributes`.
+VARIABLE_ATTRS = {
+    "S_free": ("free tracer particles m^(0)/m^(0)_f, integrated beside the distribution "
+               "(Eq. 15; equals S)", "1"),
+    "size": ("cluster size i: particles per cluster (a section's pivot)", "1"),
+    "width": ("integer cluster sizes a class stands for (1 on exact classes)", "1"),
+    "distribution": ("scaled number concentration C_i of clusters of each size", "1"),
+    "nodes_used": ("quadrature nodes in use", "1"),
+    # the map's measures (granmix.solvers.batch.MEASURES); theta is dimensionless (Eq. 22)
+    "mixing_time": ("dimensionless time theta at which S first reaches target_S", "1"),
+    "horizon": ("validity horizon: theta where C^avg falls below one particle", "1"),
+    "clusters_max": ("largest scaled cluster number C^(0) over the grid", "1"),
+    "theta_clusters_max": ("theta of the largest C^(0)", "1"),
+    "intensity_end": ("intensity of segregation C^(1) at theta_end", "1"),
+    "scale_end": ("normalised scale of segregation C^avg/C^avg_0 at theta_end", "1"),
+    "tail_exponent": ("exponent of the power-law tail of C^(1) in theta", "1"),
+    "tail_rate": ("rate of the exponential tail of C^(1) in theta", "1"),
+    "theta_end": ("last theta solved", "1"),
+    "dispersal_time": ("theta at which the continuous model loses its cluster mass", "1"),
+    "mixing_status": ("whether and how the mixing time was reached", None),
+    "status": ("how the solve of each point ended", None),
+    "method": ("solver of each point", None),
+    # the model's parameters, as map axes (Eq. 22: all dimensionless)
+    "alpha": ("aggregation parameter alpha = k_a/(kappa_g x_m^lambda) (Eq. 22)", "1"),
+    "beta": ("breakage parameter beta = kappa_b x_m^(nu-lambda)/kappa_d (Eq. 22)", "1"),
+    "daughters": ("fragments per breakage N", "1"),
+    "nu": ("mass exponent nu of the breakage rate", "1"),
+    "lam": ("mass exponent lambda of detachment and attachment", "1"),
+    "q": ("shape q of the fragmentation kernel", "1"),
+    "c00": ("initial scaled cluster number C^(0)_0", "1"),
+    "c10": ("initial scaled cluster mass C^(1)_0", "1"),
+    # granmix particles: cluster counts of the DEM snapshots
+    "cluster_count": ("number of tracer clusters of each size (size 1: single tracers)", "1"),
+    "cluster_count_random": ("mean number of clusters of each size over the random "
+                             "relabellings", "1"),
+    "step": ("timestep of the snapshot", "1"),
+    "run": ("index of the stochastic run", "1"),
+    "extinction_time": ("theta at which the run's last cluster vanished", "1"),
+    **{f"events_{e}": (f"{e.replace('_', ' ')} events of the run", "1")
+       for e in ("detachment", "attachment", "aggregation", "breakage", "breakage_unchanged",
+                 "rejected")},
+}
+#: The CF version whose attributes granmix writes (the ``Conventions`` global attribute).
+CF_CONVENTIONS = "CF-1.8"
+
 _SUFFIX_NAMES = {"_lo": "2.5 % quantile across runs of ", "_hi": "97.5 % quantile across runs of ",
                  "_sem": "standard error of the mean of ", "_err": "error estimate of "}
 
@@ -313,16 +360,27 @@ class MixingResult:
         for name in ds.variables:
             if name in cols or name == "theta":
                 ds[name].attrs.update(column_attrs(str(name)))
-        if self.distribution is not None:
-            ds["distribution"].attrs.setdefault("units", "1")
         ds.attrs.update(self.metadata(netcdf=True))
-        return ds
+        return cf_attributes(ds)
+
+    def to_netcdf(self, path) -> None:
+        """Write :meth:`to_xarray` to a netCDF file, atomically (netCDF3 via scipy).
+
+        Every variable carries its CF ``long_name`` and ``units``; ``ds.attrs`` the typed
+        metadata.
+        """
+        from .io import atomic_path
+
+        ds = self.to_xarray()
+        with atomic_path(path) as tmp:
+            ds.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
 
     def metadata(self, json_safe: bool = False, netcdf: bool = False) -> dict[str, Any]:
         """Model, method, status and horizons as a flat dict.
 
         ``json_safe`` keeps only numbers, strings, booleans and None (JSON's null) — typed,
-        not as strings; ``netcdf`` also drops the None values and stores booleans as 0/1.
+        not as strings; ``netcdf`` also drops the None values, stores booleans as 0/1 and
+        integers beyond 32 bits (a kmc seed) as text.
         """
         meta = {"method": self.method, "status": str(self.status), "message": self.message,
                 "horizon": self.validity_horizon, "validity_horizon": self.validity_horizon,
@@ -334,9 +392,10 @@ class MixingResult:
         if json_safe or netcdf:
             meta = {k: _scalar(v) for k, v in meta.items()
                     if v is None or isinstance(v, (str, int, float, bool, np.generic))}
-        if netcdf:
-            meta = {k: (int(v) if isinstance(v, bool) else v) for k, v in meta.items()
-                    if v is not None}
+        if netcdf:  # netCDF3 attributes: booleans as 0/1, integers beyond int32 as text
+            meta = {k: (int(v) if isinstance(v, bool) else
+                        str(v) if isinstance(v, int) and not -2**31 <= v < 2**31 else v)
+                    for k, v in meta.items() if v is not None}
         return meta
 
     def plot(self, axes=None, label: str | None = None):
@@ -392,9 +451,29 @@ def column_attrs(name: str) -> dict[str, str]:
         base = name[: -len(suffix)]
         if name.endswith(suffix) and base in COLUMN_ATTRS:
             return {"long_name": text + COLUMN_ATTRS[base][0], "units": COLUMN_ATTRS[base][1]}
-    if name == "nodes_used":
-        return {"long_name": "quadrature nodes in use", "units": "1"}
+    if name in VARIABLE_ATTRS:
+        long_name, units = VARIABLE_ATTRS[name]
+        return {"long_name": long_name} | ({} if units is None else {"units": units})
     return {"long_name": name}  # units unknown: none claimed
+
+
+def cf_attributes(ds):
+    """Give every variable and coordinate of ``ds`` its CF ``long_name`` and ``units``.
+
+    From :data:`COLUMN_ATTRS` (result columns, with their ``_lo``/``_hi``/``_sem``/``_err``
+    bands) and :data:`VARIABLE_ATTRS`; attributes already set are kept (a file's own long
+    name, a time in seconds). Sets the global ``Conventions``. Returns ``ds`` (changed in
+    place), so that xarray, ncview and ``ncdump -h`` show what each number is.
+    """
+    for name in ds.variables:
+        attrs = ds[name].attrs
+        known = column_attrs(str(name))
+        if "flag_values" in attrs:
+            known.pop("units", None)
+        for key, value in known.items():
+            attrs.setdefault(key, value)
+    ds.attrs.setdefault("Conventions", CF_CONVENTIONS)
+    return ds
 
 
 def declare_column(name: str, long_name: str, units: str) -> None:

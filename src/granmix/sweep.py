@@ -47,6 +47,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .model import MixingModel
+from .result import cf_attributes
 from .solvers.base import theta_grid, validate_options
 from .solvers.batch import MEASURES as SOLUTION_MEASURES
 from .solvers.batch import METHOD_CODES, MIXING_STATUS, STATUS, default_theta_min
@@ -231,7 +232,7 @@ def open_map(path):
             attrs = ds[c].attrs
             ds[c] = ds[c].astype(np.int8)
             ds[c].attrs.update(attrs)
-    return ds
+    return cf_attributes(ds)
 
 
 class _Terminate:
@@ -493,7 +494,7 @@ def _map_dataset(names, values, arrays, settings):
                                               "target_S", "rtol")})
     if settings["options"]:  # what the ordinary solvers were given, as in a Zarr store
         ds.attrs["solver_options"] = json.dumps(settings["options"])
-    return ds
+    return cf_attributes(ds)
 
 
 def _size(region) -> int:

@@ -91,7 +91,7 @@ def run(args) -> int:
                "max_size": args.max_size, "rtol": args.rtol, "max_steps": args.max_steps,
                "time_limit": args.time_limit}
     result = write_distribution(
-        model, theta_from_args(args), output=args.output, figure=args.figure,
+        model, theta_from_args(args, model=model), output=args.output, figure=args.figure,
         progress=True, compiled=args.numba,
         **{k: v for k, v in options.items() if v is not None})
     report_limits(result)

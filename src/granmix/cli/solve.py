@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from .. import io, physical
-from ..errors import GranmixError
+from ..errors import GranmixError, ParameterError
 from ..metrics import polydispersity_note
 from ..solvers import METHODS, get_solver, solve
 from .common import (
@@ -108,8 +108,10 @@ def add_parser(sub):
     physical.add_cli_arguments(p)
     p.set_defaults(_defaults={a.dest: a.default for a in p._actions})
     o = p.add_argument_group("output")
-    o.add_argument("--format", choices=("csv", "json"), default="csv",
-                   help="csv: one row per theta at full precision; json: columns and metadata")
+    o.add_argument("--format", choices=("csv", "json", "netcdf"), default=None,
+                   help="csv: one row per theta at full precision; json: columns and metadata; "
+                        "netcdf: a netCDF file with CF units and long names (needs -o) "
+                        "(default: netcdf for -o FILE.nc, else csv)")
     o.add_argument("-o", "--output", metavar="FILE", default=None, type=output_file(stdout=True),
                    help="write to FILE (atomically) instead of stdout")
     o.add_argument("--target-s", type=float, default=0.99, metavar="S",
@@ -120,9 +122,20 @@ def add_parser(sub):
 
 
 
+def output_format(args) -> str:
+    """--format, or netcdf for an output file ending in .nc (never CSV in a .nc file)."""
+    to_file = args.output is not None and str(args.output) != "-"
+    fmt = args.format or ("netcdf" if to_file and str(args.output).lower().endswith(".nc")
+                          else "csv")
+    if fmt == "netcdf" and not to_file:
+        raise ParameterError("--format netcdf writes a file: give -o FILE.nc")
+    return fmt
+
+
 def run(args) -> int:
     options = {key[len("opt_"):]: value for key, value in vars(args).items()
                if key.startswith("opt_") and value is not None}
+    fmt = output_format(args)
     if args.physical:
         result, columns = physical.solve_from_cli_args(args, options, warn)
     else:
@@ -133,7 +146,11 @@ def run(args) -> int:
         columns = result.columns()
     if result.status == "failed":
         raise GranmixError(result.message)
-    if args.format == "csv":
+    if fmt == "netcdf":
+        result.to_netcdf(args.output)
+        report_limits(result)
+        return exit_status(result, args.strict)
+    if fmt == "csv":
         text = io.table_to_csv(columns, missing="")  # never nan or inf: an empty field
     else:
         metadata = result.metadata(json_safe=True)

@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import io
 from ..errors import GranmixError, InputFileError, ParameterError
+from ..result import cf_attributes
 from .clusters import ClusterStatistics, ContactGraph, random_relabellings
 from .indices import default_cell, grid_indices
 from .noise import (
@@ -338,6 +339,8 @@ def analyze_particles(files: Iterable[str | os.PathLike], tracer_type, *,
                 "contact_factor": float(contact_factor)}
     ds = _distribution(table, counts, counts_random, tracer_types, contact_factor, relabels,
                        seed)
+    ds["t"].attrs["units"] = "s" if metadata["time_unit"] == "s" else "1"  # else timesteps
+    cf_attributes(ds)
     settings = {"tracer_types": tracer_types, "dt": dt, "contact_factor": contact_factor,
                 "relabels": int(relabels), "seed": int(seed), "cell": cell,
                 "min_cell_count": int(min_cell_count), "period": period,

@@ -70,7 +70,7 @@ from ..metrics import scale_of_segregation
 from ..model import MixingModel, check_int
 from ..numerics import lazy_module
 from ..rates import EQUAL, PRODUCT, Rates, initial_cluster_size
-from ..result import SUCCESS, MixingResult
+from ..result import SUCCESS, MixingResult, cf_attributes
 from .base import Option, Solver
 
 if TYPE_CHECKING:  # the import graph (import-linter) sees it; it is loaded on first use
@@ -416,7 +416,7 @@ def trajectories_dataset(theta, C0_runs, C1_runs, counters, model: MixingModel):
         ds[f"events_{name}"] = ("run", counters[:, j].astype(np.int64))
     ds["extinction_time"].attrs["description"] = (
         "theta at which the run's last cluster vanished (inf: still clusters at the end)")
-    return ds
+    return cf_attributes(ds)
 
 
 class KMCSolver(Solver):
