@@ -12,7 +12,10 @@ It writes, and describes in ``manifest.json``:
 * ``drum_series.csv``: ``granmix particles`` on exactly those files
   (``--tracer-type 2 --dt 2e-5 -R 10 --seed 1``);
 * ``curve.csv``: a synthetic measured curve, ``granmix solve`` of a known case at known times
-  with documented, seeded log-normal noise (see ``CURVE`` below).
+  with documented, seeded log-normal noise (see ``CURVE`` below);
+* ``replicates/NAME_repK.csv``: the ``granmix particles`` series of
+  ``examples/drum/run_replicates.py --replicates 2 --nrev 4`` (two cohesive drums, two dry
+  ones), for ``granmix compare``.
 """
 
 from __future__ import annotations
@@ -29,6 +32,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "src" / "granmix" / "example_data"
+
+#: The replicate drums of ``granmix compare``'s example (run_replicates.py's default
+#: conditions: cohesive = 6e4 J/m^3 and dry = 0).
+REPLICATES = {"replicates": 2, "nrev": 4}
 
 #: The synthetic curve: the truth, the times and the noise (all recorded in the manifest).
 CURVE = {
@@ -49,6 +56,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--drum", default=None, help="a finished run_drum.py --out folder to reuse")
+    ap.add_argument("--replicates", default=None,
+                    help="a finished run_replicates.py --out folder to reuse")
     args = ap.parse_args(argv)
     py = sys.executable
     drum = Path(args.drum) if args.drum else ROOT / "results" / "drum"
@@ -68,6 +77,21 @@ def main(argv=None) -> int:
     sh([py, "-m", "granmix", "particles", "drum/dump*.liggghts.gz", "--tracer-type", "2",
         "--dt", "2e-5", "-R", "10", "--seed", "1", "-o", "drum_series.csv", "--no-progress"],
        cwd=OUT)
+
+    reps = Path(args.replicates) if args.replicates else ROOT / "results" / "drum-replicates"
+    if args.replicates is None:
+        sh([py, ROOT / "examples" / "drum" / "run_replicates.py", "--out", reps,
+            "--replicates", str(REPLICATES["replicates"]), "--nrev", str(REPLICATES["nrev"]),
+            "--no-fit"])
+    rdir = OUT / "replicates"
+    if rdir.exists():
+        shutil.rmtree(rdir)
+    rdir.mkdir()
+    replicate_files = []
+    for series in sorted(reps.glob("*/rep*/series.csv")):
+        name = f"{series.parent.parent.name}_{series.parent.name}.csv"
+        shutil.copy(series, rdir / name)
+        replicate_files.append("replicates/" + name)
 
     c = CURVE
     t = np.geomspace(c["t_min_s"], c["t_max_s"], c["points"])
@@ -131,7 +155,23 @@ def main(argv=None) -> int:
                         "make_example_data.py"),
             "truth": {**{k: c[k] for k in ("nu", "lam", "alpha", "beta", "daughters", "c00")},
                       "tau": c["tau_s"], "noise": c["noise"], "seed": c["seed"]},
-            "try": "granmix fit curve.csv --quantity S,scale --lump-size 1000",
+            "try": "granmix fit curve.csv --quantity S,scale --lump-size 1000 --objective log",
+        },
+        "drum-replicates": {
+            "kind": "particles series of replicate runs",
+            "files": replicate_files,
+            "description": (
+                "granmix particles series (as drum_series.csv) of four drums of "
+                "examples/drum, 4 revolutions each, a snapshot every 0.05 s: two cohesive "
+                "(cohesion energy density 6e4 J/m^3) and two dry (0), each pair differing only "
+                "in the seed with which the bulk particles were inserted (32452867, "
+                "32452883), so each lump holds other particles in another arrangement."),
+            "made_by": (f"python examples/drum/run_replicates.py --replicates "
+                        f"{REPLICATES['replicates']} --nrev {REPLICATES['nrev']} --no-fit "
+                        "(LIGGGHTS-PUBLIC 3.8; granmix particles --tracer-type 2 --dt 2e-5 "
+                        "--period 1 -R 12 on each); python examples/make_example_data.py"),
+            "try": ("granmix compare --group cohesive replicates/cohesive_rep*.csv --group dry "
+                    "replicates/dry_rep*.csv --quantity S --cases 0:0,0:1"),
         },
     }
     (OUT / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")

@@ -39,7 +39,8 @@ def test_fast_build_is_strict_clean(tmp_path):
     for page in ("getting-started", "theory", "paper", "benchmarks", "reference/physical",
                  "reference/model", "tutorials/t1_paper"):
         assert (site / page / "index.html").is_file(), page
-    for cmd in ("solve", "paper", "distribution", "fit", "particles", "map", "example"):
+    for cmd in ("solve", "paper", "distribution", "fit", "compare", "particles", "map",
+                "example"):
         html = _text(site, f"commands/{cmd}")
         assert f"$ granmix {cmd} --help" in html, cmd  # the live --help
     assert "--physical" in _text(site, "commands/solve")

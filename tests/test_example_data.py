@@ -111,14 +111,40 @@ def _readme_data_commands():
                 continue
             if line.startswith("granmix explore"):  # a server that runs until stopped: its
                 continue                             # --data is tested in the real browser
-            if re.search(r"drum/|drum_series\.csv|curve\.csv|series\.csv", line):
+            if re.search(r"drum/|drum_series\.csv|curve\.csv|series\.csv|replicates/", line):
                 cmds.append(shlex.split(line, comments=True)[1:])
     return cmds
 
 
+def _expand(args, cwd):
+    """The shell's part: a glob that matches files becomes them (sorted), as in sh."""
+    out = []
+    for a in args:
+        hits = sorted(str(p.relative_to(cwd)) for p in cwd.glob(a)) if "*" in a else []
+        out.extend(hits or [a])
+    return out
+
+
 def test_readme_names_the_shipped_files():
     cmds = _readme_data_commands()
-    assert any(c[0] == "particles" for c in cmds) and any(c[0] == "fit" for c in cmds)
+    for command in ("particles", "fit", "compare"):
+        assert any(c[0] == command for c in cmds), command
+
+
+def test_replicates_are_particles_series_of_two_conditions():
+    """The compare example: four series of granmix particles, two per condition, each read
+    by fit with its lump and sigma_S from the file, all over 4 revolutions."""
+    from granmix.fit import read_series
+
+    files = sorted(example_data.path("drum-replicates").glob("*.csv"))
+    assert [p.name for p in files] == ["cohesive_rep1.csv", "cohesive_rep2.csv",
+                                       "dry_rep1.csv", "dry_rep2.csv"]
+    for p in files:
+        s = read_series(p)
+        assert s.metadata["format"] == "granmix-particles-1" and s.metadata["time_unit"] == "s"
+        assert s.metadata["period"] == 1.0 and s.has_sigma
+        assert s.t[0] == 0 and s.t[-1] == pytest.approx(4.0)
+        assert 50 <= s.metadata["lump_size"] <= s.metadata["n_tracer"] <= 120  # ~80 tracers
 
 
 @pytest.mark.slow
@@ -127,6 +153,6 @@ def test_every_readme_command_on_the_example_data_runs(tmp_path, monkeypatch, ca
     example_data.copy("all", tmp_path)
     monkeypatch.chdir(tmp_path)
     for args in _readme_data_commands():
-        rc = main(args)
+        rc = main(_expand(args, tmp_path))
         err = capsys.readouterr().err
         assert rc == 0, (args, err)

@@ -46,6 +46,29 @@ def test_distribution_plot_returns_a_titled_figure():
     assert isinstance(fig, Figure)
     title = fig._suptitle.get_text()
     assert r"$\nu = 0$" in title and "nu=" not in title  # the paper's symbols, not ASCII
+    # the heat map is not mostly black: octaves below 1e-6 of the mass are blank (masked),
+    # and few of the drawn cells sit in the darkest sixth of the colour scale
+    mesh = fig.axes[1].collections[0]
+    cells = mesh.get_array()
+    assert np.ma.count_masked(cells) > 0
+    drawn = cells.compressed()
+    assert np.mean(drawn <= -5.0) < 0.5
+    assert fig.axes[1].get_title(loc="left") == "where the tracer mass sits"
+
+
+@pytest.mark.slow
+def test_lam23_figure_labels_its_rows_and_explains_its_markers():
+    from granmix.paper.McCoy_Madras_2005 import figures, run
+
+    paper = run(figures=("fig_lam23",), claims=False)
+    fig = figures.draw_figure(paper, "fig_lam23")
+    texts = [t.get_text() for t in fig.texts]
+    assert r"$\nu = 0$" in texts and r"$\nu = 1$" in texts  # one label per row
+    caption = fig._suptitle.get_text()
+    assert "validity horizon" in caption and "×" in caption and "solver stopped" in caption
+    for ax in fig.axes:
+        right = ax.get_title(loc="right")
+        assert "N = 2" in right and r"\alpha = 10" in right and r"\beta = 0.05" in right
 
 
 @pytest.mark.slow

@@ -65,55 +65,106 @@ Image(filename="particles.png", width=900)
 #
 # ## From the measures to a rate law
 #
-# `fit` fits each candidate (ν, λ) of Table 1 — the time scale τ (t = τθ, in seconds
-# here), α and (N−1)β — to S and the scale jointly, and ranks them by AIC and BIC next to
-# a plain exponential mixing curve.
+# `fit` fits each candidate rate law — the four integer cases (ν, λ) of Table 1, in the
+# paper's moment model and in the particle-resolved (discrete) model — to the measured S,
+# with the time scale τ (t = t0 + τθ, in seconds here), α, (N−1)β and an onset t0, and ranks
+# them by AIC next to a plain exponential mixing curve. A series of `granmix particles`
+# needs no option: the lump size (82) and the noise of S (the `sigma_S` column) come from
+# the file. This fit takes about half a minute.
 
 # %%
-rc = main(["fit", "series.csv", "--quantity", "S,scale", "--lump-size", "82",
-           "--json", "fit.json", "--plot", "fit.png"])
+rc = main(["fit", "series.csv", "--json", "fit.json", "--plot", "fit.png"])
 
 # %%
 Image(filename="fit.png", width=900)
 
 # %% [markdown]
-# Read the table as the data say it, no more: the best case has the lowest AIC, and a case
-# within ΔAIC < 2 would be *indistinguishable*. The warnings name the parameters the data
-# do not determine (a relative standard error above 50 %, or a parameter at its bound), and
-# the note recalls that N and β are never separately identifiable. A single DEM run of 82
-# tracers tells the rate laws apart only as far as the ΔAIC column says.
+# ## Reading the verdict
 #
-# The same from Python: `read_series` and `fit` return a `FitReport`.
+# The `verdict` line answers the first question — does the best candidate describe the data
+# within their noise? — from χ² against the `sigma_S` of the series (p ≥ 0.01). The second
+# question, *which* rate law, is answered only as far as the ΔAIC column allows: every case
+# within ΔAIC ≤ 2 of the best is listed as indistinguishable from it, and the warnings name
+# the parameters the data do not determine. The JSON holds the same, for a script:
+
+# %%
+import json
+
+report = json.loads(Path("fit.json").read_text())
+print("best:", report["best"]["label"], "| within its noise:", report["within_noise"])
+print("verdict:", report["verdict"])
+print("indistinguishable from it:", [c["label"] for c in report["indistinguishable"]])
+print("chi2/dof of each candidate:",
+      {c["label"]: round(c["chi2_dof"], 3) for c in report["cases"]})
+
+# %% [markdown]
+# Two caveats come with these numbers. First, a χ²/dof well below 1 means `sigma_S` is
+# generous for this lump (before full mixing the sampling noise of S is overestimated), so
+# "within its noise" is then a weak statement. Second, S alone from one run of 82 tracers
+# cannot separate the λ = 1 cases from each other (Eq. 28: C^(1) = 1/(1 + θ) whatever ν)
+# nor from a delayed exponential. Adding the scale of segregation (`--quantity S,scale`)
+# does not rescue it: `sigma_scale` is the scatter of one random configuration, far below
+# the run-to-run scatter of a real drum, and no candidate then fits within the noise (the
+# README's `granmix fit` section shows that output). Replicate runs measure the real
+# scatter: that is what `compare`, below, works with.
+#
+# ## A curve of known truth
+#
+# `curve.csv` is a synthetic measurement: the model with ν = 1, λ = 0, α = 10, β = 0.05,
+# N = 2, a lump of 1000 particles and τ = 2 s, with 5 % log-normal noise on 1 − S and on
+# the scale (the manifest says exactly how it was made). Log-normal noise is Gaussian in
+# ln(1 − S) and ln(scale), so the log-space objective is its likelihood. The fit should find
+# the generating case, and its 95 % intervals should hold the truth:
 
 # %%
 from granmix import fit as gf
 
-report = gf.fit(gf.read_series("series.csv", "S,scale"), c00=1 / 82)
-best = report.best
-print(f"best: nu = {best.nu:g}, lam = {best.lam:g}")
-for other in report.indistinguishable:
-    print(f"indistinguishable from it: nu = {other['nu']:g}, lam = {other['lam']:g} "
-          f"(dAIC = {other['delta_aic']:.2f})")
-for name, est in best.params.items():
-    print(f"  {name} = {est.value:.4g} ± {est.stderr:.2g}")
+truth = example_data.manifest()["curve"]["truth"]
+rep = gf.fit(gf.read_series("curve.csv", "S,scale", objective="log"), c00=truth["c00"],
+             progress=False)
+runner_up = rep.ranked[1]
+print(f"best: nu = {rep.best.nu:g}, lam = {rep.best.lam:g} (truth: nu = {truth['nu']:g}, "
+      f"lam = {truth['lam']:g}); next: {runner_up.label}, "
+      f"dAIC = {runner_up.criteria.aic - rep.best.criteria.aic:.1f}")
+true_values = {"tau": truth["tau"], "alpha": truth["alpha"],
+               "beta_eff": (truth["daughters"] - 1) * truth["beta"]}
+for name, est in rep.best.params.items():
+    lo, hi = (float("nan") if v is None else v for v in est.ci95)
+    inside = lo <= true_values[name] <= hi
+    print(f"  {name:8s} = {est.value:.4g} ± {est.stderr:.2g}, 95 % [{lo:.4g}, {hi:.4g}]; "
+          f"truth {true_values[name]:g} is {'inside' if inside else 'OUTSIDE'}")
 
 # %% [markdown]
-# ## A curve of known truth
+# With the default linear objective, which weights S and the scale by one noise level
+# each, the same data give the same case and τ, but intervals several times wider: the late,
+# small values of 1 − S then carry little weight. Without σ columns the noise is estimated
+# from the residuals, and the verdict says that no goodness-of-fit test is then possible: a
+# measured curve should come with its σ.
 #
-# `curve.csv` is a synthetic measurement: the model with ν = 1, λ = 0, α = 10, β = 0.05,
-# N = 2, a lump of 1000 particles and τ = 2 s, with 5 % log-normal noise (the manifest says
-# exactly how it was made). A fit should find the generating case and its parameters
-# within their standard errors:
+# ## Two conditions: `compare`
+#
+# Does cohesion change how fast the lump mixes? The example data hold the `granmix
+# particles` series of four drums of `examples/drum/run_replicates.py`: two cohesive
+# (cohesion energy density 6e4 J/m³) and two dry, each pair differing only in the seed with
+# which the bulk was poured, 4 revolutions each. `compare` fits each group jointly over its
+# replicates (shared rates, an onset and a lump per series), then all four with shared
+# rates, and reports the likelihood-ratio `p_same`, the ratios of τ, α and β_eff with 95 %
+# intervals, and the model-free mixing times t50 and t90 of each group (isotonic
+# regression, bootstrap intervals).
 
 # %%
-truth = example_data.manifest()["curve"]["truth"]
-print("truth:", truth)
-rep = gf.fit(gf.read_series("curve.csv", "S,scale"), c00=truth["c00"])
-print(rep.to_text())
+reps = sorted(Path("replicates").glob("*.csv"))
+cohesive = [str(p) for p in reps if p.name.startswith("cohesive")]
+dry = [str(p) for p in reps if p.name.startswith("dry")]
+rc = main(["compare", "--group", "cohesive", *cohesive, "--group", "dry", *dry,
+           "--quantity", "S", "--cases", "0:0,0:1", "--bootstrap", "200", "--seed", "1",
+           "--json", "compare.json", "--plot", "compare.png"])
+
+# %%
+Image(filename="compare.png", width=900)
 
 # %% [markdown]
-# ## Coming: `compare`
-#
-# A `granmix compare` command, which will put a measured series and a fitted (or given)
-# model side by side with the particle-resolved and stochastic solvers, is planned and does
-# not exist yet.
+# Read `p_same` first: a small value (below 0.05) says the two conditions do not share one
+# set of rates; a large one says these replicates cannot tell them apart, which with two
+# drums per condition is not the same as "they mix alike". The ratios' intervals say how
+# large a difference the data still allow, and t50 and t90 say it without any rate law.

@@ -25,9 +25,15 @@
 # Gauss quadrature from 2K moments at every step.
 
 # %%
+import warnings
+
 import numpy as np
+from tqdm import TqdmWarning
 
 import granmix
+
+# progress bars: text ones on this page (a notebook with ipywidgets draws widgets)
+warnings.filterwarnings("ignore", category=TqdmWarning)
 
 theta = granmix.theta_grid(1e4, 60, log=True, theta_min=1e-2)
 surface = granmix.MixingModel(nu=0, lam=2 / 3, alpha=10, beta=0.05, c00=1e-4)

@@ -20,9 +20,15 @@
 # `xarray.Dataset`.
 
 # %%
+import warnings
+
 import numpy as np
+from tqdm import TqdmWarning
 
 import granmix
+
+# progress bars: text ones on this page (a notebook with ipywidgets draws widgets)
+warnings.filterwarnings("ignore", category=TqdmWarning)
 from granmix.sweep import parameter_map
 
 base = granmix.MixingModel(nu=0, lam=0, alpha=10, beta=0.05, daughters=2, c00=1e-4)
