@@ -17,7 +17,7 @@ sys.path.insert(0, str(HERE))
 
 from timing import median_time  # noqa: E402
 
-REPEATS = 3
+REPEATS = int(os.environ.get("GRANMIX_BENCH_REPEATS", "3"))
 
 
 def _execute(nb):

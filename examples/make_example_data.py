@@ -136,7 +136,7 @@ def main(argv=None) -> int:
                             "Lacey, Danckwerts, ...); the lump is 82 tracers."),
             "made_by": ("granmix particles 'drum/dump*.liggghts.gz' --tracer-type 2 --dt 2e-5 "
                         "-R 10 --seed 1 -o drum_series.csv"),
-            "try": "granmix fit drum_series.csv --quantity S,scale --lump-size 82",
+            "try": "granmix fit drum_series.csv",
         },
         "curve": {
             "kind": "synthetic measured curve",
