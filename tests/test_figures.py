@@ -146,3 +146,19 @@ def test_fit_figure_titles_what_it_plots_and_gives_the_time_unit(tmp_path):
     assert isinstance(fig, Figure) and (tmp_path / "fit.png").stat().st_size > 0
     assert fig.axes[0].get_title().startswith("1 - S")
     assert fig.axes[1].get_xlabel().endswith("[s]")
+
+
+def test_map_figure_states_what_it_holds_fixed():
+    from granmix.plotting.sweep import plot_map
+    from granmix.sweep import parameter_map
+
+    base = granmix.MixingModel(nu=0, lam=1, alpha=10, beta=0.05, daughters=3, c00=1e-3)
+    ds = parameter_map(base, {"beta": [0.01, 0.1], "alpha": [1.0, 10.0]}, theta_max=100.0,
+                       points=20, scheduler="serial", progress=False)
+    fig = plot_map(ds, measures=["mixing_time", "horizon"])
+    title = fig._suptitle.get_text()
+    assert r"$\beta$" in title and r"$\alpha$" in title.split("fixed")[0]
+    fixed = title.split("fixed: ")[1]
+    for sym in (r"$\nu = 0$", r"$\lambda = 1$", "$N = 3$", "$C^{(0)}_0 = 0.001$"):
+        assert sym in fixed, (sym, fixed)
+    assert r"\alpha" not in fixed and r"\beta" not in fixed  # swept, so not fixed

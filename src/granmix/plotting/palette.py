@@ -41,11 +41,15 @@ def format_value(name: str, value) -> str:
 
 def model_title(model, names=("nu", "lam", "alpha", "beta", "daughters")) -> str:
     r"""The model's parameters in the paper's symbols, e.g. ``$\nu = 0$, $\lambda = 0$, ...``."""
-    parts = []
-    for name in names:
-        v = getattr(model, name)
-        parts.append(f"${TEX.get(name, name)} = {format_value(name, v)}$")
-    return ", ".join(parts)
+    return parameters_title({name: getattr(model, name) for name in names}, names=names)
+
+
+def parameters_title(values: dict, skip=(),
+                     names=("nu", "lam", "alpha", "beta", "daughters", "c00")) -> str:
+    r"""Parameters by field name (``values``, those of ``names`` not in ``skip``) in the
+    paper's symbols, e.g. the fixed ones of a map: ``$\nu = 0$, ..., $C^{(0)}_0 = 0.0001$``."""
+    return ", ".join(f"${TEX.get(name, name)} = {format_value(name, values[name])}$"
+                     for name in names if name in values and name not in skip)
 
 
 def scaled_axis(ax, axis: str, vmax: float, label: str) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import pyplot
+from .palette import TEX, parameters_title
 
 TITLES = {
     "mixing_time": "mixing time θ (S reaches target)",
@@ -81,6 +82,10 @@ def plot_map(ds, measures=None, path=None):
         _blank_note(ax, name, z)
     for ax in axes.ravel()[len(measures):]:
         ax.set_visible(False)
+    base = {k[len("base_"):]: v for k, v in ds.attrs.items() if k.startswith("base_")}
+    if base:  # what the map holds fixed, as the paper's figures state it
+        fig.suptitle(f"map over {', '.join(f'${TEX.get(d, d)}$' for d in dims)}; fixed: "
+                     f"{parameters_title(base, skip=dims)}")
     if path is not None:
         from . import save_figure
 
