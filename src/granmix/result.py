@@ -145,6 +145,9 @@ class MixingResult:
         The solver's options as used, and its work counters.
     distribution : xarray.DataArray or None
         Cluster size distribution ``C_i(θ)`` (dims ``theta``, ``size``) where there is one.
+        A solver may pass a builder (a callable without arguments) instead: the array is
+        then built on first access, so that a caller who never reads it never imports
+        xarray.
     extra : dict
         Further columns of the same length as ``theta`` (ensemble bands, error estimates).
     trajectories : xarray.Dataset or None
@@ -166,7 +169,7 @@ class MixingResult:
     theta_requested: np.ndarray | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     counters: dict[str, Any] = field(default_factory=dict)
-    distribution: Any = None
+    distribution: Any = field(default_factory=lambda: None)  # no class default: see __getattr__
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     trajectories: Any = None
 
@@ -215,8 +218,22 @@ class MixingResult:
             arr.setflags(write=False)
             cols[k] = arr
         setf(self, "extra", FrozenDict(cols))
-        setf(self, "distribution", distribution)
+        if callable(distribution):  # a builder: the distribution is made on first use
+            setf(self, "_distribution_builder", distribution)
+        else:
+            setf(self, "distribution", distribution)
         setf(self, "trajectories", trajectories)
+
+    def __getattr__(self, name):
+        # only reached while a lazily built distribution (a builder given to __init__) has
+        # not been asked for: build it once, so that a caller who never reads it never
+        # imports xarray
+        builder = self.__dict__.get("_distribution_builder")
+        if name != "distribution" or builder is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = builder()
+        object.__setattr__(self, "distribution", value)
+        return value
 
     def replace(self, **changes) -> MixingResult:
         """A copy with some fields changed (``horizon`` is accepted for validity_horizon)."""

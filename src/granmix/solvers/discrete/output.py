@@ -43,6 +43,17 @@ def progress_bar(enabled, t_end):
         bar.bar.close()
 
 
+class DistributionBuilder:
+    """Builds :func:`distribution_array` on first use of ``MixingResult.distribution`` (a
+    result that is only printed never imports xarray); picklable."""
+
+    def __init__(self, theta, grid: SizeGrid, C):
+        self.theta, self.grid, self.C = theta, grid, C
+
+    def __call__(self):
+        return distribution_array(self.theta, self.grid, self.C)
+
+
 def distribution_array(theta, grid: SizeGrid, C):
     """The size distribution as an xarray DataArray (dims theta, size)."""
     import xarray as xr
