@@ -39,6 +39,7 @@ GRIDS = {10.0: [(2.0, 16), (1.5, 26), (1.25, 46), (1.1, 110)],
 
 _CHILD = r"""
 import json, sys, time, statistics
+import numpy as np
 from optframework.dpbe import DPBESolver
 
 def run(NS, S, T):

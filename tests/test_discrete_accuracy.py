@@ -112,7 +112,10 @@ def test_step_limit_stops_with_a_status_and_omits_rows(capsys):
 def test_loose_accuracy_takes_coarser_sections_and_its_estimate_covers_the_error():
     m = MixingModel(alpha=0.5, c00=1.0, c10=2.0, detachment=False, attachment=False,
                     breakage=False)
-    loose = solve(m, [0.0, 10.0, 100.0], method="discrete", accuracy=1e-2)
+    # the coarse path with scipy's BDF: the compiled stepper is checked (and compiled) in
+    # the system tests of test_discrete_coarse.py
+    loose = solve(m, [0.0, 10.0, 100.0], method="discrete", accuracy=1e-2, integrator="BDF")
+    assert loose.settings["path"] == "coarse"
     tight = solve(m, [0.0, 10.0, 100.0], method="discrete")
     assert loose.settings["sections_per_doubling"] < tight.settings["sections_per_doubling"]
     assert loose.counters["classes"] < tight.counters["classes"]

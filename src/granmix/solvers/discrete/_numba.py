@@ -65,33 +65,87 @@ def fragment_matrix(pivots, w1, a1, b1, w2, a2, b2):
 
 
 @njit(cache=True)
-def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, row_start, floor, out):
-    """Fixed-pivot aggregation rates of the listed pairs, added into ``out``.
+def pair_rates(C, pl, pcoef, row_start, floor, r):
+    """Rates of the listed pairs into ``r`` (0 for a skipped pair).
 
     Pair p joins pivots pk[p] <= pl[p] at rate pcoef[p] C_k C_l (2α for distinct pivots,
-    α for a pivot with itself); the aggregate goes to pivots pt[p] and pt1[p] with weights
-    pw[p] and 1 - pw[p]. Pairs are sorted by k; ``row_start[k]`` is the first pair of row k.
-    Pairs whose rate is below ``floor`` are skipped whole (gain and both losses), which keeps
-    number and mass exact; the caller picks ``floor`` far below the integration tolerance.
+    α for a pivot with itself). Pairs are sorted by k; ``row_start[k]`` is the first pair of
+    row k. Pairs whose rate is below ``floor`` are skipped whole (gain and both losses),
+    which keeps number and mass exact; the caller picks ``floor`` far below the integration
+    tolerance. A row whose largest possible rate 2α C_k max(C) is below it is skipped
+    without a look at its pairs.
     """
-    cmax = 0.0
-    for k in range(C.shape[0]):
-        if C[k] > cmax:
-            cmax = C[k]
+    cmax = np.max(C) if C.shape[0] else 0.0
     for k in range(row_start.shape[0] - 1):
         ck = C[k]
-        if 2.0 * ck * cmax * pcoef[row_start[k]] < floor if row_start[k] < row_start[k + 1] \
-                else True:
-            continue
+        skip = row_start[k] == row_start[k + 1] or 2.0 * ck * cmax * pcoef[row_start[k]] < floor
         for p in range(row_start[k], row_start[k + 1]):
-            l = pl[p]
-            r = pcoef[p] * ck * C[l]
-            if r < floor and r > -floor:
-                continue
-            out[pt[p]] += r * pw[p]
-            out[pt1[p]] += r * (1.0 - pw[p])
-            out[k] -= r
-            out[l] -= r
+            rp = 0.0 if skip else pcoef[p] * ck * C[pl[p]]
+            r[p] = 0.0 if rp < floor and rp > -floor else rp
+
+
+@njit(cache=True)
+def aggregation_rate(C, pk, pl, pt, pt1, pw, pcoef, row_start, floor, out):
+    """Fixed-pivot aggregation rates of the listed pairs (:func:`pair_rates`), added into
+    ``out``: the aggregate of pair p goes to pivots pt[p] and pt1[p] with weights pw[p] and
+    1 - pw[p]."""
+    r = np.empty(pk.shape[0])
+    pair_rates(C, pl, pcoef, row_start, floor, r)
+    for p in range(pk.shape[0]):
+        rp = r[p]
+        if rp != 0.0:
+            out[pt[p]] += rp * pw[p]
+            out[pt1[p]] += rp * (1.0 - pw[p])
+            out[pk[p]] -= rp
+            out[pl[p]] -= rp
+
+
+@njit(cache=True)
+def _moves(k, S, G_att, G_det, lo, hi):
+    """The moves of pivot k of :func:`drift_rate`: (m, up, down, a_dn, a_up)."""
+    K = G_att.shape[0]
+    m = S * G_att[k] - G_det[k]
+    V = S * G_att[k] + G_det[k]
+    top = k == K - 1
+    if top:
+        up = 0.0
+        down = -m / lo[k]
+    else:
+        up = (V + m * lo[k]) / (hi[k] * (hi[k] + lo[k]))
+        down = (V - m * hi[k]) / (lo[k] * (hi[k] + lo[k]))
+    a_dn = 0.0
+    a_up = 0.0
+    if up < 0.0:
+        a_dn = -up
+        up = 0.0
+        down = -m / lo[k]
+    if down < 0.0:
+        if not top:
+            a_up = -down
+            up = m / hi[k]
+        else:
+            up = 0.0
+        down = 0.0
+    return m, up, down, a_dn, a_up
+
+
+@njit(cache=True)
+def _free_per_cluster(k, up, down, lo, hi):
+    """Free particles made per unit C_k by the moves of pivot k (a pair that moves down
+    dissolves: both its particles become free)."""
+    K = lo.shape[0]
+    free = down * lo[k] - (0.0 if k == K - 1 else up * hi[k])
+    if k == 0:
+        free += down
+    return free
+
+
+@njit(cache=True)
+def drift_free(S, G_att, G_det, lo, hi, out):
+    """dS/dC_k of the drift, for every pivot k, into ``out`` (the drift's dS is linear in C)."""
+    for k in range(G_att.shape[0]):
+        _, up, down, _, _ = _moves(k, S, G_att, G_det, lo, hi)
+        out[k] = _free_per_cluster(k, up, down, lo, hi)
 
 
 @njit(cache=True)
@@ -108,38 +162,15 @@ def drift_rate(C, S, G_att, G_det, lo, hi, anti, dC):
     K = C.shape[0]
     dS = 0.0
     for k in range(K):
-        m = S * G_att[k] - G_det[k]
-        V = S * G_att[k] + G_det[k]
+        m, up, down, a_dn, a_up = _moves(k, S, G_att, G_det, lo, hi)
         top = k == K - 1
-        if top:
-            up = 0.0
-            down = -m / lo[k]
-        else:
-            up = (V + m * lo[k]) / (hi[k] * (hi[k] + lo[k]))
-            down = (V - m * hi[k]) / (lo[k] * (hi[k] + lo[k]))
-        a_dn = 0.0
-        a_up = 0.0
-        if up < 0.0:
-            a_dn = -up
-            up = 0.0
-            down = -m / lo[k]
-        if down < 0.0:
-            if not top:
-                a_up = -down
-                up = m / hi[k]
-            else:
-                up = 0.0
-            down = 0.0
         c = C[k]
         dC[k] -= (up + down) * c
         if not top:
             dC[k + 1] += up * c
         if k >= 1:
             dC[k - 1] += down * c
-        free = down * lo[k] - (0.0 if top else up * hi[k])
-        if k == 0:
-            free += down
-        dS += free * c
+        dS += _free_per_cluster(k, up, down, lo, hi) * c
         if anti:
             if a_dn > 0.0 and not top:
                 c0 = max(c, 0.0)

@@ -48,7 +48,7 @@ from .grid import (
     initial_cluster_size,
     make_grid,
 )
-from .output import distribution_array, progress_bar
+from .output import DistributionBuilder, progress_bar
 from .system import DiscreteSystem
 
 #: Share of C1_0 in the grid's top octave (sizes above top/2) at which the automatic grid
@@ -72,13 +72,51 @@ FLOAT_FLOOR = 1e-290
 #: that size it would need 1e9 steps per decade of theta): it stops with a status.
 STALL_STEP = 1e-9
 STALL_STEPS = 500
-#: Section densities tried by the adaptive refinement, in order (the first two always).
-SECTION_LADDER = (4, 8, 16, 32, 64, 128)
-#: At or above this accuracy the ladder starts at 4 sections per doubling (else at 8).
+#: Most steps a compiled stepper takes between two checks of the time limit.
+WATCH_STEPS = 2000
+#: At or above this accuracy the solver takes its coarse path (:data:`COARSE`).
 LOOSE_ACCURACY = 3e-3
-#: Default rtol of the time integration, times the accuracy (at most 1e-6): its global
-#: error is 7-22 rtol on the Figure 5 case (rtol 1e-7 to 1e-5).
-RTOL_SHARE = 1e-3
+
+
+@dataclass(frozen=True)
+class Path:
+    """The numerical choices the accuracy option makes (each can be overridden).
+
+    ``ladder``: section densities tried by the adaptive refinement, in order (the first two
+    always). ``rtol_share``: the default rtol times the accuracy, at most ``rtol_max``.
+    ``richardson``: the estimate's share of the difference from half the density.
+    ``floor``: the time integration's share of the estimate, times rtol.
+    """
+
+    name: str
+    integrator: str
+    placement: str
+    exact_max: int
+    atol: float
+    rtol_share: float
+    rtol_max: float
+    ladder: tuple
+    richardson: float
+    floor: float
+
+
+#: The accurate path (accuracy below 3e-3): scipy's BDF, the fixed-pivot rule, 32 exact
+#: classes. Its rtol: the global error is 7-22 rtol on the Figure 5 case (rtol 1e-7 to
+#: 1e-5). Its estimate: against the full mode (initial size 100, the four integer cases,
+#: 16 to 64 sections per doubling) the true largest error is 0.04 to 0.38 of the difference
+#: from half the density, as for an error falling as the density to a power of 1.6 or more.
+ACCURATE = Path("accurate", "BDF", "pivot", DEFAULT_EXACT_MAX, 1e-10, 1e-3, 1e-6,
+                (8, 16, 32, 64, 128), 0.5, 100.0)
+#: The coarse path (accuracy 3e-3 or looser): the compiled Rosenbrock-W stepper
+#: (:mod:`.rosenbrock`), the fixed-pivot rule, 8 exact classes, from 2 sections per doubling,
+#: the estimate as on the accurate path. Its rtol (accuracy/30): the global error of C0, C1,
+#: C2 is 0.3-1 rtol on Scott's case (rtol 1e-4 to 5e-3, depending on where the output rows
+#: stop the steps). The cell-average rule is 3-10 x more accurate at the same density, but
+#: its error falls irregularly with the density (on Scott's case it changes sign, and 4
+#: sections per doubling can be further off than 2), so half the density does not bound it:
+#: it is an option (``placement``), without a validated estimate.
+COARSE = Path("coarse", "Rosenbrock", "pivot", 8, 1e-8, 1.0 / 30.0, 2e-3,
+              (2, 4, 8, 16, 32, 64, 128), 0.5, 2.0)
 #: The eigenmode switch's tolerance, times the accuracy.
 EIGEN_SHARE = 1e-2
 #: Default relative accuracy of the moments.
@@ -91,7 +129,20 @@ STOPPED_LIMIT = "stopped: step or time limit reached"
 #: Status of a run whose cluster number fell below RESOLVED_FLOOR x C0_0.
 STOPPED_UNDERFLOW = "stopped: cluster number below 1e-30 C0_0, not followed further"
 
-_METHODS = ("BDF", "Radau", "LSODA")
+_METHODS = ("BDF", "Radau", "LSODA", "Rosenbrock")
+#: Rules placing an aggregate that falls between two pivots (DiscreteSystem).
+PLACEMENTS = ("pivot", "cell-average")
+
+
+def _stepper(integrator):
+    """The stepper class of an integrator name: scipy's, or the compiled Rosenbrock pair."""
+    if integrator == "Rosenbrock":
+        from .rosenbrock import Rosenbrock
+
+        return Rosenbrock
+    from scipy.integrate import BDF, LSODA, Radau
+
+    return {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}[integrator]
 
 
 @dataclass
@@ -127,16 +178,15 @@ class _Integration:
     """One run of :func:`integrate`: the stiff solver stepped by hand on a grid that may grow."""
 
     def __init__(self, model, theta, grid, grow, *, rtol, atol, integrator, compiled,
-                 max_steps, time_limit, eigen_tol):
-        from scipy.integrate import BDF, LSODA, Radau
-
-        self.method = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}[integrator]
+                 max_steps, time_limit, eigen_tol, cell_average=False):
+        self.method = _stepper(integrator)
         self.model, self.theta, self.grid, self.grow = model, theta, grid, grow
         self.rtol, self.atol, self.integrator, self.compiled = rtol, atol, integrator, compiled
         self.max_steps, self.time_limit, self.eigen_tol = max_steps, time_limit, eigen_tol
         self.n0 = initial_cluster_size(model)
         self.t_end = float(theta[-1])
-        self.system = DiscreteSystem(model, grid, compiled=compiled)
+        self.cell_average = cell_average
+        self.system = DiscreteSystem(model, grid, compiled=compiled, cell_average=cell_average)
         if not (self.system.att_on or self.system.agg_on):
             self.grow = None  # nothing carries mass upwards: the top is never reached
         self.rows_C, self.rows_S, self.rows_scale = [], [], []
@@ -177,6 +227,9 @@ class _Integration:
     def _new_solver(self, t, y, first_step):
         self.system.rate_floor = _rate_floor(self.system, self.atol * self.scale
                                              * self.model.c00, self.t_end)
+        if self.integrator == "Rosenbrock":
+            return self.method(self.system, t, y, self.t_end, rtol=self.rtol,
+                               atol=self._atol_vector(), first_step=first_step)
         return self.method(self.system.rhs, t, y, self.t_end, rtol=self.rtol,
                            atol=self._atol_vector(), jac=self.system.jac,
                            first_step=first_step)
@@ -186,7 +239,7 @@ class _Integration:
         if solver.status == "failed":
             raise GranmixError(f"discrete integration failed at theta = {solver.t:.6g}: step "
                                "size too small; tighten rtol/atol")
-        self.work["steps"] += 1
+        self.work["steps"] += getattr(solver, "steps", 1)
         if not np.all(np.isfinite(solver.y)):
             raise GranmixError("discrete integration produced non-finite values; "
                                "tighten rtol/atol")
@@ -235,7 +288,10 @@ class _Integration:
     def _check_limits(self, solver):
         """Stop at max_steps, time_limit, or when the step size has collapsed."""
         h, t = float(solver.step_size or 0.0), float(solver.t)
-        self.tiny_steps += 1 if 0.0 < h < STALL_STEP * t else 0
+        if hasattr(solver, "tiny_steps"):  # the compiled stepper counts them itself
+            self.tiny_steps += solver.tiny_steps
+        else:
+            self.tiny_steps += 1 if 0.0 < h < STALL_STEP * t else 0
         if self.work["steps"] >= self.max_steps:
             self.reason = f"max_steps = {self.max_steps} steps taken"
         elif self.time_limit is not None and time.perf_counter() - self.start > self.time_limit:
@@ -248,6 +304,8 @@ class _Integration:
     def _advance(self, solver, bar):
         """Step until the end, a stop, the eigenmode or a restart ("grow", "fade")."""
         while solver.status == "running" and not self.reason and self.mode is None:
+            if hasattr(solver, "watch"):
+                self._watch(solver)
             self._step(solver)
             if bar is not None:
                 bar.update(solver.t)
@@ -255,6 +313,21 @@ class _Integration:
             if restart is not None:
                 return restart
         return None
+
+    def _watch(self, solver):
+        """Tell a compiled stepper the events of :meth:`_after_step`, so that it takes all
+        the steps up to the next of them in one call (the checks then run on its state)."""
+        n = len(self.rows_C)
+        t_stop = float(self.theta[n]) if n < self.theta.size else np.inf
+        c0_below = FADE * self.scale * self.model.c00
+        if self.eigen_tol:
+            c0_below = max(c0_below, min(self.look_below or np.inf, LOOK_EVERY * self.c0_max))
+        x = self.system.x
+        grows = self.grow is not None and self.grid.pivots[-1] < MAX_AUTO_TOP
+        top_from = int(np.searchsorted(x, x[-1] / 2.0, side="right")) if grows else x.size
+        steps_left = max(1, min(self.max_steps - self.work["steps"], WATCH_STEPS))
+        solver.watch(t_stop, c0_below, top_from, GROW_AT * self.model.c10, steps_left,
+                     STALL_STEP)
 
     def _restart(self, solver, restart):
         self.work["restarts"] += 1
@@ -265,7 +338,8 @@ class _Integration:
             grow = self.grow
             top = auto_top(self.n0, int(self.grid.pivots[-1]) * GROWTH[grow["mode"]], **grow)
             self.grid = make_grid(self.n0, max_size=top, **grow)
-            self.system = DiscreteSystem(self.model, self.grid, compiled=self.compiled)
+            self.system = DiscreteSystem(self.model, self.grid, compiled=self.compiled,
+                                         cell_average=self.cell_average)
             y = np.concatenate([y[:-1], np.zeros(self.grid.size + 1 - y.size), y[-1:]])
             self.extensions += 1
         return t, y, first_step
@@ -333,7 +407,8 @@ class _Integration:
 def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: dict | None,
               rtol: float, atol: float, integrator: str = "BDF", compiled: bool = False,
               progress: bool = False, max_steps: int = 200_000,
-              time_limit: float | None = None, eigen_tol: float = 0.0) -> Run:
+              time_limit: float | None = None, eigen_tol: float = 0.0,
+              cell_average: bool = False) -> Run:
     """Integrate the discrete system on ``grid`` to every θ of ``theta`` (see module doc).
 
     ``grow`` holds :func:`make_grid`'s arguments for a grid that may grow (None: fixed top).
@@ -342,7 +417,7 @@ def integrate(model: MixingModel, theta: np.ndarray, grid: SizeGrid, *, grow: di
     """
     return _Integration(model, theta, grid, grow, rtol=rtol, atol=atol, integrator=integrator,
                         compiled=compiled, max_steps=max_steps, time_limit=time_limit,
-                        eigen_tol=eigen_tol).run(progress)
+                        eigen_tol=eigen_tol, cell_average=cell_average).run(progress)
 
 
 class DiscreteSolver(Solver):
@@ -408,8 +483,10 @@ class DiscreteSolver(Solver):
                                              "from half of it (C0_err, C1_err, C2_err) meets "
                                              "it; also sets the default rtol",
                            kind="float", low=0.0, low_open=True, high=0.1),
-        "exact_max": Option(DEFAULT_EXACT_MAX, "largest cluster size resolved exactly in "
-                                               "sectional mode", kind="int", low=2),
+        "exact_max": Option(None, "largest cluster size resolved exactly in sectional mode "
+                                  f"(default {DEFAULT_EXACT_MAX}; {COARSE.exact_max} at an "
+                                  f"accuracy of {LOOSE_ACCURACY:g} or looser)",
+                            kind="int", low=2),
         "sections_per_doubling": Option(None, "fix the section pivots per factor of two in "
                                               "size above --exact-max instead of choosing "
                                               "them from --accuracy (C0_err, ... then from "
@@ -420,13 +497,17 @@ class DiscreteSolver(Solver):
                                  "mass reaches is a warning and status 'truncated'",
                            kind="int", low=2),
         "rtol": Option(None, "relative tolerance of the stiff integration (default: "
-                             "accuracy/1e3, at most 1e-6)", kind="float", low=0.0,
+                             "accuracy/1e3, at most 1e-6; accuracy/30, at most 2e-3, at an "
+                             f"accuracy of {LOOSE_ACCURACY:g} or looser)", kind="float", low=0.0,
                        low_open=True, high=1e-2),
-        "atol": Option(1e-10, "absolute tolerance of C relative to the current cluster number "
-                              "(and of S relative to C1_0)", kind="float", low=0.0,
+        "atol": Option(None, "absolute tolerance of C relative to the current cluster number "
+                             "(and of S relative to C1_0); default 1e-10 (1e-8 at an accuracy "
+                             f"of {LOOSE_ACCURACY:g} or looser)", kind="float", low=0.0,
                        low_open=True, high=1e-2, cli=False),
-        "integrator": Option("BDF", "stiff scipy method that uses the Jacobian", kind="choice",
-                             choices=_METHODS, cli=False),
+        "integrator": Option(None, "stiff method: scipy's BDF, Radau or LSODA with the exact "
+                                   "Jacobian, or the compiled Rosenbrock-W stepper (default: "
+                                   f"BDF; Rosenbrock at an accuracy of {LOOSE_ACCURACY:g} or "
+                                   "looser)", kind="choice", choices=_METHODS, cli=False),
         "max_steps": Option(200_000, "most integration steps; the rows past the step reached "
                                      "are omitted", kind="int", low=1),
         "time_limit": Option(600.0, "most seconds of integration, for all the solves of the "
@@ -440,6 +521,10 @@ class DiscreteSolver(Solver):
                            kind="bool", cli=False),
         "compiled": Option(False, "use the numba loops instead of numpy (same numbers)",
                            kind="bool", cli=False),
+        "placement": Option(None, "where aggregates between pivots go: 'pivot' (the "
+                                  "fixed-pivot rule) or 'cell-average' (default: "
+                                  "cell-average on the coarse path, else pivot)",
+                            kind="choice", choices=PLACEMENTS, cli=False),
     }
 
     def supports(self, model: MixingModel) -> str | None:
@@ -450,13 +535,19 @@ class DiscreteSolver(Solver):
         return None
 
     def _solve(self, model, theta, mode, accuracy, exact_max, sections_per_doubling, max_size,
-               rtol, atol, integrator, max_steps, time_limit, eigenmode, progress, compiled):
+               rtol, atol, integrator, max_steps, time_limit, eigenmode, progress, compiled,
+               placement):
         # the options arrive validated against their declarations (solvers/base.py)
-        rtol = min(1e-6, RTOL_SHARE * accuracy) if rtol is None else rtol
+        path = COARSE if accuracy >= LOOSE_ACCURACY and mode == "sectional" else ACCURATE
+        rtol = min(path.rtol_max, path.rtol_share * accuracy) if rtol is None else rtol
+        exact_max = path.exact_max if exact_max is None else exact_max
+        placement = path.placement if placement is None else placement
         n0 = initial_cluster_size(model)
-        common = {"rtol": rtol, "atol": atol, "integrator": integrator, "compiled": compiled,
-                  "max_steps": max_steps, "time_limit": time_limit,
-                  "eigen_tol": EIGEN_SHARE * accuracy if eigenmode else 0.0}
+        common = {"rtol": rtol, "atol": path.atol if atol is None else atol,
+                  "integrator": path.integrator if integrator is None else integrator,
+                  "compiled": compiled, "max_steps": max_steps, "time_limit": time_limit,
+                  "eigen_tol": EIGEN_SHARE * accuracy if eigenmode else 0.0,
+                  "cell_average": placement == "cell-average"}
 
         deadline = time.perf_counter() + time_limit  # for all the solves together
 
@@ -470,12 +561,12 @@ class DiscreteSolver(Solver):
                                  deadline - time.perf_counter(), 1e-3)))
 
         fine, coarse, density = _densities(run_at, mode, sections_per_doubling, accuracy, rtol,
-                                           progress)
+                                           progress, path)
         return self._result(model, theta, fine, coarse, mode, density, accuracy, max_size,
-                            common, exact_max)
+                            common, exact_max, path)
 
     def _result(self, model, theta, fine, coarse, mode, density, accuracy, max_size, common,
-                exact_max):
+                exact_max, path):
         if coarse is not None and coarse.theta.size < fine.theta.size:
             fine = _first_rows(fine, coarse.theta.size, coarse)
         grid = fine.grid
@@ -498,7 +589,7 @@ class DiscreteSolver(Solver):
         extra = {"S_free": fine.S}
         est = None
         if coarse is not None:
-            errs, est = _estimate(fine, coarse, common["rtol"])
+            errs, est = _estimate(fine, coarse, common["rtol"], path)
             extra.update(errs)
             if est > accuracy:
                 warnings.append(f"the error estimate {est:.2g} (from half the section "
@@ -506,9 +597,10 @@ class DiscreteSolver(Solver):
         if fine.reason:
             warnings.append(f"integration stopped at theta = {stopped_at:.6g}: {fine.reason};"
                             " later rows are omitted")
-        settings = {"mode": mode, "accuracy": accuracy, "exact_max": exact_max,
+        settings = {"mode": mode, "accuracy": accuracy, "path": path.name, "exact_max": exact_max,
                     "sections_per_doubling": density, "max_size": top, **common}
         settings.pop("compiled")
+        settings["placement"] = "cell-average" if settings.pop("cell_average") else "pivot"
         settings["eigenmode"] = settings.pop("eigen_tol") > 0.0
         counters = {"classes": grid.size, "exact_classes": grid.n_exact, **fine.work,
                     "mass_defect": defect, "top_octave_mass": tail,
@@ -528,26 +620,19 @@ class DiscreteSolver(Solver):
             theta=fine.theta, C0=C0, C1=C1, C2=C2, model=model, method=self.name,
             status=status, message=message, settings=settings, counters=counters,
             stopped_at=stopped_at, theta_requested=theta if n < theta.size else None,
-            distribution=distribution_array(fine.theta, grid, fine.C),
+            distribution=DistributionBuilder(fine.theta, grid, fine.C),
             extra={k: v[:n] for k, v in extra.items()})
 
 
-#: The fine solve's error is taken as this share of the largest relative difference from
-#: half the density. Measured against the full mode (initial size 100, the four integer
-#: cases, 16 to 64 sections per doubling): the true largest error is 0.04 to 0.38 of the
-#: difference, as for an error falling as the density to a power of 1.6 or more.
-RICHARDSON = 0.5
-#: Time-integration floor of the relative error estimate, times rtol.
-INTEGRATION_FLOOR = 100.0
-
-
-def _estimate(fine: Run, coarse: Run, rtol: float):
+def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None):
     """Error columns of C0, C1, C2 and their common relative size.
 
-    Every row gets the same relative bound, RICHARDSON times the largest relative difference
-    of the moments from half the section density over the run (plus 100 rtol): a row where
-    the two solves happen to cross is not taken as exact.
+    Every row gets the same relative bound, the path's share (``richardson``) of the largest
+    relative difference of the moments from half the section density over the run, plus
+    ``floor`` x rtol for the time integration: a row where the two solves happen to cross is
+    not taken as exact.
     """
+    path = ACCURATE if path is None else path
     n = min(fine.theta.size, coarse.theta.size)
     worst = 0.0
     for f, c in zip(fine.moments, coarse.moments, strict=True):
@@ -555,7 +640,7 @@ def _estimate(fine: Run, coarse: Run, rtol: float):
         ok = f > 0
         if np.any(ok):
             worst = max(worst, float(np.max(np.abs(f[ok] - c[ok]) / f[ok])))
-    rel = RICHARDSON * worst + INTEGRATION_FLOOR * rtol
+    rel = path.richardson * worst + path.floor * rtol
     cols = {f"{name}_err": rel * np.abs(f[:n])
             for name, f in zip(("C0", "C1", "C2"), fine.moments, strict=True)}
     return cols, rel
@@ -567,7 +652,7 @@ def _upwards(model: MixingModel) -> bool:
     return bool(model.attachment or (model.aggregation and model.alpha > 0))
 
 
-def _densities(run_at, mode, fixed, accuracy, rtol, progress):
+def _densities(run_at, mode, fixed, accuracy, rtol, progress, path):
     """The fine solve, the half-density one (None in full mode) and the density chosen.
 
     A fixed density gets its half; otherwise the ladder doubles the density until the
@@ -580,14 +665,14 @@ def _densities(run_at, mode, fixed, accuracy, rtol, progress):
         coarse = run_at(max(1, fixed // 2), False) if fixed > 1 and fine.status == SUCCESS \
             else None
         return fine, coarse, fixed
-    ladder = iter(SECTION_LADDER[0 if accuracy >= LOOSE_ACCURACY else 1:])
+    ladder = iter(path.ladder)
     density = next(ladder)
     coarse, fine = None, run_at(density, progress)
     for nxt in ladder:
         if fine.status != SUCCESS:
             break
         coarse, fine, density = fine, run_at(nxt, progress), nxt
-        if _estimate(fine, coarse, rtol)[1] <= accuracy:
+        if _estimate(fine, coarse, rtol, path)[1] <= accuracy:
             break
     return fine, coarse, density
 

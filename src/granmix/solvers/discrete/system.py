@@ -19,8 +19,11 @@ class DiscreteSystem:
     """
 
     def __init__(self, model: MixingModel, grid: SizeGrid, antidiffusion: bool = True,
-                 compiled: bool = False):
+                 compiled: bool = False, cell_average: bool = False):
         self.model = model
+        #: aggregates placed by the cell-average rule (:meth:`cell_average_targets`) instead
+        #: of the fixed-pivot rule (the same on exact grids)
+        self.cell_average = bool(cell_average) and not grid.is_exact
         self.compiled = bool(compiled)
         self.antidiffusion = bool(antidiffusion) and not grid.is_exact
         self.grid = grid
@@ -222,19 +225,29 @@ class DiscreteSystem:
         self.pk, self.pl, self.pt, self.pt1 = kk, ll, t, t1
         self.pw, self.pcoef = w, coef
         self.row_start = np.searchsorted(kk, np.arange(K + 1)).astype(np.int64)
-        # the same as a sparse map from the products C_k C_l (k <= l) to dC/dθ
-        from scipy import sparse
-
-        # gains: a sparse map from the pair products C_k C_l (k <= l) to the pivots they
-        # go to; losses: each cluster meets every partner whose aggregate fits the grid
-        P = kk.size
-        self._gain_matrix = sparse.csr_matrix(
-            (np.concatenate([coef * w, coef * (1.0 - w)]),
-             (np.concatenate([t, t1]), np.tile(np.arange(P), 2))), shape=(K, P))
+        self._gains = None
+        # the cell of each aggregate (cells end half-way between pivots), for the cell-average
+        # rule
+        self.pv = v
+        self.pc = np.searchsorted((x[:-1] + x[1:]) / 2.0, v, side="right").astype(np.int64)
         self.pself = kk == ll
         # pairs whose product would pass the top pivot are not formed (reported): the
         # partners of pivot k whose aggregate fits are the first n_k pivots
         self._n_allowed = np.searchsorted(x, x[-1] - x, side="right")
+
+    @property
+    def _gain_matrix(self):
+        """Gains as a sparse map from the pair products C_k C_l (k <= l) to the pivots they go
+        to (numpy path; built on first use)."""
+        if self._gains is None:
+            from scipy import sparse
+
+            P = self.pk.size
+            self._gains = sparse.csr_matrix(
+                (np.concatenate([self.pcoef * self.pw, self.pcoef * (1.0 - self.pw)]),
+                 (np.concatenate([self.pt, self.pt1]), np.tile(np.arange(P), 2))),
+                shape=(self.K, P))
+        return self._gains
 
     def _allowed_sum(self, C):
         """For each k, the sum of C_j over the partners j whose aggregate fits the grid."""
@@ -246,9 +259,43 @@ class DiscreteSystem:
             return csum[limit]
         return np.concatenate([[0.0], np.cumsum(C)])[self._n_allowed]
 
+    def cell_average_targets(self, C):
+        r"""Where each pair's aggregate goes under the cell-average rule: ``(pt, pt1, pw)``.
+
+        The cell-average technique (Kumar et al. 2006, Chem. Eng. Sci. 61:3327) gathers the
+        aggregates born in each cell (from half-way to the pivot below to half-way to the one
+        above) and places their total number B and mass M on the cell's pivot :math:`x_c`
+        and the neighbour on the side of their mean size :math:`\bar v = M/B`, so that
+        number and mass are kept: :math:`(B x_{c+1} - M)/(x_{c+1} - x_c)` to :math:`x_c` and
+        :math:`(M - B x_c)/(x_{c+1} - x_c)` to :math:`x_{c+1}` when :math:`\bar v \ge x_c`
+        (mirror image below). Per pair this is the fixed-pivot split with the neighbour
+        chosen by the cell's mean instead of the aggregate's own size, so the weight to
+        ``pt`` may leave [0, 1] while each cell's sum stays non-negative. It spreads the
+        sizes much less than the fixed-pivot rule on coarse sections (PSD_opt's discrete
+        PBE uses it). A cell without births takes the pair's own side.
+        """
+        x, pc, v = self.x, self.pc, self.pv
+        r = self.pcoef * C[self.pk] * C[self.pl]
+        B = np.bincount(pc, r, minlength=self.K)
+        M = np.bincount(pc, r * v, minlength=self.K)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(B[pc] != 0.0, M[pc] / np.where(B[pc] != 0.0, B[pc], 1.0), v)
+        up = ((mean >= x[pc]) | (pc == 0)) & (pc < self.K - 1)
+        lo = np.where(up, pc, pc - 1)
+        hi = lo + 1
+        w = (x[hi] - v) / (x[hi] - x[lo])
+        return lo, hi, w
+
     def aggregation_rate(self, C):
-        """Aggregation part of dC/dθ (number- and mass-conserving fixed-pivot convolution)."""
+        """Aggregation part of dC/dθ (number- and mass-conserving fixed-pivot convolution, or
+        the cell-average rule with ``cell_average``)."""
         K = self.K
+        if self.cell_average:
+            t, t1, w = self.cell_average_targets(C)
+            r = self.pcoef * C[self.pk] * C[self.pl]
+            gain = np.bincount(t, r * w, minlength=K) + np.bincount(t1, r * (1.0 - w),
+                                                                    minlength=K)
+            return gain - 2.0 * self.alpha * C * self._allowed_sum(C)
         if self.by_convolution:
             conv = np.convolve(C, C)  # index m <-> size m + 4
             gain = np.zeros(K)
@@ -276,11 +323,13 @@ class DiscreteSystem:
             J -= 2.0 * self.alpha * C[:, None] * allowed
             J[idx, idx] -= 2.0 * self.alpha * self._allowed_sum(C)
             return J
+        pt, pt1, pw = self.cell_average_targets(C) if self.cell_average else \
+            (self.pt, self.pt1, self.pw)
         a = self.pcoef * C[self.pl]  # d r / d C_k (for k != l)
         b = self.pcoef * C[self.pk]  # d r / d C_l
         a = np.where(self.pself, 2.0 * self.pcoef * C[self.pk], a)
         rows, cols, vals = [], [], []
-        for row, sign in ((self.pt, self.pw), (self.pt1, 1.0 - self.pw),
+        for row, sign in ((pt, pw), (pt1, 1.0 - pw),
                           (self.pk, -1.0), (self.pl, -1.0)):
             rows += [row, row]
             cols += [self.pk, self.pl]

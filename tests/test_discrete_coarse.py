@@ -1,0 +1,144 @@
+"""The discrete solver's coarse path (issue 17): the compiled Rosenbrock-W stepper, the
+cell-average rule, the accuracy option's choice, and the lazily built distribution.
+
+Independent checks: the exact matrix exponential of a linear (pure breakage) system and the
+stepper's observed order 3; the numpy Jacobian of the system against the compiled one;
+number and mass balances of the cell-average rule with the closed form dM0/dθ = -α M0²;
+Scott's exact constant-kernel solution against the error estimate of the coarse path.
+
+The tests that run the compiled stepper are system tests (``make test-system``): with
+numba's cache empty, as on CI, compiling it takes about 10 s.
+"""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_discrete import only
+
+from granmix.model import MixingModel
+from granmix.solvers import solve
+from granmix.solvers.discrete import DiscreteSystem, make_grid
+
+
+def scott(**kw):
+    return MixingModel(alpha=0.5, c00=1.0, c10=2.0, detachment=False, attachment=False,
+                       breakage=False, **kw)
+
+
+@pytest.mark.system
+def test_rosenbrock_is_third_order_on_a_linear_system():
+    """Pure breakage is linear, y' = A y: the exact answer is expm(A t) y0."""
+    from scipy.linalg import expm
+
+    from granmix.solvers.discrete.rosenbrock import Rosenbrock
+
+    m = only("breakage", beta=1.0, nu=1.0, daughters=2, c00=1.0 / 40, c10=1.0)
+    grid = make_grid(40, exact_max=8, sections_per_doubling=4, max_size=40)
+    system = DiscreteSystem(m, grid)
+    y0 = system.initial_state(40)
+    A = system.jac(0.0, y0)
+    T = 0.05
+    exact = expm(A * T) @ y0
+    errors = []
+    for n in (8, 16, 32):
+        h = T / n
+        st = Rosenbrock(system, 0.0, y0, T, rtol=1e6, atol=1e6, first_step=h)
+        while st.status == "running":
+            st.h = h  # a fixed step: every step is accepted at these tolerances
+            st.step()
+        errors.append(float(np.max(np.abs(st.y - exact))))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(orders > 2.7), orders
+
+
+@pytest.mark.system
+def test_compiled_jacobian_matches_the_numpy_jacobian():
+    """Every process on, on a sectional grid where the anti-diffusive transfer is active."""
+    from granmix.solvers.discrete.rosenbrock import Rosenbrock
+
+    m = MixingModel(nu=1.0, lam=1.0, alpha=2.0, beta=0.3, daughters=2, c00=1.0 / 60,
+                    c10=1.0)
+    grid = make_grid(60, exact_max=6, sections_per_doubling=3, max_size=600)
+    system = DiscreteSystem(m, grid)
+    rng = np.random.default_rng(3)
+    y = np.concatenate([rng.uniform(0.0, 1.0, system.K) * 1e-3, [0.05]])
+    st = Rosenbrock(system, 0.0, y, 1.0, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(st.f, system.rhs(0.0, y), rtol=1e-11, atol=1e-16)
+    J = system.jac(0.0, y)
+    assert np.max(np.abs(st.J - J)) <= 1e-6 * np.max(np.abs(J))
+
+
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=pytest.mark.system)])
+def test_cell_average_rule_keeps_number_and_mass(compiled):
+    """Clusters far below the top: every aggregate fits, so dC0/dθ = -α C0² exactly and
+    dC1/dθ = 0; the numpy and compiled right sides agree."""
+    from granmix.solvers.discrete.rosenbrock import Rosenbrock
+
+    m = scott()
+    grid = make_grid(2, exact_max=4, sections_per_doubling=3, max_size=4096)
+    system = DiscreteSystem(m, grid, cell_average=True)
+    C = np.where(grid.pivots <= 64, np.exp(-grid.pivots / 20.0), 0.0)
+    if compiled:
+        rate = Rosenbrock(system, 0.0, np.append(C, 0.0), 1.0, rtol=1e-6, atol=1e-9).f[:-1]
+    else:
+        rate = system.aggregation_rate(C)
+    x = grid.pivots.astype(float)
+    assert rate.sum() == pytest.approx(-0.5 * C.sum() ** 2, rel=1e-12)
+    assert abs(rate @ x) <= 1e-12 * (C @ x)
+    assert np.all(rate[grid.pivots > 130] == 0.0)
+    np.testing.assert_allclose(rate, system.aggregation_rate(C), rtol=1e-10, atol=1e-15)
+
+
+@pytest.mark.system
+@pytest.mark.parametrize("t", [10.0, 1000.0])
+def test_coarse_path_against_scott_exact_solution(t):
+    """The accuracy option chooses the coarse path; its estimate covers the exact error."""
+    theta = np.array([0.0, t / 100, t / 10, t])
+    r = solve(scott(), theta, method="discrete", accuracy=1e-2)
+    assert r.success and r.settings["path"] == "coarse"
+    assert r.settings["integrator"] == "Rosenbrock"
+    exact0 = 1.0 / (1.0 + 0.5 * theta)
+    exact2 = 4.0 + 4.0 * theta
+    assert np.all(np.abs(r.C0 - exact0) <= r.extra["C0_err"] + 1e-12)
+    assert np.all(np.abs(r.C2 - exact2) <= r.extra["C2_err"] + 1e-9 * exact2)
+    assert r.counters["error_estimate"] <= 1e-2
+    tight = solve(scott(), theta, method="discrete")
+    assert tight.settings["path"] == "accurate" and tight.settings["integrator"] == "BDF"
+
+
+@pytest.mark.system
+def test_coarse_path_with_every_process_agrees_with_the_accurate_path():
+    m = MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1.0 / 200)
+    theta = np.concatenate([[0.0], np.geomspace(0.01, 100.0, 9)])
+    loose = solve(m, theta, method="discrete", accuracy=1e-2)
+    tight = solve(m, theta, method="discrete")
+    assert loose.success and loose.settings["path"] == "coarse"
+    for name in ("C0", "C1", "C2"):
+        a, b = getattr(loose, name), getattr(tight, name)
+        assert np.all(np.abs(a - b) <= loose.extra[f"{name}_err"] + tight.extra[f"{name}_err"])
+
+
+def test_distribution_is_built_on_first_use_and_pickles():
+    r = solve(scott(), [0.0, 1.0], method="discrete", sections_per_doubling=4)
+    assert "distribution" not in vars(r)
+    again = pickle.loads(pickle.dumps(r))
+    d = r.distribution
+    assert d.dims == ("theta", "size")
+    np.testing.assert_allclose(d.values.sum(axis=1), r.C0, rtol=1e-12)
+    np.testing.assert_array_equal(again.distribution.values, d.values)
+    assert r.replace(message="x").distribution.shape == d.shape
+
+
+def test_cli_solve_does_not_import_xarray():
+    code = ("import sys; from granmix.cli import main; "
+            "main(['solve', '--method', 'discrete', '--no-detachment', '--no-attachment', "
+            "'--no-breakage', '--alpha', '0.5', '--c00', '1', '--c10', '2', '--theta', "
+            "'0,1', '--sections-per-doubling', '4']); print('xarray' in sys.modules, file=sys.stderr)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stderr.strip().splitlines()[-1] == "False"
