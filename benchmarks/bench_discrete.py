@@ -136,7 +136,7 @@ def fragment_rows() -> list:
     return rows
 
 
-def cli_cold_s(theta: str, cache_dir: str | None) -> tuple[float, float]:
+def cli_cold_s(theta: str, cache_dir: str | None, *extra: str) -> tuple[float, float]:
     """Spawn to result of one ``granmix solve --method discrete`` (wall s, children's CPU s)."""
     env = dict(os.environ)
     if cache_dir is not None:
@@ -144,7 +144,7 @@ def cli_cold_s(theta: str, cache_dir: str | None) -> tuple[float, float]:
     c0 = os.times()
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "granmix", "solve", "--method", "discrete", *SCOTT,
-                    "--theta", theta], capture_output=True, check=True, env=env)
+                    "--theta", theta, *extra], capture_output=True, check=True, env=env)
     wall = time.perf_counter() - t0
     c1 = os.times()
     return wall, (c1.children_user - c0.children_user) + (c1.children_system
@@ -172,15 +172,16 @@ def measure() -> dict:
     res["scott"] = rows
     cold = {}
     with tempfile.TemporaryDirectory() as empty:
-        for label, cache in (("cache filled", None), ("cache empty", empty)):
-            runs = []
-            for _ in range(3):
-                if cache is not None:  # empty it before every run
-                    for f in os.listdir(cache):
-                        subprocess.run(["rm", "-rf", os.path.join(cache, f)], check=True)
-                runs.append(cli_cold_s("0,1000", cache))
-            cold[label] = [float(np.median([w for w, _ in runs])),
-                           float(np.median([c for _, c in runs]))]
+        for acc in ("0.001", "0.01"):
+            for label, cache in (("cache filled", None), ("cache empty", empty)):
+                runs = []
+                for _ in range(3):
+                    if cache is not None:  # empty it before every run
+                        for f in os.listdir(cache):
+                            subprocess.run(["rm", "-rf", os.path.join(cache, f)], check=True)
+                    runs.append(cli_cold_s("0,1000", cache, "--accuracy", acc))
+                cold[f"accuracy {acc}, numba {label}"] = [
+                    float(np.median([w for w, _ in runs])), float(np.median([c for _, c in runs]))]
     res["cli_cold"] = cold
     res["load_end"] = os.getloadavg()[0]
     return res
@@ -190,7 +191,7 @@ def main() -> str:
     r = measure()
     f5 = r["fig5"]
     lines = [
-        "## Discrete size distribution (method `discrete`, issue 17, third round)",
+        "## Discrete size distribution (method `discrete`, issue 17, fourth round)",
         "",
         "Command: `.venv/bin/python benchmarks/run_all.py discrete`. Medians of 3. Load "
         f"average {r['load_start']:.1f} at the start, {r['load_end']:.1f} at the end (2 "
@@ -216,7 +217,7 @@ def main() -> str:
         f"{f5['first_cpu'] / f5['second_cpu']:.2f}.",
     ]
     for label, (wall, cpu) in r["cli_cold"].items():
-        lines.append(f"- **Cold CLI**, numba {label}: `granmix solve --method discrete` on "
+        lines.append(f"- **Cold CLI**, {label}: `granmix solve --method discrete` on "
                      f"Scott's case to θ = 1000 (spawn to result) **{wall:.2f} s** wall, "
                      f"{cpu:.2f} s CPU.")
     lines += [

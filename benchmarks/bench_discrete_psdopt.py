@@ -10,9 +10,17 @@ Case (a) of the issue: constant-kernel aggregation from monodisperse particles t
 M2 = M2_0 + β0 M1² t (PSD_opt's kernel β0 = CORR_BETA = 1 is granmix's 2α with α = 0.5).
 For each error level (1e-2, 3e-3, 1e-3 in M0 and M2) each side's time is that of its
 fastest setting meeting it: PSD_opt's geometric grids (ratio S, NS classes; its integrator
-is Radau at a fixed rtol 0.1), granmix's accuracy option. Times are medians of 3 after one
-warm-up call (PSD_opt compiles its numba kernels on the first).
-Case (b) (with binary breakage at 0.01·x) is not run: see BENCHMARKS.md.
+is Radau at a fixed rtol 0.1), granmix's accuracy option (3e-3 and looser: the coarse path).
+Times are medians of 3 after one warm-up call (PSD_opt compiles its numba kernels on the
+first; its two finest grids, which take minutes, are timed once), as wall and CPU seconds
+of each process: the ratio is taken on CPU seconds, which the load of a shared machine
+inflates less.
+
+Case (b) (the same plus binary breakage at rate 0.01·x, to t = 100) is run for granmix only,
+against its own converged solve (64 sections per doubling, rtol 1e-10): PSD_opt's breakage
+(BREAKRVAL = 2, BREAKFVAL = 2) did not conserve its mass in our set-up (see BENCHMARKS.md).
+granmix's integer clusters there start at 100 particles, so that its breakage (into whole
+particles, the free ones apart) approaches the continuous one.
 
 Run: ``.venv/bin/python benchmarks/run_all.py psdopt``.
 """
@@ -62,14 +70,17 @@ def run(NS, S, T):
     return max(abs(mu[0, 0, n] / m0 - 1), abs(mu[2, 0, n] / m2 - 1))
 
 out = []
-for T, S, NS in json.loads(sys.argv[1]):
-    run(NS, S, T)  # warm-up (numba compilation on the first)
-    walls, err = [], None
-    for _ in range(3):
-        t0 = time.perf_counter()
+jobs = json.loads(sys.argv[1])
+run(jobs[0][2], jobs[0][1], jobs[0][0])  # warm-up: numba compiles PSD_opt's kernels
+for T, S, NS in jobs:
+    walls, cpus, err = [], [], None
+    for _ in range(1 if S < 1.2 else 3):
+        t0, c0 = time.perf_counter(), time.process_time()
         err = run(NS, S, T)
         walls.append(time.perf_counter() - t0)
-    out.append({"t": T, "S": S, "NS": NS, "s": statistics.median(walls), "err": err})
+        cpus.append(time.process_time() - c0)
+    out.append({"t": T, "S": S, "NS": NS, "s": statistics.median(walls),
+                "cpu": statistics.median(cpus), "err": err})
 print(json.dumps(out))
 """
 
@@ -90,50 +101,83 @@ def commit() -> str:
     return path.read_text().strip() if path.exists() else "unknown"
 
 
+#: granmix's accuracy settings tried (3e-3 and looser: the coarse path).
+ACCURACIES = (3e-2, 1e-2, 5e-3, 3e-3, 1e-3)
+
+
 def granmix_rows() -> list:
     m = MixingModel(alpha=0.5, c00=1.0, c10=2.0, detachment=False, attachment=False,
                     breakage=False)
+    granmix.solve(m, [0.0, 1.0], method="discrete", accuracy=1e-2)  # numba's cache, scipy
     rows = []
     for t in TIMES:
-        for acc in (3e-2, *LEVELS):
+        for acc in ACCURACIES:
             tm = median_time(lambda t=t, acc=acc: granmix.solve(
                 m, [0.0, t], method="discrete", accuracy=acc), 3)
             r = tm.result
             err = max(abs(r.C0[-1] * (1 + 0.5 * t) - 1), abs(r.C2[-1] / (4 + 4 * t) - 1))
-            rows.append({"t": t, "accuracy": acc, "s": tm.wall, "err": float(err)})
+            rows.append({"t": t, "accuracy": acc, "s": tm.wall, "cpu": tm.cpu,
+                         "err": float(err), "est": r.counters["error_estimate"]})
+    return rows
+
+
+def case_b_rows() -> list:
+    """Constant kernel plus binary breakage at 0.01·x (x in initial clusters), to t = 100."""
+    n0 = 100
+    m = MixingModel(alpha=0.5, beta=0.01 / n0, nu=1.0, daughters=2, c00=1.0, c10=float(n0),
+                    detachment=False, attachment=False)
+    theta = [0.0, 100.0]
+    ref = granmix.solve(m, theta, method="discrete", sections_per_doubling=64, rtol=1e-10,
+                        atol=1e-13)
+    rows = []
+    for acc in ACCURACIES:
+        tm = median_time(lambda acc=acc: granmix.solve(m, theta, method="discrete",
+                                                       accuracy=acc), 3)
+        r = tm.result
+        err = max(abs(r.C0[-1] / ref.C0[-1] - 1), abs(r.C2[-1] / ref.C2[-1] - 1))
+        rows.append({"accuracy": acc, "s": tm.wall, "cpu": tm.cpu, "err": float(err),
+                     "est": r.counters["error_estimate"]})
     return rows
 
 
 def fastest(rows, t, level):
-    ok = [r for r in rows if r["t"] == t and r["err"] <= level]
-    return min(ok, key=lambda r: r["s"]) if ok else None
+    ok = [r for r in rows if r.get("t", t) == t and r["err"] <= level]
+    return min(ok, key=lambda r: r["cpu"]) if ok else None
 
 
 def main() -> str:
-    theirs = psdopt_rows()
     head = "## granmix against PSD_opt's discrete PBE (issue 17)\n\n"
+    load0 = os.getloadavg()[0]
+    theirs = psdopt_rows()
     if theirs is None:
         return head + f"Skipped: no PSD_opt environment at {PSDOPT} (set GRANMIX_PSDOPT).\n"
     ours = granmix_rows()
+    case_b = case_b_rows()
     lines = [head.rstrip(), "",
-             f"PSD_opt at commit {commit()}; load average {os.getloadavg()[0]:.1f}. Case (a),"
-             " constant-kernel aggregation from monodisperse particles, errors in M0 and M2 "
-             "against the exact moments. Median wall seconds of the fastest setting meeting"
-             " each level.", "",
-             "| t | error level | PSD_opt (S, NS) | PSD_opt s | granmix (accuracy) | "
-             "granmix s | PSD_opt / granmix |", "|---|---|---|---|---|---|---|"]
+             f"PSD_opt at commit {commit()}; load average {load0:.1f} at the start, "
+             f"{os.getloadavg()[0]:.1f} at the end. Case (a), constant-kernel aggregation "
+             "from monodisperse particles, errors in M0 and M2 against the exact moments. "
+             "CPU seconds (median) of the fastest setting meeting each level, wall seconds "
+             "beside.", "",
+             "| t | error level | PSD_opt (S, NS) | PSD_opt CPU s (wall) | granmix (accuracy) "
+             "| granmix CPU s (wall) | PSD_opt / granmix (CPU) |",
+             "|---|---|---|---|---|---|---|"]
     for t in TIMES:
         for level in LEVELS:
             a, b = fastest(theirs, t, level), fastest(ours, t, level)
-            ta = f"({a['S']:g}, {a['NS']}) | {a['s']:.3f}" if a else "none of the grids | —"
-            tb = f"{b['accuracy']:g} | {b['s']:.3f}" if b else "— | —"
-            ratio = f"{a['s'] / b['s']:.1f}" if a and b else "—"
+            ta = (f"({a['S']:g}, {a['NS']}) | {a['cpu']:.4f} ({a['s']:.4f})" if a
+                  else "none of the grids | —")
+            tb = f"{b['accuracy']:g} | {b['cpu']:.4f} ({b['s']:.4f})" if b else "— | —"
+            ratio = f"{a['cpu'] / b['cpu']:.1f}" if a and b else "—"
             lines.append(f"| {t:g} | {level:g} | {ta} | {tb} | {ratio} |")
     lines += ["", "Every PSD_opt setting: " + "; ".join(
-        f"t={r['t']:g} S={r['S']:g} NS={r['NS']}: {r['s']:.3f} s, error {r['err']:.1e}"
-        for r in theirs) + ".", "Every granmix setting: " + "; ".join(
-        f"t={r['t']:g} accuracy={r['accuracy']:g}: {r['s']:.3f} s, error {r['err']:.1e}"
-        for r in ours) + "."]
+        f"t={r['t']:g} S={r['S']:g} NS={r['NS']}: {r['cpu']:.4f} s CPU ({r['s']:.4f} wall), "
+        f"error {r['err']:.1e}" for r in theirs) + ".", "Every granmix setting: " + "; ".join(
+        f"t={r['t']:g} accuracy={r['accuracy']:g}: {r['cpu']:.4f} s CPU ({r['s']:.4f} wall),"
+        f" error {r['err']:.1e} (estimate {r['est']:.1e})" for r in ours) + ".",
+        "", "Case (b), granmix only (errors against its converged solve): " + "; ".join(
+            f"accuracy={r['accuracy']:g}: {r['cpu']:.4f} s CPU ({r['s']:.4f} wall), error "
+            f"{r['err']:.1e} (estimate {r['est']:.1e})" for r in case_b) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -1,7 +1,8 @@
 """The discrete solver's defaults against independent references (issue 17, "right by default").
 
 * the fully discrete mode (one class per integer size, integrated to rtol 1e-9) for the four
-  integer cases at initial sizes 100 and 1000;
+  integer cases at initial size 100, and at 1000 a converged sectional solve (64 sections
+  per doubling, checked against 32);
 * a converged sectional solve (128 sections per doubling) at C^avg_0 = 10^4 (Figure 5);
 * the exact moments of pure random binary breakage, from the series solution of the
   integer-size equations (``random_binary_series``, independent of the solver's code);
@@ -60,16 +61,31 @@ def test_pure_breakage_moments_are_exact_to_the_accuracy(L, theta):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n0", [100, 1000])
 @pytest.mark.parametrize("nu,lam", [(1.0, 1.0), (1.0, 0.0), (0.0, 0.0), (0.0, 1.0)])
-def test_default_meets_the_accuracy_against_the_full_mode(nu, lam, n0):
-    m = MixingModel(nu=nu, lam=lam, c00=1.0 / n0)
-    theta = THETA if n0 == 100 else THETA[THETA <= 10.0]
-    full = solve(m, theta, method="discrete", mode="full", rtol=1e-9, atol=1e-13,
+def test_default_meets_the_accuracy_against_the_full_mode(nu, lam):
+    m = MixingModel(nu=nu, lam=lam, c00=1.0 / 100)
+    full = solve(m, THETA, method="discrete", mode="full", rtol=1e-9, atol=1e-13,
                  time_limit=3000.0)
-    r = solve(m, theta, method="discrete")
+    r = solve(m, THETA, method="discrete")
     assert r.success and full.theta.size >= 4
     assert largest_error(r, full) < 1e-3
+    assert r.counters["error_estimate"] <= 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("nu,lam", [(1.0, 1.0), (1.0, 0.0), (0.0, 0.0), (0.0, 1.0)])
+def test_default_meets_the_accuracy_at_1000_particles(nu, lam):
+    """At 1000 particles the full mode (4000 classes and more, a dense Jacobian) takes hours:
+    the reference is a converged sectional solve, 64 sections per doubling at rtol 1e-9,
+    shown converged by its distance from 32 sections (a tenth of the tolerance)."""
+    m = MixingModel(nu=nu, lam=lam, c00=1.0 / 1000)
+    theta = THETA[THETA <= 10.0]
+    ref = solve(m, theta, method="discrete", sections_per_doubling=64, rtol=1e-9, atol=1e-13)
+    half = solve(m, theta, method="discrete", sections_per_doubling=32, rtol=1e-9, atol=1e-13)
+    r = solve(m, theta, method="discrete")
+    assert r.success and ref.success and ref.theta.size == theta.size
+    assert largest_error(half, ref) < 1e-4
+    assert largest_error(r, ref) < 1e-3
     assert r.counters["error_estimate"] <= 1e-3
 
 

@@ -78,8 +78,10 @@ initial size a pivot), so that clusters of 10^6 particles take a few hundred cla
   :math:`C^{(1)}` depend on the top of the grid by a factor of five.
 
 The stiff system (rates up to :math:`\beta\,i_{max}^\nu` and :math:`i_{max}^\lambda`) is
-integrated by scipy's BDF with the exact dense Jacobian. Tiny negative values of the
-integration error (below the absolute tolerance) are set to zero in the output; a larger
+integrated by scipy's BDF with the exact dense Jacobian; at an accuracy of 3e-3 or looser
+(the coarse path) by a compiled Rosenbrock-W method (:mod:`.rosenbrock`) on fewer
+sections. Tiny negative values of the integration error (below the absolute tolerance) are
+set to zero in the output; a larger
 negative value is an error, never returned. The driver (:mod:`.solver`) grows the grid's
 top during the integration, keeps the absolute tolerance relative to the current cluster
 number, follows the late decay of a dispersing system in closed form once it has reached
@@ -90,6 +92,7 @@ each sectional result from half the section density.
 Modules: :mod:`.grid` (pivots), :mod:`.fragments` (where broken clusters' parts go, built
 in O(classes²)), :mod:`.eigenmode` (the late decay),
 :mod:`.system` (right side and Jacobian), :mod:`.solver` (integration and result),
+:mod:`.rosenbrock` (the compiled stepper of the coarse path),
 :mod:`.output` (progress bar, xarray), :mod:`._numba` (compiled loops). The rate laws come
 from :mod:`granmix.rates`.
 

@@ -430,14 +430,15 @@ class DiscreteSolver(Solver):
         (default): exact classes up to ``exact_max``, geometric sections above.
     accuracy : float
         Relative accuracy asked of C0, C1 and C2 (default 1e-3). In sectional mode the
-        section density is doubled (8, 16, 32, 64, 128 per factor of two; from 4 for an
-        accuracy of 3e-3 or looser) until the error
+        section density is doubled (8, 16, 32, 64, 128 per factor of two) until the error
         estimate from half the density, reported per row as ``C0_err``, ``C1_err``,
         ``C2_err``, is below ``accuracy`` times each moment; the result warns when 128 is
-        not enough.
-        It also sets the default ``rtol`` (accuracy/1e3, at most 1e-6).
+        not enough. It also sets the default ``rtol`` (accuracy/1e3, at most 1e-6). At
+        3e-3 or looser it chooses the coarse path (:data:`COARSE`; ``settings["path"]``):
+        the ladder from 2, 8 exact classes, rtol accuracy/30 and the compiled Rosenbrock-W
+        stepper (:mod:`.rosenbrock`).
     exact_max : int
-        Largest size resolved exactly in sectional mode (default 32).
+        Largest size resolved exactly in sectional mode (default 32; 8 on the coarse path).
     sections_per_doubling : int
         Fix the section density (pivots per factor of two in size) instead of choosing it
         from ``accuracy``; the error estimate then comes from half this density.
@@ -464,6 +465,10 @@ class DiscreteSolver(Solver):
     compiled : bool
         Use the numba loops (fragment operator, drift, aggregation pairs) instead of numpy
         (default). Same numbers (tested).
+    placement : {"pivot", "cell-average"}
+        How an aggregate between two pivots is placed (default: the fixed-pivot rule;
+        ``"cell-average"``: :meth:`DiscreteSystem.cell_average_targets`, without a validated
+        error estimate, see :data:`COARSE`).
 
     The result carries ``distribution`` (xarray, dims theta × size: C_i at each pivot, with
     its ``width`` in integer sizes), ``extra["S_free"]`` (the integrated free particles),
@@ -522,8 +527,9 @@ class DiscreteSolver(Solver):
         "compiled": Option(False, "use the numba loops instead of numpy (same numbers)",
                            kind="bool", cli=False),
         "placement": Option(None, "where aggregates between pivots go: 'pivot' (the "
-                                  "fixed-pivot rule) or 'cell-average' (default: "
-                                  "cell-average on the coarse path, else pivot)",
+                                  "fixed-pivot rule, default) or 'cell-average' (more "
+                                  "accurate, but the half-density estimate does not bound "
+                                  "its error)",
                             kind="choice", choices=PLACEMENTS, cli=False),
     }
 
@@ -594,6 +600,10 @@ class DiscreteSolver(Solver):
             if est > accuracy:
                 warnings.append(f"the error estimate {est:.2g} (from half the section "
                                 f"density) exceeds the accuracy {accuracy:g}")
+            if common["cell_average"] and not grid.is_exact:
+                warnings.append("the cell-average placement's error does not fall regularly "
+                                "with the section density: the estimate from half of it "
+                                "may not bound it")
         if fine.reason:
             warnings.append(f"integration stopped at theta = {stopped_at:.6g}: {fine.reason};"
                             " later rows are omitted")
