@@ -42,6 +42,10 @@ from ._numba import aggregation_rate, drift_free, drift_rate, pair_rates
 
 #: Groups of interleaved columns of the drift's difference Jacobian (its bandwidth is 2).
 _GROUPS = 5
+#: W = I - hγJ (and its LU) is kept for at most REUSE_STEPS steps while the step size
+#: controller asks for between 1 and REUSE_GROWTH times its step.
+REUSE_STEPS = 10
+REUSE_GROWTH = 1.5
 
 
 @njit(cache=True)
@@ -251,12 +255,15 @@ _BHAT = np.array([0.37810903145819369, -0.096042292212423178, 0.5, 0.21793326075
 
 
 @njit(cache=True)
-def _step(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws):  # noqa: C901 - one step with its retries, kept in one compiled function
+def _step(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws, wstate):  # noqa: C901 - one step with its retries, kept in one compiled function
     """One accepted step from (t, y) with a first try of size h (see the module doc).
 
     ``ws`` holds the work arrays (W, piv, k (4 x n), u, v, ynew, base, pert, ytmp).
-    Returns (status, h_taken, h_next, nfev, nlu): status 0 accepted, 1 the step size fell
-    below the floating-point resolution of t. The new state is left in ``ynew``.
+    ``wstate`` = [h of the LU held in W (0: none), steps since J was evaluated, 1 if J is
+    older than y]: W is factored again only when h differs; a rejected step with an older J
+    first evaluates J at y. Returns (status, h_taken, h_next, nfev, nlu): status 0
+    accepted, 1 the step size fell below the floating-point resolution of t. The new state
+    is left in ``ynew``.
     """
     W, piv, k, u, v, ynew = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
     n = y.shape[0]
@@ -267,14 +274,17 @@ def _step(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws):  # noqa:
         h = min(h, t_bound - t)
         if h < min_h:
             return 1, h, h, nfev, nlu
-        for i in range(n):
-            for j in range(n):
-                W[i, j] = -h * _GAMMA * J[i, j]
-            W[i, i] += 1.0
-        nlu += 1
-        if not _lu_factor(W, piv):
-            h *= 0.25
-            continue
+        if h != wstate[0]:
+            for i in range(n):
+                for j in range(n):
+                    W[i, j] = -h * _GAMMA * J[i, j]
+                W[i, i] += 1.0
+            nlu += 1
+            wstate[0] = 0.0
+            if not _lu_factor(W, piv):
+                h *= 0.25
+                continue
+            wstate[0] = h
         for st in range(4):
             # stage st: (I - h γ J) k_st = h f(y + Σ a k) + h J Σ γ k
             for i in range(n):
@@ -311,11 +321,16 @@ def _step(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws):  # noqa:
         if err <= 1.0:
             fac = 5.0 if err == 0.0 else min(5.0, 0.9 * err ** (-1.0 / 3.0))
             return 0, h, h * fac, nfev, nlu
+        if wstate[2] != 0.0:  # an older Jacobian: evaluate it at y and try again
+            _jacobian(y, sysa, flags, floor, atol, J, ws[6], ws[7], ws[8])
+            nfev += _GROUPS + 1
+            wstate[0] = wstate[1] = wstate[2] = 0.0
+            continue
         h *= max(0.2, 0.9 * err ** (-1.0 / 3.0)) if err < np.inf else 0.2
 
 
 @njit(cache=True)
-def _run(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws, yold, watch):
+def _run(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws, yold, watch, wstate):
     """Accepted steps from (t, y) until one of the watched events (see Rosenbrock.watch).
 
     ``watch`` = (t_stop, c0_below, top_from, grow_mass, max_steps, stall_step). Returns
@@ -330,7 +345,7 @@ def _run(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws, yold, watc
     h_taken = h
     while True:
         status, h_taken, h, fe, lu = _step(t, y, h, t_bound, rtol, atol, sysa, flags, floor,
-                                           f0, J, ws)
+                                           f0, J, ws, wstate)
         nfev += fe
         nlu += lu
         if status != 0:
@@ -346,9 +361,17 @@ def _run(t, y, h, t_bound, rtol, atol, sysa, flags, floor, f0, J, ws, yold, watc
         nfev += 1
         if t >= t_bound:
             return 2, t, h_taken, h, steps, tiny, nfev, nlu, njev
-        _jacobian(y, sysa, flags, floor, atol, J, base, pert, ytmp)
-        nfev += _GROUPS + 1
-        njev += 1
+        if wstate[1] < REUSE_STEPS and wstate[0] <= h <= REUSE_GROWTH * wstate[0]:
+            # a W-method keeps its order with an older Jacobian: keep W (and its LU) while
+            # the controller would not grow the step by more than REUSE_GROWTH
+            h = wstate[0]
+            wstate[1] += 1.0
+            wstate[2] = 1.0
+        else:
+            _jacobian(y, sysa, flags, floor, atol, J, base, pert, ytmp)
+            nfev += _GROUPS + 1
+            njev += 1
+            wstate[0] = wstate[1] = wstate[2] = 0.0
         c0 = 0.0
         top = 0.0
         for i in range(K):
@@ -380,6 +403,7 @@ class Rosenbrock:
                     *(np.empty(n) for _ in range(7)))
         self._old = None
         self._yold = np.empty(n)
+        self._wstate = np.zeros(3)
         self._watch = None
         self.steps = self.tiny_steps = 0
         self.nfev = self.njev = self.nlu = 0
@@ -418,7 +442,7 @@ class Rosenbrock:
         watch = self._watch or (-np.inf, -np.inf, self.y.size, np.inf, 1, 0.0)
         status, t, h, h_next, steps, tiny, nfev, nlu, njev = _run(
             self.t, self.y, self.h, self.t_bound, self.rtol, self.atol, self.sysa, self.flags,
-            float(self.system.rate_floor), self.f, self.J, ws, self._yold, watch)
+            float(self.system.rate_floor), self.f, self.J, ws, self._yold, watch, self._wstate)
         self.nfev += nfev
         self.nlu += nlu
         self.njev += njev
