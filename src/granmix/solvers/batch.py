@@ -5,12 +5,15 @@ returns an :class:`xarray.Dataset` with dims ``(point, theta)``:
 
 * ν = 1, λ ∈ {0, 1} (and any integer case with ``method="moments"``): the moment ODEs,
   Eqs. 23-27 and 34-36 in the log variables of :mod:`granmix.solvers.moments`, integrated
-  for all points in parallel by a compiled Dormand-Prince 5(4) integrator
+  for all points in parallel by a compiled Dormand-Prince 8(5,3) integrator
   (:mod:`granmix.solvers._batch_numba`) at a relative tolerance ``rtol`` (default 1e-8);
   a point that spends its step budget (a stiff corner) is solved again by the scalar
   ``moments`` solver, and counted in ``attrs["fallbacks"]``;
-* ν = 0, λ ∈ {0, 1}: the closed forms of Eqs. 28-33 (:mod:`granmix.solvers.analytic`),
-  with :math:`C^{(2)}` from its linear equation where ``second_moment`` is on;
+* ν = 0, λ ∈ {0, 1}: the closed forms of Eqs. 28-33 evaluated over numpy arrays of all
+  these points at once (:mod:`granmix.solvers._batch_closed`; the same formulas as
+  :mod:`granmix.solvers.analytic`), the mixing time by inverting them and the horizon by
+  vectorised root finding; :math:`C^{(2)}` from its linear equation, point by point, where
+  ``second_moment`` is on;
 * every other point (QMOM, discrete, or a method named explicitly): the ordinary solvers
   through :func:`granmix.solve`, with ``options`` passed on.
 
@@ -216,98 +219,27 @@ def _finish_point(model, out, rate_end, rate_tenth, target_S):
 
 
 # --- the ν = 0 closed forms ----------------------------------------------------------------
-def first_crossing(f, theta, values, *, strict: bool = False, zooms: int = 3,
-                   points: int = 257) -> float:
-    """First θ where ``f`` (vectorised over θ, with ``values = f(theta)``) falls to 0
-    (below 0 if ``strict``), NaN if it does not on ``theta``.
-
-    The first grid bracket is narrowed ``zooms`` times by evaluating ``f`` on ``points``
-    values inside it (a factor 256 each), then interpolated linearly. For a monotone ``f``
-    (the closed forms of ν = 0) the bracket holds the only root.
-    """
-    def below(v):
-        return v < 0 if strict else v <= 0
-
-    hit = np.nonzero(below(values))[0]
-    if hit.size == 0:
-        return math.nan
-    k = int(hit[0])
-    if k == 0:
-        return float(theta[0])
-    lo, hi, f_lo, f_hi = theta[k - 1], theta[k], values[k - 1], values[k]
-    for _ in range(zooms):
-        if hi - lo <= 4e-16 * hi:
-            break
-        grid = np.linspace(lo, hi, points)
-        v = f(grid)
-        j = max(int(np.argmax(below(v))), 1)
-        lo, hi, f_lo, f_hi = grid[j - 1], grid[j], v[j - 1], v[j]
-    if not np.isfinite(f_hi) or f_lo == f_hi:
-        return float(hi)
-    return float(lo + f_lo / (f_lo - f_hi) * (hi - lo))
-
-
-def _closed_form_point(model: MixingModel, theta, target_S, second_moment, rtol) -> dict:
+def _closed_form_points(models, theta, target_S, second_moment, rtol) -> dict:
+    """The columns of ν = 0 points from the closed forms over the whole batch
+    (:mod:`granmix.solvers._batch_closed`); C2, where asked for, from its linear equation
+    integrated point by point."""
     from . import analytic
-    from ._batch_numba import log_mass_rate
+    from ._batch_closed import closed_form_points
 
-    out = _empty_point(theta.size)
-    out["method"] = METHOD_CODES.index("analytic")
-    t_end = float(theta[-1])
-    t_disp = analytic.dispersal_time(model) if model.lam == 0 else None
-    if t_disp is not None and not (math.isfinite(t_disp) and t_disp <= t_end):
-        t_disp = None
-    t_stop = t_end
-    if model.alpha_eff == 0 and model.beta_eff > 0:  # C0 = C0_0 e^{bθ} leaves the floats
-        t_over = (690.0 - math.log(model.c00)) / model.beta_eff
-        if t_over < t_end:
-            t_stop, out["status"] = t_over, 2
-    if t_disp is not None:
-        t_stop, out["status"], out["dispersal_time"] = t_disp, 1, t_disp
-    inside = theta <= t_stop if out["status"] == 2 else np.ones(theta.size, dtype=bool)
-    # one evaluation of the closed forms on the grid, θ_stop and θ_stop/10
-    n_live = int(np.count_nonzero(theta < t_stop))
-    ts = np.concatenate([theta[:n_live], [t_stop, 0.1 * t_stop]])
-    lc0_all = analytic.log_cluster_number(model, ts)
-    lc1_all = analytic.log_mass(model, ts)
-    lc0, lc1 = np.full(theta.size, -np.inf), np.full(theta.size, -np.inf)
-    lc0[:n_live], lc1[:n_live] = lc0_all[:n_live], lc1_all[:n_live]
-    if t_disp is None:  # rows at θ_stop = θ_end (after a dispersal they stay 0)
-        lc0[n_live:], lc1[n_live:] = lc0_all[n_live], lc1_all[n_live]
-    out["log_c0"][inside], out["log_c1"][inside] = lc0[inside], lc1[inside]
-    out["theta_end"] = t_stop
-    pts, lc0_pts, lc1_pts = ts[:-1], lc0_all[:-1], lc1_all[:-1]
-    out["horizon"] = first_crossing(
-        lambda t: analytic.log_mass(model, t) - analytic.log_cluster_number(model, t),
-        pts, lc1_pts - lc0_pts, strict=True)
-    # mixing time: C1 is monotone (Eqs. 28, 32), so the first grid bracket holds the root
-    gap = model.c10 - target_S
-    row = _params_row(model, target_S)
-    l0_ends = lc0_all[[0, -1, -2]]  # θ = 0, θ_stop/10, θ_stop
-    l1_ends = lc1_all[[0, -1, -2]]
-    if gap > 0:
-        out["mixing_time"] = first_crossing(lambda t: analytic.log_mass(model, t) - math.log(gap),
-                                            pts, lc1_pts - math.log(gap))
-    elif gap == 0 and t_disp is not None:
-        out["mixing_time"] = t_disp
-    # C0 is monotone in θ (the logistic Eq. 30): its maximum lies at an end of [0, θ_stop]
-    out["clusters_max"], out["theta_clusters_max"] = largest_cluster_number(
-        float(l0_ends[0]), float(l0_ends[2]), t_stop)
-    if t_disp is not None:
-        out["intensity_end"], out["scale_end"] = 0.0, 0.0
-        rate_end = rate_tenth = math.nan
-    else:
-        out["intensity_end"] = float(np.exp(l1_ends[2]))
-        out["scale_end"] = float(np.exp(l1_ends[2] - l0_ends[2]) / model.cavg0)
-        rate_end = -log_mass_rate(row, l0_ends[2], l1_ends[2])
-        rate_tenth = -log_mass_rate(row, l0_ends[1], l1_ends[1])
+    table = _model_table(models)
+    part = closed_form_points(table, _params_table(table, target_S), theta, target_S)
     if second_moment:
-        c2, _ = analytic.second_moment_linear(model, theta[inside], t_disp,
-                                              max(rtol, 2.3e-14))
-        out["C2"] = np.full(theta.size, math.nan)
-        out["C2"][inside] = c2
-    _finish_point(model, out, rate_end, rate_tenth, target_S)
-    return out
+        c2 = np.full((len(models), theta.size), math.nan)
+        for p, model in enumerate(models):
+            inside = theta <= part["theta_end"][p]
+            t_disp = part["dispersal_time"][p]
+            values, _ = analytic.second_moment_linear(
+                model, theta[inside], t_disp if math.isfinite(t_disp) else None,
+                max(rtol, 2.3e-14))
+            if values is not None:
+                c2[p, inside] = values
+        part["C2"] = c2
+    return part
 
 
 # --- the ordinary solvers, refined locally -------------------------------------------------
@@ -592,10 +524,12 @@ def solve_batch(models: Sequence[MixingModel], theta, *, method: str = "auto",
             i = int(batch_idx[j])
             _put(cols, i, solution_measures(models[i], theta, "moments", target_S))
         fallbacks = len(budget)
+    closed_idx = np.array([i for i, r in enumerate(routes) if r == "analytic"], dtype=int)
+    if closed_idx.size:
+        _put(cols, closed_idx, _closed_form_points([models[i] for i in closed_idx], theta,
+                                                   target_S, second_moment, rtol))
     for i, route in enumerate(routes):
-        if route == "analytic":
-            _put(cols, i, _closed_form_point(models[i], theta, target_S, second_moment, rtol))
-        elif route == "solver":
+        if route == "solver":
             _put(cols, i, solution_measures(models[i], theta, method, target_S, **options))
     return _to_dataset(models, theta, cols, method=method, rtol=rtol, target_S=target_S,
                        fallbacks=fallbacks)
