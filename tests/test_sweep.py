@@ -100,3 +100,18 @@ def test_cli_map_writes_netcdf_and_figure(tmp_path, capsys):
     assert fig.stat().st_size > 5000
     assert main(["map", "--axis", "beta=1", "--axis", "beta=2"]) == 2
     assert "one --axis" in capsys.readouterr().err
+
+
+def test_progress_lines_count_chunks_and_points(monkeypatch):
+    # off a terminal the map reports progress as lines: chunks, points, time so far and left
+    from granmix import sweep
+
+    monkeypatch.setattr(sweep, "PROGRESS_EVERY", 0.0)
+    lines = []
+    parameter_map(BASE, {"beta": [0.05, 0.1, 0.2]}, chunk_size=1, progress="lines",
+                  report=lines.append)
+    assert lines[0].startswith("1 of 3 chunks, 1 of 3 points (33 %) in ")
+    assert "left" in lines[0] and lines[-1].startswith("3 of 3 chunks, 3 of 3 points (100 %)")
+    lines.clear()
+    parameter_map(BASE, {"beta": [0.05]}, progress=False, report=lines.append)
+    assert lines == []

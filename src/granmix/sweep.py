@@ -325,8 +325,10 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
         Local worker processes (default: all cores).
     chunk_size : int, optional
         Points per task (default: about four tasks per worker, at most 4096 points).
-    progress : bool, optional
-        Show a progress bar (default: when stderr is a terminal).
+    progress : bool or "lines", optional
+        True: a progress bar; ``"lines"``: a line through ``report`` every
+        :data:`PROGRESS_EVERY` seconds (chunks and points done, time so far and left);
+        False: nothing. Default: a bar on a terminal, lines otherwise (a log, a pipe).
     output : path, optional
         A Zarr store (``.zarr``) written chunk by chunk; the Dataset is also returned.
     resume : bool
@@ -341,8 +343,6 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     xarray.Dataset
         One variable per measure and code, dims = the swept parameters, attrs = the settings.
     """
-    from tqdm.auto import tqdm
-
     say = report or log.info
     names, values = _checked_axes(base, axes, target_S, chunk_size, retries, rtol, resume,
                                   output)
@@ -369,8 +369,7 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     if output is not None:
         store = _Store(output, names, values, block, len(regions), settings, resume)
     todo = _resume_todo(store, regions, arrays, say)
-    bar = tqdm(total=sum(_size(regions[i]) for i in todo), desc="parameter map", unit="point",
-               disable=None if progress is None else not progress, leave=False)
+    bar = _Progress(sum(_size(regions[i]) for i in todo), len(todo), progress, say)
     terminate = _Terminate(store, len(regions), say)
 
     def store_chunk(index, result):
@@ -402,6 +401,58 @@ def parameter_map(base: MixingModel, axes: dict[str, Sequence[float]], *,
     if store is not None:
         store.finish()
     return ds
+
+
+#: Seconds between two progress lines (``progress="lines"``, or a map whose stderr is not a
+#: terminal).
+PROGRESS_EVERY = 15.0
+
+
+class _Progress:
+    """Progress of a map: a tqdm bar, or one line per :data:`PROGRESS_EVERY` seconds through
+    ``say`` (and one at the end), or nothing."""
+
+    def __init__(self, total: int, chunks: int, progress, say):
+        import sys
+        import time
+
+        self.total, self.chunks, self.say, self.clock = total, chunks, say, time.monotonic
+        self.done_points = self.done_chunks = 0
+        self.start = self.last = self.clock()
+        if progress is None:
+            progress = True if sys.stderr is not None and sys.stderr.isatty() else "lines"
+        self.lines = progress == "lines"
+        self.bar = None
+        if progress is True:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=total, desc="parameter map", unit="point", leave=False)
+
+    def update(self, points: int) -> None:
+        self.done_points += points
+        self.done_chunks += 1
+        if self.bar is not None:
+            self.bar.update(points)
+        elif self.lines and (self.clock() - self.last >= PROGRESS_EVERY
+                             or self.done_chunks == self.chunks):
+            self.last = self.clock()
+            self.say(self.line())
+
+    def line(self) -> str:
+        elapsed = self.clock() - self.start
+        share = self.done_points / self.total if self.total else 1.0
+        left = f", about {_duration(elapsed / share - elapsed)} left" if 0 < share < 1 else ""
+        return (f"{self.done_chunks} of {self.chunks} chunks, {self.done_points:,} of "
+                f"{self.total:,} points ({100 * share:.0f} %) in {_duration(elapsed)}{left}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0, round(seconds))
+    return f"{seconds // 60} min {seconds % 60:02d} s" if seconds >= 60 else f"{seconds} s"
 
 
 def _checked_axes(base, axes, target_S, chunk_size, retries, rtol, resume, output):

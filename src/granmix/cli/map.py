@@ -63,6 +63,10 @@ def add_parser(sub):
                    help="grid points per task (default: about 4 tasks per worker, <= 4096)")
     x.add_argument("--retries", type=int, default=3,
                    help="times Dask reruns a chunk whose worker died")
+    x.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto",
+                   help="progress on stderr: a bar, a line every 15 s (chunks and points "
+                        "done, time so far and left), or none; auto: a bar on a terminal, "
+                        "lines otherwise (a log file, a pipe)")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", default=None, metavar="FILE",
                    help="Zarr store (.zarr, written chunk by chunk, resumable), NetCDF (.nc) "
@@ -73,6 +77,9 @@ def add_parser(sub):
     o.add_argument("--plot", default=None, metavar="FILE", type=output_file(*FIGURE_EXTENSIONS),
                    help="write a figure (PNG or SVG)")
     return p
+
+
+_PROGRESS = {"auto": None, "bar": True, "lines": "lines", "none": False}
 
 
 def _say(message: str) -> None:
@@ -96,6 +103,7 @@ def run(args) -> int:
                        target_S=args.target_s, rtol=args.rtol, scheduler=args.scheduler,
                        workers=args.workers, chunk_size=args.chunk_size, retries=args.retries,
                        output=out if zarr_out else None, resume=args.resume, report=_say,
+                       progress=_PROGRESS[args.progress],
                        options=solver_options_from_args(args, args.method))
     if out is not None and out.endswith(".nc"):
         with io.atomic_path(out) as tmp:
