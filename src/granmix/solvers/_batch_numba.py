@@ -30,13 +30,13 @@ import math
 
 import numpy as np
 from numba import njit, prange
-from scipy.integrate._ivp import dop853_coefficients as _dop
 
+from . import _dop853_tableau as _dop
 from .batch import LOG_OVERFLOW
 
-# Dormand-Prince 8(5,3) (scipy.integrate.DOP853): the twelve stages of a step, its 5th- and
-# 3rd-order error estimates, and the three extra stages and weights of the 7th-order dense
-# output. scipy's own coefficient table, so that the two integrators cannot drift apart.
+# Dormand-Prince 8(5,3) (Hairer's DOP853, as in scipy.integrate.DOP853): the twelve stages of
+# a step, its 5th- and 3rd-order error estimates, and the three extra stages and weights of
+# the 7th-order dense output (granmix.solvers._dop853_tableau).
 _A = np.ascontiguousarray(_dop.A)
 _B = np.ascontiguousarray(_dop.B)
 _E3 = np.ascontiguousarray(_dop.E3)
