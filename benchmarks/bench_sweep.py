@@ -81,9 +81,9 @@ def bench_batch_vs_loop():
     for rtol in BATCH_RTOLS:
         t = median_time(lambda rtol=rtol: solve_batch(models, theta, rtol=rtol), 3)
         batch[rtol] = (t.wall / n, t.cpu / n, accuracy(t.result["C1"].values[idx], ref),
-                       float(t.result["steps"].mean()))
+                       float(t.result["steps"].mean()), float(t.result["rejected_steps"].mean()))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    equal = max((r for r, (*_, acc, _s) in batch.items()
+    equal = max((r for r, (*_, acc, _s, _r) in batch.items()
                  if acc[0] <= loop_acc[0] and acc[1] <= loop_acc[1]), default=None)
     return {"loop": (loop.wall / n_loop, loop.cpu / n_loop, loop_acc), "batch": batch,
             "equal": equal, "first": first, "n_loop": n_loop, "n_ref": idx.size}
@@ -139,15 +139,15 @@ def bench_workers():
 def _batch_table(b) -> list[str]:
     wall_loop, cpu_loop, (l_med, l_99) = b["loop"]
     rows = ["| | wall per point | CPU per point | ratio (wall, CPU) | C1 error (median) | "
-            "C1 error (99 %) | steps per point (mean) |",
+            "C1 error (99 %) | steps per point (mean, of them rejected) |",
             "|---|---|---|---|---|---|---|",
             f"| loop of solve_ivp (LSODA, rtol 1e-8) | {wall_loop * 1e3:.3f} ms | "
             f"{cpu_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | {l_99:.1e} | |"]
-    for rtol, (wall, cpu, (med, q99), steps) in b["batch"].items():
+    for rtol, (wall, cpu, (med, q99), steps, rejected) in b["batch"].items():
         mark = " (equal accuracy)" if rtol == b["equal"] else ""
         rows.append(f"| solve_batch (rtol {rtol:g}){mark} | {wall * 1e3:.4f} ms | "
                     f"{cpu * 1e3:.4f} ms | {wall_loop / wall:.0f}×, {cpu_loop / cpu:.0f}× | "
-                    f"{med:.1e} | {q99:.1e} | {steps:.0f} |")
+                    f"{med:.1e} | {q99:.1e} | {steps:.0f} ({rejected:.0f}) |")
     return rows
 
 

@@ -552,6 +552,7 @@ def _moment_points(models, theta, rtol, target_S, max_steps):
     r = info.T
     status = r[nb.R_STATUS].astype(np.int8)
     part = {"log_c0": lc0, "log_c1": lc1, "status": status, "steps": r[nb.R_STEPS],
+            "rejected_steps": r[nb.R_REJECTED],
             "method": 0, "mixing_time": r[nb.R_MIXING], "horizon": r[nb.R_HORIZON],
             "theta_end": r[nb.R_THETA_END], "dispersal_time": r[nb.R_DISPERSAL]}
     part["clusters_max"], part["theta_clusters_max"] = largest_cluster_number(
@@ -580,7 +581,8 @@ def _columns(n: int, n_theta: int) -> dict:
     cols = {m: np.full(n, math.nan) for m in MEASURES}
     cols.update(log_c0=np.full((n, n_theta), math.nan), log_c1=np.full((n, n_theta), math.nan),
                 C2=None, status=np.zeros(n, np.int8), mixing_status=np.zeros(n, np.int8),
-                method=np.zeros(n, np.int8), steps=np.zeros(n, np.int64))
+                method=np.zeros(n, np.int8), steps=np.zeros(n, np.int64),
+                rejected_steps=np.zeros(n, np.int64))
     return cols
 
 
@@ -619,7 +621,9 @@ def _to_dataset(models, theta, cols, **attrs):
         data[name] = ("point", cols[name].astype(np.int8),
                       {"flag_values": list(range(len(meanings))),
                        "flag_meanings": "; ".join(meanings)})
-    data["steps"] = ("point", cols["steps"].astype(np.int64))
+    data["steps"] = ("point", cols["steps"].astype(np.int64),
+                     {"note": "steps of the compiled integrator, rejected ones included"})
+    data["rejected_steps"] = ("point", cols["rejected_steps"].astype(np.int64))
     ds = xr.Dataset(data, coords={"point": np.arange(len(models)), "theta": theta})
     ds.attrs.update({k: v for k, v in attrs.items() if v is not None})
     return ds
