@@ -59,6 +59,9 @@ def test_full_build_executes_every_tutorial(tmp_path):
         assert "Traceback" not in html, name
         assert "data:image/png;base64" in html, name  # executed: figures are embedded
     assert "identical to the serial map: True" in _text(site, "tutorials/t5_map")
+    t3 = _text(site, "tutorials/t3_dem")
+    assert "verdict:" in t3 and "p_same" in t3 and "OUTSIDE" not in t3  # truth in each interval
+    assert "IProgress" not in _text(site, "tutorials/t4_beyond")
     assert 'id="table-1-of-mccoy' not in _text(site, "paper")  # no second page title
     assert "θ^-1/2" in _text(site, "paper")
     for key in ("fig2", "fig3", "fig4", "fig5", "fig6", "fig_lam23"):
