@@ -60,7 +60,8 @@ def test_full_build_executes_every_tutorial(tmp_path):
         assert "data:image/png;base64" in html, name  # executed: figures are embedded
     assert "identical to the serial map: True" in _text(site, "tutorials/t5_map")
     t3 = _text(site, "tutorials/t3_dem")
-    assert "verdict:" in t3 and "p_same" in t3 and "OUTSIDE" not in t3  # truth in each interval
+    assert "verdict:" in t3 and "p_same" in t3
+    assert t3.count("is inside") == 3  # the known curve: the truth in each 95 % interval
     assert "IProgress" not in _text(site, "tutorials/t4_beyond")
     assert 'id="table-1-of-mccoy' not in _text(site, "paper")  # no second page title
     assert "θ^-1/2" in _text(site, "paper")
