@@ -162,3 +162,12 @@ def test_map_figure_states_what_it_holds_fixed():
     for sym in (r"$\nu = 0$", r"$\lambda = 1$", "$N = 3$", "$C^{(0)}_0 = 0.001$"):
         assert sym in fixed, (sym, fixed)
     assert r"\alpha" not in fixed and r"\beta" not in fixed  # swept, so not fixed
+
+
+def test_result_figures_state_the_model_and_the_horizon_dot():
+    m = granmix.MixingModel(nu=0, lam=0, alpha=10, beta=0.05, c00=1e-4)
+    res = granmix.solve(m, granmix.theta_grid(1e4, 20, log=True))
+    title = res.plot()._suptitle.get_text()
+    for sym in ("analytic", r"$\nu = 0$", r"$\lambda = 0$", r"$\alpha = 10$", r"$\beta = 0.05$",
+                "$N = 2$", "C^{avg}_0 = 10000", "validity horizon, θ = 1138"):
+        assert sym in title, (sym, title)

@@ -75,13 +75,15 @@ def pyplot():
 def plot_result(result, axes=None, label=None, quantities=("C0", "Cavg_norm", "C1")):
     """Plot quantities of a :class:`~granmix.result.MixingResult` against θ on log axes.
 
-    A dot marks the validity horizon (mean cluster size below one particle). Returns the
-    matplotlib Figure (its panels are ``fig.axes``).
+    A dot marks the validity horizon (mean cluster size below one particle). A figure made
+    here states the model's parameters and the method in its title, and what the dot means.
+    Returns the matplotlib Figure (its panels are ``fig.axes``).
     """
     plt = pyplot()
     if axes is None:
-        _, axes = plt.subplots(1, len(quantities), figsize=(4.2 * len(quantities), 3.6),
-                               constrained_layout=True)
+        fig, axes = plt.subplots(1, len(quantities), figsize=(4.2 * len(quantities), 3.6),
+                                 constrained_layout=True)
+        fig.suptitle(result_title(result), fontsize=9)
     axes = list(axes) if hasattr(axes, "__len__") else [axes]
     theta = result.theta
     pos = theta > 0
@@ -100,3 +102,16 @@ def plot_result(result, axes=None, label=None, quantities=("C0", "Cavg_norm", "C
     if label is not None:
         axes[0].legend(fontsize="small")
     return axes[0].figure
+
+
+def result_title(result) -> str:
+    """The title of a result's own figure: method, parameters in the paper's symbols, C^avg_0,
+    and what the dot marks (where the result has a validity horizon)."""
+    from .palette import model_title
+
+    text = (f"{result.method}: {model_title(result.model)}, "
+            f"$C^{{avg}}_0 = {result.model.cavg0:g}$")
+    if result.horizon is not None and result.horizon > 0:
+        text += (f"\n●: the validity horizon, θ = {result.horizon:.4g} (later, "
+                 "$C^{avg}$ is below one particle)")
+    return text

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import LABELS, pyplot
+from . import LABELS, pyplot, result_title
 
 
 def plot_ensemble(result, reference=None, quantities=("C0", "C1", "Cavg_norm"), runs=5,
@@ -28,8 +28,9 @@ def plot_ensemble(result, reference=None, quantities=("C0", "C1", "Cavg_norm"), 
     """
     plt = pyplot()
     if axes is None:
-        _, axes = plt.subplots(1, len(quantities), figsize=(4.3 * len(quantities), 3.6),
-                               constrained_layout=True)
+        fig, axes = plt.subplots(1, len(quantities), figsize=(4.3 * len(quantities), 3.6),
+                                 constrained_layout=True)
+        fig.suptitle(result_title(result), fontsize=9)
     axes = np.atleast_1d(axes)
     theta = result.theta
     pos = theta > 0
