@@ -14,8 +14,11 @@ The method (Rang & Angermann 2005, BIT Numer. Math. 45:761): four stages
    y_{new} = y + \sum_i b_i k_i,
 
 third order with an embedded second-order solution (weights :math:`\hat b_i`) for the
-error, L-stable, and a W-method (the order holds with an approximate Jacobian). Output
-between steps is the cubic Hermite interpolant of the step's ends (third order too).
+error, L-stable, and a W-method (the order holds with an approximate Jacobian): W and its
+LU are kept for up to :data:`REUSE_STEPS` steps while the step size controller would grow the
+step by at most :data:`REUSE_GROWTH` (a rejected step with an older Jacobian evaluates it
+again first), which saves 3-4 of every 4 factorisations on Scott's case. Output between
+steps is the cubic Hermite interpolant of the step's ends (third order too).
 The right side is the system's (:class:`~granmix.solvers.discrete.system.DiscreteSystem`):
 the drift of :func:`~granmix.solvers.discrete._numba.drift_rate`, the breakage matrix, and
 the fixed-pivot aggregation pairs of :func:`~granmix.solvers.discrete._numba.aggregation_rate`.
