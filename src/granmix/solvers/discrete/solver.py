@@ -486,7 +486,10 @@ class DiscreteSolver(Solver):
         "accuracy": Option(DEFAULT_ACCURACY, "relative accuracy of C0, C1, C2: the section "
                                              "density is doubled until the error estimate "
                                              "from half of it (C0_err, C1_err, C2_err) meets "
-                                             "it; also sets the default rtol",
+                                             "it; also sets the default rtol; at "
+                                             f"{LOOSE_ACCURACY:g} or looser the coarse path "
+                                             "(fewer sections, a compiled Rosenbrock-W "
+                                             "stepper)",
                            kind="float", low=0.0, low_open=True, high=0.1),
         "exact_max": Option(None, "largest cluster size resolved exactly in sectional mode "
                                   f"(default {DEFAULT_EXACT_MAX}; {COARSE.exact_max} at an "
