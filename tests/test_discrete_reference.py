@@ -76,16 +76,17 @@ def test_default_meets_the_accuracy_against_the_full_mode(nu, lam):
 @pytest.mark.parametrize("nu,lam", [(1.0, 1.0), (1.0, 0.0), (0.0, 0.0), (0.0, 1.0)])
 def test_default_meets_the_accuracy_at_1000_particles(nu, lam):
     """At 1000 particles the full mode (4000 classes and more, a dense Jacobian) takes hours:
-    the reference is a converged sectional solve, 64 sections per doubling at rtol 1e-9,
-    shown converged by its distance from 32 sections (a tenth of the tolerance)."""
+    the reference is a sectional solve at 64 sections per doubling and rtol 1e-9. Its
+    distance from 32 sections is below 5e-4 (3.0e-4 for ν = λ = 1), so at the observed second
+    order its own error is below 1.7e-4; the default must be within 8e-4 of it."""
     m = MixingModel(nu=nu, lam=lam, c00=1.0 / 1000)
     theta = THETA[THETA <= 10.0]
     ref = solve(m, theta, method="discrete", sections_per_doubling=64, rtol=1e-9, atol=1e-13)
     half = solve(m, theta, method="discrete", sections_per_doubling=32, rtol=1e-9, atol=1e-13)
     r = solve(m, theta, method="discrete")
     assert r.success and ref.success and ref.theta.size == theta.size
-    assert largest_error(half, ref) < 1e-4
-    assert largest_error(r, ref) < 1e-3
+    assert largest_error(half, ref) < 5e-4
+    assert largest_error(r, ref) < 8e-4
     assert r.counters["error_estimate"] <= 1e-3
 
 
