@@ -3,7 +3,8 @@
 * the fully discrete mode (one class per integer size, integrated to rtol 1e-9) for the four
   integer cases at initial size 100, and at 1000 a converged sectional solve (64 sections
   per doubling, checked against 32);
-* a converged sectional solve (128 sections per doubling) at C^avg_0 = 10^4 (Figure 5);
+* a converged sectional solve (64 sections per doubling, checked against 32) at
+  C^avg_0 = 10^4 (Figure 5);
 * the exact moments of pure random binary breakage, from the series solution of the
   integer-size equations (``random_binary_series``, independent of the solver's code);
 * the late decay without an isolated eigenmode (ν = 0, λ = 1), against a solve at 100x
@@ -92,13 +93,19 @@ def test_default_meets_the_accuracy_at_1000_particles(nu, lam):
 
 @pytest.mark.slow
 def test_figure5_default_against_a_converged_sectional_reference():
+    """C^avg_0 = 10^4: the reference is 64 sections per doubling at rtol 1e-9 (128, about
+    1500 classes with a dense Jacobian, did not finish within a session), shown converged
+    by its distance from 32 sections as at 1000 particles."""
     m = MixingModel(nu=1.0, lam=0.0, alpha=10.0, beta=0.05, daughters=2, c00=1e-4)
     theta = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 40)])
-    ref = solve(m, theta, method="discrete", sections_per_doubling=128, rtol=1e-9,
+    ref = solve(m, theta, method="discrete", sections_per_doubling=64, rtol=1e-9,
                 atol=1e-13)
+    half = solve(m, theta, method="discrete", sections_per_doubling=32, rtol=1e-9,
+                 atol=1e-13)
     r = solve(m, theta, method="discrete")
-    assert r.success and r.theta.size == theta.size
-    assert largest_error(r, ref, floor=1e-300) < 1e-3
+    assert r.success and r.theta.size == theta.size and ref.theta.size == theta.size
+    assert largest_error(half, ref, floor=1e-300) < 5e-4
+    assert largest_error(r, ref, floor=1e-300) < 8e-4
 
 
 @pytest.mark.slow
