@@ -8,19 +8,26 @@ import numpy as np
 import pytest
 
 from granmix.cli import main
-from granmix.fit.compare import compare, crossing_time
+from granmix.errors import ParameterError
+from granmix.fit.compare import columns_noise, compare, crossing_time, replicate_sigma
+from granmix.fit.data import series_from_arrays
 from granmix.fit.synthetic import DRUM_NOISE, synthetic_series
 
 TRUTH = {"alpha": 10.0, "beta_eff": 0.05, "c00": 1 / 400}
 T = np.linspace(0.0, 4.0, 40)
 
 
-def group(tau, seed, n=3, t=T, sigma=None, rho=0.0, quantities=("S",)):
+def group(tau, seed, n=3, t=T, sigma=None, rho=0.0, quantities=("S",), columns=None):
+    """n replicates of case 0:0 with AR(1) noise of sd ``sigma``; their sigma columns say
+    ``columns`` (default: the true sd)."""
     sigma = sigma or {"S": 0.03}
     out = []
     for k in range(n):
         s = synthetic_series(0.0, 0.0, tau=tau, **TRUTH, t=t, quantities=quantities,
                              sigma=sigma, rho=rho, seed=seed + k)
+        if columns is not None:
+            s = series_from_arrays(s.t, {c.quantity: c.measured for c in s.channels},
+                                   {q: np.full(s.t.size, columns[q]) for q in quantities})
         s.source = f"g{seed}_{k}.csv"
         out.append(s)
     return out
@@ -41,11 +48,49 @@ def test_crossing_time_of_a_monotone_curve_is_exact():
     assert 0.4 < crossing_time(t, noisy, 0.5) < 0.6
 
 
+def _curves(shifts, sd, column, seed=0, n=240):
+    """Replicates of S = 1 - exp(-(t - shift)) (0 before), iid N(0, sd) noise."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 6.0, n)
+    out = []
+    for k, shift in enumerate(shifts):
+        S = 1.0 - np.exp(-4.0 * np.maximum(t - shift, 0.0)) + sd * rng.standard_normal(n)
+        s = series_from_arrays(t, {"S": S}, {"S": np.full(n, column)})
+        s.source = f"r{k}.csv"
+        out.append(s)
+    return out
+
+
+def test_replicate_sigma_is_the_scatter_between_aligned_replicates():
+    # the sample variance over replicates is unbiased for the noise variance: 240 times of
+    # 4 replicates give 720 degrees of freedom, the sd within ~3 % (1 sd)
+    reps = _curves([0.0, 0.0, 0.0, 0.0], 0.05, 0.01)
+    sig, summary = replicate_sigma(reps)
+    assert summary["S"]["replicate_sd"] == pytest.approx(0.05, rel=0.1)
+    assert summary["S"]["sigma_columns_rms"] == pytest.approx(0.01)
+    assert summary["S"]["from_replicates"] > 0.95
+    assert all(np.all(d["S"] >= 0.01) for d in sig)
+    # columns above the scatter are kept: sigma = max(replicates, columns)
+    sig, summary = replicate_sigma(_curves([0.0, 0.0, 0.0], 0.05, 0.3))
+    assert all(np.allclose(d["S"], 0.3) for d in sig)
+    assert summary["S"]["from_replicates"] == 0.0
+    # runs that start at other times are aligned on their onsets: the steep rise no longer
+    # counts as scatter
+    shifted = _curves([0.0, 0.5, 1.0, 0.25], 0.05, 0.01, seed=1)
+    onsets = {"r0.csv": 0.0, "r1.csv": 0.5, "r2.csv": 1.0, "r3.csv": 0.25}
+    assert replicate_sigma(shifted)[1]["S"]["replicate_sd"] > 0.15
+    assert replicate_sigma(shifted, onsets)[1]["S"]["replicate_sd"] == pytest.approx(
+        0.05, rel=0.12)
+
+
 def test_compare_tells_a_tau_difference_and_gives_intervals():
     kw = {"sigma": {"S": 0.03, "scale": 0.004}, "quantities": ("S", "scale")}
     r = compare({"slow": group(0.006, 0, **kw), "fast": group(0.003, 10, **kw)}, "0:0",
                 onset=0.0, n_boot=60, progress=False)
     assert r.case == "0:0" and r.p_same < 1e-3
+    assert r.noise["source"] == "replicates"
+    assert set(r.noise["groups"]["slow"]) == {"S", "scale"}
+    assert "scatter between each group's replicates" in r.to_text()
     lo, hi = r.ratios["tau"]["ci95"]
     assert lo < r.ratios["tau"]["value"] < hi
     d = r.to_dict()
@@ -71,14 +116,16 @@ def test_cli_compare_json_figure_and_bad_input(tmp_path, capsys):
             files[name].append(str(p))
     out, fig = tmp_path / "c.json", tmp_path / "c.png"
     assert main(["compare", "--group", "wet", *files["wet"], "--group", "dry", *files["dry"],
-                 "--cases", "0:0", "--onset", "0", "--bootstrap", "40", "--json", str(out),
-                 "--plot", str(fig)]) == 0
-    assert "same rates?" in capsys.readouterr().out
+                 "--cases", "0:0", "--onset", "0", "--bootstrap", "40", "--noise", "columns",
+                 "--json", str(out), "--plot", str(fig)]) == 0
+    text = capsys.readouterr().out
+    assert "same rates?" in text and "noise: the sigma columns (asked for)" in text
     d = json.loads(out.read_text())
     assert d["ratio_of"] == "wet / dry"
     t50 = d["mixing_times"]["t50"]
     assert t50["wet"]["value"] > t50["dry"]["value"]  # S alone: the model-free times tell
     assert d["mixing_time_differences"]["t50"]["ci95"][0] > 0
+    assert d["noise"]["source"] == "columns"
     assert fig.stat().st_size > 1000
     for args in (["--group", "wet", *files["wet"]],                       # one group
                  ["--group", "a", *files["wet"], "--group", "a", *files["dry"]],
@@ -91,19 +138,38 @@ def test_cli_compare_json_figure_and_bad_input(tmp_path, capsys):
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
-def _trials(n_trials, ratio, seed0=0):
-    """p_same over trials: two groups of 3 replicates with the noise of a 400-tracer drum
-    run (granmix.fit.synthetic.DRUM_NOISE: sigma_S 0.063, AR(1) lag-1 0.42), tau differing by
-    ``ratio``."""
+def test_one_series_group_and_noise_columns_keep_the_sigma_columns():
+    two, one = group(0.006, 0, n=2), group(0.003, 10, n=1)
+    assert columns_noise({"a": two, "b": two}, "replicates") is None
+    assert "one series" in columns_noise({"a": two, "b": one}, "replicates")["why"]
+    assert columns_noise({"a": two, "b": two}, "columns") == {"source": "columns",
+                                                              "why": "asked for"}
+    with pytest.raises(ParameterError, match="noise must be one of"):
+        columns_noise({"a": two, "b": two}, "guess")
+
+
+#: Run-to-run noise of S and scale at 400 tracers as a multiple of the sigma columns
+#: (DRUM_NOISE): S's columns hold its scatter, the scale's understate it (see
+#: examples/drum/README.md: the replicate drums' scale scatters SCALE_FACTOR times its column).
+SCALE_FACTOR = 10.0
+
+
+def _trials(n_trials, ratio, seed0=0, noises=("replicates",)):
+    """p_same over trials: two groups of 3 replicates, S and scale at 60 times, with the
+    noise of a 400-tracer drum run (AR(1) lag-1 0.42; sigma columns S 0.063, scale 4e-4,
+    the scale's true scatter SCALE_FACTOR times its column), tau differing by ``ratio``.
+    One column of p per noise source of compare."""
     t = np.linspace(0.0, 4.0, 60)
+    cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
+    true = {"S": cols["S"], "scale": SCALE_FACTOR * cols["scale"]}
+    kw = {"t": t, "sigma": true, "rho": DRUM_NOISE["rho"], "quantities": ("S", "scale"),
+          "columns": cols}
     ps = []
     for k in range(n_trials):
         seed = seed0 + 100 * k
-        a = group(0.005, seed, t=t, sigma={"S": DRUM_NOISE["sigma"]["S"]}, rho=DRUM_NOISE["rho"])
-        b = group(0.005 * ratio, seed + 50, t=t, sigma={"S": DRUM_NOISE["sigma"]["S"]},
-                  rho=DRUM_NOISE["rho"])
-        ps.append(compare({"a": a, "b": b}, "0:0", onset=0.0, n_boot=20,
-                          progress=False).p_same)
+        a, b = group(0.005, seed, **kw), group(0.005 * ratio, seed + 50, **kw)
+        ps.append([compare({"a": a, "b": b}, "0:0", onset=0.0, n_boot=20, noise=noise,
+                           progress=False).p_same for noise in noises])
     return np.array(ps)
 
 
@@ -115,18 +181,19 @@ def _n_trials(default):
 def test_size_same_parameters_give_p_above_005_in_about_95_percent():
     from scipy import stats
 
-    ps = _trials(_n_trials(100), 1.0)
-    accept = int(np.sum(ps >= 0.05))
-    print(f"size: p >= 0.05 in {accept}/{ps.size}")
+    ps = _trials(_n_trials(100), 1.0, noises=("replicates", "columns"))
+    accept, accept_columns = (int(v) for v in np.sum(ps >= 0.05, axis=0))
+    print(f"size, S and scale: p >= 0.05 in {accept}/{len(ps)} with the replicates' noise, "
+          f"{accept_columns}/{len(ps)} with the sigma columns")
     # not fewer acceptances than a 95 % test allows at the 1 % level
-    assert stats.binom.cdf(accept, ps.size, 0.95) > 0.01
+    assert stats.binom.cdf(accept, len(ps), 0.95) > 0.01
 
 
 @pytest.mark.slow
 def test_power_tau_30_percent_apart_told_apart_in_80_percent():
-    ps = _trials(_n_trials(50), 1.3, seed0=7)
+    ps = _trials(_n_trials(50), 1.3, seed0=7)[:, 0]
     power = float(np.mean(ps < 0.05))
-    print(f"power at tau ratio 1.3: {power:.2f} over {ps.size} trials")
+    print(f"power at tau ratio 1.3, S and scale: {power:.2f} over {ps.size} trials")
     assert power >= 0.8
 
 
@@ -134,5 +201,5 @@ def test_help_explains_every_option(capsys):
     with pytest.raises(SystemExit):
         main(["compare", "--help"])
     out = capsys.readouterr().out
-    for opt in ("--group", "--cases", "--bootstrap", "--json", "--plot", "--onset"):
+    for opt in ("--group", "--cases", "--bootstrap", "--json", "--plot", "--onset", "--noise"):
         assert opt in out

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -78,6 +79,12 @@ def condition(text: str) -> tuple[str, float]:
             f"a condition is NAME=COHESION with a non-negative cohesion energy density in "
             f"J/m^3, e.g. dry=0; got {text!r}") from None
     return name, cohesion
+
+
+def child_cpu_seconds() -> float:
+    """CPU seconds (user + system) used so far by this process's finished children."""
+    t = os.times()
+    return t.children_user + t.children_system
 
 
 def granmix_step(args, out: Path, text: Path) -> float:
@@ -142,30 +149,38 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     seeds = replicate_seeds(args.replicates)
     timings: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     series: dict[str, list[str]] = {}
     for name, cohesion in conditions:
         series[name] = []
         for k, seed in enumerate(seeds, start=1):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), child_cpu_seconds()
             path = run_drum.simulate(exe, out / name / f"rep{k}", nrev=args.nrev,
                                      cohesion=cohesion, seed=seed, relabels=args.relabels)
             timings[f"{name}/rep{k}"] = time.perf_counter() - t0
+            cpu[f"{name}/rep{k}"] = child_cpu_seconds() - c0
             series[name].append(str(path.relative_to(out)))
     common = ["--quantity", args.quantity, "--cases", args.cases]
     if not args.no_fit:
         for name in names:
+            c0 = child_cpu_seconds()
             timings[f"fit_{name}"] = granmix_step(
                 ["fit", *series[name], *common, "--json", f"fit_{name}.json"], out,
                 out / f"fit_{name}.txt")
+            cpu[f"fit_{name}"] = child_cpu_seconds() - c0
         groups = [a for name in names[:2] for a in ("--group", name, *series[name])]
+        c0 = child_cpu_seconds()
         timings["compare"] = granmix_step(
             ["compare", *groups, *common, "--bootstrap", args.bootstrap,
              "--json", "compare.json", "--plot", "compare.png"], out, out / "compare.txt")
+        cpu["compare"] = child_cpu_seconds() - c0
     timings["total"] = sum(timings.values())
+    cpu["total"] = sum(cpu.values())
     (out / "timings.json").write_text(json.dumps(
         {"replicates": args.replicates, "nrev": args.nrev, "seeds": seeds,
-         "conditions": dict(conditions), "seconds": timings}, indent=1) + "\n")
-    print(f"results in {out} ({timings['total']:.0f} s)")
+         "conditions": dict(conditions), "seconds": timings, "cpu_seconds": cpu},
+        indent=1) + "\n")
+    print(f"results in {out} ({timings['total']:.0f} s wall, {cpu['total']:.0f} s CPU)")
     return 0
 
 

@@ -57,6 +57,13 @@ def add_parser(sub):
     m.add_argument("--bootstrap", type=int, default=400, metavar="N",
                    help="bootstrap resamples of the mixing times t50 and t90")
     m.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    m.add_argument("--noise", choices=("replicates", "columns"), default="replicates",
+                   help="sigma of the fits and the test: replicates = the scatter between "
+                        "each group's replicates (aligned on their onsets, pooled over a "
+                        "moving window), at least the sigma columns, where every group has "
+                        "two or more series (else the columns, said so); columns = the "
+                        "sigma_* columns alone (one configuration's sampling noise, which "
+                        "understates the run-to-run scatter)")
     o = p.add_argument_group("output")
     o.add_argument("--json", metavar="FILE", default=None, type=output_file(),
                    help="write p_same, ratios, mixing_times and each group's fit as JSON")
@@ -78,7 +85,8 @@ def run(args) -> int:
                          time_column=args.time_column, sigma_columns=args.sigma_column,
                          cases=args.cases, c00=args.c00, lump_size=args.lump_size,
                          onset=args.onset, objective=args.objective, rtol=args.rtol,
-                         n_boot=args.bootstrap, seed=args.seed, json_path=args.json,
+                         n_boot=args.bootstrap, seed=args.seed, noise=args.noise,
+                         json_path=args.json,
                          plot_path=args.plot)
     if not args.quiet:
         sys.stdout.write(report.to_text())

@@ -17,6 +17,22 @@ Where it does not, or the residuals are correlated, the likelihood is a quasi-li
 Without σ, the F test :math:`F = (\Delta\mathrm{RSS}/d)/(\mathrm{RSS}_{H1}/\mathrm{dof})`.
 ``p_same`` is its p-value.
 
+The noise: the scatter between replicates
+-----------------------------------------
+The ``sigma_*`` columns of ``granmix particles`` measure one configuration's sampling
+noise; a replicate run (another packing, another lump) scatters much more, the scale of
+segregation most (σ_scale ≈ 4e-4 at 400 tracers): weighted by the columns, any difference
+between two groups' runs looks like a difference of rates. So where every group has two or
+more series (``noise="replicates"``, the default), each group is first fitted with the
+columns, its series are aligned on the fitted onsets of its best rate law, and at each time
+of its first series the sample variance over the replicates, :math:`s_t^2` on
+:math:`K_t - 1` degrees of freedom, is pooled over a moving window of
+:math:`\pm h` times (:data:`WINDOW_FRACTION`: :math:`\sum (K_j-1)s_j^2 / \sum (K_j-1)`).
+Every point's σ is then :math:`\max(s_t, \sigma_\text{column})` (:func:`replicate_sigma`)
+and the groups are fitted again with it: the test, the ratios and the groups' fits all use
+that σ, the same under both hypotheses. ``noise="columns"`` keeps the columns. The report
+says which, with each group's replicate sd beside the columns'.
+
 Ratios and mixing times
 -----------------------
 The ratios τ, α, β_eff of the first group over the second have 95 % intervals
@@ -30,6 +46,7 @@ all the group's measured S on t, interpolated linearly; their 95 % intervals are
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -45,6 +62,97 @@ N_BOOTSTRAP = 400
 MIXING_LEVELS = {"t50": 0.5, "t90": 0.9}
 #: The rate parameters compared.
 RATE_PARAMETERS = ("tau", "alpha", "beta_eff")
+#: Where compare's σ comes from: the scatter between replicates (at least the sigma
+#: columns), or the sigma columns alone (module docstring).
+NOISE_SOURCES = ("replicates", "columns")
+#: Half-width of the window over which the replicates' variance is pooled, as a fraction
+#: of the number of times (at least :data:`MIN_HALF_WINDOW` times each side).
+WINDOW_FRACTION = 0.05
+MIN_HALF_WINDOW = 3
+
+
+def _window_sum(v: np.ndarray, h: int) -> np.ndarray:
+    """Sum of v over the window i-h..i+h at each i (clipped at the ends)."""
+    c = np.concatenate([[0.0], np.cumsum(v)])
+    i = np.arange(v.size)
+    return c[np.minimum(i + h + 1, v.size)] - c[np.maximum(i - h, 0)]
+
+
+def _rms(v) -> float | None:
+    v = np.asarray(v, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.sqrt(np.mean(v * v))) if v.size else None
+
+
+def replicate_sigma(series_list, onsets: dict | None = None) -> tuple[list, dict]:
+    """σ of every point from the scatter between the replicates ``series_list``, at least
+    the sigma columns (module docstring).
+
+    ``onsets`` maps each series' name (:func:`~.replicates.series_name`) to its fitted
+    onset, the shift that aligns the series. Returns, per series, ``{quantity: σ}`` (None
+    for a quantity the replicates cannot estimate: no shared times), and per quantity the
+    summary ``{replicate_sd, sigma_columns_rms, ratio, sigma_used_rms,
+    from_replicates, half_window, points}`` (sd and σ as root-mean-squares over the
+    points; ``from_replicates``: the fraction of points whose σ is the replicates').
+    """
+    from .replicates import _nearest, series_name
+
+    names = [series_name(s, i) for i, s in enumerate(series_list)]
+    ref = (onsets or {}).get(names[0], 0.0)
+    shift = [(onsets or {}).get(n, ref) - ref for n in names]
+    t_ref = series_list[0].t
+    h = max(MIN_HALF_WINDOW, round(WINDOW_FRACTION * t_ref.size))
+    sigmas: list[dict] = [{} for _ in series_list]
+    summary = {}
+    for i, q in enumerate(series_list[0].quantities):
+        y = np.full((len(series_list), t_ref.size), np.nan)
+        for k, s in enumerate(series_list):
+            j, inside = _nearest(s.t - shift[k], t_ref)
+            y[k, inside] = s.channels[i].measured[j[inside]]
+        ok = np.isfinite(y)
+        k_t = ok.sum(axis=0)
+        mean = np.where(ok, y, 0.0).sum(axis=0) / np.maximum(k_t, 1)
+        ss = np.where(ok, (y - mean) ** 2, 0.0).sum(axis=0)
+        df = np.maximum(k_t - 1, 0).astype(float)
+        num, den = _window_sum(ss, h), _window_sum(df, h)
+        have = den > 0
+        if not np.any(have):
+            summary[q] = {"replicate_sd": None, "note": "the replicates share no times"}
+            for d in sigmas:
+                d[q] = None
+            continue
+        idx = np.arange(t_ref.size)
+        var = np.interp(idx, idx[have], num[have] / den[have])
+        sd_ref = np.sqrt(var)
+        used_all, col_all, rep_all = [], [], []
+        for k, s in enumerate(series_list):
+            rep = np.interp(s.t - shift[k], t_ref, sd_ref)
+            col = s.channels[i].sigma
+            used = rep if col is None else np.maximum(rep, col)
+            sigmas[k][q] = used
+            used_all.append(used)
+            rep_all.append(rep)
+            col_all.append(col if col is not None else np.full_like(rep, np.nan))
+        rep_c, col_c = np.concatenate(rep_all), np.concatenate(col_all)
+        rep_rms, col_rms = _rms(rep_c), _rms(col_c)
+        summary[q] = {
+            "replicate_sd": rep_rms, "sigma_columns_rms": col_rms,
+            "ratio": rep_rms / col_rms if col_rms else None,
+            "sigma_used_rms": _rms(np.concatenate(used_all)),
+            "from_replicates": float(np.mean(~(rep_c <= col_c))),
+            "half_window": int(h), "points": int(np.count_nonzero(df))}
+    return sigmas, summary
+
+
+def with_sigma(series, sigma: dict, source: str):
+    """A copy of ``series`` whose channels carry ``sigma`` (``{quantity: σ}``; None keeps
+    the channel's own)."""
+    from .data import Channel
+
+    channels = [c if sigma.get(c.quantity) is None else
+                Channel(c.quantity, c.column, c.measured, c.z, sigma[c.quantity])
+                for c in series.channels]
+    return dataclasses.replace(series, channels=channels, sigma_source=source)
 
 
 def crossing_time(t: np.ndarray, S: np.ndarray, level: float) -> float | None:
@@ -149,6 +257,9 @@ class CompareReport:
     boots: dict = field(default_factory=dict, repr=False)
     notes: list = field(default_factory=list)
     user_warnings: list = field(default_factory=list)
+    #: Where the σ came from (``source``: "replicates" or "columns") and, for replicates,
+    #: each group's :func:`replicate_sigma` summary.
+    noise: dict = field(default_factory=dict)
 
     @property
     def p_same(self):
@@ -162,7 +273,7 @@ class CompareReport:
         a, b = self.names
         return {
             "groups_order": self.names, "case": self.case,
-            "p_same": self.p_same, "test": self.test,
+            "p_same": self.p_same, "test": self.test, "noise": self.noise,
             "ratios": self.ratios, "ratio_of": f"{a} / {b}",
             "mixing_times": {name: {g: self.mixing[g][name] for g in self.names}
                              for name in MIXING_LEVELS},
@@ -197,7 +308,10 @@ class CompareReport:
         lines = [f"granmix compare: {a} ({len(self.groups[a].members or [0])} series) vs "
                  f"{b} ({len(self.groups[b].members or [0])} series); case {self.case}",
                  f"same rates? p_same = {p_text} ({self.test.get('test', '')}; delta chi2 = "
-                 f"{self.test['delta_chi2']:.4g} on {self.test['df']} df)", ""]
+                 f"{self.test['delta_chi2']:.4g} on {self.test['df']} df)"]
+        if self.noise:
+            lines.append(_noise_text(self.noise))
+        lines.append("")
         head = ["quantity", a, b, f"{a} / {b} [95 %]"]
         rows = []
         for name in RATE_PARAMETERS:
@@ -259,9 +373,64 @@ def _fit_group(series_list, cases, **kw):
                            individual={c.label: [c] for c in r.cases})
 
 
+def _best_onsets(report) -> dict | None:
+    """The fitted onsets of a group's best rate law (None without replicates)."""
+    rates = [c for c in report.ranked if not c.is_baseline]
+    return getattr(rates[0], "onsets", None) if rates else None
+
+
+def columns_noise(groups: dict, noise: str) -> dict | None:
+    """The noise record when compare keeps the sigma columns (``noise="columns"``, or a
+    group with one series), with why; None when the replicates give the noise."""
+    if noise not in NOISE_SOURCES:
+        raise ParameterError(f"noise must be one of {', '.join(NOISE_SOURCES)}, got {noise!r}")
+    if noise == "columns":
+        return {"source": "columns", "why": "asked for"}
+    if min(len(m) for m in groups.values()) < 2:
+        return {"source": "columns", "why": "a group has one series: no scatter between "
+                                            "replicates"}
+    return None
+
+
+def _fitted_onset(groups: dict, onset) -> bool:
+    """Whether the onsets are fitted (``onset`` as given to :func:`compare`)."""
+    from . import default_onset, parse_onset
+
+    first = next(iter(groups.values()))[0]
+    return (default_onset(first) if onset is None else parse_onset(onset)) == "fit"
+
+
+def _noise_from_replicates(groups: dict, fits: dict | None) -> tuple[dict, dict]:
+    """Each group's series with σ from the scatter between its replicates (aligned on the
+    onsets of ``fits``, if given), and the summary."""
+    out, summary = {}, {}
+    for g, members in groups.items():
+        onsets = None if fits is None else _best_onsets(fits[g])
+        sigmas, summary[g] = replicate_sigma(members, onsets)
+        out[g] = [with_sigma(s, sig, "the scatter between replicates (at least the sigma "
+                             "columns)") for s, sig in zip(members, sigmas, strict=True)]
+    return out, summary
+
+
+def _noise_text(noise: dict) -> str:
+    if noise["source"] == "columns":
+        return f"noise: the sigma columns ({noise['why']})"
+    parts = []
+    for g, qs in noise["groups"].items():
+        for q, n in qs.items():
+            if n.get("replicate_sd") is None:
+                parts.append(f"{g} {q}: columns ({n.get('note', '')})")
+                continue
+            cols = ("" if n["sigma_columns_rms"] is None else
+                    f", columns {n['sigma_columns_rms']:.3g}")
+            parts.append(f"{g} {q} {n['replicate_sd']:.3g}{cols}")
+    return ("noise: sigma = max(scatter between each group's replicates, sigma columns); "
+            "rms sd " + "; ".join(parts))
+
+
 def compare(groups: dict, cases=None, *, c00: float | None = None,
             lump_size: float | None = None, onset=None, rtol: float = 1e-9,
-            n_boot: int = N_BOOTSTRAP, seed: int = 0,
+            n_boot: int = N_BOOTSTRAP, seed: int = 0, noise: str = "replicates",
             progress: bool | None = None) -> CompareReport:
     """Compare two groups of replicate series (module docstring).
 
@@ -274,10 +443,12 @@ def compare(groups: dict, cases=None, *, c00: float | None = None,
         As for :func:`granmix.fit.fit`.
     n_boot, seed : int
         Bootstrap resamples of the mixing times, and their seed.
+    noise : {"replicates", "columns"}
+        σ of the fits and the test: from the scatter between each group's replicates (at
+        least the sigma columns; the columns where a group has one series), or the sigma
+        columns alone.
     """
-    from . import default_onset, parse_onset
-    from .discrete_case import lump_particles, parse_candidates
-    from .replicates import fit_joint, series_lumps
+    from .discrete_case import parse_candidates
 
     names = list(groups)
     if len(names) != 2:
@@ -288,7 +459,29 @@ def compare(groups: dict, cases=None, *, c00: float | None = None,
     specs = None if cases is None else parse_candidates(cases)
     kw = {"c00": c00, "lump_size": lump_size, "onset": onset, "rtol": rtol,
           "progress": progress}
-    fits = {g: _fit_group(groups[g], specs, **kw) for g in names}
+    fits = None
+    noise_info = columns_noise(groups, noise)
+    if noise_info is None:
+        if _fitted_onset(groups, onset):  # the onsets that align the replicates
+            fits = {g: _fit_group(groups[g], specs, **kw) for g in names}
+        groups, summary = _noise_from_replicates(groups, fits)
+        noise_info = {"source": "replicates", "groups": summary,
+                      "half_window_fraction": WINDOW_FRACTION}
+        fits = None
+    if fits is None:
+        fits = {g: _fit_group(groups[g], specs, **kw) for g in names}
+    report = _test_groups(groups, fits, kw, n_boot=n_boot, seed=seed)
+    report.noise = noise_info
+    return report
+
+
+def _test_groups(groups, fits, kw, *, n_boot, seed) -> CompareReport:
+    """The shared-rates fit, the test, ratios and mixing times of fitted groups."""
+    from . import default_onset, parse_onset
+    from .discrete_case import lump_particles
+    from .replicates import fit_joint, series_lumps
+
+    names = list(groups)
     common = [c.label for c in fits[names[0]].cases
               if any(d.label == c.label for d in fits[names[1]].cases)]
     if not common:
@@ -302,10 +495,12 @@ def compare(groups: dict, cases=None, *, c00: float | None = None,
     spec = case_spec(fits[names[0]], case)
     everyone = [s for g in names for s in groups[g]]
     individual = [f for g in names for f in fits[g].individual[case]]
-    lumps, c00s = series_lumps(everyone, c00, lump_size)
+    lumps, c00s = series_lumps(everyone, kw["c00"], kw["lump_size"])
+    onset = kw["onset"]
     on = default_onset(everyone[0]) if onset is None else parse_onset(onset)
     n0s = [lump_particles(n) if spec.model == "discrete" else None for n in lumps]
-    joint = fit_joint(everyone, spec, individual, c00s=c00s, lumps=n0s, onset=on, rtol=rtol)
+    joint = fit_joint(everyone, spec, individual, c00s=c00s, lumps=n0s, onset=on,
+                      rtol=kw["rtol"])
     h1 = [next(c for c in fits[g].cases if c.label == case) for g in names]
     test = same_rates_test(joint, h1, everyone[0].has_sigma)
     ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p)) for p in RATE_PARAMETERS}
@@ -332,8 +527,9 @@ def case_spec(report, label: str):
 
 def run(groups: list, *, quantity="S", time_column: str = "t", sigma_columns=None,
         cases=None, c00=None, lump_size=None, onset=None, objective: str = "linear",
-        rtol: float = 1e-9, n_boot: int = N_BOOTSTRAP, seed: int = 0, json_path=None,
-        plot_path=None, progress: bool | None = None) -> CompareReport:
+        rtol: float = 1e-9, n_boot: int = N_BOOTSTRAP, seed: int = 0,
+        noise: str = "replicates", json_path=None, plot_path=None,
+        progress: bool | None = None) -> CompareReport:
     """``granmix compare``: ``groups`` is [(name, [path, ...]), ...], exactly two."""
     from .. import io
     from .data import read_series
@@ -362,7 +558,7 @@ def run(groups: list, *, quantity="S", time_column: str = "t", sigma_columns=Non
 
         cases = parse_candidates(cases)
     report = compare(data, cases, c00=c00, lump_size=lump_size, onset=onset, rtol=rtol,
-                     n_boot=n_boot, seed=seed, progress=progress)
+                     n_boot=n_boot, seed=seed, noise=noise, progress=progress)
     if json_path is not None:
         io.atomic_write_text(json_path, io.to_json(report.to_dict()))
     if plot_path is not None:

@@ -19,7 +19,7 @@ def plot_compare(report, path=None):
     with their 95 % intervals, and the test's p-value in the title.
     """
     from ..io import atomic_path
-    from .fit import check_plot_path, time_label
+    from .fit import check_plot_path, series_and_fits, time_label
 
     plt = pyplot()
     names = report.names
@@ -37,12 +37,11 @@ def plot_compare(report, path=None):
             ch = next(c for c in s.channels if c.quantity == q)
             z_fit = fit.z[q][start:start + m]
             start += m
-            y = ch.measured
             y_fit = 1.0 - z_fit if q == "S" else z_fit
-            ax.plot(s.t, y, "o", ms=2.2, color=col, alpha=0.5,
-                    label=f"{g} data" if k == 0 else None)
-            ax.plot(s.t, y_fit, "-", lw=1.2, color=col,
-                    label=f"{g} fit ({report.case})" if k == 0 else None)
+            fit_style = {"ls": "-", "lw": 1.2, "color": col,
+                         "label": f"{g} fit ({report.case})" if k == 0 else None}
+            series_and_fits(ax, s.t, ch.measured, [(s.t, y_fit, fit_style)], color=col,
+                            label=f"{g} data" if k == 0 else None, ms=2.2, alpha=0.5)
     ax.set_xlabel(time_label(report.groups[names[0]].series))
     ax.set_ylabel({"S": "mixing effectiveness S"}.get(q, q))
     ax.legend(fontsize="x-small")

@@ -41,6 +41,24 @@ def time_label(series) -> str:
     return f"time {series.time_column} {unit}"
 
 
+def series_and_fits(ax, t, y, curves=(), *, sigma=None, color="0.25", label="data",
+                    ms: float = 3.0, alpha: float = 1.0):
+    """Draw one measured series and its fitted curves on the axis ``ax``: the panel that
+    :func:`plot_fit` draws per quantity and ``granmix compare``'s figure per series.
+
+    ``t``, ``y``: the measured points (± ``sigma`` as error bars where given), in ``color``
+    with the legend entry ``label`` (None: none); ``curves``: ``(t, y, style)`` per fitted
+    curve, ``style`` the keyword arguments of ``ax.plot`` (colour, line style, width, label).
+    """
+    if sigma is not None:
+        ax.errorbar(t, y, yerr=sigma, fmt="o", ms=ms, color=color, elinewidth=0.6,
+                    alpha=alpha, label=label, zorder=5)
+    else:
+        ax.plot(t, y, "o", ms=ms, color=color, alpha=alpha, label=label, zorder=5)
+    for tt, yy, style in curves:
+        ax.plot(tt, yy, **style)
+
+
 def plot_fit(report, path=None, *, figsize=None):
     """Plot a :class:`~granmix.fit.FitReport`: one column per quantity, fits above, residuals
     below.
@@ -76,15 +94,7 @@ def plot_fit(report, path=None, *, figsize=None):
         ax, axr = axes[0, j], axes[1, j]
         linear = series.objective == "linear"
         ok = pos & ~series.censored_mask(ch)
-        if linear and ch.sigma is not None:
-            ax.errorbar(t[ok], ch.z[ok], yerr=ch.sigma[ok], fmt="o", ms=3.0, color="0.25",
-                        elinewidth=0.6, label="data ± sigma", zorder=5)
-        else:
-            ax.plot(t[ok], ch.z[ok], "o", ms=3.5, color="0.25", label="data", zorder=5)
-        cen = pos & series.censored_mask(ch)
-        if np.any(cen):
-            ax.plot(t[cen], ch.limit[cen], "v", ms=4.5, mfc="none", color="0.25",
-                    label="censored (upper limit)", zorder=5)
+        lines = []
         for i, c in enumerate(order):
             col = colors[i % len(colors)]
             best = c is report.best
@@ -93,8 +103,10 @@ def plot_fit(report, path=None, *, figsize=None):
             else:  # the solver failed on the dense grid: the data times will do
                 tt, z = t, c.z[ch.quantity]
             keep = (tt > 0) & ((z > 0) | linear)
-            ax.plot(tt[keep], z[keep], "-", lw=2.2 if best else 1.2, color=col,
-                    label=f"{c.label} (dAIC {report.delta_aic(c):.3g})" + (" best" if best else ""))
+            lines.append((tt[keep], z[keep], {
+                "ls": "-", "lw": 2.2 if best else 1.2, "color": col,
+                "label": f"{c.label} (dAIC {report.delta_aic(c):.3g})" + (" best" if best
+                                                                        else "")}))
             axr.plot(t[pos], c.residuals[ch.quantity][pos], "-" if best else ":", lw=1.0,
                      color=col, marker=".", ms=2.5 if best else 0)
         for b, style in zip(report.baselines, ("--", ":"), strict=False):
@@ -103,8 +115,17 @@ def plot_fit(report, path=None, *, figsize=None):
             zb = curves[b.label][ch.quantity]
             keep = (zb > 0) | linear
             best = " best" if b is report.best else ""
-            ax.plot(grid[keep], zb[keep], style, lw=1.2, color="0.5",
-                    label=f"{b.label} (dAIC {report.delta_aic(b):.3g}){best}")
+            lines.append((grid[keep], zb[keep], {
+                "ls": style, "lw": 1.2, "color": "0.5",
+                "label": f"{b.label} (dAIC {report.delta_aic(b):.3g}){best}"}))
+        sigma = ch.sigma[ok] if linear and ch.sigma is not None else None
+        series_and_fits(ax, t[ok], ch.z[ok], lines, sigma=sigma,
+                        label="data ± sigma" if sigma is not None else "data",
+                        ms=3.0 if sigma is not None else 3.5)
+        cen = pos & series.censored_mask(ch)
+        if np.any(cen):
+            ax.plot(t[cen], ch.limit[cen], "v", ms=4.5, mfc="none", color="0.25",
+                    label="censored (upper limit)", zorder=5)
         ax.set_xscale("log")
         ax.set_yscale("linear" if linear else "log")
         ax.xaxis.set_minor_formatter(NullFormatter())
@@ -129,5 +150,3 @@ def plot_fit(report, path=None, *, figsize=None):
         fig.savefig(tmp, format=suffix, dpi=150)
     plt.close(fig)  # written: free pyplot's reference, the caller still gets the Figure
     return fig
-    plt.close(fig)
-    return None
