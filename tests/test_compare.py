@@ -77,10 +77,11 @@ def test_replicate_sigma_is_the_scatter_between_aligned_replicates():
     # runs that start at other times are aligned on their onsets: the steep rise no longer
     # counts as scatter
     shifted = _curves([0.0, 0.5, 1.0, 0.25], 0.05, 0.01, seed=1)
-    onsets = {"r0.csv": 0.0, "r1.csv": 0.5, "r2.csv": 1.0, "r3.csv": 0.25}
     assert replicate_sigma(shifted)[1]["S"]["replicate_sd"] > 0.15
-    assert replicate_sigma(shifted, onsets)[1]["S"]["replicate_sd"] == pytest.approx(
-        0.05, rel=0.12)
+    assert replicate_sigma(shifted, [0.1, 0.6, 1.1, 0.35])[1]["S"]["replicate_sd"] == \
+        pytest.approx(0.05, rel=0.12)
+    with pytest.raises(ParameterError, match="one onset per series"):
+        replicate_sigma(shifted, [0.0])
 
 
 def test_compare_tells_a_tau_difference_and_gives_intervals():
@@ -148,10 +149,11 @@ def test_one_series_group_and_noise_columns_keep_the_sigma_columns():
         columns_noise({"a": two, "b": two}, "guess")
 
 
-#: Run-to-run noise of S and scale at 400 tracers as a multiple of the sigma columns
-#: (DRUM_NOISE): S's columns hold its scatter, the scale's understate it (see
-#: examples/drum/README.md: the replicate drums' scale scatters SCALE_FACTOR times its column).
-SCALE_FACTOR = 10.0
+#: Run-to-run noise of the scale at 400 tracers as a multiple of its sigma column
+#: (DRUM_NOISE's 4e-4): the example's replicate drums (examples/drum/README.md, 3 per
+#: condition, 8 revolutions, 82 tracers) scatter 19 times their sigma_scale (rms), while
+#: their S scatters less than sigma_S (0.8 times), so S keeps its column.
+SCALE_FACTOR = 20.0
 
 
 def _trials(n_trials, ratio, seed0=0, noises=("replicates",)):
@@ -181,10 +183,14 @@ def _n_trials(default):
 def test_size_same_parameters_give_p_above_005_in_about_95_percent():
     from scipy import stats
 
-    ps = _trials(_n_trials(100), 1.0, noises=("replicates", "columns"))
-    accept, accept_columns = (int(v) for v in np.sum(ps >= 0.05, axis=0))
-    print(f"size, S and scale: p >= 0.05 in {accept}/{len(ps)} with the replicates' noise, "
-          f"{accept_columns}/{len(ps)} with the sigma columns")
+    # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
+    contrast = os.environ.get("GRANMIX_COMPARE_CONTRAST") == "1"
+    ps = _trials(_n_trials(100), 1.0,
+                 noises=("replicates", "columns") if contrast else ("replicates",))
+    accepted = [int(v) for v in np.sum(ps >= 0.05, axis=0)]
+    accept = accepted[0]
+    print(f"size, S and scale: p >= 0.05 in {accept}/{len(ps)} with the replicates' noise"
+          + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else ""))
     # not fewer acceptances than a 95 % test allows at the 1 % level
     assert stats.binom.cdf(accept, len(ps), 0.95) > 0.01
 
@@ -203,3 +209,20 @@ def test_help_explains_every_option(capsys):
     out = capsys.readouterr().out
     for opt in ("--group", "--cases", "--bootstrap", "--json", "--plot", "--onset", "--noise"):
         assert opt in out
+
+
+def test_one_panel_function_draws_series_and_fits_for_fit_and_compare():
+    from granmix.plotting import pyplot
+    from granmix.plotting.fit import series_and_fits
+
+    plt = pyplot()
+    fig, ax = plt.subplots()
+    t = np.linspace(0.1, 1.0, 5)
+    series_and_fits(ax, t, t, [(t, t, {"ls": "-", "label": "a"}), (t, 2 * t, {"ls": "--"})],
+                    sigma=0.1 * t, label="data")
+    assert len(ax.containers) == 1  # the error bars
+    assert len(ax.lines) == 3  # the points and the two curves
+    series_and_fits(ax, t, t, label=None)  # points only, no legend entry
+    assert len(ax.lines) == 4
+    assert [h.get_label() for h in ax.get_legend_handles_labels()[0]] == ["a", "data"]
+    plt.close(fig)

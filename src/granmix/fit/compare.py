@@ -67,8 +67,8 @@ RATE_PARAMETERS = ("tau", "alpha", "beta_eff")
 NOISE_SOURCES = ("replicates", "columns")
 #: Half-width of the window over which the replicates' variance is pooled, as a fraction
 #: of the number of times (at least :data:`MIN_HALF_WINDOW` times each side).
-WINDOW_FRACTION = 0.05
-MIN_HALF_WINDOW = 3
+WINDOW_FRACTION = 0.1
+MIN_HALF_WINDOW = 5
 
 
 def _window_sum(v: np.ndarray, h: int) -> np.ndarray:
@@ -84,22 +84,24 @@ def _rms(v) -> float | None:
     return float(np.sqrt(np.mean(v * v))) if v.size else None
 
 
-def replicate_sigma(series_list, onsets: dict | None = None) -> tuple[list, dict]:
+def replicate_sigma(series_list, onsets=None) -> tuple[list, dict]:
     """σ of every point from the scatter between the replicates ``series_list``, at least
     the sigma columns (module docstring).
 
-    ``onsets`` maps each series' name (:func:`~.replicates.series_name`) to its fitted
-    onset, the shift that aligns the series. Returns, per series, ``{quantity: σ}`` (None
+    ``onsets``: each series' fitted onset, in the order of ``series_list`` (the shifts that
+    align the series; None: no shift). Returns, per series, ``{quantity: σ}`` (None
     for a quantity the replicates cannot estimate: no shared times), and per quantity the
     summary ``{replicate_sd, sigma_columns_rms, ratio, sigma_used_rms,
     from_replicates, half_window, points}`` (sd and σ as root-mean-squares over the
     points; ``from_replicates``: the fraction of points whose σ is the replicates').
     """
-    from .replicates import _nearest, series_name
+    from .replicates import _nearest
 
-    names = [series_name(s, i) for i, s in enumerate(series_list)]
-    ref = (onsets or {}).get(names[0], 0.0)
-    shift = [(onsets or {}).get(n, ref) - ref for n in names]
+    onsets = [0.0] * len(series_list) if onsets is None else [float(v) for v in onsets]
+    if len(onsets) != len(series_list):
+        raise ParameterError(f"give one onset per series: {len(onsets)} for "
+                             f"{len(series_list)} series")
+    shift = [v - onsets[0] for v in onsets]
     t_ref = series_list[0].t
     h = max(MIN_HALF_WINDOW, round(WINDOW_FRACTION * t_ref.size))
     sigmas: list[dict] = [{} for _ in series_list]
@@ -265,6 +267,14 @@ class CompareReport:
     def p_same(self):
         return self.test.get("p_same")
 
+    @property
+    def p_same_text(self) -> str:
+        """``p_same = 0.42``, ``p_same < 1e-6`` or ``p_same = n/a``."""
+        p = self.p_same
+        if p is None:
+            return "p_same = n/a"
+        return "p_same < 1e-6" if p < 1e-6 else f"p_same = {p:.3g}"
+
     def group_fit(self, name):
         """The fit of the compared case in group ``name``."""
         return next(c for c in self.groups[name].cases if c.label == self.case)
@@ -303,11 +313,10 @@ class CompareReport:
 
     def to_text(self) -> str:
         a, b = self.names
-        p = self.p_same
-        p_text = "n/a" if p is None else ("< 1e-6" if p < 1e-6 else f"{p:.3g}")
         lines = [f"granmix compare: {a} ({len(self.groups[a].members or [0])} series) vs "
                  f"{b} ({len(self.groups[b].members or [0])} series); case {self.case}",
-                 f"same rates? p_same = {p_text} ({self.test.get('test', '')}; delta chi2 = "
+                 f"same rates? {self.p_same_text} ({self.test.get('test', '')}; "
+                 "delta chi2 = "
                  f"{self.test['delta_chi2']:.4g} on {self.test['df']} df)"]
         if self.noise:
             lines.append(_noise_text(self.noise))
@@ -373,10 +382,16 @@ def _fit_group(series_list, cases, **kw):
                            individual={c.label: [c] for c in r.cases})
 
 
-def _best_onsets(report) -> dict | None:
-    """The fitted onsets of a group's best rate law (None without replicates)."""
+def _best_onsets(report) -> list | None:
+    """The onsets of a group's series in its joint fit of its best rate law (shared rates:
+    the same curve, shifted), in the order of its series; None where none was fitted."""
+    from .replicates import series_names
+
     rates = [c for c in report.ranked if not c.is_baseline]
-    return getattr(rates[0], "onsets", None) if rates else None
+    onsets = getattr(rates[0], "onsets", None) if rates else None
+    if not onsets:
+        return None
+    return [onsets[n] for n in series_names(report.members)]
 
 
 def columns_noise(groups: dict, noise: str) -> dict | None:

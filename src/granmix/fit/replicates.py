@@ -64,6 +64,22 @@ def series_name(series: MeasuredSeries, k: int) -> str:
     return name or f"series{k + 1}"
 
 
+def series_names(series_list) -> list[str]:
+    """Distinct short names of the replicates: their file names, or as many of their paths'
+    last parts as tell them apart (``cohesive/rep1/series.csv``, ``.../rep2/series.csv``)."""
+    from pathlib import PurePath
+
+    parts = [PurePath(str(s.source)).parts for s in series_list]
+    names = [series_name(s, k) for k, s in enumerate(series_list)]
+    for depth in range(2, max(map(len, parts), default=0) + 1):
+        if len(set(names)) == len(names):
+            break
+        names = ["/".join(p[-depth:]) or n for p, n in zip(parts, names, strict=True)]
+    if len(set(names)) < len(names):
+        names = [f"{n} ({k + 1})" for k, n in enumerate(names)]
+    return names
+
+
 def pooled_series(series_list) -> MeasuredSeries:
     """All replicates as one series: their rows one after another (each in time order)."""
     first = series_list[0]
@@ -199,7 +215,7 @@ def _joint_casefit(pooled, spec, joint, res, lo, absent, series_list, obj0) -> C
     cov, undetermined, v_drop = unc.covariance(joint.jacobian(x), None)
     se = np.where(undetermined, np.inf, np.sqrt(np.maximum(np.diag(cov) * s2, 0.0)))
     params, warnings = {}, []
-    names = [series_name(s, i) for i, s in enumerate(series_list)]
+    names = series_names(series_list)
     for j, name in enumerate(joint.free):
         if name.startswith("t0:"):
             label = f"t0:{names[int(name[3:])]}"
@@ -262,7 +278,7 @@ def replicate_noise(series_list, onsets: dict | None = None) -> dict:
 
     ``onsets`` maps each series' name to its fitted onset (the shift that aligns them).
     """
-    names = [series_name(s, i) for i, s in enumerate(series_list)]
+    names = series_names(series_list)
     shift = [0.0] * len(series_list)
     if onsets:
         ref = onsets.get(names[0], 0.0)

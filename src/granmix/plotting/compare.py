@@ -45,9 +45,7 @@ def plot_compare(report, path=None):
     ax.set_xlabel(time_label(report.groups[names[0]].series))
     ax.set_ylabel({"S": "mixing effectiveness S"}.get(q, q))
     ax.legend(fontsize="x-small")
-    p = report.p_same
-    ax.set_title(f"{names[0]} vs {names[1]}: p_same = "
-                 + ("n/a" if p is None else ("< 1e-6" if p < 1e-6 else f"{p:.3g}")),
+    ax.set_title(f"{names[0]} vs {names[1]}: {report.p_same_text}",
                  fontsize="medium")
     for ax, name in zip(axes[1:], ("tau", "alpha", "beta_eff"), strict=True):
         for i, (g, col) in enumerate(zip(names, colors, strict=False)):
