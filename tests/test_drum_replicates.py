@@ -65,6 +65,7 @@ def test_replicates_run_fit_and_compare(tmp_path):
     timings = json.loads((tmp_path / "timings.json").read_text())
     assert timings["conditions"] == {"cohesive": 6e4, "dry": 0.0}
     assert len(timings["seeds"]) == 2
+    assert timings["cpu_seconds"]["total"] > 0  # LIGGGHTS and granmix ran as children
     series = {name: [tmp_path / name / f"rep{k}" / "series.csv" for k in (1, 2)]
               for name in ("cohesive", "dry")}
     rows = [p.read_text().splitlines()[2:] for p in series["cohesive"]]
@@ -74,6 +75,7 @@ def test_replicates_run_fit_and_compare(tmp_path):
     assert "replicate_sd" in fit["replicates"]["noise"]["S"]
     doc = json.loads((tmp_path / "compare.json").read_text())
     assert 0.0 <= doc["p_same"] <= 1.0
+    assert doc["noise"]["source"] == "replicates"  # two series per group
     assert set(doc["ratios"]) >= {"tau", "alpha", "beta_eff"}
     assert set(doc["mixing_times"]["t50"]) == {"cohesive", "dry"}
     assert set(doc["groups"]) == {"cohesive", "dry"}

@@ -3,8 +3,8 @@
 Usage (LIGGGHTS-PUBLIC 3.8 as ``liggghts`` on PATH, e.g. Debian's package)::
 
     python examples/drum/run_replicates.py --out results/drum-replicates       # ~2 minutes
-    python examples/drum/run_replicates.py --out results/drum-study \\
-        --replicates 4 --nrev 4                                                 # the study
+    nice -n 10 python examples/drum/run_replicates.py --out results/drum-study \\
+        --replicates 3 --nrev 8                          # the study: ~340 s of CPU
 
 For each condition (``--condition NAME=COHESION``, default ``cohesive=6e4`` and ``dry=0``,
 cohesion energy density in J/m^3) it runs ``--replicates`` drums (run_drum.simulate:
@@ -21,7 +21,7 @@ It writes into ``--out``::
     compare.json, compare.txt, compare.png
                                   granmix compare --group NAME FILES... for the first two
                                   conditions: p_same, ratios of tau, alpha, beta_eff, t50/t90
-    timings.json                  wall seconds of every step
+    timings.json                  wall and CPU seconds of every step
 """
 
 from __future__ import annotations
