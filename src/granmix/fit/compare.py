@@ -20,14 +20,16 @@ Without σ, the F test :math:`F = (\Delta\mathrm{RSS}/d)/(\mathrm{RSS}_{H1}/\mat
 The noise: the scatter between replicates
 -----------------------------------------
 The ``sigma_*`` columns of ``granmix particles`` measure one configuration's sampling
-noise; a replicate run (another packing, another lump) scatters much more, the scale of
-segregation most (σ_scale ≈ 4e-4 at 400 tracers): weighted by the columns, any difference
-between two groups' runs looks like a difference of rates. So where every group has two or
-more series (``noise="replicates"``, the default), each group is first fitted with the
-columns, its series are aligned on the fitted onsets of its best rate law, and at each time
-of its first series the sample variance over the replicates, :math:`s_t^2` on
-:math:`K_t - 1` degrees of freedom, is pooled over a moving window of
-:math:`\pm h` times (:data:`WINDOW_FRACTION`: :math:`\sum (K_j-1)s_j^2 / \sum (K_j-1)`).
+noise; a replicate run (another packing, another lump) scatters more, the scale of
+segregation most (the example drums' replicates scatter 18-22 times their σ_scale, which is
+about 4e-4 at 400 tracers): weighted by the columns, any difference between two groups'
+runs looks like a difference of rates. So where every group has two or more series
+(``noise="replicates"``, the default), each group is first fitted with the columns, its
+series are aligned on the onsets of its joint fit of its best rate law (skipped when the
+onset is not fitted), and at each time of its first series the sample variance over the
+replicates, :math:`s_t^2` on :math:`K_t - 1` degrees of freedom, is pooled over a moving
+window of :math:`\pm h` times, :math:`\sum (K_j-1)s_j^2 / \sum (K_j-1)`, with h =
+:data:`WINDOW_FRACTION` of the times (at least :data:`MIN_HALF_WINDOW`).
 Every point's σ is then :math:`\max(s_t, \sigma_\text{column})` (:func:`replicate_sigma`)
 and the groups are fitted again with it: the test, the ratios and the groups' fits all use
 that σ, the same under both hypotheses. ``noise="columns"`` keeps the columns. The report
