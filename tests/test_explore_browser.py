@@ -10,9 +10,10 @@ compared with ``granmix solve`` or ``granmix fit`` run apart.
 from __future__ import annotations
 
 import math
+import threading
 import time
 import urllib.request
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
@@ -73,12 +74,43 @@ def reference_fit():
     return fit(read_series(DATA, "S"), progress=False)
 
 
+def in_background(fn) -> Future:
+    """``fn()`` on a daemon thread: a failed test does not wait for it to finish."""
+    future = Future()
+
+    def run():
+        try:
+            future.set_result(fn())
+        except BaseException as exc:  # noqa: BLE001 - handed to the test through the future
+            future.set_exception(exc)
+
+    threading.Thread(target=run, name="reference-fit", daemon=True).start()
+    return future
+
+
+#: Clicks the "current" entry of the C1 plot's legend twice; the current curve's visibility
+#: after each click.
+LEGEND_CLICKS = """
+const done = arguments[arguments.length - 1];
+const plot = gx.view('plot_C1').model;
+const legend = Bokeh.index.find_one(plot.center.find((r) => r.items != null));
+const entry = legend.entries.find((e) => e.label == 'current');
+const curve = plot.renderers.find((r) => r.data_source === gx.model('main_source')
+                                         && r.glyph.y?.field == 'C1');
+const seen = [];
+const click = (then) => {
+  entry.el.dispatchEvent(new PointerEvent('pointerdown', {bubbles: true}));
+  setTimeout(() => { seen.push(curve.visible); then(); }, 50);
+};
+click(() => click(() => done(seen)));
+"""
+
+
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
     # the reference fit (the slowest step) runs beside the server, the browser and the page's
     # own fit, which the test starts first and reads last
-    pool = ThreadPoolExecutor(1)
-    reference = pool.submit(reference_fit)
+    reference = in_background(reference_fit)
     proc, url = browser.start_server()
     driver = browser.chromium(tmp_path_factory.mktemp("chromium-profile"))
     try:
@@ -86,7 +118,6 @@ def page(tmp_path_factory):
         yield driver, url, reference
     finally:
         driver.quit()
-        pool.shutdown(wait=False, cancel_futures=True)
         assert browser.stop_server(proc) == 0
         proc.stderr.close()
 
@@ -99,6 +130,8 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         assert browser.wait_for(driver, f"return gx.rendered('plot_{q}')"), q
     before = page_curve(driver)
     assert len(before["theta"]) == 301
+    # a click on a legend entry (drawn by a stand-in glyph) hides its curve, a second shows it
+    assert driver.execute_async_script(LEGEND_CLICKS) == [False, True]
 
     # --- uploading the example series overlays it; Fit starts (its verdict is read below) -
     driver.execute_script("gx.model('tabs').active = 3")
@@ -123,6 +156,12 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
                     "--theta-min", "1e-3")
     for c in ("theta", "C0", "C1", "Cavg_norm"):
         np.testing.assert_allclose(after[c], ref[c], rtol=1e-13, atol=0, err_msg=c)
+    # the log axes, which the page sets itself, hold the new curves (down to 1e-8 of the top)
+    for q in ("C0", "Cavg_norm", "C1"):
+        start, end = driver.execute_script(
+            f"const r = gx.model('plot_{q}').y_range; return [r.start, r.end]")
+        positive = after[q][after[q] > 0]
+        assert start <= max(positive.min(), 1e-8 * positive.max()) and positive.max() <= end, q
     browser.wait_for(driver, "return window.location.search.includes('beta=0.2')")
     browser.wait_for(driver, "return gx.model('export').html.includes('--beta 0.2 ')")
     # the export links of the page: the CSV's current curve is the plotted one
@@ -152,8 +191,14 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         ref = solve(family.model(spec), np.array(x), method=family.method_for(spec))
         np.testing.assert_allclose(y, ref.C1, rtol=1e-6, atol=1e-14)
     # late in time C1 follows Table 1's theta^-2 (Fig. 5c), with the dashed law drawn
-    law = driver.execute_script("return gx.model('asymptote_C1').data.law[0]")
+    law = driver.execute_script(  # the legend of the plot on the page (rebuilt by the preset)
+        "const legend = gx.view('plot_C1').model.center.find((r) => r.items != null);"
+        "return legend.items.find((i) => i.name == 'law_C1')"
+        ".get_labels_list_from_label_prop()[0]")
     assert "θ^-2" in law
+    drawn = np.array(driver.execute_script("return gx.column('main_source', 'C1_law')"),
+                     dtype=float)
+    assert np.isfinite(drawn).sum() > 10
 
     # --- the Fit button gives the verdict of granmix fit run apart -----------------------
     driver.execute_script("gx.model('tabs').active = 3")
