@@ -89,6 +89,29 @@ def bench_batch_vs_loop():
             "equal": equal, "first": first, "n_loop": n_loop, "n_ref": idx.size}
 
 
+def nu0_models(n, seed=0):
+    """Random ν = 0 points (λ ∈ {0, 1}) over the ranges of :func:`nu1_models`."""
+    return [m.with_(nu=0.0) for m in nu1_models(n, seed)]
+
+
+def bench_closed_forms():
+    """The ν = 0 closed forms over a batch against a loop of scalar closed-form solves.
+
+    The batch (``solve_batch``, no C2) gives the grid rows and every measure; the loop only
+    the rows (``granmix.solve(method="analytic", second_moment=False)``), so the ratio is a
+    lower bound of what the batch saves against a loop that also found the measures."""
+    n, n_loop = 10_000, int(os.environ.get("GRANMIX_BENCH_LOOP", 10_000)) // 4 or 1
+    models = nu0_models(n)
+    theta = np.concatenate([[0.0], np.geomspace(1e-4, THETA_MAX, 200)])
+    solve_batch(models[:2], theta, second_moment=False)
+    batch = median_time(lambda: solve_batch(models, theta, second_moment=False), 3)
+    loop = median_time(lambda: [granmix.solve(m, theta, method="analytic", second_moment=False)
+                                for m in models[:n_loop]], 1)
+    return {"batch": (batch.wall / n, batch.cpu / n), "loop": (loop.wall / n_loop,
+                                                                 loop.cpu / n_loop),
+            "n": n, "n_loop": n_loop}
+
+
 def four_case_axes(n):
     """About n/4 points per (nu, lam) case over alpha, beta, N, C0_0."""
     side = max(2, round((n / 4 / 9) ** (1 / 3)))
@@ -153,6 +176,7 @@ def _batch_table(b) -> list[str]:
 
 def main() -> str:
     b = bench_batch_vs_loop()
+    closed = bench_closed_forms()
     total, cpu_total, points, status = bench_map()
     workers = bench_workers()
     full = total / points * 1e6
@@ -178,6 +202,13 @@ def main() -> str:
         "",
         f"First call (compilation, or loading numba's on-disk cache): {b['first']:.1f} s, not "
         "included above.",
+        "",
+        f"**ν = 0 closed forms over a batch** ({closed['n']} random ν = 0 points, θ to 1e4 on "
+        "201 points, rows and every measure) against a loop of scalar closed-form solves "
+        f"(rows only, {closed['n_loop']} of the points): "
+        f"{closed['batch'][1] * 1e3:.4f} ms against {closed['loop'][1] * 1e3:.3f} ms of CPU "
+        f"per point, {closed['loop'][1] / closed['batch'][1]:.0f}× (wall "
+        f"{closed['loop'][0] / closed['batch'][0]:.0f}×).",
         "",
         f"**Four-case map**: {points} points (α, β, N, C0_0; each of the four integer (ν, λ) "
         "cases) on local processes, 2 workers, chunks of 2048: "

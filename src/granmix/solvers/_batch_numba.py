@@ -9,6 +9,12 @@ computed only in a step that holds a grid point, an event or a maximum; the high
 takes about a third of the right-hand-side evaluations of a 5(4) pair at the tolerances used
 here (benchmarks/bench_sweep.py).
 
+The right-hand side and the stage are inlined into their callers (``inline="always"``,
+numba's own inlining): called, the right-hand side cost more than the stage's arithmetic,
+and a point took 1.4x the CPU time (benchmarks/bench_sweep.py); inlining the other small
+functions as well gained 2 % more for twice the compile time. Inlining changes no rounding
+(no fast-math flags): the results are the same to the last bit as without it.
+
 The error of a step is measured against ``tol`` in absolute terms on the log variables, which
 is ``tol`` relative on :math:`C^{(0)}` and :math:`C^{(1)}` (for λ = 0, :math:`\ln C^{(1)}`
 changes by :math:`dI` to first order).
@@ -46,11 +52,6 @@ N_STAGES = _dop.N_STAGES
 N_STAGES_EXTENDED = _dop.N_STAGES_EXTENDED
 N_DENSE = _dop.INTERPOLATOR_POWER
 
-#: Floating-point freedom of the compiled code: a * b + c may become one fused multiply-add
-#: (rounding once instead of twice). No other fast-math flag: inf and NaN carry meaning here
-#: (an overflow, a dispersal, an event not yet found).
-_FAST = {"contract"}
-
 #: Layout of the parameter rows: b = (N-1)β, a = α, C1_0, attachment, detachment, ν, λ,
 #: the λ = 0 form of C1(I) (see :func:`log_mass_of_state`), I_d, ln(C1_0 - S_target).
 P_B, P_A, P_C10, P_ATT, P_DET, P_NU, P_LAM, P_MODE, P_ID, P_LTARGET = range(10)
@@ -69,7 +70,7 @@ N_RESULTS = 13
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
 
 
-@njit(cache=True, error_model="numpy", inline="always", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def log_mass_of_state(p, s1):
     """ln C1 from the second state variable (I for λ = 0, ln C1 for λ = 1)."""
     if p[P_LAM] == 1.0:
@@ -88,7 +89,7 @@ def log_mass_of_state(p, s1):
     return math.log(c10 - 1.0 + math.exp(-s1))
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def log_mass_rate(p, log_c0, log_c1):
     r""":math:`d\ln C^{(1)}/d\theta = (a_t S - d_t)\,C^{(\lambda)}/C^{(1)}` (Eqs. 24, 26).
 
@@ -104,13 +105,13 @@ def log_mass_rate(p, log_c0, log_c1):
     return out
 
 
-@njit(cache=True, error_model="numpy", inline="always", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _rhs(p, s0, s1, out):
     """The right-hand side into out (see :func:`_rates`)."""
     out[0], out[1] = _rates(p, s0, s1)
 
 
-@njit(cache=True, error_model="numpy", inline="always", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", inline="always")
 def _rates(p, s0, s1):
     """Eqs. 23-24 (with 26-27) in the log variables: d ln C0/dθ = b C^(ν)/C0 - a C0, and
     d ln C1/dθ = a_t C1_0 - d_t - a_t C1 for λ = 1, dI/dθ = C0 for λ = 0. Two exponentials
@@ -128,7 +129,7 @@ def _rates(p, s0, s1):
     return d0, c0
 
 
-@njit(cache=True, error_model="numpy", inline="always", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _fast_rate(p, y):
     """|∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0, the rate of the stiff mode of
     Eq. 23."""
@@ -138,7 +139,7 @@ def _fast_rate(p, y):
     return p[P_B] * math.exp(log_mass_of_state(p, y[1]) - y[0]) + p[P_A] * c0
 
 
-@njit(cache=True, error_model="numpy", inline="always", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", inline="always")
 def _stage(p, y, K, h, s):
     """K[s] = f(y + h Σ_{j<s} A[s, j] K[j]), the stage s of a step."""
     a0 = 0.0
@@ -149,7 +150,7 @@ def _stage(p, y, K, h, s):
     K[s, 0], K[s, 1] = _rates(p, y[0] + h * a0, y[1] + h * a1)
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _step(p, y, h, tol, K, ynew, tmp):
     """One DOP853 step of size h from y, with K[0] = f(y): the stages K[1..12] (K[12] is
     f(ynew)), ynew, and the error norm of scipy's DOP853 (its 5th- and 3rd-order estimates
@@ -179,7 +180,7 @@ def _step(p, y, h, tol, K, ynew, tmp):
     return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * 2.0)
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _prepare_dense(p, y, ynew, h, K, F, tmp):
     """The 7th-order continuous extension of the step y → ynew: three more stages, then the
     coefficients F of scipy's ``Dop853DenseOutput``."""
@@ -197,7 +198,7 @@ def _prepare_dense(p, y, ynew, h, K, F, tmp):
             F[3 + r, i] = h * acc
 
 
-@njit(cache=True, error_model="numpy", inline="always", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _dense(y, F, x, out):
     """State at the fraction ``x`` of the step from y (continuous extension)."""
     for i in range(2):
@@ -208,7 +209,7 @@ def _dense(y, F, x, out):
         out[i] = y[i] + acc
 
 
-@njit(cache=True, error_model="numpy", inline="always", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _event_value(kind, p, state, work):
     if kind == 0:  # horizon: ln C1 - ln C0
         return log_mass_of_state(p, state[1]) - state[0]
@@ -222,7 +223,7 @@ def _event_value(kind, p, state, work):
     return LOG_OVERFLOW - state[0]  # overflow
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _locate(kind, p, y, F, hi, g0, g1, tmp, work):
     """Fraction in [0, hi] of the step where event ``kind`` changes sign from g0 to g1
     (Illinois regula falsi on the continuous extension)."""
@@ -254,7 +255,7 @@ def _locate(kind, p, y, F, hi, g0, g1, tmp, work):
     return sigma
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _terminal_fraction(p, y, ynew, F, res, tmp, work):
     """Fraction of the step where a dispersal or an overflow ends the integration (with the
     status set), or 2 where neither happens. Needs the continuous extension in F."""
@@ -271,13 +272,13 @@ def _terminal_fraction(p, y, ynew, F, res, tmp, work):
     return frac
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _terminal_possible(p, y, ynew):
     disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and p[P_ID] - y[1] > 0.0 >= p[P_ID] - ynew[1]
     return disp or ynew[0] >= LOG_OVERFLOW
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _events_ahead(p, ynew, res, g, work):
     """Event values of the horizon and the mixing time at ynew into g[2], g[3] (g[0], g[1]
     hold them at the step's start); whether one of them, not yet found, changed sign."""
@@ -290,7 +291,7 @@ def _events_ahead(p, ynew, res, g, work):
     return ahead
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _crossings(p, t, h, frac, y, F, g, res, tmp, work):
     """Locate the horizon and the mixing time where they fall in [t, t + frac h] (F ready),
     from the event values in g (see :func:`_events_ahead`); g[0], g[1] move to the end."""
@@ -303,7 +304,7 @@ def _crossings(p, t, h, frac, y, F, g, res, tmp, work):
         g[kind] = g1
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _interior_maximum(p, t, h, frac, y, d0, d1, F, res, tmp, work):
     """Keep the maximum of ln C0 inside the step where d ln C0/dθ goes from + (d0) to − (d1)."""
     fr = _locate(2, p, y, F, frac, d0, d1, tmp, work)
@@ -312,7 +313,7 @@ def _interior_maximum(p, t, h, frac, y, d0, d1, F, res, tmp, work):
         res[R_LOG_C0_MAX], res[R_THETA_C0_MAX] = tmp[0], t + fr * h
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, log_c1, tmp):
     """The grid values inside [t, t_stop]; returns the next grid index."""
     while k_out < theta.size and theta[k_out] <= t_stop:
@@ -325,7 +326,7 @@ def _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, 
     return k_out
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, tmp, work):
     """Events and output of the accepted step [t, t + h] (ynew holds its end, K its stages).
 
@@ -367,7 +368,7 @@ def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1,
     return k_out, t_stop, stop
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _start(p, y, theta, log_c0, log_c1, g, res, work):
     """Results reset, the events already true at θ = 0, and the grid rows at θ = 0."""
     for i in range(N_RESULTS):
@@ -387,7 +388,7 @@ def _start(p, y, theta, log_c0, log_c1, g, res, work):
     return k_out
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _finish(p, y, t, steps, k_out, log_c0, log_c1, res):
     """End values, the dispersal's consequences, and the rows past the end (0 after a
     dispersal, NaN after any other early stop)."""
@@ -406,7 +407,7 @@ def _finish(p, y, t, steps, k_out, log_c0, log_c1, res):
     res[R_LC0_END], res[R_LC1_END] = y[0], log_mass_of_state(p, y[1])
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
     """Integrate one point (a row of parameters) from y0 over ``theta``: the adaptive DOP853
     loop with scipy's step-size control (exponent 1/8, factors 0.2 to 10, no growth right
@@ -453,7 +454,7 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
     res[R_REJECTED] = rejections
 
 
-@njit(parallel=True, cache=True, error_model="numpy", fastmath=_FAST)
+@njit(parallel=True, cache=True, error_model="numpy")
 def integrate_batch(params, states0, theta, tol, max_steps, log_c0, log_c1, results):
     """Integrate every row of ``params`` (see the P_* layout) on ``theta``, in parallel."""
     for k in prange(params.shape[0]):
@@ -461,7 +462,7 @@ def integrate_batch(params, states0, theta, tol, max_steps, log_c0, log_c1, resu
                      results[k])
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def log_mass_rates(params, log_c0, log_c1):
     """:func:`log_mass_rate` for every row of ``params``."""
     out = np.empty(params.shape[0])
