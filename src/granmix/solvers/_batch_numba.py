@@ -11,8 +11,8 @@ here (benchmarks/bench_sweep.py).
 
 The right-hand side and the stage are inlined into their callers (``inline="always"``,
 numba's own inlining): called, the right-hand side cost more than the stage's arithmetic,
-and a point took 1.4x the CPU time (benchmarks/bench_sweep.py); inlining the other small
-functions as well gained 2 % more for twice the compile time. Inlining changes no rounding
+and a point took 1.4x the CPU time (BENCHMARKS.md); inlining six more small functions
+gained 2 % for twice the compile time. Inlining changes no rounding
 (no fast-math flags): the results are the same to the last bit as without it.
 
 The error of a step is measured against ``tol`` in absolute terms on the log variables, which
