@@ -283,3 +283,8 @@ def test_batch_predictions_agree_with_the_scalar_moment_solver():
             np.testing.assert_allclose(p.z["S"], ref.C1, rtol=1e-7)
             np.testing.assert_allclose(p.z["scale"], ref.Cavg_norm, rtol=1e-7)
     assert is_stiff(granmix.MixingModel(nu=1, lam=0, alpha=1e6, beta=1.6e5), 6.5)
+    # the stiff set went through the compiled LSODA (odeint), not the fallback
+    from granmix.fit.cases import _predict_stiff
+
+    stiff = granmix.MixingModel(nu=1, lam=0, alpha=1e6, beta=1.6e5, c00=1 / 82)
+    assert _predict_stiff(stiff, t / 0.6, ("S",), {"rtol": 1e-9}) is not None

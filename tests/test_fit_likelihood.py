@@ -3,6 +3,7 @@ rankings with the exponential baselines, on synthetic data with the noise of a D
 (additive, AR(1)-correlated, :data:`granmix.fit.synthetic.DRUM_NOISE`) at a lump of 400."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -46,6 +47,43 @@ def test_chi2_p_value_is_uniform_for_ar1_noise_of_known_sigma():
          for _ in range(400)]
     low = int(np.sum(np.array(p) < 0.01))
     assert stats.binomtest(low, 400, 0.01, alternative="greater").pvalue > 0.01, low
+
+
+def test_expected_lag1_of_residuals_matches_simulated_ar1_noise():
+    """The residuals of a least-squares fit are less correlated than the noise: the mean
+    lag-1 of simulated residuals (AR(1) noise, 2 quantities x 81 points, 3 parameters)
+    agrees with expected_lag1 within 3 standard errors, and noise_lag1 undoes the bias."""
+    from granmix.fit.synthetic import ar1_noise
+
+    rng = np.random.default_rng(4)
+    m, t = 81, np.linspace(0.0, 4.0, 81)
+    J = np.column_stack([np.r_[np.exp(-t), 0 * t], np.r_[t / (1 + t), np.exp(-2 * t)],
+                         np.r_[0 * t, 1 / (1 + t)]])
+    q = np.linalg.svd(J, full_matrices=False)[0]
+    for rho in (0.0, 0.42, 0.8):
+        vals = []
+        for _ in range(600):
+            e = np.r_[ar1_noise(rng, m, rho), ar1_noise(rng, m, rho)]
+            r = e - q @ (q.T @ e)
+            vals.append(unc.lag1([r[:m], r[m:]]))
+        mean, se = np.mean(vals), np.std(vals) / math.sqrt(len(vals))
+        assert abs(mean - unc.expected_lag1(rho, q, m)) < 3 * se, (rho, mean)
+        assert mean < rho - 0.01                       # the bias that is corrected
+        assert abs(unc.noise_lag1(mean, J, m) - rho) < 4 * se / 0.9, rho
+
+
+def test_verdict_says_when_the_noise_columns_are_too_large():
+    """sigma twice the real noise: chi2/dof near 1/4, the lower-tail p-value tiny, and the
+    verdict and JSON say that the noise columns look too large."""
+    rng = np.random.default_rng(8)
+    z = np.exp(-1.5 * TIMES)
+    s = gf.series_from_arrays(TIMES, {"S": 1 - z + 0.02 * rng.standard_normal(TIMES.size)},
+                              {"S": np.full(TIMES.size, 0.04)})
+    report = gf.fit(s, "0:1", c00=1.0 / LUMP, progress=False)
+    d = report.to_dict(arrays=False)
+    assert d["within_noise"] is True and "noise columns look too large" in d["verdict"]
+    best = next(c for c in d["cases"] + [d["baseline"]] if c["label"] == d["best"]["label"])
+    assert best["chi2_dof"] < 0.4 and best["p_value_low"] < 1e-3
 
 
 # --- the S-only case of the issue: nu = 1, lam = 0, tau = 0.5 ------------------------------------
@@ -177,21 +215,11 @@ def coverage_of_generating_case(case, trials, seed0=1000):
     return hits, counts
 
 
-#: Cases whose measured coverage does not yet pass (seeds 1000-1199, drum noise at 400):
-#: 0:1 tau 181/200, alpha 179/198, beta_eff 184/200 (about 91 %; 91-94 % even with the true
-#: lag-1 correlation in the inflation, so the AR(1) correction alone is not the cause).
-#: 0:0 passes since a profile end of tau beyond a factor 1e4 is open (tau 185/200, alpha
-#: 144/156, beta_eff 145/155; before, 172/200 for tau: along the (tau, alpha, beta_eff)
-#: valley the far end was closed where tau is not identified, and missed); 1:0 passed
-#: before that change (185/200, 187/200, 184/200; not re-measured since).
-KNOWN_UNDERCOVERAGE = {(0.0, 1.0): "tau 181/200, alpha 179/198"}
-
-
+#: Measured with the current method (seeds 1000-1199, drum noise at 400; the noise's lag-1
+#: corrected for the fit, :func:`granmix.fit.uncertainty.noise_lag1`, t quantiles, profile
+#: ends to 2 % of the threshold): see the README's fit section for the counts.
 @pytest.mark.slow
-@pytest.mark.parametrize("case", [
-    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="coverage measured "
-                                            + KNOWN_UNDERCOVERAGE[c]))
-    if c in KNOWN_UNDERCOVERAGE else c for c in gf.DEFAULT_CASES])
+@pytest.mark.parametrize("case", gf.DEFAULT_CASES)
 def test_coverage_200_trials_binomial(case):
     """200 seeded trials per case (drum noise at a lump of 400): the coverage of every
     identified parameter's 95 % interval is not below 95 % at the 1 % level."""
@@ -210,15 +238,16 @@ def _differs_beyond_noise(case, other, truth) -> float:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", gf.DEFAULT_CASES)
-def test_ranking_and_within_noise_40_trials(case):
-    """The generating case ranks first or indistinguishable in >= 90 % of 40 trials; each
+def test_ranking_and_within_noise_200_trials(case):
+    """The generating case ranks first or indistinguishable in >= 90 % of 200 trials; each
     other case whose noise-free misfit is chi2 > 100 (its curves differ from the data's by
-    more than the noise) gives within_noise false in >= 90 % of them."""
+    more than the noise) gives within_noise false in >= 90 % of them. The pairs whose
+    curves do not differ by more than the noise are printed with their noise-free chi2."""
     truth = dict(TRUTH, alpha=10.0) if case[0] == 0 else dict(TRUTH)
     others = [c for c in gf.DEFAULT_CASES if c != case]
     misfit = {o: _differs_beyond_noise(case, o, truth) for o in others}
     first, rejected = 0, dict.fromkeys(others, 0)
-    trials = 40
+    trials = int(os.environ.get("GRANMIX_RANKING_TRIALS", "200"))
     for k in range(trials):
         s = drum_like(case, 2000 + k, quantities=("S", "scale"), truth=truth)
         report = gf.fit(s, gf.DEFAULT_CASES, c00=1.0 / LUMP, progress=False)

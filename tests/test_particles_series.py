@@ -354,3 +354,67 @@ def test_sigma_columns_period_and_folder_that_skips_other_files(tmp_path, series
         analyze_particles([tmp_path / "empty"], 2, progress=False)
     with pytest.raises(GranmixError, match="relabels must be an integer >= 2"):
         analyze_particles([tmp_path], 2, relabels=1, progress=False)
+
+
+def _drum_configurations(keep, k_configs, relabels, seed=11):
+    """S of independent configurations of the LIGGGHTS drum's tracers (about 80 of 540
+    spheres, tests/data/drum.dump.gz) on its last packing, and their sigma_S: ``keep`` of
+    them in one compact cluster (the particles nearest a random one), the rest at random."""
+    import dataclasses
+
+    import pandas as pd
+
+    from granmix.particles.readers import read_snapshots
+
+    snap = read_snapshots(DATA / "drum.dump.gz")[-1]
+    n, n_tr = len(snap.ids), int(np.sum(snap.types == 2))
+    rng = np.random.default_rng(seed)
+    rows, spread_f, spread_m = [], [], []
+    for k in range(k_configs):
+        types = np.ones(n, dtype=int)
+        near = np.argsort(np.sum((snap.positions - snap.positions[rng.integers(n)]) ** 2,
+                                 axis=1))[:keep]
+        types[near] = 2
+        types[rng.choice(np.setdiff1d(np.arange(n), near), n_tr - keep, replace=False)] = 2
+        row, _, rand, _, _ = analyze_snapshot(dataclasses.replace(snap, types=types, step=k),
+                                              [2], relabels=relabels, seed=seed + 1)
+        rows.append(row)
+        spread_f.append(np.array([r.frac_single for r in rand]))
+        spread_m.append(np.array([r.mean_cluster_size for r in rand]))
+    tab = pd.DataFrame(rows)
+    tab["S"] = tab["frac_single"] / tab["frac_single_random"]
+    return tab, spread_f, spread_m, n_tr
+
+
+def test_sigma_S_at_a_small_tracer_count_matches_random_configurations():
+    """At the drum's own tracer count (82: the example series' lump) sigma_S is the scatter
+    of S over independent random configurations: 60 of them, the sample SD within 9 % (1 SD)
+    of its expectation, checked to 25 %."""
+    tab, spread_f, spread_m, n_tr = _drum_configurations(0, 60, DEFAULT_RELABELS)
+    assert n_tr < 100
+    from granmix.particles.noise import pooled_variance
+
+    sig = sigma_columns(tab, pooled_variance(spread_f), pooled_variance(spread_m),
+                        DEFAULT_RELABELS)
+    scatter = float(np.std(tab["S"], ddof=1))
+    predicted = float(np.sqrt(np.mean(sig["sigma_S"] ** 2)))
+    assert abs(scatter / predicted - 1.0) < 0.25, (scatter, predicted)
+
+
+@pytest.mark.slow
+def test_sigma_S_overstates_the_noise_of_a_partly_mixed_state():
+    """Before full mixing sigma_S (the scatter of a random configuration) is an upper bound:
+    with part of the 82 tracers still in one compact cluster, S of independent
+    configurations scatters less than sigma_S says (measured: by 1.1x at S = 0.84, 1.6x at
+    0.68, 2x at 0.42 and 5x at 0.16, 150 configurations each), which is why chi2/dof of a
+    partly mixed DEM series falls below 1 (the fit's verdict says so)."""
+    from granmix.particles.noise import pooled_variance
+
+    _, f0, m0, _ = _drum_configurations(0, 60, DEFAULT_RELABELS)
+    v_f, v_m = pooled_variance(f0), pooled_variance(m0)
+    for keep, factor in ((40, 1.3), (60, 1.5), (75, 3.0)):
+        tab, _, _, _ = _drum_configurations(keep, 60, DEFAULT_RELABELS, seed=20 + keep)
+        sig = sigma_columns(tab, v_f, v_m, DEFAULT_RELABELS)
+        scatter = float(np.std(tab["S"], ddof=1))
+        predicted = float(np.sqrt(np.mean(sig["sigma_S"] ** 2)))
+        assert scatter * factor < predicted, (keep, scatter, predicted)

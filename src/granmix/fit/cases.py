@@ -33,6 +33,7 @@ With :math:`C^{(1)}_0 = 1`, Eq. 24 reads :math:`dC^{(1)}/d\theta = -C^{(1)}C^{(\
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -183,6 +184,8 @@ def _model(nu: float, lam: float, values: dict[str, float]) -> MixingModel:
 #: explicit integrator needs about a fifth of that rate times θ_max in steps. Above this
 #: product the problem is stiff and is solved by the scalar moment solver (LSODA) instead.
 STIFF_SPAN = 3e4
+#: Most LSODA steps between two output times of a stiff set (:func:`_predict_stiff`).
+STIFF_MXSTEP = 100_000
 #: z of each quantity from the moments of :func:`granmix.solve_batch`.
 _BATCH_FIELDS = {"S": "C1", "intensity": "C1", "scale": "Cavg_norm", "clusters": "C0"}
 
@@ -264,5 +267,48 @@ def predict_batch(nu: float, lam: float, values_list, t_list, quantities, method
             out[i] = _held(z, thetas[i], n, SUCCESS if not bad.any() else STOPPED_OVERFLOW)
     for i, m in enumerate(models):
         if out[i] is None:
-            out[i] = _predict_one(m, thetas[i], quantities, method, options)
+            stiff = _predict_stiff(m, thetas[i], quantities, options) if compiled else None
+            out[i] = stiff or _predict_one(m, thetas[i], quantities, method, options)
     return out
+
+
+def _predict_stiff(model: MixingModel, theta: np.ndarray, quantities,
+                   options: dict) -> Prediction | None:
+    r"""A stiff set of the moment ODEs by LSODA in compiled code (``scipy.integrate.odeint``).
+
+    The same equations, variables and method as the moment solver
+    (:class:`~granmix.solvers.moments.MomentSystem`, LSODA at ``options["rtol"]``), but
+    stepped by ODEPACK itself rather than in Python, about three times faster. There are no
+    events: this serves the fit's sets, C1_0 = 1 with ν = 1 (no dispersal, no C2), where
+    the horizon is not needed; a moment leaving the float range holds the rest, as for the
+    batch. None where it does not apply or LSODA reports a failure (then the moment solver
+    is used).
+    """
+    from scipy.integrate import odeint
+
+    from ..solvers.moments import MomentSystem
+
+    system = MomentSystem(model)
+    if system.has_c2 or system.i_disp is not None or theta.size == 0 or theta[0] < 0:
+        return None
+    rtol = options.get("rtol", 1e-9)
+    grid = np.concatenate([[0.0], theta])
+    with warnings.catch_warnings(record=True) as caught, np.errstate(
+            over="ignore", under="ignore", invalid="ignore"):
+        warnings.simplefilter("always")
+        y, info = odeint(system.rhs, system.initial_state(), grid, tfirst=True, rtol=rtol,
+                         atol=options.get("atol", rtol), mxstep=STIFF_MXSTEP,
+                         full_output=True)
+        if caught or info["message"] != "Integration successful.":
+            return None
+        log_c0, log_c1, _ = system.log_moments(y[1:].T)
+        c0, c1 = np.exp(log_c0), np.exp(log_c1)
+        fields = {"C1": c1, "C0": c0, "Cavg_norm": np.exp(log_c1 - log_c0) / model.cavg0}
+    z = {q: np.asarray(fields[_BATCH_FIELDS[q]], dtype=float) for q in quantities}
+    bad = np.zeros(theta.size, dtype=bool)
+    for v in z.values():
+        bad |= ~np.isfinite(v)
+    n = int(np.argmax(bad)) if bad.any() else theta.size
+    if n == 0:
+        return None
+    return _held(z, theta, n, SUCCESS if not bad.any() else STOPPED_OVERFLOW)

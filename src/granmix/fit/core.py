@@ -300,6 +300,8 @@ class Assessment:
     notes: list
     #: A point of lower χ² that a profile found (the optimum was local), or None.
     better_x: np.ndarray | None = None
+    #: The 95 % quantile of the intervals (:func:`~granmix.fit.uncertainty.quantile95`).
+    z95: float = 1.96
 
 
 def assess(series: MeasuredSeries, fitted: Fitted, k_eff: int, null=None, *,
@@ -316,11 +318,13 @@ def assess(series: MeasuredSeries, fitted: Fitted, k_eff: int, null=None, *,
     crit.residual_sd_by_quantity = dict(zip(series.quantities, (
         float(v) for v in _channel_sd(series, r, k_eff)), strict=True))
     rw = r * obj.row_weights
-    gof = unc.goodness(list(split(series, rw).values()),
-                       dof - (0 if series.has_sigma else q_n), series.has_sigma)
+    J = obj.jacobian(x, central=central)
+    r_q = list(split(series, rw).values())
+    rho = unc.noise_lag1(unc.lag1(r_q), J, m)
+    gof = unc.goodness(r_q, dof - (0 if series.has_sigma else q_n), series.has_sigma, rho)
     s2 = unc.inflation(gof, None if series.has_sigma else float(rw @ rw) / dof)
     gof["s2"] = s2
-    J = obj.jacobian(x, central=central)
+    z95 = unc.quantile95(gof, n_resolved, not series.has_sigma)
     cov, undetermined, v_drop = unc.covariance(J, null)
     se_x = np.where(undetermined, np.inf, np.sqrt(np.maximum(np.diag(cov) * s2, 0.0)))
     values = obj.values(x)
@@ -331,18 +335,21 @@ def assess(series: MeasuredSeries, fitted: Fitted, k_eff: int, null=None, *,
         linear = name in LINEAR
         stderr = float(se_x[j] if linear else values[name] * se_x[j])
         if name in profiled:
-            ci = _profile_ci(obj, fitted, j, chi2_min, s2, se_x[j], linear, notes, better,
-                             cov)
+            ci = _profile_ci(obj, fitted, j, chi2_min, s2 * z95 ** 2, se_x[j], linear,
+                             notes, better, cov)
         else:
-            ci = unc.wald_interval(float(x[j]), float(se_x[j]), linear, float(fitted.lo[j]))
+            ci = unc.wald_interval(float(x[j]), float(se_x[j]), linear, float(fitted.lo[j]),
+                                   z95)
         params[name] = Estimate(values[name], stderr, ci, unc.identified(ci, linear))
     return Assessment(params=params, cov=cov, corr=unc.correlation(cov, undetermined),
                       se_x=se_x, undetermined=undetermined, v_drop=v_drop, gof=gof,
                       criteria=crit, s2=s2, notes=notes,
-                      better_x=min(better, key=lambda b: b[0])[1] if better else None)
+                      better_x=min(better, key=lambda b: b[0])[1] if better else None,
+                      z95=z95)
 
 
-def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes, better, cov) -> list:
+def _profile_ci(obj, fitted, j, chi2_min, delta, se, linear, notes, better, cov) -> list:
+    """The profile interval of parameter j: where χ² has risen by ``delta``."""
     t_max = float(obj.series.t.max())
     if linear:
         step0 = 1.96 * se if math.isfinite(se) and se > 0 else 0.05 * t_max
@@ -350,8 +357,7 @@ def _profile_ci(obj, fitted, j, chi2_min, s2, se, linear, notes, better, cov) ->
     else:
         step0 = min(max(1.96 * se if math.isfinite(se) else 0.5, 0.01), 2.0)
     prof = unc.Profile(obj, fitted.x, j, fitted.lo, fitted.hi, cov)
-    ci = unc.profile_interval(prof, float(fitted.x[j]), chi2_min, unc.CHI2_95 * s2, step0,
-                              linear)
+    ci = unc.profile_interval(prof, float(fitted.x[j]), chi2_min, delta, step0, linear)
     if prof.best_found[0] < chi2_min - 1e-6 * max(1.0, chi2_min):
         notes.append(f"the profile of {obj.free[j]} found a better fit (chi2 "
                      f"{prof.best_found[0]:.6g} < {chi2_min:.6g}): the optimum may be local")
@@ -454,11 +460,12 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     if degeneracy:
         e = np.array([degeneracy[0].get(name, 0.0) for name in free], dtype=float)
         null = e / np.linalg.norm(e)
-    a = assess(series, fitted, k_eff, null, central=method == "analytic")
+    a = assess(series, fitted, k_eff, null, central=method == "analytic", profiled=PROFILED)
     if a.better_x is not None:  # a profile found a lower minimum: polish from it, once
         fitted = fit_candidate(series, cand, [a.better_x], h=h, k_eff=k_eff,
                                max_nfev=max_nfev, obj=obj)
-        a = assess(series, fitted, k_eff, null, central=method == "analytic")
+        a = assess(series, fitted, k_eff, null, central=method == "analytic",
+                   profiled=PROFILED)
     fixed = {k: v for k, v in cand.fixed.items() if k not in ("alpha", "beta_eff")}
     fixed = {k: (float(v) if k != "daughters" else v) for k, v in fixed.items()}
     fit = CaseFit(nu=nu, lam=lam, method=method, params=a.params, fixed=fixed,
@@ -491,7 +498,7 @@ def _degeneracy_out(degeneracy, free, x, a: Assessment):
         val = float(math.exp(w @ x))
         sw = float(math.sqrt(max(w @ a.cov @ w, 0.0) * a.s2))
         combo_est[cname] = Estimate(val, val * sw, unc.wald_interval(float(w @ x), sw, False,
-                                                                      0.0))
+                                                                      0.0, a.z95))
     return {"transform": text, "exponents": exps, "exact": True,
             "identified": {k: v.to_dict() for k, v in combo_est.items()}}
 

@@ -18,6 +18,7 @@ import numpy as np
 from .baseline import FORMULA, FORMULA_ONSET
 from .core import CaseFit
 from .data import MeasuredSeries
+from .uncertainty import P_WITHIN_NOISE
 
 #: ΔAIC at or below which two fits cannot be told apart.
 DELTA_AIC_INDISTINGUISHABLE = 2.0
@@ -129,11 +130,24 @@ class FitReport:
             stats_text += (f"; residuals correlated: lag-1 {g['lag1']:.2f}, runs z "
                            f"{g['runs_z']:.1f}")
         if g["within_noise"]:
-            return f"{what} describes the data within its noise ({stats_text})"
+            return f"{what} describes the data within its noise ({stats_text})" + (
+                self._noise_too_large(g))
         others = [c for c in self.ranked[1:] if c.gof.get("within_noise")]
         tail = ("; no candidate does" if not others else
                 f"; {', '.join(c.label for c in others)} would, at a higher AIC")
         return f"{what} does not describe the data within its noise ({stats_text}){tail}"
+
+    @staticmethod
+    def _noise_too_large(g: dict) -> str:
+        """The verdict's warning where χ² is far below its dof (lower-tail p small)."""
+        p_low = g.get("p_value_low")
+        if p_low is None or p_low >= P_WITHIN_NOISE:
+            return ""
+        p_text = "p < 1e-6" if p_low < 1e-6 else f"p = {p_low:.2g}"
+        return ("; but the noise columns look too large: the residuals are smaller than "
+                f"sigma allows (lower-tail {p_text}), so the chi2 test and the intervals "
+                "are conservative (sigma from random relabellings overstates the noise "
+                "of a partly mixed state)")
 
     def curves(self, points: int = 200):
         """Smooth fitted curves for a figure: (t, {label: {q: z}}), "baseline" for exp.
@@ -206,7 +220,9 @@ class FitReport:
              "n_points": crit.n_points, "params": {k: v.to_dict() for k, v in c.params.items()},
              "fixed": c.fixed, "delta_aic": self.delta_aic(c), "aic_weight": c.aic_weight,
              "k": crit.k, "chi2": g["chi2"], "dof": g["dof"], "chi2_dof": g["chi2_dof"],
-             "p_value": g["p_value"], "lag1": g["lag1"], "runs_z": g["runs_z"],
+             "p_value": g["p_value"], "p_value_low": g.get("p_value_low"),
+             "lag1": g["lag1"], "rho_noise": g.get("rho_noise", g["lag1"]),
+             "runs_z": g["runs_z"],
              "within_noise": g["within_noise"], "covariance_scale": g["s2"],
              "residual_sd": crit.residual_sd,
              "residual_sd_by_quantity": crit.residual_sd_by_quantity,

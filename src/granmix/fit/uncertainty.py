@@ -5,14 +5,18 @@ Goodness of fit (:func:`goodness`)
 With σ given, :math:`\chi^2 = \sum r_i^2` of the weighted residuals on
 :math:`\mathrm{dof} = n - k` degrees of freedom (k effective parameters; where the noise
 levels are estimated, one more per quantity). The residuals are ordered in time within each
-quantity; :math:`\rho` is their pooled lag-1 autocorrelation
-:math:`\sum r_i r_{i+1}/\sum r_i^2`, and the Wald–Wolfowitz runs test counts the sign runs
-(z < 0: fewer runs than chance, a systematic misfit). Noise that is itself correlated in
-time (consecutive DEM snapshots) makes :math:`\chi^2` more variable without changing its
-mean: for AR(1) noise of lag-1 correlation ρ its variance is
+quantity; their pooled lag-1 autocorrelation is :math:`\sum r_i r_{i+1}/\sum r_i^2`
+(``lag1``), and the Wald–Wolfowitz runs test counts the sign runs (z < 0: fewer runs than
+chance, a systematic misfit). Noise that is itself correlated in time (consecutive DEM
+snapshots) makes :math:`\chi^2` more variable without changing its mean: for AR(1) noise
+of lag-1 correlation ρ (``rho_noise``: the residuals' lag-1 corrected for what the fit
+removes, :func:`noise_lag1`) its variance is
 :math:`2\,\mathrm{dof}\,c` with :math:`c = (1+\rho^2)/(1-\rho^2)`, so the p-value is that of
 :math:`\chi^2/c` on :math:`\mathrm{dof}/c` degrees of freedom (Satterthwaite). The case
-describes the data within its noise when p ≥ :data:`P_WITHIN_NOISE`. Without σ the noise
+describes the data within its noise when p ≥ :data:`P_WITHIN_NOISE`. The lower tail,
+``p_value_low`` :math:`= P(\chi^2 \le \chi^2_\mathrm{obs})`, below the same level says
+that the residuals are smaller than σ allows: the σ given overstate the noise (the
+verdict says so). Without σ the noise
 is estimated from the same residuals, :math:`\chi^2/\mathrm{dof} = 1` by construction, and
 no test is possible (``within_noise`` is null).
 
@@ -20,31 +24,40 @@ Standard errors (:func:`covariance`)
 ------------------------------------
 :math:`\mathrm{Cov}(x) = s^2 (J^TJ)^+` with :math:`s^2 = \max(1, \chi^2/\mathrm{dof})`
 (with σ; the estimated residual variance without) times the variance inflation of AR(1)
-residuals, :math:`(1+\rho)/(1-\rho)` for ρ > 0 (the effective sample size
-:math:`n(1-\rho)/(1+\rho)`). Directions that the data do not determine (singular values
-below :data:`RANK_TOL` of the largest, and the exact invariances of
+noise, :math:`(1+\rho)/(1-\rho)` for ρ > 0 (the effective sample size
+:math:`n(1-\rho)/(1+\rho)`; it bounds the variance of a least-squares estimate under
+AR(1) noise, the noise's spectral density at zero frequency). ρ is ``rho_noise``, not the
+residuals' own lag-1: a fit of k parameters to n points takes out part of the slow noise,
+and the residuals' lag-1 is biased low (0.386 for noise of 0.42 on the drum-like design of
+the tests), which understated s² by 8 % and made the intervals under-cover. Directions
+that the data do not determine (singular values below :data:`RANK_TOL` of the largest, and
+the exact invariances of
 :data:`~granmix.fit.cases.DEGENERACIES`) get an infinite standard error.
 
 95 % intervals (:func:`profile_interval`)
 ------------------------------------------
 For τ and the onset: the profile likelihood,
-:math:`\{\tau: \min_{\text{others}} \chi^2(\tau) \le \chi^2_\mathrm{min} + 3.84\,s^2\}`,
+:math:`\{\tau: \min_{\text{others}} \chi^2(\tau) \le \chi^2_\mathrm{min} + q^2 s^2\}`
+with q the 95 % quantile of :func:`quantile95` (a t quantile, since s² is estimated;
+1.96-2.0 for a drum-like series),
 found from a first refit at the Jacobian's 1.96 standard errors (where the profile has
 risen there by between half and twice the threshold it is locally quadratic, and the end is
-interpolated), else by stepping out and bisecting; an end that the profile does not reach
+found by secant steps on the square root of the rise, each checked by a refit, to
+:data:`PROFILE_RTOL` of the threshold: along a curved valley the profile is skewed, and a
+one-step interpolation put ends too close), else by stepping out, bisecting and
+interpolating the crossing; an end that the profile does not reach
 before the parameter's bound, or for τ within a factor :data:`IDENTIFIED_SPAN` of its
 estimate, is open (``null``): a closed end farther out would not make the parameter
 identified, and the search would spend its refits in corners of the parameter space where
 the moment ODEs are stiff. It stays right where the parameters are
 nearly degenerate, where the Jacobian's standard error does not. Other parameters:
-:math:`\exp(\ln p \pm 1.96\,\mathrm{se}(\ln p))`. A parameter is ``identified: false`` when
+:math:`\exp(\ln p \pm q\,\mathrm{se}(\ln p))`. A parameter is ``identified: false`` when
 its interval has an open end or spans more than a factor :data:`IDENTIFIED_SPAN`.
 """
 
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 
 import numpy as np
 
@@ -54,12 +67,12 @@ RANK_TOL = 1e-6
 P_WITHIN_NOISE = 0.01
 #: Largest lag-1 correlation used in the corrections (beyond it the data hold ~1 point).
 RHO_MAX = 0.9
-#: Quantile of χ²_1 for a 95 % interval.
-CHI2_95 = NormalDist().inv_cdf(0.975) ** 2  # χ²_1 is z²: no scipy.stats at import
 #: An interval spanning more than this factor does not identify the parameter.
 IDENTIFIED_SPAN = 1e4
 #: Steps out and bisections of the profile search, per side.
 PROFILE_STEPS, PROFILE_BISECT = 7, 4
+#: Secant refits of an interpolated end, and the relative error of the rise accepted.
+PROFILE_SECANT, PROFILE_RTOL = 3, 0.02
 
 
 def lag1(r_by_channel) -> float:
@@ -84,28 +97,140 @@ def runs_z(r_by_channel) -> float:
     return (runs - expect) / math.sqrt(var) if var > 0 else 0.0
 
 
-def goodness(r_by_channel, dof: int, has_sigma: bool) -> dict:
-    """χ², dof, χ²/dof, p-value, lag-1 autocorrelation, runs z and ``within_noise``."""
+def goodness(r_by_channel, dof: int, has_sigma: bool,
+             rho_noise: float | None = None) -> dict:
+    """χ², dof, χ²/dof, p-value, lag-1 autocorrelation, runs z and ``within_noise``.
+
+    ``rho_noise`` (:func:`noise_lag1`), where given, is the noise's lag-1 correlation used
+    in the p-value and the standard errors (``rho_noise`` in the output); ``lag1`` is the
+    residuals' own.
+    """
     chi2 = float(sum(float(r @ r) for r in r_by_channel))
     rho = lag1(r_by_channel)
     out = {"chi2": chi2, "dof": int(dof), "chi2_dof": chi2 / dof if dof > 0 else math.nan,
            "lag1": rho, "runs_z": runs_z(r_by_channel), "p_value": None,
            "within_noise": None}
+    if rho_noise is not None:
+        out["rho_noise"] = rho = float(rho_noise)
     if has_sigma and dof > 0:
         rc = min(max(rho, 0.0), RHO_MAX)
         c = (1 + rc * rc) / (1 - rc * rc)
         from scipy import stats
 
         out["p_value"] = float(stats.chi2.sf(chi2 / c, dof / c))
+        out["p_value_low"] = float(stats.chi2.cdf(chi2 / c, dof / c))
         out["within_noise"] = bool(out["p_value"] >= P_WITHIN_NOISE)
     return out
 
 
 def inflation(gof: dict, s2_noise: float | None = None) -> float:
-    """s²: max(1, χ²/dof) (or the estimated noise variance) times (1+ρ)/(1−ρ) for ρ > 0."""
+    """s²: max(1, χ²/dof) (or the estimated noise variance) times (1+ρ)/(1−ρ) for ρ > 0,
+    with ρ the noise's lag-1 correlation ``rho_noise`` where known (:func:`noise_lag1`),
+    else the residuals' ``lag1``."""
     base = max(1.0, gof["chi2_dof"]) if s2_noise is None else s2_noise
-    rho = min(max(gof["lag1"], 0.0), RHO_MAX)
+    rho = min(max(gof.get("rho_noise", gof["lag1"]), 0.0), RHO_MAX)
     return float(base * (1 + rho) / (1 - rho))
+
+
+def _ar1_times(x: np.ndarray, rho: float, m: int) -> np.ndarray:
+    """Σ_ρ x for the AR(1) correlation matrix ρ^|i−j| of each block of m rows (one per
+    quantity), by a forward and a backward recursion (no m × m matrix)."""
+    blocks = x.reshape(-1, m, x.shape[1])
+    fwd, bwd = blocks.copy(), blocks.copy()
+    for i in range(1, m):
+        fwd[:, i] += rho * fwd[:, i - 1]
+        bwd[:, m - 1 - i] += rho * bwd[:, m - i]
+    return (fwd + bwd - blocks).reshape(x.shape)
+
+
+def _lag_times(x: np.ndarray, m: int) -> np.ndarray:
+    """A x for the symmetric lag-1 matrix A (½ beside the diagonal, within each block)."""
+    blocks = x.reshape(-1, m, x.shape[1])
+    out = np.zeros_like(blocks)
+    out[:, 1:] += 0.5 * blocks[:, :-1]
+    out[:, :-1] += 0.5 * blocks[:, 1:]
+    return out.reshape(x.shape)
+
+
+def expected_lag1(rho: float, basis: np.ndarray, m: int) -> float:
+    r"""The expected lag-1 autocorrelation of least-squares residuals of AR(1) noise.
+
+    The residuals are :math:`r = Me` with :math:`M = I - QQ^T` (Q an orthonormal basis of
+    the Jacobian's columns, ``basis``) and e of correlation :math:`\Sigma_\rho` within each
+    quantity's m points. :math:`E[r^TAr]/E[r^Tr] = \mathrm{tr}(MAM\Sigma)/\mathrm{tr}(M\Sigma)`
+    with :math:`\mathrm{tr}(A\Sigma) = (n - n/m)\rho`, less :math:`2\rho/n`, the
+    second-order term of a ratio's mean (its covariance and variance terms, for m much
+    longer than the correlation). The fit removes part of the slow noise, so the
+    residuals' lag-1 correlation is lower than the noise's. Checked against the mean over
+    simulated AR(1) noise (tests/test_fit_likelihood.py).
+    """
+    n = basis.shape[0]
+    q_sig, q_lag = _ar1_times(basis, rho, m), _lag_times(basis, m)
+    tr_a_sig = (n - n // m) * rho
+    tr_m_sig = n - float(np.sum(basis * q_sig))
+    tr_mam_sig = (tr_a_sig - 2.0 * float(np.sum(q_lag * q_sig))
+                  + float(np.sum((basis.T @ q_lag) * (basis.T @ q_sig))))
+    return tr_mam_sig / tr_m_sig - 2.0 * rho / n if tr_m_sig > 0 else rho
+
+
+def noise_lag1(observed: float, J: np.ndarray, m: int) -> float:
+    """The noise's lag-1 correlation ρ whose residuals would show the ``observed`` one.
+
+    Residuals of a fit are less correlated than the noise (:func:`expected_lag1`), and by
+    more the fewer points per parameter; using their lag-1 as the noise's understates the
+    effective-sample-size correction (and the intervals under-cover). ρ solves
+    ``expected_lag1(ρ) = observed`` by bisection in [−RHO_MAX, RHO_MAX], given the
+    weighted Jacobian J (rows: m points of each quantity in turn).
+    """
+    if J.size == 0 or J.shape[0] % m or m < 3:
+        return observed
+    u, s, _ = np.linalg.svd(J, full_matrices=False)
+    basis = u[:, s > RANK_TOL * (s[0] if s.size and s[0] > 0 else 1.0)]
+    if expected_lag1(RHO_MAX, basis, m) <= observed:
+        return RHO_MAX
+    if expected_lag1(-RHO_MAX, basis, m) >= observed:
+        return -RHO_MAX
+    lo, hi = -RHO_MAX, RHO_MAX
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if expected_lag1(mid, basis, m) < observed:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def quantile95(gof: dict, n: int, noise_estimated: bool) -> float:
+    r"""The two-sided 95 % quantile that the intervals use in place of 1.96.
+
+    The covariance scale s² is estimated, through the noise's lag-1 correlation ρ (and,
+    without σ, the noise level), so the intervals are those of a t distribution
+    (profile: :math:`F_{1,
+u}`): :math:`\mathrm{Var}(\hat
+ho) pprox (1-
+ho^2)/n` and
+    :math:`\mathrm{Var}(\ln s^2) pprox 4/(n(1-
+ho^2))` give :math:`
+u_
+ho = n(1-
+ho^2)/2`;
+    a noise level estimated from dof residuals adds :math:`
+u_s = \mathrm{dof}(1-
+ho)/(1+
+ho)`
+    (its effective sample size), :math:`1/
+u = 1/
+u_
+ho + 1/
+u_s`.
+    """
+    rho = min(max(gof.get("rho_noise", gof["lag1"]), 0.0), RHO_MAX)
+    inv_nu = 2.0 / (max(n, 2) * (1.0 - rho * rho))
+    if noise_estimated:
+        inv_nu += (1.0 + rho) / (max(gof["dof"], 1) * (1.0 - rho))
+    from scipy import stats
+
+    return float(stats.t.ppf(0.975, 1.0 / inv_nu))
 
 
 def covariance(J: np.ndarray, null: np.ndarray | None):
@@ -135,11 +260,12 @@ def correlation(cov: np.ndarray, undetermined: np.ndarray) -> np.ndarray:
     return corr
 
 
-def wald_interval(x: float, se: float, linear: bool, lo_bound: float) -> list:
-    """x ± 1.96 se, back-transformed (exp for log parameters); None for an open end."""
+def wald_interval(x: float, se: float, linear: bool, lo_bound: float,
+                  z95: float = 1.96) -> list:
+    """x ± z95 se, back-transformed (exp for log parameters); None for an open end."""
     if not math.isfinite(se):
         return [None, None]
-    lo, hi = x - 1.96 * se, x + 1.96 * se
+    lo, hi = x - z95 * se, x + z95 * se
     if linear:
         return [max(lo, lo_bound), hi]
     return [_exp_or_none(lo), _exp_or_none(hi)]
@@ -221,31 +347,61 @@ def _profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound):
     between half and twice ``delta`` it is locally quadratic and the end is interpolated
     (one refit). Otherwise it steps out, doubling, and bisects the crossing.
     """
-    target = chi2_min + delta
-    inside, step, outside = x_hat, step0, None
+    inside, step, outside = (x_hat, 0.0), step0, None
     for k in range(PROFILE_STEPS):
         trial = x_hat + sign * step
         if (trial - bound) * sign >= 0:
             trial = bound
         rise = profile(trial) - chi2_min
         if k == 0 and trial != bound and 0.5 * delta <= rise <= 2.0 * delta:
-            return x_hat + sign * step * math.sqrt(delta / rise)
-        if rise + chi2_min >= target:
-            outside = trial
+            return x_hat + sign * _secant_end(profile, x_hat, chi2_min, delta, sign, step,
+                                              rise, abs(bound - x_hat))
+        if rise >= delta:
+            outside = (trial, rise)
             break
-        inside = trial
+        inside = (trial, max(rise, 0.0))
         if trial == bound:
             break
         step *= 2.0
     if outside is None:
         return None
     for _ in range(PROFILE_BISECT):
-        mid = 0.5 * (inside + outside)
-        if profile(mid) >= target:
-            outside = mid
+        mid = 0.5 * (inside[0] + outside[0])
+        rise = profile(mid) - chi2_min
+        if rise >= delta:
+            outside = (mid, rise)
         else:
-            inside = mid
-    return 0.5 * (inside + outside)
+            inside = (mid, max(rise, 0.0))
+    # the crossing, interpolated in the square root of the rise (linear where quadratic)
+    (xa, ra), (xb, rb) = inside, outside
+    w = (math.sqrt(delta) - math.sqrt(ra)) / (math.sqrt(rb) - math.sqrt(ra))
+    return xa + w * (xb - xa)
+
+
+def _secant_end(profile, x_hat, chi2_min, delta, sign, d1, rise1, d_max) -> float:
+    """Distance from the estimate to where the profile rises by ``delta``.
+
+    Secant steps on the square root of the rise, which is linear in the distance where the
+    profile is quadratic; each is checked with a refit and accepted within
+    :data:`PROFILE_RTOL` of ``delta`` (a skewed profile, along a curved valley of the
+    parameters, would otherwise put the end too close and the interval under-cover).
+    """
+    pts = [(0.0, 0.0), (d1, math.sqrt(rise1))]
+    d = d1 * math.sqrt(delta / rise1)
+    for _ in range(PROFILE_SECANT):
+        d = min(d, d_max)
+        rise = profile(x_hat + sign * d) - chi2_min
+        if abs(rise - delta) <= PROFILE_RTOL * delta:
+            break
+        pts.append((d, math.sqrt(max(rise, 0.0))))
+        (da, ya), (db, yb) = pts[-2], pts[-1]
+        if yb == ya:
+            break
+        d_new = da + (math.sqrt(delta) - ya) * (db - da) / (yb - ya)
+        if not d_new > 0.0:
+            break
+        d = d_new
+    return d
 
 
 def profile_interval(profile: Profile, x_hat: float, chi2_min: float, delta: float,
