@@ -171,17 +171,19 @@ def discrete_speed() -> list[str]:
     return rows
 
 
-#: The fit before the compiled batch predictions (main at the start of the third round).
-DRUM_BASELINE_COMMIT = "3a9b2da"
+#: The fit at the start of the fourth round (main bb0d4c1: profile refits of stiff sets
+#: by scipy's solve_ivp; the third round's baseline was 3a9b2da, before the batch).
+DRUM_BASELINE_COMMIT = "bb0d4c1"
 _DRUM_SCRIPT = """
 import json, os, sys, time
 import granmix.example_data as e
 from granmix.fit import fit, read_series
 s = read_series(e.path("drum-series"), "S")
-t = time.perf_counter()
+t, c = time.perf_counter(), time.process_time()
 r = fit(s, progress=False)
-print(json.dumps({"wall": time.perf_counter() - t, "load": os.getloadavg()[0],
-                  "best": r.best.label, "file": __import__("granmix").__file__}))
+print(json.dumps({"wall": time.perf_counter() - t, "cpu": time.process_time() - c,
+                  "load": os.getloadavg()[0], "best": r.best.label,
+                  "verdict": r.verdict, "file": __import__("granmix").__file__}))
 """
 
 
@@ -216,6 +218,7 @@ def drum_speed(repeats: int = 3) -> list[str]:
     src_new = str(Path(__file__).resolve().parent.parent / "src")
     src_old = _baseline_source()
     runs = {"new": [], "baseline": []}
+    cpu = {"new": [], "baseline": []}
     loads = []
     for _ in range(repeats):
         for name, src in (("new", src_new), ("baseline", src_old)):
@@ -224,15 +227,19 @@ def drum_speed(repeats: int = 3) -> list[str]:
                                  capture_output=True, text=True).stdout
             rec = json.loads(out.strip().splitlines()[-1])
             runs[name].append(rec["wall"])
+            cpu[name].append(rec["cpu"])
             loads.append(rec["load"])
-            print(f"drum fit, {name}: {rec['wall']:.1f} s at load {rec['load']:.1f}",
-                  file=sys.stderr, flush=True)
-    new, old = statistics.median(runs["new"]), statistics.median(runs["baseline"])
-    return ["| fit | median [s] | runs [s] |", "|---|---|---|",
-            f"| this code | {new:.2f} | {', '.join(f'{v:.1f}' for v in runs['new'])} |",
-            f"| baseline {DRUM_BASELINE_COMMIT} | {old:.2f} | "
-            f"{', '.join(f'{v:.1f}' for v in runs['baseline'])} |", "",
-            f"ratio this/baseline: {new / old:.3f}; load average during the runs "
+            print(f"drum fit, {name}: {rec['wall']:.1f} s wall, {rec['cpu']:.1f} s CPU at "
+                  f"load {rec['load']:.1f}; best {rec['best']}", file=sys.stderr, flush=True)
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
+    return ["| fit | median wall [s] | median CPU [s] | runs, wall [s] |", "|---|---|---|---|",
+            f"| this code | {med['new']:.2f} | {med_cpu['new']:.2f} | "
+            f"{', '.join(f'{v:.1f}' for v in runs['new'])} |",
+            f"| baseline {DRUM_BASELINE_COMMIT} | {med['baseline']:.2f} | "
+            f"{med_cpu['baseline']:.2f} | {', '.join(f'{v:.1f}' for v in runs['baseline'])} |",
+            "", f"ratio this/baseline: wall {med['new'] / med['baseline']:.3f}, CPU "
+            f"{med_cpu['new'] / med_cpu['baseline']:.3f}; load average during the runs "
             f"{min(loads):.1f}-{max(loads):.1f}"]
 
 

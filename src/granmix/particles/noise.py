@@ -36,9 +36,14 @@ Notes
 -----
 The estimator is exact in expectation for a random configuration (the plateau at full
 mixing), which is where the noise matters for telling rate laws apart; it is checked there
-against the scatter of independent random configurations (``tests/test_particles_series.py``).
-Before full mixing it is the noise floor of the measurement: the run-to-run variability of a
-DEM realisation comes on top of it and is measured only by replicate runs.
+against the scatter of independent random configurations, on a lattice of 512 tracers and
+on the LIGGGHTS drum's packing at its own 82 tracers (``tests/test_particles_series.py``).
+Before full mixing it overstates the measurement's own noise: tracers still in a compact
+cluster are never single and add no scatter, so with part of the drum's 82 tracers in one
+cluster and the rest at random S scatters 1.6× less than σ_S at S = 0.68 and 5× less at
+S = 0.16 (the slow test there). A fit's χ²/dof then falls below 1 and its verdict says so.
+The run-to-run variability of a DEM realisation comes on top of the configuration's noise
+and is measured only by replicate runs.
 """
 
 from __future__ import annotations
