@@ -67,6 +67,8 @@ RANK_TOL = 1e-6
 P_WITHIN_NOISE = 0.01
 #: Largest lag-1 correlation used in the corrections (beyond it the data hold ~1 point).
 RHO_MAX = 0.9
+#: Fewest degrees of freedom of the t quantile of the intervals (:func:`quantile95`).
+NU_MIN = 4.0
 #: An interval spanning more than this factor does not identify the parameter.
 IDENTIFIED_SPAN = 1e4
 #: Steps out and bisections of the profile search, per side.
@@ -205,24 +207,11 @@ def quantile95(gof: dict, n: int, noise_estimated: bool) -> float:
 
     The covariance scale s² is estimated, through the noise's lag-1 correlation ρ (and,
     without σ, the noise level), so the intervals are those of a t distribution
-    (profile: :math:`F_{1,
-u}`): :math:`\mathrm{Var}(\hat
-ho) pprox (1-
-ho^2)/n` and
-    :math:`\mathrm{Var}(\ln s^2) pprox 4/(n(1-
-ho^2))` give :math:`
-u_
-ho = n(1-
-ho^2)/2`;
-    a noise level estimated from dof residuals adds :math:`
-u_s = \mathrm{dof}(1-
-ho)/(1+
-ho)`
-    (its effective sample size), :math:`1/
-u = 1/
-u_
-ho + 1/
-u_s`.
+    (profile: :math:`F_{1,\nu}`): :math:`\mathrm{Var}(\hat\rho) \approx (1-\rho^2)/n` and
+    :math:`\mathrm{Var}(\ln s^2) \approx 4/(n(1-\rho^2))` give :math:`\nu_\rho = n(1-\rho^2)/2`;
+    a noise level estimated from dof residuals adds :math:`\nu_s = \mathrm{dof}(1-\rho)/(1+\rho)`
+    (its effective sample size), :math:`1/\nu = 1/\nu_\rho + 1/\nu_s`, and ν is at least
+    :data:`NU_MIN` (the approximation does not hold for a handful of points).
     """
     rho = min(max(gof.get("rho_noise", gof["lag1"]), 0.0), RHO_MAX)
     inv_nu = 2.0 / (max(n, 2) * (1.0 - rho * rho))
@@ -230,7 +219,7 @@ u_s`.
         inv_nu += (1.0 + rho) / (max(gof["dof"], 1) * (1.0 - rho))
     from scipy import stats
 
-    return float(stats.t.ppf(0.975, 1.0 / inv_nu))
+    return float(stats.t.ppf(0.975, max(1.0 / inv_nu, NU_MIN)))
 
 
 def covariance(J: np.ndarray, null: np.ndarray | None):
