@@ -106,8 +106,11 @@ def add_parser(sub):
                         "particles (it has metadata), 0 otherwise]")
     m.add_argument("--rtol", type=float, default=1e-9,
                    help="tolerance of the moment ODEs / QMOM during the fit")
-    add_solver_options(m, "auto", applies=" of each candidate's method (closed forms for "
-                       "nu = 0, moment ODEs, QMOM for fractional exponents)")
+    from ..fit import OPTION_METHODS
+
+    add_solver_options(m, OPTION_METHODS, applies=" of each candidate's method (closed forms "
+                       "for nu = 0, moment ODEs, QMOM for fractional exponents; the discrete "
+                       "solver's grid and integration for d cases)")
     o = p.add_argument_group("output")
     o.add_argument("--json", metavar="FILE", default=None, type=output_file(),
                    help="write everything (best, indistinguishable, cases, baseline, "
@@ -121,6 +124,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from ..fit import OPTION_METHODS
     from ..fit import run as fit_run
     from .common import solver_options_from_args, warn
 
@@ -131,7 +135,7 @@ def run(args) -> int:
                      lump_size=args.lump_size, fit_c00=args.fit_c00, onset=args.onset,
                      objective=args.objective, rtol=args.rtol, json_path=args.json,
                      plot_path=args.plot,
-                     options=solver_options_from_args(args, "auto"))
+                     options=solver_options_from_args(args, OPTION_METHODS))
     for w in report.user_warnings:
         warn(w)
     if not args.quiet:
@@ -141,8 +145,9 @@ def run(args) -> int:
 
 def _run_replicates(args) -> int:
     from ..errors import ParameterError
+    from ..fit import OPTION_METHODS
     from ..fit.replicates import run as replicates_run
-    from .common import warn
+    from .common import solver_options_from_args, warn
 
     if args.plot is not None or args.fit_c00:
         raise ParameterError("--plot and --fit-c00 take one series; for replicates use "
@@ -150,7 +155,8 @@ def _run_replicates(args) -> int:
     report = replicates_run(args.data, quantity=args.quantity, time_column=args.time_column,
                             sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
                             lump_size=args.lump_size, onset=args.onset,
-                            objective=args.objective, rtol=args.rtol, json_path=args.json)
+                            objective=args.objective, rtol=args.rtol, json_path=args.json,
+                            options=solver_options_from_args(args, OPTION_METHODS))
     for w in report.user_warnings:
         warn(w)
     if not args.quiet:

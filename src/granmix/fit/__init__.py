@@ -51,6 +51,9 @@ from .data import OBJECTIVES, QUANTITIES, MeasuredSeries, read_series, series_fr
 from .report import FitReport
 from .tail import tail_comparison
 
+#: The methods whose options ``--option`` may set: the moment cases' and the discrete
+#: candidates' (:data:`~granmix.fit.discrete_case.FIT_OPTIONS`).
+OPTION_METHODS = ("analytic", "moments", "qmom", "discrete")
 #: C0_0 used when neither c00 nor lump_size is given (the paper's 1e-4).
 DEFAULT_C00 = 1e-4
 
@@ -130,6 +133,7 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
         tqdm progress bar on stderr (None: only on a terminal).
     options : dict, optional
         Solver options, checked against the declarations of the methods the cases use
+        (:data:`OPTION_METHODS`)
         (:func:`~granmix.solvers.validate_options`); each case's method takes those it
         declares, over the fit's own (``rtol`` included).
 
@@ -150,7 +154,7 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
-    options = validate_options("auto", options)
+    options = validate_options(OPTION_METHODS, options)
     moment_fits: dict = {}  # the warm starts of the discrete cases
     fits, failed = fit_each(cases, lambda spec: fit_spec(
         series, spec, moment_fits, c00=c00, lump_size=lump, fit_c00=fit_c00, onset=onset,

@@ -76,13 +76,24 @@ RTOL = 1e-5
 FD_STEP = 1e-2
 #: Residual evaluations of the local fit.
 MAX_NFEV = 40
+#: The discrete solver's options a discrete fit takes (``--option``): its grid and its
+#: stiff integration; the others (``accuracy``, ``eigenmode``, ...) choose a grid by an
+#: error ladder, which a fit, solving at a fixed grid, does not use.
+FIT_OPTIONS = ("mode", "exact_max", "sections_per_doubling", "rtol", "atol", "max_steps",
+               "time_limit")
 #: Columns of ``granmix particles`` that carry the random baseline.
 BASELINE_COLUMNS = ("frac_single_random", "mean_cluster_size_random", "mean_cluster_size")
 #: α and β_eff tried beside the warm start (their ratio to it).
 START_FACTORS = ((1.0, 1.0), (0.1, 1.0), (1.0, 0.1))
-#: τ (times the last measured time) of the starts that do not lean on the moment fit
-#: (α = 1, β_eff = 0.01): a moment fit at a degenerate optimum is no guide.
+#: The starts that do not lean on the moment fit: τ (times the last measured time) and a
+#: grid of α and β_eff, tried at the warm start's τ too. A moment fit at a degenerate
+#: optimum (β_eff → 0 where the moment model cannot follow the data) is no guide: d0:1 on
+#: lump-400 data stopped at χ²/dof = 19 from such a start.
 GENERIC_TAU = (0.1,)
+GENERIC_ALPHA = (1.0, 10.0, 100.0)
+GENERIC_BETA = (1e-3, 1e-2, 1e-1)
+#: χ²/dof above which the fit is restarted from the next best starts (with σ columns).
+RESTART_CHI2_DOF = 2.0
 
 
 @dataclass(frozen=True)
@@ -157,23 +168,54 @@ def random_baseline(series: MeasuredSeries) -> dict | None:
     return {c: np.asarray(cols[c], dtype=float) for c in BASELINE_COLUMNS if c in cols}
 
 
+def fit_settings(options: dict | None = None, rtol: float | None = None) -> dict:
+    """The grid and integration of a discrete fit: the defaults (:data:`EXACT_MAX`,
+    :data:`SECTIONS`, :data:`RTOL`) with the discrete solver's ``options`` that a fit takes
+    (:data:`FIT_OPTIONS`, validated by the solver's declarations) applied.
+
+    ``rtol`` (the fit function's argument) is overridden by ``options["rtol"]``.
+    """
+    from ..solvers import validate_options
+    from ..solvers.base import solvers_of
+
+    given = {k: v for k, v in (options or {}).items() if v is not None}
+    moment_names = {n for sv in solvers_of("auto") for n in sv.options}
+    refused = sorted(k for k in given if k in solvers_of("discrete")[0].options
+                     and k not in FIT_OPTIONS and k not in moment_names)
+    if refused:
+        raise ParameterError(f"--option {refused[0]}: a discrete fit solves on a fixed grid "
+                             f"and takes only {', '.join(FIT_OPTIONS)} of the discrete "
+                             "solver's options")
+    discrete = validate_options("discrete", {k: v for k, v in given.items()
+                                             if k in FIT_OPTIONS})
+    out = {"mode": "sectional", "exact_max": EXACT_MAX, "sections_per_doubling": SECTIONS,
+           "rtol": RTOL if rtol is None else float(rtol), "atol": 1e-12, "max_steps": 200_000,
+           "time_limit": None}
+    out.update(discrete)
+    return out
+
+
 def predict_discrete(nu: float, lam: float, values: dict, t_eff: np.ndarray, quantities,
                      n0: int, baseline: dict | None = None, times=None,
-                     rtol: float = RTOL) -> Prediction:
+                     rtol: float = RTOL, settings: dict | None = None) -> Prediction:
     r"""The discrete model's z of each quantity at effective times ``t_eff`` (sorted).
 
     ``baseline`` holds the series' random-mixture columns at its times ``times`` (real
     times; ``t_eff + t0`` is looked up there): see the module docstring for how it enters.
+    ``settings``: the grid and integration (:func:`fit_settings`; default: the fit's, at
+    ``rtol``).
     """
     from ..solvers.discrete.grid import auto_top, make_grid
     from ..solvers.discrete.solver import integrate
 
+    cfg = fit_settings(None, rtol) if settings is None else settings
     model = MixingModel(alpha=values["alpha"], beta=values["beta_eff"], daughters=2, nu=nu,
                         lam=lam, c00=1.0 / n0, c10=1.0)
     theta = np.asarray(t_eff, dtype=float) / values["tau"]
-    spec = {"mode": "sectional", "exact_max": EXACT_MAX, "sections_per_doubling": SECTIONS}
+    spec = {k: cfg[k] for k in ("mode", "exact_max", "sections_per_doubling")}
     grid = make_grid(n0, max_size=auto_top(n0, 8 * n0, **spec), **spec)
-    run = integrate(model, theta, grid, grow=spec, rtol=rtol, atol=1e-12, compiled=True)
+    run = integrate(model, theta, grid, grow=spec, rtol=cfg["rtol"], atol=cfg["atol"],
+                    compiled=True, max_steps=cfg["max_steps"], time_limit=cfg["time_limit"])
     n = run.theta.size
     if n == 0:
         raise ParameterError("the discrete solver returned no rows")
@@ -204,8 +246,10 @@ def predict_discrete(nu: float, lam: float, values: dict, t_eff: np.ndarray, qua
 
 
 def discrete_candidate(series: MeasuredSeries, nu: float, lam: float, *, n0: int, onset,
-                       rtol: float = RTOL) -> Candidate:
-    """The :class:`~.objective.Candidate` of the discrete case (ν, λ) at a lump of n0."""
+                       rtol: float = RTOL, settings: dict | None = None) -> Candidate:
+    """The :class:`~.objective.Candidate` of the discrete case (ν, λ) at a lump of n0
+    (``settings``: :func:`fit_settings`)."""
+    cfg = fit_settings(None, rtol) if settings is None else settings
     free = ["tau", "alpha", "beta_eff"]
     fixed = {"c00": 1.0 / n0, "c10": 1.0, "daughters": 2}
     if onset == "fit":
@@ -216,12 +260,13 @@ def discrete_candidate(series: MeasuredSeries, nu: float, lam: float, *, n0: int
     quantities, times = series.quantities, series.t
 
     def predict_case(values, t_eff):
-        return predict_discrete(nu, lam, values, t_eff, quantities, n0, baseline, times, rtol)
+        return predict_discrete(nu, lam, values, t_eff, quantities, n0, baseline, times,
+                                settings=cfg)
 
     return Candidate(label="d" + case_label(nu, lam), free=free, fixed=fixed,
                      predict=predict_case, time_scale="tau",
                      extra={"nu": nu, "lam": lam, "method": "discrete", "n0": n0,
-                            "baseline": baseline is not None})
+                            "baseline": baseline is not None, "settings": cfg})
 
 
 class DiscreteObjective(Objective):
@@ -287,20 +332,41 @@ class DiscreteObjective(Objective):
         return J
 
 
-def _starts(obj: Objective, start: dict, n_best: int = 2) -> list[np.ndarray]:
-    """The warm start and a few (α, β_eff) around it, best first by their χ²."""
+def _starts(obj: Objective, start: dict) -> list[np.ndarray]:
+    """The warm start, a few (α, β_eff) around it and a generic grid, best first by χ²."""
     cand = obj.candidate
     t_max = float(obj.series.t.max()) or 1.0
     points = [dict(start, alpha=start["alpha"] * fa, beta_eff=start["beta_eff"] * fb)
               for fa, fb in START_FACTORS]
-    points += [dict(start, tau=f * t_max, alpha=1.0, beta_eff=1e-2) for f in GENERIC_TAU]
+    points += [dict(start, tau=tau, alpha=a, beta_eff=b)
+               for tau in (start["tau"], *(f * t_max for f in GENERIC_TAU))
+               for a in GENERIC_ALPHA for b in GENERIC_BETA]
     trials = []
     for v in points:
         x = cand.to_x({k: v[k] for k in cand.free})
         r = obj(x)
         trials.append((float(r @ r), x))
     trials.sort(key=lambda c: c[0])
-    return [x for _, x in trials[:n_best]]
+    return [x for _, x in trials]
+
+
+def _multistart(series: MeasuredSeries, cand: Candidate, obj: Objective, starts, *,
+                k: int, max_nfev: int, n_best: int = 2):
+    """Fit from the ``n_best`` best starts; while χ²/dof > :data:`RESTART_CHI2_DOF` (with
+    σ), again from the next ``n_best``, up to three rounds: the lowest χ² is kept."""
+    best = None
+    dof = max(1, series.n_points - series.n_censored - k)
+    for r in range(3):
+        group = starts[r * n_best:(r + 1) * n_best]
+        if not group:
+            break
+        fitted = fit_candidate(series, cand, group, h=FD_STEP, k_eff=k, max_nfev=max_nfev,
+                               obj=obj)
+        if best is None or fitted.result.cost < best.result.cost:
+            best = fitted
+        if not series.has_sigma or 2.0 * best.result.cost / dof <= RESTART_CHI2_DOF:
+            break
+    return best
 
 
 def warm_start(moment_fit: CaseFit | None, series: MeasuredSeries, onset) -> dict:
@@ -317,7 +383,7 @@ def warm_start(moment_fit: CaseFit | None, series: MeasuredSeries, onset) -> dic
 
 def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
                       onset=0.0, start: dict | None = None, rtol: float = RTOL,
-                      max_nfev: int = MAX_NFEV) -> CaseFit:
+                      max_nfev: int = MAX_NFEV, options: dict | None = None) -> CaseFit:
     r"""Fit the discrete integer-size model (ν, λ) at a lump of ``n0`` particles.
 
     Parameters
@@ -337,21 +403,26 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
         Relative tolerance of the stiff integration.
     max_nfev : int
         Residual evaluations of the local fit.
+    options : dict, optional
+        The discrete solver's options of :data:`FIT_OPTIONS` (``--option``): the grid
+        (``mode``, ``exact_max``, ``sections_per_doubling``) and the integration (``rtol``
+        overrides ``rtol``, ``atol``, ``max_steps``, ``time_limit``); options of the moment
+        solvers are ignored here (:func:`fit_settings`).
 
     Returns
     -------
     CaseFit
         With ``model_kind = "discrete"`` and label ``d<nu>:<lam>``.
     """
-    cand = discrete_candidate(series, nu, lam, n0=n0, onset=onset, rtol=rtol)
+    cfg = fit_settings(options, rtol)
+    cand = discrete_candidate(series, nu, lam, n0=n0, onset=onset, settings=cfg)
     k = len(cand.free)
     if series.n_points - series.n_censored <= k:
         raise ParameterError(f"{series.source}: {series.n_points} data points but {k} "
                              f"parameters to fit for case {cand.label}")
     obj = DiscreteObjective(series, cand, FD_STEP)
     starts = _starts(obj, start or warm_start(None, series, onset))
-    fitted = fit_candidate(series, cand, starts, h=FD_STEP, k_eff=k, max_nfev=max_nfev,
-                           obj=obj)
+    fitted = _multistart(series, cand, obj, starts, k=k, max_nfev=max_nfev)
     a = assess(series, fitted, k, None, profiled=())
     fixed = {key: (float(v) if key != "daughters" else v) for key, v in cand.fixed.items()}
     warnings = case_warnings(fitted, a, [], None, series.quantities, None)
@@ -365,8 +436,7 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
                   residuals=split(series, fitted.r), gof=a.gof, warnings=warnings,
                   success=bool(fitted.result.success), message=str(fitted.result.message),
                   nfev=obj.nfev, starts=fitted.starts, held=fitted.held, c00_input=1.0 / n0,
-                  solver_options={"mode": "sectional", "exact_max": EXACT_MAX,
-                                  "sections_per_doubling": SECTIONS, "rtol": rtol},
+                  solver_options={k: v for k, v in cfg.items() if v is not None},
                   model_kind="discrete", name=cand.label,
                   predictor=lambda values, te, _c=cand: _c.predict(values, te))
     fit.tail = _tail(series, fit)
@@ -412,7 +482,8 @@ def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, 
         except ParameterError:
             moment_fits[key] = None
     return fit_discrete_case(series, spec.nu, spec.lam, n0=n0, onset=onset,
-                             start=warm_start(moment_fits[key], series, onset))
+                             start=warm_start(moment_fits[key], series, onset),
+                             options=options)
 
 
 def fit_each(specs, fit_one, *, desc: str, progress: bool | None = None) -> tuple[list, list]:

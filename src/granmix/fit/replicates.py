@@ -47,6 +47,7 @@ from .discrete_case import (
     discrete_candidate,
     exponential_baselines,
     fit_each,
+    fit_settings,
     fit_spec,
     lump_particles,
     parse_candidates,
@@ -148,20 +149,23 @@ class JointObjective:
         return {q: np.concatenate(v) for q, v in out.items()}
 
 
-def _candidate(series, spec: CandidateSpec, *, c00, n0, onset, rtol):
+def _candidate(series, spec: CandidateSpec, *, c00, n0, onset, rtol, options=None):
     if spec.model == "discrete":
-        return discrete_candidate(series, spec.nu, spec.lam, n0=n0, onset=onset), [], FD_STEP
+        return (discrete_candidate(series, spec.nu, spec.lam, n0=n0, onset=onset,
+                                   settings=fit_settings(options)), [], FD_STEP)
     cand, absent = model_candidate(series, spec.nu, spec.lam, c00=c00, fit_c00=False,
-                                   onset=onset, rtol=rtol)
+                                   onset=onset, rtol=rtol, given=options)
     h = 1e-7 if cand.extra["method"] == "analytic" else max(3.0 * math.sqrt(rtol), 1e-6)
     return cand, absent, h
 
 
 def fit_joint(series_list, spec: CandidateSpec, individual: list[CaseFit], *, c00s, lumps,
-              onset, rtol: float = 1e-9, max_nfev: int = 60) -> CaseFit:
+              onset, rtol: float = 1e-9, max_nfev: int = 60,
+              options: dict | None = None) -> CaseFit:
     """The joint fit of one candidate to every replicate, started from the ``individual``
-    fits (shared parameters at their geometric mean, each onset at its own value)."""
-    built = [_candidate(s, spec, c00=c, n0=n, onset=onset, rtol=rtol)
+    fits (shared parameters at their geometric mean, each onset at its own value).
+    ``options``: validated solver options, as :func:`granmix.fit.fit` takes them."""
+    built = [_candidate(s, spec, c00=c, n0=n, onset=onset, rtol=rtol, options=options)
              for s, c, n in zip(series_list, c00s, lumps, strict=True)]
     objs = [Objective(s, cand, h) for s, (cand, _, h) in zip(series_list, built, strict=True)]
     cand0, absent, _ = built[0]
@@ -351,13 +355,18 @@ def series_lumps(series_list, c00=None, lump_size=None) -> tuple[list, list]:
 
 def fit_replicates(series_list, cases=None, *, c00: float | None = None,
                    lump_size: float | None = None, onset=None, rtol: float = 1e-9,
-                   progress: bool | None = None) -> ReplicateReport:
+                   progress: bool | None = None,
+                   options: dict | None = None) -> ReplicateReport:
     """Fit every candidate jointly to the replicates ``series_list`` (module docstring).
 
-    Parameters are those of :func:`granmix.fit.fit`; ``lump_size`` (or ``c00``) applies to
-    every series, else each series' metadata gives its own lump.
+    Parameters are those of :func:`granmix.fit.fit` (``options`` included: the solver
+    options of each case's method, for the single fits and the joint one); ``lump_size``
+    (or ``c00``) applies to every series, else each series' metadata gives its own lump.
     """
-    from . import default_candidates, default_onset, parse_onset
+    from ..solvers import validate_options
+    from . import OPTION_METHODS, default_candidates, default_onset, parse_onset
+
+    options = validate_options(OPTION_METHODS, options)
 
     if len(series_list) < 2:
         raise ParameterError("give two or more replicate series for a joint fit")
@@ -371,9 +380,11 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
     def fit_one(spec):
         n0s = [lump_particles(n) if spec.model == "discrete" else None for n in lumps]
         ind = [fit_spec(s, spec, warm[k], c00=c00s[k], lump_size=lumps[k], fit_c00=False,
-                        onset=onset, rtol=rtol) for k, s in enumerate(series_list)]
+                        onset=onset, rtol=rtol, options=options)
+               for k, s in enumerate(series_list)]
         individual[spec.label] = ind
-        return fit_joint(series_list, spec, ind, c00s=c00s, lumps=n0s, onset=onset, rtol=rtol)
+        return fit_joint(series_list, spec, ind, c00s=c00s, lumps=n0s, onset=onset, rtol=rtol,
+                         options=options)
 
     fits, failed = fit_each(specs, fit_one, desc="granmix fit (replicates)", progress=progress)
     baselines = exponential_baselines(pooled, onset)
@@ -390,8 +401,9 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
 def run(paths, *, quantity="S", time_column: str = "t", sigma_columns=None, cases=None,
         c00: float | None = None, lump_size: float | None = None, onset=None,
         objective: str = "linear", rtol: float = 1e-9, json_path=None,
-        progress: bool | None = None) -> ReplicateReport:
-    """Read the replicate series ``paths``, fit them jointly, write the JSON if asked."""
+        progress: bool | None = None, options: dict | None = None) -> ReplicateReport:
+    """Read the replicate series ``paths``, fit them jointly, write the JSON if asked
+    (``options``: solver options, ``--option``)."""
     from .. import io
     from .data import read_series
 
@@ -400,7 +412,7 @@ def run(paths, *, quantity="S", time_column: str = "t", sigma_columns=None, case
     series = [read_series(p, quantity, time_column=time_column, sigma_columns=sigma_columns,
                           objective=objective) for p in paths]
     report = fit_replicates(series, cases, c00=c00, lump_size=lump_size, onset=onset,
-                            rtol=rtol, progress=progress)
+                            rtol=rtol, progress=progress, options=options)
     if c00 is None and lump_size is None and any(not s.metadata.get("lump_size")
                                                  for s in series):
         report.user_warnings.append("a series without metadata and no --c00 or --lump-size: "
