@@ -9,7 +9,6 @@ import pytest
 
 from granmix.cli import main
 from granmix.errors import ParameterError
-from granmix.fit import fit
 from granmix.fit.data import series_from_arrays
 from granmix.fit.discrete_case import (
     CandidateSpec,
@@ -120,50 +119,15 @@ def test_cli_ranks_discrete_and_moment_cases_together(tmp_path):
     assert d["best"]["label"] == "d1:0"
 
 
-def _lump400(nu, lam, quantities=("S",), seed=None, t_max=None):
-    """Discrete-model data at a lump of 400 with the noise of a 400-tracer drum run."""
-    from granmix.fit.synthetic import DRUM_NOISE, ar1_noise
-
-    t = np.linspace(0.0, t_max or 60.0, 200)
-    S, scale, _ = reference(nu, lam, 400, t)
-    values = {"S": S, "scale": scale}
-    sig = DRUM_NOISE["sigma"]
-    rng = np.random.default_rng(seed)
-    noisy = {}
-    for q in quantities:
-        z = values[q] if seed is None else values[q] + sig[q] * ar1_noise(rng, t.size,
-                                                                          DRUM_NOISE["rho"])
-        noisy[q] = z
-    return series_from_arrays(t, noisy, {q: np.full(t.size, sig[q]) for q in quantities})
-
-
-NU0_VALLEY = pytest.mark.xfail(strict=False, reason=(
-    "measured: nu = 0 at a lump of 400 is recovered only to 2-7 % (chi2 0.09-0.8 at the "
-    "fit's optimum: the (tau, alpha, beta_eff) valley and the fit grid's section error)"))
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("nu,lam", [pytest.param(0.0, 0.0, marks=NU0_VALLEY),
-                                    pytest.param(0.0, 1.0, marks=NU0_VALLEY),
-                                    (1.0, 0.0), (1.0, 1.0)])
+@pytest.mark.parametrize("nu,lam", [(1.0, 0.0), (1.0, 1.0)])
 def test_lump_400_noise_free_recovery(nu, lam):
-    s = _lump400(nu, lam, ("S", "scale"))
+    """ν = 1 at a lump of 400: recovered to 1e-4 on the fit's own grid (ν = 0 needs the
+    reference grid: tests/test_fit_discrete_checks.py)."""
+    from granmix.fit.discrete_checks import discrete_series
+
+    s = discrete_series(nu, lam, t=np.linspace(0.0, 60.0, 200))
     f = fit_discrete_case(s, nu, lam, n0=400, onset=0.0,
                           start={"tau": 1.5, "alpha": 5.0, "beta_eff": 0.1})
-    tol = 1e-4
     for name, v in TRUTH.items():
-        assert f.params[name].value == pytest.approx(v, rel=tol), name
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("nu,lam", [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)])
-def test_lump_400_discrete_data_rank_the_discrete_case_first(nu, lam):
-    wins = 0
-    for seed in range(3):
-        s = _lump400(nu, lam, ("S", "scale"), seed=seed)
-        r = fit(s, [CandidateSpec("moments", nu, lam), CandidateSpec("discrete", nu, lam)],
-                lump_size=400, onset=0.0, progress=False)
-        by = {c.label: c.criteria.aic for c in r.cases}
-        d_label = "d" + r.cases[0].label
-        wins += by[d_label] < by[r.cases[0].label]
-    assert wins == 3
+        assert f.params[name].value == pytest.approx(v, rel=1e-4), name

@@ -142,7 +142,13 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     FitReport
     """
     from ..solvers import validate_options
-    from .discrete_case import exponential_baselines, fit_each, fit_spec, parse_candidates
+    from .discrete_case import (
+        exponential_baselines,
+        fit_each,
+        fit_settings,
+        fit_spec,
+        parse_candidates,
+    )
 
     cases = default_candidates(series) if cases is None else parse_candidates(cases)
     if c00 is None and lump_size is None:  # a series of granmix particles knows its lump
@@ -155,6 +161,8 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
     options = validate_options(OPTION_METHODS, options)
+    if any(spec.model == "discrete" for spec in cases):
+        fit_settings(options)  # refuse a discrete option a fit cannot use, before any work
     moment_fits: dict = {}  # the warm starts of the discrete cases
     fits, failed = fit_each(cases, lambda spec: fit_spec(
         series, spec, moment_fits, c00=c00, lump_size=lump, fit_c00=fit_c00, onset=onset,

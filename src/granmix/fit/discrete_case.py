@@ -85,10 +85,10 @@ FIT_OPTIONS = ("mode", "exact_max", "sections_per_doubling", "rtol", "atol", "ma
 BASELINE_COLUMNS = ("frac_single_random", "mean_cluster_size_random", "mean_cluster_size")
 #: α and β_eff tried beside the warm start (their ratio to it).
 START_FACTORS = ((1.0, 1.0), (0.1, 1.0), (1.0, 0.1))
-#: The starts that do not lean on the moment fit: τ (times the last measured time) and a
-#: grid of α and β_eff, tried at the warm start's τ too. A moment fit at a degenerate
-#: optimum (β_eff → 0 where the moment model cannot follow the data) is no guide: d0:1 on
-#: lump-400 data stopped at χ²/dof = 19 from such a start.
+#: The starts that do not lean on the moment fit: a grid of α and β_eff, at the warm
+#: start's τ and at τ of :data:`GENERIC_TAU` (times the last measured time). A moment fit
+#: at a degenerate optimum (β_eff → 0 where the moment model cannot follow the data) is no
+#: guide: d0:1 on lump-400 data stopped at χ²/dof = 19 from such a start.
 GENERIC_TAU = (0.1,)
 GENERIC_ALPHA = (1.0, 10.0, 100.0)
 GENERIC_BETA = (1e-3, 1e-2, 1e-1)

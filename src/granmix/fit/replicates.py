@@ -230,12 +230,20 @@ def _joint_casefit(pooled, spec, joint, res, lo, absent, series_list, obj0) -> C
                   residuals=split(pooled, r), gof=gof, warnings=warnings,
                   success=bool(res.success), message=str(res.message),
                   nfev=sum(o.nfev for o in joint.objectives), starts=1,
-                  model_kind=spec.model, name=spec.label)
+                  model_kind=spec.model, name=spec.label,
+                  solver_options=_solver_options(obj0.candidate))
     fit.tail = [{"quantity": q, "window": None, "note_pooled": "no tail check of pooled "
                  "replicates"} for q in pooled.quantities]
     fit.onsets = {names[int(n[3:])]: float(x[j]) for j, n in enumerate(joint.free)
                   if n.startswith("t0:")}
     return fit
+
+
+def _solver_options(cand) -> dict:
+    """The solver options a candidate's predictions use (as the single fits report them)."""
+    if "settings" in cand.extra:  # a discrete candidate: its grid and integration
+        return {k: v for k, v in cand.extra["settings"].items() if v is not None}
+    return dict(cand.extra.get("options", {}))
 
 
 @dataclass
@@ -367,11 +375,12 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
     from . import OPTION_METHODS, default_candidates, default_onset, parse_onset
 
     options = validate_options(OPTION_METHODS, options)
-
     if len(series_list) < 2:
         raise ParameterError("give two or more replicate series for a joint fit")
     pooled = pooled_series(series_list)
     specs = default_candidates(pooled) if cases is None else parse_candidates(cases)
+    if any(spec.model == "discrete" for spec in specs):
+        fit_settings(options)  # refuse a discrete option a fit cannot use, before any work
     onset = default_onset(pooled) if onset is None else parse_onset(onset)
     lumps, c00s = series_lumps(series_list, c00, lump_size)
     individual: dict = {}

@@ -1,0 +1,109 @@
+r"""Checks of the discrete candidates on data of the discrete model itself.
+
+:func:`discrete_series` makes the measured series of a lump of :math:`n_0` tracers from the
+particle-resolved model (:mod:`granmix.solvers.discrete`, the integer form of Eqs. 3-4 and
+9 of McCoy & Madras 2005) on a grid four times finer than the fit's (32 section pivots per
+doubling, rtol 1e-8), with the drum noise of :data:`granmix.fit.synthetic.DRUM_NOISE` or
+none. :func:`moment_gap` says how far the moment model of the same (ν, λ) is from those
+data without noise, in units of the noise: the χ² of its best fit to the noise-free
+series. Where that gap is well above the few units of χ² by which noise moves a fit, the
+ranking of :func:`ranking_study` should put the discrete case first; where it is not, the
+two models do not differ by more than the noise and no ranking can tell them apart.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .data import series_from_arrays
+from .finite_batch import TIMES, TRUTH, with_noise
+from .synthetic import DRUM_NOISE
+
+#: The reference grid of the generated data (four times the fit's section density).
+REFERENCE = {"sections_per_doubling": 32, "rtol": 1e-8}
+
+
+def discrete_values(nu: float, lam: float, n0: int, t, truth=None, reference=None) -> dict:
+    """S and scale (:math:`C^{avg}/C^{avg}_0`) of the discrete model at times ``t``.
+
+    ``reference``: the discrete solver's options (default :data:`REFERENCE`; full mode,
+    every integer size, for lumps of 50 or fewer).
+    """
+    from ..model import MixingModel
+    from ..solvers import solve
+
+    truth = dict(TRUTH if truth is None else truth)
+    m = MixingModel(alpha=truth["alpha"], beta=truth["beta_eff"], daughters=2, nu=nu,
+                    lam=lam, c00=1.0 / n0, c10=1.0)
+    opts = dict(REFERENCE if reference is None else reference)
+    if reference is None and n0 <= 50:
+        opts = {"mode": "full", "rtol": REFERENCE["rtol"]}
+    r = solve(m, np.asarray(t, dtype=float) / truth["tau"], method="discrete", **opts)
+    if r.theta.size != np.size(t):
+        raise RuntimeError(f"the discrete solver stopped early: {r.message}")
+    return {"S": np.asarray(r.extra["S_free"]), "scale": np.asarray(r.C1 / r.C0 / n0)}
+
+
+def discrete_series(nu: float, lam: float, *, n0: int = 400, t=None, quantities=("S", "scale"),
+                    seed=None, truth=None, reference=None, noise: dict | None = None):
+    """A series of the discrete model with the σ columns of ``noise`` (default drum noise).
+
+    ``seed=None``: no noise added (the σ are still the series' columns).
+    """
+    noise = DRUM_NOISE if noise is None else noise
+    t = TIMES if t is None else np.asarray(t, dtype=float)
+    exact = discrete_values(nu, lam, n0, t, truth, reference)
+    values, sig = with_noise({q: exact[q] for q in quantities}, noise,
+                             None if seed is None else np.random.default_rng([int(seed), 11]))
+    return series_from_arrays(t, values, sig, objective="linear",
+                              source=f"discrete {nu:g}:{lam:g} n0={n0} seed {seed}")
+
+
+def moment_gap(nu: float, lam: float, *, n0: int = 400, t=None, quantities=("S", "scale"),
+               reference=None) -> dict:
+    """χ² of the best moment fit and of the discrete fit to the noise-free discrete data.
+
+    Returns ``{"moments": χ², "discrete": χ², "k": parameters of the moment case}``: the
+    moment model differs from the discrete one by more than the noise where its χ² is well
+    above its spread under noise (a few units).
+    """
+    from .finite_batch import fit_both
+
+    s = discrete_series(nu, lam, n0=n0, t=t, quantities=quantities, reference=reference)
+    fits = fit_both(s, nu, lam, n0)
+    return {m: float(f.gof["chi2"]) for m, f in fits.items()} | {
+        "k": len(fits["moments"].params)}
+
+
+def ranking_study(nu: float, lam: float, *, trials: int = 50, n0: int = 400, t=None,
+                  quantities=("S", "scale"), seed: int = 0,
+                  progress: bool | None = None) -> dict:
+    """How often noisy discrete data rank the discrete case ahead of the moment case.
+
+    Each trial is :func:`discrete_series` (seed ``seed + k``) fitted with both models of the
+    generating (ν, λ) (:func:`~granmix.fit.finite_batch.fit_both`, onset fixed at 0).
+
+    Returns
+    -------
+    dict
+        ``wins`` (trials with the discrete AIC lower), ``trials``, ``delta_aic`` (moment
+        minus discrete, per trial), ``chi2_dof_discrete`` (per trial), ``cpu_seconds``.
+    """
+    from tqdm.auto import tqdm
+
+    from .finite_batch import fit_both
+
+    cpu0 = time.process_time()
+    delta, chi2 = [], []
+    bar = tqdm(range(trials), desc=f"ranking {nu:g}:{lam:g}", leave=False,
+               disable=None if progress is None else not progress)
+    for k in bar:
+        s = discrete_series(nu, lam, n0=n0, t=t, quantities=quantities, seed=seed + k)
+        fits = fit_both(s, nu, lam, n0)
+        delta.append(float(fits["moments"].criteria.aic - fits["discrete"].criteria.aic))
+        chi2.append(float(fits["discrete"].gof["chi2_dof"]))
+    return {"wins": int(np.sum(np.asarray(delta) > 0)), "trials": trials,
+            "delta_aic": delta, "chi2_dof_discrete": chi2,
+            "cpu_seconds": time.process_time() - cpu0}
