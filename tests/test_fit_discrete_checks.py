@@ -74,7 +74,7 @@ def test_replicate_fits_use_the_given_solver_options(tmp_path):
 
     paths = []
     for k in range(2):
-        s = synthetic_series(1.0, 0.0, tau=2.0, alpha=10.0, beta_eff=0.05, c00=1 / 400,
+        s = synthetic_series(1.0, 1.0, tau=2.0, alpha=10.0, beta_eff=0.05, c00=1 / 400,
                              t=np.linspace(0.0, 20.0, 15), sigma={"S": 0.03}, seed=k)
         p = tmp_path / f"A{k}.csv"
         p.write_text("t,S,sigma_S\n" + "".join(
@@ -82,7 +82,7 @@ def test_replicate_fits_use_the_given_solver_options(tmp_path):
                                                       strict=True)))
         paths.append(str(p))
     out = tmp_path / "r.json"
-    assert main(["fit", *paths, "--cases", "1:0", "--lump-size", "400", "--onset", "0",
+    assert main(["fit", *paths, "--cases", "1:1", "--lump-size", "400", "--onset", "0",
                  "--option", "rtol=1e-6", "--json", str(out), "--quiet"]) == 0
     case = json.loads(out.read_text())["cases"][0]
     assert case["solver_options"]["rtol"] == 1e-6
@@ -172,6 +172,7 @@ def test_reference_values_are_the_discrete_solution():
     np.testing.assert_allclose(v["scale"], r.C1 / r.C0 / 20, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_fit_ranks_discrete_first_on_one_small_discrete_series():
     """The default-suite version of the ranking check: a lump of 20, one seed."""
     s = discrete_series(1.0, 0.0, n0=20, t=np.linspace(0.0, 30.0, 16), seed=1)

@@ -79,11 +79,12 @@ def moment_gap(nu: float, lam: float, *, n0: int = 400, t=None, quantities=("S",
 
 def ranking_study(nu: float, lam: float, *, trials: int = 50, n0: int = 400, t=None,
                   quantities=("S", "scale"), seed: int = 0,
-                  progress: bool | None = None) -> dict:
+                  progress: bool | None = None, record=None) -> dict:
     """How often noisy discrete data rank the discrete case ahead of the moment case.
 
     Each trial is :func:`discrete_series` (seed ``seed + k``) fitted with both models of the
     generating (ν, λ) (:func:`~granmix.fit.finite_batch.fit_both`, onset fixed at 0).
+    ``record``: a file to which each trial is appended as one JSON line.
 
     Returns
     -------
@@ -91,6 +92,8 @@ def ranking_study(nu: float, lam: float, *, trials: int = 50, n0: int = 400, t=N
         ``wins`` (trials with the discrete AIC lower), ``trials``, ``delta_aic`` (moment
         minus discrete, per trial), ``chi2_dof_discrete`` (per trial), ``cpu_seconds``.
     """
+    import json
+
     from tqdm.auto import tqdm
 
     from .finite_batch import fit_both
@@ -104,6 +107,39 @@ def ranking_study(nu: float, lam: float, *, trials: int = 50, n0: int = 400, t=N
         fits = fit_both(s, nu, lam, n0)
         delta.append(float(fits["moments"].criteria.aic - fits["discrete"].criteria.aic))
         chi2.append(float(fits["discrete"].gof["chi2_dof"]))
+        if record is not None:
+            with open(record, "a") as fh:
+                fh.write(json.dumps({"seed": seed + k, "delta_aic": delta[-1],
+                                     "chi2_dof_discrete": chi2[-1],
+                                     "chi2_dof_moments": float(
+                                         fits["moments"].gof["chi2_dof"])}) + "\n")
     return {"wins": int(np.sum(np.asarray(delta) > 0)), "trials": trials,
             "delta_aic": delta, "chi2_dof_discrete": chi2,
             "cpu_seconds": time.process_time() - cpu0}
+
+
+def main(argv=None) -> int:
+    """``python -m granmix.fit.discrete_checks NU:LAM --trials N --seed K --record F``:
+    :func:`ranking_study` of one case, each trial appended to F, the gap printed first."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m granmix.fit.discrete_checks")
+    p.add_argument("case")
+    p.add_argument("--trials", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quantity", default="S,scale")
+    p.add_argument("--record", default=None)
+    p.add_argument("--gap", action="store_true", help="print moment_gap first")
+    args = p.parse_args(argv)
+    nu, lam = (float(v) for v in args.case.split(":"))
+    q = tuple(args.quantity.split(","))
+    if args.gap:
+        print("gap", moment_gap(nu, lam, quantities=q), flush=True)
+    r = ranking_study(nu, lam, trials=args.trials, seed=args.seed, quantities=q,
+                      progress=True, record=args.record)
+    print(args.case, r["wins"], r["trials"], max(r["chi2_dof_discrete"]), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
