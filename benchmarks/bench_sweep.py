@@ -81,12 +81,35 @@ def bench_batch_vs_loop():
     for rtol in BATCH_RTOLS:
         t = median_time(lambda rtol=rtol: solve_batch(models, theta, rtol=rtol), 3)
         batch[rtol] = (t.wall / n, t.cpu / n, accuracy(t.result["C1"].values[idx], ref),
-                       float(t.result["steps"].mean()))
+                       float(t.result["steps"].mean()), float(t.result["rejected_steps"].mean()))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    equal = max((r for r, (*_, acc, _s) in batch.items()
+    equal = max((r for r, (*_, acc, _s, _r) in batch.items()
                  if acc[0] <= loop_acc[0] and acc[1] <= loop_acc[1]), default=None)
     return {"loop": (loop.wall / n_loop, loop.cpu / n_loop, loop_acc), "batch": batch,
             "equal": equal, "first": first, "n_loop": n_loop, "n_ref": idx.size}
+
+
+def nu0_models(n, seed=0):
+    """Random ν = 0 points (λ ∈ {0, 1}) over the ranges of :func:`nu1_models`."""
+    return [m.with_(nu=0.0) for m in nu1_models(n, seed)]
+
+
+def bench_closed_forms():
+    """The ν = 0 closed forms over a batch against a loop of scalar closed-form solves.
+
+    The batch (``solve_batch``, no C2) gives the grid rows and every measure; the loop only
+    the rows (``granmix.solve(method="analytic", second_moment=False)``), so the ratio is a
+    lower bound of what the batch saves against a loop that also found the measures."""
+    n, n_loop = 10_000, int(os.environ.get("GRANMIX_BENCH_LOOP", 10_000)) // 4 or 1
+    models = nu0_models(n)
+    theta = np.concatenate([[0.0], np.geomspace(1e-4, THETA_MAX, 200)])
+    solve_batch(models[:2], theta, second_moment=False)
+    batch = median_time(lambda: solve_batch(models, theta, second_moment=False), 3)
+    loop = median_time(lambda: [granmix.solve(m, theta, method="analytic", second_moment=False)
+                                for m in models[:n_loop]], 1)
+    return {"batch": (batch.wall / n, batch.cpu / n), "loop": (loop.wall / n_loop,
+                                                                 loop.cpu / n_loop),
+            "n": n, "n_loop": n_loop}
 
 
 def four_case_axes(n):
@@ -139,20 +162,21 @@ def bench_workers():
 def _batch_table(b) -> list[str]:
     wall_loop, cpu_loop, (l_med, l_99) = b["loop"]
     rows = ["| | wall per point | CPU per point | ratio (wall, CPU) | C1 error (median) | "
-            "C1 error (99 %) | steps per point (mean) |",
+            "C1 error (99 %) | steps per point (mean, of them rejected) |",
             "|---|---|---|---|---|---|---|",
             f"| loop of solve_ivp (LSODA, rtol 1e-8) | {wall_loop * 1e3:.3f} ms | "
             f"{cpu_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | {l_99:.1e} | |"]
-    for rtol, (wall, cpu, (med, q99), steps) in b["batch"].items():
+    for rtol, (wall, cpu, (med, q99), steps, rejected) in b["batch"].items():
         mark = " (equal accuracy)" if rtol == b["equal"] else ""
         rows.append(f"| solve_batch (rtol {rtol:g}){mark} | {wall * 1e3:.4f} ms | "
                     f"{cpu * 1e3:.4f} ms | {wall_loop / wall:.0f}×, {cpu_loop / cpu:.0f}× | "
-                    f"{med:.1e} | {q99:.1e} | {steps:.0f} |")
+                    f"{med:.1e} | {q99:.1e} | {steps:.0f} ({rejected:.0f}) |")
     return rows
 
 
 def main() -> str:
     b = bench_batch_vs_loop()
+    closed = bench_closed_forms()
     total, cpu_total, points, status = bench_map()
     workers = bench_workers()
     full = total / points * 1e6
@@ -178,6 +202,13 @@ def main() -> str:
         "",
         f"First call (compilation, or loading numba's on-disk cache): {b['first']:.1f} s, not "
         "included above.",
+        "",
+        f"**ν = 0 closed forms over a batch** ({closed['n']} random ν = 0 points, θ to 1e4 on "
+        "201 points, rows and every measure) against a loop of scalar closed-form solves "
+        f"(rows only, {closed['n_loop']} of the points): "
+        f"{closed['batch'][1] * 1e3:.4f} ms against {closed['loop'][1] * 1e3:.3f} ms of CPU "
+        f"per point, {closed['loop'][1] / closed['batch'][1]:.0f}× (wall "
+        f"{closed['loop'][0] / closed['batch'][0]:.0f}×).",
         "",
         f"**Four-case map**: {points} points (α, β, N, C0_0; each of the four integer (ν, λ) "
         "cases) on local processes, 2 workers, chunks of 2048: "

@@ -51,6 +51,9 @@ from .data import OBJECTIVES, QUANTITIES, MeasuredSeries, read_series, series_fr
 from .report import FitReport
 from .tail import tail_comparison
 
+#: The methods whose options ``--option`` may set: the moment cases' and the discrete
+#: candidates' (:data:`~granmix.fit.discrete_case.FIT_OPTIONS`).
+OPTION_METHODS = ("analytic", "moments", "qmom", "discrete")
 #: C0_0 used when neither c00 nor lump_size is given (the paper's 1e-4).
 DEFAULT_C00 = 1e-4
 
@@ -130,6 +133,7 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
         tqdm progress bar on stderr (None: only on a terminal).
     options : dict, optional
         Solver options, checked against the declarations of the methods the cases use
+        (:data:`OPTION_METHODS`)
         (:func:`~granmix.solvers.validate_options`); each case's method takes those it
         declares, over the fit's own (``rtol`` included).
 
@@ -138,7 +142,13 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     FitReport
     """
     from ..solvers import validate_options
-    from .discrete_case import exponential_baselines, fit_each, fit_spec, parse_candidates
+    from .discrete_case import (
+        exponential_baselines,
+        fit_each,
+        fit_settings,
+        fit_spec,
+        parse_candidates,
+    )
 
     cases = default_candidates(series) if cases is None else parse_candidates(cases)
     if c00 is None and lump_size is None:  # a series of granmix particles knows its lump
@@ -150,7 +160,9 @@ def fit(series: MeasuredSeries, cases=None, *, c00: float | None = None,
     rtol = check_real("rtol", rtol, minimum=0.0, strict=True)
     if not rtol < 1e-3:
         raise ParameterError(f"rtol must be below 1e-3, got {rtol:g}")
-    options = validate_options("auto", options)
+    options = validate_options(OPTION_METHODS, options)
+    if any(spec.model == "discrete" for spec in cases):
+        fit_settings(options)  # refuse a discrete option a fit cannot use, before any work
     moment_fits: dict = {}  # the warm starts of the discrete cases
     fits, failed = fit_each(cases, lambda spec: fit_spec(
         series, spec, moment_fits, c00=c00, lump_size=lump, fit_c00=fit_c00, onset=onset,

@@ -9,6 +9,12 @@ computed only in a step that holds a grid point, an event or a maximum; the high
 takes about a third of the right-hand-side evaluations of a 5(4) pair at the tolerances used
 here (benchmarks/bench_sweep.py).
 
+The right-hand side and the stage are inlined into their callers (``inline="always"``,
+numba's own inlining): called, the right-hand side cost more than the stage's arithmetic,
+and a point took 1.4x the CPU time (BENCHMARKS.md); inlining six more small functions
+gained 2 % for twice the compile time. Inlining changes no rounding
+(no fast-math flags): the results are the same to the last bit as without it.
+
 The error of a step is measured against ``tol`` in absolute terms on the log variables, which
 is ``tol`` relative on :math:`C^{(0)}` and :math:`C^{(1)}` (for λ = 0, :math:`\ln C^{(1)}`
 changes by :math:`dI` to first order).
@@ -30,13 +36,13 @@ import math
 
 import numpy as np
 from numba import njit, prange
-from scipy.integrate._ivp import dop853_coefficients as _dop
 
+from . import _dop853_tableau as _dop
 from .batch import LOG_OVERFLOW
 
-# Dormand-Prince 8(5,3) (scipy.integrate.DOP853): the twelve stages of a step, its 5th- and
-# 3rd-order error estimates, and the three extra stages and weights of the 7th-order dense
-# output. scipy's own coefficient table, so that the two integrators cannot drift apart.
+# Dormand-Prince 8(5,3) (Hairer's DOP853, as in scipy.integrate.DOP853): the twelve stages of
+# a step, its 5th- and 3rd-order error estimates, and the three extra stages and weights of
+# the 7th-order dense output (granmix.solvers._dop853_tableau).
 _A = np.ascontiguousarray(_dop.A)
 _B = np.ascontiguousarray(_dop.B)
 _E3 = np.ascontiguousarray(_dop.E3)
@@ -55,11 +61,11 @@ N_PARAMS = 10
 MODE_CONSTANT, MODE_LINEAR, MODE_UNIT, MODE_DISPERSING, MODE_SATURATING = range(5)
 
 #: Per-point results: horizon, mixing time, ln C0 and θ at its largest interior maximum,
-#: dispersal time, last θ integrated, status, steps, ln C0 and ln C1 at the end (just before
-#: a dispersal) and at a tenth of the end.
+#: dispersal time, last θ integrated, status, steps (attempted), ln C0 and ln C1 at the end
+#: (just before a dispersal) and at a tenth of the end, steps rejected.
 (R_HORIZON, R_MIXING, R_LOG_C0_MAX, R_THETA_C0_MAX, R_DISPERSAL, R_THETA_END, R_STATUS,
- R_STEPS, R_LC0_END, R_LC1_END, R_LC0_TENTH, R_LC1_TENTH) = range(12)
-N_RESULTS = 12
+ R_STEPS, R_LC0_END, R_LC1_END, R_LC0_TENTH, R_LC1_TENTH, R_REJECTED) = range(13)
+N_RESULTS = 13
 #: Status codes: covered the grid, dispersed, overflowed (C0 > 1e300), step budget spent.
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
 
@@ -105,7 +111,7 @@ def _rhs(p, s0, s1, out):
     out[0], out[1] = _rates(p, s0, s1)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rates(p, s0, s1):
     """Eqs. 23-24 (with 26-27) in the log variables: d ln C0/dθ = b C^(ν)/C0 - a C0, and
     d ln C1/dθ = a_t C1_0 - d_t - a_t C1 for λ = 1, dI/dθ = C0 for λ = 0. Two exponentials
@@ -133,7 +139,7 @@ def _fast_rate(p, y):
     return p[P_B] * math.exp(log_mass_of_state(p, y[1]) - y[0]) + p[P_A] * c0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _stage(p, y, K, h, s):
     """K[s] = f(y + h Σ_{j<s} A[s, j] K[j]), the stage s of a step."""
     a0 = 0.0
@@ -419,7 +425,7 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
     K[0, 0], K[0, 1] = _rates(p, y[0], y[1])
     scale = max(abs(K[0, 0]), abs(K[0, 1]), 1e-300)
     h = min(t_end, 1e-2 * tol ** 0.125 / scale) if t_end > 0 else 0.0
-    steps = 0
+    steps = rejections = 0
     rejected = False
     while t < t_end:
         if steps >= max_steps:
@@ -433,6 +439,7 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
         if not err <= 1.0:  # too large, or not finite
             h *= max(0.2, 0.9 * err ** -0.125) if math.isfinite(err) else 0.2
             rejected = True
+            rejections += 1
             continue
         k_out, t, stop = _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0,
                                  log_c1, tmp, work)
@@ -444,6 +451,7 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
         h *= min(grow, 1.0) if rejected else grow
         rejected = False
     _finish(p, y, t, steps, k_out, log_c0, log_c1, res)
+    res[R_REJECTED] = rejections
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
