@@ -229,12 +229,13 @@ def test_lane_delivers_only_the_newest_result():
         lane.close()
 
 
-def test_a_newer_request_stops_a_qmom_solve_inside_the_solver():
-    """QMOM runs in the lane's thread (a process start would cost more than its 300 ms
-    target); a newer request stops it where it is, inside the solve, and the newer result
-    is delivered."""
+@pytest.mark.parametrize("state", [ExploreState(lam=2 / 3, points=2000),
+                                   ExploreState(nu=1.0, points=2000)], ids=["qmom", "moments"])
+def test_a_newer_request_stops_a_solve_inside_the_solver(state):
+    """QMOM and the moment ODEs run in the lane's thread (a process start would cost more
+    than their targets); a newer request stops a solve where it is, inside the solver, and
+    the newer result is delivered."""
     got, stopped, started = [], [], threading.Event()
-    state = ExploreState(lam=2 / 3, points=2000)
 
     def qmom_until_stopped():
         started.set()
