@@ -217,7 +217,10 @@ def coverage_of_generating_case(case, trials, seed0=1000):
 
 #: Measured with the current method (seeds 1000-1199, drum noise at 400; the noise's lag-1
 #: corrected for the fit, :func:`granmix.fit.uncertainty.noise_lag1`, t quantiles, profile
-#: ends to 2 % of the threshold): see the README's fit section for the counts.
+#: ends to 2 % of the threshold), tau in every trial and the others where identified:
+#: 0:0 tau 186/200, alpha 146/155, beta_eff 145/151; 0:1 185/200, 182/198, 187/200 (it
+#: failed before: 181/200, 179/198); 1:0 188/200, 187/200, 187/200; 1:1 196/200, 194/200,
+#: 196/200. All pass the binomial test at the 1 % level (smallest p = 0.041, 0:1's alpha).
 @pytest.mark.slow
 @pytest.mark.parametrize("case", gf.DEFAULT_CASES)
 def test_coverage_200_trials_binomial(case):
