@@ -1,8 +1,9 @@
 """The discrete solver's defaults against independent references (issue 17, "right by default").
 
 * the fully discrete mode (one class per integer size, integrated to rtol 1e-9) for the four
-  integer cases at initial size 100, and at 1000 a converged sectional solve (64 sections
-  per doubling, checked against 32);
+  integer cases at initial size 100, and at 1000 the sectional solve at the default's
+  density with rtol 1e-9 plus the error bound from the observed convergence of three
+  densities;
 * a converged sectional solve (64 sections per doubling, checked against 32) at
   C^avg_0 = 10^4 (Figure 5);
 * the exact moments of pure random binary breakage, from the series solution of the
@@ -73,22 +74,35 @@ def test_default_meets_the_accuracy_against_the_full_mode(nu, lam):
     assert r.counters["error_estimate"] <= 1e-3
 
 
+def extrapolated_error(model, theta, density):
+    """The error of a sectional solve at ``density`` sections per doubling (rtol 1e-9), from
+    the observed convergence: with d1 = |f(density/4) - f(density/2)| and
+    d2 = |f(density/2) - f(density)| (largest relative differences of C0, C1, C2) falling
+    geometrically by q = d1/d2 >= 2 per doubling, the error left at ``density`` is at most
+    d2/(q - 1). Returns (that bound, the solve at ``density``)."""
+    f = [solve(model, theta, method="discrete", sections_per_doubling=s, rtol=1e-9,
+               atol=1e-13) for s in (density // 4, density // 2, density)]
+    d1, d2 = largest_error(f[0], f[1]), largest_error(f[1], f[2])
+    q = d1 / d2
+    assert q >= 2.0, (d1, d2)
+    return d2 / (q - 1.0), f[2]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("nu,lam", [(1.0, 1.0), (1.0, 0.0), (0.0, 0.0), (0.0, 1.0)])
 def test_default_meets_the_accuracy_at_1000_particles(nu, lam):
     """At 1000 particles the full mode (4000 classes and more, a dense Jacobian) takes hours:
-    the reference is a sectional solve at 64 sections per doubling and rtol 1e-9. Its
-    distance from 32 sections is below 5e-4 (3.0e-4 for ν = λ = 1), so at the observed second
-    order its own error is below 1.7e-4; the default must be within 8e-4 of it."""
+    the reference is the sectional solve at the default's own density with rtol 1e-9, and
+    its error bound from the observed convergence of three densities
+    (:func:`extrapolated_error`). ν = 0, λ = 1 converges slowest (the default takes 128
+    sections per doubling there: 32 against 64 differ by 4e-3, 64 against 128 by 1.3e-3)."""
     m = MixingModel(nu=nu, lam=lam, c00=1.0 / 1000)
     theta = THETA[THETA <= 10.0]
-    ref = solve(m, theta, method="discrete", sections_per_doubling=64, rtol=1e-9, atol=1e-13)
-    half = solve(m, theta, method="discrete", sections_per_doubling=32, rtol=1e-9, atol=1e-13)
     r = solve(m, theta, method="discrete")
-    assert r.success and ref.success and ref.theta.size == theta.size
-    assert largest_error(half, ref) < 5e-4
-    assert largest_error(r, ref) < 8e-4
-    assert r.counters["error_estimate"] <= 1e-3
+    assert r.success and r.counters["error_estimate"] <= 1e-3
+    bound, ref = extrapolated_error(m, theta, r.settings["sections_per_doubling"])
+    assert ref.success and ref.theta.size == theta.size
+    assert largest_error(r, ref) + bound < 1e-3
 
 
 @pytest.mark.slow
