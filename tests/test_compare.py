@@ -156,11 +156,12 @@ def test_one_series_group_and_noise_columns_keep_the_sigma_columns():
 SCALE_FACTOR = 20.0
 
 
-def _trials(n_trials, ratio, seed0=0, noises=("replicates",)):
+def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0):
     """p_same over trials: two groups of 3 replicates, S and scale at 60 times, with the
     noise of a 400-tracer drum run (AR(1) lag-1 0.42; sigma columns S 0.063, scale 4e-4,
     the scale's true scatter SCALE_FACTOR times its column), tau differing by ``ratio``.
-    One column of p per noise source of compare."""
+    One column of p per noise source of compare; ``onset="fit"`` fits each series' onset
+    (compare then aligns the replicates on them before it measures their scatter)."""
     t = np.linspace(0.0, 4.0, 60)
     cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
     true = {"S": cols["S"], "scale": SCALE_FACTOR * cols["scale"]}
@@ -170,7 +171,7 @@ def _trials(n_trials, ratio, seed0=0, noises=("replicates",)):
     for k in range(n_trials):
         seed = seed0 + 100 * k
         a, b = group(0.005, seed, **kw), group(0.005 * ratio, seed + 50, **kw)
-        ps.append([compare({"a": a, "b": b}, "0:0", onset=0.0, n_boot=20, noise=noise,
+        ps.append([compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
                            progress=False).p_same for noise in noises])
     return np.array(ps)
 
@@ -193,6 +194,16 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent():
           + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else ""))
     # not fewer acceptances than a 95 % test allows at the 1 % level
     assert stats.binom.cdf(accept, len(ps), 0.95) > 0.01
+
+
+@pytest.mark.slow
+def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
+    from scipy import stats
+
+    ps = _trials(_n_trials(40), 1.0, onset="fit")[:, 0]
+    accept = int(np.sum(ps >= 0.05))
+    print(f"size, S and scale, onsets fitted: p >= 0.05 in {accept}/{ps.size}")
+    assert stats.binom.cdf(accept, ps.size, 0.95) > 0.01
 
 
 @pytest.mark.slow
