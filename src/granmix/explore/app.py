@@ -76,7 +76,7 @@ INLINE_METHODS = ("analytic",)
 #: Milliseconds a QMOM view must stay unchanged before its K + 1 error estimate runs.
 CHECK_DELAY_MS = 400
 #: Milliseconds the view must rest before the texts (status, export, address) follow it.
-TEXT_DELAY_MS = 120
+TEXT_DELAY_MS = 300
 _LOG_FORMAT = "return Number(Math.pow(10, tick).toPrecision(3)).toString()"
 _WIDTH = 360
 _QUANTITIES = tuple(compute.MEASURES)
