@@ -79,8 +79,8 @@ MAX_NFEV = 40
 #: The discrete solver's options a discrete fit takes (``--option``): its grid and its
 #: stiff integration; the others (``accuracy``, ``eigenmode``, ...) choose a grid by an
 #: error ladder, which a fit, solving at a fixed grid, does not use.
-FIT_OPTIONS = ("mode", "exact_max", "sections_per_doubling", "rtol", "atol", "max_steps",
-               "time_limit")
+FIT_OPTIONS = ("mode", "exact_max", "sections_per_doubling", "rtol", "atol", "integrator",
+               "max_steps", "time_limit")
 #: Columns of ``granmix particles`` that carry the random baseline.
 BASELINE_COLUMNS = ("frac_single_random", "mean_cluster_size_random", "mean_cluster_size")
 #: α and β_eff tried beside the warm start (their ratio to it).
@@ -189,8 +189,8 @@ def fit_settings(options: dict | None = None, rtol: float | None = None) -> dict
     discrete = validate_options("discrete", {k: v for k, v in given.items()
                                              if k in FIT_OPTIONS})
     out = {"mode": "sectional", "exact_max": EXACT_MAX, "sections_per_doubling": SECTIONS,
-           "rtol": RTOL if rtol is None else float(rtol), "atol": 1e-12, "max_steps": 200_000,
-           "time_limit": None}
+           "rtol": RTOL if rtol is None else float(rtol), "atol": 1e-12, "integrator": "BDF",
+           "max_steps": 200_000, "time_limit": None}
     out.update(discrete)
     return out
 
@@ -215,7 +215,8 @@ def predict_discrete(nu: float, lam: float, values: dict, t_eff: np.ndarray, qua
     spec = {k: cfg[k] for k in ("mode", "exact_max", "sections_per_doubling")}
     grid = make_grid(n0, max_size=auto_top(n0, 8 * n0, **spec), **spec)
     run = integrate(model, theta, grid, grow=spec, rtol=cfg["rtol"], atol=cfg["atol"],
-                    compiled=True, max_steps=cfg["max_steps"], time_limit=cfg["time_limit"])
+                    integrator=cfg["integrator"], compiled=True, max_steps=cfg["max_steps"],
+                    time_limit=cfg["time_limit"])
     n = run.theta.size
     if n == 0:
         raise ParameterError("the discrete solver returned no rows")
@@ -406,8 +407,8 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
     options : dict, optional
         The discrete solver's options of :data:`FIT_OPTIONS` (``--option``): the grid
         (``mode``, ``exact_max``, ``sections_per_doubling``) and the integration (``rtol``
-        overrides ``rtol``, ``atol``, ``max_steps``, ``time_limit``); options of the moment
-        solvers are ignored here (:func:`fit_settings`).
+        overrides ``rtol``, ``atol``, ``integrator``, ``max_steps``, ``time_limit``); options
+        of the moment solvers are ignored here (:func:`fit_settings`).
 
     Returns
     -------
