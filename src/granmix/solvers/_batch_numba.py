@@ -9,10 +9,11 @@ computed only in a step that holds a grid point, an event or a maximum; the high
 takes about a third of the right-hand-side evaluations of a 5(4) pair at the tolerances used
 here (benchmarks/bench_sweep.py).
 
-The right-hand side and the stage are inlined into their callers (``inline="always"``,
-numba's own inlining): called, the right-hand side cost more than the stage's arithmetic,
-and a point took 1.4x the CPU time (BENCHMARKS.md); inlining six more small functions
-gained 2 % for twice the compile time. Inlining changes no rounding
+The right-hand side, the stage, the step and the acceptance of a step are inlined into
+their callers (``inline="always"``, numba's own inlining): called, the right-hand side cost
+more than the stage's arithmetic, and a point took 1.45x the CPU time (BENCHMARKS.md).
+Inlining every small function gains 1.26x more but takes 6x the compile time (56 s of CPU
+on a cold cache). Inlining changes no rounding
 (no fast-math flags): the results are the same to the last bit as without it.
 
 The error of a step is measured against ``tol`` in absolute terms on the log variables, which
@@ -150,7 +151,7 @@ def _stage(p, y, K, h, s):
     K[s, 0], K[s, 1] = _rates(p, y[0] + h * a0, y[1] + h * a1)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _step(p, y, h, tol, K, ynew, tmp):
     """One DOP853 step of size h from y, with K[0] = f(y): the stages K[1..12] (K[12] is
     f(ynew)), ynew, and the error norm of scipy's DOP853 (its 5th- and 3rd-order estimates
@@ -326,7 +327,7 @@ def _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, 
     return k_out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, tmp, work):
     """Events and output of the accepted step [t, t + h] (ynew holds its end, K its stages).
 
