@@ -114,3 +114,14 @@ def test_mixing_time_inverts_the_closed_forms():
     t = float(ds["mixing_time"][1])
     assert float(analytic.cluster_number_integral(models[1], np.array([t]))[0]) == \
         pytest.approx(math.log(100), rel=1e-13)
+
+
+def test_second_moment_matches_the_scalar_solver_and_is_zero_after_dispersal():
+    # C2 has no closed form: the batch integrates its linear equation like the scalar solver
+    models = [granmix.MixingModel(lam=0, c10=0.8), granmix.MixingModel(lam=1)]
+    theta = granmix.theta_grid(1e3, 50, log=True, theta_min=1e-3)
+    ds = solve_batch(models, theta)
+    for p, m in enumerate(models):
+        ref = granmix.solve(m, theta, method="analytic").C2
+        np.testing.assert_allclose(ds["C2"].values[p], ref, rtol=1e-6, atol=1e-300)
+    assert int(ds["status"][0]) == 1 and ds["C2"].values[0][-1] == 0.0

@@ -238,6 +238,8 @@ def _closed_form_points(models, theta, target_S, second_moment, rtol) -> dict:
                 max(rtol, 2.3e-14))
             if values is not None:
                 c2[p, inside] = values
+                if math.isfinite(t_disp):  # no cluster mass left: C2 = 0, as C0 and C1
+                    c2[p, ~inside] = 0.0
         part["C2"] = c2
     return part
 
