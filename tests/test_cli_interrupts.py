@@ -3,13 +3,11 @@ it started gone (checked by PID), and no output (nor temporary file) left behind
 
 import os
 import signal
-import subprocess
-import sys
-import time
 
 import pytest
 
-psutil = pytest.importorskip("psutil")  # installed with the dask extra
+pytest.importorskip("psutil")  # installed with the dask extra
+from interrupt_helpers import check_clean_exit, interrupt, start, wait_for_workers  # noqa: E402
 
 #: The example data shipped with granmix (a particles series and drum dumps).
 EXAMPLES = os.path.join(os.path.dirname(__import__("granmix").__file__), "example_data")
@@ -39,40 +37,6 @@ WORKERS = {"kmc": 2, "map-processes": 2, "map-dask": 2, "map-serial": 0, "distri
            "fit": 0, "particles": 0, "paper": 0}
 
 
-def start(argv, cwd):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    return subprocess.Popen([sys.executable, "-m", "granmix", *argv], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def wait_for_workers(proc, n, timeout=60.0):
-    """PIDs of the command's worker processes once ``n`` are running (and the work started)."""
-    me = psutil.Process(proc.pid)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.communicate()
-        kids = [p.pid for p in me.children(recursive=True)]
-        if len(kids) >= n:
-            time.sleep(2.0)  # let the workers start computing
-            return [p.pid for p in me.children(recursive=True)]
-        time.sleep(0.1)
-    raise AssertionError("the command did not start its workers")
-
-
-def alive(pid, wait=1.0):
-    """Whether ``pid`` still runs after ``wait`` seconds (zombies count as ended)."""
-    deadline = time.monotonic() + wait
-    while True:
-        try:
-            p = psutil.Process(pid)
-            running = p.status() != psutil.STATUS_ZOMBIE
-        except psutil.NoSuchProcess:
-            return False
-        if not running or time.monotonic() > deadline:
-            return running and f"{pid}: {p.status()} {' '.join(p.cmdline())}"
-        time.sleep(0.05)
-
-
 #: Cases in the default suite (about 8 s each); the others run with GRANMIX_SLOW=1.
 DEFAULT = {("kmc", signal.SIGTERM), ("map-processes", signal.SIGINT)}
 #: Known failures: the map's own SIGTERM handler (which keeps a Zarr store resumable) unwinds
@@ -88,23 +52,7 @@ CASES = [pytest.param(name, sig, id=f"{name}-{sig.name}",
 @pytest.mark.parametrize(("name", "sig"), CASES)
 def test_interrupt_ends_workers_and_leaves_no_output(name, sig, tmp_path):
     proc = start(LONG_COMMANDS[name], tmp_path)
-    workers = wait_for_workers(proc, WORKERS[name])
-    if not WORKERS[name]:
-        time.sleep(3.0)
-    assert proc.poll() is None, "the command finished before the signal: make it longer"
-    sent = time.monotonic()
-    proc.send_signal(sig)
-    try:
-        out, err = proc.communicate(timeout=5.0)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        raise AssertionError(f"{name} did not exit within 5 s of {sig.name}") from None
-    assert time.monotonic() - sent < 5.0
-    assert proc.returncode == 128 + sig, err
-    lines = err.strip().splitlines()  # progress notes of the command, then one final line
-    assert lines and "interrupted" in lines[-1], err
-    assert all(line.startswith("granmix") for line in lines), err
-    assert "Traceback" not in err
-    survivors = [p for p in workers if alive(p)]
-    assert not survivors, f"worker processes {survivors} survived"
+    wait_for_workers(proc, WORKERS[name], settle=2.0 if WORKERS[name] else 5.0)
+    pids, took, err = interrupt(proc, sig, name)
+    check_clean_exit(proc, sig, pids, took, err)
     assert sorted(os.listdir(tmp_path)) == [], "output or temporary file left behind"

@@ -297,23 +297,39 @@ def test_solve_never_prints_nan_or_inf(argv, capsys):
     assert rows[-1][rows[0].index("polydispersity")] == ""  # an empty field: missing
 
 
-@pytest.mark.parametrize("kw", [
-    dict(alpha=6.95e6, beta=3e-6, daughters=11, lam=1.0, c00=2.79e-5, c10=1.61e-3),
-    dict(alpha=2.01e5, beta=2764.0, daughters=18, lam=0.0, c00=1.06e-3, c10=0.193),
-    pytest.param(dict(alpha=1.81e7, beta=61.1, daughters=12, lam=0.0, c00=3.09e-8, c10=1.49e-3),
-                 marks=pytest.mark.slow),
-    dict(alpha=1e7, beta=0.05, lam=0.0, c00=0.01, c10=0.01),  # Cavg_0 = 1: none after 0
+#: A log grid, and the linear grid of ``granmix solve --theta-max 1e4`` (steps of 100).
+HORIZON_GRIDS = {"log": np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 28)]),
+                 "linear": np.linspace(0.0, 1e4, 101)}
+
+
+@pytest.mark.parametrize("grid", list(HORIZON_GRIDS))
+@pytest.mark.parametrize("kw, exists", [
+    (dict(alpha=6.95e6, beta=3e-6, daughters=11, lam=1.0, c00=2.79e-5, c10=1.61e-3), True),
+    (dict(alpha=2.01e5, beta=2764.0, daughters=18, lam=0.0, c00=1.06e-3, c10=0.193), True),
+    pytest.param(dict(alpha=1.81e7, beta=61.1, daughters=12, lam=0.0, c00=3.09e-8,
+                      c10=1.49e-3), True, marks=pytest.mark.slow),
+    (dict(alpha=1e7, beta=0.05, lam=0.0, c00=0.01, c10=0.01), False),  # Cavg_0 = 1, rises
+    # Cavg_0 = 1, rises, then falls through one within the linear grid's first step: the
+    # code of the issue gave 0.0 against 26.03 and 14.88 (found by running that code again)
+    (dict(alpha=1000.0, beta=1.0, daughters=2, c00=0.03, c10=0.03), True),
+    (dict(alpha=224192.1584089584, beta=1.0000000000023026, daughters=34, lam=1.0,
+          q=5.051645133897426, c00=0.5, c10=0.5), True),
 ])
-def test_closed_forms_and_moment_odes_agree_on_the_horizon_at_extreme_alpha(kw):
+def test_closed_forms_and_moment_odes_agree_on_the_horizon_at_extreme_alpha(kw, exists, grid):
     """The issue found None against 0.0132, and 0.0 against 4.03, at extreme alpha: the
-    horizon (Cavg = 1) of the closed forms and of the moment ODEs, two solvers of one model."""
+    horizon (Cavg = 1) of the closed forms and of the moment ODEs, two solvers of one model,
+    must not depend on the grid the result is asked on."""
     m = MixingModel(**kw)
-    theta = np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 28)])
-    a = granmix.solve(m, theta, method="analytic")
+    theta = HORIZON_GRIDS[grid]
+    a = granmix.solve(m, theta, method="analytic", second_moment=False)
     b = granmix.solve(m, theta, method="moments")
-    assert (a.horizon is None) == (b.horizon is None) == (m.c00 == m.c10)
-    if a.horizon is not None:
+    assert (a.horizon is not None) == (b.horizon is not None) == exists, (a.horizon, b.horizon)
+    if exists:
         assert a.horizon == pytest.approx(b.horizon, rel=1e-6)
+        lo = a.horizon * (1 - 1e-6)  # Cavg >= 1 before the horizon, on a fine grid
+        fine = np.concatenate([[0.0], np.geomspace(1e-9 * lo, lo, 400)])
+        early = granmix.solve(m, fine, method="analytic", second_moment=False)
+        assert np.all(early.C1 >= early.C0 * (1 - 1e-9))
 
 
 def test_qmom_stop_without_a_sign_change_inside_the_step():
@@ -384,3 +400,82 @@ def test_map_outputs_for_every_axis_name(tmp_path, capsys):
             if not out:
                 assert stdout.splitlines()[0].split(",")[0] in ("N", "daughters", "q")
     assert {p.name for p in tmp_path.iterdir()} == {"m.csv", "m.nc", "m.png"}
+
+
+# --- the reproducers with the inputs that raised them ----------------------------------------
+# Each command below raised the named exception in the code the robustness issue was filed
+# against (commit 5f4c714, run again to find these inputs); each must now be one line, exit 2.
+@pytest.mark.parametrize("argv, needle", [
+    # KeyError ('O', 8) in distribution.write_netcdf: N beyond int64 became an object attribute
+    (["distribution", "-N", "99999999999999999999", "--c00", "0.1", "--theta-max", "1",
+      "--points", "3", "-o", "{tmp}/k.nc"], "daughters"),
+    # KeyError ('O', 8) in cli/map.py (the map's NetCDF), and ValueError for N beyond int32
+    (["map", "--axis", "alpha=1,2", "-N", "99999999999999999999", "--method", "moments",
+      "--scheduler", "serial", "--points", "12", "--theta-max", "100", "-o", "{tmp}/m.nc"],
+     "daughters"),
+    (["map", "--axis", "alpha=1,2", "-N", "3000000000", "--scheduler", "serial", "--points",
+      "12", "--theta-max", "100", "-o", "{tmp}/m.nc"], "daughters"),
+    # ValueError in plotting.sweep.plot_map: a figure name without a format, after the work
+    (["map", "--axis", "alpha=1,2", "--scheduler", "serial", "--points", "12", "--theta-max",
+      "100", "--plot", "{tmp}/m."], "unknown extension"),
+    (["map", "--axis", "alpha=1,2", "--axis", "beta=1,2", "--axis", "nu=0,1", "--scheduler",
+      "serial", "--plot", "{tmp}/m.png"], "one or two parameters"),
+    # ValueError in sweep._run_dask: a scheduler address without a port
+    (["map", "--axis", "alpha=1,2", "--points", "12", "--theta-max", "100", "--scheduler",
+      "tcp://"], "cannot reach the Dask scheduler"),
+    (["map", "--axis", "alpha=1,2", "--points", "12", "--theta-max", "100", "--scheduler",
+      "tcp://host:abc"], "cannot reach the Dask scheduler"),
+    # TypeError from distributed for a transport granmix does not install (found this round)
+    (["map", "--axis", "alpha=1,2", "--points", "12", "--theta-max", "100", "--scheduler",
+      "ucx://x"], "invalid scheduler"),
+    # OverflowError in discrete.initial_cluster_size: C1_0/C0_0 = inf
+    (["distribution", "--c00", "1e-310", "--theta-max", "1", "--points", "3"],
+     "initial cluster size"),
+    # ValueError (math domain error) in analytic.second_moment_linear: C1_0^2 underflows
+    (["solve", "--c10", "1e-300", "--theta", "0,1"], "c10"),
+    # MemoryError / ValueError in base.theta_grid: a grid beyond memory
+    (["solve", "--theta-max", "100", "--points", "338353755593806976", "--log"], "points"),
+    # ValueError (NaN) in qmom._locate_stop, from a huge breakage exponent
+    (["solve", "--theta-max", "100", "--points", "8", "--log", "--nu", "3907364"], "nu"),
+])
+def test_reproducers_with_their_original_inputs(argv, needle, tmp_path, capsys):
+    code, out, err = run([a.format(tmp=tmp_path) for a in argv], capsys)
+    one_line_error(code, err, needle)
+    assert list(tmp_path.iterdir()) == []
+    if "cannot reach" in needle:  # the failed client no longer stays dask's default scheduler
+        import dask
+
+        assert dask.config.get("scheduler", None) is None
+
+
+def test_netcdf_holds_integers_beyond_32_bits(tmp_path):
+    """The KeyError / ValueError of write_netcdf: NetCDF-3 has no 64-bit integers, so an
+    attribute or size beyond 2^31 (a --max-size of 3e9) failed the write after the solve."""
+    import xarray as xr
+
+    from granmix import io
+    from granmix.distribution import read_distribution, write_netcdf
+
+    res = granmix.solve(MixingModel(c00=0.5), [0.0, 0.01], method="discrete")
+    big = res.replace(settings={**res.settings, "max_size": 3_000_000_000})
+    write_netcdf(big, tmp_path / "d.nc")
+    back = read_distribution(tmp_path / "d.nc")
+    assert back.attrs["setting_max_size"] == 3_000_000_000
+    np.testing.assert_array_equal(back["distribution"].values, res.distribution.values)
+    sizes = np.array([2, 3, 2**40], dtype=np.int64)
+    ds = xr.Dataset({"C": ("size", [1.0, 2.0, 3.0])}, coords={"size": sizes},
+                    attrs={"small": 7, "huge": 2**45, "flag": 1})
+    io.write_netcdf3(ds, tmp_path / "s.nc")
+    with xr.open_dataset(tmp_path / "s.nc", engine="scipy") as got:
+        assert got["size"].values.tolist() == sizes.tolist()
+        assert got.attrs["huge"] == 2**45 and got.attrs["small"] == 7
+        assert got["size"].dtype.kind == "f" and np.asarray(got.attrs["small"]).dtype.kind == "i"
+
+
+@pytest.mark.slow
+def test_distribution_max_size_beyond_32_bits(tmp_path, capsys):
+    """Found this round: ``--max-size 3000000000`` solved, then failed to write (exit 3)."""
+    code, _, err = run(["distribution", "--c00", "0.5", "--theta-max", "0.01", "--points", "2",
+                        "--max-size", "3000000000", "-o", str(tmp_path / "k.nc")], capsys)
+    assert code == 0, err
+    assert (tmp_path / "k.nc").exists()

@@ -21,7 +21,7 @@ import os
 from pathlib import Path
 
 from .errors import ParameterError
-from .io import atomic_path
+from .io import write_netcdf3
 from .model import MixingModel
 from .result import MixingResult
 from .solvers import solve
@@ -44,9 +44,7 @@ def write_netcdf(result: MixingResult, path: str | os.PathLike) -> None:
     """Write ``result.to_xarray()`` (with its distribution) to NetCDF atomically."""
     if result.distribution is None:
         raise ParameterError(f"method {result.method!r} gives no size distribution to write")
-    ds = result.to_xarray()
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
+    write_netcdf3(result.to_xarray(), path, format="NETCDF3_64BIT")
 
 
 def distribution_columns(result: MixingResult) -> dict:

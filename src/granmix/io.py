@@ -174,6 +174,36 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         _temporaries.discard(tmp)
 
 
+#: The integers a NetCDF-3 file holds (its widest integer type is 32 bits).
+_NC3_INT = np.iinfo(np.int32)
+
+
+def _nc3_value(value):
+    """``value`` as NetCDF-3 can hold it: an integer beyond 32 bits as a float (exact up to
+    2^53, which covers every size and count granmix writes)."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        if not _NC3_INT.min <= value <= _NC3_INT.max:
+            return float(value)
+    return value
+
+
+def write_netcdf3(ds, path: str | os.PathLike, **kwargs) -> None:
+    """Write an :class:`xarray.Dataset` to NetCDF-3 (scipy's writer) atomically.
+
+    Integers that do not fit 32 bits, in attributes or variables (a ``max_size`` of 2^40, a
+    size coordinate), are stored as floats instead of failing the write.
+    """
+    out = ds.copy()
+    out.attrs = {k: _nc3_value(v) for k, v in ds.attrs.items()}
+    for name, var in out.variables.items():
+        var.attrs = {k: _nc3_value(v) for k, v in var.attrs.items()}
+        if var.dtype.kind in "iu" and var.size and not (
+                _NC3_INT.min <= var.values.min() and var.values.max() <= _NC3_INT.max):
+            out[name] = var.astype(np.float64)
+    with atomic_path(path) as tmp:
+        out.to_netcdf(tmp, engine="scipy", **kwargs)
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:

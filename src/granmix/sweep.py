@@ -530,14 +530,27 @@ def _quiet_resource_tracker() -> None:
     The tracker is a helper process shared by the worker processes of a map. When an
     interrupt ends those workers at once, it reports their semaphores with tracebacks and
     leak warnings of its own; they say nothing the user can act on, and the interrupt's own
-    one-line message is what the user needs. A tracker already running is left as it is.
+    one-line message is what the user needs. ``ensure_running`` leaves a tracker that is
+    already running as it is (it starts one only when none is alive).
     """
     from multiprocessing import resource_tracker
 
-    if getattr(resource_tracker._resource_tracker, "_fd", None) is not None:
-        return
     with _stderr_to_null():
         resource_tracker.ensure_running()
+
+
+def _remote_client(scheduler):
+    """A Dask client of the scheduler at the address ``scheduler``, or one clear error."""
+    import dask
+    from distributed import Client
+
+    before = {k: dask.config.get(k, None) for k in ("scheduler", "shuffle")}
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, ValueError, TimeoutError) as exc:
+        dask.config.set(before)  # the failed client had made itself dask's default scheduler
+        raise ParameterError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") \
+            from None
 
 
 def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
@@ -557,13 +570,10 @@ def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
                                    dashboard_address=None, host="127.0.0.1",
                                    silence_logs=logging.ERROR)
         client = Client(cluster)
-    elif scheduler.startswith(("tcp://", "tls://", "ucx://")):  # inproc:// is this process
+    # inproc:// is this process; ucx:// needs a transport granmix does not install
+    elif scheduler.startswith(("tcp://", "tls://")):
         cluster = None
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, ValueError, TimeoutError) as exc:
-            raise ParameterError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") \
-                from None
+        client = _remote_client(scheduler)
     else:
         raise ParameterError(f"invalid scheduler {scheduler!r}: choose serial, processes, dask "
                              "or a scheduler address such as tcp://host:8786")

@@ -343,27 +343,73 @@ def _alive(pid: int) -> bool:
         return True
 
 
+def is_resource_tracker(pid: int) -> bool:
+    """Whether ``pid`` is multiprocessing's resource tracker (told by its command line)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return b"multiprocessing.resource_tracker" in f.read()
+    except OSError:
+        pass
+    try:
+        import psutil
+
+        return "multiprocessing.resource_tracker" in " ".join(psutil.Process(pid).cmdline())
+    except Exception:  # noqa: BLE001 - no psutil, or the process is gone
+        return False
+
+
+def _stop(pids) -> None:
+    """Freeze, then kill: none reacts to another's end (a Dask nanny would log and restart)."""
+    for sig in (signal.SIGSTOP, signal.SIGKILL):
+        for p in pids:
+            with contextlib.suppress(OSError):
+                os.kill(p, sig)
+
+
 def end_workers(grace: float = WORKER_GRACE) -> int:
     """End every descendant process (pool workers, Dask nannies and workers) at once.
 
-    All are first frozen (SIGSTOP), so that none reacts to another's end (a Dask nanny would
-    log and restart its worker), then killed (SIGKILL); workers hold no state worth saving.
-    Returns how many processes were ended; waits up to ``grace`` seconds for them to go.
+    The workers are frozen (SIGSTOP) and then killed (SIGKILL): they hold no state worth
+    saving. Processes that appear meanwhile (a pool or a Dask nanny replacing a worker) are
+    ended as they appear, for up to ``grace`` seconds. multiprocessing's resource tracker is
+    ended last, once no worker is left: a worker that outlived it would start a tracker of its
+    own, which reports the others' semaphores with tracebacks. Returns how many worker
+    processes were ended (the tracker is not counted).
     """
     ended: set[int] = set()
-    for _ in range(3):  # a pool may start a replacement while we stop the others
-        pids = [p for p in descendants() if p not in ended]
-        if not pids:
-            break
-        for sig in (signal.SIGSTOP, signal.SIGKILL):
-            for p in pids:
-                with contextlib.suppress(OSError):
-                    os.kill(p, sig)
-        ended.update(pids)
+    trackers: set[int] = set()
     deadline = time.monotonic() + grace
-    while time.monotonic() < deadline and any(_alive(p) for p in ended):
+    while True:
+        new = [p for p in descendants() if p not in ended and p not in trackers]
+        trackers.update(p for p in new if is_resource_tracker(p))
+        new = [p for p in new if p not in trackers]
+        _stop(new)
+        ended.update(new)
+        if (not new and not any(_alive(p) for p in ended)) or time.monotonic() > deadline:
+            break
         time.sleep(0.02)
+    _stop(trackers)
+    deadline = time.monotonic() + 0.5
+    while time.monotonic() < deadline and any(_alive(p) for p in trackers):
+        time.sleep(0.01)
     return len(ended)
+
+
+def _stderr_off() -> int | None:
+    """Point file descriptor 2 at the null device for the rest of this process; return a
+    duplicate of the real stderr (None if there is none). Processes started from now on (a
+    worker a Dask nanny restarts, a resource tracker such a worker starts) inherit the null
+    device, so that only granmix's own final line reaches the user."""
+    with contextlib.suppress(Exception):
+        sys.stderr.flush()
+    try:
+        real = os.dup(2)
+    except OSError:
+        return None
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 2)
+    os.close(null)
+    return real
 
 
 @contextlib.contextmanager
@@ -386,13 +432,18 @@ def interrupts(prog: str = "granmix"):
             os._exit(128 + signum)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        real_stderr = _stderr_off()
         n = end_workers()
         io.discard_partial_outputs()
         name = signal.Signals(signum).name
         note = f"; ended {n} worker process(es)" if n else ""
+        line = f"{prog}: interrupted by {name}{note}; no output written\n"
         with contextlib.suppress(Exception):
-            sys.stderr.write(f"{prog}: interrupted by {name}{note}; no output written\n")
-            sys.stderr.flush()
+            if real_stderr is None:
+                sys.stderr.write(line)
+                sys.stderr.flush()
+            else:
+                os.write(real_stderr, line.encode())
         os._exit(128 + signum)
 
     try:

@@ -46,6 +46,7 @@ equation (NOTES.md) with these closed-form coefficients, in log variables.
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 
 import numpy as np
@@ -265,18 +266,38 @@ def bounded_lsoda(rhs, t_end: float, y0: float, t_eval, rtol: float):
     return out, int(solver.nfev)
 
 
+#: Cavg = 1 counts as crossed once ln(C1/C0) is below -HORIZON_SLACK: a start at C1 = C0 to
+#: rounding is not yet below one particle per cluster (the moment ODEs' event has the margin).
+HORIZON_SLACK = 1e-12
+#: Points per decade of the horizon's own search grid (see :func:`horizon_closed_form`).
+HORIZON_POINTS_PER_DECADE = 40
+
+
 def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:
-    """First θ on the grid's span where C1 = C0 (Cavg = 1), refined by Brent's method."""
+    """First θ where C^avg = C1/C0 falls below one (the validity horizon, C1 = C0 of
+    Eqs. 28-30), refined by Brent's method.
+
+    The sign of ln(C1/C0) is checked at the grid's points and on a geometric grid of its own
+    (:data:`HORIZON_POINTS_PER_DECADE`, from 1e-15 of the grid's end, or 1e-12 if that is
+    smaller), so that the horizon does not depend on the grid: a dip below one between two
+    grid points, or a start at C^avg_0 = 1 that rises first, is found as the moment ODEs'
+    event detection finds it.
+    """
     def gap(t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return log_mass(model, t) - log_cluster_number(model, t)
+        return log_mass(model, t) - log_cluster_number(model, t) + HORIZON_SLACK
 
     def mass_at(t):
         return float(np.exp(log_mass(model, np.atleast_1d(float(t)))[0]))
 
     t_hi = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
-    pts = np.unique(np.concatenate([[0.0], theta[theta < t_hi], [t_hi]]))
-    vals = gap(pts)
+    own = np.empty(0)
+    lo = max(min(t_hi * 1e-15, 1e-12), sys.float_info.min)
+    if lo < t_hi:
+        own = np.geomspace(lo, t_hi, int(HORIZON_POINTS_PER_DECADE * math.log10(t_hi / lo)) + 2)
+    pts = np.unique(np.concatenate([[0.0], theta[theta < t_hi], own[own < t_hi], [t_hi]]))
+    with np.errstate(invalid="ignore"):
+        vals = gap(pts)
     neg = np.nonzero(vals < 0)[0]
     if neg.size == 0:
         return None
