@@ -39,13 +39,8 @@ WORKERS = {"kmc": 2, "map-processes": 2, "map-dask": 2, "map-serial": 0, "distri
 
 #: Cases in the default suite (about 8 s each); the others run with GRANMIX_SLOW=1.
 DEFAULT = {("kmc", signal.SIGTERM), ("map-processes", signal.SIGINT)}
-#: Known failures: the map's own SIGTERM handler (which keeps a Zarr store resumable) unwinds
-#: through the Dask cluster's orderly close, which takes longer than 5 s.
-KNOWN = {("map-dask", signal.SIGTERM): "map's own SIGTERM handler closes Dask slowly"}
 CASES = [pytest.param(name, sig, id=f"{name}-{sig.name}",
-                      marks=(() if (name, sig) in DEFAULT else (pytest.mark.slow,))
-                      + ((pytest.mark.xfail(strict=False, reason=KNOWN[name, sig]),)
-                         if (name, sig) in KNOWN else ()))
+                      marks=() if (name, sig) in DEFAULT else (pytest.mark.slow,))
          for name in LONG_COMMANDS for sig in (signal.SIGINT, signal.SIGTERM)]
 
 

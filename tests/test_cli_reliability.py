@@ -351,19 +351,29 @@ def test_qmom_stop_without_a_sign_change_inside_the_step():
 
 
 @pytest.mark.slow
-def test_discrete_time_limit_and_mass_balance_reproducers():
+def test_discrete_time_limit_reproducer():
     """The issue's discrete case that ran for minutes stops at its time limit with a status
-    that says so; the mass defect of its mass-balance case is within the tolerance."""
+    that says so."""
     m = MixingModel(alpha=43, beta=0.47, daughters=20, nu=1, lam=1, q=0.18, c10=0.115,
                     c00=0.115 / 3)
     t0 = time.perf_counter()
     res = granmix.solve(m, [0.0, 1.0, 10.0, 100.0], method="discrete", time_limit=1.0)
     assert time.perf_counter() - t0 < 60
     assert "limit" in res.status and "time_limit" in res.message
-    theta = np.concatenate([[0.0], np.geomspace(1e-4, 1e4, 20)])
-    res = granmix.solve(MixingModel(lam=1, c00=0.1), theta, method="discrete")
-    # S + sum i C_i = C1_0 to the integration tolerance (README), reported with every result
-    assert 0 <= res.counters["mass_defect"] < res.settings["rtol"]
+
+
+@pytest.mark.slow
+def test_discrete_mass_balance_reproducer(capsys):
+    """The issue's command: S + sum i C_i = C1_0 holds to the integration tolerance (README),
+    and the defect is reported with the result (it measured 1.0e-10; 2.3e-9 at rtol 1e-6)."""
+    import json
+
+    code, out, err = run(["solve", "--method", "discrete", "--lam", "1", "--c00", "0.1",
+                          "--theta-max", "1e4", "--points", "20", "--log", "--format", "json"],
+                         capsys)
+    assert code == 0, err
+    meta = json.loads(out)["metadata"]
+    assert 0 <= meta["counter_mass_defect"] < meta["setting_rtol"]
 
 
 def test_a_failed_run_removes_the_folders_it_created(tmp_path):

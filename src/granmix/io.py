@@ -174,6 +174,35 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         _temporaries.discard(tmp)
 
 
+#: The real standard error while :func:`stderr_to_null` has file descriptor 2 on the null
+#: device (None outside it).
+_saved_stderr: int | None = None
+
+
+@contextlib.contextmanager
+def stderr_to_null() -> Iterator[None]:
+    """File descriptor 2 on the null device while the body runs (Python's ``sys.stderr``
+    writes there too): processes started meanwhile keep it as their stderr. A signal handler
+    that must still reach the user writes to :func:`real_stderr`."""
+    global _saved_stderr
+    null = os.open(os.devnull, os.O_WRONLY)
+    saved, outer = os.dup(2), _saved_stderr
+    try:
+        os.dup2(null, 2)
+        _saved_stderr = saved if outer is None else outer
+        yield
+    finally:
+        _saved_stderr = outer
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def real_stderr() -> int:
+    """The file descriptor of the user's standard error, even inside :func:`stderr_to_null`."""
+    return 2 if _saved_stderr is None else _saved_stderr
+
+
 #: The integers a NetCDF-3 file holds (its widest integer type is 32 bits).
 _NC3_INT = np.iinfo(np.int32)
 

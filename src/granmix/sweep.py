@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import io
 from .errors import ParameterError
 from .model import MixingModel
 from .solvers.base import theta_grid, validate_options
@@ -509,21 +510,6 @@ def _ranges(indices) -> str:
     return ", ".join(parts)
 
 
-@contextlib.contextmanager
-def _stderr_to_null():
-    """File descriptor 2 on the null device while the body runs (Python's ``sys.stderr``
-    writes there too): processes started meanwhile keep it as their stderr."""
-    null = os.open(os.devnull, os.O_WRONLY)
-    saved = os.dup(2)
-    try:
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)
-
-
 def _quiet_resource_tracker() -> None:
     """Start multiprocessing's resource tracker with its stderr on the null device.
 
@@ -535,7 +521,7 @@ def _quiet_resource_tracker() -> None:
     """
     from multiprocessing import resource_tracker
 
-    with _stderr_to_null():
+    with io.stderr_to_null():
         resource_tracker.ensure_running()
 
 
@@ -563,7 +549,7 @@ def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
         # the worker processes (and any helper process they start) write their logs to the
         # null device: a task's error comes back through its future, and an interrupt that
         # ends the workers at once must leave only granmix's own line on stderr
-        with _stderr_to_null():
+        with io.stderr_to_null():
             _quiet_resource_tracker()
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
                                    threads_per_worker=1, processes=True,

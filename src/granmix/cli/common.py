@@ -400,10 +400,12 @@ def _stderr_off() -> int | None:
     duplicate of the real stderr (None if there is none). Processes started from now on (a
     worker a Dask nanny restarts, a resource tracker such a worker starts) inherit the null
     device, so that only granmix's own final line reaches the user."""
+    from .. import io
+
     with contextlib.suppress(Exception):
         sys.stderr.flush()
     try:
-        real = os.dup(2)
+        real = os.dup(io.real_stderr())  # fd 2 itself may be on the null device already
     except OSError:
         return None
     null = os.open(os.devnull, os.O_WRONLY)
