@@ -21,7 +21,7 @@ COMMANDS = {
     "granmix map --help": [sys.executable, "-m", "granmix", "map", "--help"],
     "granmix solve --theta 0,1,10 --no-second-moment (closed form)":
         [sys.executable, "-m", "granmix", "solve", "--theta", "0,1,10", "--no-second-moment"],
-    "granmix solve --theta 0,1,10 (closed form, with C2: LSODA, scipy.integrate)":
+    "granmix solve --theta 0,1,10 (closed form, with C2: the default)":
         [sys.executable, "-m", "granmix", "solve", "--theta", "0,1,10"],
 }
 #: Target of issues 14 and 18: a start under 0.5 s on a quiet machine, where the baseline

@@ -50,14 +50,15 @@ print(" ".join(sorted({{m for m in sys.modules if m.split(".")[0] in {heavy}}}))
 
 
 def test_the_command_starts_without_heavy_modules():
-    """``granmix --help``, every sub-command's parser and a closed-form solve without C2
-    import none of the heavy libraries: each is imported where it is used."""
+    """``granmix --help``, every sub-command's parser and a closed-form solve, without C2
+    and with it (the default), import none of the heavy libraries: each is imported where
+    it is used (C2 by pieces with numpy, LSODA only for a stiff case)."""
     import os
     import subprocess
     import sys
 
     argvs = (("--help",), ("solve", "--help"),
-             ("solve", "--theta", "0,1,10", "--no-second-moment"))
+             ("solve", "--theta", "0,1,10", "--no-second-moment"), ("solve", "--theta", "0,1,10"))
     code = _START.format(argvs=", ".join(map(repr, argvs)), heavy=repr(set(HEAVY)))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), *sys.path]))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,

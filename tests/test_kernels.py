@@ -151,3 +151,29 @@ def test_bad_kernels(args, msg):
 def test_equal_kernel_has_no_density():
     with pytest.raises(ParameterError):
         FragmentationKernel("product", 3, math.inf).omega(0.5, 1.0)
+
+
+def test_whole_moments_are_exact_products():
+    """g(n) for a whole n is a finite product of the gamma-function ratios (no scipy): it
+    equals 40-digit mpmath to 1e-15 where the gammaln differences lost up to 1e-8 (N = 10^6)."""
+    import mpmath as mp
+
+    from granmix.model import MixingModel
+
+    mp.mp.dps = 40
+    for kernel in ("product", "sum"):
+        for N in (2, 7, 1000, 10**6):
+            for q in (0.1, 1.0, 10.0):
+                m = MixingModel(kernel=kernel, daughters=N, q=q)
+                for n in (0, 1, 2, 3):
+                    Q = mp.mpf(q)
+                    if kernel == "product":
+                        ref = N * mp.gamma(n + Q) * mp.gamma(N * Q) / (mp.gamma(Q)
+                                                                      * mp.gamma(n + N * Q))
+                    else:
+                        ref = (mp.beta(Q + n, N - 1) / mp.beta(Q, N - 1)
+                               + (N - 1) * mp.beta(1 + n, Q + N - 2) / mp.beta(1, Q + N - 2))
+                    assert abs(m.g(n) - ref) <= 2e-15 * ref, (kernel, N, q, n)
+                    assert isinstance(m.g(n), float)
+    m = MixingModel(kernel="equal", daughters=5)
+    assert m.g(2) == pytest.approx(m.g(np.array([2.0]))[0], rel=1e-15) == 5 * 5.0 ** -2

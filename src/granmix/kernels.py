@@ -86,8 +86,11 @@ class FragmentationKernel:
     def g(self, n):
         r"""Moment :math:`g(n)` of the kernel, for real n >= 0 (Eq. 12 for 5a; 5b derived).
 
-        :math:`g(0) = N` and :math:`g(1) = 1` (Eq. 12a).
+        :math:`g(0) = N` and :math:`g(1) = 1` (Eq. 12a). For a whole n (the moments' g(2),
+        g(3)) the gamma-function ratios are finite products, exact and without scipy.
         """
+        if np.ndim(n) == 0 and float(n) == int(n) and 0 <= n <= 64:
+            return self._g_whole(int(n))
         from scipy import special  # on first use: reading a model needs no scipy
 
         n = np.asarray(n, dtype=float)
@@ -103,6 +106,18 @@ class FragmentationKernel:
             rest = np.exp(special.betaln(1 + n, q + N - 2) - special.betaln(1, q + N - 2))
             out = first + (N - 1) * rest
         return out if out.ndim else float(out)
+
+    def _g_whole(self, n: int) -> float:
+        r""":math:`g(n)` for a whole n: :math:`\Gamma(a + n)/\Gamma(a) = \prod_{j<n}(a + j)`."""
+        N, q = self.N, self.q
+        if self.family == "product":
+            if math.isinf(q):
+                return N * float(N) ** -n
+            return float(N * math.prod((q + j) / (N * q + j) for j in range(n)))
+        # B(q + n, N - 1)/B(q, N - 1) and B(1 + n, q + N - 2)/B(1, q + N - 2)
+        first = math.prod((q + j) / (q + N - 1 + j) for j in range(n))
+        rest = math.prod((1 + j) / (q + N - 1 + j) for j in range(n))
+        return float(first + (N - 1) * rest)
 
     # --- Dirichlet splits -------------------------------------------------------------
     def dirichlet_shape(self) -> np.ndarray:

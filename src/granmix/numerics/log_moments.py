@@ -66,8 +66,9 @@ def mass_from_integral(model: MixingModel, integral) -> np.ndarray:
     return np.exp(log_mass_from_integral(model, integral))
 
 
-def second_moment_log_rate(model: MixingModel, log_c0, log_c1, log_c2):
-    r""":math:`d\ln C^{(2)}/d\theta` for ν = 0, from the logs of the moments.
+def second_moment_terms(model: MixingModel, log_c0, log_c1, log_c2):
+    r"""The ν = 0 equation of :math:`C^{(2)}` as :math:`dC^{(2)}/d\theta = k\,C^{(2)} + s`:
+    returns :math:`k` and :math:`s/C^{(2)}`, from the logs of the moments.
 
     .. math::
 
@@ -76,20 +77,33 @@ def second_moment_log_rate(model: MixingModel, log_c0, log_c1, log_c2):
          + \beta (g(2) - 1) C^{(2)}
 
     (Eq. 19 made dimensionless, NOTES.md; :math:`a_t`, :math:`d_t` are 1 or 0 as attachment
-    and detachment are on). Each term is divided by :math:`C^{(2)}` in log space, so that the
-    rate stays finite when the moments themselves underflow.
+    and detachment are on). For λ = 0 every transfer term is a source and
+    :math:`k = \beta(g(2) - 1)`; for λ = 1, :math:`C^{(1+\lambda)} = C^{(2)}` and
+    :math:`k = \beta(g(2) - 1) + 2(a_t S - d_t)`. Each source term is divided by
+    :math:`C^{(2)}` in log space, so that it stays finite when the moments underflow.
     """
     r = model.rates()
+    kb = r.beta * (model.g(2) - 1.0)
     with np.errstate(over="ignore", under="ignore"):
         S = model.c10 - np.exp(log_c1)
         att = attachment_rate(r, 1.0, S)  # S C^(λ) per unit C^(λ)
         det = detachment_rate(r, 1.0)
-        lam_over_c2 = np.exp((log_c0 if model.lam == 0 else log_c1) - log_c2)
-        # C^(1+λ)/C2: C1/C2 for λ = 0, exactly 1 for λ = 1
-        lam1_over_c2 = np.exp(log_c1 - log_c2) if model.lam == 0 else 1.0
         agg = aggregation_rate(r) * np.exp(2 * log_c1 - log_c2)
-    kb = r.beta * (model.g(2) - 1.0)
-    return ((att + det) * lam_over_c2 + 2 * (att - det) * lam1_over_c2 + agg + kb)
+        if model.lam == 0:  # C^(λ) = C0, C^(1+λ) = C1
+            k = np.full(np.shape(S), kb)
+            s = ((att + det) * np.exp(log_c0 - log_c2) + 2 * (att - det) * np.exp(log_c1 - log_c2)
+                 + agg)
+        else:  # λ = 1: C^(λ) = C1, C^(1+λ) = C2
+            k = 2 * (att - det) + kb
+            s = (att + det) * np.exp(log_c1 - log_c2) + agg
+    return k, s
+
+
+def second_moment_log_rate(model: MixingModel, log_c0, log_c1, log_c2):
+    r""":math:`d\ln C^{(2)}/d\theta` for ν = 0, from the logs of the moments: :math:`k + s/C^{(2)}`
+    of :func:`second_moment_terms` (Eq. 19 made dimensionless, NOTES.md)."""
+    k, s = second_moment_terms(model, log_c0, log_c1, log_c2)
+    return s + k
 
 
 def negligible_span(t_end: float, rates) -> bool:

@@ -52,6 +52,7 @@ import warnings
 import numpy as np
 
 from ..model import MixingModel
+from ..numerics.linear_ode import ORDERS, integrate_linear_log
 from ..numerics.log_moments import (  # noqa: F401 - re-exported: they were defined here
     dispersal_integral,
     log_mass_from_integral,
@@ -59,6 +60,7 @@ from ..numerics.log_moments import (  # noqa: F401 - re-exported: they were defi
     negligible_span,
     phi,
     second_moment_log_rate,
+    second_moment_terms,
 )
 from ..rates import breakage_cluster_gain
 from ..result import DISPERSED, SUCCESS, MixingResult
@@ -200,7 +202,10 @@ class AnalyticSolver(Solver):
 
 
 def second_moment_linear(model, theta, t_disp, rtol):
-    """Integrate ln C2 with closed-form C0, C1 (ν = 0); zero after dispersal."""
+    """Integrate ln C2 (Eq. 19 made dimensionless, NOTES.md) with the closed-form C0, C1 of
+    Eqs. 28-32 (ν = 0); zero after dispersal. The equation is linear in C2 given C0 and C1:
+    :func:`granmix.numerics.linear_ode.integrate_linear_log` solves it by pieces, and LSODA
+    only where those cannot vouch for ``rtol``."""
     t_end = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
     log_c20 = 2.0 * math.log(model.c10) - math.log(model.c00)  # C1_0^2 may underflow
     c20 = math.exp(log_c20) if log_c20 < 709.0 else math.inf
@@ -213,11 +218,20 @@ def second_moment_linear(model, theta, t_disp, rtol):
         return [second_moment_log_rate(model, log_cluster_number(model, t),
                                        log_mass(model, t), w[0])]
 
+    def terms(t, log_c2):
+        return second_moment_terms(model, log_cluster_number(model, t), log_mass(model, t),
+                                   log_c2)
+
     inside = theta <= t_end
     if negligible_span(t_end, rhs(0.0, [log_c20])):
         out[inside] = c20  # C2 is constant to rounding over a span of θ ~ 1e-300
         return out, {"nfev_C2": 1}
-    log_c2, nfev = bounded_lsoda(rhs, t_end, log_c20, theta[inside], rtol)
+    # C2 is linear given the closed-form C0, C1: by pieces with numpy alone, and with LSODA
+    # (scipy.integrate) only where the pieces cannot vouch for rtol
+    log_c2, pieces = integrate_linear_log(terms, log_c20, theta[inside], rtol)
+    nfev = pieces * sum(ORDERS)
+    if log_c2 is None:
+        log_c2, nfev = bounded_lsoda(rhs, t_end, log_c20, theta[inside], rtol)
     with np.errstate(over="ignore", under="ignore"):
         out[inside] = np.exp(log_c2)
     out[theta == 0] = c20
