@@ -160,15 +160,17 @@ window.gx = {
 };
 """
 #: Installed before the page's scripts (CDP): calls ``gx_socket.on_ok`` when the server
-#: acknowledges a message (Bokeh's "OK" reply to a document patch).
+#: acknowledges a message (Bokeh's "OK" reply to a document patch), and counts the server's
+#: document patches (``gx_socket.patches``).
 SOCKET_TAP = r"""
-window.gx_socket = {on_ok: null};
+window.gx_socket = {on_ok: null, patches: 0};
 const GxSocket = window.WebSocket;
 window.WebSocket = function (...args) {
   const ws = new GxSocket(...args);
   ws.addEventListener('message', (ev) => {
-    if (typeof ev.data == 'string' && ev.data.includes('"msgtype": "OK"') && gx_socket.on_ok)
-      gx_socket.on_ok();
+    if (typeof ev.data != 'string') return;
+    if (ev.data.includes('"msgtype": "PATCH-DOC"')) gx_socket.patches++;
+    if (ev.data.includes('"msgtype": "OK"') && gx_socket.on_ok) gx_socket.on_ok();
   });
   return ws;
 };
@@ -212,6 +214,55 @@ def set_and_wait(driver, model: str, prop: str, value, source: str = "main_sourc
         "const done = arguments[arguments.length - 1];"
         f"gx.next_redraw({source!r}, {list(plots)!r}, done);"
         f"gx.model({model!r})[{prop!r}] = arguments[0];", value)
+
+
+def patches(driver) -> int:
+    """How many document patches the server has sent to the page so far."""
+    return driver.execute_script("return gx_socket.patches")
+
+
+def _proc_stat(pid: str) -> list[str]:
+    with open(f"/proc/{pid}/task/{pid}/stat") as f:  # the main thread's
+        return f.read().rsplit(")", 1)[1].split()
+
+
+def page_cpu_seconds(driver) -> float | None:
+    """CPU seconds used so far by the main thread of the busiest renderer process that
+    ``driver``'s Chromium started (the page's; Linux ``/proc``), or None where that cannot
+    be read.
+
+    Unlike the latency, this hardly grows with the machine's load: the benchmark reports it
+    per move beside the wall times.
+    """
+    try:
+        root = driver.service.process.pid
+        stats = {}
+        for pid in os.listdir("/proc"):
+            if pid.isdigit():
+                try:
+                    stats[pid] = _proc_stat(pid)
+                except OSError:
+                    continue
+    except (AttributeError, OSError):
+        return None
+    children: dict[str, list[str]] = {}
+    for pid, fields in stats.items():
+        children.setdefault(fields[1], []).append(pid)
+    ticks, best, todo = os.sysconf("SC_CLK_TCK"), None, [str(root)]
+    while todo:
+        pid = todo.pop()
+        todo += children.get(pid, [])
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                if b"--type=renderer" not in f.read():
+                    continue
+        except OSError:
+            continue
+        fields = stats.get(pid)
+        if fields is not None:
+            seconds = (int(fields[11]) + int(fields[12])) / ticks
+            best = seconds if best is None else max(best, seconds)
+    return best
 
 
 def ping(driver) -> float:

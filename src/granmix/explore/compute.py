@@ -11,6 +11,8 @@ the same call that the exported ``granmix solve`` command makes.
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 import numpy as np
 
@@ -25,6 +27,12 @@ MEASURES = {"C0": "scaled cluster number C⁽⁰⁾",
 EXPORT_COLUMNS = ("theta", "C0", "C1", "S", "Cavg", "Cavg_norm")
 #: Fraction of a log θ range (decades from its end) over which a Table 1 law is drawn.
 ASYMPTOTE_DECADES = 2.0
+#: Set while the server's :func:`warm_up` runs: solves wait for it. The solvers load some
+#: modules on first use (:func:`granmix.numerics.lazy_module`), which Python 3.11 does not
+#: make safe for two threads at once; the explorer's lanes are threads. (A flag polled, not
+#: a lock waited on: a lane's thread can be stopped by an exception at any bytecode, which
+#: must not leave a lock held.)
+_WARMING = threading.Event()
 
 
 def solve_state(state: ExploreState, method: str | None = None) -> dict:
@@ -40,6 +48,7 @@ def solve_state(state: ExploreState, method: str | None = None) -> dict:
     """
     from ..solvers import solve
 
+    _after_warm_up()
     name = state.resolved_method(method)
     result = solve(state.model(), state.theta(), method=name, **state.solver_options(name))
     out = {"theta": result.theta, "C0": result.C0, "C1": result.C1,
@@ -59,11 +68,43 @@ def solve_state(state: ExploreState, method: str | None = None) -> dict:
     return out
 
 
+def refusal(state: ExploreState, method: str | None = None) -> str | None:
+    """Why the solver of ``method`` (the state's own if None) cannot solve the state's model,
+    in the words of :func:`granmix.solve`'s error; None when it can."""
+    from ..solvers import get_solver
+
+    name = state.resolved_method(method)
+    reason = get_solver(name).supports(state.model())
+    return None if reason is None else f"method {name!r} cannot solve this model: {reason}"
+
+
+def _after_warm_up() -> None:
+    """Return once :func:`start_warm_up`'s warm-up has finished (at once if none runs)."""
+    while _WARMING.is_set():
+        time.sleep(0.01)
+
+
+def start_warm_up() -> threading.Thread:
+    """Run :func:`warm_up` on a thread; the solves of this module wait until it is done."""
+    _WARMING.set()
+    thread = threading.Thread(target=warm_up, name="granmix-explore-warm-up", daemon=True)
+    thread.start()
+    return thread
+
+
 def warm_up() -> None:
     """Solve a small case with each in-thread method once, so that the modules they import
-    are loaded before any computation can be superseded (:mod:`.jobs`)."""
-    for lam, method in ((0.0, None), (0.0, "moments"), (2 / 3, None)):  # closed, ODEs, QMOM
-        compute_view(ExploreState(lam=lam, points=5, theta_max=10.0), method)
+    are loaded before any computation can be superseded (:mod:`.jobs`) and before two
+    lanes can load one at the same time."""
+    from ..solvers import solve
+
+    try:
+        for lam, method in ((0.0, "analytic"), (0.0, "moments"), (2 / 3, "qmom")):
+            state = ExploreState(lam=lam, points=5, theta_max=10.0)
+            solve(state.model(), state.theta(), method=method,
+                  **state.solver_options(method))
+    finally:
+        _WARMING.clear()
 
 
 def asymptotes(state: ExploreState, curve: dict) -> dict:
@@ -72,14 +113,18 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
     For ν, λ ∈ {0, 1} (:func:`granmix.metrics.table1`, the laws' exponents, rates and limits
     as data): a power law :math:`y \propto \theta^p` and an exponential
     :math:`y \propto e^{-k\theta}` are drawn through the last computed point of the curve
-    (Table 1 gives the law, not its prefactor); a limit is drawn at its value.
+    (Table 1 gives the law, not its prefactor); a limit is drawn at its value. Each line is
+    evaluated on the curve's own θ rows over the end of the range (the last
+    :data:`ASYMPTOTE_DECADES` decades on a log axis, the last half on a linear one), so
+    that it travels to the page in the curve's data source, as columns of equal length.
 
     Returns
     -------
     dict
-        ``{quantity: {"theta", "y", "law", "detail"}}``: ``law`` names the law (the
-        legend's text, the same while a slider moves), ``detail`` gives its exponent, rate
-        or limit at these parameters; empty when Table 1 does not cover ν, λ.
+        ``{quantity: {"theta", "y", "rows", "law", "detail"}}``: ``rows`` are the indices of
+        ``theta`` in the curve's θ grid; ``law`` names the law (the legend's text, the same
+        while a slider moves), ``detail`` gives its exponent, rate or limit at these
+        parameters; empty when Table 1 does not cover ν, λ.
     """
     if not state.model().is_integer_case():
         return {}
@@ -93,10 +138,9 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
             continue
         k = int(np.nonzero(ok)[0][-1])
         t_end, y_end = float(theta[k]), float(y[k])
-        if state.xscale == "log":
-            t = np.geomspace(t_end / 10 ** ASYMPTOTE_DECADES, t_end, 60)
-        else:
-            t = np.linspace(t_end / 2, t_end, 60)
+        t_start = t_end / (10 ** ASYMPTOTE_DECADES if state.xscale == "log" else 2.0)
+        rows = np.nonzero((theta >= t_start) & (np.arange(theta.size) <= k))[0]
+        t = theta[rows]
         if law.kind == "power":
             line = y_end * (t / t_end) ** law.value
             text, detail = f"Table 1: {q} ~ {law.text}", f"exponent {law.value:g}"
@@ -110,7 +154,8 @@ def asymptotes(state: ExploreState, curve: dict) -> dict:
             line = np.full_like(t, law.value)
             text, detail = f"Table 1: {q} → {law.text}", f"limit {law.value:.4g}"
         keep = np.isfinite(line) & (line > 0)
-        out[q] = {"theta": t[keep], "y": line[keep], "law": text, "detail": detail}
+        out[q] = {"theta": t[keep], "y": line[keep], "rows": rows[keep], "law": text,
+                  "detail": detail}
     return out
 
 
@@ -130,6 +175,7 @@ def qmom_check(state: ExploreState, method: str | None = None) -> dict:
     """
     from ..solvers import solve
 
+    _after_warm_up()
     opts = state.solver_options("qmom", work=False)
     result = solve(state.model(), state.theta(), method="qmom", **opts)
     out = {"nodes": result.settings.get("nodes"), "label": method or state.method}
