@@ -128,9 +128,23 @@ def run_contract(argv, d: Path, tally: dict) -> None:
             if str(d / name) not in targeted and name in after:
                 assert after[name] == content, f"{name} clobbered by {argv}"
         if argv[0] == "solve":  # a number a user reads is finite, or missing with a warning
-            written = [after[k].decode() for k in after if k not in before and after[k]]
-            for text in (out.getvalue(), *written):
+            new = [k for k in after if k not in before and after[k]]
+            for text in (out.getvalue(), *(after[k].decode() for k in new
+                                           if not k.endswith(".nc"))):
                 assert not NON_FINITE.search(text), f"nan or inf printed by {argv}"
+            for k in new:  # NetCDF (binary): a missing value is NaN there, never inf
+                if k.endswith(".nc"):
+                    _assert_no_inf(d / k, argv)
+
+
+def _assert_no_inf(path: Path, argv) -> None:
+    import numpy as np
+    import xarray as xr
+
+    with xr.open_dataset(path, engine="scipy") as ds:
+        for name, var in ds.variables.items():
+            if var.dtype.kind == "f":
+                assert not np.isinf(var.values).any(), f"inf in {name} written by {argv}"
 
 
 @pytest.fixture
@@ -160,6 +174,9 @@ REGRESSIONS = [
                       "0.05", "-o", "{d}/out.nc"]),
     ("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00", "0.05",
                       "-o", "{d}/out.nc"]),
+    # the contract's own check read a NetCDF output as text (UnicodeDecodeError)
+    ("solve", ["solve", "--theta-max", "100", "--points", "8", "--log", "-o", "{d}/out.csv",
+               "-o", "{d}/out.nc"]),
 ]
 
 
