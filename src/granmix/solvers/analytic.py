@@ -46,11 +46,13 @@ equation (NOTES.md) with these closed-form coefficients, in log variables.
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 
 import numpy as np
 
 from ..model import MixingModel
+from ..numerics.linear_ode import ORDERS, integrate_linear_log
 from ..numerics.log_moments import (  # noqa: F401 - re-exported: they were defined here
     dispersal_integral,
     log_mass_from_integral,
@@ -58,6 +60,7 @@ from ..numerics.log_moments import (  # noqa: F401 - re-exported: they were defi
     negligible_span,
     phi,
     second_moment_log_rate,
+    second_moment_terms,
 )
 from ..rates import breakage_cluster_gain
 from ..result import DISPERSED, SUCCESS, MixingResult
@@ -199,7 +202,10 @@ class AnalyticSolver(Solver):
 
 
 def second_moment_linear(model, theta, t_disp, rtol):
-    """Integrate ln C2 with closed-form C0, C1 (ν = 0); zero after dispersal."""
+    """Integrate ln C2 (Eq. 19 made dimensionless, NOTES.md) with the closed-form C0, C1 of
+    Eqs. 28-32 (ν = 0); zero after dispersal. The equation is linear in C2 given C0 and C1:
+    :func:`granmix.numerics.linear_ode.integrate_linear_log` solves it by pieces, and LSODA
+    only where those cannot vouch for ``rtol``."""
     t_end = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
     log_c20 = 2.0 * math.log(model.c10) - math.log(model.c00)  # C1_0^2 may underflow
     c20 = math.exp(log_c20) if log_c20 < 709.0 else math.inf
@@ -212,11 +218,20 @@ def second_moment_linear(model, theta, t_disp, rtol):
         return [second_moment_log_rate(model, log_cluster_number(model, t),
                                        log_mass(model, t), w[0])]
 
+    def terms(t, log_c2):
+        return second_moment_terms(model, log_cluster_number(model, t), log_mass(model, t),
+                                   log_c2)
+
     inside = theta <= t_end
     if negligible_span(t_end, rhs(0.0, [log_c20])):
         out[inside] = c20  # C2 is constant to rounding over a span of θ ~ 1e-300
         return out, {"nfev_C2": 1}
-    log_c2, nfev = bounded_lsoda(rhs, t_end, log_c20, theta[inside], rtol)
+    # C2 is linear given the closed-form C0, C1: by pieces with numpy alone, and with LSODA
+    # (scipy.integrate) only where the pieces cannot vouch for rtol
+    log_c2, pieces = integrate_linear_log(terms, log_c20, theta[inside], rtol)
+    nfev = pieces * sum(ORDERS)
+    if log_c2 is None:
+        log_c2, nfev = bounded_lsoda(rhs, t_end, log_c20, theta[inside], rtol)
     with np.errstate(over="ignore", under="ignore"):
         out[inside] = np.exp(log_c2)
     out[theta == 0] = c20
@@ -265,18 +280,38 @@ def bounded_lsoda(rhs, t_end: float, y0: float, t_eval, rtol: float):
     return out, int(solver.nfev)
 
 
+#: Cavg = 1 counts as crossed once ln(C1/C0) is below -HORIZON_SLACK: a start at C1 = C0 to
+#: rounding is not yet below one particle per cluster (the moment ODEs' event has the margin).
+HORIZON_SLACK = 1e-12
+#: Points per decade of the horizon's own search grid (see :func:`horizon_closed_form`).
+HORIZON_POINTS_PER_DECADE = 40
+
+
 def horizon_closed_form(model: MixingModel, theta, t_disp) -> float | None:
-    """First θ on the grid's span where C1 = C0 (Cavg = 1), refined by Brent's method."""
+    """First θ where C^avg = C1/C0 falls below one (the validity horizon, C1 = C0 of
+    Eqs. 28-30), refined by Brent's method.
+
+    The sign of ln(C1/C0) is checked at the grid's points and on a geometric grid of its own
+    (:data:`HORIZON_POINTS_PER_DECADE`, from 1e-15 of the grid's end, or 1e-12 if that is
+    smaller), so that the horizon does not depend on the grid: a dip below one between two
+    grid points, or a start at C^avg_0 = 1 that rises first, is found as the moment ODEs'
+    event detection finds it.
+    """
     def gap(t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return log_mass(model, t) - log_cluster_number(model, t)
+        return log_mass(model, t) - log_cluster_number(model, t) + HORIZON_SLACK
 
     def mass_at(t):
         return float(np.exp(log_mass(model, np.atleast_1d(float(t)))[0]))
 
     t_hi = float(theta[-1]) if t_disp is None else min(float(theta[-1]), t_disp)
-    pts = np.unique(np.concatenate([[0.0], theta[theta < t_hi], [t_hi]]))
-    vals = gap(pts)
+    own = np.empty(0)
+    lo = max(min(t_hi * 1e-15, 1e-12), sys.float_info.min)
+    if lo < t_hi:
+        own = np.geomspace(lo, t_hi, int(HORIZON_POINTS_PER_DECADE * math.log10(t_hi / lo)) + 2)
+    pts = np.unique(np.concatenate([[0.0], theta[theta < t_hi], own[own < t_hi], [t_hi]]))
+    with np.errstate(invalid="ignore"):
+        vals = gap(pts)
     neg = np.nonzero(vals < 0)[0]
     if neg.size == 0:
         return None
