@@ -174,6 +174,65 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         _temporaries.discard(tmp)
 
 
+#: The real standard error while :func:`stderr_to_null` has file descriptor 2 on the null
+#: device (None outside it).
+_saved_stderr: int | None = None
+
+
+@contextlib.contextmanager
+def stderr_to_null() -> Iterator[None]:
+    """File descriptor 2 on the null device while the body runs (Python's ``sys.stderr``
+    writes there too): processes started meanwhile keep it as their stderr. A signal handler
+    that must still reach the user writes to :func:`real_stderr`."""
+    global _saved_stderr
+    null = os.open(os.devnull, os.O_WRONLY)
+    saved, outer = os.dup(2), _saved_stderr
+    try:
+        os.dup2(null, 2)
+        _saved_stderr = saved if outer is None else outer
+        yield
+    finally:
+        _saved_stderr = outer
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def real_stderr() -> int:
+    """The file descriptor of the user's standard error, even inside :func:`stderr_to_null`."""
+    return 2 if _saved_stderr is None else _saved_stderr
+
+
+#: The integers a NetCDF-3 file holds (its widest integer type is 32 bits).
+_NC3_INT = np.iinfo(np.int32)
+
+
+def _nc3_value(value):
+    """``value`` as NetCDF-3 can hold it: an integer beyond 32 bits as a float (exact up to
+    2^53, which covers every size and count granmix writes)."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        if not _NC3_INT.min <= value <= _NC3_INT.max:
+            return float(value)
+    return value
+
+
+def write_netcdf3(ds, path: str | os.PathLike, **kwargs) -> None:
+    """Write an :class:`xarray.Dataset` to NetCDF-3 (scipy's writer) atomically.
+
+    Integers that do not fit 32 bits, in attributes or variables (a ``max_size`` of 2^40, a
+    size coordinate), are stored as floats instead of failing the write.
+    """
+    out = ds.copy()
+    out.attrs = {k: _nc3_value(v) for k, v in ds.attrs.items()}
+    for name, var in out.variables.items():
+        var.attrs = {k: _nc3_value(v) for k, v in var.attrs.items()}
+        if var.dtype.kind in "iu" and var.size and not (
+                _NC3_INT.min <= var.values.min() and var.values.max() <= _NC3_INT.max):
+            out[name] = var.astype(np.float64)
+    with atomic_path(path) as tmp:
+        out.to_netcdf(tmp, engine="scipy", **kwargs)
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:

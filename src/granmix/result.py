@@ -386,11 +386,9 @@ class MixingResult:
         Every variable carries its CF ``long_name`` and ``units``; ``ds.attrs`` the typed
         metadata.
         """
-        from .io import atomic_path
+        from .io import write_netcdf3  # integers beyond 32 bits in variables too
 
-        ds = self.to_xarray()
-        with atomic_path(path) as tmp:
-            ds.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
+        write_netcdf3(self.to_xarray(), path, format="NETCDF3_64BIT")
 
     def metadata(self, json_safe: bool = False, netcdf: bool = False) -> dict[str, Any]:
         """Model, method, status and horizons as a flat dict.

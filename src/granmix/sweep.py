@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import io
 from .errors import ParameterError
 from .model import MixingModel
 from .result import cf_attributes
@@ -561,35 +562,33 @@ def _ranges(indices) -> str:
     return ", ".join(parts)
 
 
-@contextlib.contextmanager
-def _stderr_to_null():
-    """File descriptor 2 on the null device while the body runs (Python's ``sys.stderr``
-    writes there too): processes started meanwhile keep it as their stderr."""
-    null = os.open(os.devnull, os.O_WRONLY)
-    saved = os.dup(2)
-    try:
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)
-
-
 def _quiet_resource_tracker() -> None:
     """Start multiprocessing's resource tracker with its stderr on the null device.
 
     The tracker is a helper process shared by the worker processes of a map. When an
     interrupt ends those workers at once, it reports their semaphores with tracebacks and
     leak warnings of its own; they say nothing the user can act on, and the interrupt's own
-    one-line message is what the user needs. A tracker already running is left as it is.
+    one-line message is what the user needs. ``ensure_running`` leaves a tracker that is
+    already running as it is (it starts one only when none is alive).
     """
     from multiprocessing import resource_tracker
 
-    if getattr(resource_tracker._resource_tracker, "_fd", None) is not None:
-        return
-    with _stderr_to_null():
+    with io.stderr_to_null():
         resource_tracker.ensure_running()
+
+
+def _remote_client(scheduler):
+    """A Dask client of the scheduler at the address ``scheduler``, or one clear error."""
+    import dask
+    from distributed import Client
+
+    before = {k: dask.config.get(k, None) for k in ("scheduler", "shuffle")}
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, ValueError, TimeoutError) as exc:
+        dask.config.set(before)  # the failed client had made itself dask's default scheduler
+        raise ParameterError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") \
+            from None
 
 
 def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
@@ -602,20 +601,17 @@ def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
         # the worker processes (and any helper process they start) write their logs to the
         # null device: a task's error comes back through its future, and an interrupt that
         # ends the workers at once must leave only granmix's own line on stderr
-        with _stderr_to_null():
+        with io.stderr_to_null():
             _quiet_resource_tracker()
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
                                    threads_per_worker=1, processes=True,
                                    dashboard_address=None, host="127.0.0.1",
                                    silence_logs=logging.ERROR)
         client = Client(cluster)
-    elif scheduler.startswith(("tcp://", "tls://", "ucx://")):  # inproc:// is this process
+    # inproc:// is this process; ucx:// needs a transport granmix does not install
+    elif scheduler.startswith(("tcp://", "tls://")):
         cluster = None
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, ValueError, TimeoutError) as exc:
-            raise ParameterError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") \
-                from None
+        client = _remote_client(scheduler)
     else:
         raise ParameterError(f"invalid scheduler {scheduler!r}: choose serial, processes, dask "
                              "or a scheduler address such as tcp://host:8786")
