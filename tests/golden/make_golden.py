@@ -39,7 +39,7 @@ DRUM = ROOT / "tests" / "data" / "particles" / "drum.dump.gz"
 #: JSON keys never compared: they differ between runs or machines.
 VOLATILE = ("timing", "timings", "seconds", "elapsed", "version", "versions", "python",
             "platform", "path", "out", "created", "date", "wall", "cpu", "nfev", "njev",
-            "steps")
+            "steps", "source")
 
 
 @dataclass(frozen=True)
