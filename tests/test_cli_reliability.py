@@ -190,6 +190,30 @@ def test_former_hangs_end_quickly(argv, capsys):
     assert "Traceback" not in err and "nan" not in out.lower()
 
 
+# Found by `make fuzz` (1000 command lines per sub-command) at the end of the fourth round:
+# the discrete solver follows aggregates that grow without bound (a huge theta_max, or a
+# huge alpha) by raising its grid's top and its section density, which takes minutes; the
+# default time_limit (600 s) ends it with a status, but not within the contract's 60 s.
+# Known failures, kept as regressions until the solver stops at its largest automatic grid.
+@pytest.mark.slow
+@pytest.mark.xfail(reason="the discrete solver takes minutes on unbounded aggregation",
+                   strict=False)
+@pytest.mark.parametrize("argv", [
+    ["distribution", "--theta-max", "909051362600862.0", "--points", "4", "--c00", "0.05",
+     "--beta", "0"],
+    ["distribution", "--theta-max", "10", "--points", "4", "--alpha", "32764469",
+     "--c00", "0.05"],
+])
+def test_unbounded_aggregation_ends_within_a_minute(argv, tmp_path):
+    cmd = [sys.executable, "-m", "granmix", *argv, "-o", str(tmp_path / "out.nc")]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"over 60 s: {' '.join(argv)}")
+    assert proc.returncode in (0, 2), proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 def test_tiny_span_keeps_the_initial_state():
     res = granmix.solve(MixingModel(), [0.0, 1e-320])
     assert res.C1[-1] == res.C1[0] and res.C2[-1] == res.C2[0]
