@@ -479,7 +479,10 @@ def test_reproducers_with_their_original_inputs(argv, needle, tmp_path, capsys):
     if "cannot reach" in needle:  # the failed client no longer stays dask's default scheduler
         import dask
 
+        from distributed.client import _get_global_client
+
         assert dask.config.get("scheduler", None) is None
+        assert _get_global_client() is None  # nor dask's default client (a later write used it)
 
 
 def test_netcdf_holds_integers_beyond_32_bits(tmp_path):

@@ -4,6 +4,7 @@ Table 1 asymptotes, uploads, exports, superseded computations and the server's l
 from __future__ import annotations
 
 import math
+import os
 import shlex
 import subprocess
 import sys
@@ -303,12 +304,14 @@ def test_lane_cancel_stops_a_slow_process():
         process = lane._process
         t0 = time.monotonic()
         assert lane.cancel()
-        process.join(5)
-        assert not process.is_alive() and time.monotonic() - t0 < 5
-        deadline = time.monotonic() + 30
-        while len(busy) < 2 and time.monotonic() < deadline:
+        # only the lane's thread reaps the process (a second thread polling the same child
+        # races in multiprocessing); it reports "not busy" once the process has ended
+        while len(busy) < 2 and time.monotonic() - t0 < 5:
             time.sleep(0.02)
-        assert got == [] and busy == [True, False]
+        assert busy == [True, False] and time.monotonic() - t0 < 5
+        assert process.exitcode is not None and not os.path.exists(f"/proc/{process.pid}")
+        assert got == []
+        deadline = time.monotonic() + 30
         lane.submit(math.factorial, (5,), slow=True)  # the lane still works
         while got == [] and time.monotonic() < deadline:
             time.sleep(0.02)

@@ -584,9 +584,12 @@ def _remote_client(scheduler):
 
     before = {k: dask.config.get(k, None) for k in ("scheduler", "shuffle")}
     try:
-        return Client(scheduler, timeout="10s")
+        # not dask's default client: granmix submits to it directly, and a client that fails
+        # to connect would otherwise stay the process's default scheduler (every later
+        # dask computation, such as xarray writing a file, would then try to reach it)
+        return Client(scheduler, timeout="10s", set_as_default=False)
     except (OSError, ValueError, TimeoutError) as exc:
-        dask.config.set(before)  # the failed client had made itself dask's default scheduler
+        dask.config.set(before)
         raise ParameterError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") \
             from None
 
@@ -607,7 +610,7 @@ def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
                                    threads_per_worker=1, processes=True,
                                    dashboard_address=None, host="127.0.0.1",
                                    silence_logs=logging.ERROR)
-        client = Client(cluster)
+        client = Client(cluster, set_as_default=False)
     # inproc:// is this process; ucx:// needs a transport granmix does not install
     elif scheduler.startswith(("tcp://", "tls://")):
         cluster = None
@@ -625,7 +628,7 @@ def _run_dask(scheduler, workers, todo, task, store_chunk, retries, say):
                                 retries=retries, key=f"granmix-map-{token}-{i}")
             futures.append(fut)
             chunk_of[fut.key] = i
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=client.loop):
             store_chunk(chunk_of[fut.key], fut.result())
     finally:
         client.close()

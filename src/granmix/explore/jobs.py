@@ -157,7 +157,10 @@ class Lane:
     def _stop_running(self):
         """Stop the running computation (called with the lock held)."""
         p = self._process
-        if p is not None and p.is_alive():
+        if p is not None:
+            # no is_alive() here: the lane's thread polls the same process, and two threads
+            # reaping one child race in multiprocessing (one may see a dead child "alive").
+            # terminate() does nothing to a child already reaped.
             p.terminate()
         elif self._running is not None:
             # in the thread: only while it runs fn (self._running is cleared under the
