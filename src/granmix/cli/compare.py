@@ -78,16 +78,13 @@ def add_parser(sub):
 def run(args) -> int:
     from ..errors import ParameterError
     from ..fit.compare import run as compare_run
+    from .fit import data_keywords
 
     if args.bootstrap < 20:
         raise ParameterError(f"--bootstrap must be at least 20, got {args.bootstrap}")
-    report = compare_run([(g[0], g[1:]) for g in args.group], quantity=args.quantity,
-                         time_column=args.time_column, sigma_columns=args.sigma_column,
-                         cases=args.cases, c00=args.c00, lump_size=args.lump_size,
-                         onset=args.onset, objective=args.objective, rtol=args.rtol,
-                         n_boot=args.bootstrap, seed=args.seed, noise=args.noise,
-                         json_path=args.json,
-                         plot_path=args.plot)
+    report = compare_run([(g[0], g[1:]) for g in args.group], n_boot=args.bootstrap,
+                         seed=args.seed, noise=args.noise, plot_path=args.plot,
+                         **data_keywords(args))
     if not args.quiet:
         sys.stdout.write(report.to_text())
     return 0

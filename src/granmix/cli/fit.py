@@ -123,42 +123,48 @@ def add_parser(sub):
     return p
 
 
+def data_keywords(args) -> dict:
+    """The keywords that fit, replicate fits and compare all take from the data and model
+    options (:func:`add_data_options` and the model group)."""
+    return dict(quantity=args.quantity, time_column=args.time_column,
+                sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
+                lump_size=args.lump_size, onset=args.onset, objective=args.objective,
+                rtol=args.rtol, json_path=args.json)
+
+
 def run(args) -> int:
     from ..fit import OPTION_METHODS
     from ..fit import run as fit_run
-    from .common import solver_options_from_args, warn
+    from .common import solver_options_from_args
 
     if len(args.data) > 1:
         return _run_replicates(args)
-    report = fit_run(args.data[0], quantity=args.quantity, time_column=args.time_column,
-                     sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
-                     lump_size=args.lump_size, fit_c00=args.fit_c00, onset=args.onset,
-                     objective=args.objective, rtol=args.rtol, json_path=args.json,
-                     plot_path=args.plot,
-                     options=solver_options_from_args(args, OPTION_METHODS))
-    for w in report.user_warnings:
-        warn(w)
-    if not args.quiet:
-        sys.stdout.write(report.to_text())
-    return 0
+    report = fit_run(args.data[0], fit_c00=args.fit_c00, plot_path=args.plot,
+                     options=solver_options_from_args(args, OPTION_METHODS),
+                     **data_keywords(args))
+    return _show(report, args.quiet)
 
 
 def _run_replicates(args) -> int:
     from ..errors import ParameterError
     from ..fit import OPTION_METHODS
     from ..fit.replicates import run as replicates_run
-    from .common import solver_options_from_args, warn
+    from .common import solver_options_from_args
 
     if args.plot is not None or args.fit_c00:
         raise ParameterError("--plot and --fit-c00 take one series; for replicates use "
                              "granmix compare's figure")
-    report = replicates_run(args.data, quantity=args.quantity, time_column=args.time_column,
-                            sigma_columns=args.sigma_column, cases=args.cases, c00=args.c00,
-                            lump_size=args.lump_size, onset=args.onset,
-                            objective=args.objective, rtol=args.rtol, json_path=args.json,
-                            options=solver_options_from_args(args, OPTION_METHODS))
+    report = replicates_run(args.data, options=solver_options_from_args(args, OPTION_METHODS),
+                            **data_keywords(args))
+    return _show(report, args.quiet)
+
+
+def _show(report, quiet: bool) -> int:
+    """The report's warnings on stderr, then its table on stdout unless ``quiet``."""
+    from .common import warn
+
     for w in report.user_warnings:
         warn(w)
-    if not args.quiet:
+    if not quiet:
         sys.stdout.write(report.to_text())
     return 0

@@ -18,8 +18,7 @@ def plot_compare(report, path=None):
     case's fit of its group (lines; S itself for S). Right: τ, α and β_eff of each group
     with their 95 % intervals, and the test's p-value in the title.
     """
-    from ..io import atomic_path
-    from .fit import check_plot_path, series_and_fits, time_label
+    from .fit import series_and_fits, time_label, write_figure
 
     plt = pyplot()
     names = report.names
@@ -62,11 +61,5 @@ def plot_compare(report, path=None):
         ax.set_xlim(-0.6, len(names) - 0.4)
         ax.set_yscale("log")
         ax.set_title(f"{name} (95 %)", fontsize="medium")
-    if path is None:
-        return fig
-    suffix = check_plot_path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=suffix, dpi=150)
-    plt.close(fig)
-    return fig
+    return write_figure(fig, path)
 

@@ -18,6 +18,21 @@ YLABELS = {
 }
 
 
+def write_figure(fig, path):
+    """Write ``fig`` to ``path`` atomically (format from the extension) and return it; with
+    ``path`` None, only return it. A written figure is closed in pyplot, so pyplot keeps no
+    reference; the caller still gets the Figure."""
+    if path is None:
+        return fig
+    from ..io import atomic_path
+
+    suffix = check_plot_path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=suffix, dpi=150)
+    pyplot().close(fig)
+    return fig
+
+
 def check_plot_path(path) -> str:
     """The figure format of ``path`` from its extension, or GranmixError if unsupported."""
     from matplotlib.backend_bases import FigureCanvasBase
@@ -75,8 +90,6 @@ def plot_fit(report, path=None, *, figsize=None):
     path : path-like, optional
         Save the figure there (atomically) and close it; otherwise return it.
     """
-    from ..io import atomic_path
-
     plt = pyplot()
     from matplotlib.ticker import NullFormatter
 
@@ -143,10 +156,4 @@ def plot_fit(report, path=None, *, figsize=None):
         if j == 0:
             ax.legend(fontsize="x-small", loc="lower left")
     fig.suptitle(f"{series.source}: best {report.best.label}", fontsize="medium")
-    if path is None:
-        return fig
-    suffix = check_plot_path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=suffix, dpi=150)
-    plt.close(fig)  # written: free pyplot's reference, the caller still gets the Figure
-    return fig
+    return write_figure(fig, path)
