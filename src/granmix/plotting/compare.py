@@ -47,10 +47,12 @@ def plot_compare(report, path=None):
     ax.set_title(f"{names[0]} vs {names[1]}: {report.p_same_text}",
                  fontsize="medium")
     for ax, name in zip(axes[1:], ("tau", "alpha", "beta_eff"), strict=True):
+        drawn = 0
         for i, (g, col) in enumerate(zip(names, colors, strict=False)):
             e = report.group_fit(g).params.get(name)
             if e is None:
                 continue
+            drawn += 1
             lo, hi = e.ci95
             lo = e.value if lo is None else lo
             hi_open = hi is None
@@ -61,5 +63,9 @@ def plot_compare(report, path=None):
         ax.set_xlim(-0.6, len(names) - 0.4)
         ax.set_yscale("log")
         ax.set_title(f"{name} (95 %)", fontsize="medium")
+        if not drawn:  # e.g. alpha and beta_eff for lam = 1 fitted to S alone (Eq. 28)
+            ax.text(0.5, 0.5, f"{name} not fitted\nin case {report.case}:\nit does not enter "
+                    "the fitted\nquantity", transform=ax.transAxes, ha="center",
+                    va="center", fontsize="small", color="0.4")
     return write_figure(fig, path)
 
