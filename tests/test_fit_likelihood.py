@@ -4,6 +4,7 @@ rankings with the exponential baselines, on synthetic data with the noise of a D
 
 import math
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -260,6 +261,8 @@ def test_ranking_and_within_noise_200_trials(case):
         for c in report.cases:
             if (c.nu, c.lam) in rejected:
                 rejected[(c.nu, c.lam)] += c.gof["within_noise"] is False
+        print(f"ranking {case} trial {k + 1}/{trials}: first or indistinguishable {first}; "
+              f"within_noise false {dict(rejected)}", file=sys.stderr, flush=True)
     print(f"\nranking {case}: first or indistinguishable {first}/{trials}; "
           + "; ".join(f"{o}: noise-free chi2 {misfit[o]:.3g}, within_noise false "
                       f"{rejected[o]}/{trials}" for o in others))
