@@ -102,6 +102,23 @@ def test_batch_matches_scalar_1000_points():
     assert_measures_agree(ds, models, theta)
 
 
+def test_horizon_inside_a_stiff_step():
+    # two of the random points of seed 2 whose horizon fell inside a long, stiff step: the
+    # continuous extension there was off by 3e-5 (lam = 0) and 5e-6 (lam = 1) relative; now
+    # such a step is tried again to end on the event's estimate
+    models = [granmix.MixingModel(nu=1, lam=0, alpha=44.90028308106346,
+                                  beta=0.008765568695863134, daughters=10,
+                                  c00=0.0009045350485762959),
+              granmix.MixingModel(nu=1, lam=1, alpha=23.321739047347485,
+                                  beta=0.3911660154270362, daughters=9,
+                                  c00=0.000655199547431778)]
+    theta = granmix.theta_grid(1e4, 200, log=True, theta_min=1e-8)  # the slow test's grid
+    ds = solve_batch(models, theta, second_moment=False)
+    for p, m in enumerate(models):  # the scalar solver's horizon, an event of LSODA at 3e-14
+        want = granmix.solve(m, theta).horizon
+        assert float(ds["horizon"][p]) == pytest.approx(want, rel=1e-7)
+
+
 def test_compiled_integrator_against_closed_forms():
     # nu = 0 through the compiled moment ODEs (method="moments") against Eqs. 28-32
     models = [granmix.MixingModel(nu=0, lam=lam, alpha=a, beta=b, c10=c10)

@@ -43,7 +43,9 @@ def test_compiled_integrator_reproduces_scipys_dop853(lam):
     from granmix.solvers import _batch_numba as nb
     from granmix.solvers.batch import _model_table, _params_table
 
-    model = granmix.MixingModel(nu=1.0, lam=lam, alpha=3.0, beta=0.05, c00=1e-3)
+    # every step of this case stays below h |J| = 1 (no stiff step, which would end on a
+    # landing point instead, see _solve_point); its horizon and maximum of C0 lie inside
+    model = granmix.MixingModel(nu=1.0, lam=lam, alpha=0.3, beta=0.05, c00=1e-3)
     table = _model_table([model])
     p = _params_table(table, 0.99)[0]
     y0 = np.array([math.log(model.c00), 0.0 if lam == 0 else math.log(model.c10)])

@@ -67,6 +67,8 @@ MODE_CONSTANT, MODE_LINEAR, MODE_UNIT, MODE_DISPERSING, MODE_SATURATING = range(
 (R_HORIZON, R_MIXING, R_LOG_C0_MAX, R_THETA_C0_MAX, R_DISPERSAL, R_THETA_END, R_STATUS,
  R_STEPS, R_LC0_END, R_LC1_END, R_LC0_TENTH, R_LC1_TENTH, R_REJECTED) = range(13)
 N_RESULTS = 13
+#: Steps of a point tried again to end on an event's estimate, at most (see _solve_point).
+MAX_MARKS = 8
 #: Status codes: covered the grid, dispersed, overflowed (C0 > 1e300), step budget spent.
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
 
@@ -306,6 +308,27 @@ def _crossings(p, t, h, frac, y, F, g, res, tmp, work):
 
 
 @njit(cache=True, error_model="numpy")
+def _first_event(p, y, ynew, h, K, F, g, res, terminal, tmp, work):
+    """Fraction of the step y → ynew (stages in K, event values at ynew in g by
+    :func:`_events_ahead`) where its first event lies (a crossing not yet found, a maximum
+    of C0 that may be the largest, a dispersal or an overflow), or 2 where it holds none.
+    Builds the continuous extension in F and changes nothing else."""
+    d0, d1 = K[0, 0], K[N_STAGES, 0]
+    _prepare_dense(p, y, ynew, h, K, F, tmp)
+    first = 2.0
+    if terminal:
+        first = _terminal_fraction(p, y, ynew, F, res, tmp, work)
+        res[R_STATUS] = ST_SUCCESS  # only a step that is kept ends the integration
+    for kind, slot in ((0, R_HORIZON), (1, R_MIXING)):
+        g1 = g[2 + kind]
+        if math.isnan(res[slot]) and (g1 < 0.0 or (kind == 1 and g1 == 0.0)):
+            first = min(first, _locate(kind, p, y, F, 1.0, g[kind], g1, tmp, work))
+    if d0 > 0.0 >= d1 and max(y[0], ynew[0]) > res[R_LOG_C0_MAX] - 1e-3:
+        first = min(first, _locate(2, p, y, F, 1.0, d0, d1, tmp, work))  # a new largest?
+    return first
+
+
+@njit(cache=True, error_model="numpy")
 def _interior_maximum(p, t, h, frac, y, d0, d1, F, res, tmp, work):
     """Keep the maximum of ln C0 inside the step where d ln C0/dθ goes from + (d0) to − (d1)."""
     fr = _locate(2, p, y, F, frac, d0, d1, tmp, work)
@@ -328,8 +351,11 @@ def _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, tmp, work):
-    """Events and output of the accepted step [t, t + h] (ynew holds its end, K its stages).
+def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, crossing,
+            terminal, tmp, work):
+    """Events and output of the accepted step [t, t + h] (ynew holds its end, K its stages,
+    ``crossing`` and ``terminal`` say whether :func:`_events_ahead` and
+    :func:`_terminal_possible` found an event in it).
 
     Returns the grid index reached, the θ where the step ends and whether a terminal event
     ended the integration there; on return ynew holds the state at that θ and K[N_STAGES]
@@ -339,8 +365,6 @@ def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1,
     t_new = t + h if t + h < t_end else t_end
     t_tenth = 0.1 * t_end
     d0, d1 = K[0, 0], K[N_STAGES, 0]
-    crossing = _events_ahead(p, ynew, res, g, work)
-    terminal = _terminal_possible(p, y, ynew)
     if not (crossing or terminal or d0 > 0.0 >= d1
             or (k_out < theta.size and theta[k_out] <= t_new)
             or (math.isnan(res[R_LC0_TENTH]) and t_tenth <= t_new)):
@@ -409,13 +433,32 @@ def _finish(p, y, t, steps, k_out, log_c0, log_c1, res):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
+def _landing(theta, k_out, t_tenth, tenth_done, t_mark):
+    """The next θ a stiff step must end on: a grid point, θ_end/10 (the tail rate's second
+    point) or the estimate of an event (``t_mark``)."""
+    t_land = t_mark
+    if k_out < theta.size and theta[k_out] < t_land:
+        t_land = theta[k_out]
+    if not tenth_done and t_tenth < t_land:
+        t_land = t_tenth
+    return t_land
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C901 (hot loop)
     """Integrate one point (a row of parameters) from y0 over ``theta``: the adaptive DOP853
     loop with scipy's step-size control (exponent 1/8, factors 0.2 to 10, no growth right
-    after a rejection). Where a step is long against the stiff mode of Eq. 23 (h |J| > 1) it
-    ends on the next grid point instead of interpolating to it: the continuous extension is
-    not controlled by the error estimate and errs there by up to 1e-7 (the step's ends do
-    not)."""
+    after a rejection).
+
+    Where a step is long against the stiff mode of Eq. 23 (h |J| > 1) the continuous
+    extension is not controlled by the error estimate and errs inside the step by up to
+    1e-5 in the log variables (the step's ends do not, and the error falls as the square of
+    the distance to an end). So a stiff step ends on the next grid point or θ_end/10 instead
+    of interpolating to it; and a stiff step that holds an event (a crossing, a maximum, a
+    dispersal) away from its ends is tried again, once, to end on the event's first estimate,
+    which then lies at an end of a step (``_first_event``). After a step cut short to end on
+    such a point, the step size goes back to the one the controller chose before the cut.
+    """
     t_end = theta[theta.size - 1]
     y = y0.copy()
     ynew, tmp, work, g = np.empty(2), np.empty(2), np.empty(2), np.empty(4)
@@ -423,33 +466,53 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):
     F = np.empty((N_DENSE, 2))
     k_out = _start(p, y, theta, log_c0, log_c1, g, res, work)
     t = 0.0
+    t_tenth = 0.1 * t_end
+    t_mark = math.inf
     K[0, 0], K[0, 1] = _rates(p, y[0], y[1])
     scale = max(abs(K[0, 0]), abs(K[0, 1]), 1e-300)
     h = min(t_end, 1e-2 * tol ** 0.125 / scale) if t_end > 0 else 0.0
-    steps = rejections = 0
+    steps = rejections = marks = 0
     rejected = False
+    h_free = 0.0  # the controller's step before a cut to a landing point (0: no cut)
     while t < t_end:
         if steps >= max_steps:
             res[R_STATUS] = ST_BUDGET
             break
         steps += 1
         h = min(h, t_end - t)
-        if k_out < theta.size and theta[k_out] < t + h and h * _fast_rate(p, y) > 1.0:
-            h = theta[k_out] - t  # the continuous extension is poor across a stiff step
+        t_land = _landing(theta, k_out, t_tenth, not math.isnan(res[R_LC0_TENTH]), t_mark)
+        if t_land < t + h and h * _fast_rate(p, y) > 1.0:
+            h_free = max(h_free, h)
+            h = t_land - t
         err = _step(p, y, h, tol, K, ynew, tmp)
         if not err <= 1.0:  # too large, or not finite
             h *= max(0.2, 0.9 * err ** -0.125) if math.isfinite(err) else 0.2
+            h_free = 0.0
             rejected = True
             rejections += 1
             continue
+        crossing = _events_ahead(p, ynew, res, g, work)
+        terminal = _terminal_possible(p, y, ynew)
+        if ((crossing or terminal or K[0, 0] > 0.0 >= K[N_STAGES, 0]) and t + h < t_mark
+                and marks < MAX_MARKS and h * _fast_rate(p, y) > 1.0):
+            first = _first_event(p, y, ynew, h, K, F, g, res, terminal, tmp, work)
+            if 1e-3 < first < 1.0 - 1e-3:  # again, to end on the event's estimate
+                t_mark = t + first * h
+                marks += 1
+                continue
         k_out, t, stop = _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0,
-                                 log_c1, tmp, work)
+                                 log_c1, crossing, terminal, tmp, work)
         y[0], y[1] = ynew[0], ynew[1]
         K[0, 0], K[0, 1] = K[N_STAGES, 0], K[N_STAGES, 1]
         if stop:
             break
+        if t >= t_mark:
+            t_mark = math.inf
         grow = 10.0 if err == 0.0 else min(10.0, 0.9 * err ** -0.125)
         h *= min(grow, 1.0) if rejected else grow
+        if h_free > h:
+            h = h_free
+        h_free = 0.0
         rejected = False
     _finish(p, y, t, steps, k_out, log_c0, log_c1, res)
     res[R_REJECTED] = rejections
