@@ -47,21 +47,23 @@ def raw_loop(models, theta, rtol=1e-8):
 
 
 def accuracy(c1, ref):
-    """Median and 99th percentile over points of the largest relative error of C1."""
+    """Median, 99th percentile and largest (worst) over points of the largest relative error
+    of C1 over θ."""
     err = np.nanmax(np.abs(c1 / ref - 1), axis=1)
-    return float(np.median(err)), float(np.quantile(err, 0.99))
+    return float(np.median(err)), float(np.quantile(err, 0.99)), float(err.max())
 
 
 #: Batch tolerances tried for the equal-accuracy comparison, tightest first.
-BATCH_RTOLS = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4)
+BATCH_RTOLS = (1e-8, 1e-7, 1e-6, 2e-6, 3e-6, 5e-6, 1e-5)
 
 
 def bench_batch_vs_loop():
     """The batch solver against a loop of LSODA at rtol 1e-8 on the raw equations, one core.
 
     Both sides' accuracy is measured against the scalar moment ODEs at rtol 3e-14 on every
-    50th point; the batch runs at each of BATCH_RTOLS, and the loosest whose median and 99th
-    percentile error are both no worse than the loop's is the equal-accuracy comparison."""
+    50th point; the batch runs at each of BATCH_RTOLS, and the loosest whose median and
+    worst error are both no worse than the loop's is the equal-accuracy comparison (rtol 1e-8,
+    the loop's own, is the equal-tolerance one)."""
     import numba
 
     n_loop = int(os.environ.get("GRANMIX_BENCH_LOOP", 10_000))
@@ -84,7 +86,7 @@ def bench_batch_vs_loop():
                        float(t.result["steps"].mean()), float(t.result["rejected_steps"].mean()))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     equal = max((r for r, (*_, acc, _s, _r) in batch.items()
-                 if acc[0] <= loop_acc[0] and acc[1] <= loop_acc[1]), default=None)
+                 if acc[0] <= loop_acc[0] and acc[2] <= loop_acc[2]), default=None)
     return {"loop": (loop.wall / n_loop, loop.cpu / n_loop, loop_acc), "batch": batch,
             "equal": equal, "first": first, "n_loop": n_loop, "n_ref": idx.size}
 
@@ -160,17 +162,18 @@ def bench_workers():
 
 
 def _batch_table(b) -> list[str]:
-    wall_loop, cpu_loop, (l_med, l_99) = b["loop"]
+    wall_loop, cpu_loop, (l_med, l_99, l_max) = b["loop"]
     rows = ["| | wall per point | CPU per point | ratio (wall, CPU) | C1 error (median) | "
-            "C1 error (99 %) | steps per point (mean, of them rejected) |",
-            "|---|---|---|---|---|---|---|",
+            "C1 error (99 %) | C1 error (worst) | steps per point (mean, of them rejected) |",
+            "|---|---|---|---|---|---|---|---|",
             f"| loop of solve_ivp (LSODA, rtol 1e-8) | {wall_loop * 1e3:.3f} ms | "
-            f"{cpu_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | {l_99:.1e} | |"]
-    for rtol, (wall, cpu, (med, q99), steps, rejected) in b["batch"].items():
+            f"{cpu_loop * 1e3:.3f} ms | 1 | {l_med:.1e} | {l_99:.1e} | {l_max:.1e} | |"]
+    for rtol, (wall, cpu, (med, q99, worst), steps, rejected) in b["batch"].items():
         mark = " (equal accuracy)" if rtol == b["equal"] else ""
+        mark += " (equal rtol)" if rtol == 1e-8 else ""
         rows.append(f"| solve_batch (rtol {rtol:g}){mark} | {wall * 1e3:.4f} ms | "
                     f"{cpu * 1e3:.4f} ms | {wall_loop / wall:.0f}×, {cpu_loop / cpu:.0f}× | "
-                    f"{med:.1e} | {q99:.1e} | {steps:.0f} ({rejected:.0f}) |")
+                    f"{med:.1e} | {q99:.1e} | {worst:.1e} | {steps:.1f} ({rejected:.1f}) |")
     return rows
 
 
@@ -196,7 +199,9 @@ def main() -> str:
         "θ to 1e4 on 51 points, one core: numba threads = 1). The loop runs LSODA at rtol 1e-8 "
         f"on the raw C0, C1 equations over {b['n_loop']} of the points (one run). Accuracy: "
         "the largest relative error of C1 over θ, median and 99th percentile over "
-        f"{b['n_ref']} points, against the scalar moment ODEs at rtol 3e-14, for both sides.",
+        f"{b['n_ref']} points, against the scalar moment ODEs at rtol 3e-14, for both sides; "
+        "equal accuracy: the loosest batch rtol whose median and worst error are no worse "
+        "than the loop's.",
         "",
         *_batch_table(b),
         "",

@@ -69,6 +69,11 @@ MODE_CONSTANT, MODE_LINEAR, MODE_UNIT, MODE_DISPERSING, MODE_SATURATING = range(
 N_RESULTS = 13
 #: Steps of a point tried again to end on an event's estimate, at most (see _solve_point).
 MAX_MARKS = 8
+#: The longest step against the stiff mode of Eq. 23, h |J|: DOP853 is stable on the real
+#: axis to about -6.9, and a step near that edge tends to be rejected by the error estimate.
+#: At 6.5, 10^4 random nu = 1 points took 8 % fewer steps, almost none rejected (16 of 167
+#: before), and their C1 came out more accurate (benchmarks/bench_sweep.py, BENCHMARKS.md).
+STABLE_STEP = 6.5
 #: Status codes: covered the grid, dispersed, overflowed (C0 > 1e300), step budget spent.
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
 
@@ -480,6 +485,9 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C9
             break
         steps += 1
         h = min(h, t_end - t)
+        h_stable = STABLE_STEP / _fast_rate(p, y)
+        if h > h_stable:  # past DOP853's stability interval the step would be rejected
+            h = h_stable
         t_land = _landing(theta, k_out, t_tenth, not math.isnan(res[R_LC0_TENTH]), t_mark)
         if t_land < t + h and h * _fast_rate(p, y) > 1.0:
             h_free = max(h_free, h)
