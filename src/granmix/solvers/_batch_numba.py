@@ -69,10 +69,12 @@ MODE_CONSTANT, MODE_LINEAR, MODE_UNIT, MODE_DISPERSING, MODE_SATURATING = range(
 N_RESULTS = 13
 #: Steps of a point tried again to end on an event's estimate, at most (see _solve_point).
 MAX_MARKS = 8
-#: The longest step against the stiff mode of Eq. 23, h |J|: DOP853 is stable on the real
-#: axis to about -6.9, and a step near that edge tends to be rejected by the error estimate.
-#: At 6.5, 10^4 random nu = 1 points took 8 % fewer steps, almost none rejected (16 of 167
-#: before), and their C1 came out more accurate (benchmarks/bench_sweep.py, BENCHMARKS.md).
+#: The longest step against the stiff mode of Eq. 23, h |J| with J = ∂(d ln C0/dθ)/∂ ln C0
+#: (:func:`_fast_rate`). DOP853's stability function stays below 1 on the real axis down to
+#: -6.39 (computed from the table); |J| is a little above the stiff eigenvalue of the pair,
+#: and a step near the edge is rejected by the error estimate. Measured on 10^4 random
+#: ν = 1 points at rtol 1e-6: no cap 167 steps per point (16 rejected), 6.0: 160 (0),
+#: 6.5: 153 (0.3), 7.0: 155 (2.8); the capped runs' C1 is also more accurate.
 STABLE_STEP = 6.5
 #: Status codes: covered the grid, dispersed, overflowed (C0 > 1e300), step budget spent.
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
@@ -453,7 +455,7 @@ def _landing(theta, k_out, t_tenth, tenth_done, t_mark):
 def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C901 (hot loop)
     """Integrate one point (a row of parameters) from y0 over ``theta``: the adaptive DOP853
     loop with scipy's step-size control (exponent 1/8, factors 0.2 to 10, no growth right
-    after a rejection).
+    after a rejection), each step held to h |J| <= :data:`STABLE_STEP`.
 
     Where a step is long against the stiff mode of Eq. 23 (h |J| > 1) the continuous
     extension is not controlled by the error estimate and errs inside the step by up to
