@@ -27,11 +27,11 @@ that difference), plus 100 rtol for the time integration. The section density is
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from ...errors import GranmixError, ParameterError
 from ...model import MixingModel
@@ -166,6 +166,26 @@ class Run:
         return self.C.sum(axis=1), self.C @ x, self.C @ (x * x)
 
 
+_BLAS = {}
+
+
+def _one_blas_thread(integrator):
+    """One BLAS thread for scipy's steppers (dense LU and mat-vecs of a few hundred: one
+    thread is faster than many); nothing for the compiled stepper, which calls no BLAS.
+
+    The controller is made once (finding the loaded libraries reads /proc/self/maps, about
+    0.7 ms, which was a tenth of a coarse solve), after scipy's stepper is imported so that
+    scipy's own BLAS is among them.
+    """
+    if integrator == "Rosenbrock":
+        return contextlib.nullcontext()
+    if "controller" not in _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS["controller"] = ThreadpoolController()
+    return _BLAS["controller"].limit(limits=1, user_api="blas")
+
+
 def _rate_floor(system, atol_abs, t_end):
     """Aggregation pairs slower than this are skipped: all of them together move less than
     1e-3 of the absolute tolerance over the whole run."""
@@ -189,6 +209,8 @@ class _Integration:
         self.system = DiscreteSystem(model, grid, compiled=compiled, cell_average=cell_average)
         if not (self.system.att_on or self.system.agg_on):
             self.grow = None  # nothing carries mass upwards: the top is never reached
+        if not (self.system.det_on or self.system.brk_on):
+            self.eigen_tol = 0.0  # nothing disperses: no linear late decay to switch to
         self.rows_C, self.rows_S, self.rows_scale = [], [], []
         self.scale = 1.0  # the absolute tolerance of C is atol * scale * C0_0
         self.reason = ""
@@ -362,10 +384,9 @@ class _Integration:
         while self._due(0.0):
             self._emit(y[:-1], y[-1])
         t, first_step, solver = 0.0, None, None
-        # dense LU and mat-vecs of a few hundred: one BLAS thread is faster than many (a
-        # trial step that the solver rejects can overflow inside scipy; accepted steps are
-        # checked)
-        with threadpool_limits(limits=1, user_api="blas"), \
+        # (a trial step that the solver rejects can overflow inside scipy; accepted steps
+        # are checked)
+        with _one_blas_thread(self.integrator), \
                 progress_bar(progress, self.t_end) as bar, \
                 np.errstate(over="ignore", invalid="ignore"):
             while len(self.rows_C) < self.theta.size:
