@@ -123,6 +123,37 @@ def test_coarse_path_with_every_process_agrees_with_the_accurate_path():
         assert np.all(np.abs(a - b) <= loose.extra[f"{name}_err"] + tight.extra[f"{name}_err"])
 
 
+@pytest.mark.system
+def test_aggregation_with_breakage_against_its_exact_moments():
+    """Case (b) of the PSD_opt comparison: constant aggregation and binary breakage at rate
+    0.01 x/x0 (random binary: a constant fragmentation kernel). Exact: M0 from its Riccati
+    equation dM0/dθ = 0.01 - M0²/2, and at θ = 100 the steady state n(x) ∝ e^(-√0.02 x/x0)
+    of detailed balance, M2 = 2/√0.02 x0². The particle model differs from the continuous
+    one by about 0.3/x0 in C0 (the free particles and the whole-particle splits)."""
+    n0 = 1000
+    m = MixingModel(alpha=0.5, beta=0.01 / n0, nu=1.0, daughters=2, c00=1.0, c10=float(n0),
+                    detachment=False, attachment=False)
+    r = solve(m, [0.0, 100.0], method="discrete", accuracy=3e-3)
+    assert r.success and r.settings["path"] == "coarse"
+    k, m0s = np.sqrt(0.005), np.sqrt(0.02)
+    th = np.tanh(k * 100.0)
+    exact0 = m0s * (1.0 + m0s * th) / (m0s + th)
+    est = r.counters["error_estimate"]
+    assert abs(r.C0[-1] / exact0 - 1.0) <= est + 0.5 / n0
+    assert abs(r.C2[-1] / (2.0 / m0s * n0 * n0) - 1.0) <= est + 0.5 / n0
+    assert r.counters["mass_defect"] < 1e-6
+
+
+def test_no_eigenmode_looks_when_nothing_disperses():
+    """Pure aggregation has no linear late decay: the driver does not look for one."""
+    r = solve(scott(), [0.0, 10.0], method="discrete", sections_per_doubling=2)
+    assert r.success and r.counters["mode_looks"] == 0
+    m = MixingModel(nu=1.0, beta=1.0, c00=0.05, detachment=False, attachment=False,
+                    aggregation=False)
+    assert solve(m, [0.0, 100.0], method="discrete", sections_per_doubling=2,
+                 ).counters["mode_looks"] > 0
+
+
 def test_distribution_is_built_on_first_use_and_pickles():
     r = solve(scott(), [0.0, 1.0], method="discrete", sections_per_doubling=4)
     assert "distribution" not in vars(r)
