@@ -134,6 +134,34 @@ def test_exponential_data_rank_the_exponential_first_and_the_json_has_the_keys()
     assert k["ci95"][0] < 1.5 < k["ci95"][1]
 
 
+def test_ranking_is_by_qaic_with_one_c_hat_from_the_lowest_aic_candidate():
+    """QAIC = (AIC - 2K)/c + 2K with c = max(1, chi2/dof)(1+rho)/(1-rho) of the lowest-AIC
+    candidate (Burnham & Anderson 2002, 2.5), recomputed here from the JSON's own numbers;
+    c = 1 is plain AIC (checked on Criteria directly)."""
+    from granmix.fit.core import information_criteria
+
+    crit = information_criteria([100.0], [50], 4, has_sigma=True)
+    assert crit.qaic(1.0) == crit.aic and crit.qaic(2.0) == 100.0 / 2 + 8
+    crit = information_criteria([1.0, 2.0], [10, 10], 3, has_sigma=False)
+    assert crit.k_penalty == 5 and math.isclose(crit.qaic(2.0), (crit.aic - 10) / 2 + 10)
+    s = drum_like((1.0, 0.0), 2001, quantities=("S", "scale"))
+    report = gf.fit(s, "1:0,1:1", c00=1.0 / LUMP, progress=False)
+    d = report.to_dict(arrays=False)
+    every = d["cases"] + [d["baseline"]] + (
+        [d["baseline"]["delayed"]] if "delayed" in d["baseline"] else [])
+    ref = min(every, key=lambda c: c["aic"])
+    rho = min(max(ref["rho_noise"], 0.0), 0.9)
+    c_hat = max(1.0, ref["chi2_dof"]) * (1 + rho) / (1 - rho)
+    assert d["c_hat"] > 1.0 and math.isclose(d["c_hat"], c_hat)
+    assert d["ranking_criterion"] == "QAIC"
+    qaic = {c["label"]: (c["aic"] - 2 * c["k"]) / c_hat + 2 * c["k"] for c in every}
+    ranked = [r["label"] for r in d["ranking"]]
+    assert ranked == sorted(qaic, key=qaic.get)
+    for r in d["ranking"]:
+        assert math.isclose(r["delta_aic"], qaic[r["label"]] - qaic[ranked[0]],
+                            rel_tol=1e-9, abs_tol=1e-9)
+
+
 def test_wrong_case_is_not_within_noise_and_the_verdict_says_so():
     """0:0 data fitted by 1:1 alone, with a tenth of the drum's noise, where the curves
     differ by more than it: within_noise is false. (0:1 is not such a pair on this design:

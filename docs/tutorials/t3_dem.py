@@ -68,7 +68,8 @@ Image(filename="particles.png", width=900)
 # `fit` fits each candidate rate law — the four integer cases (ν, λ) of Table 1, in the
 # paper's moment model and in the particle-resolved (discrete) model — to the measured S,
 # with the time scale τ (t = t0 + τθ, in seconds here), α, (N−1)β and an onset t0, and ranks
-# them by AIC next to a plain exponential mixing curve. A series of `granmix particles`
+# them by QAIC (AIC allowing for the noise's correlation in time) next to a plain
+# exponential mixing curve. A series of `granmix particles`
 # needs no option: the lump size (82) and the noise of S (the `sigma_S` column) come from
 # the file. This fit takes about half a minute.
 
@@ -83,8 +84,8 @@ Image(filename="fit.png", width=900)
 #
 # The `verdict` line answers the first question — does the best candidate describe the data
 # within their noise? — from χ² against the `sigma_S` of the series (p ≥ 0.01). The second
-# question, *which* rate law, is answered only as far as the ΔAIC column allows: every case
-# within ΔAIC ≤ 2 of the best is listed as indistinguishable from it, and the warnings name
+# question, *which* rate law, is answered only as far as the ΔQAIC column allows: every case
+# within ΔQAIC ≤ 2 of the best is listed as indistinguishable from it, and the warnings name
 # the parameters the data do not determine. The JSON holds the same, for a script:
 
 # %%
@@ -125,7 +126,7 @@ rep = gf.fit(gf.read_series("curve.csv", "S,scale", objective="log"), c00=truth[
 runner_up = rep.ranked[1]
 print(f"best: nu = {rep.best.nu:g}, lam = {rep.best.lam:g} (truth: nu = {truth['nu']:g}, "
       f"lam = {truth['lam']:g}); next: {runner_up.label}, "
-      f"dAIC = {runner_up.criteria.aic - rep.best.criteria.aic:.1f}")
+      f"dQAIC = {rep.delta_aic(runner_up):.1f}")
 true_values = {"tau": truth["tau"], "alpha": truth["alpha"],
                "beta_eff": (truth["daughters"] - 1) * truth["beta"]}
 for name, est in rep.best.params.items():

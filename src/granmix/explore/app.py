@@ -903,7 +903,7 @@ class Explorer:
             for q, z in curves.items():
                 xs.append(result["t"])
                 ys.append(z)
-                labels.append(f"{name} {q} (ΔAIC {deltas.get(name, math.nan):.3g})")
+                labels.append(f"{name} {q} (ΔQAIC {deltas.get(name, math.nan):.3g})")
                 cols.append(colors[name])
         self.fit_source.data = {"xs": xs, "ys": ys, "label": labels, "color": cols}
         self.verdict.text = verdict_html(result)
@@ -922,7 +922,7 @@ def verdict_html(result: dict) -> str:
                     f"<td>{html.escape(str(c.get('method', '')))}</td></tr>")
     rows.append(f"<tr><td>exponential</td><td>{rep['baseline'].get('delta_aic', math.nan):.3g}"
                 "</td><td>baseline</td></tr>")
-    out = [f"<b>Best fit: {html.escape(_best_text(best))}</b> (lowest AIC); "
+    out = [f"<b>Best fit: {html.escape(_best_text(best))}</b> (lowest QAIC); "
            f"τ = {result['tau']:.4g} (case {html.escape(result['tau_case'])}; t = τθ, Eq. 22: "
            "the series is drawn on the θ plots at t/τ)."]
     if "verdict" in rep:
@@ -933,9 +933,9 @@ def verdict_html(result: dict) -> str:
                                                else "yes" if w else "no"))
     if rep.get("indistinguishable"):
         out.append("indistinguishable from it: " + ", ".join(
-            f"{html.escape(_label(d))} (ΔAIC {d.get('delta_aic', math.nan):.2g})"
+            f"{html.escape(_label(d))} (ΔQAIC {d.get('delta_aic', math.nan):.2g})"
             for d in rep["indistinguishable"]))
-    out.append("<table><tr><th>case ν:λ</th><th>ΔAIC</th><th>method</th></tr>"
+    out.append("<table><tr><th>case ν:λ</th><th>ΔQAIC</th><th>method</th></tr>"
                + "".join(rows) + "</table>")
     out.append("<details><summary>full report (granmix fit)</summary><pre>"
                + html.escape(result["text"]) + "</pre></details>")

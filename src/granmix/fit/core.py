@@ -88,6 +88,17 @@ class Criteria:
     residual_sd: float = math.nan
     #: The same per measured quantity (its share k/Q of the parameters).
     residual_sd_by_quantity: dict = field(default_factory=dict)
+    #: Parameters AIC counts: k with sigma, k plus one noise variance per quantity without.
+    k_penalty: int = -1
+
+    def __post_init__(self):
+        if self.k_penalty < 0:
+            self.k_penalty = self.k
+
+    def qaic(self, c_hat: float) -> float:
+        """QAIC = −2 ln L / ĉ + 2K (Burnham & Anderson 2002, §2.5): AIC with the data's
+        information shared out by the variance inflation ĉ; equal to AIC at ĉ = 1."""
+        return (self.aic - 2 * self.k_penalty) / c_hat + 2 * self.k_penalty
 
 
 def information_criteria(rss_q, n_q, k: int, has_sigma: bool) -> Criteria:
@@ -103,7 +114,7 @@ def information_criteria(rss_q, n_q, k: int, has_sigma: bool) -> Criteria:
         return Criteria(rss, rss + 2 * k, rss + k * math.log(n), n, k)
     ll = sum(m * math.log(max(r, m * _RSS_FLOOR) / m) for r, m in zip(rss_q, n_q, strict=True))
     k_all = k + len(n_q)
-    return Criteria(rss, ll + 2 * k_all, ll + k_all * math.log(n), n, k)
+    return Criteria(rss, ll + 2 * k_all, ll + k_all * math.log(n), n, k, k_penalty=k_all)
 
 
 @dataclass

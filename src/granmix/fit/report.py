@@ -1,9 +1,20 @@
 """The ranking of the candidates: :class:`FitReport`, its verdict, JSON and terminal table.
 
-Every candidate, the exponential baselines included, stands in one table ranked by AIC, with
+Every candidate, the exponential baselines included, stands in one table ranked by QAIC, with
 Akaike weights :math:`w_i = e^{-\\Delta_i/2}/\\sum_j e^{-\\Delta_j/2}`. ``best`` is whatever
-ranks first, a baseline included; candidates within ΔAIC ≤ 2 of it (or with identical
-predictions) are listed as indistinguishable from it. The verdict is one sentence on whether
+ranks first, a baseline included; candidates within Δ ≤ 2 of it (or with identical
+predictions) are listed as indistinguishable from it.
+
+QAIC (Burnham & Anderson, *Model Selection and Multimodel Inference*, 2002, §2.5) is
+:math:`-2\\ln L/\\hat c + 2K`. AIC counts every point as independent evidence; measured
+mixing curves have serially correlated noise (a DEM series' lag-1 correlation is 0.3-0.9),
+so AIC differences overstate the evidence by about :math:`(1+\\rho)/(1-\\rho)` and pick a
+"winner" among curves that the data cannot tell apart. One ĉ serves every candidate: that of
+the candidate with the lowest AIC, :math:`\\hat c = \\max(1, \\chi^2/\\mathrm{dof})
+(1+\\rho)/(1-\\rho)` with ρ the noise's lag-1 correlation
+(:func:`granmix.fit.uncertainty.noise_lag1`; the χ²/dof factor only where sigma is given),
+the same variance inflation the standard errors carry. With ĉ = 1 (independent noise that
+the best candidate fits) QAIC is AIC. The verdict is one sentence on whether
 the best candidate describes the data within their noise
 (:func:`granmix.fit.uncertainty.goodness`).
 """
@@ -18,9 +29,9 @@ import numpy as np
 from .baseline import FORMULA, FORMULA_ONSET
 from .core import CaseFit
 from .data import MeasuredSeries
-from .uncertainty import P_WITHIN_NOISE
+from .uncertainty import P_WITHIN_NOISE, RHO_MAX
 
-#: ΔAIC at or below which two fits cannot be told apart.
+#: ΔQAIC at or below which two fits cannot be told apart.
 DELTA_AIC_INDISTINGUISHABLE = 2.0
 #: Largest |z_a - z_b| (relative) at which two candidates' predictions count as identical.
 IDENTICAL_TOL = 1e-6
@@ -34,7 +45,7 @@ NOTE_N_BETA = ("N and beta are not separately identifiable from S, the scale of 
 
 @dataclass
 class FitReport:
-    """Fits of every candidate to one series, ranked by AIC together with the baselines.
+    """Fits of every candidate to one series, ranked by QAIC together with the baselines.
 
     Attributes
     ----------
@@ -44,11 +55,13 @@ class FitReport:
     baselines : list of CaseFit
         The exponential curve and its delayed form (:mod:`granmix.fit.baseline`).
     ranked : list of CaseFit
-        Cases and baselines by increasing AIC.
+        Cases and baselines by increasing QAIC.
+    c_hat : float
+        The variance inflation ĉ of QAIC (1: QAIC is AIC).
     best : CaseFit
         The first of ``ranked`` (may be a baseline).
     indistinguishable : list of dict
-        The others with ΔAIC ≤ 2 or identical predictions.
+        The others with ΔQAIC ≤ 2 or identical predictions.
     notes : list of str
         Warnings that concern the whole comparison.
     failed : list of dict
@@ -63,11 +76,13 @@ class FitReport:
     #: Warnings for stderr (the CLI prints them), e.g. the paper's c00 used by default.
     user_warnings: list[str] = field(default_factory=list)
     ranked: list[CaseFit] = field(init=False)
+    c_hat: float = field(init=False)
     best: CaseFit = field(init=False)
     indistinguishable: list[dict] = field(init=False)
 
     def __post_init__(self):
-        self.ranked = sorted(self.cases + self.baselines, key=lambda c: c.criteria.aic)
+        self.c_hat = self._c_hat()
+        self.ranked = sorted(self.cases + self.baselines, key=self.qaic)
         self.best = self.ranked[0]
         d = np.array([self.delta_aic(c) for c in self.ranked])
         w = np.exp(-0.5 * d)
@@ -100,8 +115,22 @@ class FitReport:
         """The plain exponential curve."""
         return self.baselines[0]
 
+    def _c_hat(self) -> float:
+        """ĉ of the candidate with the lowest AIC (see the module docstring)."""
+        ref = min(self.cases + self.baselines, key=lambda c: c.criteria.aic)
+        g = ref.gof
+        rho = min(max(float(g.get("rho_noise", g["lag1"])), 0.0), RHO_MAX)
+        base = max(1.0, float(g["chi2_dof"])) if self.series.has_sigma else 1.0
+        c_hat = base * (1 + rho) / (1 - rho)
+        return c_hat if math.isfinite(c_hat) else 1.0
+
+    def qaic(self, case: CaseFit) -> float:
+        """The candidate's QAIC at the report's ĉ."""
+        return case.criteria.qaic(self.c_hat)
+
     def delta_aic(self, case: CaseFit) -> float:
-        return case.criteria.aic - self.best.criteria.aic
+        """ΔQAIC to the best candidate (ΔAIC where ĉ = 1)."""
+        return self.qaic(case) - self.qaic(self.best)
 
     # --- the verdict ------------------------------------------------------------------------
     @property
@@ -134,7 +163,7 @@ class FitReport:
                 self._noise_too_large(g))
         others = [c for c in self.ranked[1:] if c.gof.get("within_noise")]
         tail = ("; no candidate does" if not others else
-                f"; {', '.join(c.label for c in others)} would, at a higher AIC")
+                f"; {', '.join(c.label for c in others)} would, at a higher QAIC")
         return f"{what} does not describe the data within its noise ({stats_text}){tail}"
 
     @staticmethod
@@ -189,8 +218,11 @@ class FitReport:
                                                   "stderr": onset.stderr,
                                                   "ci95": list(onset.ci95)}),
             "indistinguishable": self.indistinguishable,
+            "ranking_criterion": "QAIC" if self.c_hat > 1.0 else "AIC",
+            "c_hat": self.c_hat,
             "ranking": [{"label": c.label, "model": c.model_kind, "aic": c.criteria.aic,
-                         "delta_aic": self.delta_aic(c), "aic_weight": c.aic_weight}
+                         "qaic": self.qaic(c), "delta_aic": self.delta_aic(c),
+                         "aic_weight": c.aic_weight}
                         for c in self.ranked],
             "cases": [self._case_dict(c, arrays) for c in self.cases],
             "baseline": base,
@@ -216,7 +248,7 @@ class FitReport:
         names = list(c.params)
         g = c.gof
         d = {"nu": c.nu, "lam": c.lam, "label": c.label, "model": c.model_kind,
-             "aic": crit.aic, "bic": crit.bic, "rss": crit.rss,
+             "aic": crit.aic, "qaic": self.qaic(c), "bic": crit.bic, "rss": crit.rss,
              "n_points": crit.n_points, "params": {k: v.to_dict() for k, v in c.params.items()},
              "fixed": c.fixed, "delta_aic": self.delta_aic(c), "aic_weight": c.aic_weight,
              "k": crit.k, "chi2": g["chi2"], "dof": g["dof"], "chi2_dof": g["chi2_dof"],
@@ -248,7 +280,7 @@ class FitReport:
         params = ["tau", "alpha", "beta_eff"] + (
             ["c00"] if any("c00" in c.params for c in self.cases) else []) + (
             ["t0"] if any("t0" in c.params for c in self.ranked) else [])
-        head = ["case", "method", "k", "AIC", "dAIC", "weight", "chi2/dof", "p", "lag1",
+        head = ["case", "method", "k", "QAIC", "dQAIC", "weight", "chi2/dof", "p", "lag1",
                 "runs z"] + params + [f"tail {q}" for q in s.quantities]
         rows = [self._row(c, params) for c in self.ranked]
         widths = [max(len(r[i]) for r in [head] + rows) for i in range(len(head))]
@@ -264,6 +296,9 @@ class FitReport:
             lines.append("  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip())
         lines.append("  (parameters: value ± standard error [95 % interval]; '?' not "
                      "determined, 'open' an interval end the data do not reach)")
+        lines.append(f"  (ranked by QAIC = -2 ln L/c + 2k with c = {self.c_hat:.3g}, the "
+                     "variance inflation of the lowest-AIC candidate's noise correlation"
+                     + (" and chi2/dof" if s.has_sigma else "") + "; QAIC = AIC at c = 1)")
         lines.append("  (tail: log-log slope d ln z/d ln t of the data above the noise over "
                      "the last decade, or its rate 1/t, vs Table 1's law; z = 1 - S for S)")
         lines.append("")
@@ -273,7 +308,7 @@ class FitReport:
     def _row(self, c: CaseFit, params) -> list[str]:
         g = c.gof
         p = g["p_value"]
-        row = [c.label, c.method, str(c.criteria.k), _g(c.criteria.aic),
+        row = [c.label, c.method, str(c.criteria.k), _g(self.qaic(c)),
                _g(self.delta_aic(c), 3), f"{c.aic_weight:.3f}", _g(g["chi2_dof"], 3),
                "-" if p is None else ("<1e-6" if p < 1e-6 else f"{p:.2g}"),
                f"{g['lag1']:+.2f}", f"{g['runs_z']:+.1f}"]
@@ -293,8 +328,8 @@ class FitReport:
 
     def _summary_lines(self) -> list[str]:
         best = self.best
-        kind = "an exponential curve" if best.is_baseline else "lowest AIC"
-        lines = [f"best: {best.label} ({kind}, AIC weight {best.aic_weight:.2f})",
+        kind = "an exponential curve" if best.is_baseline else "lowest QAIC"
+        lines = [f"best: {best.label} ({kind}, weight {best.aic_weight:.2f})",
                  f"verdict: {self.verdict}"]
         names = list(best.params)
         pairs = [f"{names[i]}-{names[j]} "
@@ -305,11 +340,11 @@ class FitReport:
             lines.append("correlations of its estimates: " + ", ".join(pairs))
         if self.indistinguishable:
             parts = [f"{d['label']} (" + ("identical predictions" if d["identical_predictions"]
-                                          else f"dAIC = {d['delta_aic']:.2g}") + ")"
+                                          else f"dQAIC = {d['delta_aic']:.2g}") + ")"
                      for d in self.indistinguishable]
-            lines.append("indistinguishable from it (dAIC <= 2): " + ", ".join(parts))
+            lines.append("indistinguishable from it (dQAIC <= 2): " + ", ".join(parts))
         elif len(self.ranked) > 1:
-            lines.append(f"every other candidate has dAIC >= {self.delta_aic(self.ranked[1]):.3g}")
+            lines.append(f"every other candidate has dQAIC >= {self.delta_aic(self.ranked[1]):.3g}")
         for c in self.ranked:
             lines += [f"warning: {c.label}: {w}" for w in c.warnings]
         lines += [f"note: {note}" for note in self.notes]

@@ -81,7 +81,7 @@ def plot_fit(report, path=None, *, figsize=None):
     Data are drawn as the fitted variable z (1 − S for S) against log time: on a linear axis
     for the default (linear) objective, with ±σ bars where σ is given; on a log axis for the
     log objective, censored points as open down-triangles at their upper limit. Each
-    candidate's curve is labelled with its ΔAIC, the best one drawn thickest; the exponential
+    candidate's curve is labelled with its ΔQAIC, the best one drawn thickest; the exponential
     baselines are dashed. Residuals are the weighted residuals the fit minimised.
 
     Parameters
@@ -118,7 +118,7 @@ def plot_fit(report, path=None, *, figsize=None):
             keep = (tt > 0) & ((z > 0) | linear)
             lines.append((tt[keep], z[keep], {
                 "ls": "-", "lw": 2.2 if best else 1.2, "color": col,
-                "label": f"{c.label} (dAIC {report.delta_aic(c):.3g})" + (" best" if best
+                "label": f"{c.label} (dQAIC {report.delta_aic(c):.3g})" + (" best" if best
                                                                         else "")}))
             axr.plot(t[pos], c.residuals[ch.quantity][pos], "-" if best else ":", lw=1.0,
                      color=col, marker=".", ms=2.5 if best else 0)
@@ -130,7 +130,7 @@ def plot_fit(report, path=None, *, figsize=None):
             best = " best" if b is report.best else ""
             lines.append((grid[keep], zb[keep], {
                 "ls": style, "lw": 1.2, "color": "0.5",
-                "label": f"{b.label} (dAIC {report.delta_aic(b):.3g}){best}"}))
+                "label": f"{b.label} (dQAIC {report.delta_aic(b):.3g}){best}"}))
         sigma = ch.sigma[ok] if linear and ch.sigma is not None else None
         series_and_fits(ax, t[ok], ch.z[ok], lines, sigma=sigma,
                         label="data ± sigma" if sigma is not None else "data",
