@@ -478,7 +478,6 @@ def test_reproducers_with_their_original_inputs(argv, needle, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
     if "cannot reach" in needle:  # the failed client no longer stays dask's default scheduler
         import dask
-
         from distributed.client import _get_global_client
 
         assert dask.config.get("scheduler", None) is None
