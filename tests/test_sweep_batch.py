@@ -103,7 +103,7 @@ def test_batch_matches_scalar_1000_points():
 
 
 def test_horizon_inside_a_stiff_step():
-    # two of the random points of seed 2 whose horizon fell inside a long, stiff step: the
+    # random points of seed 2 whose horizon fell inside a long, stiff step: the
     # continuous extension there was off by 3e-5 (lam = 0) and 5e-6 (lam = 1) relative; now
     # such a step is tried again to end on the event's estimate
     models = [granmix.MixingModel(nu=1, lam=0, alpha=44.90028308106346,
@@ -111,7 +111,12 @@ def test_horizon_inside_a_stiff_step():
                                   c00=0.0009045350485762959),
               granmix.MixingModel(nu=1, lam=1, alpha=23.321739047347485,
                                   beta=0.3911660154270362, daughters=9,
-                                  c00=0.000655199547431778)]
+                                  c00=0.000655199547431778),
+              # a step ended on this horizon to the last bit (ln C1 = ln C0): it is there,
+              # not at the end of the next step (2 % off)
+              granmix.MixingModel(nu=1, lam=0, alpha=29.39900177965503,
+                                  beta=0.021900412093444968, daughters=8,
+                                  c00=5.0286076253891404e-05)]
     theta = granmix.theta_grid(1e4, 200, log=True, theta_min=1e-8)  # the slow test's grid
     ds = solve_batch(models, theta, second_moment=False)
     for p, m in enumerate(models):  # the scalar solver's horizon, an event of LSODA at 3e-14

@@ -236,7 +236,10 @@ def _event_value(kind, p, state, work):
 @njit(cache=True, error_model="numpy")
 def _locate(kind, p, y, F, hi, g0, g1, tmp, work):
     """Fraction in [0, hi] of the step where event ``kind`` changes sign from g0 to g1
-    (Illinois regula falsi on the continuous extension)."""
+    (Illinois regula falsi on the continuous extension). A step that starts on the root
+    (g0 = 0, the horizon of a step that ended on it to the last bit) has it at 0."""
+    if g0 == 0.0:
+        return 0.0
     lo, glo, ghi = 0.0, g0, g1
     side = 0
     sigma = hi
