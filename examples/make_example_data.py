@@ -126,7 +126,7 @@ def main(argv=None) -> int:
                         "Debian package liggghts), every second dump kept and gzipped; "
                         "python examples/make_example_data.py"),
             "try": ("granmix particles 'drum/dump*.liggghts.gz' --tracer-type 2 --dt 2e-5 "
-                    "-o series.csv --figure particles.png"),
+                    "-R 10 --seed 1 -o series.csv --figure particles.png"),
         },
         "drum-series": {
             "kind": "particles series",

@@ -31,13 +31,19 @@ def test_drum_dumps_are_gzipped_liggghts_snapshots():
     assert head[0].startswith("ITEM: TIMESTEP") and head[8].startswith("ITEM: ATOMS id type")
 
 
-def test_series_is_granmix_particles_of_the_shipped_dumps(tmp_path):
-    """Exactly what the manifest says: rerunning the command on the copied dumps gives the
-    shipped series (to the last digit)."""
+def test_series_is_granmix_particles_of_the_shipped_dumps(tmp_path, monkeypatch):
+    """Exactly what the manifest says: the README's particles command (the manifest's "try"
+    line), rerun on the copied dumps, gives the shipped series (to the last digit)."""
+    import shlex
+
     example_data.copy("drum", tmp_path)
+    monkeypatch.chdir(tmp_path)
+    readme = shlex.split(example_data.manifest()["drum"]["try"])[1:]
+    assert readme in _readme_data_commands()
+    args = list(readme)
+    del args[args.index("--figure"):args.index("--figure") + 2]  # the figure is not compared
     out = tmp_path / "series.csv"
-    rc = main(["particles", str(tmp_path / "drum" / "dump*.liggghts.gz"), "--tracer-type", "2",
-               "--dt", "2e-5", "-R", "10", "--seed", "1", "-o", str(out), "--no-progress"])
+    rc = main([*args, "--no-progress"])
     assert rc == 0
     shipped = pd.read_csv(example_data.path("drum-series"), comment="#")
     again = pd.read_csv(out, comment="#")
