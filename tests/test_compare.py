@@ -3,13 +3,20 @@ intervals, model-free mixing times, JSON, table and figure; its size and power."
 
 import json
 import os
+import sys
 
 import numpy as np
 import pytest
 
 from granmix.cli import main
 from granmix.errors import ParameterError
-from granmix.fit.compare import columns_noise, compare, crossing_time, replicate_sigma
+from granmix.fit.compare import (
+    columns_noise,
+    compare,
+    crossing_time,
+    replicate_sigma,
+    superposition_shifts,
+)
 from granmix.fit.data import series_from_arrays
 from granmix.fit.synthetic import DRUM_NOISE, synthetic_series
 
@@ -84,6 +91,30 @@ def test_replicate_sigma_is_the_scatter_between_aligned_replicates():
         replicate_sigma(shifted, [0.0])
 
 
+def test_superposition_shifts_align_replicates_without_a_fit():
+    # replicates of one curve started 0.5, 1.0 and 0.25 later, with noise of sd 0.05: the
+    # shifts come back to within a sampling interval (0.025), and aligned on them the
+    # scatter is the noise
+    reps = _curves([0.0, 0.5, 1.0, 0.25], 0.05, 0.01, seed=1)
+    shifts = superposition_shifts(reps)
+    np.testing.assert_allclose(shifts, [0.0, 0.5, 1.0, 0.25], atol=0.025)
+    assert replicate_sigma(reps, shifts)[1]["S"]["replicate_sd"] == pytest.approx(0.05, rel=0.12)
+    # runs that all start together need no shift
+    assert np.max(np.abs(superposition_shifts(_curves([0.0, 0.0, 0.0], 0.05, 0.01)))) <= 0.025
+
+
+def test_mixing_time_beyond_the_data_is_a_warning():
+    from granmix.fit.compare import _mixing_warnings, mixing_times
+
+    slow = _curves([0.0, 0.0], 0.01, 0.01, n=40)
+    for s in slow:  # S only reaches 1 - exp(-0.6) = 0.45 by t = 6
+        s.channels[0].z[:] = np.exp(-0.1 * s.t)
+    mixing, boots = mixing_times(slow, n_boot=40)
+    assert mixing["t50"]["value"] is None
+    text = _mixing_warnings(mixing, boots, slow)
+    assert text[0].startswith("S does not reach 0.5 within the data (last time 6)")
+
+
 def test_compare_tells_a_tau_difference_and_gives_intervals():
     kw = {"sigma": {"S": 0.03, "scale": 0.004}, "quantities": ("S", "scale")}
     r = compare({"slow": group(0.006, 0, **kw), "fast": group(0.003, 10, **kw)}, "0:0",
@@ -119,9 +150,15 @@ def test_cli_compare_json_figure_and_bad_input(tmp_path, capsys):
     assert main(["compare", "--group", "wet", *files["wet"], "--group", "dry", *files["dry"],
                  "--cases", "0:0", "--onset", "0", "--bootstrap", "40", "--noise", "columns",
                  "--json", str(out), "--plot", str(fig)]) == 0
-    text = capsys.readouterr().out
+    cap = capsys.readouterr()
+    text = cap.out
     assert "same rates?" in text and "noise: the sigma columns (asked for)" in text
     d = json.loads(out.read_text())
+    # the warnings reach stderr and the JSON, one spelling of an open interval end
+    assert cap.err.splitlines() == [f"granmix: warning: {w}" for w in d["warnings"]]
+    assert any(w.startswith("dry: tau of 0:0 is not identified by the data: its 95 % "
+                            "interval is [open, open]") for w in d["warnings"])
+    assert "[-" not in cap.err + text and "-]" not in cap.err + text
     assert d["ratio_of"] == "wet / dry"
     t50 = d["mixing_times"]["t50"]
     assert t50["wet"]["value"] > t50["dry"]["value"]  # S alone: the model-free times tell
@@ -173,6 +210,8 @@ def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0):
         a, b = group(0.005, seed, **kw), group(0.005 * ratio, seed + 50, **kw)
         ps.append([compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
                            progress=False).p_same for noise in noises])
+        print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1]),
+              file=sys.stderr, flush=True)  # a partial run can be read
     return np.array(ps)
 
 

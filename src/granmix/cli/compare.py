@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 from .common import FIGURE_EXTENSIONS, output_file
 
 DESCRIPTION = """\
@@ -78,13 +76,11 @@ def add_parser(sub):
 def run(args) -> int:
     from ..errors import ParameterError
     from ..fit.compare import run as compare_run
-    from .fit import data_keywords
+    from .fit import _show, data_keywords
 
     if args.bootstrap < 20:
         raise ParameterError(f"--bootstrap must be at least 20, got {args.bootstrap}")
     report = compare_run([(g[0], g[1:]) for g in args.group], n_boot=args.bootstrap,
                          seed=args.seed, noise=args.noise, plot_path=args.plot,
                          **data_keywords(args))
-    if not args.quiet:
-        sys.stdout.write(report.to_text())
-    return 0
+    return _show(report, args.quiet)

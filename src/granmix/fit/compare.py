@@ -4,6 +4,17 @@ Each group (one condition, one or more replicate runs) is fitted on its own: joi
 it has several series (:mod:`granmix.fit.replicates`), as one series otherwise. The rate law
 of the test is the candidate with the lowest AIC summed over the groups.
 
+The default candidates, in two stages
+-------------------------------------
+A discrete candidate costs about as much as all four moment cases together (its solver
+and its multistart), so by default (series of ``granmix particles``, no ``cases``) compare
+first fits the moment model's four integer cases (Table 1) to each group, then the
+discrete model only at the (ν, λ) of the moment case of lowest summed AIC, each series
+warm-started from its own moment fit of that (ν, λ) (:func:`_add_case`); all are ranked
+together. Where the two models differ at all, they differ at the same (ν, λ) first, and
+the rate law the test uses is the best of these five. The other discrete cases are not
+fitted, and the notes say so: ``cases`` fits exactly the candidates given.
+
 Same rates? A likelihood-ratio test
 -----------------------------------
 Under H0 the two groups share τ, α and β_eff (every series keeps its own onset and lump):
@@ -14,6 +25,13 @@ Where it does not, or the residuals are correlated, the likelihood is a quasi-li
 :math:`\Delta\chi^2/s^2` is referred to :math:`\chi^2_d`, with the covariance scale of H1,
 :math:`s^2 = \max(1, \chi^2_{H1}/\mathrm{dof})(1+\rho)/(1-\rho)`
 (:func:`granmix.fit.uncertainty.inflation`), the same correction the standard errors carry.
+Where σ comes from the scatter between replicates (below), it is itself an estimate, on
+few degrees of freedom ν (at each time, :math:`\sum (K_j-1)` over the pooling window:
+26 for three replicates and ±6 times), and the statistic is then referred to the F
+distribution, :math:`F = \Delta\chi^2/(d\,s^2) \sim F_{d,\nu}` (:func:`sigma_dof`: the
+smallest ν of a quantity whose σ the replicates set). Referred to :math:`\chi^2_d`, the
+test was liberal: 68 of 77 same-parameter trials accepted at the 5 % level, where the F
+form accepts 72 (``tests/test_compare.py``, the size check).
 Without σ, the F test :math:`F = (\Delta\mathrm{RSS}/d)/(\mathrm{RSS}_{H1}/\mathrm{dof})`.
 ``p_same`` is its p-value.
 
@@ -24,14 +42,16 @@ noise; a replicate run (another packing, another lump) scatters more, the scale 
 segregation most (the example drums' replicates scatter 18-22 times their σ_scale, which is
 about 4e-4 at 400 tracers): weighted by the columns, any difference between two groups'
 runs looks like a difference of rates. So where every group has two or more series
-(``noise="replicates"``, the default), each group is first fitted with the columns, its
-series are aligned on the onsets of its joint fit of its best rate law (skipped when the
-onset is not fitted), and at each time of its first series the sample variance over the
-replicates, :math:`s_t^2` on :math:`K_t - 1` degrees of freedom, is pooled over a moving
-window of :math:`\pm h` times, :math:`\sum (K_j-1)s_j^2 / \sum (K_j-1)`, with h =
-:data:`WINDOW_FRACTION` of the times (at least :data:`MIN_HALF_WINDOW`).
+(``noise="replicates"``, the default), each group's series are first aligned on its
+first series by :func:`superposition_shifts` (skipped when the onset is not fitted): the
+shift that best superposes the isotonic curves, which under shared rates is the difference
+of the fitted onsets, found without a rate law and without a first fit. At each time of
+its first series the sample variance over the replicates, :math:`s_t^2` on
+:math:`K_t - 1` degrees of freedom, is pooled over a moving window of :math:`\pm h`
+times, :math:`\sum (K_j-1)s_j^2 / \sum (K_j-1)`, with h = :data:`WINDOW_FRACTION` of the
+times (at least :data:`MIN_HALF_WINDOW`).
 Every point's σ is then :math:`\max(s_t, \sigma_\text{column})` (:func:`replicate_sigma`)
-and the groups are fitted again with it: the test, the ratios and the groups' fits all use
+and the groups are fitted with it: the test, the ratios and the groups' fits all use
 that σ, the same under both hypotheses. ``noise="columns"`` keeps the columns. The report
 says which, with each group's replicate sd beside the columns'.
 
@@ -94,8 +114,10 @@ def replicate_sigma(series_list, onsets=None) -> tuple[list, dict]:
     align the series; None: no shift). Returns, per series, ``{quantity: σ}`` (None
     for a quantity the replicates cannot estimate: no shared times), and per quantity the
     summary ``{replicate_sd, sigma_columns_rms, ratio, sigma_used_rms,
-    from_replicates, half_window, points}`` (sd and σ as root-mean-squares over the
-    points; ``from_replicates``: the fraction of points whose σ is the replicates').
+    from_replicates, half_window, points, dof}`` (sd and σ as root-mean-squares over the
+    points; ``from_replicates``: the fraction of points whose σ is the replicates';
+    ``dof``: the median over the points of the pooled variance's degrees of freedom,
+    :math:`\\sum (K_j - 1)` over the window).
     """
     from .replicates import _nearest
 
@@ -144,8 +166,49 @@ def replicate_sigma(series_list, onsets=None) -> tuple[list, dict]:
             "ratio": rep_rms / col_rms if col_rms else None,
             "sigma_used_rms": _rms(np.concatenate(used_all)),
             "from_replicates": float(np.mean(~(rep_c <= col_c))),
-            "half_window": int(h), "points": int(np.count_nonzero(df))}
+            "half_window": int(h), "points": int(np.count_nonzero(df)),
+            "dof": float(np.median(den[have]))}
     return sigmas, summary
+
+
+def _decreasing_curve(series):
+    """The isotonic (non-increasing) regression of the first quantity's fitted variable z
+    (1 − S for S, the scale itself) on t, as a function of t (flat beyond the ends)."""
+    from scipy.optimize import isotonic_regression
+
+    order = np.argsort(series.t, kind="stable")
+    t = series.t[order]
+    z = isotonic_regression(series.channels[0].z[order], increasing=False).x
+    return t, z
+
+
+def superposition_shifts(series_list) -> list[float]:
+    """How much later each replicate runs than the first: the shift δ_k that best superposes
+    its curve on the first's, ``min_δ mean_t (z_k(t + δ) − z_1(t))²`` over the first
+    series' times (z: each series' isotonic curve of its first quantity, points where both
+    are measured), on a grid of a quarter sampling interval over ±half the time span.
+
+    Under shared rates the fitted onsets differ by just these shifts (the same curve,
+    delayed), so the replicates are aligned without a rate law and without a first fit.
+    The first series' shift is 0.
+    """
+    t_ref, z_ref = _decreasing_curve(series_list[0])
+    dt = float(np.median(np.diff(t_ref))) if t_ref.size > 1 else 0.0
+    span = float(t_ref[-1] - t_ref[0])
+    if dt <= 0 or span <= 0:
+        return [0.0] * len(series_list)
+    grid = np.arange(-0.5 * span, 0.5 * span + 0.125 * dt, 0.25 * dt)
+    out = [0.0]
+    for s in series_list[1:]:
+        tk, zk = _decreasing_curve(s)
+        cost = np.full(grid.size, np.inf)
+        for i, d in enumerate(grid):
+            inside = (t_ref + d >= tk[0]) & (t_ref + d <= tk[-1])
+            if 2 * np.count_nonzero(inside) >= t_ref.size:  # at least half the times
+                r = np.interp(t_ref[inside] + d, tk, zk) - z_ref[inside]
+                cost[i] = float(np.mean(r * r))
+        out.append(float(grid[np.argmin(cost)]) if np.isfinite(cost).any() else 0.0)
+    return out
 
 
 def with_sigma(series, sigma: dict, source: str):
@@ -223,8 +286,20 @@ def _ratio(e1, e2) -> dict:
     return {"value": value, "ci95": ci}
 
 
-def same_rates_test(h0, h1_fits, has_sigma: bool) -> dict:
-    """The likelihood-ratio (quasi-likelihood) test of H0: the same rates (module doc)."""
+def sigma_dof(noise: dict) -> float | None:
+    """The degrees of freedom of the estimated σ: the smallest ``dof`` of a quantity whose
+    σ the replicates set at most points (:func:`replicate_sigma`), in any group; None
+    where the columns set σ (it is then taken as known)."""
+    if noise.get("source") != "replicates":
+        return None
+    dofs = [n["dof"] for qs in noise["groups"].values() for n in qs.values()
+            if n.get("replicate_sd") is not None and n["from_replicates"] > 0.5]
+    return min(dofs) if dofs else None
+
+
+def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None) -> dict:
+    """The likelihood-ratio (quasi-likelihood) test of H0: the same rates (module doc);
+    ``nu``: the degrees of freedom of an estimated σ (:func:`sigma_dof`), for the F form."""
     chi2_1 = sum(f.gof["chi2"] for f in h1_fits)
     dof_1 = sum(f.gof["dof"] for f in h1_fits)
     k1 = sum(len([n for n in f.params if n in RATE_PARAMETERS]) for f in h1_fits)
@@ -237,7 +312,13 @@ def same_rates_test(h0, h1_fits, has_sigma: bool) -> dict:
            "dof_separate": dof_1}
     if d <= 0:
         return dict(out, p_same=None, test="none: no shared rate parameter")
-    if has_sigma:
+    if has_sigma and nu is not None:
+        s2 = unc.inflation({"chi2_dof": chi2_1 / dof_1, "lag1": rho})
+        F = delta / (d * s2)
+        out.update(p_same=float(stats.f.sf(F, d, nu)), scale=s2, F=F, sigma_dof=nu,
+                   test=f"likelihood ratio, F form: delta chi2/(df s2) on ({d}, {nu:.3g}) df, "
+                        "the second the replicate sigma's")
+    elif has_sigma:
         s2 = unc.inflation({"chi2_dof": chi2_1 / dof_1, "lag1": rho})
         out.update(p_same=float(stats.chi2.sf(delta / s2, d)), scale=s2,
                    test="likelihood ratio, chi2 scaled by the covariance scale s2")
@@ -293,7 +374,7 @@ class CompareReport:
             "joint": {"params": {k: v.to_dict() for k, v in self.joint.params.items()},
                       "chi2": self.joint.gof["chi2"], "dof": self.joint.gof["dof"]},
             "groups": {g: self.groups[g].to_dict() for g in self.names},
-            "notes": self.notes,
+            "notes": self.notes, "warnings": self.user_warnings,
         }
 
     def differences(self) -> dict:
@@ -356,7 +437,7 @@ def _end(v) -> str:
 
 def _est(e) -> str:
     if e is None:
-        return "-"
+        return "not fitted"
     return f"{e.value:.4g} [{_end(e.ci95[0])}, {_end(e.ci95[1])}]"
 
 
@@ -384,18 +465,6 @@ def _fit_group(series_list, cases, **kw):
                            individual={c.label: [c] for c in r.cases})
 
 
-def _best_onsets(report) -> list | None:
-    """The onsets of a group's series in its joint fit of its best rate law (shared rates:
-    the same curve, shifted), in the order of its series; None where none was fitted."""
-    from .replicates import series_names
-
-    rates = [c for c in report.ranked if not c.is_baseline]
-    onsets = getattr(rates[0], "onsets", None) if rates else None
-    if not onsets:
-        return None
-    return [onsets[n] for n in series_names(report.members)]
-
-
 def columns_noise(groups: dict, noise: str) -> dict | None:
     """The noise record when compare keeps the sigma columns (``noise="columns"``, or a
     group with one series), with why; None when the replicates give the noise."""
@@ -417,16 +486,20 @@ def _fitted_onset(groups: dict, onset) -> bool:
     return (default_onset(first) if onset is None else parse_onset(onset)) == "fit"
 
 
-def _noise_from_replicates(groups: dict, fits: dict | None) -> tuple[dict, dict]:
-    """Each group's series with σ from the scatter between its replicates (aligned on the
-    onsets of ``fits``, if given), and the summary."""
-    out, summary = {}, {}
+def _noise_from_replicates(groups: dict, align: bool) -> tuple[dict, dict, dict]:
+    """Each group's series with σ from the scatter between its replicates (aligned by
+    :func:`superposition_shifts` if ``align``), the summary, and each group's shifts
+    (``{series name: shift}``, empty without aligning)."""
+    from .replicates import series_names
+
+    out, summary, shifts = {}, {}, {}
     for g, members in groups.items():
-        onsets = None if fits is None else _best_onsets(fits[g])
-        sigmas, summary[g] = replicate_sigma(members, onsets)
+        d = superposition_shifts(members) if align else None
+        sigmas, summary[g] = replicate_sigma(members, d)
+        shifts[g] = {} if d is None else dict(zip(series_names(members), d, strict=True))
         out[g] = [with_sigma(s, sig, "the scatter between replicates (at least the sigma "
                              "columns)") for s, sig in zip(members, sigmas, strict=True)]
-    return out, summary
+    return out, summary, shifts
 
 
 def _noise_text(noise: dict) -> str:
@@ -476,23 +549,117 @@ def compare(groups: dict, cases=None, *, c00: float | None = None,
     specs = None if cases is None else parse_candidates(cases)
     kw = {"c00": c00, "lump_size": lump_size, "onset": onset, "rtol": rtol,
           "progress": progress}
-    fits = None
     noise_info = columns_noise(groups, noise)
     if noise_info is None:
-        if _fitted_onset(groups, onset):  # the onsets that align the replicates
-            fits = {g: _fit_group(groups[g], specs, **kw) for g in names}
-        groups, summary = _noise_from_replicates(groups, fits)
+        groups, summary, shifts = _noise_from_replicates(groups, _fitted_onset(groups, onset))
         noise_info = {"source": "replicates", "groups": summary,
-                      "half_window_fraction": WINDOW_FRACTION}
-        fits = None
-    if fits is None:
-        fits = {g: _fit_group(groups[g], specs, **kw) for g in names}
-    report = _test_groups(groups, fits, kw, n_boot=n_boot, seed=seed)
+                      "half_window_fraction": WINDOW_FRACTION, "shifts": shifts}
+    say = _stage_printer(progress)
+    staged = specs is None and any(sp.model == "discrete" for sp in
+                                   _default_specs(groups))
+    first = [sp for sp in _default_specs(groups) if sp.model == "moments"] if staged else specs
+    fits = {}
+    for g in names:
+        say(f"granmix compare: fitting group {g} ({len(groups[g])} series)")
+        fits[g] = _fit_group(groups[g], first, **kw)
+    notes = []
+    if staged:
+        twin = _discrete_twin(fits)
+        if twin is not None:
+            for g in names:
+                say(f"granmix compare: group {g}: the discrete case {twin.label}")
+                fits[g] = _add_case(fits[g], twin, **kw)
+            notes.append(_staged_note(twin))
+    report = _test_groups(groups, fits, kw, n_boot=n_boot, seed=seed,
+                          nu=sigma_dof(noise_info))
     report.noise = noise_info
+    report.notes = notes + report.notes
     return report
 
 
-def _test_groups(groups, fits, kw, *, n_boot, seed) -> CompareReport:
+def _default_specs(groups: dict) -> list:
+    from . import default_candidates
+
+    return default_candidates(next(iter(groups.values()))[0])
+
+
+def _stage_printer(progress: bool | None):
+    """A function that prints one progress line on stderr (``progress`` None: only when
+    stderr is a terminal, as the fits' progress bars)."""
+    import sys
+
+    show = sys.stderr.isatty() if progress is None else bool(progress)
+    return (lambda text: print(text, file=sys.stderr, flush=True)) if show else (
+        lambda text: None)
+
+
+def _total_aic(fits: dict, label: str) -> float:
+    """A case's AIC summed over the groups (inf where a group lacks it)."""
+    total = 0.0
+    for report in fits.values():
+        c = next((c for c in report.cases if c.label == label), None)
+        if c is None:
+            return math.inf
+        total += c.criteria.aic
+    return total
+
+
+def _discrete_twin(fits: dict):
+    """The discrete case at the (ν, λ) of the moment case of lowest AIC summed over the
+    groups (None where no moment case was fitted in both)."""
+    from .discrete_case import CandidateSpec
+
+    labels = {c.label: c for c in next(iter(fits.values())).cases}
+    best = min(labels, key=lambda label: _total_aic(fits, label), default=None)
+    if best is None or not math.isfinite(_total_aic(fits, best)):
+        return None
+    return CandidateSpec("discrete", labels[best].nu, labels[best].lam)
+
+
+def _staged_note(twin) -> str:
+    return (f"candidates: the moment model's four integer cases, then the discrete model "
+            f"at the (nu, lam) of the best of them, {twin.label}; the other discrete cases "
+            "were not fitted (each costs about as much as all four moment cases): give "
+            "--cases to fit every candidate you want ranked")
+
+
+def _add_case(report, spec, *, c00, lump_size, onset, rtol, progress):
+    """``report`` (a group's fit) with the candidate ``spec`` fitted too: each series warm
+    started from its own fit of the moment case of the same (ν, λ), then the series
+    jointly; ranked again with the others."""
+    from . import default_onset, parse_onset
+    from .core import CaseFitError
+    from .discrete_case import fit_spec, lump_particles
+    from .replicates import ReplicateReport, fit_joint, series_lumps
+
+    members = report.members
+    lumps, c00s = series_lumps(members, c00, lump_size)
+    on = default_onset(members[0]) if onset is None else parse_onset(onset)
+    moment = f"{spec.nu:g}:{spec.lam:g}"
+    warm = [{(spec.nu, spec.lam): f} for f in report.individual.get(moment, [])]
+    warm += [{} for _ in range(len(members) - len(warm))]
+    try:
+        ind = [fit_spec(s, spec, warm[k], c00=c00s[k], lump_size=lumps[k], fit_c00=False,
+                        onset=on, rtol=rtol) for k, s in enumerate(members)]
+        case = ind[0] if len(members) == 1 else fit_joint(
+            members, spec, ind, c00s=c00s, lumps=[lump_particles(n) for n in lumps],
+            onset=on, rtol=rtol)
+    except CaseFitError as exc:
+        failed = report.failed + [{"nu": spec.nu, "lam": spec.lam, "message": str(exc),
+                                   "model": spec.model}]
+        cases, individual = report.cases, report.individual
+    else:
+        failed, cases = report.failed, report.cases + [case]
+        individual = dict(report.individual, **{spec.label: ind})
+    out = ReplicateReport(series=report.series, cases=cases, baselines=report.baselines,
+                          notes=list(report.notes), failed=failed, members=members,
+                          individual=individual, noise=report.noise,
+                          user_warnings=list(report.user_warnings))
+    out.notes = list(dict.fromkeys(out.notes))  # ranking again adds its notes again
+    return out
+
+
+def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None) -> CompareReport:
     """The shared-rates fit, the test, ratios and mixing times of fitted groups."""
     from . import default_onset, parse_onset
     from .discrete_case import lump_particles
@@ -504,11 +671,7 @@ def _test_groups(groups, fits, kw, *, n_boot, seed) -> CompareReport:
     if not common:
         raise ParameterError("no rate law could be fitted in both groups")
 
-    def total_aic(label):
-        return sum(next(c for c in fits[g].cases if c.label == label).criteria.aic
-                   for g in names)
-
-    case = min(common, key=total_aic)
+    case = min(common, key=lambda label: _total_aic(fits, label))
     spec = case_spec(fits[names[0]], case)
     everyone = [s for g in names for s in groups[g]]
     individual = [f for g in names for f in fits[g].individual[case]]
@@ -519,19 +682,73 @@ def _test_groups(groups, fits, kw, *, n_boot, seed) -> CompareReport:
     joint = fit_joint(everyone, spec, individual, c00s=c00s, lumps=n0s, onset=on,
                       rtol=kw["rtol"])
     h1 = [next(c for c in fits[g].cases if c.label == case) for g in names]
-    test = same_rates_test(joint, h1, everyone[0].has_sigma)
+    test = same_rates_test(joint, h1, everyone[0].has_sigma, nu)
     ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p)) for p in RATE_PARAMETERS}
     mixing, boots = {}, {}
     for k, g in enumerate(names):
         mixing[g], boots[g] = mixing_times(groups[g], n_boot=n_boot, seed=seed + k)
     report = CompareReport(names=names, groups=fits, case=case, joint=joint, test=test,
                            ratios=ratios, mixing=mixing, boots=boots)
+    report.user_warnings = compare_warnings(report, groups)
     report.notes.append(f"the test uses {case}, the rate law of lowest AIC summed over the "
                         "groups; each series keeps its own onset under both hypotheses")
     if not all(f.gof.get("within_noise") for f in h1):
         report.notes.append("the case does not describe every group within its noise: the "
                             "test is a quasi-likelihood test, its chi2 scaled by s2")
     return report
+
+
+def compare_warnings(report: CompareReport, groups: dict) -> list[str]:
+    """What may make a number of ``report`` wrong, one line each, for stderr and the JSON:
+    each group's own warnings, a fit verdict that is not "within its noise", the compared
+    case's rate parameters that a group does not identify, a fit that did not converge,
+    and mixing times that the data do not reach or whose interval is open."""
+    out = []
+    for g in report.names:
+        fits = report.groups[g]
+        out += [f"{g}: {w}" for w in fits.user_warnings]
+        if not fits.within_noise:
+            out.append(f"{g}: verdict: {fits.verdict}")
+        c = report.group_fit(g)
+        if c.gof.get("within_noise") is False and c is not fits.best:
+            out.append(f"{g}: the compared case {c.label} does not describe the data within "
+                       f"its noise (chi2/dof = {c.gof['chi2_dof']:.3g}): p_same is the "
+                       "quasi-likelihood test")
+        for name in RATE_PARAMETERS:
+            e = c.params.get(name)
+            if e is not None and not e.identified:
+                out.append(f"{g}: {name} of {c.label} is not identified by the data: its 95 % "
+                           f"interval is [{_end(e.ci95[0])}, {_end(e.ci95[1])}], so the "
+                           f"ratio of {name} has no interval")
+        if not c.success:
+            out.append(f"{g}: the fit of {c.label} did not converge: {c.message}")
+        out += [f"{g}: {w}" for w in _mixing_warnings(report.mixing[g], report.boots.get(g, {}),
+                                                       groups[g])]
+    if not report.joint.success:
+        out.append(f"the shared-rates fit of {report.case} did not converge: "
+                   f"{report.joint.message}")
+    return out
+
+
+def _mixing_warnings(mixing: dict, boots: dict, series_list) -> list[str]:
+    """A mixing time outside the measured times, or one whose bootstrap interval is open."""
+    out = []
+    t_last = max(float(s.t.max()) for s in series_list)
+    for name, level in MIXING_LEVELS.items():
+        m = mixing[name]
+        if m.get("note"):
+            continue
+        if m["value"] is None:
+            out.append(f"S does not reach {level:g} within the data (last time {t_last:.4g}): "
+                       f"{name} is outside the data, not reached")
+            continue
+        b = boots.get(name)
+        missed = 0 if b is None else int(np.count_nonzero(~np.isfinite(b)))
+        if None in m["ci95"]:
+            out.append(f"{name} = {m['value']:.4g} has an open interval: S does not reach "
+                       f"{level:g} within the data in {missed} of {m['bootstrap']} bootstrap "
+                       "resamples")
+    return out
 
 
 def case_spec(report, label: str):
