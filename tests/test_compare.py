@@ -253,6 +253,41 @@ def test_power_tau_30_percent_apart_told_apart_in_80_percent():
     assert power >= 0.8
 
 
+@pytest.mark.slow
+def test_default_candidates_moment_cases_then_the_discrete_twin_of_the_best(monkeypatch):
+    # series that say they come from granmix particles (metadata: a lump of 8 tracers, so
+    # that the discrete model is cheap): no cases given, onsets fitted, replicate noise.
+    # The defaults are cut to the two nu = 0 cases of each model (the staging is the same
+    # as for the four, at a fraction of the time)
+    from granmix.fit import compare as cmp
+    from granmix.fit.discrete_case import parse_candidates
+
+    monkeypatch.setattr(cmp, "_default_specs",
+                        lambda groups: parse_candidates("0:0,0:1,d0:0,d0:1"))
+
+    def particles_group(tau, seed):
+        out = group(tau, seed, n=2, t=np.linspace(0.0, 4.0, 30))
+        for k, s in enumerate(out):
+            s.metadata = {"lump_size": 8, "format": "granmix-particles-1"}
+            s.channels[0].measured[:] = 1.0 - s.channels[0].z  # S as measured
+            s.source = f"p{seed}_{k}.csv"
+        return out
+
+    r = compare({"a": particles_group(0.006, 0), "b": particles_group(0.003, 10)},
+                n_boot=20, progress=False)
+    moments = ["0:0", "0:1"]
+    for g in ("a", "b"):
+        labels = [c.label for c in r.groups[g].cases]
+        assert labels[:2] == moments and len(labels) == 3  # one discrete case, fitted last
+    twin = r.groups["a"].cases[2]
+    best = min(moments, key=lambda m: sum(next(c for c in r.groups[g].cases if c.label == m)
+                                          .criteria.aic for g in ("a", "b")))
+    assert twin.model_kind == "discrete" and twin.label == "d" + best
+    assert r.case in moments + [twin.label]
+    assert any(n.startswith("candidates: the moment model's four integer cases") for n in r.notes)
+    assert set(r.noise["shifts"]["a"]) == {"p0_0.csv", "p0_1.csv"}
+
+
 def test_help_explains_every_option(capsys):
     with pytest.raises(SystemExit):
         main(["compare", "--help"])

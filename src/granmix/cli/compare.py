@@ -9,14 +9,18 @@ Compare two conditions (e.g. a cohesive and a dry drum), each given as one or mo
 replicate series of `granmix particles`: does the same rate law with the same rates
 describe both, and if not, by how much do they differ?
 
-Each group is fitted with the candidates of `granmix fit` (jointly over its replicates:
-shared tau, alpha, beta_eff, an onset and a lump size per series). The rate law of lowest
+Each group is fitted with the candidates (jointly over its replicates: shared tau, alpha,
+beta_eff, an onset and a lump size per series; by default the four integer moment cases,
+then the discrete case of the best one's nu, lam). The rate law of lowest
 AIC summed over the groups is then fitted to all series with shared rates, and a
 likelihood-ratio test of "same rates" gives p_same (its chi2 scaled by the fit's covariance
-scale where the model misses the noise or the residuals are correlated). It prints the
+scale where the model misses the noise or the residuals are correlated; an F test where
+sigma is estimated from the replicates' scatter). It prints the
 ratios of tau, alpha and beta_eff (first group over second) with 95 % intervals, and the
 model-free mixing times t50 and t90 (S reaches 0.5 and 0.9) of each group and their
-difference, with bootstrap intervals.
+difference, with bootstrap intervals. Warnings (unidentified parameters, fits outside
+their noise, mixing times beyond the data) go to stderr and the JSON; a line per stage
+shows progress on a terminal.
 
 examples:
   granmix compare --group cohesive A1.csv A2.csv A3.csv --group dry B1.csv B2.csv B3.csv
@@ -39,8 +43,11 @@ def add_parser(sub):
     m = p.add_argument_group("model")
     m.add_argument("--cases", default=None, metavar="[m|d]NU:LAM[,...]",
                    help="candidates, as for granmix fit (m or none: the moment model; d: "
-                        "the discrete model) [default: as granmix fit: the integer cases of "
-                        "both models for series of granmix particles]")
+                        "the discrete model); exactly these are fitted [default: the four "
+                        "integer moment cases, then, for series of granmix particles, the "
+                        "discrete case at the (nu, lam) of the best of them, warm-started; "
+                        "give all eight to rank every discrete case, at about four times "
+                        "the CPU]")
     c = m.add_mutually_exclusive_group()
     c.add_argument("--c00", type=float, default=None,
                    help="C0_0 for every series [default: each series' lump from its "
