@@ -29,11 +29,11 @@ Where σ comes from the scatter between replicates (below), it is itself an esti
 few degrees of freedom ν (at each time, :math:`\sum (K_j-1)` over the pooling window:
 26 for three replicates and ±6 times), and the statistic is then referred to the F
 distribution, :math:`F = \Delta\chi^2/(d\,s^2) \sim F_{d,\nu}` (:func:`sigma_dof`: the
-smallest ν of a quantity whose σ the replicates set). Referred to :math:`\chi^2_d`, the
-test was liberal: 103 of 115 same-parameter trials accepted at the 5 % level (89.6 %,
-binomial P = 0.013 against 95 %), where the F form accepts 108 (93.9 %) of the same trials
-(``tests/test_compare.py``, the size check; the mean of :math:`\Delta\chi^2/s^2` was 3.44
-on d = 3).
+smallest ν of a quantity whose σ the replicates set). Over 200 same-parameter trials
+(``tests/test_compare.py``, the size check) the F form accepted 193 at the 5 % level
+(96.5 %), and :math:`\Delta\chi^2/(d s^2)` follows :math:`F_{3,26}` (Kolmogorov-Smirnov
+p = 0.99); referred to :math:`\chi^2_d` the same trials gave 186 (93.0 %; KS p = 0.58):
+somewhat liberal, though not significantly (binomial P = 0.13 against 95 %).
 Without σ, the F test :math:`F = (\Delta\mathrm{RSS}/d)/(\mathrm{RSS}_{H1}/\mathrm{dof})`.
 ``p_same`` is its p-value.
 
