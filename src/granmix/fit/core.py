@@ -577,7 +577,7 @@ def _parameter_warnings(free, x, fitted: Fitted, a: Assessment) -> list[str]:
 
 
 def _ci_text(ci) -> str:
-    lo = "-" if ci[0] is None else f"{ci[0]:.3g}"
+    lo = "open" if ci[0] is None else f"{ci[0]:.3g}"
     hi = "open" if ci[1] is None else f"{ci[1]:.3g}"
     return f"[{lo}, {hi}]"
 
