@@ -2,14 +2,14 @@ r"""Two conditions compared: ``granmix compare --group NAME FILES... --group NAM
 
 Each group (one condition, one or more replicate runs) is fitted on its own: jointly when
 it has several series (:mod:`granmix.fit.replicates`), as one series otherwise. The rate law
-of the test is the candidate with the lowest AIC summed over the groups.
+of the test is the candidate with the lowest QAIC summed over the groups.
 
 The default candidates, in two stages
 -------------------------------------
 A discrete candidate costs about as much as all four moment cases together (its solver
 and its multistart), so by default (series of ``granmix particles``, no ``cases``) compare
 first fits the moment model's four integer cases (Table 1) to each group, then the
-discrete model only at the (ν, λ) of the moment case of lowest summed AIC, each series
+discrete model only at the (ν, λ) of the moment case of lowest summed QAIC, each series
 warm-started from its own moment fit of that (ν, λ) (:func:`_add_case`); all are ranked
 together. Where the two models differ at all, they differ at the same (ν, λ) first, and
 the rate law the test uses is the best of these five. The other discrete cases are not
@@ -596,18 +596,19 @@ def _stage_printer(progress: bool | None):
 
 
 def _total_aic(fits: dict, label: str) -> float:
-    """A case's AIC summed over the groups (inf where a group lacks it)."""
+    """A case's QAIC summed over the groups (inf where a group lacks it): each group's
+    ranking criterion (:mod:`granmix.fit.report`; AIC where its ĉ is 1)."""
     total = 0.0
     for report in fits.values():
         c = next((c for c in report.cases if c.label == label), None)
         if c is None:
             return math.inf
-        total += c.criteria.aic
+        total += report.qaic(c)
     return total
 
 
 def _discrete_twin(fits: dict):
-    """The discrete case at the (ν, λ) of the moment case of lowest AIC summed over the
+    """The discrete case at the (ν, λ) of the moment case of lowest QAIC summed over the
     groups (None where no moment case was fitted in both)."""
     from .discrete_case import CandidateSpec
 
@@ -692,7 +693,7 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None) -> CompareReport:
     report = CompareReport(names=names, groups=fits, case=case, joint=joint, test=test,
                            ratios=ratios, mixing=mixing, boots=boots)
     report.user_warnings = compare_warnings(report, groups)
-    report.notes.append(f"the test uses {case}, the rate law of lowest AIC summed over the "
+    report.notes.append(f"the test uses {case}, the rate law of lowest QAIC summed over the "
                         "groups; each series keeps its own onset under both hypotheses")
     if not all(f.gof.get("within_noise") for f in h1):
         report.notes.append("the case does not describe every group within its noise: the "
