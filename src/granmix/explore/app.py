@@ -77,6 +77,9 @@ INLINE_METHODS = ("analytic",)
 CHECK_DELAY_MS = 400
 #: Milliseconds the view must rest before the texts (status, export, address) follow it.
 TEXT_DELAY_MS = 300
+#: Milliseconds the view must rest before the log y axes fit its curves again (see
+#: :data:`_RANGE_JS`).
+REFIT_DELAY_MS = 400
 _LOG_FORMAT = "return Number(Math.pow(10, tick).toPrecision(3)).toString()"
 _WIDTH = 360
 _QUANTITIES = tuple(compute.MEASURES)
@@ -132,35 +135,68 @@ def _band_columns(curve: dict) -> dict:
 
 #: The log y axes' ranges, set in the page when a curve's data arrive (no message of their
 #: own, and one repaint with the data): from 1e-8 of the largest value (or the smallest, if
-#: higher) up, [low/1.5, high·1.5], and kept while they hold the values with less than a
-#: decade to spare at either end. A slider move then rarely changes the axes, whose new tick
-#: labels would make the plot lay itself out again and delay its redraw. The models are
-#: found by name, not passed as arguments: a reference from a data source to the plots
-#: would make their legends rebuild with every change of anything (see :meth:`_figure`).
+#: higher) up, [low/1.5, high·1.5]. While the view moves (a slider dragged), an axis that
+#: holds the new values stays as it is, and one that does not grows to hold them; once the
+#: view has rested for :data:`REFIT_DELAY_MS`, each axis fits its curves again unless it
+#: holds them with less than a decade to spare at either end. A new range means new tick
+#: labels, which make the plot lay itself out again and repaint all of its layers, delaying
+#: the redraw; and axes that stay still while a slider is dragged show the curves move. The
+#: models are found by name, not passed as arguments: a reference from a data source to the
+#: plots would make their legends rebuild with every change of anything (see
+#: :meth:`_figure`).
 _RANGE_JS = """
 const doc = cb_obj.document;
-const [main, compare, family] = ["main_source", "compare_source", "family_source"].map(
-  (name) => doc.get_model_by_name(name));
-for (const fig of doc.get_model_by_name("curves").children) {
-  if (!fig.tags.includes("log_y")) continue;
-  const q = fig.name.slice("plot_".length);
-  let low = Infinity, high = 0;
-  const scan = (col) => {
-    for (const v of col ?? []) if (v > 0 && Number.isFinite(v)) {
-      if (v < low) low = v;
-      if (v > high) high = v;
-    }
-  };
-  scan(main.data[q]);
-  scan(compare.data[q]);
-  for (const col of family.data[q] ?? []) scan(col);
-  if (!(high > 0)) continue;
-  low = Math.max(low, high * 1e-8);
-  const r = fig.y_range;
-  if (r.start > 0 && r.start <= low && high <= r.end && low / r.start < 10 && r.end / high < 10)
-    continue;
-  r.setv({start: low / 1.5, end: high * 1.5});
+const fit = (resting) => {
+  const [main, compare, family] = ["main_source", "compare_source", "family_source"].map(
+    (name) => doc.get_model_by_name(name));
+  for (const fig of doc.get_model_by_name("curves").children) {
+    if (!fig.tags.includes("log_y")) continue;
+    const q = fig.name.slice("plot_".length);
+    let low = Infinity, high = 0;
+    const scan = (col) => {
+      for (const v of col ?? []) if (v > 0 && Number.isFinite(v)) {
+        if (v < low) low = v;
+        if (v > high) high = v;
+      }
+    };
+    scan(main.data[q]);
+    scan(compare.data[q]);
+    for (const col of family.data[q] ?? []) scan(col);
+    if (!(high > 0)) continue;
+    low = Math.max(low, high * 1e-8);
+    const r = fig.y_range;
+    const holds = r.start > 0 && r.start <= low && high <= r.end;
+    if (holds && (!resting || (low / r.start < 10 && r.end / high < 10))) continue;
+    r.setv({start: low / 1.5, end: high * 1.5});
+  }
+};
+fit(false);
+clearTimeout(window.granmix_refit);
+window.granmix_refit = setTimeout(() => fit(true), refit_ms);
+"""
+
+
+#: Run once in the page: two shortcuts through BokehJS (3.9) work that, on this page, changes
+#: nothing at each repaint, 10–20 ms of the page's CPU per slider move together.
+#:
+#: - Every renderer's position style sheet is rewritten at every repaint, nearly always with
+#:   the text it holds already; each rewrite makes the browser recompute the plot's styles,
+#:   which the next style read then waits for (20–25 style recalculations per move). A rewrite
+#:   that changes nothing is skipped; one that changes the sheet goes through as before.
+#: - Every visual property (colour, width, font, ...) is first looked up as a CSS variable
+#:   (``--bk-line-color`` and so on, for plots themed in CSS; about 850 reads per move). Neither
+#:   BokehJS's own style sheets nor this page define one, so every lookup finds nothing and
+#:   the model's value is used: the lookup is skipped.
+_PAGE_JS = """
+const sheet = Bokeh.require("core/dom").InlineStyleSheet?.prototype;
+if (sheet && typeof sheet._update == "function" && !sheet._update.skips_unchanged) {
+  const update = sheet._update;
+  sheet._update = function (css) { if (this.el.textContent !== css) update.call(this, css); };
+  sheet._update.skips_unchanged = true;
 }
+const visuals = Bokeh.require("core/visuals/visual").VisualProperties?.prototype;
+if (visuals && typeof visuals._get_css_value == "function")
+  visuals._get_css_value = () => "";
 """
 
 
@@ -188,6 +224,19 @@ def _set(model, **props):
     for k, v in props.items():
         if getattr(model, k) != v:
             setattr(model, k, v)
+
+
+def _update_columns(source, columns):
+    """Give ``source`` the data ``columns``, sending the page only the columns that change
+    (one message; θ, for one, stays the same while a slider moves)."""
+    old = source.data
+    if set(old) != set(columns) or any(len(old[k]) != len(v) for k, v in columns.items()):
+        source.data = columns
+        return
+    changed = {k: v for k, v in columns.items()
+               if not np.array_equal(old[k], v, equal_nan=True)}
+    if changed:
+        source.data.update(changed)
 
 
 def _set_empty(source, empty):
@@ -380,7 +429,7 @@ class Explorer:
             url_state, width=_WIDTH + 20)
 
         self.curves_panel = row(*self._figures(), name="curves")
-        ranges = CustomJS(code=_RANGE_JS)
+        ranges = CustomJS(code=_RANGE_JS, args={"refit_ms": REFIT_DELAY_MS})
         for source in (self.main_source, self.compare_source, self.family_source):
             source.js_on_change("data", ranges)
         tabs = Tabs(tabs=[TabPanel(child=self.curves_panel, title="Curves"),
@@ -388,6 +437,7 @@ class Explorer:
                           TabPanel(child=self._map_view(), title="Parameter map"),
                           TabPanel(child=self._data_view(), title="Data & fit")], name="tabs")
         self.doc.add_root(row(controls, tabs))
+        self.doc.js_on_event("document_ready", CustomJS(code=_PAGE_JS))
         self.doc.title = "granmix explore"
 
     def _figure(self, q, xscale, yscale, width=400, height=420):
@@ -440,6 +490,13 @@ class Explorer:
             args={"stand_ins": list(stand_ins.values()), "curves": list(curves.values())},
             code=_FOLLOW_JS))
         p.add_layout(legend)
+        # A move changes the curves' data only, and Bokeh then repaints the plot's primary
+        # layer alone. What does not follow the data goes on the overlay layer, which is
+        # repainted when a range, the layout or these renderers themselves change: the axes
+        # (their tick labels), the title, the legend (it redraws a small canvas per entry)
+        # and the stand-ins.
+        for r in (*p.axis, p.title, legend, *stand_ins.values()):
+            r.level = "overlay"
         return p
 
     def _set_backend(self, backend):
@@ -652,7 +709,7 @@ class Explorer:
         lines and its horizon: one message, one repaint of each plot); the legends only
         where the laws change (ν, λ), the texts a moment later (:meth:`_defer`)."""
         self.curve = curve
-        self.main_source.data = _curve_columns(curve, overlays=True)
+        _update_columns(self.main_source, _curve_columns(curve, overlays=True))
         self._show_bands("main", curve)
         self._show_laws(curve["asymptotes"])
         parts = [f"<b>{curve['method']}</b>: {html.escape(curve['status'])}"]
@@ -707,7 +764,7 @@ class Explorer:
 
     def _show_compare(self, curve, info):
         self.compare_curve = curve
-        self.compare_source.data = _curve_columns(curve)
+        _update_columns(self.compare_source, _curve_columns(curve))
         self._show_difference()
         self._show_bands("compare", curve)
         self._show_distribution()

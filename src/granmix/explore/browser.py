@@ -163,12 +163,14 @@ window.gx = {
 #: acknowledges a message (Bokeh's "OK" reply to a document patch), and counts the server's
 #: document patches (``gx_socket.patches``).
 SOCKET_TAP = r"""
-window.gx_socket = {on_ok: null, patches: 0};
+window.gx_socket = {on_ok: null, on_message: null, patches: 0, frames: 0};
 const GxSocket = window.WebSocket;
 window.WebSocket = function (...args) {
   const ws = new GxSocket(...args);
   ws.addEventListener('message', (ev) => {
+    gx_socket.frames++;
     if (typeof ev.data != 'string') return;
+    if (gx_socket.on_message) gx_socket.on_message(ev.data);
     if (ev.data.includes('"msgtype": "PATCH-DOC"')) gx_socket.patches++;
     if (ev.data.includes('"msgtype": "OK"') && gx_socket.on_ok) gx_socket.on_ok();
   });
