@@ -59,8 +59,9 @@ def measure() -> list[dict]:
     rows = []
     proc, url = browser.start_server()
     profile = tempfile.TemporaryDirectory(prefix="granmix-bench-chromium-")
-    driver = browser.chromium(profile.name)
+    driver = None
     try:
+        driver = browser.chromium(profile.name)
         for label, query, target in CASES:
             browser.install_helpers(driver, url + "?" + urllib.parse.urlencode(query), 60)
             browser.set_and_wait(driver, "beta", "value", -1.25)  # warm-up
@@ -81,11 +82,14 @@ def measure() -> list[dict]:
                          "ping": statistics.median(ping), "solve": _solve_ms(query),
                          "messages": statistics.median(sent), "page_cpu": page,
                          "target": target, "load": (load, os.getloadavg()[0])})
-    finally:
-        driver.quit()
-        browser.stop_server(proc)
-        proc.stderr.close()
-        profile.cleanup()
+    finally:  # the server stops whatever failed before
+        try:
+            if driver is not None:
+                driver.quit()
+        finally:
+            browser.stop_server(proc)
+            proc.stderr.close()
+            profile.cleanup()
     return rows
 
 

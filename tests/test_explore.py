@@ -361,7 +361,7 @@ def test_loopback_detection():
 def test_server_serves_exports_and_stops_on_signal(signame):
     import signal
 
-    from granmix.explore.browser import start_server
+    from granmix.explore.browser import server_output, start_server
 
     def get(path):
         with urllib.request.urlopen(url + path, timeout=30) as response:
@@ -387,8 +387,8 @@ def test_server_serves_exports_and_stops_on_signal(signame):
         info.value.close()
     finally:
         proc.send_signal(getattr(signal, signame))
-        rc = proc.wait(timeout=20)
-        err = proc.stderr.read()
+        rc = proc.wait(timeout=60)  # its interpreter's exit takes seconds under load
+        err = server_output(proc)
         proc.stderr.close()
     assert rc == 0, err
     assert "stopped" in err and "Traceback" not in err
@@ -504,6 +504,9 @@ def test_a_slider_move_sends_only_what_changes_the_curves():
         changed = {(e.model.name, getattr(e, "attr", None)) for e in events
                    if isinstance(e, ModelChangedEvent | ColumnDataChangedEvent)}
         assert changed == {("beta", "value"), ("main_source", "data")}
+        # only the columns that change: θ stays
+        (cols,) = [e.cols for e in events if isinstance(e, ColumnDataChangedEvent)]
+        assert "theta" not in cols and {"C0", "Cavg_norm", "C1"} <= set(cols)
         data = app.main_source.data
         assert sorted(data) == ["C0", "C0_law", "C1", "C1_law", "Cavg_norm", "Cavg_norm_law",
                                 "horizon", "theta"]
@@ -525,5 +528,14 @@ def test_a_slider_move_sends_only_what_changes_the_curves():
         app._show_main(compute.compute_view(ExploreState(lam=2 / 3)), None)
         assert np.isnan(app.main_source.data["C1_law"]).all()
         assert not any(app.law_items[q].visible for q in ("C0", "Cavg_norm", "C1"))
+        # BokehJS reads a plot's output backend only when it builds the plot's view (which
+        # the save tool exports): choosing SVG gives new plots drawn as SVG, with the curve
+        before = list(app.figures.values())
+        app.figure_format.value = "svg"
+        assert all(p.output_backend == "svg" for p in app.figures.values())
+        assert not set(map(id, before)) & set(map(id, app.figures.values()))
+        assert app.curves_panel.children == list(app.figures.values())
+        assert len(app.main_source.data["theta"]) == ExploreState().points + 1
     finally:
         app._destroyed(None)
+

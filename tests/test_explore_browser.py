@@ -10,6 +10,7 @@ compared with ``granmix solve`` or ``granmix fit`` run apart.
 from __future__ import annotations
 
 import math
+import shlex
 import threading
 import time
 import urllib.request
@@ -106,20 +107,115 @@ click(() => click(() => done(seen)));
 """
 
 
+#: The ``<a>`` of the export text whose address starts with /export/NAME.
+EXPORT_LINK = """
+const view = Bokeh.index.find_one(gx.model('export'));
+return view.el.querySelector(`a[href^="/export/${arguments[0]}"]`);
+"""
+#: The ``granmix solve`` line the export text shows.
+SHOWN_COMMAND = """
+const d = document.createElement('div');
+d.innerHTML = gx.model('export').html;
+return d.querySelector('pre').textContent.trim();
+"""
+#: True once the C1 plot on the page draws with the BACKEND output backend and is rendered.
+BACKEND_IS = """
+const view = gx.view('plot_C1');
+return view != null && view.canvas_view.model.output_backend == 'BACKEND'
+  && gx.rendered('plot_C1') && gx.model('main_source').data.theta.length > 0;
+"""
+#: The save tool's button of a plot's toolbar (the element a user clicks).
+SAVE_BUTTON = """
+const toolbar = Bokeh.index.find_one(gx.view(arguments[0]).model.toolbar);
+for (const view of toolbar._tool_button_views.values())
+  if (view.model.tool.type == 'SaveTool') return view.el;
+return null;
+"""
+#: The plot's frame (CSS pixels in the plot) and its x and y ranges.
+FRAME = """
+const view = gx.view(arguments[0]);
+const {x, y, width, height} = view.frame.bbox;
+const [xr, yr] = [view.model.x_range, view.model.y_range];
+return {x, y, width, height, x0: xr.start, x1: xr.end, start: yr.start, end: yr.end};
+"""
+
+
+def downloaded(folder: Path, name: str, timeout: float = 60.0) -> Path:
+    """The file ``name`` once the browser has finished writing it into ``folder``."""
+    deadline = time.monotonic() + timeout
+    path = folder / name
+    while not path.exists() or (folder / (name + ".crdownload")).exists():
+        assert time.monotonic() < deadline, f"no download {name}: {sorted(folder.iterdir())}"
+        time.sleep(0.1)
+    return path
+
+
+def save_figure(driver, folder: Path, plot: str, name: str) -> Path:
+    """Click the save tool of ``plot``; the downloaded file (which must be new)."""
+    assert not (folder / name).exists()
+    driver.execute_script(SAVE_BUTTON, plot).click()
+    return downloaded(folder, name)
+
+
+def check_png(path: Path) -> None:
+    """A PNG of the whole plot: its size, the current curve's colour and the axes' text."""
+    from PIL import Image
+
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(path) as image:
+        rgb = np.asarray(image.convert("RGB")).astype(int)
+    assert rgb.shape[:2] == (420, 400)  # the plot's height and width (pixel ratio 1)
+    curve = (np.abs(rgb - [0x1F, 0x3B, 0x73]).sum(axis=2) < 30).sum()
+    text = (np.abs(rgb - [0x44, 0x44, 0x44]).sum(axis=2) < 30).sum()  # tick labels, title
+    assert curve > 300 and text > 100, (curve, text)
+
+
+def check_svg(driver, path: Path, curve: dict) -> None:
+    """An SVG document whose path of the current curve has a vertex per row of ``curve``
+    that a log axis can show (θ > 0: not the first, θ = 0), at the pixels of its θ and C1,
+    and that holds the plot's title."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    assert root.tag == "{http://www.w3.org/2000/svg}svg"
+    assert (root.get("width"), root.get("height")) == ("400", "420")
+    texts = [e.text or "" for e in root.iter("{http://www.w3.org/2000/svg}text")]
+    assert any("intensity of segregation" in t for t in texts)
+    paths = [e.get("d") for e in root.iter("{http://www.w3.org/2000/svg}path")
+             if e.get("stroke") == "#1f3b73" and e.get("d", "").count("L") > 10]
+    assert len(paths) == 1, len(paths)
+    xy = np.array([float(v) for v in paths[0].replace("M", " ").replace("L", " ").split()])
+    x, y = xy[0::2], xy[1::2]
+    shown = (curve["theta"] > 0) & (curve["C1"] > 0)
+    assert len(x) == shown.sum()
+    f = driver.execute_script(FRAME, "plot_C1")
+    x0, x1 = math.log10(f["x0"]), math.log10(f["x1"])
+    expect_x = f["x"] + (np.log10(curve["theta"][shown]) - x0) / (x1 - x0) * f["width"]
+    lo, hi = math.log10(f["start"]), math.log10(f["end"])
+    expect_y = f["y"] + (hi - np.log10(curve["C1"][shown])) / (hi - lo) * f["height"]
+    inside = (expect_y >= f["y"]) & (expect_y <= f["y"] + f["height"])
+    assert inside.sum() > 100
+    np.testing.assert_allclose(x[inside], expect_x[inside], atol=1.5)
+    np.testing.assert_allclose(y[inside], expect_y[inside], atol=1.5)
+
+
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
     # the reference fit (the slowest step) runs beside the server, the browser and the page's
     # own fit, which the test starts first and reads last
     reference = in_background(reference_fit)
     proc, url = browser.start_server()
-    driver = browser.chromium(tmp_path_factory.mktemp("chromium-profile"))
     try:
-        browser.install_helpers(driver, url, timeout=60)
-        yield driver, url, reference
-    finally:
-        driver.quit()
-        assert browser.stop_server(proc) == 0
+        driver = browser.chromium(tmp_path_factory.mktemp("chromium-profile"))
+        try:
+            browser.install_helpers(driver, url, timeout=60)
+            yield driver, url, reference
+        finally:
+            driver.quit()
+    finally:  # the server stops whatever failed before
+        rc = browser.stop_server(proc)
         proc.stderr.close()
+    assert rc == 0, browser.server_output(proc)
 
 
 def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
@@ -164,15 +260,33 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         assert start <= max(positive.min(), 1e-8 * positive.max()) and positive.max() <= end, q
     browser.wait_for(driver, "return window.location.search.includes('beta=0.2')")
     browser.wait_for(driver, "return gx.model('export').html.includes('--beta 0.2 ')")
-    # the export links of the page: the CSV's current curve is the plotted one
-    query = driver.execute_script("return window.location.search")
-    with urllib.request.urlopen(url + "export/curves.csv" + query, timeout=60) as response:
-        rows = [ln.split(",") for ln in response.read().decode().splitlines()]
+
+    # --- the exports: the page's CSV link, its command line, and the figures -------------
+    downloads = tmp_path / "downloads"
+    downloads.mkdir()
+    driver.execute_cdp_cmd("Browser.setDownloadBehavior",
+                           {"behavior": "allow", "downloadPath": str(downloads)})
+    driver.execute_script(EXPORT_LINK, "curves.csv").click()
+    rows = [ln.split(",") for ln in downloaded(downloads, "curves.csv").read_text().splitlines()]
     assert rows[0] == ["curve", "theta", "C0", "C1", "S", "Cavg", "Cavg_norm"]
     current = np.array([[float(v) for v in r[1:]] for r in rows[1:] if r[0] == "current"])
     np.testing.assert_array_equal(current[:, 2], after["C1"])
+    # the command the page shows (a user copies it) reproduces the plotted curves
+    command = driver.execute_script(SHOWN_COMMAND)
+    assert command.startswith("granmix solve --alpha 10.0 --beta 0.2 "), command
+    shown = solve_csv(tmp_path, *shlex.split(command)[2:])
+    for c in ("theta", "C0", "C1", "Cavg_norm"):
+        np.testing.assert_array_equal(shown[c], after[c], err_msg=c)
+    query = driver.execute_script("return window.location.search")
     with urllib.request.urlopen(url + "export/commands.sh" + query, timeout=60) as response:
-        assert "granmix solve --alpha 10.0 --beta 0.2 " in response.read().decode()
+        assert command in response.read().decode().splitlines()
+    # the plots' save tool: a PNG, and an SVG once chosen (the plots are built again)
+    check_png(save_figure(driver, downloads, "plot_C1", "granmix_C1.png"))
+    driver.execute_script("gx.model('figure_format').value = 'svg'")
+    browser.wait_for(driver, BACKEND_IS.replace("BACKEND", "svg"), timeout=60)
+    check_svg(driver, save_figure(driver, downloads, "plot_C1", "granmix_C1.svg"), after)
+    driver.execute_script("gx.model('figure_format').value = 'canvas'")
+    browser.wait_for(driver, BACKEND_IS.replace("BACKEND", "canvas"), timeout=60)
 
     # --- a preset reproduces a paper figure family (Fig. 5: nu = 1, lam = 0) ------------
     from granmix import solve

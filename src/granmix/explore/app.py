@@ -39,6 +39,7 @@ from bokeh.models import (
     NumericInput,
     Pane,
     Range1d,
+    SaveTool,
     Select,
     Slider,
     TabPanel,
@@ -447,6 +448,9 @@ class Explorer:
                    y_axis_type=yscale, width=width, height=height, output_backend=backend,
                    tags=["log_y"] if yscale == "log" else [], **extra,
                    tools="pan,wheel_zoom,box_zoom,reset,save", x_axis_label="θ")
+        # the save tool downloads granmix_C1.png (or .svg, see figure_format) without asking
+        # for a name
+        p.select_one(SaveTool).filename = f"granmix_{q}"
         self.bands.setdefault("compare", []).append(
             p.varea("theta", f"{q}_lo", f"{q}_hi", source=self.band_sources["compare"],
                     fill_alpha=0.2, fill_color="darkorange", visible=False))
@@ -500,8 +504,10 @@ class Explorer:
         return p
 
     def _set_backend(self, backend):
-        for p in self.figures.values():
-            p.output_backend = backend
+        """Draw the plots with ``backend`` ("canvas": PNG, or "svg"), which BokehJS reads
+        only when it builds a plot's view (and its save tool exports): the plots are built
+        again (:meth:`_figure` reads the choice)."""
+        self._changed(rebuild=True)
 
     def _figures(self):
         self.bands = {}  # the kmc bands' renderers, drawn only when there is a band
@@ -640,6 +646,8 @@ class Explorer:
         self._defer(self.url_state, query)
         if rebuild:
             self.curves_panel.children = self._figures()
+            # the next curve then reaches the new plots whole, and their axes fit it
+            _set_empty(self.main_source, _empty_curve(overlays=True))
         self._show_export(query)
         for name in ("particles", "runs", "seed"):
             _set(self.widgets[name], visible="kmc" in (s.method, s.compare))

@@ -10,9 +10,11 @@ read through Bokeh's document API (``Bokeh.documents[0]``) and its view index
 from __future__ import annotations
 
 import os
+import queue
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -44,7 +46,13 @@ def free_port() -> int:
 
 
 def start_server(*args: str, timeout: float = 60.0, env=None):
-    """Start ``granmix explore --no-browser --port P *args``; returns (process, url)."""
+    """Start ``granmix explore --no-browser --port P *args`` on a free port; returns
+    (process, url).
+
+    The server's stderr is read by a thread from the start to the end (:func:`server_output`
+    returns it): the wait for the address keeps its deadline even if the server prints
+    nothing, and a server that prints a lot never blocks on a full pipe.
+    """
     port = free_port()
     env = dict(os.environ if env is None else env)
     src = str(Path(__file__).resolve().parents[2])
@@ -52,24 +60,51 @@ def start_server(*args: str, timeout: float = 60.0, env=None):
     proc = subprocess.Popen([sys.executable, "-m", "granmix", "explore", "--no-browser",
                              "--port", str(port), *args], stderr=subprocess.PIPE,
                             stdout=subprocess.DEVNULL, text=True, env=env)
+    lines: queue.Queue = queue.Queue()
+    proc.granmix_stderr = []
+    proc.granmix_reader = threading.Thread(target=_read_lines, args=(proc, lines),
+                                           name="granmix-explore-stderr", daemon=True)
+    proc.granmix_reader.start()
     deadline = time.monotonic() + timeout
-    lines = []
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line:
-            if proc.poll() is not None:
-                break
-            continue
-        lines.append(line)
+    while True:
+        try:
+            line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            break
+        if line is None:  # the server ended
+            break
         if "serving at " in line:
-            url = line.split("serving at ", 1)[1].split()[0]
-            return proc, url
+            return proc, line.split("serving at ", 1)[1].split()[0]
     proc.kill()
-    raise RuntimeError("granmix explore did not start: " + "".join(lines))
+    proc.wait()
+    raise RuntimeError("granmix explore did not start: " + server_output(proc))
 
 
-def stop_server(proc, timeout: float = 15.0) -> int:
-    """SIGTERM, then wait; returns the exit status (kills it if it does not stop)."""
+def _read_lines(proc, lines: queue.Queue) -> None:
+    try:
+        for line in proc.stderr:
+            proc.granmix_stderr.append(line)
+            lines.put(line)
+    except (OSError, ValueError):  # the caller closed the pipe
+        pass
+    finally:
+        lines.put(None)
+
+
+def server_output(proc, timeout: float = 60.0) -> str:
+    """Everything a server of :func:`start_server` wrote to stderr (all of it once it has
+    ended)."""
+    if proc.poll() is not None:
+        proc.granmix_reader.join(timeout)
+    return "".join(proc.granmix_stderr)
+
+
+def stop_server(proc, timeout: float = 60.0) -> int:
+    """SIGTERM, then wait; returns the exit status (kills it if it does not stop).
+
+    The wait is long: the server stops in about a second, but its interpreter's exit (the
+    last garbage collection) took 13 s on a machine at load 23.
+    """
     proc.terminate()
     try:
         return proc.wait(timeout=timeout)
@@ -77,6 +112,10 @@ def stop_server(proc, timeout: float = 15.0) -> int:
         proc.kill()
         proc.wait()
         raise
+    finally:
+        reader = getattr(proc, "granmix_reader", None)
+        if reader is not None:  # its last lines, before the caller closes the pipe
+            reader.join(10)
 
 
 def chromium(profile_dir: str | os.PathLike):
@@ -163,14 +202,12 @@ window.gx = {
 #: acknowledges a message (Bokeh's "OK" reply to a document patch), and counts the server's
 #: document patches (``gx_socket.patches``).
 SOCKET_TAP = r"""
-window.gx_socket = {on_ok: null, on_message: null, patches: 0, frames: 0};
+window.gx_socket = {on_ok: null, patches: 0};
 const GxSocket = window.WebSocket;
 window.WebSocket = function (...args) {
   const ws = new GxSocket(...args);
   ws.addEventListener('message', (ev) => {
-    gx_socket.frames++;
     if (typeof ev.data != 'string') return;
-    if (gx_socket.on_message) gx_socket.on_message(ev.data);
     if (ev.data.includes('"msgtype": "PATCH-DOC"')) gx_socket.patches++;
     if (ev.data.includes('"msgtype": "OK"') && gx_socket.on_ok) gx_socket.on_ok();
   });
