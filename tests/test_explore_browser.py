@@ -43,6 +43,9 @@ def example_series() -> Path:
 
 
 DATA = example_series()
+#: Seconds the page's fit and the reference fit may take (both at once, beside the browser
+#: and the server): each took over 600 s at a load average of 23 on 2 cores.
+FIT_TIMEOUT = 1800
 
 
 def solve_csv(tmp_path, *args: str) -> dict[str, np.ndarray]:
@@ -318,9 +321,9 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
     driver.execute_script("gx.model('tabs').active = 3")
     verdict = browser.wait_for(driver, "const v = gx.model('verdict').text; return "
                                        "(v.includes('Best fit') || v.includes('fit failed')) && v",
-                               timeout=600)
+                               timeout=FIT_TIMEOUT)
     assert "Best fit" in verdict, verdict
-    report = reference.result(timeout=600)
+    report = reference.result(timeout=FIT_TIMEOUT)
     best = report.best
     best_text = (best.label if getattr(best, "nu", None) is None
                  else f"ν = {best.nu:g}, λ = {best.lam:g}")
