@@ -332,7 +332,7 @@ def test_explorer_in_chromium(page, tmp_path, capsys, monkeypatch):
         if key in report.to_dict(arrays=False):
             assert key.replace("_", " ") in verdict
     theta_data = np.array(driver.execute_script("return gx.column('data_C1', 'theta')"))
-    tau = min(report.cases, key=lambda c: c.criteria.aic).params["tau"].value
+    tau = min(report.cases, key=report.qaic).params["tau"].value  # its ranking's best case
     np.testing.assert_allclose(theta_data, measured["t"] / tau, rtol=1e-6)
 
     # --- a malformed upload: the CLI's message in the page, and the app keeps working ----

@@ -300,8 +300,9 @@ def run_fit(series) -> dict:
 
     report = fit(series, progress=False)
     t, curves = report.curves()
-    # τ of the best model case (the best candidate may be the exponential baseline)
-    model_case = min(report.cases, key=lambda c: c.criteria.aic)
+    # τ of the best model case by the report's ranking (QAIC; the best candidate may be the
+    # exponential baseline)
+    model_case = min(report.cases, key=report.qaic)
     return {"report": report.to_dict(arrays=False), "text": report.to_text(),
             "tau": float(model_case.params["tau"].value), "tau_case": model_case.label,
             "best": report.best.label,
