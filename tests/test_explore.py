@@ -539,3 +539,37 @@ def test_a_slider_move_sends_only_what_changes_the_curves():
     finally:
         app._destroyed(None)
 
+
+
+def test_only_a_module_being_loaded_counts_as_importing(tmp_path, monkeypatch):
+    """A lane leaves a thread that loads a module alone (the module would stay half made);
+    the thread running this test, in no import, is not importing."""
+    import importlib
+
+    from granmix.explore.jobs import _importing
+
+    (tmp_path / "granmix_test_slow_module.py").write_text(
+        "import builtins\nbuiltins.granmix_test_gate.wait(30)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    gate, inside = threading.Event(), threading.Event()
+    import builtins
+    monkeypatch.setattr(builtins, "granmix_test_gate", gate, raising=False)
+    monkeypatch.delitem(sys.modules, "granmix_test_slow_module", raising=False)
+
+    def load():
+        inside.set()
+        importlib.import_module("granmix_test_slow_module")
+
+    thread = threading.Thread(target=load, daemon=True)
+    thread.start()
+    try:
+        assert inside.wait(30)
+        deadline = time.monotonic() + 30
+        while not _importing(thread) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert _importing(thread)
+    finally:
+        gate.set()
+        thread.join(30)
+    sys.modules.pop("granmix_test_slow_module", None)
+    assert not _importing(threading.current_thread())

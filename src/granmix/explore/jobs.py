@@ -61,10 +61,20 @@ class Superseded(BaseException):  # noqa: N818 - not an error: a newer request c
 
 
 def _importing(thread: threading.Thread) -> bool:
-    """True while ``thread`` runs an import (a first solve imports its modules)."""
+    """True while ``thread`` loads a module (a first solve imports its modules).
+
+    Only a module being loaded counts (``importlib._bootstrap._find_and_load``, which every
+    import that loads one passes through): an exception there would leave it half made. A
+    ``from package import name`` of a loaded package also runs importlib's Python code
+    (``_handle_fromlist``) at every call, and a solve that was never stopped because a
+    newer request came while it was there would run on (a solve's function imports on each
+    call).
+    """
     frame = sys._current_frames().get(thread.ident)
     while frame is not None:
-        if frame.f_code.co_filename.startswith("<frozen importlib"):
+        code = frame.f_code
+        if code.co_filename.startswith("<frozen importlib") and \
+                code.co_name.startswith("_find_and_load"):
             return True
         frame = frame.f_back
     return False
