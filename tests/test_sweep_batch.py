@@ -164,3 +164,33 @@ def test_bad_input():
         solve_batch([{"alpha": 1}], [0, 1])
     with pytest.raises(ParameterError, match="rtol"):
         solve_batch([granmix.MixingModel()], [0, 1], rtol=0.5)
+
+
+def test_batch_solves_from_several_threads_and_the_process_exits(tmp_path):
+    """The compiled batch runs on numba's work-sharing queue (TBB can hang the interpreter's
+    exit, OpenMP breaks forked map workers); that layer aborts the process on a concurrent
+    launch unless granmix serialises launches, so three threads solve at once here, in a
+    fresh process that must then exit by itself."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent("""
+        import threading, numba, numpy as np
+        from granmix import MixingModel, solve_batch
+        models = [MixingModel(nu=1.0, alpha=a) for a in np.geomspace(0.1, 10, 8)]
+        out = []
+        def work():
+            for _ in range(3):
+                out.append(float(solve_batch(models, np.geomspace(1e-4, 10, 20))["C0"][-1, -1]))
+        threads = [threading.Thread(target=work) for _ in range(3)]
+        [t.start() for t in threads]
+        [t.join() for t in threads]
+        assert len(set(out)) == 1 and len(out) == 9, out
+        print(numba.threading_layer())
+    """)
+    env = {k: v for k, v in __import__("os").environ.items() if k != "NUMBA_THREADING_LAYER"}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=600, env=env, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "workqueue"

@@ -34,9 +34,23 @@ Illinois variant of regula falsi:
 from __future__ import annotations
 
 import math
+import os
+import threading
 
+import numba
 import numpy as np
 from numba import njit, prange
+
+# The threading layer of integrate_batch's prange. numba prefers TBB where a libtbb is found
+# (Debian's libtbb12 comes with the system tools), and TBB can spin for ever in tbb::finalize
+# as the interpreter exits (numba issue 10556; seen here after a long run of fits). OpenMP
+# (GNU) is not fork-safe, and maps fork their worker processes. The work-sharing queue is
+# fork-safe; it is not thread-safe, so every launch holds LAUNCH_LOCK. A user's own
+# NUMBA_THREADING_LAYER is respected.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
+#: Held around every launch of :func:`integrate_batch` (one launch at a time per process).
+LAUNCH_LOCK = threading.Lock()
 
 from . import _dop853_tableau as _dop
 from .batch import LOG_OVERFLOW

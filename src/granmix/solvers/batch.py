@@ -549,8 +549,9 @@ def _moment_points(models, theta, rtol, target_S, max_steps):
     n = len(models)
     lc0, lc1 = np.empty((n, theta.size)), np.empty((n, theta.size))
     info = np.empty((n, nb.N_RESULTS))
-    nb.integrate_batch(params, states0, theta, float(rtol) * LOCAL_TOLERANCE, int(max_steps),
-                       lc0, lc1, info)
+    with nb.LAUNCH_LOCK:
+        nb.integrate_batch(params, states0, theta, float(rtol) * LOCAL_TOLERANCE,
+                           int(max_steps), lc0, lc1, info)
     r = info.T
     status = r[nb.R_STATUS].astype(np.int8)
     part = {"log_c0": lc0, "log_c1": lc1, "status": status, "steps": r[nb.R_STEPS],
