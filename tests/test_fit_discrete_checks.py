@@ -11,7 +11,7 @@ from scipy import stats
 from granmix.cli import main
 from granmix.errors import ParameterError
 from granmix.fit import fit
-from granmix.fit.discrete_case import CandidateSpec, fit_discrete_case, fit_settings
+from granmix.fit.discrete_case import CandidateSpec, fit_settings
 from granmix.fit.discrete_checks import (
     TRUTH,
     discrete_series,
@@ -95,8 +95,9 @@ def test_replicate_fits_use_the_given_solver_options(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("nu,lam", [(0.0, 0.0), (0.0, 1.0)])
 def test_kmc_coverage_of_the_discrete_candidates_on_S(nu, lam):
-    """200 kmc runs of 400 tracers with drum noise on S (the fit's default quantity): the
-    discrete candidate's 95 % intervals hold the truth, not below 95 % at the 1 % level."""
+    """200 kmc runs of 400 tracers with drum noise on S (the fit's default quantity), fitted
+    with the kinetic noise term (granmix.fit.kinetic): the discrete candidate's 95 %
+    intervals hold the truth, not below 95 % at the 1 % level."""
     r = finite_batch_coverage(nu, lam, trials=200, progress=False)
     print(nu, lam, {m: (r[m]["inside"], r[m]["identified"]) for m in ("discrete", "moments")})
     for name, p in r["discrete"]["p_binomial"].items():
@@ -104,16 +105,20 @@ def test_kmc_coverage_of_the_discrete_candidates_on_S(nu, lam):
 
 
 @pytest.mark.slow
-def test_kmc_with_scale_undercovers_because_sigma_scale_omits_the_runs_scatter():
+def test_kmc_with_scale_fits_within_its_noise_only_with_the_kinetic_term():
     """With scale, whose σ (4e-4, the relabelling floor) is far below the run-to-run
-    scatter of one lump's size, the discrete fit's χ²/dof is tens and its intervals
-    under-cover: the noise model, not the discrete model, fails there."""
-    r = finite_batch_coverage(1.0, 0.0, trials=20, quantities=("S", "scale"), progress=False)
-    assert np.median(r["discrete"]["chi2_dof"]) > 10
-    runs = np.array([kmc_series(1.0, 0.0, seed=500 + k, quantities=("scale",),
-                                noise={"sigma": {"scale": 1e-13}, "rho": 0.0}).channels[0]
-                     .measured[10] for k in range(40)])
-    assert runs.std() > 10 * DRUM_NOISE["sigma"]["scale"]  # measured: 15x at t = 15
+    scatter of one lump's size, the discrete fit's χ²/dof is tens; with the kinetic term
+    (σ² + σ_kin²) it is of order one: the noise model, not the discrete model, failed."""
+    from granmix.fit.finite_batch import coverage_trial
+
+    bare = [coverage_trial(1.0, 0.0, k, quantities=("S", "scale"), kinetic=False)
+            for k in range(3)]
+    kin = [coverage_trial(1.0, 0.0, k, quantities=("S", "scale")) for k in range(3)]
+    print([r["discrete"]["chi2_dof"] for r in bare], [r["discrete"]["chi2_dof"] for r in kin],
+          [r["sigma_kin_ratio"] for r in kin])
+    assert np.median([r["discrete"]["chi2_dof"] for r in bare]) > 10
+    assert np.median([r["discrete"]["chi2_dof"] for r in kin]) < 2.5
+    assert min(r["sigma_kin_ratio"]["scale"] for r in kin) > 5  # measured: 15x at t = 15
 
 
 # ---------------------------------------------------------------------------------------
@@ -140,22 +145,19 @@ def test_discrete_data_rank_the_discrete_case_first_where_the_models_differ(nu, 
 
 @pytest.mark.slow
 def test_lump_400_recovery_error_is_the_fit_grids_and_falls_with_it():
-    """ν = λ = 0 at a lump of 400, noise-free S and scale from a 32-per-doubling grid. The
-    fit's error is its grid's: 2.3-2.8 % at 8 sections per doubling (the default), 0.65-0.81 %
-    at 16 (measured), about second order in the section density; and it lies along the fit's
-    weak direction, a tenth of the standard errors at the drum's noise (23-26 %)."""
-    s = discrete_series(0.0, 0.0, t=np.linspace(0.0, 60.0, 200))
-    start = {"tau": 1.5, "alpha": 5.0, "beta_eff": 0.1}
-    errs, ses = {}, {}
-    for sections, rtol in ((8, 1e-5), (16, 1e-7)):
-        f = fit_discrete_case(s, 0.0, 0.0, n0=400, onset=0.0, start=start,
-                              options={"sections_per_doubling": sections, "rtol": rtol})
-        errs[sections] = {k: abs(f.params[k].value / v - 1) for k, v in TRUTH.items()}
-        ses[sections] = {k: f.params[k].stderr / f.params[k].value for k in TRUTH}
-    print(errs, ses)
+    """ν = λ = 0 at a lump of 400, noise-free S and scale from a 128-per-doubling grid. The
+    fit's error is its grid's: it falls at about second order in the section density
+    (measured: 2.5-3.1 % at 8, 0.87-1.09 % at 16, 0.23-0.29 % at 32), so 1e-4 would take
+    some 200 sections per doubling, beyond what a fit can afford (31 s of CPU at 32)."""
+    from granmix.fit.discrete_checks import recovery_convergence
+
+    r = recovery_convergence(0.0, 0.0, ladder=((8, 1e-5), (16, 1e-7), (32, 1e-8)))
+    print(r)
+    e = r["errors"]
     for name in TRUTH:
-        assert errs[16][name] < errs[8][name] / 2.5, (name, errs)
-        assert errs[8][name] < 0.2 * ses[8][name], (name, errs, ses)
+        assert e[32][name] < e[16][name] < e[8][name], (name, e)
+        assert r["order"][name] > 1.6, (name, r["order"])
+        assert e[8][name] < 0.05, (name, e)
 
 
 def test_reference_values_are_the_discrete_solution():

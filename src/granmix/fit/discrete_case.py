@@ -195,6 +195,38 @@ def fit_settings(options: dict | None = None, rtol: float | None = None) -> dict
     return out
 
 
+def observed(quantities, S, C0, C1, n0: int, baseline: dict | None = None, times=None,
+             t_real=None) -> dict:
+    r"""What ``granmix particles`` measures of a state (S, :math:`C^{(0)}`, :math:`C^{(1)}`)
+    at real times ``t_real``: z of each quantity (1 − S for S and the intensity).
+
+    ``baseline`` holds the series' random-mixture columns at its times ``times``; with it the
+    free tracers' chance clusters enter as in the module docstring, without it there are
+    none. The arrays may carry a leading axis of runs (the finite batch's realisations,
+    :mod:`granmix.fit.kinetic`): the baseline is the same for every run.
+    """
+    S, C0, C1 = (np.asarray(v, dtype=float) for v in (S, C0, C1))
+    if baseline is not None:
+        f_r = np.interp(t_real, times, baseline["frac_single_random"])
+        m_r = np.maximum(np.interp(t_real, times, baseline["mean_cluster_size_random"]), 2.0)
+        chance = np.maximum(S, 0.0) * (1.0 - f_r)
+        first = float(baseline.get("mean_cluster_size", [n0])[0]) or float(n0)
+    else:
+        chance, m_r, first = np.zeros_like(S), 2.0, float(n0)
+    z = {}
+    for q in quantities:
+        if q in ("S", "intensity"):
+            z[q] = 1.0 - S
+        elif q == "scale":
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z[q] = (C1 + chance) / (C0 + chance / m_r) / first
+        elif q == "clusters":
+            z[q] = C0 + chance / m_r
+        else:
+            raise ParameterError(f"invalid quantity {q!r}")
+    return z
+
+
 def predict_discrete(nu: float, lam: float, values: dict, t_eff: np.ndarray, quantities,
                      n0: int, baseline: dict | None = None, times=None,
                      rtol: float = RTOL, settings: dict | None = None) -> Prediction:
@@ -221,28 +253,10 @@ def predict_discrete(nu: float, lam: float, values: dict, t_eff: np.ndarray, qua
     if n == 0:
         raise ParameterError("the discrete solver returned no rows")
     C0, C1, _ = run.moments
-    S = run.S
-    if baseline is not None:
-        t_real = theta[:n] * values["tau"] + values.get("t0", 0.0)
-        f_r = np.interp(t_real, times, baseline["frac_single_random"])
-        m_r = np.maximum(np.interp(t_real, times, baseline["mean_cluster_size_random"]), 2.0)
-        chance = np.maximum(S, 0.0) * (1.0 - f_r)
-        first = float(baseline.get("mean_cluster_size", [n0])[0]) or float(n0)
-    else:
-        chance, m_r, first = np.zeros(n), np.full(n, 2.0), float(n0)
-    z = {}
-    for q in quantities:
-        if q in ("S", "intensity"):
-            v = 1.0 - S
-        elif q == "scale":
-            v = (C1 + chance) / (C0 + chance / m_r) / first
-        elif q == "clusters":
-            v = C0 + chance / m_r
-        else:
-            raise ParameterError(f"invalid quantity {q!r}")
-        if n < theta.size:
-            v = np.concatenate([v, np.full(theta.size - n, v[-1])])
-        z[q] = v
+    t_real = theta[:n] * values["tau"] + values.get("t0", 0.0)
+    z = observed(quantities, run.S, C0, C1, n0, baseline, times, t_real)
+    if n < theta.size:
+        z = {q: np.concatenate([v, np.full(theta.size - n, v[-1])]) for q, v in z.items()}
     return Prediction(z=z, held=theta.size - n, stopped_at=run.stopped_at, status=run.status)
 
 
@@ -333,15 +347,16 @@ class DiscreteObjective(Objective):
         return J
 
 
-def _starts(obj: Objective, start: dict) -> list[np.ndarray]:
-    """The warm start, a few (α, β_eff) around it and a generic grid, best first by χ²."""
+def _starts(obj: Objective, start: dict, generic: bool = True) -> list[np.ndarray]:
+    """The warm start, a few (α, β_eff) around it and (``generic``) a generic grid, best
+    first by χ²."""
     cand = obj.candidate
     t_max = float(obj.series.t.max()) or 1.0
     points = [dict(start, alpha=start["alpha"] * fa, beta_eff=start["beta_eff"] * fb)
               for fa, fb in START_FACTORS]
     points += [dict(start, tau=tau, alpha=a, beta_eff=b)
                for tau in (start["tau"], *(f * t_max for f in GENERIC_TAU))
-               for a in GENERIC_ALPHA for b in GENERIC_BETA]
+               for a in GENERIC_ALPHA for b in GENERIC_BETA] if generic else []
     trials = []
     for v in points:
         x = cand.to_x({k: v[k] for k in cand.free})
@@ -384,7 +399,8 @@ def warm_start(moment_fit: CaseFit | None, series: MeasuredSeries, onset) -> dic
 
 def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
                       onset=0.0, start: dict | None = None, rtol: float = RTOL,
-                      max_nfev: int = MAX_NFEV, options: dict | None = None) -> CaseFit:
+                      max_nfev: int = MAX_NFEV, options: dict | None = None,
+                      generic_starts: bool = True, profiled=()) -> CaseFit:
     r"""Fit the discrete integer-size model (ν, λ) at a lump of ``n0`` particles.
 
     Parameters
@@ -409,6 +425,14 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
         (``mode``, ``exact_max``, ``sections_per_doubling``) and the integration (``rtol``
         overrides ``rtol``, ``atol``, ``integrator``, ``max_steps``, ``time_limit``); options
         of the moment solvers are ignored here (:func:`fit_settings`).
+    generic_starts : bool
+        Also try the generic grid of α and β_eff (:data:`GENERIC_ALPHA`, ...); False starts
+        from ``start`` and the few points around it only (a refit from a fit of the same
+        data, as the second stage of :mod:`granmix.fit.kinetic`).
+    profiled : sequence of str
+        Parameters whose 95 % interval is the profile likelihood's (each point a refit of
+        the others, :func:`granmix.fit.uncertainty.profile_interval`) instead of the Wald
+        interval in ln p; some tens of solves each.
 
     Returns
     -------
@@ -422,9 +446,9 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
         raise ParameterError(f"{series.source}: {series.n_points} data points but {k} "
                              f"parameters to fit for case {cand.label}")
     obj = DiscreteObjective(series, cand, FD_STEP)
-    starts = _starts(obj, start or warm_start(None, series, onset))
+    starts = _starts(obj, start or warm_start(None, series, onset), generic_starts)
     fitted = _multistart(series, cand, obj, starts, k=k, max_nfev=max_nfev)
-    a = assess(series, fitted, k, None, profiled=())
+    a = assess(series, fitted, k, None, profiled=tuple(profiled))
     fixed = {key: (float(v) if key != "daughters" else v) for key, v in cand.fixed.items()}
     warnings = case_warnings(fitted, a, [], None, series.quantities, None)
     if series.metadata and not cand.extra["baseline"] and any(

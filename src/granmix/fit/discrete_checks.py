@@ -118,6 +118,56 @@ def ranking_study(nu: float, lam: float, *, trials: int = 50, n0: int = 400, t=N
             "cpu_seconds": time.process_time() - cpu0}
 
 
+#: The grids of :func:`recovery_convergence`: section pivots per doubling above the exact
+#: classes (32), each with the stiff integration's rtol, and the reference of the data.
+LADDER = ((8, 1e-5), (16, 1e-7), (32, 1e-8), (64, 1e-9))
+RECOVERY_REFERENCE = {"sections_per_doubling": 128, "rtol": 1e-10}
+
+
+def recovery_convergence(nu: float, lam: float, *, n0: int = 400, t=None, ladder=LADDER,
+                         reference=None, progress: bool = False) -> dict:
+    """Noise-free recovery of the discrete fit against its grid's section density.
+
+    The data (S and scale at 200 times to t = 60, the drum's σ as weights) come from the
+    discrete solver on a grid finer than every fit's (:data:`RECOVERY_REFERENCE`); each fit
+    of ``ladder`` starts near the truth. If the error is the fit grid's, it falls with the
+    density at the grid's order (about 2: the pivots' midpoint rule) and the sequence
+    extrapolates to the density that meets a target; the reference's own error is that of
+    the next rung, below the last one measured.
+
+    Returns
+    -------
+    dict
+        ``errors`` (density → {parameter: |estimate/truth − 1|}), ``cpu`` (density → CPU s
+        of the fit), ``order`` (parameter → observed order log2(e(s)/e(2s)) of the last
+        two rungs).
+    """
+    import sys
+
+    from .discrete_case import fit_discrete_case
+
+    t = np.linspace(0.0, 60.0, 200) if t is None else np.asarray(t, dtype=float)
+    s = discrete_series(nu, lam, n0=n0, t=t,
+                        reference=RECOVERY_REFERENCE if reference is None else reference)
+    start = {k: v * f for (k, v), f in zip(TRUTH.items(), (0.9, 1.2, 0.8), strict=True)}
+    errors, cpu = {}, {}
+    for sections, rtol in ladder:
+        c0 = time.process_time()
+        f = fit_discrete_case(s, nu, lam, n0=n0, onset=0.0, start=start,
+                              generic_starts=False,
+                              options={"sections_per_doubling": sections, "rtol": rtol})
+        cpu[sections] = time.process_time() - c0
+        errors[sections] = {k: abs(f.params[k].value / v - 1) for k, v in TRUTH.items()}
+        if progress:
+            print(f"recovery {nu:g}:{lam:g} at {sections} sections per doubling: "
+                  + ", ".join(f"{k} {e:.3g}" for k, e in errors[sections].items())
+                  + f" ({cpu[sections]:.0f} s CPU)", file=sys.stderr, flush=True)
+    d = [sec for sec, _ in ladder]
+    order = {k: float(np.log2(errors[d[-2]][k] / errors[d[-1]][k])) if len(d) > 1 and
+             errors[d[-1]][k] > 0 else float("nan") for k in TRUTH}
+    return {"errors": errors, "cpu": cpu, "order": order}
+
+
 def main(argv=None) -> int:
     """``python -m granmix.fit.discrete_checks NU:LAM --trials N --seed K --record F``:
     :func:`ranking_study` of one case, each trial appended to F, the gap printed first."""
@@ -130,8 +180,15 @@ def main(argv=None) -> int:
     p.add_argument("--quantity", default="S,scale")
     p.add_argument("--record", default=None)
     p.add_argument("--gap", action="store_true", help="print moment_gap first")
+    p.add_argument("--recovery", action="store_true",
+                   help="only the noise-free recovery against the section density")
     args = p.parse_args(argv)
     nu, lam = (float(v) for v in args.case.split(":"))
+    if args.recovery:
+        r = recovery_convergence(nu, lam, progress=True)
+        print(args.case, "errors", r["errors"], "order", r["order"], "cpu", r["cpu"],
+              flush=True)
+        return 0
     q = tuple(args.quantity.split(","))
     if args.gap:
         print("gap", moment_gap(nu, lam, quantities=q), flush=True)

@@ -10,11 +10,15 @@ columns, AR(1)-correlated in time). The series carries those σ, as the output o
 ``granmix particles`` does: σ is the measurement's noise floor from random relabellings
 (:mod:`granmix.particles.noise`), with no term for the run's own kinetic fluctuations.
 
+The missing term is :mod:`granmix.fit.kinetic`: the variance of the measured quantity over
+independent runs of the batch at the fitted parameters, added to σ² in a second fit
+(:func:`fit_both` with ``kinetic=True``, the default of the coverage study).
+
 :func:`finite_batch_coverage` fits each such series with the discrete candidate of the
 generating (ν, λ) (warm-started from the moment fit, as ``granmix fit`` does) and with the
-moment candidate of the same (ν, λ) at :math:`C^{(0)}_0 = 1/P`, and counts how often each
-95 % interval holds the generating parameters. :func:`kinetic_scatter` measures the part of
-the data's scatter that the σ columns leave out: the spread of S over independent runs.
+moment candidate of the same (ν, λ) at :math:`C^{(0)}_0 = 1/P`, both with the same noise
+model, and counts how often each 95 % interval holds the generating parameters.
+:func:`kinetic_scatter` measures the scatter of S over independent runs at the truth.
 """
 
 from __future__ import annotations
@@ -96,17 +100,30 @@ def kmc_series(nu: float, lam: float, *, seed: int, particles: int = 400, truth=
                               f"seed {seed}", objective="linear")
 
 
-def fit_both(series, nu: float, lam: float, n0: int, onset=0.0) -> dict:
+def fit_both(series, nu: float, lam: float, n0: int, onset=0.0, kinetic: bool = False):
     """The moment and the discrete fit of (ν, λ), the discrete one warm-started from the
-    moment fit (as ``granmix fit`` does): ``{"moments": CaseFit, "discrete": CaseFit}``."""
-    from .discrete_case import CandidateSpec, fit_spec
+    moment fit (as ``granmix fit`` does): ``{"moments": CaseFit, "discrete": CaseFit}``.
+
+    ``kinetic``: the two-stage fit of :mod:`granmix.fit.kinetic`. Both models are fitted
+    again to the series whose σ adds the batch's run-to-run scatter, computed at the first
+    discrete fit's estimates; the same σ for both models (one noise model of the data).
+    The result then has ``"sigma_kin"``, the kinetic term of each quantity.
+    """
+    from . import fit_case
+    from .discrete_case import CandidateSpec, fit_discrete_case, fit_spec, warm_start
+    from .kinetic import with_kinetic_noise
 
     moment_fits: dict = {}
-    out = {}
-    for model in ("moments", "discrete"):
-        out[model] = fit_spec(series, CandidateSpec(model, nu, lam), moment_fits,
-                              c00=1.0 / n0, lump_size=n0, fit_c00=False, onset=onset,
-                              rtol=1e-9)
+    out = {model: fit_spec(series, CandidateSpec(model, nu, lam), moment_fits, c00=1.0 / n0,
+                           lump_size=n0, fit_c00=False, onset=onset, rtol=1e-9)
+           for model in ("moments", "discrete")}
+    if kinetic:  # the second stage, each model from its first fit
+        total, sd = with_kinetic_noise(series, nu, lam, out["discrete"].values, n0)
+        out = {"moments": fit_case(total, nu, lam, c00=1.0 / n0, onset=onset, rtol=1e-9),
+               "discrete": fit_discrete_case(total, nu, lam, n0=n0, onset=onset,
+                                             start=warm_start(out["discrete"], total, onset),
+                                             generic_starts=False),
+               "sigma_kin": sd}
     return out
 
 
@@ -119,12 +136,18 @@ def binomial_p(inside: int, trials: int, level: float = 0.95) -> float:
 
 
 def coverage_trial(nu: float, lam: float, seed: int, *, particles: int = 400,
-                   quantities=("S",), t=None) -> dict:
+                   quantities=("S",), t=None, kinetic: bool = True) -> dict:
     """One trial of :func:`finite_batch_coverage`: per model, each parameter's
-    ``[value, lo, hi, identified]`` (an open end is None) and ``chi2_dof``."""
+    ``[value, lo, hi, identified]`` (an open end is None) and ``chi2_dof``; with
+    ``kinetic``, ``sigma_kin_ratio``: per quantity, the median over times of the kinetic
+    term over the measurement's σ."""
     s = kmc_series(nu, lam, seed=seed, particles=particles, quantities=quantities, t=t)
     out: dict = {"seed": int(seed)}
-    for model, f in fit_both(s, nu, lam, particles).items():
+    fits = fit_both(s, nu, lam, particles, kinetic=kinetic)
+    if kinetic:
+        out["sigma_kin_ratio"] = {c.quantity: float(np.median(
+            fits.pop("sigma_kin")[c.quantity] / c.sigma)) for c in s.channels}
+    for model, f in fits.items():
         out[model] = {"params": {n: [e.value, e.ci95[0], e.ci95[1], bool(e.identified)]
                                  for n, e in f.params.items()},
                       "chi2_dof": float(f.gof["chi2"]) / max(1, int(f.gof["dof"]))}
@@ -154,14 +177,17 @@ def summarise(records, truth=None) -> dict:
 
 def finite_batch_coverage(nu: float, lam: float, *, trials: int = 200, seed: int = 0,
                           particles: int = 400, quantities=("S",), t=None,
-                          progress: bool | None = None, record=None) -> dict:
+                          kinetic: bool = True, progress: bool | None = None,
+                          record=None) -> dict:
     """Coverage of the discrete and the moment candidates' 95 % intervals on kmc series.
 
     Each trial is :func:`kmc_series` (seed ``seed + k``) fitted by :func:`fit_both` with
-    the onset fixed at 0 (the truth) (:func:`coverage_trial`). A parameter counts for a
+    the onset fixed at 0 (the truth) (:func:`coverage_trial`), with the kinetic noise term
+    of :mod:`granmix.fit.kinetic` unless ``kinetic`` is False. A parameter counts for a
     model where that model's interval holds the truth; it is also reported how often the
     fit called the parameter identified (an interval spanning decades covers almost
     anything). ``record``: a file to which each trial is appended as one JSON line.
+    ``progress``: one line per trial on stderr (the running counts).
 
     Returns
     -------
@@ -169,19 +195,23 @@ def finite_batch_coverage(nu: float, lam: float, *, trials: int = 200, seed: int
         :func:`summarise` of the trials, with ``cpu_seconds``.
     """
     import json
-
-    from tqdm.auto import tqdm
+    import sys
 
     cpu0 = time.process_time()
     records = []
-    bar = tqdm(range(trials), desc=f"kmc coverage {nu:g}:{lam:g}", leave=False,
-               disable=None if progress is None else not progress)
-    for k in bar:
+    for k in range(trials):
         records.append(coverage_trial(nu, lam, seed + k, particles=particles,
-                                      quantities=quantities, t=t))
+                                      quantities=quantities, t=t, kinetic=kinetic))
         if record is not None:
             with open(record, "a") as fh:
                 fh.write(json.dumps(records[-1]) + "\n")
+        if progress:
+            now = summarise(records)
+            print(f"kmc coverage {nu:g}:{lam:g} trial {k + 1}/{trials} (seed {seed + k}): "
+                  + "; ".join(f"{m} " + ", ".join(f"{n} {v}" for n, v in
+                                                  now[m]["inside"].items())
+                              for m in ("discrete", "moments"))
+                  + f"; cpu {time.process_time() - cpu0:.0f} s", file=sys.stderr, flush=True)
     out = summarise(records)
     out["cpu_seconds"] = time.process_time() - cpu0
     return out
@@ -225,16 +255,19 @@ def main(argv=None) -> int:
     p.add_argument("--quantity", default="S")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--record", default=None, help="append each trial to this JSON-lines file")
+    p.add_argument("--no-kinetic", action="store_true",
+                   help="the sigma columns alone, without the batch's kinetic scatter")
     args = p.parse_args(argv)
     results = {}
     for case in args.cases.split(","):
         nu, lam = (float(v) for v in case.split(":"))
         r = finite_batch_coverage(nu, lam, trials=args.trials, seed=args.seed,
                                   quantities=tuple(args.quantity.split(",")), progress=True,
-                                  record=args.record)
+                                  record=args.record, kinetic=not args.no_kinetic)
         results[case] = r
         with open(args.out, "w") as fh:
             json.dump({"quantities": args.quantity, "particles": 400, "truth": TRUTH,
+                       "kinetic": not args.no_kinetic,
                        "times": TIMES.tolist(), "results": results}, fh, indent=1)
         print(case, {m: (r[m]["inside"], r[m]["identified"]) for m in ("discrete", "moments")},
               round(r["cpu_seconds"], 1), flush=True)
