@@ -41,6 +41,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from . import _dop853_tableau as _dop
+from .batch import LOG_OVERFLOW
+
 # The threading layer of integrate_batch's prange. numba prefers TBB where a libtbb is found
 # (Debian's libtbb12 comes with the system tools), and TBB can spin for ever in tbb::finalize
 # as the interpreter exits (numba issue 10556; seen here after a long run of fits). OpenMP
@@ -52,8 +55,6 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 #: Held around every launch of :func:`integrate_batch` (one launch at a time per process).
 LAUNCH_LOCK = threading.Lock()
 
-from . import _dop853_tableau as _dop
-from .batch import LOG_OVERFLOW
 
 # Dormand-Prince 8(5,3) (Hairer's DOP853, as in scipy.integrate.DOP853): the twelve stages of
 # a step, its 5th- and 3rd-order error estimates, and the three extra stages and weights of
