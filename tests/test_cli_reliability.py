@@ -191,27 +191,79 @@ def test_former_hangs_end_quickly(argv, capsys):
 
 
 # Found by `make fuzz` (1000 command lines per sub-command) at the end of the fourth round:
-# the discrete solver follows aggregates that grow without bound (a huge theta_max, or a
-# huge alpha) by raising its grid's top and its section density, which takes minutes; the
-# default time_limit (600 s) ends it with a status, but not within the contract's 60 s.
-# Known failures, kept as regressions until the solver stops at its largest automatic grid.
-@pytest.mark.slow
-@pytest.mark.xfail(reason="the discrete solver takes minutes on unbounded aggregation",
-                   strict=False)
-@pytest.mark.parametrize("argv", [
+# the discrete solver followed aggregates that grow without bound (a huge theta_max with
+# beta = 0, or a huge alpha) for minutes. Now the automatic grid stops at its largest top
+# with the status "truncated" (first case: about 3 s of CPU) and the ladder of section
+# densities starts no solve forecast to pass the time limit (second case: it succeeds at 32
+# sections per doubling in about 18 s of CPU). Their bound is CPU time, so that a loaded
+# machine does not fail them; the wall-clock timeout (600 s) is only a backstop.
+UNBOUNDED_AGGREGATION = [
     ["distribution", "--theta-max", "909051362600862.0", "--points", "4", "--c00", "0.05",
      "--beta", "0"],
     ["distribution", "--theta-max", "10", "--points", "4", "--alpha", "32764469",
      "--c00", "0.05"],
-])
+]
+
+
+def _child_cpu_seconds() -> float:
+    import resource
+
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("argv", UNBOUNDED_AGGREGATION)
 def test_unbounded_aggregation_ends_within_a_minute(argv, tmp_path):
-    cmd = [sys.executable, "-m", "granmix", *argv, "-o", str(tmp_path / "out.nc")]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"over 60 s: {' '.join(argv)}")
-    assert proc.returncode in (0, 2), proc.stderr
-    assert "Traceback" not in proc.stderr
+    out = tmp_path / "out.nc"
+    cmd = [sys.executable, "-m", "granmix", *argv, "-o", str(out)]
+    cpu = _child_cpu_seconds()
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    cpu = _child_cpu_seconds() - cpu
+    assert cpu < 60, f"{cpu:.1f} s of CPU: {' '.join(argv)}"
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and out.exists()
+    if "--beta" in argv:  # the mass reaches 2^40 by theta ~ 6e10: truncated, with a warning
+        assert "granmix: warning: truncated" in proc.stderr
+        assert "--max-size" in proc.stderr and "2199023255552" in proc.stderr
+        strict = subprocess.run([*cmd, "--strict"], capture_output=True, text=True,
+                                timeout=600)
+        assert strict.returncode == 1, strict.stderr  # the CLI's rule for a non-success
+
+
+def test_automatic_grid_stops_at_its_largest_top(monkeypatch):
+    """Unbounded aggregation (beta = 0) on a small largest top: the integration stops when
+    the mass reaches it, truncated, with the rows before it, and does not refine further."""
+    from granmix.solvers.discrete import solver
+
+    monkeypatch.setattr(solver, "MAX_AUTO_TOP", 2**14)
+    m = MixingModel(c00=0.05, beta=0)
+    res = granmix.solve(m, [0.0, 1.0, 10.0, 1e3, 1e6], method="discrete")
+    assert res.status == solver.TRUNCATED and not res.success
+    assert 10.0 < res.stopped_at < 1e3 and res.theta.size == 3
+    assert "16384" in res.message and "max_size" in res.message
+    assert res.settings["sections_per_doubling"] == 8  # the first density: no refinement
+    assert res.counters["top_octave_mass"] < 1e-6  # the rows kept are not yet cut
+    assert res.counters["mass_defect"] < 1e-8
+    # a fixed max_size beyond the automatic largest top goes on past it
+    fixed = granmix.solve(m, [0.0, 1.0, 10.0, 100.0], method="discrete", max_size=2**16,
+                          sections_per_doubling=8)
+    assert fixed.theta.size == 4
+
+
+def test_ladder_does_not_start_a_solve_forecast_past_the_time_limit():
+    from granmix.solvers.discrete.solver import _Budget
+
+    budget = _Budget(10.0)
+    assert budget.afford(16)  # fewer than two solves timed: the first two always run
+    budget.took[:] = [1.0, 3.0]  # forecast 3 x 3 = 9 s, within the 10 s left
+    assert budget.afford(32) and not budget.notes
+    budget.took[:] = [1.0, 4.0]  # forecast 16 s
+    assert not budget.afford(32)
+    assert "32 sections per doubling not tried" in budget.notes[0]
+    budget.took[:] = [3.0, 3.1]  # at least twice the last one
+    budget.deadline -= 4.0
+    assert not budget.afford(64)
 
 
 def test_tiny_span_keeps_the_initial_state():
@@ -478,7 +530,6 @@ def test_reproducers_with_their_original_inputs(argv, needle, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
     if "cannot reach" in needle:  # the failed client no longer stays dask's default scheduler
         import dask
-
         from distributed.client import _get_global_client
 
         assert dask.config.get("scheduler", None) is None

@@ -28,6 +28,7 @@ that difference), plus 100 rtol for the time integration. The section density is
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -192,6 +193,7 @@ class _Integration:
         self.rows_C, self.rows_S, self.rows_scale = [], [], []
         self.scale = 1.0  # the absolute tolerance of C is atol * scale * C0_0
         self.reason = ""
+        self.truncated = False  # stopped at the largest automatic top (MAX_AUTO_TOP)
         self.extensions = 0
         self.mode = None
         self.look_below = 0.0  # C0 below which the next look for the eigenmode is taken
@@ -274,9 +276,11 @@ class _Integration:
         C0_now = float(C_now.sum())
         self.c0_max = max(self.c0_max, C0_now)
         restart = None
-        if self.grow is not None and running and self.grid.pivots[-1] < MAX_AUTO_TOP \
-                and self.system.top_octave_mass(C_now) > GROW_AT:
-            return "grow"
+        if self.grow is not None and running and self.system.top_octave_mass(C_now) > GROW_AT:
+            if self.grid.pivots[-1] < MAX_AUTO_TOP:
+                return "grow"
+            self._stop_at_largest_grid()
+            return None
         if running and 0.0 < C0_now < FADE * self.scale * self.model.c00:
             restart = self._fade(solver, C0_now)
         if running and self.eigen_tol and not self.reason \
@@ -284,6 +288,16 @@ class _Integration:
             self._look_for_mode(solver, C0_now)
         self._check_limits(solver)
         return restart
+
+    def _stop_at_largest_grid(self):
+        """The automatic top cannot grow further: stop as truncated, rather than follow the
+        aggregates past it on a top that no longer holds them (and refine the sections of a
+        run whose tail is cut: unbounded aggregation, e.g. beta = 0 to a huge theta)."""
+        self.truncated = True
+        self.reason = (f"the mass reached the top of the automatic grid at size "
+                       f"{int(self.grid.pivots[-1])}, past which it does not grow (2^"
+                       f"{int(MAX_AUTO_TOP).bit_length() - 1}): the aggregates would pass it; "
+                       "a larger fixed --max-size (max_size) goes further")
 
     def _check_limits(self, solver):
         """Stop at max_steps, time_limit, or when the step size has collapsed."""
@@ -323,7 +337,7 @@ class _Integration:
         if self.eigen_tol:
             c0_below = max(c0_below, min(self.look_below or np.inf, LOOK_EVERY * self.c0_max))
         x = self.system.x
-        grows = self.grow is not None and self.grid.pivots[-1] < MAX_AUTO_TOP
+        grows = self.grow is not None  # at MAX_AUTO_TOP: stop there (_stop_at_largest_grid)
         top_from = int(np.searchsorted(x, x[-1] / 2.0, side="right")) if grows else x.size
         steps_left = max(1, min(self.max_steps - self.work["steps"], WATCH_STEPS))
         solver.watch(t_stop, c0_below, top_from, GROW_AT * self.model.c10, steps_left,
@@ -399,8 +413,8 @@ class _Integration:
         run.eigenmode_from = None if self.mode is None else self.mode.theta0
         if self.reason:
             run.reason, run.stopped_at = self.reason, stopped_at
-            run.status = STOPPED_UNDERFLOW if self.reason.startswith("C0 fell") \
-                else STOPPED_LIMIT
+            run.status = TRUNCATED if self.truncated else STOPPED_UNDERFLOW \
+                if self.reason.startswith("C0 fell") else STOPPED_LIMIT
         return run
 
 
@@ -558,24 +572,25 @@ class DiscreteSolver(Solver):
                   "eigen_tol": EIGEN_SHARE * accuracy if eigenmode else 0.0,
                   "cell_average": placement == "cell-average"}
 
-        deadline = time.perf_counter() + time_limit  # for all the solves together
+        budget = _Budget(time_limit)  # for all the solves together
 
         def run_at(density, show):
             spec = {"mode": mode, "exact_max": exact_max, "sections_per_doubling": density}
             factor = AUTO_MAX_SIZE_FACTOR[mode] if _upwards(model) else 1
             top = max_size if max_size is not None else auto_top(n0, factor * n0, **spec)
             grid = make_grid(n0, max_size=top, **spec)
-            return integrate(model, theta, grid, grow=None if max_size is not None else spec,
-                             progress=show, **dict(common, time_limit=max(
-                                 deadline - time.perf_counter(), 1e-3)))
+            with budget.timed():
+                return integrate(model, theta, grid,
+                                 grow=None if max_size is not None else spec, progress=show,
+                                 **dict(common, time_limit=budget.left()))
 
         fine, coarse, density = _densities(run_at, mode, sections_per_doubling, accuracy, rtol,
-                                           progress, path)
+                                           progress, path, budget.afford)
         return self._result(model, theta, fine, coarse, mode, density, accuracy, max_size,
-                            common, exact_max, path)
+                            common, exact_max, path, budget.notes)
 
     def _result(self, model, theta, fine, coarse, mode, density, accuracy, max_size, common,
-                exact_max, path):
+                exact_max, path, notes=()):
         if coarse is not None and coarse.theta.size < fine.theta.size:
             fine = _first_rows(fine, coarse.theta.size, coarse)
         grid = fine.grid
@@ -607,6 +622,7 @@ class DiscreteSolver(Solver):
                 warnings.append("the cell-average placement's error does not fall regularly "
                                 "with the section density: the estimate from half of it "
                                 "may not bound it")
+        warnings.extend(notes)
         if fine.reason:
             warnings.append(f"integration stopped at theta = {stopped_at:.6g}: {fine.reason};"
                             " later rows are omitted")
@@ -665,11 +681,51 @@ def _upwards(model: MixingModel) -> bool:
     return bool(model.attachment or (model.aggregation and model.alpha > 0))
 
 
-def _densities(run_at, mode, fixed, accuracy, rtol, progress, path):
+class _Budget:
+    """The time limit of all the solves of one call, and the ladder's forecast of the next.
+
+    A solve at twice the density has twice the classes and costs at least twice as much (the
+    aggregation pairs grow as the classes squared): the forecast of the next solve is the
+    last one's time times the larger of 2 and the ratio of the last two solves' times. The
+    ladder does not start a solve forecast to pass the time limit (it would end with fewer
+    rows than the solve before it); the result then says so in its warnings.
+    """
+
+    def __init__(self, time_limit: float):
+        self.deadline = time.perf_counter() + time_limit
+        self.took: list[float] = []
+        self.notes: list[str] = []
+
+    def left(self) -> float:
+        return max(self.deadline - time.perf_counter(), 1e-3)
+
+    @contextmanager
+    def timed(self):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.took.append(time.perf_counter() - start)
+
+    def afford(self, density: int) -> bool:
+        if len(self.took) < 2:
+            return True
+        last, before = self.took[-1], max(self.took[-2], 1e-9)
+        forecast = last * max(2.0, last / before)
+        if forecast <= self.deadline - time.perf_counter():
+            return True
+        self.notes.append(f"{density} sections per doubling not tried: forecast "
+                          f"{forecast:.3g} s from the last two solves, past the time_limit "
+                          f"(raise --time-limit for it)")
+        return False
+
+
+def _densities(run_at, mode, fixed, accuracy, rtol, progress, path, afford=None):
     """The fine solve, the half-density one (None in full mode) and the density chosen.
 
     A fixed density gets its half; otherwise the ladder doubles the density until the
-    estimate meets ``accuracy``. A solve that stops early ends the ladder there.
+    estimate meets ``accuracy``. A solve that stops early ends the ladder there, and so does
+    ``afford(next density)`` when false (:class:`_Budget`).
     """
     if mode == "full":
         return run_at(1, progress), None, None
@@ -682,7 +738,7 @@ def _densities(run_at, mode, fixed, accuracy, rtol, progress, path):
     density = next(ladder)
     coarse, fine = None, run_at(density, progress)
     for nxt in ladder:
-        if fine.status != SUCCESS:
+        if fine.status != SUCCESS or (afford is not None and not afford(nxt)):
             break
         coarse, fine, density = fine, run_at(nxt, progress), nxt
         if _estimate(fine, coarse, rtol, path)[1] <= accuracy:
