@@ -13,24 +13,50 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+import threading
 from types import ModuleType
+
+
+class _LazyModule(ModuleType):
+    """A module whose code runs on the first read of one of its attributes.
+
+    The first read takes the module's lock and runs the code; a read from another thread
+    meanwhile waits for the whole module (Python 3.11's :class:`importlib.util.LazyLoader`
+    turns the module into a plain one *before* running its code, so a second thread could
+    read a half-run module and miss a name). A read from the running code itself (same
+    thread) returns what is defined so far. The class becomes a plain module after the run,
+    so later reads cost nothing more.
+    """
+
+    def __getattribute__(self, attr):
+        if object.__getattribute__(self, "__class__") is _LazyModule:
+            state = object.__getattribute__(self, "__spec__").loader_state
+            with state["lock"]:
+                if object.__getattribute__(self, "__class__") is _LazyModule \
+                        and not state["running"]:
+                    state["running"] = True
+                    try:
+                        object.__getattribute__(self, "__spec__").loader.exec_module(self)
+                        self.__class__ = ModuleType
+                    finally:
+                        state["running"] = False
+        return object.__getattribute__(self, attr)
 
 
 def lazy_module(name: str) -> ModuleType:
     """The module ``name``, executed only when one of its attributes is first read.
 
     For a solver's compiled kernels (numba) and heavy numerical modules: importing the
-    solver (to read its options) stays cheap, and the first solve pays the import. Uses
-    :class:`importlib.util.LazyLoader`; an already imported module is returned as it is.
+    solver (to read its options) stays cheap, and the first solve pays the import. Safe for
+    threads that read it at once (:class:`_LazyModule`); an already imported module is
+    returned as it is.
     """
     if name in sys.modules:
         return sys.modules[name]
     spec = importlib.util.find_spec(name)
     if spec is None:  # pragma: no cover - a missing module of the package itself
         raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-    loader = importlib.util.LazyLoader(spec.loader)
-    spec.loader = loader
+    spec.loader_state = {"lock": threading.RLock(), "running": False}
     module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    loader.exec_module(module)
-    return module
+    module.__class__ = _LazyModule
+    return sys.modules.setdefault(name, module)
