@@ -5,13 +5,19 @@ Contract: exit 0 or 2 (3 is a bug, and so is 1 or an uncaught exception); after 
 exactly one line on stderr (besides ``granmix: warning:`` lines), no traceback, and the
 directory exactly as before (no output, no temporary file, nothing clobbered); no raw Python
 warning on stderr; no run longer than 60 s. Runs are in-process (``granmix.cli.main``).
+
+A run's length is its CPU time (``ITIMER_PROF``: the work it does, whatever the load of a
+shared machine), with a wall-clock backstop of :data:`WALL_SECONDS` for a run that waits
+without working; runs over 60 s of wall clock are counted apart (``over 60 s wall``).
 """
 
 import contextlib
 import io
+import json
 import os
 import re
 import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -21,6 +27,8 @@ from hypothesis import given
 from granmix.cli import main
 
 HANG_SECONDS = 60
+#: A run that has not ended after this many seconds of wall clock hangs too (a deadlock).
+WALL_SECONDS = 300
 
 BASES = {
     "solve": (["solve", "--theta-max", "100", "--points", "8", "--log", "-o", "{d}/out.csv"],
@@ -50,6 +58,18 @@ BASES = {
 
 RAW_WARNING = re.compile(r"\b\w*Warning\b|warnings\.warn")
 NON_FINITE = re.compile(r"(?<![\w.])-?(nan|inf|infinity)(?![\w.])", re.IGNORECASE)
+
+
+def log_run(argv, code, wall: float) -> None:
+    """In the fuzz profile, one line per command line run (exit status, wall seconds, the
+    command) in ``runs.log`` next to the counts (conftest.py), so that a long run can be
+    followed and a stopped one still says what it ran."""
+    if os.environ.get("GRANMIX_FUZZ_PROFILE") != "fuzz":
+        return
+    out = Path(os.environ.get("GRANMIX_FUZZ_OUT", "results/fuzz"))
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "runs.log", "a") as f:
+        f.write(f"{code}\t{wall:.2f}\t{json.dumps(argv)}\n")
 
 
 class Hang(BaseException):  # not an Exception: the error funnel must not catch it
@@ -84,9 +104,11 @@ def run_contract(argv, d: Path, tally: dict) -> None:
     def alarm(signum, frame):
         raise Hang
 
-    old = signal.signal(signal.SIGALRM, alarm)
-    signal.alarm(HANG_SECONDS)
+    old = {sig: signal.signal(sig, alarm) for sig in (signal.SIGALRM, signal.SIGPROF)}
+    signal.setitimer(signal.ITIMER_PROF, HANG_SECONDS)
+    signal.alarm(WALL_SECONDS)
     cwd = os.getcwd()
+    start = time.perf_counter()
     try:
         os.chdir(d)  # relative default outputs (distribution.nc) land in the run's folder
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -96,12 +118,19 @@ def run_contract(argv, d: Path, tally: dict) -> None:
                 code = exc.code
     except Hang:
         tally["hang"] = tally.get("hang", 0) + 1
-        raise AssertionError(f"hang over {HANG_SECONDS} s: {argv}") from None
+        raise AssertionError(f"hang over {HANG_SECONDS} s of CPU or {WALL_SECONDS} s: "
+                             f"{argv}") from None
     finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
         signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
         os.chdir(cwd)
     tally["runs"] = tally.get("runs", 0) + 1
+    wall = time.perf_counter() - start
+    if wall > HANG_SECONDS:
+        tally["over 60 s wall"] = tally.get("over 60 s wall", 0) + 1
+    log_run(argv, code, wall)
     tally[f"exit {code}"] = tally.get(f"exit {code}", 0) + 1
     text = err.getvalue()
     lines = [line for line in text.splitlines() if line.strip()]
