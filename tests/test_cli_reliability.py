@@ -567,3 +567,28 @@ def test_distribution_max_size_beyond_32_bits(tmp_path, capsys):
                         "--max-size", "3000000000", "-o", str(tmp_path / "k.nc")], capsys)
     assert code == 0, err
     assert (tmp_path / "k.nc").exists()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--mode", "full", "--max-size", "100000"], "99999 classes"),
+    (["--mode", "full", "--c00", "1e-5"], "full mode"),
+    (["--sections-per-doubling", "99999999999999999999"], "--sections-per-doubling"),
+])
+def test_a_grid_beyond_memory_is_refused_before_it_is_built(argv, needle, tmp_path, capsys):
+    """Found by `make fuzz`: a run killed by the kernel's OOM killer (a full-mode grid of a
+    huge --max-size or initial size builds classes x classes matrices beyond memory)."""
+    out = tmp_path / "d.nc"
+    code, _, err = run(["distribution", "--theta-max", "10", "--points", "4", *argv,
+                        "-o", str(out)], capsys)
+    one_line_error(code, err, needle)
+    assert "16384 classes" in err and not out.exists()
+
+
+def test_automatic_full_grid_stops_at_its_largest_class_count(monkeypatch):
+    from granmix.solvers.discrete import solver
+
+    monkeypatch.setattr(solver, "MAX_CLASSES", 200)
+    res = granmix.solve(MixingModel(c00=0.05, beta=0), [0.0, 1.0, 10.0, 1e3], method="discrete",
+                        mode="full")
+    assert res.status == solver.TRUNCATED and res.theta.size < 4
+    assert res.counters["classes"] <= 200 and "200 classes" in res.message

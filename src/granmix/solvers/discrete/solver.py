@@ -27,6 +27,7 @@ that difference), plus 100 rtol for the time integration. The section density is
 
 from __future__ import annotations
 
+import math
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -59,6 +60,10 @@ GROW_AT = 1e-7
 TAIL_WARNING = 1e-6
 #: Largest top of an automatically grown grid.
 MAX_AUTO_TOP = 2**40
+#: Most classes of a grid. The solver holds a few dense classes x classes matrices (the
+#: Jacobian, its LU factors, the fragment operator): 2 GiB each at this size, and a larger
+#: grid (``mode="full"`` with a large ``max_size`` or initial size) would exhaust memory.
+MAX_CLASSES = 2**14
 #: The absolute tolerance of C follows C0: it is lowered each time C0 falls by this factor.
 FADE = 1e-3
 #: Below this share of C0_0 the cluster number is not followed further (far below one
@@ -277,7 +282,7 @@ class _Integration:
         self.c0_max = max(self.c0_max, C0_now)
         restart = None
         if self.grow is not None and running and self.system.top_octave_mass(C_now) > GROW_AT:
-            if self.grid.pivots[-1] < MAX_AUTO_TOP:
+            if self._next_top() is not None:
                 return "grow"
             self._stop_at_largest_grid()
             return None
@@ -289,15 +294,26 @@ class _Integration:
         self._check_limits(solver)
         return restart
 
+    def _next_top(self) -> int | None:
+        """The top of the grown grid, or None past MAX_AUTO_TOP or MAX_CLASSES."""
+        top = int(self.grid.pivots[-1])
+        if top >= MAX_AUTO_TOP:
+            return None
+        nxt = auto_top(self.n0, top * GROWTH[self.grow["mode"]], **self.grow)
+        return nxt if classes_at_most(self.n0, nxt, **self.grow) <= MAX_CLASSES else None
+
     def _stop_at_largest_grid(self):
         """The automatic top cannot grow further: stop as truncated, rather than follow the
         aggregates past it on a top that no longer holds them (and refine the sections of a
         run whose tail is cut: unbounded aggregation, e.g. beta = 0 to a huge theta)."""
         self.truncated = True
+        bound = (f"2^{int(MAX_AUTO_TOP).bit_length() - 1}" if self.grid.pivots[-1] >= MAX_AUTO_TOP
+                 else f"{MAX_CLASSES} classes")
         self.reason = (f"the mass reached the top of the automatic grid at size "
-                       f"{int(self.grid.pivots[-1])}, past which it does not grow (2^"
-                       f"{int(MAX_AUTO_TOP).bit_length() - 1}): the aggregates would pass it; "
-                       "a larger fixed --max-size (max_size) goes further")
+                       f"{int(self.grid.pivots[-1])}, past which it does not grow ({bound}): "
+                       "the aggregates would pass it; a larger fixed --max-size (max_size) "
+                       "goes further" + (", in sectional mode" if bound.endswith("classes")
+                                         and self.grow["mode"] == "full" else ""))
 
     def _check_limits(self, solver):
         """Stop at max_steps, time_limit, or when the step size has collapsed."""
@@ -349,9 +365,7 @@ class _Integration:
         first_step = max(float(solver.step_size or 0.0), 1e-12 * max(t, 1.0))
         first_step = min(first_step, self.t_end - t) if self.t_end > t else None
         if restart == "grow":
-            grow = self.grow
-            top = auto_top(self.n0, int(self.grid.pivots[-1]) * GROWTH[grow["mode"]], **grow)
-            self.grid = make_grid(self.n0, max_size=top, **grow)
+            self.grid = make_grid(self.n0, max_size=self._next_top(), **self.grow)
             self.system = DiscreteSystem(self.model, self.grid, compiled=self.compiled,
                                          cell_average=self.cell_average)
             y = np.concatenate([y[:-1], np.zeros(self.grid.size + 1 - y.size), y[-1:]])
@@ -578,6 +592,7 @@ class DiscreteSolver(Solver):
             spec = {"mode": mode, "exact_max": exact_max, "sections_per_doubling": density}
             factor = AUTO_MAX_SIZE_FACTOR[mode] if _upwards(model) else 1
             top = max_size if max_size is not None else auto_top(n0, factor * n0, **spec)
+            _check_classes(n0, top, spec)
             grid = make_grid(n0, max_size=top, **spec)
             with budget.timed():
                 return integrate(model, theta, grid,
@@ -673,6 +688,29 @@ def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None):
     cols = {f"{name}_err": rel * np.abs(f[:n])
             for name, f in zip(("C0", "C1", "C2"), fine.moments, strict=True)}
     return cols, rel
+
+
+def classes_at_most(n0: int, top: int, *, mode: str, exact_max: int,
+                    sections_per_doubling: int) -> int:
+    """At least the classes of ``make_grid(n0, max_size=top, ...)``, without building it."""
+    if mode == "full":
+        return max(int(top) - 1, 1)
+    exact = max(min(int(exact_max), int(top)), 2)
+    return min(int(top) - 1, exact + int(sections_per_doubling)
+               * (math.ceil(math.log2(max(top / exact, 1.0))) + 2))
+
+
+def _check_classes(n0: int, top: int, spec: dict) -> None:
+    """Refuse, before allocating it, a grid of more than MAX_CLASSES classes."""
+    k = classes_at_most(n0, top, **spec)
+    if k > MAX_CLASSES:
+        gib = 8.0 * k * k / 2**30
+        raise ParameterError(
+            f"discrete: a grid of about {k} classes up to size {top} ({spec['mode']} mode) "
+            f"needs dense matrices of {gib:.3g} GiB each; at most {MAX_CLASSES} classes: "
+            + ("lower --max-size or the initial size, or use --mode sectional"
+               if spec["mode"] == "full" else
+               "lower --exact-max or --sections-per-doubling"))
 
 
 def _upwards(model: MixingModel) -> bool:
