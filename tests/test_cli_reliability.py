@@ -592,3 +592,14 @@ def test_automatic_full_grid_stops_at_its_largest_class_count(monkeypatch):
                         mode="full")
     assert res.status == solver.TRUNCATED and res.theta.size < 4
     assert res.counters["classes"] <= 200 and "200 classes" in res.message
+
+
+def test_huge_section_density_is_refused(tmp_path, capsys):
+    """Found by `make fuzz` this round: `--sections-per-doubling 16337601` ran for over a
+    minute of CPU building 10^7 pivots per doubling, however few distinct sizes they round
+    to on a small grid."""
+    out = tmp_path / "d.nc"
+    code, _, err = run(["distribution", "--sections-per-doubling", "16337601", "--theta-max",
+                        "10", "--points", "4", "--c00", "0.05", "-o", str(out)], capsys)
+    one_line_error(code, err, "sections_per_doubling must be <= 1024")
+    assert not out.exists()

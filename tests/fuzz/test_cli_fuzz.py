@@ -118,6 +118,7 @@ def run_contract(argv, d: Path, tally: dict) -> None:
                 code = exc.code
     except Hang:
         tally["hang"] = tally.get("hang", 0) + 1
+        log_run(argv, "hang", time.perf_counter() - start)
         raise AssertionError(f"hang over {HANG_SECONDS} s of CPU or {WALL_SECONDS} s: "
                              f"{argv}") from None
     finally:
@@ -203,6 +204,9 @@ REGRESSIONS = [
                       "0.05", "-o", "{d}/out.nc"]),
     ("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00", "0.05",
                       "-o", "{d}/out.nc"]),
+    # over 60 s of CPU building 10^7 pivots per doubling (fifth round)
+    ("distribution", ["distribution", "--sections-per-doubling", "16337601", "--theta-max",
+                      "10", "--points", "4", "--c00", "0.05", "-o", "{d}/out.nc"]),
     # the contract's own check read a NetCDF output as text (UnicodeDecodeError)
     ("solve", ["solve", "--theta-max", "100", "--points", "8", "--log", "-o", "{d}/out.csv",
                "-o", "{d}/out.nc"]),

@@ -46,7 +46,7 @@ def add_parser(sub):
                    help="largest cluster size resolved exactly (sectional mode; default 32)")
     g.add_argument("--sections-per-doubling", type=int, default=None,
                    help="fix the section pivots per factor of two in size above --exact-max "
-                        "instead of choosing them from --accuracy")
+                        "instead of choosing them from --accuracy (at most 1024)")
     g.add_argument("--max-size", type=bounded_int(2**50), default=None,
                    help="fix the largest cluster size on the grid (default: it starts at 8 x "
                         "the initial size and grows during the integration as mass "

@@ -64,6 +64,9 @@ MAX_AUTO_TOP = 2**40
 #: Jacobian, its LU factors, the fragment operator): 2 GiB each at this size, and a larger
 #: grid (``mode="full"`` with a large ``max_size`` or initial size) would exhaust memory.
 MAX_CLASSES = 2**14
+#: Most sections per doubling (8 x the finest density of the ladder). Building the pivots
+#: costs this times the doublings of the grid, however few distinct sizes they round to.
+MAX_SECTIONS = 1024
 #: The absolute tolerance of C follows C0: it is lowered each time C0 falls by this factor.
 FADE = 1e-3
 #: Below this share of C0_0 the cluster number is not followed further (far below one
@@ -526,7 +529,8 @@ class DiscreteSolver(Solver):
         "sections_per_doubling": Option(None, "fix the section pivots per factor of two in "
                                               "size above --exact-max instead of choosing "
                                               "them from --accuracy (C0_err, ... then from "
-                                              "half this density)", kind="int", low=1),
+                                              "half this density)", kind="int", low=1,
+                                       high=MAX_SECTIONS, high_open=False),
         "max_size": Option(None, "fix the largest cluster size on the grid (default: it starts "
                                  "at 8 x the initial size C1_0/C0_0 and grows during the "
                                  "integration as mass approaches it); a fixed top that the "
