@@ -96,19 +96,19 @@ def snapshot(d: Path) -> dict:
             for p in d.rglob("*")}
 
 
-def run_contract(argv, d: Path, tally: dict) -> None:
-    before = prepare(d)
-    argv = [a.replace("{d}", str(d)) for a in argv]
-    out, err = io.StringIO(), io.StringIO()
+def _timed_main(argv, d: Path, out, err):
+    """``main(argv)`` run in ``d`` within the contract's time limits: its exit status, or
+    :class:`Hang`."""
+    fired = []
 
     def alarm(signum, frame):
+        fired.append(signum)  # Python swallows an exception raised inside an at-fork hook
         raise Hang
 
     old = {sig: signal.signal(sig, alarm) for sig in (signal.SIGALRM, signal.SIGPROF)}
     signal.setitimer(signal.ITIMER_PROF, HANG_SECONDS)
-    signal.alarm(WALL_SECONDS)
+    signal.setitimer(signal.ITIMER_REAL, WALL_SECONDS)
     cwd = os.getcwd()
-    start = time.perf_counter()
     try:
         os.chdir(d)  # relative default outputs (distribution.nc) land in the run's folder
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -116,17 +116,29 @@ def run_contract(argv, d: Path, tally: dict) -> None:
                 code = main(argv)
             except SystemExit as exc:  # --help / --version
                 code = exc.code
+        if fired:  # the Hang was raised where Python ignores it (os.fork's hooks, __del__)
+            raise Hang
+        return code
+    finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        os.chdir(cwd)
+
+
+def run_contract(argv, d: Path, tally: dict) -> None:
+    before = prepare(d)
+    argv = [a.replace("{d}", str(d)) for a in argv]
+    out, err = io.StringIO(), io.StringIO()
+    start = time.perf_counter()
+    try:
+        code = _timed_main(argv, d, out, err)
     except Hang:
         tally["hang"] = tally.get("hang", 0) + 1
         log_run(argv, "hang", time.perf_counter() - start)
         raise AssertionError(f"hang over {HANG_SECONDS} s of CPU or {WALL_SECONDS} s: "
                              f"{argv}") from None
-    finally:
-        signal.setitimer(signal.ITIMER_PROF, 0)
-        signal.alarm(0)
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        os.chdir(cwd)
     tally["runs"] = tally.get("runs", 0) + 1
     wall = time.perf_counter() - start
     if wall > HANG_SECONDS:
@@ -175,6 +187,39 @@ def _assert_no_inf(path: Path, argv) -> None:
         for name, var in ds.variables.items():
             if var.dtype.kind == "f":
                 assert not np.isinf(var.values).any(), f"inf in {name} written by {argv}"
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_hang_inside_fork_hooks_is_still_a_hang(tmp_path, monkeypatch):
+    """The last round's "Exception ignored in: logging._releaseLock": the contract's alarm
+    fired while a map forked its workers, inside logging's at-fork hook (waiting for the
+    logging lock), where Python prints the exception and goes on; the run then passed, and
+    the lock it never took was released. Such a hang now fails the contract."""
+    import logging
+    import threading
+
+    import test_cli_fuzz as this
+
+    def hold_the_logging_lock():
+        logging._acquireLock()  # as a thread inside logging does; released 1 s later
+        time.sleep(1.0)
+        logging._releaseLock()
+
+    def forking_main(argv):
+        threading.Thread(target=hold_the_logging_lock).start()
+        time.sleep(0.1)
+        pid = os.fork()  # the wall-clock alarm (0.4 s) fires in logging's before-fork hook
+        if pid == 0:
+            os._exit(0)
+        os.waitpid(pid, 0)
+        return 0
+
+    monkeypatch.setattr(this, "main", forking_main)
+    monkeypatch.setattr(this, "WALL_SECONDS", 0.4)
+    tally = {}
+    with pytest.raises(AssertionError, match="hang"):
+        run_contract(["map"], tmp_path / "run", tally)
+    assert tally["hang"] == 1
 
 
 @pytest.fixture
