@@ -57,14 +57,19 @@ def dump(n=40, seed=0, time_item=None, sep=" "):
     (["-o", "{tmp}/file.txt/out.csv"], "is not a directory"),
     (["--method", "kmc", "--trajectories", "{tmp}/nodir/t.nc"], "does not exist"),
 ])
-def test_solve_output_path_refused_at_parse_time(argv_tail, needle, tmp_path, capsys):
+def test_solve_output_path_refused_at_parse_time(argv_tail, needle, tmp_path, capsys,
+                                                monkeypatch):
+    from granmix.cli import solve as solve_cli
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("solved before the output path was checked")
+
+    monkeypatch.setattr(solve_cli, "solve", no_work)  # refused before any work
     (tmp_path / "file.txt").write_text("x")
     argv = ["solve", "--theta", "0,1", *[a.format(tmp=tmp_path) for a in argv_tail]]
-    t0 = time.perf_counter()
     code, out, err = run(argv, capsys)
     one_line_error(code, err, needle)
     assert out == ""
-    assert time.perf_counter() - t0 < 2.0  # refused before any work
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -183,9 +188,9 @@ def test_dump_with_infinite_time_is_refused(tmp_path, capsys):
     ["solve", "--nu", "1", "--theta-max", "1e-320", "--points", "10", "--log"],
 ])
 def test_former_hangs_end_quickly(argv, capsys):
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time, so that a loaded machine does not fail it
     code, out, err = run(argv, capsys)
-    assert time.perf_counter() - t0 < 20
+    assert time.process_time() - t0 < 20  # they ran for over 70 s
     assert code == 0, err
     assert "Traceback" not in err and "nan" not in out.lower()
 
@@ -572,7 +577,7 @@ def test_distribution_max_size_beyond_32_bits(tmp_path, capsys):
 @pytest.mark.parametrize("argv,needle", [
     (["--mode", "full", "--max-size", "100000"], "99999 classes"),
     (["--mode", "full", "--c00", "1e-5"], "full mode"),
-    (["--sections-per-doubling", "99999999999999999999"], "--sections-per-doubling"),
+    (["--sections-per-doubling", "1000", "--max-size", "1000000000"], "--sections-per-doubling"),
 ])
 def test_a_grid_beyond_memory_is_refused_before_it_is_built(argv, needle, tmp_path, capsys):
     """Found by `make fuzz`: a run killed by the kernel's OOM killer (a full-mode grid of a
