@@ -608,3 +608,18 @@ def test_huge_section_density_is_refused(tmp_path, capsys):
                         "10", "--points", "4", "--c00", "0.05", "-o", str(out)], capsys)
     one_line_error(code, err, "sections_per_doubling must be <= 1024")
     assert not out.exists()
+
+
+def test_a_ladder_cut_by_its_forecast_says_so(monkeypatch):
+    """The ladder's stop on the time forecast reaches the result's warnings (the forecast
+    itself: test_ladder_does_not_start_a_solve_forecast_past_the_time_limit)."""
+    from granmix.solvers.discrete import solver
+
+    def afford(self, density):
+        self.notes.append(f"{density} sections per doubling not tried: forecast 99 s")
+        return False
+
+    monkeypatch.setattr(solver._Budget, "afford", afford)
+    res = granmix.solve(MixingModel(c00=0.5), [0.0, 0.1, 1.0], method="discrete")
+    assert res.settings["sections_per_doubling"] == 8 and res.theta.size == 3
+    assert "16 sections per doubling not tried" in res.counters["warnings"]
