@@ -5,13 +5,19 @@ Contract: exit 0 or 2 (3 is a bug, and so is 1 or an uncaught exception); after 
 exactly one line on stderr (besides ``granmix: warning:`` lines), no traceback, and the
 directory exactly as before (no output, no temporary file, nothing clobbered); no raw Python
 warning on stderr; no run longer than 60 s. Runs are in-process (``granmix.cli.main``).
+
+A run's length is its CPU time (``ITIMER_PROF``: the work it does, whatever the load of a
+shared machine), with a wall-clock backstop of :data:`WALL_SECONDS` for a run that waits
+without working; runs over 60 s of wall clock are counted apart (``over 60 s wall``).
 """
 
 import contextlib
 import io
+import json
 import os
 import re
 import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -21,6 +27,8 @@ from hypothesis import given
 from granmix.cli import main
 
 HANG_SECONDS = 60
+#: A run that has not ended after this many seconds of wall clock hangs too (a deadlock).
+WALL_SECONDS = 300
 
 BASES = {
     "solve": (["solve", "--theta-max", "100", "--points", "8", "--log", "-o", "{d}/out.csv"],
@@ -52,6 +60,18 @@ RAW_WARNING = re.compile(r"\b\w*Warning\b|warnings\.warn")
 NON_FINITE = re.compile(r"(?<![\w.])-?(nan|inf|infinity)(?![\w.])", re.IGNORECASE)
 
 
+def log_run(argv, code, wall: float) -> None:
+    """In the fuzz profile, one line per command line run (exit status, wall seconds, the
+    command) in ``runs.log`` next to the counts (conftest.py), so that a long run can be
+    followed and a stopped one still says what it ran."""
+    if os.environ.get("GRANMIX_FUZZ_PROFILE") != "fuzz":
+        return
+    out = Path(os.environ.get("GRANMIX_FUZZ_OUT", "results/fuzz"))
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "runs.log", "a") as f:
+        f.write(f"{code}\t{wall:.2f}\t{json.dumps(argv)}\n")
+
+
 class Hang(BaseException):  # not an Exception: the error funnel must not catch it
     pass
 
@@ -76,16 +96,18 @@ def snapshot(d: Path) -> dict:
             for p in d.rglob("*")}
 
 
-def run_contract(argv, d: Path, tally: dict) -> None:
-    before = prepare(d)
-    argv = [a.replace("{d}", str(d)) for a in argv]
-    out, err = io.StringIO(), io.StringIO()
+def _timed_main(argv, d: Path, out, err):
+    """``main(argv)`` run in ``d`` within the contract's time limits: its exit status, or
+    :class:`Hang`."""
+    fired = []
 
     def alarm(signum, frame):
+        fired.append(signum)  # Python swallows an exception raised inside an at-fork hook
         raise Hang
 
-    old = signal.signal(signal.SIGALRM, alarm)
-    signal.alarm(HANG_SECONDS)
+    old = {sig: signal.signal(sig, alarm) for sig in (signal.SIGALRM, signal.SIGPROF)}
+    signal.setitimer(signal.ITIMER_PROF, HANG_SECONDS)
+    signal.setitimer(signal.ITIMER_REAL, WALL_SECONDS)
     cwd = os.getcwd()
     try:
         os.chdir(d)  # relative default outputs (distribution.nc) land in the run's folder
@@ -94,14 +116,34 @@ def run_contract(argv, d: Path, tally: dict) -> None:
                 code = main(argv)
             except SystemExit as exc:  # --help / --version
                 code = exc.code
+        if fired:  # the Hang was raised where Python ignores it (os.fork's hooks, __del__)
+            raise Hang
+        return code
+    finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        os.chdir(cwd)
+
+
+def run_contract(argv, d: Path, tally: dict) -> None:
+    before = prepare(d)
+    argv = [a.replace("{d}", str(d)) for a in argv]
+    out, err = io.StringIO(), io.StringIO()
+    start = time.perf_counter()
+    try:
+        code = _timed_main(argv, d, out, err)
     except Hang:
         tally["hang"] = tally.get("hang", 0) + 1
-        raise AssertionError(f"hang over {HANG_SECONDS} s: {argv}") from None
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
-        os.chdir(cwd)
+        log_run(argv, "hang", time.perf_counter() - start)
+        raise AssertionError(f"hang over {HANG_SECONDS} s of CPU or {WALL_SECONDS} s: "
+                             f"{argv}") from None
     tally["runs"] = tally.get("runs", 0) + 1
+    wall = time.perf_counter() - start
+    if wall > HANG_SECONDS:
+        tally["over 60 s wall"] = tally.get("over 60 s wall", 0) + 1
+    log_run(argv, code, wall)
     tally[f"exit {code}"] = tally.get(f"exit {code}", 0) + 1
     text = err.getvalue()
     lines = [line for line in text.splitlines() if line.strip()]
@@ -147,6 +189,39 @@ def _assert_no_inf(path: Path, argv) -> None:
                 assert not np.isinf(var.values).any(), f"inf in {name} written by {argv}"
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_hang_inside_fork_hooks_is_still_a_hang(tmp_path, monkeypatch):
+    """The last round's "Exception ignored in: logging._releaseLock": the contract's alarm
+    fired while a map forked its workers, inside logging's at-fork hook (waiting for the
+    logging lock), where Python prints the exception and goes on; the run then passed, and
+    the lock it never took was released. Such a hang now fails the contract."""
+    import logging
+    import threading
+
+    import test_cli_fuzz as this
+
+    def hold_the_logging_lock():
+        logging._acquireLock()  # as a thread inside logging does; released 1 s later
+        time.sleep(1.0)
+        logging._releaseLock()
+
+    def forking_main(argv):
+        threading.Thread(target=hold_the_logging_lock).start()
+        time.sleep(0.1)
+        pid = os.fork()  # the wall-clock alarm (0.4 s) fires in logging's before-fork hook
+        if pid == 0:
+            os._exit(0)
+        os.waitpid(pid, 0)
+        return 0
+
+    monkeypatch.setattr(this, "main", forking_main)
+    monkeypatch.setattr(this, "WALL_SECONDS", 0.4)
+    tally = {}
+    with pytest.raises(AssertionError, match="hang"):
+        run_contract(["map"], tmp_path / "run", tally)
+    assert tally["hang"] == 1
+
+
 @pytest.fixture
 def stub_paper(monkeypatch):
     """``paper`` runs for minutes: its options and paths are fuzzed, its work is stubbed."""
@@ -174,6 +249,9 @@ REGRESSIONS = [
                       "0.05", "-o", "{d}/out.nc"]),
     ("distribution", ["distribution", "--lam", "10", "--points", "4", "--c00", "0.05",
                       "-o", "{d}/out.nc"]),
+    # over 60 s of CPU building 10^7 pivots per doubling (fifth round)
+    ("distribution", ["distribution", "--sections-per-doubling", "16337601", "--theta-max",
+                      "10", "--points", "4", "--c00", "0.05", "-o", "{d}/out.nc"]),
     # the contract's own check read a NetCDF output as text (UnicodeDecodeError)
     ("solve", ["solve", "--theta-max", "100", "--points", "8", "--log", "-o", "{d}/out.csv",
                "-o", "{d}/out.nc"]),

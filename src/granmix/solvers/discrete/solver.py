@@ -28,6 +28,7 @@ that difference), plus 100 rtol for the time integration. The section density is
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -58,6 +59,13 @@ GROW_AT = 1e-7
 TAIL_WARNING = 1e-6
 #: Largest top of an automatically grown grid.
 MAX_AUTO_TOP = 2**40
+#: Most classes of a grid. The solver holds a few dense classes x classes matrices (the
+#: Jacobian, its LU factors, the fragment operator): 2 GiB each at this size, and a larger
+#: grid (``mode="full"`` with a large ``max_size`` or initial size) would exhaust memory.
+MAX_CLASSES = 2**14
+#: Most sections per doubling (8 x the finest density of the ladder). Building the pivots
+#: costs this times the doublings of the grid, however few distinct sizes they round to.
+MAX_SECTIONS = 1024
 #: The absolute tolerance of C follows C0: it is lowered each time C0 falls by this factor.
 FADE = 1e-3
 #: Below this share of C0_0 the cluster number is not followed further (far below one
@@ -214,6 +222,7 @@ class _Integration:
         self.rows_C, self.rows_S, self.rows_scale = [], [], []
         self.scale = 1.0  # the absolute tolerance of C is atol * scale * C0_0
         self.reason = ""
+        self.truncated = False  # stopped at the largest automatic top (MAX_AUTO_TOP)
         self.extensions = 0
         self.mode = None
         self.look_below = 0.0  # C0 below which the next look for the eigenmode is taken
@@ -296,9 +305,11 @@ class _Integration:
         C0_now = float(C_now.sum())
         self.c0_max = max(self.c0_max, C0_now)
         restart = None
-        if self.grow is not None and running and self.grid.pivots[-1] < MAX_AUTO_TOP \
-                and self.system.top_octave_mass(C_now) > GROW_AT:
-            return "grow"
+        if self.grow is not None and running and self.system.top_octave_mass(C_now) > GROW_AT:
+            if self._next_top() is not None:
+                return "grow"
+            self._stop_at_largest_grid()
+            return None
         if running and 0.0 < C0_now < FADE * self.scale * self.model.c00:
             restart = self._fade(solver, C0_now)
         if running and self.eigen_tol and not self.reason \
@@ -306,6 +317,27 @@ class _Integration:
             self._look_for_mode(solver, C0_now)
         self._check_limits(solver)
         return restart
+
+    def _next_top(self) -> int | None:
+        """The top of the grown grid, or None past MAX_AUTO_TOP or MAX_CLASSES."""
+        top = int(self.grid.pivots[-1])
+        if top >= MAX_AUTO_TOP:
+            return None
+        nxt = auto_top(self.n0, top * GROWTH[self.grow["mode"]], **self.grow)
+        return nxt if classes_at_most(self.n0, nxt, **self.grow) <= MAX_CLASSES else None
+
+    def _stop_at_largest_grid(self):
+        """The automatic top cannot grow further: stop as truncated, rather than follow the
+        aggregates past it on a top that no longer holds them (and refine the sections of a
+        run whose tail is cut: unbounded aggregation, e.g. beta = 0 to a huge theta)."""
+        self.truncated = True
+        bound = (f"2^{int(MAX_AUTO_TOP).bit_length() - 1}" if self.grid.pivots[-1] >= MAX_AUTO_TOP
+                 else f"{MAX_CLASSES} classes")
+        self.reason = (f"the mass reached the top of the automatic grid at size "
+                       f"{int(self.grid.pivots[-1])}, past which it does not grow ({bound}): "
+                       "the aggregates would pass it; a larger fixed --max-size (max_size) "
+                       "goes further" + (", in sectional mode" if bound.endswith("classes")
+                                         and self.grow["mode"] == "full" else ""))
 
     def _check_limits(self, solver):
         """Stop at max_steps, time_limit, or when the step size has collapsed."""
@@ -345,7 +377,7 @@ class _Integration:
         if self.eigen_tol:
             c0_below = max(c0_below, min(self.look_below or np.inf, LOOK_EVERY * self.c0_max))
         x = self.system.x
-        grows = self.grow is not None and self.grid.pivots[-1] < MAX_AUTO_TOP
+        grows = self.grow is not None  # at MAX_AUTO_TOP: stop there (_stop_at_largest_grid)
         top_from = int(np.searchsorted(x, x[-1] / 2.0, side="right")) if grows else x.size
         steps_left = max(1, min(self.max_steps - self.work["steps"], WATCH_STEPS))
         solver.watch(t_stop, c0_below, top_from, GROW_AT * self.model.c10, steps_left,
@@ -357,9 +389,7 @@ class _Integration:
         first_step = max(float(solver.step_size or 0.0), 1e-12 * max(t, 1.0))
         first_step = min(first_step, self.t_end - t) if self.t_end > t else None
         if restart == "grow":
-            grow = self.grow
-            top = auto_top(self.n0, int(self.grid.pivots[-1]) * GROWTH[grow["mode"]], **grow)
-            self.grid = make_grid(self.n0, max_size=top, **grow)
+            self.grid = make_grid(self.n0, max_size=self._next_top(), **self.grow)
             self.system = DiscreteSystem(self.model, self.grid, compiled=self.compiled,
                                          cell_average=self.cell_average)
             y = np.concatenate([y[:-1], np.zeros(self.grid.size + 1 - y.size), y[-1:]])
@@ -420,8 +450,8 @@ class _Integration:
         run.eigenmode_from = None if self.mode is None else self.mode.theta0
         if self.reason:
             run.reason, run.stopped_at = self.reason, stopped_at
-            run.status = STOPPED_UNDERFLOW if self.reason.startswith("C0 fell") \
-                else STOPPED_LIMIT
+            run.status = TRUNCATED if self.truncated else STOPPED_UNDERFLOW \
+                if self.reason.startswith("C0 fell") else STOPPED_LIMIT
         return run
 
 
@@ -519,7 +549,8 @@ class DiscreteSolver(Solver):
         "sections_per_doubling": Option(None, "fix the section pivots per factor of two in "
                                               "size above --exact-max instead of choosing "
                                               "them from --accuracy (C0_err, ... then from "
-                                              "half this density)", kind="int", low=1),
+                                              "half this density)", kind="int", low=1,
+                                       high=MAX_SECTIONS, high_open=False),
         "max_size": Option(None, "fix the largest cluster size on the grid (default: it starts "
                                  "at 8 x the initial size C1_0/C0_0 and grows during the "
                                  "integration as mass approaches it); a fixed top that the "
@@ -579,24 +610,26 @@ class DiscreteSolver(Solver):
                   "eigen_tol": EIGEN_SHARE * accuracy if eigenmode else 0.0,
                   "cell_average": placement == "cell-average"}
 
-        deadline = time.perf_counter() + time_limit  # for all the solves together
+        budget = _Budget(time_limit)  # for all the solves together
 
         def run_at(density, show):
             spec = {"mode": mode, "exact_max": exact_max, "sections_per_doubling": density}
             factor = AUTO_MAX_SIZE_FACTOR[mode] if _upwards(model) else 1
             top = max_size if max_size is not None else auto_top(n0, factor * n0, **spec)
+            _check_classes(n0, top, spec)
             grid = make_grid(n0, max_size=top, **spec)
-            return integrate(model, theta, grid, grow=None if max_size is not None else spec,
-                             progress=show, **dict(common, time_limit=max(
-                                 deadline - time.perf_counter(), 1e-3)))
+            with budget.timed():
+                return integrate(model, theta, grid,
+                                 grow=None if max_size is not None else spec, progress=show,
+                                 **dict(common, time_limit=budget.left()))
 
         fine, coarse, density = _densities(run_at, mode, sections_per_doubling, accuracy, rtol,
-                                           progress, path)
+                                           progress, path, budget.afford)
         return self._result(model, theta, fine, coarse, mode, density, accuracy, max_size,
-                            common, exact_max, path)
+                            common, exact_max, path, budget.notes)
 
     def _result(self, model, theta, fine, coarse, mode, density, accuracy, max_size, common,
-                exact_max, path):
+                exact_max, path, notes=()):
         if coarse is not None and coarse.theta.size < fine.theta.size:
             fine = _first_rows(fine, coarse.theta.size, coarse)
         grid = fine.grid
@@ -628,6 +661,7 @@ class DiscreteSolver(Solver):
                 warnings.append("the cell-average placement's error does not fall regularly "
                                 "with the section density: the estimate from half of it "
                                 "may not bound it")
+        warnings.extend(notes)
         if fine.reason:
             warnings.append(f"integration stopped at theta = {stopped_at:.6g}: {fine.reason};"
                             " later rows are omitted")
@@ -680,17 +714,80 @@ def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None):
     return cols, rel
 
 
+def classes_at_most(n0: int, top: int, *, mode: str, exact_max: int,
+                    sections_per_doubling: int) -> int:
+    """At least the classes of ``make_grid(n0, max_size=top, ...)``, without building it."""
+    if mode == "full":
+        return max(int(top) - 1, 1)
+    exact = max(min(int(exact_max), int(top)), 2)
+    return min(int(top) - 1, exact + int(sections_per_doubling)
+               * (math.ceil(math.log2(max(top / exact, 1.0))) + 2))
+
+
+def _check_classes(n0: int, top: int, spec: dict) -> None:
+    """Refuse, before allocating it, a grid of more than MAX_CLASSES classes."""
+    k = classes_at_most(n0, top, **spec)
+    if k > MAX_CLASSES:
+        gib = 8.0 * k * k / 2**30
+        raise ParameterError(
+            f"discrete: a grid of about {k} classes up to size {top} ({spec['mode']} mode) "
+            f"needs dense matrices of {gib:.3g} GiB each; at most {MAX_CLASSES} classes: "
+            + ("lower --max-size or the initial size, or use --mode sectional"
+               if spec["mode"] == "full" else
+               "lower --exact-max or --sections-per-doubling"))
+
+
 def _upwards(model: MixingModel) -> bool:
     """Whether anything carries mass upwards (attachment, aggregation): else no cluster ever
     exceeds the initial size, and the automatic grid ends there."""
     return bool(model.attachment or (model.aggregation and model.alpha > 0))
 
 
-def _densities(run_at, mode, fixed, accuracy, rtol, progress, path):
+class _Budget:
+    """The time limit of all the solves of one call, and the ladder's forecast of the next.
+
+    A solve at twice the density has twice the classes and costs at least twice as much (the
+    aggregation pairs grow as the classes squared): the forecast of the next solve is the
+    last one's time times the larger of 2 and the ratio of the last two solves' times. The
+    ladder does not start a solve forecast to pass the time limit (it would end with fewer
+    rows than the solve before it); the result then says so in its warnings.
+    """
+
+    def __init__(self, time_limit: float):
+        self.deadline = time.perf_counter() + time_limit
+        self.took: list[float] = []
+        self.notes: list[str] = []
+
+    def left(self) -> float:
+        return max(self.deadline - time.perf_counter(), 1e-3)
+
+    @contextlib.contextmanager
+    def timed(self):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.took.append(time.perf_counter() - start)
+
+    def afford(self, density: int) -> bool:
+        if len(self.took) < 2:
+            return True
+        last, before = self.took[-1], max(self.took[-2], 1e-9)
+        forecast = last * max(2.0, last / before)
+        if forecast <= self.deadline - time.perf_counter():
+            return True
+        self.notes.append(f"{density} sections per doubling not tried: forecast "
+                          f"{forecast:.3g} s from the last two solves, past the time_limit "
+                          f"(raise --time-limit for it)")
+        return False
+
+
+def _densities(run_at, mode, fixed, accuracy, rtol, progress, path, afford=None):
     """The fine solve, the half-density one (None in full mode) and the density chosen.
 
     A fixed density gets its half; otherwise the ladder doubles the density until the
-    estimate meets ``accuracy``. A solve that stops early ends the ladder there.
+    estimate meets ``accuracy``. A solve that stops early ends the ladder there, and so does
+    ``afford(next density)`` when false (:class:`_Budget`).
     """
     if mode == "full":
         return run_at(1, progress), None, None
@@ -703,7 +800,7 @@ def _densities(run_at, mode, fixed, accuracy, rtol, progress, path):
     density = next(ladder)
     coarse, fine = None, run_at(density, progress)
     for nxt in ladder:
-        if fine.status != SUCCESS:
+        if fine.status != SUCCESS or (afford is not None and not afford(nxt)):
             break
         coarse, fine, density = fine, run_at(nxt, progress), nxt
         if _estimate(fine, coarse, rtol, path)[1] <= accuracy:
