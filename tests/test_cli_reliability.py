@@ -57,14 +57,19 @@ def dump(n=40, seed=0, time_item=None, sep=" "):
     (["-o", "{tmp}/file.txt/out.csv"], "is not a directory"),
     (["--method", "kmc", "--trajectories", "{tmp}/nodir/t.nc"], "does not exist"),
 ])
-def test_solve_output_path_refused_at_parse_time(argv_tail, needle, tmp_path, capsys):
+def test_solve_output_path_refused_at_parse_time(argv_tail, needle, tmp_path, capsys,
+                                                monkeypatch):
+    from granmix.cli import solve as solve_cli
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("solved before the output path was checked")
+
+    monkeypatch.setattr(solve_cli, "solve", no_work)  # refused before any work
     (tmp_path / "file.txt").write_text("x")
     argv = ["solve", "--theta", "0,1", *[a.format(tmp=tmp_path) for a in argv_tail]]
-    t0 = time.perf_counter()
     code, out, err = run(argv, capsys)
     one_line_error(code, err, needle)
     assert out == ""
-    assert time.perf_counter() - t0 < 2.0  # refused before any work
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -183,35 +188,87 @@ def test_dump_with_infinite_time_is_refused(tmp_path, capsys):
     ["solve", "--nu", "1", "--theta-max", "1e-320", "--points", "10", "--log"],
 ])
 def test_former_hangs_end_quickly(argv, capsys):
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time, so that a loaded machine does not fail it
     code, out, err = run(argv, capsys)
-    assert time.perf_counter() - t0 < 20
+    assert time.process_time() - t0 < 20  # they ran for over 70 s
     assert code == 0, err
     assert "Traceback" not in err and "nan" not in out.lower()
 
 
 # Found by `make fuzz` (1000 command lines per sub-command) at the end of the fourth round:
-# the discrete solver follows aggregates that grow without bound (a huge theta_max, or a
-# huge alpha) by raising its grid's top and its section density, which takes minutes; the
-# default time_limit (600 s) ends it with a status, but not within the contract's 60 s.
-# Known failures, kept as regressions until the solver stops at its largest automatic grid.
-@pytest.mark.slow
-@pytest.mark.xfail(reason="the discrete solver takes minutes on unbounded aggregation",
-                   strict=False)
-@pytest.mark.parametrize("argv", [
+# the discrete solver followed aggregates that grow without bound (a huge theta_max with
+# beta = 0, or a huge alpha) for minutes. Now the automatic grid stops at its largest top
+# with the status "truncated" (first case: about 3 s of CPU) and the ladder of section
+# densities starts no solve forecast to pass the time limit (second case: it succeeds at 32
+# sections per doubling in about 18 s of CPU). Their bound is CPU time, so that a loaded
+# machine does not fail them; the wall-clock timeout (600 s) is only a backstop.
+UNBOUNDED_AGGREGATION = [
     ["distribution", "--theta-max", "909051362600862.0", "--points", "4", "--c00", "0.05",
      "--beta", "0"],
     ["distribution", "--theta-max", "10", "--points", "4", "--alpha", "32764469",
      "--c00", "0.05"],
-])
+]
+
+
+def _child_cpu_seconds() -> float:
+    import resource
+
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("argv", UNBOUNDED_AGGREGATION)
 def test_unbounded_aggregation_ends_within_a_minute(argv, tmp_path):
-    cmd = [sys.executable, "-m", "granmix", *argv, "-o", str(tmp_path / "out.nc")]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"over 60 s: {' '.join(argv)}")
-    assert proc.returncode in (0, 2), proc.stderr
-    assert "Traceback" not in proc.stderr
+    out = tmp_path / "out.nc"
+    cmd = [sys.executable, "-m", "granmix", *argv, "-o", str(out)]
+    cpu = _child_cpu_seconds()
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    cpu = _child_cpu_seconds() - cpu
+    assert cpu < 60, f"{cpu:.1f} s of CPU: {' '.join(argv)}"
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and out.exists()
+    if "--beta" in argv:  # the mass reaches 2^40 by theta ~ 6e10: truncated, with a warning
+        assert "granmix: warning: truncated" in proc.stderr
+        assert "--max-size" in proc.stderr and "2199023255552" in proc.stderr
+        strict = subprocess.run([*cmd, "--strict"], capture_output=True, text=True,
+                                timeout=600)
+        assert strict.returncode == 1, strict.stderr  # the CLI's rule for a non-success
+
+
+def test_automatic_grid_stops_at_its_largest_top(monkeypatch):
+    """Unbounded aggregation (beta = 0) on a small largest top: the integration stops when
+    the mass reaches it, truncated, with the rows before it, and does not refine further."""
+    from granmix.solvers.discrete import solver
+
+    monkeypatch.setattr(solver, "MAX_AUTO_TOP", 2**14)
+    m = MixingModel(c00=0.05, beta=0)
+    res = granmix.solve(m, [0.0, 1.0, 10.0, 1e3, 1e6], method="discrete")
+    assert res.status == solver.TRUNCATED and not res.success
+    assert 10.0 < res.stopped_at < 1e3 and res.theta.size == 3
+    assert "16384" in res.message and "max_size" in res.message
+    assert res.settings["sections_per_doubling"] == 8  # the first density: no refinement
+    assert res.counters["top_octave_mass"] < 1e-6  # the rows kept are not yet cut
+    assert res.counters["mass_defect"] < 1e-8
+    # a fixed max_size beyond the automatic largest top goes on past it
+    fixed = granmix.solve(m, [0.0, 1.0, 10.0, 100.0], method="discrete", max_size=2**16,
+                          sections_per_doubling=8)
+    assert fixed.theta.size == 4
+
+
+def test_ladder_does_not_start_a_solve_forecast_past_the_time_limit():
+    from granmix.solvers.discrete.solver import _Budget
+
+    budget = _Budget(10.0)
+    assert budget.afford(16)  # fewer than two solves timed: the first two always run
+    budget.took[:] = [1.0, 3.0]  # forecast 3 x 3 = 9 s, within the 10 s left
+    assert budget.afford(32) and not budget.notes
+    budget.took[:] = [1.0, 4.0]  # forecast 16 s
+    assert not budget.afford(32)
+    assert "32 sections per doubling not tried" in budget.notes[0]
+    budget.took[:] = [3.0, 3.1]  # at least twice the last one
+    budget.deadline -= 4.0
+    assert not budget.afford(64)
 
 
 def test_tiny_span_keeps_the_initial_state():
@@ -515,3 +572,54 @@ def test_distribution_max_size_beyond_32_bits(tmp_path, capsys):
                         "--max-size", "3000000000", "-o", str(tmp_path / "k.nc")], capsys)
     assert code == 0, err
     assert (tmp_path / "k.nc").exists()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--mode", "full", "--max-size", "100000"], "99999 classes"),
+    (["--mode", "full", "--c00", "1e-5"], "full mode"),
+    (["--sections-per-doubling", "1000", "--max-size", "1000000000"], "--sections-per-doubling"),
+])
+def test_a_grid_beyond_memory_is_refused_before_it_is_built(argv, needle, tmp_path, capsys):
+    """Found by `make fuzz`: a run killed by the kernel's OOM killer (a full-mode grid of a
+    huge --max-size or initial size builds classes x classes matrices beyond memory)."""
+    out = tmp_path / "d.nc"
+    code, _, err = run(["distribution", "--theta-max", "10", "--points", "4", *argv,
+                        "-o", str(out)], capsys)
+    one_line_error(code, err, needle)
+    assert "16384 classes" in err and not out.exists()
+
+
+def test_automatic_full_grid_stops_at_its_largest_class_count(monkeypatch):
+    from granmix.solvers.discrete import solver
+
+    monkeypatch.setattr(solver, "MAX_CLASSES", 200)
+    res = granmix.solve(MixingModel(c00=0.05, beta=0), [0.0, 1.0, 10.0, 1e3], method="discrete",
+                        mode="full")
+    assert res.status == solver.TRUNCATED and res.theta.size < 4
+    assert res.counters["classes"] <= 200 and "200 classes" in res.message
+
+
+def test_huge_section_density_is_refused(tmp_path, capsys):
+    """Found by `make fuzz` this round: `--sections-per-doubling 16337601` ran for over a
+    minute of CPU building 10^7 pivots per doubling, however few distinct sizes they round
+    to on a small grid."""
+    out = tmp_path / "d.nc"
+    code, _, err = run(["distribution", "--sections-per-doubling", "16337601", "--theta-max",
+                        "10", "--points", "4", "--c00", "0.05", "-o", str(out)], capsys)
+    one_line_error(code, err, "sections_per_doubling must be <= 1024")
+    assert not out.exists()
+
+
+def test_a_ladder_cut_by_its_forecast_says_so(monkeypatch):
+    """The ladder's stop on the time forecast reaches the result's warnings (the forecast
+    itself: test_ladder_does_not_start_a_solve_forecast_past_the_time_limit)."""
+    from granmix.solvers.discrete import solver
+
+    def afford(self, density):
+        self.notes.append(f"{density} sections per doubling not tried: forecast 99 s")
+        return False
+
+    monkeypatch.setattr(solver._Budget, "afford", afford)
+    res = granmix.solve(MixingModel(c00=0.5), [0.0, 0.1, 1.0], method="discrete")
+    assert res.settings["sections_per_doubling"] == 8 and res.theta.size == 3
+    assert "16 sections per doubling not tried" in res.counters["warnings"]

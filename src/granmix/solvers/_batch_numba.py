@@ -34,12 +34,27 @@ Illinois variant of regula falsi:
 from __future__ import annotations
 
 import math
+import os
+import threading
 
+import numba
 import numpy as np
 from numba import njit, prange
 
 from . import _dop853_tableau as _dop
 from .batch import LOG_OVERFLOW
+
+# The threading layer of integrate_batch's prange. numba prefers TBB where a libtbb is found
+# (Debian's libtbb12 comes with the system tools), and TBB can spin for ever in tbb::finalize
+# as the interpreter exits (numba issue 10556; seen here after a long run of fits). OpenMP
+# (GNU) is not fork-safe, and maps fork their worker processes. The work-sharing queue is
+# fork-safe; it is not thread-safe, so every launch holds LAUNCH_LOCK. A user's own
+# NUMBA_THREADING_LAYER is respected.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
+#: Held around every launch of :func:`integrate_batch` (one launch at a time per process).
+LAUNCH_LOCK = threading.Lock()
+
 
 # Dormand-Prince 8(5,3) (Hairer's DOP853, as in scipy.integrate.DOP853): the twelve stages of
 # a step, its 5th- and 3rd-order error estimates, and the three extra stages and weights of
