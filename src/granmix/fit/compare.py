@@ -70,7 +70,6 @@ all the group's measured S on t, interpolated linearly; their 95 % intervals are
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -79,6 +78,7 @@ from scipy import stats
 
 from ..errors import ParameterError
 from . import uncertainty as unc
+from .data import with_sigma
 
 #: Bootstrap resamples of the mixing times.
 N_BOOTSTRAP = 400
@@ -211,17 +211,6 @@ def superposition_shifts(series_list) -> list[float]:
                 cost[i] = float(np.mean(r * r))
         out.append(float(grid[np.argmin(cost)]) if np.isfinite(cost).any() else 0.0)
     return out
-
-
-def with_sigma(series, sigma: dict, source: str):
-    """A copy of ``series`` whose channels carry ``sigma`` (``{quantity: σ}``; None keeps
-    the channel's own)."""
-    from .data import Channel
-
-    channels = [c if sigma.get(c.quantity) is None else
-                Channel(c.quantity, c.column, c.measured, c.z, sigma[c.quantity])
-                for c in series.channels]
-    return dataclasses.replace(series, channels=channels, sigma_source=source)
 
 
 def crossing_time(t: np.ndarray, S: np.ndarray, level: float) -> float | None:

@@ -52,7 +52,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -240,8 +240,6 @@ class MeasuredSeries:
         if objective not in OBJECTIVES:
             raise ParameterError(f"invalid objective {objective!r}: choose from "
                                  f"{', '.join(OBJECTIVES)}")
-        from dataclasses import replace
-
         return replace(self, objective=objective)
 
 
@@ -490,3 +488,12 @@ def _read_metadata(lines, where: str) -> dict:
                 raise InputFileError(f"{where}: the metadata line is not a JSON object")
             return meta
     return {}
+
+
+def with_sigma(series, sigma: dict, source: str):
+    """A copy of ``series`` whose channels carry ``sigma`` (``{quantity: σ}``; None keeps
+    the channel's own)."""
+    channels = [c if sigma.get(c.quantity) is None else
+                Channel(c.quantity, c.column, c.measured, c.z, sigma[c.quantity])
+                for c in series.channels]
+    return replace(series, channels=channels, sigma_source=source)

@@ -117,7 +117,7 @@ def with_kinetic_noise(series, nu: float, lam: float, values: dict, n0: int, *,
 
     Returns ``(series, sd)``. The series must carry σ columns (the measurement's noise).
     """
-    from .compare import with_sigma
+    from .data import with_sigma
 
     if not series.has_sigma:
         raise ParameterError("the finite batch's kinetic noise adds to the measurement's "
