@@ -94,3 +94,80 @@ def test_kinetic_term_at_the_fitted_parameters_matches_the_true_scatter(nu, lam)
         ratios.append(float(np.median(sd[ok] / truth["sd_S"][ok])))
     print(nu, lam, np.round(ratios, 3))
     assert 0.5 < np.median(ratios) < 2.0, ratios
+
+
+# ---------------------------------------------------------------------------------------
+# The discrete candidate's intervals: Wald where the likelihood bears it out, else profile
+
+
+class _FakeProfile:
+    """A profile χ²(x) given in closed form (what unc.Profile computes by refits)."""
+
+    def __init__(self, chi2, x_hat, lo=-50.0, hi=50.0):
+        self.chi2, self.j, self.others = chi2, 0, []
+        self.lo, self.hi = np.array([lo]), np.array([hi])
+        self.best_found = (chi2(x_hat), np.array([x_hat]))
+        self.y = np.array([])
+        self.calls = 0
+
+    def __call__(self, xj):
+        self.calls += 1
+        return self.chi2(xj)
+
+
+def test_profile_ends_of_a_quadratic_profile_are_the_wald_ends():
+    from granmix.fit.discrete_case import profile_ends
+
+    delta, s = 4.0, 0.3  # χ² = 10 + ((x - 1)/s)²: the ends are 1 ± s sqrt(delta)
+    prof = _FakeProfile(lambda x: 10.0 + ((x - 1.0) / s) ** 2, 1.0)
+    lo, hi = profile_ends(prof, 1.0, 10.0, delta, 0.9 * s * 2.0, linear=False)
+    np.testing.assert_allclose(np.log([lo, hi]), [1.0 - 2 * s, 1.0 + 2 * s], rtol=0.01)
+
+
+def test_profile_end_on_a_plateau_is_open_and_the_other_end_is_found():
+    """χ² levels off below the threshold on the low side (a rate whose effect vanishes as
+    it goes to 0): that end is open; the high side rises steeply, far from its Wald end."""
+    from granmix.fit.discrete_case import profile_ends
+
+    def chi2(x):
+        d = x - 0.0
+        return 5.0 + (3.0 * (1.0 - np.exp(d)) ** 2 if d < 0 else 0.5 * d ** 4)
+
+    prof = _FakeProfile(chi2, 0.0)
+    lo, hi = profile_ends(prof, 0.0, 5.0, 4.0, 0.5, linear=False)
+    assert lo is None
+    assert np.log(hi) == pytest.approx(8.0 ** 0.25, rel=0.05)  # 0.5 d^4 = 4
+    assert prof.calls <= 12
+
+
+def test_held_column_is_left_out_and_the_others_unchanged():
+    """A profile's refits need no column of the parameter it holds: none is solved for."""
+    from granmix.fit.discrete_case import (
+        FD_STEP,
+        DiscreteObjective,
+        _HeldObjective,
+        discrete_candidate,
+    )
+
+    t = np.linspace(0.0, 6.0, 7)
+    s = series_from_arrays(t, {"S": 0.5 * (1 - np.exp(-t / 2))}, {"S": np.full(t.size, 0.05)})
+    cand = discrete_candidate(s, 0.0, 1.0, n0=8, onset=0.0)
+    x = cand.to_x(TRUTH)
+    full = DiscreteObjective(s, cand, FD_STEP).jacobian(x)
+    obj = DiscreteObjective(s, cand, FD_STEP)
+    held = _HeldObjective(obj, "beta_eff").jacobian(x)
+    np.testing.assert_array_equal(held[:, :2], full[:, :2])
+    assert np.all(held[:, 2] == 0.0) and obj.nfev == 2  # the base (with τ's copy) and α
+
+
+@pytest.mark.slow
+def test_corner_fit_of_kmc_data_gets_the_profile_interval_of_beta():
+    """Seed 4 of 0:1 at P = 400 (S, kinetic term): the fit ends in the α -> 0 corner, where
+    the Wald interval of β_eff (taken with α held there, [0.22, 4.0]) leaves the truth 0.05
+    out. The likelihood is flat towards small β_eff: its profile interval is open below."""
+    from granmix.fit.finite_batch import coverage_trial
+
+    r = coverage_trial(0.0, 1.0, 4)["discrete"]["params"]
+    value, lo, hi, ident = r["beta_eff"]
+    assert r["alpha"][0] < 1e-4 and lo is None and hi > value and not ident
+    assert lo is None or lo <= TRUTH["beta_eff"]

@@ -47,9 +47,29 @@ once, at every data time and its τ-shifted copy together (:class:`~.objective.O
 with no error-estimate rerun; the other parameters' sensitivities are forward differences
 of step :data:`FD_STEP` in ln p (the optimum for a relative tolerance :data:`RTOL`). The
 local fit starts from the same (ν, λ) fitted with the moment model (the two agree while
-clusters are large), a warm start that saves the grid scan of the moment cases. The 95 %
-intervals are Wald intervals in ln p, scaled like the moment cases' standard errors; a
-profile of τ would cost some hundred solves more.
+clusters are large), a warm start that saves the grid scan of the moment cases.
+
+Intervals
+---------
+A 95 % interval is the Wald interval in ln p (scaled like the moment cases' standard
+errors) where the likelihood bears it out, and the profile-likelihood interval where it
+does not (:func:`checked_intervals`). The reason: on a 400-tracer series of S the discrete
+fit often ends in a corner of the (α, β_eff) valley, α → 0, where α has no effect. Its
+column of the Jacobian vanishes, so the others' Wald intervals are taken with α held at 0,
+and the likelihood is far from quadratic in them (towards small β_eff it levels off). On
+kmc data at P = 400 (0:1) every interval that missed the truth was such a fit: β_eff's Wald
+interval [0.22, 4.0] left out 0.05, where χ² had risen by 8.0 against a threshold of 10.5.
+
+The check costs one solve per end: χ² is evaluated at each end of the Wald interval with
+the other parameters at their conditional mean given it (the profile's own path where the
+likelihood is quadratic). Where it has risen there by between :data:`WALD_BAND` times the
+threshold :math:`q^2 s^2`, the Wald interval stands. Otherwise the parameter's interval is
+its profile, :math:`\{p: \min_\text{others}\chi^2 \le \chi^2_\min + q^2 s^2\}`, each
+point a refit of the others (:func:`profile_ends`; a profile that does not reach the
+threshold within a factor :data:`PROFILE_SPAN` of the estimate leaves that end open, and
+the parameter unidentified). A well-determined fit (the 200-point drum-like series of the
+benchmark) keeps its Wald intervals, at the cost of the check's few solves; a fit in a
+corner pays some tens of refits for the profile of the parameter concerned.
 """
 
 from __future__ import annotations
@@ -94,6 +114,12 @@ GENERIC_ALPHA = (1.0, 10.0, 100.0)
 GENERIC_BETA = (1e-3, 1e-2, 1e-1)
 #: χ²/dof above which the fit is restarted from the next best starts (with σ columns).
 RESTART_CHI2_DOF = 2.0
+#: A Wald end is kept where χ², the others at their conditional mean, has risen there by
+#: this band of the threshold q² s² (a quadratic likelihood: exactly 1); else the profile.
+WALD_BAND = (0.75, 4.0 / 3.0)
+#: Residual evaluations of each refit of a profile, refits after the bracket, the relative
+#: error of the rise accepted at an end, and the factor beyond which an end is left open.
+PROFILE_NFEV, PROFILE_REFITS, PROFILE_RTOL, PROFILE_SPAN = 5, 3, 0.05, 100.0
 
 
 @dataclass(frozen=True)
@@ -322,20 +348,28 @@ class DiscreteObjective(Objective):
         self._onset_shifted[key] = parts[2]
         return parts[0], parts[1]
 
-    def jacobian(self, x, central: bool = False) -> np.ndarray:
-        """Forward differences; τ and t0 from the shifted copies of the base solve."""
-        if "t0" not in self.free or central:
+    def jacobian(self, x, central: bool = False, skip=()) -> np.ndarray:
+        """Forward differences; τ and t0 from the shifted copies of the base solve.
+
+        ``skip``: parameters whose column is not needed (left 0, no solve): the one a
+        profile holds fixed.
+        """
+        if central:
             return super().jacobian(x, central)
         x = np.asarray(x, dtype=float)
         key = x.tobytes()
         base, tau_shifted = self._pair(x)
-        if key not in self._onset_shifted:  # evicted from the cache: solve again
-            self._cache.pop(key, None)
-            base, tau_shifted = self._pair(x)
-        onset_shifted = self._onset_shifted[key]
-        J = np.empty((self.n, x.size))
+        onset_shifted = None
+        if "t0" in self.free:
+            if key not in self._onset_shifted:  # evicted from the cache: solve again
+                self._cache.pop(key, None)
+                base, tau_shifted = self._pair(x)
+            onset_shifted = self._onset_shifted[key]
+        J = np.zeros((self.n, x.size))
         for j, name in enumerate(self.free):
             h = self._steps[j]
+            if name in skip:
+                continue
             if name == "tau":
                 J[:, j] = (base - tau_shifted) / h  # tau_shifted: residuals at ln τ - h
             elif name == "t0":
@@ -345,6 +379,19 @@ class DiscreteObjective(Objective):
                 xp[j] += h
                 J[:, j] = (self._pair(xp)[0] - base) / h
         return J
+
+
+class _HeldObjective:
+    """``obj`` whose Jacobian leaves out the column of the parameter a profile holds."""
+
+    def __init__(self, obj: DiscreteObjective, held: str):
+        self.obj, self.held = obj, (held,)
+
+    def __call__(self, x):
+        return self.obj(x)
+
+    def jacobian(self, x, central: bool = False):
+        return self.obj.jacobian(x, central, skip=self.held)
 
 
 def _starts(obj: Objective, start: dict, generic: bool = True) -> list[np.ndarray]:
@@ -449,8 +496,9 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
     starts = _starts(obj, start or warm_start(None, series, onset), generic_starts)
     fitted = _multistart(series, cand, obj, starts, k=k, max_nfev=max_nfev)
     a = assess(series, fitted, k, None, profiled=tuple(profiled))
+    notes = checked_intervals(fitted, a, skip=tuple(profiled))
     fixed = {key: (float(v) if key != "daughters" else v) for key, v in cand.fixed.items()}
-    warnings = case_warnings(fitted, a, [], None, series.quantities, None)
+    warnings = case_warnings(fitted, a, [], None, series.quantities, None) + notes
     if series.metadata and not cand.extra["baseline"] and any(
             q in ("scale", "clusters") for q in series.quantities):
         warnings.append("no random-baseline columns (frac_single_random, "
@@ -466,6 +514,118 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
                   predictor=lambda values, te, _c=cand: _c.predict(values, te))
     fit.tail = _tail(series, fit)
     return fit
+
+
+def checked_intervals(fitted, a, skip=()) -> list[str]:
+    r"""Keep each Wald interval of ``a.params`` that the likelihood bears out; replace the
+    others by their profile interval (module docstring, "Intervals"). Returns warnings.
+
+    A closed Wald interval is checked at both ends: χ² is evaluated where the others
+    follow their conditional mean (one solve per end). Where it has risen there by less
+    than :data:`WALD_BAND`\ [0] or more than :data:`WALD_BAND`\ [1] times the threshold
+    :math:`q^2 s^2`, the likelihood is not quadratic out to that end and the parameter's
+    interval is its profile (:func:`profile_ends`). ``skip``: parameters already profiled.
+    """
+    from . import uncertainty as unc
+    from .core import Estimate
+    from .objective import LINEAR
+
+    obj, x = fitted.obj, np.asarray(fitted.x, dtype=float)
+    r0 = obj(x)
+    chi2_min = float(r0 @ r0)
+    delta = a.s2 * a.z95 ** 2
+    notes: list[str] = []
+    for j, name in enumerate(obj.free):
+        est = a.params[name]
+        if name in skip or None in est.ci95:
+            continue
+        linear = name in LINEAR
+        if _wald_holds(obj, x, j, a, chi2_min, delta, fitted.lo, fitted.hi):
+            continue
+        prof = unc.Profile(_HeldObjective(obj, name), x, j, fitted.lo, fitted.hi, a.cov,
+                           max_nfev=PROFILE_NFEV)
+        ci = profile_ends(prof, x[j], chi2_min, delta, a.z95 * float(a.se_x[j]), linear)
+        a.params[name] = Estimate(est.value, est.stderr, ci, unc.identified(ci, linear))
+        if prof.best_found[0] < chi2_min - 1e-6 * max(1.0, chi2_min):
+            notes.append(f"the profile of {name} found a better fit (chi2 "
+                         f"{prof.best_found[0]:.6g} < {chi2_min:.6g}): the optimum may be "
+                         "local")
+    return notes
+
+
+def _wald_holds(obj, x, j, a, chi2_min, delta, lo, hi) -> bool:
+    """Whether χ² at both Wald ends of parameter j, the others at their conditional mean,
+    has risen by :data:`WALD_BAND` times ``delta`` (an end at a bound is not checked)."""
+    cov = a.cov
+    slope = cov[:, j] / cov[j, j] if cov[j, j] > 0 else np.eye(x.size)[j]
+    for sign in (-1.0, 1.0):
+        end = x[j] + sign * a.z95 * float(a.se_x[j])
+        if not lo[j] < end < hi[j]:
+            continue
+        y = np.clip(x + slope * (end - x[j]), lo + 1e-9, hi - 1e-9)
+        r = obj(y)
+        rise = float(r @ r) - chi2_min
+        if not WALD_BAND[0] * delta <= rise <= WALD_BAND[1] * delta:
+            return False
+    return True
+
+
+def profile_ends(prof, x_hat: float, chi2_min: float, delta: float, d_wald: float,
+                 linear: bool) -> list:
+    """The 95 % profile interval of ``prof``'s parameter (None for an open end).
+
+    Per side: a refit at the Wald end; where the profile has not risen by ``delta`` there,
+    one at :data:`PROFILE_SPAN` (a factor, or the bound); an end beyond that is open.
+    The crossing is then narrowed by :data:`PROFILE_REFITS` refits (interpolation in the
+    square root of the rise, geometric bisection in a wide bracket).
+    """
+    j = prof.j
+    ends = []
+    for sign, bound in ((-1.0, float(prof.lo[j])), (1.0, float(prof.hi[j]))):
+        d_max = abs(bound - x_hat)
+        if not linear:
+            d_max = min(d_max, math.log(PROFILE_SPAN))
+        prof.y = prof.best_found[1][prof.others].copy()
+        d = _profile_side(lambda dd, s=sign: prof(x_hat + s * dd) - chi2_min, delta,
+                          min(d_wald, d_max), d_max)
+        ends.append(None if d is None else x_hat + sign * d)
+    lo, hi = ends
+    if linear:  # the onset's lower bound 0 is physical: reaching it is an answer
+        return [lo if lo is not None else float(prof.lo[j]), hi]
+    return [None if lo is None else math.exp(lo), None if hi is None else math.exp(hi)]
+
+
+def _profile_side(rise, delta: float, d1: float, d_max: float) -> float | None:
+    """Distance at which ``rise(d)`` reaches ``delta``, or None (not within ``d_max``)."""
+    r1 = rise(d1)
+    if r1 >= delta:
+        inside, outside = (0.0, 0.0), (d1, r1)
+    elif d1 >= d_max:
+        return None
+    else:
+        r_far = rise(d_max)
+        if r_far < delta:
+            return None
+        inside, outside = (d1, max(r1, 0.0)), (d_max, r_far)
+    for _ in range(PROFILE_REFITS):
+        d = _crossing(inside, outside, delta)
+        r = rise(d)
+        if abs(r - delta) <= PROFILE_RTOL * delta:
+            return d
+        if r < delta:
+            inside = (d, max(r, 0.0))
+        else:
+            outside = (d, r)
+    return _crossing(inside, outside, delta)
+
+
+def _crossing(inside, outside, delta: float) -> float:
+    """Next trial distance in the bracket (inside, outside) of (distance, rise)."""
+    (da, ra), (db, rb) = inside, outside
+    if da > 0.0 and db > 4.0 * da:
+        return math.sqrt(da * db)
+    w = (math.sqrt(delta) - math.sqrt(ra)) / (math.sqrt(rb) - math.sqrt(ra))
+    return da + w * (db - da)
 
 
 def _tail(series: MeasuredSeries, fit: CaseFit) -> list[dict]:
