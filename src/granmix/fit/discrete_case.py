@@ -537,9 +537,9 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     notes: list[str] = []
     for j, name in enumerate(obj.free):
         est = a.params[name]
-        if name in skip or None in est.ci95:
-            continue
         linear = name in LINEAR
+        if name in skip or not unc.identified(est.ci95, linear):
+            continue  # open, or wider than a factor IDENTIFIED_SPAN: no coverage at stake
         if _wald_holds(obj, x, j, a, chi2_min, delta, fitted.lo, fitted.hi):
             continue
         prof = unc.Profile(_HeldObjective(obj, name), x, j, fitted.lo, fitted.hi, a.cov,

@@ -142,7 +142,7 @@ def coverage_trial(nu: float, lam: float, seed: int, *, particles: int = 400,
     ``kinetic``, ``sigma_kin_ratio``: per quantity, the median over times of the kinetic
     term over the measurement's σ."""
     s = kmc_series(nu, lam, seed=seed, particles=particles, quantities=quantities, t=t)
-    out: dict = {"seed": int(seed)}
+    out: dict = {"case": f"{nu:g}:{lam:g}", "seed": int(seed)}
     fits = fit_both(s, nu, lam, particles, kinetic=kinetic)
     if kinetic:
         out["sigma_kin_ratio"] = {c.quantity: float(np.median(
@@ -172,6 +172,32 @@ def summarise(records, truth=None) -> dict:
             rec["chi2_dof"].append(r[model]["chi2_dof"])
         rec["p_binomial"] = {n: binomial_p(v, len(records)) for n, v in rec["inside"].items()}
         out[model] = rec
+    return out
+
+
+def coverage_table(summary: dict) -> list[str]:
+    """The lines of a :func:`summarise` as a table: per model and parameter, the trials
+    whose interval holds the truth, the binomial p of "not below 95 %" and how often the
+    fit called the parameter identified."""
+    n = summary["trials"]
+    rows = ["| model | parameter | inside | coverage | binomial p | identified |",
+            "|---|---|---|---|---|---|"]
+    for model in ("discrete", "moments"):
+        rec = summary[model]
+        for name, k in rec["inside"].items():
+            rows.append(f"| {model} | {name} | {k}/{n} | {k / max(n, 1):.1%} | "
+                        f"{rec['p_binomial'][name]:.3g} | {rec['identified'][name]}/{n} |")
+    return rows
+
+
+def read_records(paths) -> list[dict]:
+    """The trials of the ``--record`` files ``paths``, in order (a partial run's too)."""
+    import json
+
+    out = []
+    for path in paths:
+        with open(path) as fh:
+            out += [json.loads(line) for line in fh if line.strip()]
     return out
 
 
@@ -257,7 +283,17 @@ def main(argv=None) -> int:
     p.add_argument("--record", default=None, help="append each trial to this JSON-lines file")
     p.add_argument("--no-kinetic", action="store_true",
                    help="the sigma columns alone, without the batch's kinetic scatter")
+    p.add_argument("--from-records", default=None, metavar="F.jsonl[,G.jsonl]",
+                   help="run no trial: summarise the trials of these --record files (of one "
+                   "case) into OUT.json and print the coverage table")
     args = p.parse_args(argv)
+    if args.from_records:
+        summary = summarise(read_records(args.from_records.split(",")))
+        with open(args.out, "w") as fh:
+            json.dump({"records": args.from_records, "truth": TRUTH, "summary": summary}, fh,
+                      indent=1)
+        print("\n".join(coverage_table(summary)))
+        return 0
     results = {}
     for case in args.cases.split(","):
         nu, lam = (float(v) for v in case.split(":"))
