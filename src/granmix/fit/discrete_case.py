@@ -62,14 +62,20 @@ interval [0.22, 4.0] left out 0.05, where χ² had risen by 8.0 against a thresh
 
 The check costs one solve per end: χ² is evaluated at each end of the Wald interval with
 the other parameters at their conditional mean given it (the profile's own path where the
-likelihood is quadratic). Where it has risen there by between :data:`WALD_BAND` times the
-threshold :math:`q^2 s^2`, the Wald interval stands. Otherwise the parameter's interval is
-its profile, :math:`\{p: \min_\text{others}\chi^2 \le \chi^2_\min + q^2 s^2\}`, each
+likelihood is quadratic). That χ² bounds the profile from above, so where it has risen by
+less than :data:`WALD_RISE_MIN` times the threshold :math:`q^2 s^2` the profile has too:
+the Wald end is too close, and the parameter's interval is its profile,
+:math:`\{p: \min_\text{others}\chi^2 \le \chi^2_\min + q^2 s^2\}`, each
 point a refit of the others (:func:`profile_ends`; a profile that does not reach the
 threshold within a factor :data:`PROFILE_SPAN` of the estimate leaves that end open, and
-the parameter unidentified). A well-determined fit (the 200-point drum-like series of the
-benchmark) keeps its Wald intervals, at the cost of the check's few solves; a fit in a
-corner pays some tens of refits for the profile of the parameter concerned.
+the parameter unidentified). Only intervals that identify their parameter are checked:
+an open one, or one wider than a factor
+:data:`~granmix.fit.uncertainty.IDENTIFIED_SPAN`, puts no coverage at stake. What the check
+cannot see is a rise above the threshold along that path that the others' refit would bring
+below it; it does not look for that, since it would cost a profile of every parameter (some
+tens of refits each, several times the fit). A well-determined fit (the 200-point drum-like
+series of the benchmark) keeps its Wald intervals at the cost of the check's few solves; a
+fit in a corner pays the profile of the parameter concerned.
 """
 
 from __future__ import annotations
@@ -114,9 +120,9 @@ GENERIC_ALPHA = (1.0, 10.0, 100.0)
 GENERIC_BETA = (1e-3, 1e-2, 1e-1)
 #: χ²/dof above which the fit is restarted from the next best starts (with σ columns).
 RESTART_CHI2_DOF = 2.0
-#: A Wald end is kept where χ², the others at their conditional mean, has risen there by
-#: this band of the threshold q² s² (a quadratic likelihood: exactly 1); else the profile.
-WALD_BAND = (0.75, 4.0 / 3.0)
+#: A Wald end is too close where χ², the others at their conditional mean, has risen there
+#: by less than this fraction of the threshold q² s² (a quadratic likelihood: exactly 1).
+WALD_RISE_MIN = 0.75
 #: Residual evaluations of each refit of a profile, refits after the bracket, the relative
 #: error of the rise accepted at an end, and the factor beyond which an end is left open.
 PROFILE_NFEV, PROFILE_REFITS, PROFILE_RTOL, PROFILE_SPAN = 5, 3, 0.05, 100.0
@@ -520,11 +526,11 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     r"""Keep each Wald interval of ``a.params`` that the likelihood bears out; replace the
     others by their profile interval (module docstring, "Intervals"). Returns warnings.
 
-    A closed Wald interval is checked at both ends: χ² is evaluated where the others
-    follow their conditional mean (one solve per end). Where it has risen there by less
-    than :data:`WALD_BAND`\ [0] or more than :data:`WALD_BAND`\ [1] times the threshold
-    :math:`q^2 s^2`, the likelihood is not quadratic out to that end and the parameter's
-    interval is its profile (:func:`profile_ends`). ``skip``: parameters already profiled.
+    A Wald interval that identifies its parameter is checked at both ends: χ² is evaluated
+    where the others follow their conditional mean (one solve per end). Where it has risen
+    there by less than :data:`WALD_RISE_MIN` times the threshold :math:`q^2 s^2`, the
+    profile has too (it is lower still), the end is too close, and the parameter's interval
+    is its profile (:func:`profile_ends`). ``skip``: parameters already profiled.
     """
     from . import uncertainty as unc
     from .core import Estimate
@@ -555,7 +561,8 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
 
 def _wald_holds(obj, x, j, a, chi2_min, delta, lo, hi) -> bool:
     """Whether χ² at both Wald ends of parameter j, the others at their conditional mean,
-    has risen by :data:`WALD_BAND` times ``delta`` (an end at a bound is not checked)."""
+    has risen by at least :data:`WALD_RISE_MIN` times ``delta`` (an end at a bound is not
+    checked)."""
     cov = a.cov
     slope = cov[:, j] / cov[j, j] if cov[j, j] > 0 else np.eye(x.size)[j]
     for sign in (-1.0, 1.0):
@@ -565,7 +572,7 @@ def _wald_holds(obj, x, j, a, chi2_min, delta, lo, hi) -> bool:
         y = np.clip(x + slope * (end - x[j]), lo + 1e-9, hi - 1e-9)
         r = obj(y)
         rise = float(r @ r) - chi2_min
-        if not WALD_BAND[0] * delta <= rise <= WALD_BAND[1] * delta:
+        if rise < WALD_RISE_MIN * delta:
             return False
     return True
 
