@@ -170,4 +170,3 @@ def test_corner_fit_of_kmc_data_gets_the_profile_interval_of_beta():
     r = coverage_trial(0.0, 1.0, 4)["discrete"]["params"]
     value, lo, hi, ident = r["beta_eff"]
     assert r["alpha"][0] < 1e-4 and lo is None and hi > value and not ident
-    assert lo is None or lo <= TRUTH["beta_eff"]

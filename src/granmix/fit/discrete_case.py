@@ -484,8 +484,10 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
         data, as the second stage of :mod:`granmix.fit.kinetic`).
     profiled : sequence of str
         Parameters whose 95 % interval is the profile likelihood's (each point a refit of
-        the others, :func:`granmix.fit.uncertainty.profile_interval`) instead of the Wald
-        interval in ln p; some tens of solves each.
+        the others, :func:`granmix.fit.uncertainty.profile_interval`) whatever their Wald
+        interval; some tens of solves each. The others keep the Wald interval in ln p where
+        the likelihood bears it out, and get their profile where it does not
+        (:func:`checked_intervals`, the module docstring's "Intervals").
 
     Returns
     -------
