@@ -9,12 +9,18 @@ computed only in a step that holds a grid point, an event or a maximum; the high
 takes about a third of the right-hand-side evaluations of a 5(4) pair at the tolerances used
 here (benchmarks/bench_sweep.py).
 
-The right-hand side, the stage, the step and the acceptance of a step are inlined into
-their callers (``inline="always"``, numba's own inlining): called, the right-hand side cost
-more than the stage's arithmetic, and a point took 1.45x the CPU time (BENCHMARKS.md).
+The right-hand side, the stage, the step and the tests an accepted step makes are inlined
+into their callers (``inline="always"``, numba's own inlining): called, the right-hand side
+cost more than the stage's arithmetic, and a point took 1.45x the CPU time (BENCHMARKS.md).
 Inlining every small function gains 1.26x more but takes 6x the compile time (56 s of CPU
 on a cold cache). Inlining changes no rounding
 (no fast-math flags): the results are the same to the last bit as without it.
+
+What runs on every step passes no array to a function, inlined or not: numba counts the
+references of an array argument with atomic operations, which took more than a third of a
+step's time. So the parameters travel as a tuple (:func:`_as_params`), the per-step tests
+take scalars, and only a step that holds a grid point, an event or a maximum calls
+:func:`_accept` with the work arrays.
 
 The error of a step is measured against ``tol`` in absolute terms on the log variables, which
 is ``tol`` relative on :math:`C^{(0)}` and :math:`C^{(1)}` (for λ = 0, :math:`\ln C^{(1)}`
@@ -95,6 +101,14 @@ STABLE_STEP = 6.5
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _as_params(row):
+    """A parameter row as a tuple: passed by value, so the helpers called on every step take
+    no reference count (numba's atomic incref/decref of an array argument cost more than a
+    third of the step's time)."""
+    return (row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8], row[9])
+
+
 @njit(cache=True, error_model="numpy")
 def log_mass_of_state(p, s1):
     """ln C1 from the second state variable (I for λ = 0, ln C1 for λ = 1)."""
@@ -155,13 +169,13 @@ def _rates(p, s0, s1):
 
 
 @njit(cache=True, error_model="numpy")
-def _fast_rate(p, y):
-    """|∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0, the rate of the stiff mode of
-    Eq. 23."""
-    c0 = math.exp(y[0])
+def _fast_rate(p, y0, y1):
+    """|∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0 at the state (y0, y1), the rate of
+    the stiff mode of Eq. 23."""
+    c0 = math.exp(y0)
     if p[P_NU] == 0.0:
         return p[P_A] * c0
-    return p[P_B] * math.exp(log_mass_of_state(p, y[1]) - y[0]) + p[P_A] * c0
+    return p[P_B] * math.exp(log_mass_of_state(p, y1) - y0) + p[P_A] * c0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -300,23 +314,34 @@ def _terminal_fraction(p, y, ynew, F, res, tmp, work):
     return frac
 
 
-@njit(cache=True, error_model="numpy")
-def _terminal_possible(p, y, ynew):
-    disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and p[P_ID] - y[1] > 0.0 >= p[P_ID] - ynew[1]
-    return disp or ynew[0] >= LOG_OVERFLOW
+@njit(cache=True, error_model="numpy", inline="always")
+def _terminal_possible(p, y1, ynew0, ynew1):
+    """Whether the step from second state variable y1 to (ynew0, ynew1) may hold a dispersal
+    or an overflow."""
+    disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and p[P_ID] - y1 > 0.0 >= p[P_ID] - ynew1
+    return disp or ynew0 >= LOG_OVERFLOW
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _crossing_values(p, y0, y1):
+    """The event values of the horizon and the mixing time at the state (y0, y1) (kinds 0
+    and 1 of :func:`_event_value`)."""
+    log_c1 = log_mass_of_state(p, y1)
+    return log_c1 - y0, log_c1 - p[P_LTARGET]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _crossed(horizon, mixing, g_horizon, g_mixing):
+    """Whether the horizon or the mixing time, not yet found (NaN), has been passed."""
+    return (math.isnan(horizon) and g_horizon < 0.0) or (math.isnan(mixing) and g_mixing <= 0.0)
 
 
 @njit(cache=True, error_model="numpy")
-def _events_ahead(p, ynew, res, g, work):
+def _events_ahead(p, ynew, res, g):
     """Event values of the horizon and the mixing time at ynew into g[2], g[3] (g[0], g[1]
     hold them at the step's start); whether one of them, not yet found, changed sign."""
-    ahead = False
-    for kind, slot in ((0, R_HORIZON), (1, R_MIXING)):
-        if math.isnan(res[slot]):
-            g1 = _event_value(kind, p, ynew, work)
-            g[2 + kind] = g1
-            ahead = ahead or g1 < 0.0 or (kind == 1 and g1 == 0.0)
-    return ahead
+    g[2], g[3] = _crossing_values(p, ynew[0], ynew[1])
+    return _crossed(res[R_HORIZON], res[R_MIXING], g[2], g[3])
 
 
 @njit(cache=True, error_model="numpy")
@@ -376,25 +401,30 @@ def _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, crossing,
-            terminal, tmp, work):
-    """Events and output of the accepted step [t, t + h] (ynew holds its end, K its stages,
-    ``crossing`` and ``terminal`` say whether :func:`_events_ahead` and
-    :func:`_terminal_possible` found an event in it).
+def _quiet_step(crossing, terminal, d0, d1, next_grid, tenth_pending, t_tenth, t_new):
+    """Whether an accepted step ending at t_new holds nothing to find or write (no event, no
+    maximum of C0 with d ln C0/dθ going from d0 to d1, no grid point, not θ_end/10), so
+    that it needs no continuous extension."""
+    return not (crossing or terminal or d0 > 0.0 >= d1 or next_grid <= t_new
+                or (tenth_pending and t_tenth <= t_new))
+
+
+@njit(cache=True, error_model="numpy")
+def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, terminal,
+            tmp, work):
+    """Events and output of an accepted step [t, t + h] that is not quiet
+    (:func:`_quiet_step`): ynew holds its end, K its stages, g the event values at both
+    ends (:func:`_events_ahead`), and ``terminal`` says whether :func:`_terminal_possible`
+    found that it may end the integration.
 
     Returns the grid index reached, the θ where the step ends and whether a terminal event
     ended the integration there; on return ynew holds the state at that θ and K[N_STAGES]
-    its derivative. The continuous extension is built only for a step that needs it (a grid
-    point, an event or a maximum inside it).
+    its derivative. A quiet step is handled in :func:`_solve_point` (it only moves g on):
+    passing these arrays to a function costs numba's reference counting on each.
     """
     t_new = t + h if t + h < t_end else t_end
     t_tenth = 0.1 * t_end
     d0, d1 = K[0, 0], K[N_STAGES, 0]
-    if not (crossing or terminal or d0 > 0.0 >= d1
-            or (k_out < theta.size and theta[k_out] <= t_new)
-            or (math.isnan(res[R_LC0_TENTH]) and t_tenth <= t_new)):
-        g[0], g[1] = g[2], g[3]
-        return k_out, t_new, False
     _prepare_dense(p, y, ynew, h, K, F, tmp)
     frac = _terminal_fraction(p, y, ynew, F, res, tmp, work) if terminal else 2.0
     stop = frac <= 1.0
@@ -404,7 +434,7 @@ def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1,
         _dense(y, F, frac, ynew)
         K[N_STAGES, 0], K[N_STAGES, 1] = _rates(p, ynew[0], ynew[1])
         d1 = K[N_STAGES, 0]
-        _events_ahead(p, ynew, res, g, work)
+        _events_ahead(p, ynew, res, g)
     else:
         frac = 1.0
     _crossings(p, t, h, frac, y, F, g, res, tmp, work)
@@ -457,20 +487,18 @@ def _finish(p, y, t, steps, k_out, log_c0, log_c1, res):
     res[R_LC0_END], res[R_LC1_END] = y[0], log_mass_of_state(p, y[1])
 
 
-@njit(cache=True, error_model="numpy")
-def _landing(theta, k_out, t_tenth, tenth_done, t_mark):
-    """The next θ a stiff step must end on: a grid point, θ_end/10 (the tail rate's second
-    point) or the estimate of an event (``t_mark``)."""
-    t_land = t_mark
-    if k_out < theta.size and theta[k_out] < t_land:
-        t_land = theta[k_out]
-    if not tenth_done and t_tenth < t_land:
+@njit(cache=True, error_model="numpy", inline="always")
+def _landing(next_grid, t_tenth, tenth_pending, t_mark):
+    """The next θ a stiff step must end on: the next grid point, θ_end/10 (the tail rate's
+    second point) or the estimate of an event (``t_mark``)."""
+    t_land = min(t_mark, next_grid)
+    if tenth_pending and t_tenth < t_land:
         t_land = t_tenth
     return t_land
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C901 (hot loop)
+def _solve_point(row, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C901 (hot loop)
     """Integrate one point (a row of parameters) from y0 over ``theta``: the adaptive DOP853
     loop with scipy's step-size control (exponent 1/8, factors 0.2 to 10, no growth right
     after a rejection), each step held to h |J| <= :data:`STABLE_STEP`.
@@ -484,6 +512,7 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C9
     which then lies at an end of a step (``_first_event``). After a step cut short to end on
     such a point, the step size goes back to the one the controller chose before the cut.
     """
+    p = _as_params(row)
     t_end = theta[theta.size - 1]
     y = y0.copy()
     ynew, tmp, work, g = np.empty(2), np.empty(2), np.empty(2), np.empty(4)
@@ -505,11 +534,13 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C9
             break
         steps += 1
         h = min(h, t_end - t)
-        h_stable = STABLE_STEP / _fast_rate(p, y)
-        if h > h_stable:  # past DOP853's stability interval the step would be rejected
-            h = h_stable
-        t_land = _landing(theta, k_out, t_tenth, not math.isnan(res[R_LC0_TENTH]), t_mark)
-        if t_land < t + h and h * _fast_rate(p, y) > 1.0:
+        rate = _fast_rate(p, y[0], y[1])
+        if h * rate > STABLE_STEP:  # past DOP853's stability interval the step would be rejected
+            h = STABLE_STEP / rate
+        next_grid = theta[k_out] if k_out < theta.size else math.inf
+        tenth_pending = math.isnan(res[R_LC0_TENTH])
+        t_land = _landing(next_grid, t_tenth, tenth_pending, t_mark)
+        if t_land < t + h and h * rate > 1.0:
             h_free = max(h_free, h)
             h = t_land - t
         err = _step(p, y, h, tol, K, ynew, tmp)
@@ -519,17 +550,24 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C9
             rejected = True
             rejections += 1
             continue
-        crossing = _events_ahead(p, ynew, res, g, work)
-        terminal = _terminal_possible(p, y, ynew)
+        g[2], g[3] = _crossing_values(p, ynew[0], ynew[1])
+        crossing = _crossed(res[R_HORIZON], res[R_MIXING], g[2], g[3])
+        terminal = _terminal_possible(p, y[1], ynew[0], ynew[1])
         if ((crossing or terminal or K[0, 0] > 0.0 >= K[N_STAGES, 0]) and t + h < t_mark
-                and marks < MAX_MARKS and h * _fast_rate(p, y) > 1.0):
+                and marks < MAX_MARKS and h * rate > 1.0):
             first = _first_event(p, y, ynew, h, K, F, g, res, terminal, tmp, work)
             if 1e-3 < first < 1.0 - 1e-3:  # again, to end on the event's estimate
                 t_mark = t + first * h
                 marks += 1
                 continue
-        k_out, t, stop = _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0,
-                                 log_c1, crossing, terminal, tmp, work)
+        t_new = t + h if t + h < t_end else t_end
+        if _quiet_step(crossing, terminal, K[0, 0], K[N_STAGES, 0], next_grid, tenth_pending,
+                       t_tenth, t_new):
+            g[0], g[1] = g[2], g[3]
+            t, stop = t_new, False
+        else:
+            k_out, t, stop = _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res,
+                                     log_c0, log_c1, terminal, tmp, work)
         y[0], y[1] = ynew[0], ynew[1]
         K[0, 0], K[0, 1] = K[N_STAGES, 0], K[N_STAGES, 1]
         if stop:
