@@ -91,8 +91,9 @@ N_RESULTS = 13
 #: Steps of a point tried again to end on an event's estimate, at most (see _solve_point).
 MAX_MARKS = 8
 #: The longest step against the stiff mode of Eq. 23, h |J| with J = ∂(d ln C0/dθ)/∂ ln C0
-#: (:func:`_fast_rate`). DOP853's stability function stays below 1 on the real axis down to
-#: -6.39 (computed from the table); |J| is a little above the stiff eigenvalue of the pair,
+#: (:func:`_rates_and_stiffness`). DOP853's stability function stays below 1 on the real
+#: axis down to -6.39 (computed from the table); |J| is a little above the stiff eigenvalue
+#: of the pair,
 #: and a step near the edge is rejected by the error estimate. Measured on 10^4 random
 #: ν = 1 points at rtol 1e-6: no cap 167 steps per point (16 rejected), 6.0: 160 (0),
 #: 6.5: 153 (0.3), 7.0: 155 (2.8); the capped runs' C1 is also more accurate.
@@ -152,30 +153,31 @@ def _rhs(p, s0, s1, out):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _rates(p, s0, s1):
+    """Eqs. 23-24 (with 26-27) in the log variables (see :func:`_rates_and_stiffness`)."""
+    d0, d1, _ = _rates_and_stiffness(p, s0, s1)
+    return d0, d1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rates_and_stiffness(p, s0, s1):
     """Eqs. 23-24 (with 26-27) in the log variables: d ln C0/dθ = b C^(ν)/C0 - a C0, and
-    d ln C1/dθ = a_t C1_0 - d_t - a_t C1 for λ = 1, dI/dθ = C0 for λ = 0. Two exponentials
-    per call (C1 = (C1/C0) C0 for ν = λ = 1)."""
+    d ln C1/dθ = a_t C1_0 - d_t - a_t C1 for λ = 1, dI/dθ = C0 for λ = 0; and
+    |∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0, the rate of the stiff mode of Eq.
+    23, from the same two exponentials (C1 = (C1/C0) C0 for ν = λ = 1). Where the rate is
+    not used, the compiler drops its two operations."""
     c0 = math.exp(s0)
     log_c1 = log_mass_of_state(p, s1)
     if p[P_NU] == 0.0:
         ratio = math.exp(s1) / c0 if p[P_LAM] == 1.0 else 0.0
         d0 = p[P_B] - p[P_A] * c0
+        fast = p[P_A] * c0
     else:
         ratio = math.exp(log_c1 - s0)  # C1/C0
         d0 = p[P_B] * ratio - p[P_A] * c0
+        fast = p[P_B] * ratio + p[P_A] * c0
     if p[P_LAM] == 1.0:
-        return d0, p[P_ATT] * p[P_C10] - p[P_DET] - p[P_ATT] * (ratio * c0)
-    return d0, c0
-
-
-@njit(cache=True, error_model="numpy")
-def _fast_rate(p, y0, y1):
-    """|∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0 at the state (y0, y1), the rate of
-    the stiff mode of Eq. 23."""
-    c0 = math.exp(y0)
-    if p[P_NU] == 0.0:
-        return p[P_A] * c0
-    return p[P_B] * math.exp(log_mass_of_state(p, y1) - y0) + p[P_A] * c0
+        return d0, p[P_ATT] * p[P_C10] - p[P_DET] - p[P_ATT] * (ratio * c0), fast
+    return d0, c0, fast
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -192,8 +194,9 @@ def _stage(p, y, K, h, s):
 @njit(cache=True, error_model="numpy", inline="always")
 def _step(p, y, h, tol, K, ynew, tmp):
     """One DOP853 step of size h from y, with K[0] = f(y): the stages K[1..12] (K[12] is
-    f(ynew)), ynew, and the error norm of scipy's DOP853 (its 5th- and 3rd-order estimates
-    combined) against ``tol`` in the log variables."""
+    f(ynew)), ynew; returns the error norm of scipy's DOP853 (its 5th- and 3rd-order
+    estimates combined) against ``tol`` in the log variables, and the stiff rate at ynew
+    (:func:`_rates_and_stiffness`)."""
     for s in range(1, N_STAGES):
         _stage(p, y, K, h, s)
     b0 = 0.0
@@ -202,7 +205,7 @@ def _step(p, y, h, tol, K, ynew, tmp):
         b0 += _B[j] * K[j, 0]
         b1 += _B[j] * K[j, 1]
     ynew[0], ynew[1] = y[0] + h * b0, y[1] + h * b1
-    K[N_STAGES, 0], K[N_STAGES, 1] = _rates(p, ynew[0], ynew[1])
+    K[N_STAGES, 0], K[N_STAGES, 1], fast = _rates_and_stiffness(p, ynew[0], ynew[1])
     e5 = 0.0
     e3 = 0.0
     for i in range(2):
@@ -215,8 +218,8 @@ def _step(p, y, h, tol, K, ynew, tmp):
         e5 += (a5 / sc) ** 2
         e3 += (a3 / sc) ** 2
     if e5 == 0.0 and e3 == 0.0:
-        return 0.0
-    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * 2.0)
+        return 0.0, fast
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * 2.0), fast
 
 
 @njit(cache=True, error_model="numpy")
@@ -522,7 +525,7 @@ def _solve_point(row, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: 
     t = 0.0
     t_tenth = 0.1 * t_end
     t_mark = math.inf
-    K[0, 0], K[0, 1] = _rates(p, y[0], y[1])
+    K[0, 0], K[0, 1], rate = _rates_and_stiffness(p, y[0], y[1])  # rate: at y, as K[0]
     scale = max(abs(K[0, 0]), abs(K[0, 1]), 1e-300)
     h = min(t_end, 1e-2 * tol ** 0.125 / scale) if t_end > 0 else 0.0
     steps = rejections = marks = 0
@@ -534,7 +537,6 @@ def _solve_point(row, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: 
             break
         steps += 1
         h = min(h, t_end - t)
-        rate = _fast_rate(p, y[0], y[1])
         if h * rate > STABLE_STEP:  # past DOP853's stability interval the step would be rejected
             h = STABLE_STEP / rate
         next_grid = theta[k_out] if k_out < theta.size else math.inf
@@ -543,7 +545,7 @@ def _solve_point(row, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: 
         if t_land < t + h and h * rate > 1.0:
             h_free = max(h_free, h)
             h = t_land - t
-        err = _step(p, y, h, tol, K, ynew, tmp)
+        err, rate_new = _step(p, y, h, tol, K, ynew, tmp)
         if not err <= 1.0:  # too large, or not finite
             h *= max(0.2, 0.9 * err ** -0.125) if math.isfinite(err) else 0.2
             h_free = 0.0
@@ -570,6 +572,7 @@ def _solve_point(row, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: 
                                      log_c0, log_c1, terminal, tmp, work)
         y[0], y[1] = ynew[0], ynew[1]
         K[0, 0], K[0, 1] = K[N_STAGES, 0], K[N_STAGES, 1]
+        rate = rate_new
         if stop:
             break
         if t >= t_mark:
