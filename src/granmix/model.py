@@ -141,6 +141,10 @@ class MixingModel:
     aggregation: bool = True
     breakage: bool = True
     _kernel: FragmentationKernel = field(init=False, repr=False, compare=False)
+    #: the :meth:`rates` record and the kernel moments :meth:`g`, built once per model: the
+    #: model is frozen, so they cannot go stale (a changed model is a new model)
+    _rates: object = field(init=False, repr=False, compare=False, default=None)
+    _g_cache: dict = field(init=False, repr=False, compare=False, default_factory=dict)
 
     def __post_init__(self):
         setf = object.__setattr__
@@ -212,14 +216,28 @@ class MixingModel:
         return self.c10 / self.c00
 
     def rates(self):
-        """The numba-ready record of the four processes' rates (:mod:`granmix.rates`)."""
-        from .rates import rates_of
+        """The numba-ready record of the four processes' rates (:mod:`granmix.rates`).
 
-        return rates_of(self)
+        Built on the first call and kept: every solver's right side may call this on each
+        evaluation at no cost.
+        """
+        if self._rates is None:
+            from .rates import rates_of
+
+            object.__setattr__(self, "_rates", rates_of(self))
+        return self._rates
 
     def g(self, n):
-        """Kernel moment :math:`g(n)` with :math:`\\int x^n\\Omega\\,dx = g(n) x'^n` (Eq. 12)."""
-        return self._kernel.g(n)
+        """Kernel moment :math:`g(n)` with :math:`\\int x^n\\Omega\\,dx = g(n) x'^n` (Eq. 12).
+
+        A scalar n's value is kept (the moment ODEs ask for the same few on every call).
+        """
+        if not isinstance(n, (int, float)):  # arrays, and numpy scalars: not kept
+            return self._kernel.g(n)
+        key = float(n)
+        if key not in self._g_cache:
+            self._g_cache[key] = self._kernel.g(n)
+        return self._g_cache[key]
 
     def is_integer_case(self) -> bool:
         """True when ν and λ are both 0 or 1, the cases where Eqs. 23-27 close."""
@@ -232,7 +250,8 @@ class MixingModel:
     def to_dict(self) -> dict:
         """Plain parameters, for JSON and reports."""
         d = asdict(self)
-        d.pop("_kernel", None)
+        for private in ("_kernel", "_rates", "_g_cache"):
+            d.pop(private, None)
         return d
 
     def describe(self) -> str:

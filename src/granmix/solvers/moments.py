@@ -56,44 +56,17 @@ from ..result import DISPERSED, SUCCESS, MixingResult
 from .base import Option, Solver, truncate_overflow
 
 
-class _FixedModel:
-    """``model`` as the log-moment helpers read it on every right-side call, with its
-    :meth:`~granmix.model.MixingModel.rates` record and kernel moments built once.
-
-    A :class:`~granmix.model.MixingModel` is frozen, so what is built here cannot go stale;
-    a changed model is another model, and gets its own :class:`MomentSystem`.
-    """
-
-    def __init__(self, model: MixingModel):
-        self._model = model
-        self._rates = model.rates()
-        self._g: dict = {}
-
-    def rates(self):
-        return self._rates
-
-    def g(self, n):
-        if n not in self._g:
-            self._g[n] = self._model.g(n)
-        return self._g[n]
-
-    def __getattr__(self, name):
-        return getattr(self._model, name)
-
-
 class MomentSystem:
     """The transformed moment ODEs of one model: state layout, right side and events."""
 
     def __init__(self, model: MixingModel):
         self.model = model
-        #: the model the right side reads: its rates built once, not on every call
-        self.fixed = _FixedModel(model)
-        self.rates = self.fixed.rates()
+        self.rates = model.rates()  # built once by the model, kept there
         #: (N-1)β and α of Eq. 23 (0 for a process switched off)
         self.gain = breakage_cluster_gain(self.rates)
         self.alpha = self.rates.alpha
         self.has_c2 = model.nu == 0
-        self.i_disp = dispersal_integral(self.fixed) if model.lam == 0 else None
+        self.i_disp = dispersal_integral(self.model) if model.lam == 0 else None
 
     def initial_state(self) -> np.ndarray:
         m = self.model
@@ -105,7 +78,7 @@ class MomentSystem:
 
     def log_moments(self, state: np.ndarray):
         """(ln C0, ln C1, ln C2 or None) of states, shape (n_state,) or (n_state, n_points)."""
-        log_c1 = (log_mass_from_integral(self.fixed, state[1]) if self.model.lam == 0
+        log_c1 = (log_mass_from_integral(self.model, state[1]) if self.model.lam == 0
                   else state[1])
         return state[0], log_c1, (state[2] if self.has_c2 else None)
 
@@ -129,7 +102,7 @@ class MomentSystem:
             d1 = attachment_rate(r, 1.0, m.c10 - C1) - detachment_rate(r, 1.0)
         out = [dy, d1]
         if self.has_c2:
-            out.append(float(second_moment_log_rate(self.fixed, log_c0, log_c1, log_c2)))
+            out.append(float(second_moment_log_rate(self.model, log_c0, log_c1, log_c2)))
         return out
 
     def overflow_event(self):
