@@ -93,10 +93,9 @@ MAX_MARKS = 8
 #: The longest step against the stiff mode of Eq. 23, h |J| with J = ∂(d ln C0/dθ)/∂ ln C0
 #: (:func:`_rates_and_stiffness`). DOP853's stability function stays below 1 on the real
 #: axis down to -6.39 (computed from the table); |J| is a little above the stiff eigenvalue
-#: of the pair,
-#: and a step near the edge is rejected by the error estimate. Measured on 10^4 random
-#: ν = 1 points at rtol 1e-6: no cap 167 steps per point (16 rejected), 6.0: 160 (0),
-#: 6.5: 153 (0.3), 7.0: 155 (2.8); the capped runs' C1 is also more accurate.
+#: of the pair, and a step near the edge is rejected by the error estimate. Measured on
+#: 10^4 random ν = 1 points at rtol 1e-6: no cap 167 steps per point (16 rejected), 6.0:
+#: 160 (0), 6.5: 153 (0.3), 7.0: 155 (2.8); the capped runs' C1 is also more accurate.
 STABLE_STEP = 6.5
 #: Status codes: covered the grid, dispersed, overflowed (C0 > 1e300), step budget spent.
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
@@ -251,12 +250,20 @@ def _dense(y, F, x, out):
         out[i] = y[i] + acc
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _crossing_values(p, y0, y1):
+    """The event values of the horizon and the mixing time at the state (y0, y1) (kinds 0
+    and 1 of :func:`_event_value`)."""
+    log_c1 = log_mass_of_state(p, y1)
+    return log_c1 - y0, log_c1 - p[P_LTARGET]
+
+
 @njit(cache=True, error_model="numpy")
 def _event_value(kind, p, state, work):
     if kind == 0:  # horizon: ln C1 - ln C0
-        return log_mass_of_state(p, state[1]) - state[0]
+        return _crossing_values(p, state[0], state[1])[0]
     if kind == 1:  # mixing: ln C1 - ln(C1_0 - S_target)
-        return log_mass_of_state(p, state[1]) - p[P_LTARGET]
+        return _crossing_values(p, state[0], state[1])[1]
     if kind == 2:  # maximum of C0: d ln C0/dθ
         _rhs(p, state[0], state[1], work)
         return work[0]
@@ -323,14 +330,6 @@ def _terminal_possible(p, y1, ynew0, ynew1):
     or an overflow."""
     disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and p[P_ID] - y1 > 0.0 >= p[P_ID] - ynew1
     return disp or ynew0 >= LOG_OVERFLOW
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _crossing_values(p, y0, y1):
-    """The event values of the horizon and the mixing time at the state (y0, y1) (kinds 0
-    and 1 of :func:`_event_value`)."""
-    log_c1 = log_mass_of_state(p, y1)
-    return log_c1 - y0, log_c1 - p[P_LTARGET]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
