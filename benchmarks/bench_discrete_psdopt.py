@@ -131,8 +131,33 @@ def commit() -> str:
     return path.read_text().strip() if path.exists() else "unknown"
 
 
-#: granmix's accuracy settings tried (3e-3 and looser: the coarse path).
-ACCURACIES = (3e-2, 1e-2, 5e-3, 3e-3, 1e-3)
+#: granmix's accuracy settings tried (3e-3 and looser: the coarse path, whose moments are
+#: extrapolated from the last two section densities and whose estimate is their whole
+#: difference, so that a loose setting is often much closer than its estimate).
+ACCURACIES = (8e-2, 5e-2, 3e-2, 1e-2, 5e-3, 3e-3, 1e-3)
+
+
+def _first_call_cpu(call) -> float:
+    """CPU seconds of one call with the solver's grid and pair caches emptied (as for the
+    first solve at a new initial size in a process)."""
+    import time
+
+    from granmix.solvers.discrete.grid import make_grid
+    from granmix.solvers.discrete.system import _cached_pairs
+
+    make_grid.cache_clear()
+    _cached_pairs.cache_clear()
+    c0 = time.process_time()
+    call()
+    return time.process_time() - c0
+
+
+def _timed_row(case, t, acc, call, err_of) -> dict:
+    first = _first_call_cpu(call)
+    tm = median_time(call, 3)
+    r = tm.result
+    return {"case": case, "t": t, "accuracy": acc, "s": tm.wall, "cpu": tm.cpu,
+            "first": first, "err": float(err_of(r)), "est": r.counters["error_estimate"]}
 
 
 def granmix_rows() -> list:
@@ -142,12 +167,11 @@ def granmix_rows() -> list:
     rows = []
     for t in TIMES:
         for acc in ACCURACIES:
-            tm = median_time(lambda t=t, acc=acc: granmix.solve(
-                m, [0.0, t], method="discrete", accuracy=acc), 3)
-            r = tm.result
-            err = max(abs(r.C0[-1] * (1 + 0.5 * t) - 1), abs(r.C2[-1] / (4 + 4 * t) - 1))
-            rows.append({"case": "a", "t": t, "accuracy": acc, "s": tm.wall, "cpu": tm.cpu,
-                         "err": float(err), "est": r.counters["error_estimate"]})
+            rows.append(_timed_row(
+                "a", t, acc, lambda t=t, acc=acc: granmix.solve(
+                    m, [0.0, t], method="discrete", accuracy=acc),
+                lambda r, t=t: max(abs(r.C0[-1] * (1 + 0.5 * t) - 1),
+                                   abs(r.C2[-1] / (4 + 4 * t) - 1))))
     return rows
 
 
@@ -159,15 +183,9 @@ def case_b_rows() -> list:
     theta = [0.0, T_B]
     m0, m2 = exact_b(T_B)
     granmix.solve(m, theta, method="discrete", accuracy=1e-2)  # this model's first solve
-    rows = []
-    for acc in ACCURACIES:
-        tm = median_time(lambda acc=acc: granmix.solve(m, theta, method="discrete",
-                                                       accuracy=acc), 3)
-        r = tm.result
-        err = max(abs(r.C0[-1] / m0 - 1), abs(r.C2[-1] / (m2 * n0 * n0) - 1))
-        rows.append({"case": "b", "t": T_B, "accuracy": acc, "s": tm.wall, "cpu": tm.cpu,
-                     "err": float(err), "est": r.counters["error_estimate"]})
-    return rows
+    return [_timed_row("b", T_B, acc, lambda acc=acc: granmix.solve(
+        m, theta, method="discrete", accuracy=acc), lambda r: max(
+        abs(r.C0[-1] / m0 - 1), abs(r.C2[-1] / (m2 * n0 * n0) - 1))) for acc in ACCURACIES]
 
 
 def fastest(rows, t, level, case="a"):
@@ -213,8 +231,9 @@ def main() -> str:
         f"({r['s']:.4f} wall), error {r['err']:.1e}, M1/M1_0 {r['m1']:.6f}" for r in theirs)
         + ".", "Every granmix setting: " + "; ".join(
         f"({r['case']}) t={r['t']:g} accuracy={r['accuracy']:g}: {r['cpu']:.4f} s CPU "
-        f"({r['s']:.4f} wall), error {r['err']:.1e} (estimate {r['est']:.1e})" for r in ours)
-        + "."]
+        f"({r['s']:.4f} wall; first call {r['first']:.4f} CPU), error {r['err']:.1e} "
+        f"(estimate {r['est']:.1e}{'' if r['err'] <= r['est'] else ', NOT covered'})"
+        for r in ours) + "."]
     return "\n".join(lines) + "\n"
 
 

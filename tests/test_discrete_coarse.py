@@ -144,6 +144,57 @@ def test_aggregation_with_breakage_against_its_exact_moments():
     assert r.counters["mass_defect"] < 1e-6
 
 
+def _fine_moments(r):
+    """C0, C1, C2 of the finer solve (the distribution, which is not extrapolated)."""
+    d = r.distribution
+    x = d["size"].values.astype(float)
+    return d.values.sum(axis=1), d.values @ x, d.values @ (x * x)
+
+
+def test_coarse_path_extrapolates_and_both_values_are_within_the_estimate():
+    """Scott's case on the coarse path (scipy's BDF here: no compilation). The fixed-pivot
+    error of C2 falls as density^-2, so Richardson's extrapolation from 2 and 4 sections per
+    doubling is several times closer to the exact C2 than the 4-section solve; the estimate
+    covers both the printed (extrapolated) moments and the distribution's."""
+    theta = np.array([0.0, 1.0, 10.0, 100.0])
+    r = solve(scott(), theta, method="discrete", accuracy=5e-2, integrator="BDF")
+    assert r.success and r.settings["path"] == "coarse" and r.settings["extrapolated"]
+    assert r.settings["sections_per_doubling"] == 4 and "extrapolated from 2 and 4" in r.message
+    exact = (1.0 / (1.0 + 0.5 * theta), np.full(theta.size, 2.0), 4.0 + 4.0 * theta)
+    fine = _fine_moments(r)
+    for name, ref, f in zip(("C0", "C1", "C2"), exact, fine, strict=True):
+        got = getattr(r, name)
+        assert np.all(np.abs(got - ref) <= r.extra[f"{name}_err"] + 1e-12 * ref)
+        assert np.all(np.abs(f - ref) <= r.extra[f"{name}_err"] + 1e-12 * ref)
+    err_r = np.max(np.abs(r.C2 / exact[2] - 1))
+    err_f = np.max(np.abs(fine[2] / exact[2] - 1))
+    assert err_r < 0.2 * err_f and err_f > 5e-3
+    assert r.counters["mass_defect"] < 1e-9
+    # the accurate path is not extrapolated
+    assert not solve(scott(), [0.0, 1.0], method="discrete",
+                     sections_per_doubling=4).settings["extrapolated"]
+
+
+@pytest.mark.system
+def test_coarse_estimate_covers_a_case_converging_below_second_order():
+    """ν = λ = 1 at 100 particles: the drift's error falls with an order of about 1.5, so
+    half the difference from half the density (the accurate path's estimate) did not cover
+    the finer solve at accuracy 3e-2 (1.75e-2 against 1.70e-2); the whole difference does,
+    for the extrapolated moments and the distribution. Reference: 64 sections per doubling
+    at rtol 1e-9 (its own estimate about 2e-4)."""
+    m = MixingModel(nu=1.0, lam=1.0, c00=0.01)
+    theta = np.concatenate([[0.0], np.geomspace(0.1, 1000.0, 7)])
+    ref = solve(m, theta, method="discrete", sections_per_doubling=64, rtol=1e-9, atol=1e-13)
+    r = solve(m, theta, method="discrete", accuracy=3e-2)
+    assert r.success and r.settings["extrapolated"] and ref.theta.size == theta.size
+    margin = ref.counters["error_estimate"]
+    est = r.counters["error_estimate"]
+    for name, f in zip(("C0", "C1", "C2"), _fine_moments(r), strict=True):
+        want = getattr(ref, name)
+        assert np.max(np.abs(getattr(r, name) / want - 1)) <= est + margin
+        assert np.max(np.abs(f / want - 1)) <= est + margin
+
+
 def test_no_eigenmode_looks_when_nothing_disperses():
     """Pure aggregation has no linear late decay: the driver does not look for one."""
     r = solve(scott(), [0.0, 10.0], method="discrete", sections_per_doubling=2)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -120,10 +121,12 @@ def auto_top(initial_size: int, at_least: int, *, mode: str = "sectional",
     return int(anchor * 2 ** j)
 
 
+@functools.lru_cache(maxsize=128)
 def make_grid(initial_size: int, *, mode: str = "sectional", exact_max: int = DEFAULT_EXACT_MAX,
               sections_per_doubling: int = DEFAULT_SECTIONS_PER_DOUBLING,
               max_size: int | None = None) -> SizeGrid:
-    """The pivot grid of the discrete solver.
+    """The pivot grid of the discrete solver (kept for the same arguments: its pivots are
+    read-only).
 
     Parameters
     ----------
@@ -149,6 +152,7 @@ def make_grid(initial_size: int, *, mode: str = "sectional", exact_max: int = DE
         raise ParameterError(f"max_size ({top}) must be >= the initial cluster size ({n0})")
     if mode == "full":
         pivots = np.arange(2, top + 1, dtype=np.int64)
+        pivots.flags.writeable = False
         return SizeGrid(pivots, pivots.size)
     m = check_int("exact_max", exact_max, minimum=2)
     s = check_int("sections_per_doubling", sections_per_doubling, minimum=1)
@@ -160,4 +164,5 @@ def make_grid(initial_size: int, *, mode: str = "sectional", exact_max: int = DE
     pivots = np.unique(np.concatenate(parts))
     n_exact = int(np.argmax(np.diff(pivots) > 1)) + 1 if np.any(np.diff(pivots) > 1) \
         else pivots.size
+    pivots.flags.writeable = False
     return SizeGrid(pivots, n_exact)

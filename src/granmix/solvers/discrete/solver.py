@@ -94,6 +94,8 @@ class Path:
     always). ``rtol_share``: the default rtol times the accuracy, at most ``rtol_max``.
     ``richardson``: the estimate's share of the difference from half the density.
     ``floor``: the time integration's share of the estimate, times rtol.
+    ``extrapolate``: return Richardson's extrapolation of the moments from the last two
+    densities of the ladder (:func:`_extrapolated`) instead of the finer solve's.
     """
 
     name: str
@@ -106,6 +108,7 @@ class Path:
     ladder: tuple
     richardson: float
     floor: float
+    extrapolate: bool = False
 
 
 #: The accurate path (accuracy below 3e-3): scipy's BDF, the fixed-pivot rule, 32 exact
@@ -116,15 +119,24 @@ class Path:
 ACCURATE = Path("accurate", "BDF", "pivot", DEFAULT_EXACT_MAX, 1e-10, 1e-3, 1e-6,
                 (8, 16, 32, 64, 128), 0.5, 100.0)
 #: The coarse path (accuracy 3e-3 or looser): the compiled Rosenbrock-W stepper
-#: (:mod:`.rosenbrock`), the fixed-pivot rule, 8 exact classes, from 2 sections per doubling,
-#: the estimate as on the accurate path. Its rtol (accuracy/30): the global error of C0, C1,
-#: C2 is 0.3-1 rtol on Scott's case (rtol 1e-4 to 5e-3, depending on where the output rows
-#: stop the steps). The cell-average rule is 3-10 x more accurate at the same density, but
-#: its error falls irregularly with the density (on Scott's case it changes sign, and 4
-#: sections per doubling can be further off than 2), so half the density does not bound it:
-#: it is an option (``placement``), without a validated estimate.
+#: (:mod:`.rosenbrock`), the fixed-pivot rule, 8 exact classes, from 2 sections per doubling.
+#: Its moments are Richardson's extrapolation from the last two densities
+#: (:func:`_extrapolated`), and its estimate is the whole difference from half the density
+#: (plus 2 rtol): the error of the finer solve is at most that for any order of convergence
+#: of 1 or more, and the extrapolated value was closer to the truth than the finer solve in
+#: every case checked. Shown on Scott's case (t = 10 to 1000), aggregation with breakage, and
+#: the four integer (ν, λ) cases at 100 to 10^4 particles (BENCHMARKS.md, issue 17, sixth
+#: round): the extrapolated error is at most 0.3 of the estimate, the finer solve's (the
+#: distribution) 0.6. (Half the difference, as on the accurate path, did not cover the finer
+#: solve for ν = λ = 1 at 100 particles and accuracy 3e-2: 1.75e-2 against 1.70e-2; there
+#: the order is about 1.5.) Its rtol (accuracy/30): the global error of C0, C1, C2 is 0.3-1
+#: rtol on Scott's case (rtol 1e-4 to 5e-3, depending on where the output rows stop the
+#: steps). The cell-average rule is 3-10 x more accurate at the same density, but its error
+#: falls irregularly with the density (on Scott's case it changes sign, and 4 sections per
+#: doubling can be further off than 2), so half the density does not bound it: it is an
+#: option (``placement``), without a validated estimate, and it is not extrapolated.
 COARSE = Path("coarse", "Rosenbrock", "pivot", 8, 1e-8, 1.0 / 30.0, 2e-3,
-              (2, 4, 8, 16, 32, 64, 128), 0.5, 2.0)
+              (2, 4, 8, 16, 32, 64, 128), 1.0, 2.0, extrapolate=True)
 #: The eigenmode switch's tolerance, times the accuracy.
 EIGEN_SHARE = 1e-2
 #: Default relative accuracy of the moments.
@@ -636,10 +648,15 @@ class DiscreteSolver(Solver):
         x = grid.pivots.astype(float)
         C0, C1, C2 = fine.moments
         n = fine.theta.size
+        extrapolated = bool(path.extrapolate and coarse is not None and density
+                            and density % 2 == 0 and not common["cell_average"])
+        if extrapolated:
+            C0, C1, C2 = _extrapolated(fine, coarse)
         top = int(grid.pivots[-1])
         tail_rows = (fine.C[:, x > x[-1] / 2.0] @ x[x > x[-1] / 2.0]) / model.c10
         tail = float(np.max(tail_rows)) if n else 0.0
-        defect = float(np.max(np.abs(fine.S + C1 - model.c10))) / model.c10 if n else 0.0
+        defect = float(np.max(np.abs(fine.S + fine.moments[1] - model.c10))) / model.c10 \
+            if n else 0.0
         warnings = []
         status, stopped_at = fine.status, fine.stopped_at
         if tail > TAIL_WARNING and status == SUCCESS and _upwards(model):
@@ -652,7 +669,7 @@ class DiscreteSolver(Solver):
         extra = {"S_free": fine.S}
         est = None
         if coarse is not None:
-            errs, est = _estimate(fine, coarse, common["rtol"], path)
+            errs, est = _estimate(fine, coarse, common["rtol"], path, (C0, C1, C2))
             extra.update(errs)
             if est > accuracy:
                 warnings.append(f"the error estimate {est:.2g} (from half the section "
@@ -666,7 +683,8 @@ class DiscreteSolver(Solver):
             warnings.append(f"integration stopped at theta = {stopped_at:.6g}: {fine.reason};"
                             " later rows are omitted")
         settings = {"mode": mode, "accuracy": accuracy, "path": path.name, "exact_max": exact_max,
-                    "sections_per_doubling": density, "max_size": top, **common}
+                    "sections_per_doubling": density, "max_size": top,
+                    "extrapolated": extrapolated, **common}
         settings.pop("compiled")
         settings["placement"] = "cell-average" if settings.pop("cell_average") else "pivot"
         settings["eigenmode"] = settings.pop("eigen_tol") > 0.0
@@ -680,6 +698,8 @@ class DiscreteSolver(Solver):
                    + f"; {common['integrator']} rtol={common['rtol']:g}")
         if fine.extensions:
             message += f" (top raised {fine.extensions} time(s) during the integration)"
+        if extrapolated:
+            message += f"; moments extrapolated from {density // 2} and {density}"
         if est is not None:
             message += f"; error estimate {est:.2g}"
         if warnings:
@@ -692,8 +712,9 @@ class DiscreteSolver(Solver):
             extra={k: v[:n] for k, v in extra.items()})
 
 
-def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None):
-    """Error columns of C0, C1, C2 and their common relative size.
+def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None, values=None):
+    """Error columns of C0, C1, C2 (relative to ``values``, default the fine solve's
+    moments) and their common relative size.
 
     Every row gets the same relative bound, the path's share (``richardson``) of the largest
     relative difference of the moments from half the section density over the run, plus
@@ -709,9 +730,37 @@ def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None):
         if np.any(ok):
             worst = max(worst, float(np.max(np.abs(f[ok] - c[ok]) / f[ok])))
     rel = path.richardson * worst + path.floor * rtol
+    values = fine.moments if values is None else values
     cols = {f"{name}_err": rel * np.abs(f[:n])
-            for name, f in zip(("C0", "C1", "C2"), fine.moments, strict=True)}
+            for name, f in zip(("C0", "C1", "C2"), values, strict=True)}
     return cols, rel
+
+
+#: Observed order of the fixed-pivot rule's error in 1/(sections per doubling): 1.98-2.19
+#: for C2 of Scott's constant-kernel case (t = 10 to 1000, 1 to 32 sections per doubling).
+ORDER = 2.0
+
+
+def _extrapolated(fine: Run, coarse: Run):
+    r"""Richardson's extrapolation of C0, C1, C2 from the fine solve and the one at half its
+    density, for an error falling as density^-ORDER: :math:`R = f\,(f/c)^{1/(2^p - 1)}`.
+
+    The geometric form equals the usual :math:`f + (f - c)/(2^p - 1)` to first order in the
+    relative difference, stays positive, and also removes the leading error of a late
+    exponential decay whose rate depends on the density. Rows where either solve is not
+    positive keep the fine value. The distribution stays the fine solve's: its error, like
+    that of R, is within the estimate of :func:`_estimate` (shown on the coarse path's set of
+    cases, see BENCHMARKS.md).
+    """
+    power = 1.0 / (2.0 ** ORDER - 1.0)
+    n = fine.theta.size
+    out = []
+    for f, c in zip(fine.moments, coarse.moments, strict=True):
+        f, c = f[:n], c[:n]
+        ok = (f > 0) & (c > 0)
+        ratio = np.where(ok, f / np.where(ok, c, 1.0), 1.0)
+        out.append(f * ratio ** power)
+    return out
 
 
 def classes_at_most(n0: int, top: int, *, mode: str, exact_max: int,

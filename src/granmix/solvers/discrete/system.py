@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ... import rates
@@ -9,6 +11,49 @@ from ...model import MixingModel
 from ...numerics.fixed_pivot import fixed_pivot_split
 from .fragments import fragment_operator
 from .grid import SizeGrid
+
+#: Grids of at most this many classes keep their aggregation pairs (:func:`pair_structure`)
+#: for later systems on the same grid: building them is a tenth to a fifth of a coarse
+#: solve on a small grid, and their memory (about 70 bytes a pair) stays below 1 MB each.
+PAIRS_CACHED_UP_TO = 160
+
+
+def pair_structure(pivots: np.ndarray) -> tuple:
+    """The aggregation pairs of a grid, which depend on its pivots alone.
+
+    Returns ``(k, l, t, t1, w, v, cell, self_pair, row_start, n_allowed)``: the pairs of
+    pivots k <= l whose aggregate v = x_k + x_l fits below the top (row by row in k), the
+    fixed-pivot split of v over pivots t, t1 = t + 1 with weight w to t, the cell of v (cells
+    end half-way between pivots; the cell-average rule), whether k = l, where each row k
+    starts, and for each pivot the number of partners whose aggregate fits. Small grids'
+    are kept (:data:`PAIRS_CACHED_UP_TO`), read-only.
+    """
+    if pivots.size <= PAIRS_CACHED_UP_TO:
+        return _cached_pairs(np.ascontiguousarray(pivots, dtype=np.int64).tobytes())
+    return _pairs(pivots.astype(float))
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_pairs(pivot_bytes: bytes) -> tuple:
+    out = _pairs(np.frombuffer(pivot_bytes, dtype=np.int64).astype(float))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+def _pairs(x: np.ndarray) -> tuple:
+    K = x.size
+    kk, ll = np.triu_indices(K)
+    v = x[kk] + x[ll]
+    ok = v <= x[-1]
+    kk, ll, v = kk[ok], ll[ok], v[ok]
+    t, t1, w = fixed_pivot_split(x, v)
+    row_start = np.searchsorted(kk, np.arange(K + 1)).astype(np.int64)
+    cell = np.searchsorted((x[:-1] + x[1:]) / 2.0, v, side="right").astype(np.int64)
+    # pairs whose product would pass the top pivot are not formed (reported): the partners
+    # of pivot k whose aggregate fits are the first n_k pivots
+    n_allowed = np.searchsorted(x, x[-1] - x, side="right")
+    return kk, ll, t, t1, w, v, cell, kk == ll, row_start, n_allowed
 
 
 class DiscreteSystem:
@@ -214,26 +259,11 @@ class DiscreteSystem:
 
     # --- aggregation ------------------------------------------------------------------------
     def _build_pairs(self):
-        x = self.x
-        K = self.K
-        kk, ll = np.triu_indices(K)
-        v = x[kk] + x[ll]
-        ok = v <= x[-1]
-        kk, ll, v = kk[ok], ll[ok], v[ok]
-        t, t1, w = fixed_pivot_split(x, v)
-        coef = np.where(kk == ll, self.alpha, 2.0 * self.alpha)
-        self.pk, self.pl, self.pt, self.pt1 = kk, ll, t, t1
-        self.pw, self.pcoef = w, coef
-        self.row_start = np.searchsorted(kk, np.arange(K + 1)).astype(np.int64)
+        p = pair_structure(self.grid.pivots)
+        self.pk, self.pl, self.pt, self.pt1, self.pw, self.pv, self.pc, self.pself, \
+            self.row_start, self._n_allowed = p
+        self.pcoef = np.where(self.pself, self.alpha, 2.0 * self.alpha)
         self._gains = None
-        # the cell of each aggregate (cells end half-way between pivots), for the cell-average
-        # rule
-        self.pv = v
-        self.pc = np.searchsorted((x[:-1] + x[1:]) / 2.0, v, side="right").astype(np.int64)
-        self.pself = kk == ll
-        # pairs whose product would pass the top pivot are not formed (reported): the
-        # partners of pivot k whose aggregate fits are the first n_k pivots
-        self._n_allowed = np.searchsorted(x, x[-1] - x, side="right")
 
     @property
     def _gain_matrix(self):
