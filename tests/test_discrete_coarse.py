@@ -179,20 +179,25 @@ def test_coarse_path_extrapolates_and_both_values_are_within_the_estimate():
 def test_coarse_estimate_covers_a_case_converging_below_second_order():
     """ν = λ = 1 at 100 particles: the drift's error falls with an order of about 1.5, so
     half the difference from half the density (the accurate path's estimate) did not cover
-    the finer solve at accuracy 3e-2 (1.75e-2 against 1.70e-2); the whole difference does,
-    for the extrapolated moments and the distribution. Reference: 64 sections per doubling
-    at rtol 1e-9 (its own estimate about 2e-4)."""
+    the finer solve at accuracy 3e-2 (1.75e-2 against 1.70e-2), and the time integration's
+    global error is 14-19 rtol (at rtol accuracy/30 it did not fit in 2 rtol at accuracy
+    3e-3). The whole difference plus 20 rtol, at rtol accuracy/100, covers the extrapolated
+    moments and the distribution at both accuracies. Reference: 64 sections per doubling at
+    rtol 1e-9 (its own estimate about 2e-4)."""
     m = MixingModel(nu=1.0, lam=1.0, c00=0.01)
     theta = np.concatenate([[0.0], np.geomspace(0.1, 1000.0, 7)])
     ref = solve(m, theta, method="discrete", sections_per_doubling=64, rtol=1e-9, atol=1e-13)
-    r = solve(m, theta, method="discrete", accuracy=3e-2)
-    assert r.success and r.settings["extrapolated"] and ref.theta.size == theta.size
+    assert ref.theta.size == theta.size
     margin = ref.counters["error_estimate"]
-    est = r.counters["error_estimate"]
-    for name, f in zip(("C0", "C1", "C2"), _fine_moments(r), strict=True):
-        want = getattr(ref, name)
-        assert np.max(np.abs(getattr(r, name) / want - 1)) <= est + margin
-        assert np.max(np.abs(f / want - 1)) <= est + margin
+    for accuracy in (3e-2, 3e-3):
+        r = solve(m, theta, method="discrete", accuracy=accuracy)
+        assert r.success and r.settings["extrapolated"]
+        assert r.settings["rtol"] == pytest.approx(accuracy / 100)
+        est = r.counters["error_estimate"]
+        for name, f in zip(("C0", "C1", "C2"), _fine_moments(r), strict=True):
+            want = getattr(ref, name)
+            assert np.max(np.abs(getattr(r, name) / want - 1)) <= est + margin
+            assert np.max(np.abs(f / want - 1)) <= est + margin
 
 
 def test_no_eigenmode_looks_when_nothing_disperses():

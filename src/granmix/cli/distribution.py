@@ -41,7 +41,9 @@ def add_parser(sub):
                         "sections above; full: one class per integer size (the reference)")
     g.add_argument("--accuracy", type=float, default=None,
                    help="relative accuracy of C0, C1, C2 (default 1e-3): the section density "
-                        "is doubled until the difference from half of it meets it")
+                        "is doubled until the difference from half of it meets it; at 3e-3 "
+                        "or looser the moments are extrapolated from the last two densities "
+                        "and the distribution is the finer one's (both within the estimate)")
     g.add_argument("--exact-max", type=bounded_int(5000), default=None,
                    help="largest cluster size resolved exactly (sectional mode; default 32)")
     g.add_argument("--sections-per-doubling", type=int, default=None,

@@ -23,17 +23,21 @@ relative bound for the whole run, half the largest relative difference from a so
 half the section density (measured against the full mode: the true error is at most 0.38 of
 that difference), plus 100 rtol for the time integration. The section density is raised
 (doubled) until the estimate meets ``accuracy``, unless ``sections_per_doubling`` is given.
+On the coarse path (:data:`COARSE`) the moments are Richardson's extrapolation from the last
+two densities and the estimate is the whole difference, plus 2 rtol.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ... import rates
 from ...errors import GranmixError, ParameterError
 from ...model import MixingModel
 from ...result import SUCCESS, MixingResult
@@ -122,21 +126,28 @@ ACCURATE = Path("accurate", "BDF", "pivot", DEFAULT_EXACT_MAX, 1e-10, 1e-3, 1e-6
 #: (:mod:`.rosenbrock`), the fixed-pivot rule, 8 exact classes, from 2 sections per doubling.
 #: Its moments are Richardson's extrapolation from the last two densities
 #: (:func:`_extrapolated`), and its estimate is the whole difference from half the density
-#: (plus 2 rtol): the error of the finer solve is at most that for any order of convergence
-#: of 1 or more, and the extrapolated value was closer to the truth than the finer solve in
-#: every case checked. Shown on Scott's case (t = 10 to 1000), aggregation with breakage, and
-#: the four integer (ν, λ) cases at 100 to 10^4 particles (BENCHMARKS.md, issue 17, sixth
-#: round): the extrapolated error is at most 0.3 of the estimate, the finer solve's (the
-#: distribution) 0.6. (Half the difference, as on the accurate path, did not cover the finer
-#: solve for ν = λ = 1 at 100 particles and accuracy 3e-2: 1.75e-2 against 1.70e-2; there
-#: the order is about 1.5.) Its rtol (accuracy/30): the global error of C0, C1, C2 is 0.3-1
-#: rtol on Scott's case (rtol 1e-4 to 5e-3, depending on where the output rows stop the
-#: steps). The cell-average rule is 3-10 x more accurate at the same density, but its error
-#: falls irregularly with the density (on Scott's case it changes sign, and 4 sections per
-#: doubling can be further off than 2), so half the density does not bound it: it is an
-#: option (``placement``), without a validated estimate, and it is not extrapolated.
+#: (plus 2 rtol): for any order of convergence of 1 or more that bounds the error of the
+#: finer solve (the distribution). Checked on Scott's case (t = 10 to 1000), aggregation with
+#: breakage, and the four integer (ν, λ) cases at 100 to 10^4 particles (BENCHMARKS.md,
+#: issue 17, sixth round): the extrapolated moments' error was at most 0.46 of the
+#: estimate, the finer solve's at most 0.44, though the extrapolation does not always beat
+#: the finer solve (where the drift's order is about 1.5 and the time integration's error
+#: is not small). Half the difference, as on the accurate path, did not cover the finer
+#: solve for ν = λ = 1 at 100 particles and accuracy 3e-2 (1.75e-2 against 1.70e-2). Its
+#: rtol (accuracy/30): the global error of C0, C1, C2 is 0.3-1 rtol on Scott's case (rtol
+#: 1e-4 to 5e-3, depending on where the output rows stop the steps); where clusters
+#: disperse, :data:`COARSE_DISPERSING`. The cell-average rule is 3-10 x more accurate at
+#: the same density, but its error falls irregularly with the density (on Scott's case it
+#: changes sign, and 4 sections per doubling can be further off than 2), so half the density
+#: does not bound it: it is an option (``placement``), without a validated estimate, and it
+#: is not extrapolated.
 COARSE = Path("coarse", "Rosenbrock", "pivot", 8, 1e-8, 1.0 / 30.0, 2e-3,
               (2, 4, 8, 16, 32, 64, 128), 1.0, 2.0, extrapolate=True)
+#: The coarse path of a dispersing system (detachment or breakage: C0 and C1 fall by many
+#: decades): the time integration's global error there is up to 14-19 rtol (ν = λ = 1 at 100
+#: particles, θ to 1000; 4 rtol for ν = 1, λ = 0), not the 0.3-1 rtol of Scott's case, so its
+#: rtol is accuracy/100 and the estimate adds 20 rtol.
+COARSE_DISPERSING = dataclasses.replace(COARSE, rtol_share=1.0 / 100.0, floor=20.0)
 #: The eigenmode switch's tolerance, times the accuracy.
 EIGEN_SHARE = 1e-2
 #: Default relative accuracy of the moments.
@@ -498,8 +509,10 @@ class DiscreteSolver(Solver):
         ``C2_err``, is below ``accuracy`` times each moment; the result warns when 128 is
         not enough. It also sets the default ``rtol`` (accuracy/1e3, at most 1e-6). At
         3e-3 or looser it chooses the coarse path (:data:`COARSE`; ``settings["path"]``):
-        the ladder from 2, 8 exact classes, rtol accuracy/30 and the compiled Rosenbrock-W
-        stepper (:mod:`.rosenbrock`).
+        the ladder from 2, 8 exact classes, rtol accuracy/30 (accuracy/100 where clusters
+        disperse, :data:`COARSE_DISPERSING`) and the compiled Rosenbrock-W stepper
+        (:mod:`.rosenbrock`); its moments are extrapolated from the last two densities
+        (``settings["extrapolated"]``) and its estimate is their whole difference.
     exact_max : int
         Largest size resolved exactly in sectional mode (default 32; 8 on the coarse path).
     sections_per_doubling : int
@@ -552,7 +565,8 @@ class DiscreteSolver(Solver):
                                              "it; also sets the default rtol; at "
                                              f"{LOOSE_ACCURACY:g} or looser the coarse path "
                                              "(fewer sections, a compiled Rosenbrock-W "
-                                             "stepper)",
+                                             "stepper, the moments extrapolated from the "
+                                             "last two densities)",
                            kind="float", low=0.0, low_open=True, high=0.1),
         "exact_max": Option(None, "largest cluster size resolved exactly in sectional mode "
                                   f"(default {DEFAULT_EXACT_MAX}; {COARSE.exact_max} at an "
@@ -570,7 +584,8 @@ class DiscreteSolver(Solver):
                            kind="int", low=2),
         "rtol": Option(None, "relative tolerance of the stiff integration (default: "
                              "accuracy/1e3, at most 1e-6; accuracy/30, at most 2e-3, at an "
-                             f"accuracy of {LOOSE_ACCURACY:g} or looser)", kind="float", low=0.0,
+                             f"accuracy of {LOOSE_ACCURACY:g} or looser, accuracy/100 there "
+                             "when clusters disperse)", kind="float", low=0.0,
                        low_open=True, high=1e-2),
         "atol": Option(None, "absolute tolerance of C relative to the current cluster number "
                              "(and of S relative to C1_0); default 1e-10 (1e-8 at an accuracy "
@@ -611,7 +626,9 @@ class DiscreteSolver(Solver):
                rtol, atol, integrator, max_steps, time_limit, eigenmode, progress, compiled,
                placement):
         # the options arrive validated against their declarations (solvers/base.py)
-        path = COARSE if accuracy >= LOOSE_ACCURACY and mode == "sectional" else ACCURATE
+        path = ACCURATE
+        if accuracy >= LOOSE_ACCURACY and mode == "sectional":
+            path = COARSE_DISPERSING if _disperses(model) else COARSE
         rtol = min(path.rtol_max, path.rtol_share * accuracy) if rtol is None else rtol
         exact_max = path.exact_max if exact_max is None else exact_max
         placement = path.placement if placement is None else placement
@@ -784,6 +801,13 @@ def _check_classes(n0: int, top: int, spec: dict) -> None:
             + ("lower --max-size or the initial size, or use --mode sectional"
                if spec["mode"] == "full" else
                "lower --exact-max or --sections-per-doubling"))
+
+
+def _disperses(model: MixingModel) -> bool:
+    """Whether clusters break up or shed particles (detachment, breakage), so that C0 and C1
+    can fall by many decades (the discrete system's ``det_on``, ``brk_on``)."""
+    r = rates.rates_of(model)
+    return bool(r.detachment > 0 or r.beta > 0)
 
 
 def _upwards(model: MixingModel) -> bool:
