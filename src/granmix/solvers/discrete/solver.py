@@ -129,8 +129,8 @@ ACCURATE = Path("accurate", "BDF", "pivot", DEFAULT_EXACT_MAX, 1e-10, 1e-3, 1e-6
 #: (plus 2 rtol): for any order of convergence of 1 or more that bounds the error of the
 #: finer solve (the distribution). Checked on Scott's case (t = 10 to 1000), aggregation with
 #: breakage, and the four integer (ν, λ) cases at 100 to 10^4 particles (BENCHMARKS.md,
-#: issue 17, sixth round): the extrapolated moments' error was at most 0.46 of the
-#: estimate, the finer solve's at most 0.44, though the extrapolation does not always beat
+#: issue 17, sixth round): the extrapolated moments' error was at most 0.34 of the
+#: estimate, the finer solve's at most 0.45, though the extrapolation does not always beat
 #: the finer solve (where the drift's order is about 1.5 and the time integration's error
 #: is not small). Half the difference, as on the accurate path, did not cover the finer
 #: solve for ν = λ = 1 at 100 particles and accuracy 3e-2 (1.75e-2 against 1.70e-2). Its
