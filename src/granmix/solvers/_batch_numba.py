@@ -9,12 +9,18 @@ computed only in a step that holds a grid point, an event or a maximum; the high
 takes about a third of the right-hand-side evaluations of a 5(4) pair at the tolerances used
 here (benchmarks/bench_sweep.py).
 
-The right-hand side, the stage, the step and the acceptance of a step are inlined into
-their callers (``inline="always"``, numba's own inlining): called, the right-hand side cost
-more than the stage's arithmetic, and a point took 1.45x the CPU time (BENCHMARKS.md).
+The right-hand side, the stage, the step and the tests an accepted step makes are inlined
+into their callers (``inline="always"``, numba's own inlining): called, the right-hand side
+cost more than the stage's arithmetic, and a point took 1.45x the CPU time (BENCHMARKS.md).
 Inlining every small function gains 1.26x more but takes 6x the compile time (56 s of CPU
 on a cold cache). Inlining changes no rounding
 (no fast-math flags): the results are the same to the last bit as without it.
+
+What runs on every step passes no array to a function, inlined or not: numba counts the
+references of an array argument with atomic operations, which took more than a third of a
+step's time. So the parameters travel as a tuple (:func:`_as_params`), the per-step tests
+take scalars, and only a step that holds a grid point, an event or a maximum calls
+:func:`_accept` with the work arrays.
 
 The error of a step is measured against ``tol`` in absolute terms on the log variables, which
 is ``tol`` relative on :math:`C^{(0)}` and :math:`C^{(1)}` (for λ = 0, :math:`\ln C^{(1)}`
@@ -85,14 +91,22 @@ N_RESULTS = 13
 #: Steps of a point tried again to end on an event's estimate, at most (see _solve_point).
 MAX_MARKS = 8
 #: The longest step against the stiff mode of Eq. 23, h |J| with J = ∂(d ln C0/dθ)/∂ ln C0
-#: (:func:`_fast_rate`). DOP853's stability function stays below 1 on the real axis down to
-#: -6.39 (computed from the table); |J| is a little above the stiff eigenvalue of the pair,
-#: and a step near the edge is rejected by the error estimate. Measured on 10^4 random
-#: ν = 1 points at rtol 1e-6: no cap 167 steps per point (16 rejected), 6.0: 160 (0),
-#: 6.5: 153 (0.3), 7.0: 155 (2.8); the capped runs' C1 is also more accurate.
+#: (:func:`_rates_and_stiffness`). DOP853's stability function stays below 1 on the real
+#: axis down to -6.39 (computed from the table); |J| is a little above the stiff eigenvalue
+#: of the pair, and a step near the edge is rejected by the error estimate. Measured on
+#: 10^4 random ν = 1 points at rtol 1e-6: no cap 167 steps per point (16 rejected), 6.0:
+#: 160 (0), 6.5: 153 (0.3), 7.0: 155 (2.8); the capped runs' C1 is also more accurate.
 STABLE_STEP = 6.5
 #: Status codes: covered the grid, dispersed, overflowed (C0 > 1e300), step budget spent.
 ST_SUCCESS, ST_DISPERSED, ST_OVERFLOW, ST_BUDGET = 0, 1, 2, 3
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _as_params(row):
+    """A parameter row as a tuple: passed by value, so the helpers called on every step take
+    no reference count (numba's atomic incref/decref of an array argument cost more than a
+    third of the step's time)."""
+    return (row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8], row[9])
 
 
 @njit(cache=True, error_model="numpy")
@@ -138,30 +152,31 @@ def _rhs(p, s0, s1, out):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _rates(p, s0, s1):
+    """Eqs. 23-24 (with 26-27) in the log variables (see :func:`_rates_and_stiffness`)."""
+    d0, d1, _ = _rates_and_stiffness(p, s0, s1)
+    return d0, d1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rates_and_stiffness(p, s0, s1):
     """Eqs. 23-24 (with 26-27) in the log variables: d ln C0/dθ = b C^(ν)/C0 - a C0, and
-    d ln C1/dθ = a_t C1_0 - d_t - a_t C1 for λ = 1, dI/dθ = C0 for λ = 0. Two exponentials
-    per call (C1 = (C1/C0) C0 for ν = λ = 1)."""
+    d ln C1/dθ = a_t C1_0 - d_t - a_t C1 for λ = 1, dI/dθ = C0 for λ = 0; and
+    |∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0, the rate of the stiff mode of Eq.
+    23, from the same two exponentials (C1 = (C1/C0) C0 for ν = λ = 1). Where the rate is
+    not used, the compiler drops its two operations."""
     c0 = math.exp(s0)
     log_c1 = log_mass_of_state(p, s1)
     if p[P_NU] == 0.0:
         ratio = math.exp(s1) / c0 if p[P_LAM] == 1.0 else 0.0
         d0 = p[P_B] - p[P_A] * c0
+        fast = p[P_A] * c0
     else:
         ratio = math.exp(log_c1 - s0)  # C1/C0
         d0 = p[P_B] * ratio - p[P_A] * c0
+        fast = p[P_B] * ratio + p[P_A] * c0
     if p[P_LAM] == 1.0:
-        return d0, p[P_ATT] * p[P_C10] - p[P_DET] - p[P_ATT] * (ratio * c0)
-    return d0, c0
-
-
-@njit(cache=True, error_model="numpy")
-def _fast_rate(p, y):
-    """|∂(d ln C0/dθ)/∂ ln C0| = b C^(ν)/C0 [ν = 1] + a C0, the rate of the stiff mode of
-    Eq. 23."""
-    c0 = math.exp(y[0])
-    if p[P_NU] == 0.0:
-        return p[P_A] * c0
-    return p[P_B] * math.exp(log_mass_of_state(p, y[1]) - y[0]) + p[P_A] * c0
+        return d0, p[P_ATT] * p[P_C10] - p[P_DET] - p[P_ATT] * (ratio * c0), fast
+    return d0, c0, fast
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -178,8 +193,9 @@ def _stage(p, y, K, h, s):
 @njit(cache=True, error_model="numpy", inline="always")
 def _step(p, y, h, tol, K, ynew, tmp):
     """One DOP853 step of size h from y, with K[0] = f(y): the stages K[1..12] (K[12] is
-    f(ynew)), ynew, and the error norm of scipy's DOP853 (its 5th- and 3rd-order estimates
-    combined) against ``tol`` in the log variables."""
+    f(ynew)), ynew; returns the error norm of scipy's DOP853 (its 5th- and 3rd-order
+    estimates combined) against ``tol`` in the log variables, and the stiff rate at ynew
+    (:func:`_rates_and_stiffness`)."""
     for s in range(1, N_STAGES):
         _stage(p, y, K, h, s)
     b0 = 0.0
@@ -188,7 +204,7 @@ def _step(p, y, h, tol, K, ynew, tmp):
         b0 += _B[j] * K[j, 0]
         b1 += _B[j] * K[j, 1]
     ynew[0], ynew[1] = y[0] + h * b0, y[1] + h * b1
-    K[N_STAGES, 0], K[N_STAGES, 1] = _rates(p, ynew[0], ynew[1])
+    K[N_STAGES, 0], K[N_STAGES, 1], fast = _rates_and_stiffness(p, ynew[0], ynew[1])
     e5 = 0.0
     e3 = 0.0
     for i in range(2):
@@ -201,8 +217,8 @@ def _step(p, y, h, tol, K, ynew, tmp):
         e5 += (a5 / sc) ** 2
         e3 += (a3 / sc) ** 2
     if e5 == 0.0 and e3 == 0.0:
-        return 0.0
-    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * 2.0)
+        return 0.0, fast
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * 2.0), fast
 
 
 @njit(cache=True, error_model="numpy")
@@ -234,12 +250,20 @@ def _dense(y, F, x, out):
         out[i] = y[i] + acc
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _crossing_values(p, y0, y1):
+    """The event values of the horizon and the mixing time at the state (y0, y1) (kinds 0
+    and 1 of :func:`_event_value`)."""
+    log_c1 = log_mass_of_state(p, y1)
+    return log_c1 - y0, log_c1 - p[P_LTARGET]
+
+
 @njit(cache=True, error_model="numpy")
 def _event_value(kind, p, state, work):
     if kind == 0:  # horizon: ln C1 - ln C0
-        return log_mass_of_state(p, state[1]) - state[0]
+        return _crossing_values(p, state[0], state[1])[0]
     if kind == 1:  # mixing: ln C1 - ln(C1_0 - S_target)
-        return log_mass_of_state(p, state[1]) - p[P_LTARGET]
+        return _crossing_values(p, state[0], state[1])[1]
     if kind == 2:  # maximum of C0: d ln C0/dθ
         _rhs(p, state[0], state[1], work)
         return work[0]
@@ -300,23 +324,26 @@ def _terminal_fraction(p, y, ynew, F, res, tmp, work):
     return frac
 
 
-@njit(cache=True, error_model="numpy")
-def _terminal_possible(p, y, ynew):
-    disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and p[P_ID] - y[1] > 0.0 >= p[P_ID] - ynew[1]
-    return disp or ynew[0] >= LOG_OVERFLOW
+@njit(cache=True, error_model="numpy", inline="always")
+def _terminal_possible(p, y1, ynew0, ynew1):
+    """Whether the step from second state variable y1 to (ynew0, ynew1) may hold a dispersal
+    or an overflow."""
+    disp = p[P_LAM] == 0.0 and p[P_ID] > 0.0 and p[P_ID] - y1 > 0.0 >= p[P_ID] - ynew1
+    return disp or ynew0 >= LOG_OVERFLOW
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _crossed(horizon, mixing, g_horizon, g_mixing):
+    """Whether the horizon or the mixing time, not yet found (NaN), has been passed."""
+    return (math.isnan(horizon) and g_horizon < 0.0) or (math.isnan(mixing) and g_mixing <= 0.0)
 
 
 @njit(cache=True, error_model="numpy")
-def _events_ahead(p, ynew, res, g, work):
+def _events_ahead(p, ynew, res, g):
     """Event values of the horizon and the mixing time at ynew into g[2], g[3] (g[0], g[1]
     hold them at the step's start); whether one of them, not yet found, changed sign."""
-    ahead = False
-    for kind, slot in ((0, R_HORIZON), (1, R_MIXING)):
-        if math.isnan(res[slot]):
-            g1 = _event_value(kind, p, ynew, work)
-            g[2 + kind] = g1
-            ahead = ahead or g1 < 0.0 or (kind == 1 and g1 == 0.0)
-    return ahead
+    g[2], g[3] = _crossing_values(p, ynew[0], ynew[1])
+    return _crossed(res[R_HORIZON], res[R_MIXING], g[2], g[3])
 
 
 @njit(cache=True, error_model="numpy")
@@ -376,25 +403,30 @@ def _write_grid(p, theta, k_out, t, h, t_new, t_stop, stop, y, ynew, F, log_c0, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, crossing,
-            terminal, tmp, work):
-    """Events and output of the accepted step [t, t + h] (ynew holds its end, K its stages,
-    ``crossing`` and ``terminal`` say whether :func:`_events_ahead` and
-    :func:`_terminal_possible` found an event in it).
+def _quiet_step(crossing, terminal, d0, d1, next_grid, tenth_pending, t_tenth, t_new):
+    """Whether an accepted step ending at t_new holds nothing to find or write (no event, no
+    maximum of C0 with d ln C0/dθ going from d0 to d1, no grid point, not θ_end/10), so
+    that it needs no continuous extension."""
+    return not (crossing or terminal or d0 > 0.0 >= d1 or next_grid <= t_new
+                or (tenth_pending and t_tenth <= t_new))
+
+
+@njit(cache=True, error_model="numpy")
+def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1, terminal,
+            tmp, work):
+    """Events and output of an accepted step [t, t + h] that is not quiet
+    (:func:`_quiet_step`): ynew holds its end, K its stages, g the event values at both
+    ends (:func:`_events_ahead`), and ``terminal`` says whether :func:`_terminal_possible`
+    found that it may end the integration.
 
     Returns the grid index reached, the θ where the step ends and whether a terminal event
     ended the integration there; on return ynew holds the state at that θ and K[N_STAGES]
-    its derivative. The continuous extension is built only for a step that needs it (a grid
-    point, an event or a maximum inside it).
+    its derivative. A quiet step is handled in :func:`_solve_point` (it only moves g on):
+    passing these arrays to a function costs numba's reference counting on each.
     """
     t_new = t + h if t + h < t_end else t_end
     t_tenth = 0.1 * t_end
     d0, d1 = K[0, 0], K[N_STAGES, 0]
-    if not (crossing or terminal or d0 > 0.0 >= d1
-            or (k_out < theta.size and theta[k_out] <= t_new)
-            or (math.isnan(res[R_LC0_TENTH]) and t_tenth <= t_new)):
-        g[0], g[1] = g[2], g[3]
-        return k_out, t_new, False
     _prepare_dense(p, y, ynew, h, K, F, tmp)
     frac = _terminal_fraction(p, y, ynew, F, res, tmp, work) if terminal else 2.0
     stop = frac <= 1.0
@@ -404,7 +436,7 @@ def _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0, log_c1,
         _dense(y, F, frac, ynew)
         K[N_STAGES, 0], K[N_STAGES, 1] = _rates(p, ynew[0], ynew[1])
         d1 = K[N_STAGES, 0]
-        _events_ahead(p, ynew, res, g, work)
+        _events_ahead(p, ynew, res, g)
     else:
         frac = 1.0
     _crossings(p, t, h, frac, y, F, g, res, tmp, work)
@@ -457,20 +489,18 @@ def _finish(p, y, t, steps, k_out, log_c0, log_c1, res):
     res[R_LC0_END], res[R_LC1_END] = y[0], log_mass_of_state(p, y[1])
 
 
-@njit(cache=True, error_model="numpy")
-def _landing(theta, k_out, t_tenth, tenth_done, t_mark):
-    """The next θ a stiff step must end on: a grid point, θ_end/10 (the tail rate's second
-    point) or the estimate of an event (``t_mark``)."""
-    t_land = t_mark
-    if k_out < theta.size and theta[k_out] < t_land:
-        t_land = theta[k_out]
-    if not tenth_done and t_tenth < t_land:
+@njit(cache=True, error_model="numpy", inline="always")
+def _landing(next_grid, t_tenth, tenth_pending, t_mark):
+    """The next θ a stiff step must end on: the next grid point, θ_end/10 (the tail rate's
+    second point) or the estimate of an event (``t_mark``)."""
+    t_land = min(t_mark, next_grid)
+    if tenth_pending and t_tenth < t_land:
         t_land = t_tenth
     return t_land
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C901 (hot loop)
+def _solve_point(row, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C901 (hot loop)
     """Integrate one point (a row of parameters) from y0 over ``theta``: the adaptive DOP853
     loop with scipy's step-size control (exponent 1/8, factors 0.2 to 10, no growth right
     after a rejection), each step held to h |J| <= :data:`STABLE_STEP`.
@@ -484,6 +514,7 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C9
     which then lies at an end of a step (``_first_event``). After a step cut short to end on
     such a point, the step size goes back to the one the controller chose before the cut.
     """
+    p = _as_params(row)
     t_end = theta[theta.size - 1]
     y = y0.copy()
     ynew, tmp, work, g = np.empty(2), np.empty(2), np.empty(2), np.empty(4)
@@ -493,7 +524,7 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C9
     t = 0.0
     t_tenth = 0.1 * t_end
     t_mark = math.inf
-    K[0, 0], K[0, 1] = _rates(p, y[0], y[1])
+    K[0, 0], K[0, 1], rate = _rates_and_stiffness(p, y[0], y[1])  # rate: at y, as K[0]
     scale = max(abs(K[0, 0]), abs(K[0, 1]), 1e-300)
     h = min(t_end, 1e-2 * tol ** 0.125 / scale) if t_end > 0 else 0.0
     steps = rejections = marks = 0
@@ -505,33 +536,42 @@ def _solve_point(p, y0, theta, tol, max_steps, log_c0, log_c1, res):  # noqa: C9
             break
         steps += 1
         h = min(h, t_end - t)
-        h_stable = STABLE_STEP / _fast_rate(p, y)
-        if h > h_stable:  # past DOP853's stability interval the step would be rejected
-            h = h_stable
-        t_land = _landing(theta, k_out, t_tenth, not math.isnan(res[R_LC0_TENTH]), t_mark)
-        if t_land < t + h and h * _fast_rate(p, y) > 1.0:
+        if h * rate > STABLE_STEP:  # past DOP853's stability interval the step would be rejected
+            h = STABLE_STEP / rate
+        next_grid = theta[k_out] if k_out < theta.size else math.inf
+        tenth_pending = math.isnan(res[R_LC0_TENTH])
+        t_land = _landing(next_grid, t_tenth, tenth_pending, t_mark)
+        if t_land < t + h and h * rate > 1.0:
             h_free = max(h_free, h)
             h = t_land - t
-        err = _step(p, y, h, tol, K, ynew, tmp)
+        err, rate_new = _step(p, y, h, tol, K, ynew, tmp)
         if not err <= 1.0:  # too large, or not finite
             h *= max(0.2, 0.9 * err ** -0.125) if math.isfinite(err) else 0.2
             h_free = 0.0
             rejected = True
             rejections += 1
             continue
-        crossing = _events_ahead(p, ynew, res, g, work)
-        terminal = _terminal_possible(p, y, ynew)
+        g[2], g[3] = _crossing_values(p, ynew[0], ynew[1])
+        crossing = _crossed(res[R_HORIZON], res[R_MIXING], g[2], g[3])
+        terminal = _terminal_possible(p, y[1], ynew[0], ynew[1])
         if ((crossing or terminal or K[0, 0] > 0.0 >= K[N_STAGES, 0]) and t + h < t_mark
-                and marks < MAX_MARKS and h * _fast_rate(p, y) > 1.0):
+                and marks < MAX_MARKS and h * rate > 1.0):
             first = _first_event(p, y, ynew, h, K, F, g, res, terminal, tmp, work)
             if 1e-3 < first < 1.0 - 1e-3:  # again, to end on the event's estimate
                 t_mark = t + first * h
                 marks += 1
                 continue
-        k_out, t, stop = _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res, log_c0,
-                                 log_c1, crossing, terminal, tmp, work)
+        t_new = t + h if t + h < t_end else t_end
+        if _quiet_step(crossing, terminal, K[0, 0], K[N_STAGES, 0], next_grid, tenth_pending,
+                       t_tenth, t_new):
+            g[0], g[1] = g[2], g[3]
+            t, stop = t_new, False
+        else:
+            k_out, t, stop = _accept(p, t, h, t_end, theta, k_out, y, ynew, K, F, g, res,
+                                     log_c0, log_c1, terminal, tmp, work)
         y[0], y[1] = ynew[0], ynew[1]
         K[0, 0], K[0, 1] = K[N_STAGES, 0], K[N_STAGES, 1]
+        rate = rate_new
         if stop:
             break
         if t >= t_mark:
