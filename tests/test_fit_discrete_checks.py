@@ -139,8 +139,8 @@ def test_discrete_data_rank_the_discrete_case_first_where_the_models_differ(nu, 
     print(f"{nu}:{lam} gap {gap} wins {r['wins']}/{r['trials']} worst chi2/dof {bad:.2f} "
           f"cpu {r['cpu_seconds']:.0f}")
     assert bad < 2.0  # no trial stops at a bad local optimum (d0:1 reached 19)
-    if gap["moments"] > DIFFER:  # measured: 1:0 (gap 66) lost 1 of 18, the others none
-        assert r["wins"] >= 45, r["delta_aic"]
+    if gap["moments"] > DIFFER:  # ranked by QAIC, as granmix fit ranks
+        assert r["wins"] >= 45, r["delta_qaic"]
 
 
 @pytest.mark.slow
@@ -175,9 +175,16 @@ def test_reference_values_are_the_discrete_solution():
 
 @pytest.mark.slow
 def test_fit_ranks_discrete_first_on_one_small_discrete_series():
-    """The default-suite version of the ranking check: a lump of 20, one seed."""
+    """The default-suite version of the ranking check: a lump of 20, one seed; the study's
+    trial ranks as granmix fit ranks (QAIC at the report's own c-hat, not AIC)."""
+    from granmix.fit.discrete_checks import rank_trial
+
     s = discrete_series(1.0, 0.0, n0=20, t=np.linspace(0.0, 30.0, 16), seed=1)
     r = fit(s, [CandidateSpec("moments", 1.0, 0.0), CandidateSpec("discrete", 1.0, 0.0)],
             lump_size=20, onset=0.0, progress=False)
-    aic = {c.label: c.criteria.aic for c in r.cases}
-    assert aic["d1:0"] < aic["1:0"], aic
+    qaic = {c.label: r.qaic(c) for c in r.cases}
+    assert qaic["d1:0"] < qaic["1:0"], qaic
+    trial = rank_trial(s, 1.0, 0.0, 20)
+    assert trial["c_hat"] == pytest.approx(r.c_hat, rel=1e-6)
+    assert trial["delta_qaic"] == pytest.approx(qaic["1:0"] - qaic["d1:0"], rel=1e-6)
+    assert trial["best"] == r.best.label

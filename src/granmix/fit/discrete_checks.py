@@ -47,14 +47,17 @@ def discrete_values(nu: float, lam: float, n0: int, t, truth=None, reference=Non
 
 
 def discrete_series(nu: float, lam: float, *, n0: int = 400, t=None, quantities=("S", "scale"),
-                    seed=None, truth=None, reference=None, noise: dict | None = None):
+                    seed=None, truth=None, reference=None, noise: dict | None = None,
+                    exact: dict | None = None):
     """A series of the discrete model with the σ columns of ``noise`` (default drum noise).
 
-    ``seed=None``: no noise added (the σ are still the series' columns).
+    ``seed=None``: no noise added (the σ are still the series' columns). ``exact``: the
+    noise-free values at ``t`` if already solved (:func:`discrete_values`), so that trials
+    of one case solve the model once.
     """
     noise = DRUM_NOISE if noise is None else noise
     t = TIMES if t is None else np.asarray(t, dtype=float)
-    exact = discrete_values(nu, lam, n0, t, truth, reference)
+    exact = discrete_values(nu, lam, n0, t, truth, reference) if exact is None else exact
     values, sig = with_noise({q: exact[q] for q in quantities}, noise,
                              None if seed is None else np.random.default_rng([int(seed), 11]))
     return series_from_arrays(t, values, sig, objective="linear",
@@ -77,44 +80,80 @@ def moment_gap(nu: float, lam: float, *, n0: int = 400, t=None, quantities=("S",
         "k": len(fits["moments"].params)}
 
 
+def rank_trial(series, nu: float, lam: float, n0: int) -> dict:
+    """One trial of :func:`ranking_study`: ``series`` fitted with the moment and the discrete
+    case of (ν, λ) and ranked as ``granmix fit`` ranks them.
+
+    The two cases and the exponential baseline make one
+    :class:`~granmix.fit.report.FitReport`: QAIC with the report's own ĉ (that of the
+    candidate of lowest AIC, :math:`\\max(1, \\chi^2/\\mathrm{dof})(1+\\rho)/(1-\\rho)`).
+
+    Returns
+    -------
+    dict
+        ``delta_qaic`` (moment minus discrete: > 0 ranks the discrete case ahead),
+        ``delta_aic`` (the same in plain AIC), ``c_hat``, ``best`` (the label ranked first,
+        the baseline included), ``chi2_dof_discrete`` and ``chi2_dof_moments``.
+    """
+    from .discrete_case import exponential_baselines
+    from .finite_batch import fit_both
+    from .report import FitReport
+
+    fits = fit_both(series, nu, lam, n0)
+    m, d = fits["moments"], fits["discrete"]
+    report = FitReport(series=series, cases=[m, d], baselines=exponential_baselines(series, 0.0))
+    return {"delta_qaic": float(report.qaic(m) - report.qaic(d)),
+            "delta_aic": float(m.criteria.aic - d.criteria.aic),
+            "c_hat": float(report.c_hat), "best": report.best.label,
+            "chi2_dof_discrete": float(d.gof["chi2_dof"]),
+            "chi2_dof_moments": float(m.gof["chi2_dof"])}
+
+
 def ranking_study(nu: float, lam: float, *, trials: int = 50, n0: int = 400, t=None,
                   quantities=("S", "scale"), seed: int = 0,
                   progress: bool | None = None, record=None) -> dict:
     """How often noisy discrete data rank the discrete case ahead of the moment case.
 
     Each trial is :func:`discrete_series` (seed ``seed + k``) fitted with both models of the
-    generating (ν, λ) (:func:`~granmix.fit.finite_batch.fit_both`, onset fixed at 0).
-    ``record``: a file to which each trial is appended as one JSON line.
+    generating (ν, λ) (:func:`~granmix.fit.finite_batch.fit_both`, onset fixed at 0) and
+    ranked by :func:`rank_trial` (QAIC at the report's ĉ, as ``granmix fit`` ranks).
+    ``record``: a file to which each trial is appended as one JSON line (with its seed and
+    CPU seconds). ``progress``: one line per trial on stderr (the running count).
 
     Returns
     -------
     dict
-        ``wins`` (trials with the discrete AIC lower), ``trials``, ``delta_aic`` (moment
-        minus discrete, per trial), ``chi2_dof_discrete`` (per trial), ``cpu_seconds``.
+        ``wins`` (trials with the discrete QAIC lower), ``trials``, ``wins_aic`` (the same by
+        plain AIC), ``delta_qaic``, ``delta_aic``, ``c_hat`` and ``chi2_dof_discrete`` (per
+        trial), ``cpu_seconds``.
     """
     import json
-
-    from tqdm.auto import tqdm
-
-    from .finite_batch import fit_both
+    import sys
 
     cpu0 = time.process_time()
-    delta, chi2 = [], []
-    bar = tqdm(range(trials), desc=f"ranking {nu:g}:{lam:g}", leave=False,
-               disable=None if progress is None else not progress)
-    for k in bar:
-        s = discrete_series(nu, lam, n0=n0, t=t, quantities=quantities, seed=seed + k)
-        fits = fit_both(s, nu, lam, n0)
-        delta.append(float(fits["moments"].criteria.aic - fits["discrete"].criteria.aic))
-        chi2.append(float(fits["discrete"].gof["chi2_dof"]))
+    t = TIMES if t is None else np.asarray(t, dtype=float)
+    exact = discrete_values(nu, lam, n0, t)  # the same noise-free data in every trial
+    rows = []
+    for k in range(trials):
+        c0 = time.process_time()
+        s = discrete_series(nu, lam, n0=n0, t=t, quantities=quantities, seed=seed + k,
+                            exact=exact)
+        rows.append(rank_trial(s, nu, lam, n0) | {"seed": seed + k,
+                                                  "cpu": time.process_time() - c0})
         if record is not None:
             with open(record, "a") as fh:
-                fh.write(json.dumps({"seed": seed + k, "delta_aic": delta[-1],
-                                     "chi2_dof_discrete": chi2[-1],
-                                     "chi2_dof_moments": float(
-                                         fits["moments"].gof["chi2_dof"])}) + "\n")
-    return {"wins": int(np.sum(np.asarray(delta) > 0)), "trials": trials,
-            "delta_aic": delta, "chi2_dof_discrete": chi2,
+                fh.write(json.dumps(rows[-1]) + "\n")
+        if progress:
+            r = rows[-1]
+            wins = sum(x["delta_qaic"] > 0 for x in rows)
+            print(f"ranking {nu:g}:{lam:g} trial {k + 1}/{trials} (seed {seed + k}): "
+                  f"dQAIC {r['delta_qaic']:.4g} (c {r['c_hat']:.3g}), best {r['best']}, "
+                  f"discrete chi2/dof {r['chi2_dof_discrete']:.3g}; wins {wins}/{k + 1}; "
+                  f"cpu {r['cpu']:.1f} s", file=sys.stderr, flush=True)
+    col = {key: [r[key] for r in rows] for key in
+           ("delta_qaic", "delta_aic", "c_hat", "chi2_dof_discrete")}
+    return {"wins": int(np.sum(np.asarray(col["delta_qaic"]) > 0)), "trials": trials,
+            "wins_aic": int(np.sum(np.asarray(col["delta_aic"]) > 0)), **col,
             "cpu_seconds": time.process_time() - cpu0}
 
 
