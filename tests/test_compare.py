@@ -140,7 +140,9 @@ def test_compare_tells_a_tau_difference_and_gives_intervals():
 
 def test_cli_compare_json_figure_and_bad_input(tmp_path, capsys):
     files = {}
-    for name, tau, seed in (("wet", 0.006, 0), ("dry", 0.003, 10)):
+    # S alone: 0:0's tau, alpha and beta_eff trade off along a valley; the dry group's
+    # joint fit (seed 20) ends where none is identified, the open intervals checked below
+    for name, tau, seed in (("wet", 0.006, 0), ("dry", 0.003, 20)):
         files[name] = []
         for k, s in enumerate(group(tau, seed, n=2)):
             p = tmp_path / f"{name}{k}.csv"
@@ -189,14 +191,63 @@ def test_one_series_group_and_noise_columns_keep_the_sigma_columns():
 #: Run-to-run noise of the scale at 400 tracers as a multiple of its sigma column
 #: (DRUM_NOISE's 4e-4): the example's replicate drums (examples/drum/README.md, 3 per
 #: condition, 8 revolutions, 82 tracers) scatter 19 times their sigma_scale (rms), while
-#: their S scatters less than sigma_S (0.8 times), so S keeps its column.
+#: their S scatters less than sigma_S (0.8 times), so S keeps its column. The fifth round's
+#: trials used it (``kinetic=False``); the kinetic scatter of a real 400-tracer run is larger
+#: (the scale's sd is 0.04-0.25 over the trials' window, 100-600 times its column).
 SCALE_FACTOR = 20.0
+#: Runs of the finite batch behind the ensemble mean the kinetic deviations are taken from.
+KINETIC_MEAN_RUNS = 400
+KINETIC_MEAN_SEED = 90_400
 
 
-def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0):
-    """p_same over trials: two groups of 3 replicates, S and scale at 60 times, with the
-    noise of a 400-tracer drum run (AR(1) lag-1 0.42; sigma columns S 0.063, scale 4e-4,
-    the scale's true scatter SCALE_FACTOR times its column), tau differing by ``ratio``.
+def kinetic_mean(theta, runs=KINETIC_MEAN_RUNS):
+    """Ensemble mean of S and of the scale C1/(C0 n0) over ``runs`` kmc runs of one lump of
+    400 tracers (case 0:0, TRUTH's alpha and beta_eff) at the sorted ``theta``; the scale's
+    mean over the runs that still have a cluster."""
+    from granmix.fit.kinetic import batch_runs
+
+    S, C0, C1 = batch_runs(0.0, 0.0, TRUTH, theta, 400, runs=runs, seed=KINETIC_MEAN_SEED)
+    alive = C0 > 0
+    scale = np.where(alive, C1 / np.where(alive, C0, 1.0) / 400, 0.0)
+    return S.mean(axis=0), scale.sum(axis=0) / np.maximum(alive.sum(axis=0), 1)
+
+
+def kinetic_group(tau, seed, mean, n=3, t=T):
+    """n replicates with the noise of a 400-tracer run: the moment model's S and scale of
+    case 0:0 (tau, TRUTH), plus one kmc run's deviation from the ensemble mean (the kinetic
+    scatter of granmix.fit.kinetic, here drawn whole: a run's deviation persists in time),
+    plus the drum's measurement noise (AR(1), lag-1 0.42, the sigma columns σ_S 0.063,
+    σ_scale 4e-4, which the series carry). ``mean``: (theta grid, mean S, mean scale) of
+    :func:`kinetic_mean`, holding t/tau. A run's times after its last cluster dissolved
+    are dropped (it has no mean cluster size), as a measured series would have no scale."""
+    from granmix.fit.kinetic import batch_runs
+
+    theta = t / tau
+    grid, mean_S, mean_scale = mean
+    at = np.searchsorted(grid, theta)
+    assert np.allclose(grid[at], theta, rtol=1e-12, atol=0.0)
+    S, C0, C1 = batch_runs(0.0, 0.0, TRUTH, theta, 400, runs=n, seed=10**6 + int(seed))
+    cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
+    out = []
+    for k, base in enumerate(group(tau, seed, n=n, t=t, sigma=cols, rho=DRUM_NOISE["rho"],
+                                   quantities=("S", "scale"))):
+        keep = C0[k] > 0
+        dev = {"S": S[k] - mean_S[at], "scale": C1[k] / np.where(keep, C0[k], 1.0) / 400
+               - mean_scale[at]}
+        values = {c.quantity: (c.measured + dev[c.quantity])[keep] for c in base.channels}
+        s = series_from_arrays(t[keep], values, {q: np.full(keep.sum(), cols[q])
+                                                 for q in cols})
+        s.source = f"k{seed}_{k}.csv"
+        out.append(s)
+    return out
+
+
+def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic=True):
+    """p_same over trials: two groups of 3 replicates, S and scale at 60 times, tau
+    differing by ``ratio``, with the noise of a 400-tracer run (:func:`kinetic_group`: the
+    kinetic scatter of one kmc run of 400 tracers plus the drum's AR(1) measurement noise of
+    the sigma columns; ``kinetic=False``: the fifth round's design, the scale's kinetic
+    part stood in for by AR(1) noise SCALE_FACTOR times its column, S's by nothing).
     One column of p per noise source of compare; ``onset="fit"`` fits each series' onset
     (compare then aligns the replicates on them before it measures their scatter)."""
     t = np.linspace(0.0, 4.0, 60)
@@ -204,10 +255,18 @@ def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0):
     true = {"S": cols["S"], "scale": SCALE_FACTOR * cols["scale"]}
     kw = {"t": t, "sigma": true, "rho": DRUM_NOISE["rho"], "quantities": ("S", "scale"),
           "columns": cols}
+    taus = (0.005, 0.005 * ratio)
+    if kinetic:
+        grid = np.unique(np.concatenate([t / tau for tau in taus]))
+        mean = (grid, *kinetic_mean(grid))
     ps = []
     for k in range(n_trials):
         seed = seed0 + 100 * k
-        a, b = group(0.005, seed, **kw), group(0.005 * ratio, seed + 50, **kw)
+        if kinetic:
+            a, b = (kinetic_group(tau, seed + d, mean, t=t) for tau, d in zip(taus, (0, 50),
+                                                                           strict=True))
+        else:
+            a, b = (group(tau, seed + d, **kw) for tau, d in zip(taus, (0, 50), strict=True))
         ps.append([compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
                            progress=False).p_same for noise in noises])
         print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1]),

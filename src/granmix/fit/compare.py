@@ -448,8 +448,8 @@ def _fit_group(series_list, cases, **kw):
     from . import fit
     from .replicates import ReplicateReport, fit_replicates
 
-    if len(series_list) > 1:
-        return fit_replicates(series_list, cases, **kw)
+    if len(series_list) > 1:  # the single fits only start the joint one: Wald intervals
+        return fit_replicates(series_list, cases, single_profiles=False, **kw)
     r = fit(series_list[0], cases, **kw)
     return ReplicateReport(series=r.series, cases=r.cases, baselines=r.baselines,
                            notes=r.notes, failed=r.failed, members=list(series_list),

@@ -421,7 +421,7 @@ def _check_counts(series, n_free, label):
 def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
              fit_c00: bool = False, onset: float | str | None = 0.0, rtol: float = 1e-9,
              n_starts: int | None = None, max_nfev: int = 60,
-             options: dict | None = None) -> CaseFit:
+             options: dict | None = None, profiled=PROFILED) -> CaseFit:
     r"""Fit one candidate (ν, λ) to a measured series.
 
     Parameters
@@ -447,6 +447,10 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     options : dict, optional
         Solver options (validated by :func:`~granmix.solvers.validate_options`); each case
         uses those its method declares, over the fit's own.
+    profiled : sequence of str
+        Parameters whose 95 % interval is the profile likelihood's (default
+        :data:`PROFILED`); the others get Wald intervals. ``()``: Wald intervals only, for
+        a fit that serves as a starting point (the replicates' single fits in compare).
 
     Returns
     -------
@@ -471,12 +475,12 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     if degeneracy:
         e = np.array([degeneracy[0].get(name, 0.0) for name in free], dtype=float)
         null = e / np.linalg.norm(e)
-    a = assess(series, fitted, k_eff, null, central=method == "analytic", profiled=PROFILED)
+    a = assess(series, fitted, k_eff, null, central=method == "analytic", profiled=profiled)
     if a.better_x is not None:  # a profile found a lower minimum: polish from it, once
         fitted = fit_candidate(series, cand, [a.better_x], h=h, k_eff=k_eff,
                                max_nfev=max_nfev, obj=obj)
         a = assess(series, fitted, k_eff, null, central=method == "analytic",
-                   profiled=PROFILED)
+                   profiled=profiled)
     fixed = {k: v for k, v in cand.fixed.items() if k not in ("alpha", "beta_eff")}
     fixed = {k: (float(v) if k != "daughters" else v) for k, v in fixed.items()}
     fit = CaseFit(nu=nu, lam=lam, method=method, params=a.params, fixed=fixed,

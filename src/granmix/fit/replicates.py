@@ -44,6 +44,7 @@ from .data import Channel, MeasuredSeries
 from .discrete_case import (
     FD_STEP,
     CandidateSpec,
+    DiscreteObjective,
     discrete_candidate,
     exponential_baselines,
     fit_each,
@@ -183,7 +184,9 @@ def fit_joint(series_list, spec: CandidateSpec, individual: list[CaseFit], *, c0
     ``options``: validated solver options, as :func:`granmix.fit.fit` takes them."""
     built = [_candidate(s, spec, c00=c, n0=n, onset=onset, rtol=rtol, options=options)
              for s, c, n in zip(series_list, c00s, lumps, strict=True)]
-    objs = [Objective(s, cand, h) for s, (cand, _, h) in zip(series_list, built, strict=True)]
+    # a discrete case's onset column comes from its base solve, as in its single fits
+    kind = DiscreteObjective if spec.model == "discrete" else Objective
+    objs = [kind(s, cand, h) for s, (cand, _, h) in zip(series_list, built, strict=True)]
     cand0, absent, _ = built[0]
     fit_onset = "t0" in cand0.free
     shared = [n for n in cand0.free if n != "t0"]
@@ -379,13 +382,17 @@ def series_lumps(series_list, c00=None, lump_size=None) -> tuple[list, list]:
 
 def fit_replicates(series_list, cases=None, *, c00: float | None = None,
                    lump_size: float | None = None, onset=None, rtol: float = 1e-9,
-                   progress: bool | None = None,
-                   options: dict | None = None) -> ReplicateReport:
+                   progress: bool | None = None, options: dict | None = None,
+                   single_profiles: bool = True) -> ReplicateReport:
     """Fit every candidate jointly to the replicates ``series_list`` (module docstring).
 
     Parameters are those of :func:`granmix.fit.fit` (``options`` included: the solver
     options of each case's method, for the single fits and the joint one); ``lump_size``
     (or ``c00``) applies to every series, else each series' metadata gives its own lump.
+    ``single_profiles``: the moment cases' single-series fits (the joint fit's starts,
+    reported under ``individual``) take the profile intervals of τ and t0, as ``granmix
+    fit`` does; False gives them Wald intervals (compare, which uses them only as
+    starts: the profiles were a quarter of its time).
     """
     from ..solvers import validate_options
     from . import OPTION_METHODS, default_candidates, default_onset, parse_onset
@@ -402,11 +409,20 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
     individual: dict = {}
     warm: list[dict] = [{} for _ in series_list]
 
+    def fit_single(k, s, spec):
+        if spec.model == "moments" and not single_profiles:
+            from . import fit_case  # the package's name, as fit_spec calls it
+
+            warm[k][(spec.nu, spec.lam)] = f = fit_case(
+                s, spec.nu, spec.lam, c00=c00s[k], onset=onset, rtol=rtol, options=options,
+                profiled=())
+            return f
+        return fit_spec(s, spec, warm[k], c00=c00s[k], lump_size=lumps[k], fit_c00=False,
+                        onset=onset, rtol=rtol, options=options)
+
     def fit_one(spec):
         n0s = [lump_particles(n) if spec.model == "discrete" else None for n in lumps]
-        ind = [fit_spec(s, spec, warm[k], c00=c00s[k], lump_size=lumps[k], fit_c00=False,
-                        onset=onset, rtol=rtol, options=options)
-               for k, s in enumerate(series_list)]
+        ind = [fit_single(k, s, spec) for k, s in enumerate(series_list)]
         individual[spec.label] = ind
         return fit_joint(series_list, spec, ind, c00s=c00s, lumps=n0s, onset=onset, rtol=rtol,
                          options=options)
