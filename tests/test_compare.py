@@ -115,10 +115,18 @@ def test_mixing_time_beyond_the_data_is_a_warning():
     assert text[0].startswith("S does not reach 0.5 within the data (last time 6)")
 
 
-def test_compare_tells_a_tau_difference_and_gives_intervals():
+def test_compare_tells_a_tau_difference_and_gives_intervals(capsys):
     kw = {"sigma": {"S": 0.03, "scale": 0.004}, "quantities": ("S", "scale")}
     r = compare({"slow": group(0.006, 0, **kw), "fast": group(0.003, 10, **kw)}, "0:0",
-                onset=0.0, n_boot=60, progress=False)
+                onset=0.0, n_boot=60, progress=True)
+    # one progress line per stage on stderr (the fits' bars are tqdm's)
+    stages = [ln for ln in capsys.readouterr().err.splitlines()
+              if ln.startswith("granmix compare:")]
+    assert stages == ["granmix compare: fitting group slow (3 series)",
+                      "granmix compare: fitting group fast (3 series)",
+                      "granmix compare: the shared-rates fit of 0:0 (6 series)",
+                      "granmix compare: mixing times t50, t90 (60 bootstrap resamples per "
+                      "group)"]
     assert r.case == "0:0" and r.p_same < 1e-3
     assert r.noise["source"] == "replicates"
     assert set(r.noise["groups"]["slow"]) == {"S", "scale"}

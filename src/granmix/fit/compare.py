@@ -562,7 +562,7 @@ def compare(groups: dict, cases=None, *, c00: float | None = None,
                 fits[g] = _add_case(fits[g], twin, **kw)
             notes.append(_staged_note(twin))
     report = _test_groups(groups, fits, kw, n_boot=n_boot, seed=seed,
-                          nu=sigma_dof(noise_info))
+                          nu=sigma_dof(noise_info), say=say)
     report.noise = noise_info
     report.notes = notes + report.notes
     return report
@@ -651,8 +651,10 @@ def _add_case(report, spec, *, c00, lump_size, onset, rtol, progress):
     return out
 
 
-def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None) -> CompareReport:
-    """The shared-rates fit, the test, ratios and mixing times of fitted groups."""
+def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
+                 say=lambda text: None) -> CompareReport:
+    """The shared-rates fit, the test, ratios and mixing times of fitted groups (``say``:
+    a progress line per stage)."""
     from . import default_onset, parse_onset
     from .discrete_case import lump_particles
     from .replicates import fit_joint, series_lumps
@@ -671,12 +673,14 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None) -> CompareReport:
     onset = kw["onset"]
     on = default_onset(everyone[0]) if onset is None else parse_onset(onset)
     n0s = [lump_particles(n) if spec.model == "discrete" else None for n in lumps]
+    say(f"granmix compare: the shared-rates fit of {case} ({len(everyone)} series)")
     joint = fit_joint(everyone, spec, individual, c00s=c00s, lumps=n0s, onset=on,
                       rtol=kw["rtol"])
     h1 = [next(c for c in fits[g].cases if c.label == case) for g in names]
     test = same_rates_test(joint, h1, everyone[0].has_sigma, nu)
     ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p)) for p in RATE_PARAMETERS}
     mixing, boots = {}, {}
+    say(f"granmix compare: mixing times t50, t90 ({n_boot} bootstrap resamples per group)")
     for k, g in enumerate(names):
         mixing[g], boots[g] = mixing_times(groups[g], n_boot=n_boot, seed=seed + k)
     report = CompareReport(names=names, groups=fits, case=case, joint=joint, test=test,
