@@ -2,6 +2,7 @@
 intervals, model-free mixing times, JSON, table and figure; its size and power."""
 
 import json
+import math
 import os
 import sys
 
@@ -101,6 +102,32 @@ def test_superposition_shifts_align_replicates_without_a_fit():
     assert replicate_sigma(reps, shifts)[1]["S"]["replicate_sd"] == pytest.approx(0.05, rel=0.12)
     # runs that all start together need no shift
     assert np.max(np.abs(superposition_shifts(_curves([0.0, 0.0, 0.0], 0.05, 0.01)))) <= 0.025
+
+
+def test_same_rates_test_takes_the_replicates_as_the_unit():
+    """Δχ² between the groups over the within-group Δχ² (joint minus single fits), on
+    d and Σ d (n_g − 1) degrees of freedom; the points' test where a group has no
+    replicates."""
+    from types import SimpleNamespace
+
+    from scipy import stats
+
+    from granmix.fit.compare import same_rates_test, within_groups
+
+    def fit(chi2, rates=("tau", "alpha", "beta_eff"), dof=200, n=210):
+        return SimpleNamespace(gof={"chi2": chi2, "dof": dof, "lag1": 0.0},
+                               params={p: None for p in (*rates, "t0")},
+                               criteria=SimpleNamespace(n_points=n))
+
+    h1 = [fit(100.0), fit(90.0)]
+    singles = [[fit(30.0), fit(31.0), fit(33.0)], [fit(40.0), fit(44.0)]]
+    assert within_groups(h1, singles) == (6.0 + 6.0, 3 * 2 + 3 * 1)
+    t = same_rates_test(fit(220.0), h1, True, None, singles=singles)
+    assert t["df"] == 3 and t["df_within"] == 9 and t["delta_chi2"] == 30.0
+    assert t["p_same"] == pytest.approx(stats.f.sf((30.0 / 3) / (12.0 / 9), 3, 9))
+    assert t["p_points"] == pytest.approx(stats.chi2.sf(30.0, 3))  # s2 = 1 here
+    one = same_rates_test(fit(220.0), h1, True, None, singles=[[h1[0]], [h1[1]]])
+    assert "df_within" not in one and one["p_same"] == pytest.approx(stats.chi2.sf(30.0, 3))
 
 
 def test_mixing_time_beyond_the_data_is_a_warning():
@@ -275,10 +302,12 @@ def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic
                                                                            strict=True))
         else:
             a, b = (group(tau, seed + d, **kw) for tau, d in zip(taus, (0, 50), strict=True))
-        ps.append([compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
-                           progress=False).p_same for noise in noises])
-        print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1]),
-              file=sys.stderr, flush=True)  # a partial run can be read
+        reports = [compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
+                           progress=False) for noise in noises]
+        # last column: the points' test of the first noise (the fifth round's p_same)
+        ps.append([r.p_same for r in reports] + [reports[0].test.get("p_points", math.nan)])
+        print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1][:-1])
+              + f"; points' test {ps[-1][-1]:.3g}", file=sys.stderr, flush=True)
     return np.array(ps)
 
 
@@ -297,7 +326,8 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent():
     accepted = [int(v) for v in np.sum(ps >= 0.05, axis=0)]
     accept = accepted[0]
     print(f"size, S and scale: p >= 0.05 in {accept}/{len(ps)} with the replicates' noise"
-          + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else ""))
+          + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else "")
+          + f"; the points' test {accepted[-1]}/{len(ps)}")
     # not fewer acceptances than a 95 % test allows at the 1 % level
     assert stats.binom.cdf(accept, len(ps), 0.95) > 0.01
 
@@ -314,9 +344,11 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
 
 @pytest.mark.slow
 def test_power_tau_30_percent_apart_told_apart_in_80_percent():
-    ps = _trials(_n_trials(50), 1.3, seed0=7)[:, 0]
+    both = _trials(_n_trials(50), 1.3, seed0=7)
+    ps = both[:, 0]
     power = float(np.mean(ps < 0.05))
-    print(f"power at tau ratio 1.3, S and scale: {power:.2f} over {ps.size} trials")
+    print(f"power at tau ratio 1.3, S and scale: {power:.2f} over {ps.size} trials; the "
+          f"points' test {float(np.mean(both[:, -1] < 0.05)):.2f}")
     assert power >= 0.8
 
 

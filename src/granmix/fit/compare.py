@@ -30,12 +30,35 @@ few degrees of freedom ν (at each time, :math:`\sum (K_j-1)` over the pooling w
 26 for three replicates and ±6 times), and the statistic is then referred to the F
 distribution, :math:`F = \Delta\chi^2/(d\,s^2) \sim F_{d,\nu}` (:func:`sigma_dof`: the
 smallest ν of a quantity whose σ the replicates set). Over 200 same-parameter trials
-(``tests/test_compare.py``, the size check) the F form accepted 193 at the 5 % level
+with AR(1) point noise (``tests/test_compare.py``, the fifth round's size check, the
+scale's run-to-run scatter stood in for by 20 times its column) the F form accepted 193
+at the 5 % level
 (96.5 %), and :math:`\Delta\chi^2/(d s^2)` follows :math:`F_{3,26}` (Kolmogorov-Smirnov
 p = 0.99); referred to :math:`\chi^2_d` the same trials gave 186 (93.0 %; KS p = 0.58):
 somewhat liberal, though not significantly (binomial P = 0.13 against 95 %).
 Without σ, the F test :math:`F = (\Delta\mathrm{RSS}/d)/(\mathrm{RSS}_{H1}/\mathrm{dof})`.
-``p_same`` is its p-value.
+
+Replicates as the unit. Those tests count every point as evidence. A finite batch is not
+a curve plus point noise: one run of a 400-tracer lump breaks, erodes and re-attaches at
+its own moments, and its deviation from the ensemble mean persists over the whole series
+(:mod:`granmix.fit.kinetic`), as if each run had rates of its own. Then two groups differ
+by more than the points' noise allows even at the same rates: with the kinetic scatter of
+one kmc run of 400 tracers per replicate (``tests/test_compare.py``), the F form above
+accepted same-parameter groups in only 37 of 48 trials (77 %). So where the groups have
+replicates, the difference between the groups is measured against the differences between
+the replicates of one group, as in a one-way analysis of variance with the run as the
+unit: :math:`\Delta\chi^2_w = \sum_g [\chi^2(\text{group } g\text{ joint}) - \sum_{k
+\in g} \chi^2(\text{series } k \text{ alone})]` on :math:`\nu_w = \sum_g d_g(n_g - 1)`
+degrees of freedom (d_g rate parameters, n_g series), and
+
+.. math::
+
+    F = \frac{\Delta\chi^2/d}{\Delta\chi^2_w/\nu_w} \sim F_{d,\nu_w}.
+
+With independent Gaussian point noise both Δχ² are χ² variables times the same scale,
+which cancels (whatever σ, ρ or s² are); run-to-run differences in the rates inflate both
+alike. ``p_same`` is this test's p-value where ν_w > 0 (the points' test is kept as
+``p_points`` in the JSON), else the points' test's.
 
 The noise: the scatter between replicates
 -----------------------------------------
@@ -288,9 +311,26 @@ def sigma_dof(noise: dict) -> float | None:
     return min(dofs) if dofs else None
 
 
-def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None) -> dict:
+def within_groups(h1_fits, singles) -> tuple[float, int]:
+    """Δχ² between each group's joint fit and its replicates' single fits, summed over the
+    groups, and its degrees of freedom Σ_g d (n_g − 1): how far the replicates of one
+    condition differ in their rates (module docstring, "replicates as the unit")."""
+    delta, dof = 0.0, 0
+    for joint, ind in zip(h1_fits, singles, strict=True):
+        if len(ind) < 2:
+            continue
+        d = len([n for n in joint.params if n in RATE_PARAMETERS])
+        delta += max(joint.gof["chi2"] - sum(f.gof["chi2"] for f in ind), 0.0)
+        dof += d * (len(ind) - 1)
+    return delta, dof
+
+
+def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None,
+                    singles=None) -> dict:
     """The likelihood-ratio (quasi-likelihood) test of H0: the same rates (module doc);
-    ``nu``: the degrees of freedom of an estimated σ (:func:`sigma_dof`), for the F form."""
+    ``nu``: the degrees of freedom of an estimated σ (:func:`sigma_dof`), for the F form;
+    ``singles``: each group's single-series fits of the case, for the test with the
+    replicates as the unit (used where the groups have replicates)."""
     chi2_1 = sum(f.gof["chi2"] for f in h1_fits)
     dof_1 = sum(f.gof["dof"] for f in h1_fits)
     k1 = sum(len([n for n in f.params if n in RATE_PARAMETERS]) for f in h1_fits)
@@ -303,6 +343,22 @@ def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None) -> di
            "dof_separate": dof_1}
     if d <= 0:
         return dict(out, p_same=None, test="none: no shared rate parameter")
+    w, dof_w = within_groups(h1_fits, singles) if singles is not None else (0.0, 0)
+    if dof_w > 0 and w > 0:
+        F = (delta / d) / (w / dof_w)
+        out.update(p_same=float(stats.f.sf(F, d, dof_w)), F=F, delta_chi2_within=w,
+                   df_within=dof_w,
+                   test=f"replicates as the unit: F = (delta chi2/{d})/(within-group delta "
+                        f"chi2/{dof_w}) on ({d}, {dof_w}) df")
+        out["p_points"] = _points_test(delta, d, chi2_1, dof_1, rho, has_sigma, nu)["p_same"]
+        return out
+    return dict(out, **_points_test(delta, d, chi2_1, dof_1, rho, has_sigma, nu))
+
+
+def _points_test(delta, d, chi2_1, dof_1, rho, has_sigma, nu) -> dict:
+    """Δχ² referred to the points' noise: the F form with an estimated σ, the
+    quasi-likelihood χ² with σ given, the F test without σ (module docstring)."""
+    out: dict = {}
     if has_sigma and nu is not None:
         s2 = unc.inflation({"chi2_dof": chi2_1 / dof_1, "lag1": rho})
         F = delta / (d * s2)
@@ -677,7 +733,8 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
     joint = fit_joint(everyone, spec, individual, c00s=c00s, lumps=n0s, onset=on,
                       rtol=kw["rtol"])
     h1 = [next(c for c in fits[g].cases if c.label == case) for g in names]
-    test = same_rates_test(joint, h1, everyone[0].has_sigma, nu)
+    test = same_rates_test(joint, h1, everyone[0].has_sigma, nu,
+                           singles=[fits[g].individual[case] for g in names])
     ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p)) for p in RATE_PARAMETERS}
     mixing, boots = {}, {}
     say(f"granmix compare: mixing times t50, t90 ({n_boot} bootstrap resamples per group)")
