@@ -1,11 +1,11 @@
-"""granmix compare's default run on the shipped replicate drums, and the moment ODEs'
-right side with its rates built once (issue 12).
+"""granmix compare's default run on the shipped replicate drums (issue 12).
 
 Run alone: ``cd benchmarks && PYTHONPATH=../src:. python run_all.py compare`` (about
 1-2 minutes on a quiet machine). The CPU time of the default ``granmix compare`` (the four
 integer moment cases, then the discrete twin of the best) on the example's
-``drum-replicates`` is quoted against the single case ``--cases 0:1`` in the same process;
-the moment solve against the same solve with the rates record rebuilt on every call.
+``drum-replicates`` is quoted against the single case ``--cases 0:1`` in the same process.
+(The fifth round's comparison of the moment solve with its rates rebuilt on every call is
+gone with the solver's proxy of the model: the model now keeps its rates itself.)
 """
 
 from __future__ import annotations
@@ -13,13 +13,10 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-import numpy as np
 from timing import median_time
 
-from granmix import example_data, solve
+from granmix import example_data
 from granmix.fit.compare import run as compare_run
-from granmix.model import MixingModel
-from granmix.solvers import moments
 
 
 def _groups(folder: Path) -> list:
@@ -47,28 +44,8 @@ def compare_speed() -> list[str]:
     ]
 
 
-def moments_speed(repeats: int = 21) -> list[str]:
-    theta = np.linspace(0.0, 50.0, 200)
-    rows = ["| case | cached ms | rebuilt ms | ratio |", "|---|---|---|---|"]
-    fixed = moments._FixedModel
-    for nu, lam in ((0, 0), (0, 1), (1, 0)):
-        m = MixingModel(nu=nu, lam=lam, alpha=10.0, beta=0.05, c00=1e-3)
-        cached = median_time(lambda m=m: solve(m, theta, method="moments"), repeats)
-        moments._FixedModel = lambda model: model  # the model itself: rates on every call
-        try:
-            rebuilt = median_time(lambda m=m: solve(m, theta, method="moments"), repeats)
-        finally:
-            moments._FixedModel = fixed
-        assert np.array_equal(cached.result.C1, rebuilt.result.C1)
-        rows.append(f"| {nu}:{lam} | {1e3 * cached.cpu:.1f} | {1e3 * rebuilt.cpu:.1f} | "
-                    f"{rebuilt.cpu / cached.cpu:.2f} |")
-    return rows
-
-
 def main() -> str:
-    out = ["## granmix compare (issue 12, fifth round)", "",
+    out = ["## granmix compare (issue 12, sixth round)", "",
            "Default compare on the shipped drum-replicates (2 + 2 series, S):", ""]
     out += compare_speed()
-    out += ["", "Moment ODE solve, 200 points, medians of 21 (CPU):", ""]
-    out += moments_speed()
     return "\n".join(out) + "\n"
