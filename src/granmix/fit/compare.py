@@ -44,7 +44,7 @@ its own moments, and its deviation from the ensemble mean persists over the whol
 (:mod:`granmix.fit.kinetic`), as if each run had rates of its own. Then two groups differ
 by more than the points' noise allows even at the same rates: with the kinetic scatter of
 one kmc run of 400 tracers per replicate (``tests/test_compare.py``), the F form above
-accepted same-parameter groups in only 37 of 48 trials (77 %). So where the groups have
+accepted same-parameter groups in only 109 of 200 trials (54.5 %). So where the groups have
 replicates, the difference between the groups is measured against the differences between
 the replicates of one group, as in a one-way analysis of variance with the run as the
 unit: :math:`\Delta\chi^2_w = \sum_g [\chi^2(\text{group } g\text{ joint}) - \sum_{k
@@ -58,7 +58,10 @@ degrees of freedom (d_g rate parameters, n_g series), and
 With independent Gaussian point noise both Δχ² are χ² variables times the same scale,
 which cancels (whatever σ, ρ or s² are); run-to-run differences in the rates inflate both
 alike. ``p_same`` is this test's p-value where ν_w > 0 (the points' test is kept as
-``p_points`` in the JSON), else the points' test's.
+``p_points`` in the JSON), else the points' test's. On the same 200 trials it accepted
+162 (81 %): far closer to 95 % than the points' test, but still liberal with 3 + 3 runs
+(likely because one run's kinetic deviation is heavy-tailed, so that Δχ²_w has fewer
+effective degrees of freedom than ν_w; not tested).
 
 The noise: the scatter between replicates
 -----------------------------------------
@@ -504,7 +507,7 @@ def _fit_group(series_list, cases, **kw):
     from . import fit
     from .replicates import ReplicateReport, fit_replicates
 
-    if len(series_list) > 1:  # the single fits only start the joint one: Wald intervals
+    if len(series_list) > 1:  # the single fits' intervals are not used: Wald ones
         return fit_replicates(series_list, cases, single_profiles=False, **kw)
     r = fit(series_list[0], cases, **kw)
     return ReplicateReport(series=r.series, cases=r.cases, baselines=r.baselines,

@@ -450,7 +450,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
     profiled : sequence of str
         Parameters whose 95 % interval is the profile likelihood's (default
         :data:`PROFILED`); the others get Wald intervals. ``()``: Wald intervals only, for
-        a fit that serves as a starting point (the replicates' single fits in compare).
+        a fit whose intervals are not used (the replicates' single fits in compare).
 
     Returns
     -------

@@ -391,8 +391,8 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
     (or ``c00``) applies to every series, else each series' metadata gives its own lump.
     ``single_profiles``: the moment cases' single-series fits (the joint fit's starts,
     reported under ``individual``) take the profile intervals of τ and t0, as ``granmix
-    fit`` does; False gives them Wald intervals (compare, which uses them only as
-    starts: the profiles were a quarter of its time).
+    fit`` does; False gives them Wald intervals (compare, which uses their values and χ²,
+    not their intervals: the profiles were a quarter of its time).
     """
     from ..solvers import validate_options
     from . import OPTION_METHODS, default_candidates, default_onset, parse_onset
