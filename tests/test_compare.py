@@ -112,7 +112,7 @@ def test_same_rates_test_takes_the_replicates_as_the_unit():
 
     from scipy import stats
 
-    from granmix.fit.compare import same_rates_test, within_groups
+    from granmix.fit.compare import _p_same_warning, same_rates_test, within_groups
 
     def fit(chi2, rates=("tau", "alpha", "beta_eff"), dof=200, n=210):
         return SimpleNamespace(gof={"chi2": chi2, "dof": dof, "lag1": 0.0},
@@ -128,6 +128,10 @@ def test_same_rates_test_takes_the_replicates_as_the_unit():
     assert t["p_points"] == pytest.approx(stats.chi2.sf(30.0, 3))  # s2 = 1 here
     one = same_rates_test(fit(220.0), h1, True, None, singles=[[h1[0]], [h1[1]]])
     assert "df_within" not in one and one["p_same"] == pytest.approx(stats.chi2.sf(30.0, 3))
+    # each test's p_same comes with what the size study found for it; no p, no warning
+    assert "liberal with few replicates" in _p_same_warning(t)
+    assert "independent evidence" in _p_same_warning(one)
+    assert _p_same_warning(same_rates_test(fit(220.0), [fit(220.0)], True, None)) is None
 
 
 def test_mixing_time_beyond_the_data_is_a_warning():

@@ -167,5 +167,7 @@ Image(filename="compare.png", width=900)
 # %% [markdown]
 # Read `p_same` first: a small value (below 0.05) says the two conditions do not share one
 # set of rates; a large one says these replicates cannot tell them apart, which with two
-# drums per condition is not the same as "they mix alike". The ratios' intervals say how
+# drums per condition is not the same as "they mix alike". With so few replicates the
+# test is liberal (the warning on stderr says by how much, from a study of simulated
+# 400-tracer runs), so a `p_same` near 0.05 is weak evidence. The ratios' intervals say how
 # large a difference the data still allow, and t50 and t90 say it without any rate law.

@@ -783,7 +783,24 @@ def compare_warnings(report: CompareReport, groups: dict) -> list[str]:
     if not report.joint.success:
         out.append(f"the shared-rates fit of {report.case} did not converge: "
                    f"{report.joint.message}")
-    return out
+    note = _p_same_warning(report.test)
+    return out + ([note] if note else [])
+
+
+def _p_same_warning(test: dict) -> str | None:
+    """What the size study found for the test behind ``p_same`` (module docstring, and
+    ``tests/test_compare.py``: same-rate groups of 3 + 3 simulated 400-tracer runs, each
+    with one kmc run's kinetic deviation, 200 trials), where it applies."""
+    if test.get("p_same") is None:
+        return None
+    if str(test.get("test", "")).startswith("replicates as the unit"):
+        return ("p_same is liberal with few replicates: groups with the same rates, 3 + 3 "
+                "simulated runs of 400 tracers, gave p < 0.05 in 19 % of 200 trials, not 5 %; "
+                "read a p_same between 0.01 and 0.1 as weak evidence, and add replicates")
+    return ("p_same counts every point as independent evidence and leaves out how much one "
+            "run's own kinetics scatter: groups with the same rates, 3 + 3 simulated runs of "
+            "400 tracers, gave p < 0.05 in 45 % of 200 trials with this test; give each "
+            "group two or more replicate series")
 
 
 def _mixing_warnings(mixing: dict, boots: dict, series_list) -> list[str]:
