@@ -23,17 +23,21 @@ relative bound for the whole run, half the largest relative difference from a so
 half the section density (measured against the full mode: the true error is at most 0.38 of
 that difference), plus 100 rtol for the time integration. The section density is raised
 (doubled) until the estimate meets ``accuracy``, unless ``sections_per_doubling`` is given.
+On the coarse path (:data:`COARSE`) the moments are Richardson's extrapolation from the last
+two densities and the estimate is the whole difference, plus 2 rtol.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ... import rates
 from ...errors import GranmixError, ParameterError
 from ...model import MixingModel
 from ...result import SUCCESS, MixingResult
@@ -94,6 +98,8 @@ class Path:
     always). ``rtol_share``: the default rtol times the accuracy, at most ``rtol_max``.
     ``richardson``: the estimate's share of the difference from half the density.
     ``floor``: the time integration's share of the estimate, times rtol.
+    ``extrapolate``: return Richardson's extrapolation of the moments from the last two
+    densities of the ladder (:func:`_extrapolated`) instead of the finer solve's.
     """
 
     name: str
@@ -106,6 +112,7 @@ class Path:
     ladder: tuple
     richardson: float
     floor: float
+    extrapolate: bool = False
 
 
 #: The accurate path (accuracy below 3e-3): scipy's BDF, the fixed-pivot rule, 32 exact
@@ -116,15 +123,31 @@ class Path:
 ACCURATE = Path("accurate", "BDF", "pivot", DEFAULT_EXACT_MAX, 1e-10, 1e-3, 1e-6,
                 (8, 16, 32, 64, 128), 0.5, 100.0)
 #: The coarse path (accuracy 3e-3 or looser): the compiled Rosenbrock-W stepper
-#: (:mod:`.rosenbrock`), the fixed-pivot rule, 8 exact classes, from 2 sections per doubling,
-#: the estimate as on the accurate path. Its rtol (accuracy/30): the global error of C0, C1,
-#: C2 is 0.3-1 rtol on Scott's case (rtol 1e-4 to 5e-3, depending on where the output rows
-#: stop the steps). The cell-average rule is 3-10 x more accurate at the same density, but
-#: its error falls irregularly with the density (on Scott's case it changes sign, and 4
-#: sections per doubling can be further off than 2), so half the density does not bound it:
-#: it is an option (``placement``), without a validated estimate.
+#: (:mod:`.rosenbrock`), the fixed-pivot rule, 8 exact classes, from 2 sections per doubling.
+#: Its moments are Richardson's extrapolation from the last two densities
+#: (:func:`_extrapolated`), and its estimate is the whole difference from half the density
+#: (plus 2 rtol): for any order of convergence of 1 or more that bounds the error of the
+#: finer solve (the distribution). Checked on Scott's case (t = 10 to 1000), aggregation with
+#: breakage, and the four integer (ν, λ) cases at 100 to 10^4 particles (BENCHMARKS.md,
+#: issue 17, sixth round): the extrapolated moments' error was at most 0.34 of the
+#: estimate, the finer solve's at most 0.45, though the extrapolation does not always beat
+#: the finer solve (where the drift's order is about 1.5 and the time integration's error
+#: is not small). Half the difference, as on the accurate path, did not cover the finer
+#: solve for ν = λ = 1 at 100 particles and accuracy 3e-2 (1.75e-2 against 1.70e-2). Its
+#: rtol (accuracy/30): the global error of C0, C1, C2 is 0.3-1 rtol on Scott's case (rtol
+#: 1e-4 to 5e-3, depending on where the output rows stop the steps); where clusters
+#: disperse, :data:`COARSE_DISPERSING`. The cell-average rule is 3-10 x more accurate at
+#: the same density, but its error falls irregularly with the density (on Scott's case it
+#: changes sign, and 4 sections per doubling can be further off than 2), so half the density
+#: does not bound it: it is an option (``placement``), without a validated estimate, and it
+#: is not extrapolated.
 COARSE = Path("coarse", "Rosenbrock", "pivot", 8, 1e-8, 1.0 / 30.0, 2e-3,
-              (2, 4, 8, 16, 32, 64, 128), 0.5, 2.0)
+              (2, 4, 8, 16, 32, 64, 128), 1.0, 2.0, extrapolate=True)
+#: The coarse path of a dispersing system (detachment or breakage: C0 and C1 fall by many
+#: decades): the time integration's global error there is up to 14-19 rtol (ν = λ = 1 at 100
+#: particles, θ to 1000; 4 rtol for ν = 1, λ = 0), not the 0.3-1 rtol of Scott's case, so its
+#: rtol is accuracy/100 and the estimate adds 20 rtol.
+COARSE_DISPERSING = dataclasses.replace(COARSE, rtol_share=1.0 / 100.0, floor=20.0)
 #: The eigenmode switch's tolerance, times the accuracy.
 EIGEN_SHARE = 1e-2
 #: Default relative accuracy of the moments.
@@ -486,8 +509,10 @@ class DiscreteSolver(Solver):
         ``C2_err``, is below ``accuracy`` times each moment; the result warns when 128 is
         not enough. It also sets the default ``rtol`` (accuracy/1e3, at most 1e-6). At
         3e-3 or looser it chooses the coarse path (:data:`COARSE`; ``settings["path"]``):
-        the ladder from 2, 8 exact classes, rtol accuracy/30 and the compiled Rosenbrock-W
-        stepper (:mod:`.rosenbrock`).
+        the ladder from 2, 8 exact classes, rtol accuracy/30 (accuracy/100 where clusters
+        disperse, :data:`COARSE_DISPERSING`) and the compiled Rosenbrock-W stepper
+        (:mod:`.rosenbrock`); its moments are extrapolated from the last two densities
+        (``settings["extrapolated"]``) and its estimate is their whole difference.
     exact_max : int
         Largest size resolved exactly in sectional mode (default 32; 8 on the coarse path).
     sections_per_doubling : int
@@ -540,7 +565,8 @@ class DiscreteSolver(Solver):
                                              "it; also sets the default rtol; at "
                                              f"{LOOSE_ACCURACY:g} or looser the coarse path "
                                              "(fewer sections, a compiled Rosenbrock-W "
-                                             "stepper)",
+                                             "stepper, the moments extrapolated from the "
+                                             "last two densities)",
                            kind="float", low=0.0, low_open=True, high=0.1),
         "exact_max": Option(None, "largest cluster size resolved exactly in sectional mode "
                                   f"(default {DEFAULT_EXACT_MAX}; {COARSE.exact_max} at an "
@@ -558,7 +584,8 @@ class DiscreteSolver(Solver):
                            kind="int", low=2),
         "rtol": Option(None, "relative tolerance of the stiff integration (default: "
                              "accuracy/1e3, at most 1e-6; accuracy/30, at most 2e-3, at an "
-                             f"accuracy of {LOOSE_ACCURACY:g} or looser)", kind="float", low=0.0,
+                             f"accuracy of {LOOSE_ACCURACY:g} or looser, accuracy/100 there "
+                             "when clusters disperse)", kind="float", low=0.0,
                        low_open=True, high=1e-2),
         "atol": Option(None, "absolute tolerance of C relative to the current cluster number "
                              "(and of S relative to C1_0); default 1e-10 (1e-8 at an accuracy "
@@ -599,7 +626,9 @@ class DiscreteSolver(Solver):
                rtol, atol, integrator, max_steps, time_limit, eigenmode, progress, compiled,
                placement):
         # the options arrive validated against their declarations (solvers/base.py)
-        path = COARSE if accuracy >= LOOSE_ACCURACY and mode == "sectional" else ACCURATE
+        path = ACCURATE
+        if accuracy >= LOOSE_ACCURACY and mode == "sectional":
+            path = COARSE_DISPERSING if _disperses(model) else COARSE
         rtol = min(path.rtol_max, path.rtol_share * accuracy) if rtol is None else rtol
         exact_max = path.exact_max if exact_max is None else exact_max
         placement = path.placement if placement is None else placement
@@ -636,10 +665,15 @@ class DiscreteSolver(Solver):
         x = grid.pivots.astype(float)
         C0, C1, C2 = fine.moments
         n = fine.theta.size
+        extrapolated = bool(path.extrapolate and coarse is not None and density
+                            and density % 2 == 0 and not common["cell_average"])
+        if extrapolated:
+            C0, C1, C2 = _extrapolated(fine, coarse)
         top = int(grid.pivots[-1])
         tail_rows = (fine.C[:, x > x[-1] / 2.0] @ x[x > x[-1] / 2.0]) / model.c10
         tail = float(np.max(tail_rows)) if n else 0.0
-        defect = float(np.max(np.abs(fine.S + C1 - model.c10))) / model.c10 if n else 0.0
+        defect = float(np.max(np.abs(fine.S + fine.moments[1] - model.c10))) / model.c10 \
+            if n else 0.0
         warnings = []
         status, stopped_at = fine.status, fine.stopped_at
         if tail > TAIL_WARNING and status == SUCCESS and _upwards(model):
@@ -652,7 +686,7 @@ class DiscreteSolver(Solver):
         extra = {"S_free": fine.S}
         est = None
         if coarse is not None:
-            errs, est = _estimate(fine, coarse, common["rtol"], path)
+            errs, est = _estimate(fine, coarse, common["rtol"], path, (C0, C1, C2))
             extra.update(errs)
             if est > accuracy:
                 warnings.append(f"the error estimate {est:.2g} (from half the section "
@@ -666,7 +700,8 @@ class DiscreteSolver(Solver):
             warnings.append(f"integration stopped at theta = {stopped_at:.6g}: {fine.reason};"
                             " later rows are omitted")
         settings = {"mode": mode, "accuracy": accuracy, "path": path.name, "exact_max": exact_max,
-                    "sections_per_doubling": density, "max_size": top, **common}
+                    "sections_per_doubling": density, "max_size": top,
+                    "extrapolated": extrapolated, **common}
         settings.pop("compiled")
         settings["placement"] = "cell-average" if settings.pop("cell_average") else "pivot"
         settings["eigenmode"] = settings.pop("eigen_tol") > 0.0
@@ -680,6 +715,8 @@ class DiscreteSolver(Solver):
                    + f"; {common['integrator']} rtol={common['rtol']:g}")
         if fine.extensions:
             message += f" (top raised {fine.extensions} time(s) during the integration)"
+        if extrapolated:
+            message += f"; moments extrapolated from {density // 2} and {density}"
         if est is not None:
             message += f"; error estimate {est:.2g}"
         if warnings:
@@ -692,8 +729,9 @@ class DiscreteSolver(Solver):
             extra={k: v[:n] for k, v in extra.items()})
 
 
-def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None):
-    """Error columns of C0, C1, C2 and their common relative size.
+def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None, values=None):
+    """Error columns of C0, C1, C2 (relative to ``values``, default the fine solve's
+    moments) and their common relative size.
 
     Every row gets the same relative bound, the path's share (``richardson``) of the largest
     relative difference of the moments from half the section density over the run, plus
@@ -709,9 +747,37 @@ def _estimate(fine: Run, coarse: Run, rtol: float, path: Path = None):
         if np.any(ok):
             worst = max(worst, float(np.max(np.abs(f[ok] - c[ok]) / f[ok])))
     rel = path.richardson * worst + path.floor * rtol
+    values = fine.moments if values is None else values
     cols = {f"{name}_err": rel * np.abs(f[:n])
-            for name, f in zip(("C0", "C1", "C2"), fine.moments, strict=True)}
+            for name, f in zip(("C0", "C1", "C2"), values, strict=True)}
     return cols, rel
+
+
+#: Observed order of the fixed-pivot rule's error in 1/(sections per doubling): 1.98-2.19
+#: for C2 of Scott's constant-kernel case (t = 10 to 1000, 1 to 32 sections per doubling).
+ORDER = 2.0
+
+
+def _extrapolated(fine: Run, coarse: Run):
+    r"""Richardson's extrapolation of C0, C1, C2 from the fine solve and the one at half its
+    density, for an error falling as density^-ORDER: :math:`R = f\,(f/c)^{1/(2^p - 1)}`.
+
+    The geometric form equals the usual :math:`f + (f - c)/(2^p - 1)` to first order in the
+    relative difference, stays positive, and also removes the leading error of a late
+    exponential decay whose rate depends on the density. Rows where either solve is not
+    positive keep the fine value. The distribution stays the fine solve's: its error, like
+    that of R, is within the estimate of :func:`_estimate` (shown on the coarse path's set of
+    cases, see BENCHMARKS.md).
+    """
+    power = 1.0 / (2.0 ** ORDER - 1.0)
+    n = fine.theta.size
+    out = []
+    for f, c in zip(fine.moments, coarse.moments, strict=True):
+        f, c = f[:n], c[:n]
+        ok = (f > 0) & (c > 0)
+        ratio = np.where(ok, f / np.where(ok, c, 1.0), 1.0)
+        out.append(f * ratio ** power)
+    return out
 
 
 def classes_at_most(n0: int, top: int, *, mode: str, exact_max: int,
@@ -735,6 +801,13 @@ def _check_classes(n0: int, top: int, spec: dict) -> None:
             + ("lower --max-size or the initial size, or use --mode sectional"
                if spec["mode"] == "full" else
                "lower --exact-max or --sections-per-doubling"))
+
+
+def _disperses(model: MixingModel) -> bool:
+    """Whether clusters break up or shed particles (detachment, breakage), so that C0 and C1
+    can fall by many decades (the discrete system's ``det_on``, ``brk_on``)."""
+    r = rates.rates_of(model)
+    return bool(r.detachment > 0 or r.beta > 0)
 
 
 def _upwards(model: MixingModel) -> bool:
