@@ -390,9 +390,10 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
     options of each case's method, for the single fits and the joint one); ``lump_size``
     (or ``c00``) applies to every series, else each series' metadata gives its own lump.
     ``single_profiles``: the moment cases' single-series fits (the joint fit's starts,
-    reported under ``individual``) take the profile intervals of τ and t0, as ``granmix
-    fit`` does; False gives them Wald intervals (compare, which uses their values and χ²,
-    not their intervals: the profiles were a quarter of its time).
+    reported under ``individual``) take the profile intervals of τ and t0, and the discrete
+    ones their checked intervals, as ``granmix fit`` does; False gives them Wald intervals
+    (compare, which uses their values and χ², not their intervals: the profiles were a
+    quarter of its time).
     """
     from ..solvers import validate_options
     from . import OPTION_METHODS, default_candidates, default_onset, parse_onset
@@ -418,7 +419,8 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
                 profiled=())
             return f
         return fit_spec(s, spec, warm[k], c00=c00s[k], lump_size=lumps[k], fit_c00=False,
-                        onset=onset, rtol=rtol, options=options)
+                        onset=onset, rtol=rtol, options=options,
+                        check_intervals=single_profiles)
 
     def fit_one(spec):
         n0s = [lump_particles(n) if spec.model == "discrete" else None for n in lumps]
