@@ -288,3 +288,24 @@ def test_batch_predictions_agree_with_the_scalar_moment_solver():
 
     stiff = granmix.MixingModel(nu=1, lam=0, alpha=1e6, beta=1.6e5, c00=1 / 82)
     assert _predict_stiff(stiff, t / 0.6, ("S",), {"rtol": 1e-9}) is not None
+
+
+def test_a_profile_end_past_its_bound_is_open_not_an_overflow():
+    """A profile that starts quadratic, then all but levels off below the threshold: the
+    secant's last step lies far past the search bound (where ``exp`` of it overflowed in a
+    0:0 kmc trial, seed 175): the end is open."""
+    import math
+
+    from granmix.fit.uncertainty import _profile_end
+
+    delta = 4.0
+
+    def rise(x):
+        x = abs(x)
+        return 0.6 * delta * x * x if x <= 1.0 else 0.6 * delta + 1e-9 * (x - 1.0)
+
+    bound = math.log(1e6)
+    assert _profile_end(lambda x: 10.0 + rise(x), 0.0, 10.0, delta, 1.0, 1, bound) is None
+    # a quadratic profile still ends where it rises by delta (x = 1/sqrt(0.6))
+    end = _profile_end(lambda x: 10.0 + 0.6 * delta * x * x, 0.0, 10.0, delta, 1.0, 1, bound)
+    assert end == pytest.approx(1.0 / math.sqrt(0.6), rel=1e-6)

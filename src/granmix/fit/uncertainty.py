@@ -343,8 +343,11 @@ def _profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound):
             trial = bound
         rise = profile(trial) - chi2_min
         if k == 0 and trial != bound and 0.5 * delta <= rise <= 2.0 * delta:
-            return x_hat + sign * _secant_end(profile, x_hat, chi2_min, delta, sign, step,
-                                              rise, abs(bound - x_hat))
+            d_max = abs(bound - x_hat)
+            d = _secant_end(profile, x_hat, chi2_min, delta, sign, step, rise, d_max)
+            # a last secant step at or past the bound: the profile has not risen by delta
+            # within it, so the end is open (as where stepping out reaches the bound)
+            return None if not d < d_max else x_hat + sign * d
         if rise >= delta:
             outside = (trial, rise)
             break
