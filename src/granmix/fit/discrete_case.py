@@ -126,6 +126,8 @@ WALD_RISE_MIN = 0.75
 #: Residual evaluations of each refit of a profile, refits after the bracket, the relative
 #: error of the rise accepted at an end, and the factor beyond which an end is left open.
 PROFILE_NFEV, PROFILE_REFITS, PROFILE_RTOL, PROFILE_SPAN = 5, 3, 0.05, 100.0
+#: A parameter sits at a bound where its ln p is within this of it.
+AT_BOUND = 1e-3
 
 
 @dataclass(frozen=True)
@@ -537,7 +539,13 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     where the others follow their conditional mean (one solve per end). Where it has risen
     there by less than :data:`WALD_RISE_MIN` times the threshold :math:`q^2 s^2`, the
     profile has too (it is lower still), the end is too close, and the parameter's interval
-    is its profile (:func:`profile_ends`). ``skip``: parameters already profiled.
+    is its profile (:func:`profile_ends`). Where another parameter is not identified or sits
+    at a bound (:func:`_loose`), that solve proves nothing (the profile may follow a ridge
+    the conditional path leaves): each end is also checked by a refit of the others from
+    the ridge starts (:func:`_ridge_starts`), and the profile's refits try them too.
+    ``skip``: parameters already profiled. An interval that does not identify its parameter
+    is reported open (None, None): its finite Wald ends, taken along a direction the data
+    do not fix, would say more than the data do.
     """
     from . import uncertainty as unc
     from .core import Estimate
@@ -553,23 +561,71 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
         linear = name in LINEAR
         if name in skip or not unc.identified(est.ci95, linear):
             continue  # open, or wider than a factor IDENTIFIED_SPAN: no coverage at stake
-        if _wald_holds(obj, x, j, a, chi2_min, delta, fitted.lo, fitted.hi):
-            continue
+        ridge = any(_loose(a, x, i, fitted.lo, fitted.hi) for i in range(x.size) if i != j)
         prof = unc.Profile(_HeldObjective(obj, name), x, j, fitted.lo, fitted.hi, a.cov,
-                           max_nfev=PROFILE_NFEV)
-        ci = profile_ends(prof, x[j], chi2_min, delta, a.z95 * float(a.se_x[j]), linear)
+                           max_nfev=PROFILE_NFEV,
+                           starts=_ridge_starts(obj, x, j) if ridge else ())
+        at = _Memo(prof)
+        if _wald_holds(obj, x, j, a, chi2_min, delta, fitted.lo, fitted.hi,
+                       at if ridge else None):
+            continue
+        ci = profile_ends(prof, x[j], chi2_min, delta, a.z95 * float(a.se_x[j]), linear,
+                          at=at, far_probe=ridge)
         a.params[name] = Estimate(est.value, est.stderr, ci, unc.identified(ci, linear))
         if prof.best_found[0] < chi2_min - 1e-6 * max(1.0, chi2_min):
             notes.append(f"the profile of {name} found a better fit (chi2 "
                          f"{prof.best_found[0]:.6g} < {chi2_min:.6g}): the optimum may be "
                          "local")
+    for name, est in a.params.items():
+        if not est.identified and name not in LINEAR:
+            a.params[name] = Estimate(est.value, est.stderr, [None, None], False)
     return notes
 
 
-def _wald_holds(obj, x, j, a, chi2_min, delta, lo, hi) -> bool:
-    """Whether χ² at both Wald ends of parameter j, the others at their conditional mean,
-    has risen by at least :data:`WALD_RISE_MIN` times ``delta`` (an end at a bound is not
-    checked)."""
+def _loose(a, x, i, lo, hi) -> bool:
+    """Whether parameter i is not identified or sits within :data:`AT_BOUND` of a bound
+    (where the Jacobian, and so the Wald intervals of the others, sees only one side)."""
+    from . import uncertainty as unc
+    from .objective import LINEAR
+
+    name = list(a.params)[i]
+    near = min(x[i] - lo[i], hi[i] - x[i]) < AT_BOUND
+    return near or not unc.identified(a.params[name].ci95, name in LINEAR)
+
+
+def _ridge_starts(obj, x, j) -> list[np.ndarray]:
+    """Starts of the other parameters for a profile of parameter j along a ridge: the grid
+    of the fit's generic starts (:data:`GENERIC_TAU`, :data:`GENERIC_ALPHA`,
+    :data:`GENERIC_BETA`, with τ and the onset also at the estimate)."""
+    import itertools
+
+    t_max = float(obj.series.t.max()) or 1.0
+    grids = {"tau": (x[obj.free.index("tau")],
+                     *(math.log(f * t_max) for f in GENERIC_TAU)),
+             "alpha": tuple(math.log(v) for v in GENERIC_ALPHA),
+             "beta_eff": tuple(math.log(v) for v in GENERIC_BETA)}
+    axes = [grids.get(n, (x[i],)) for i, n in enumerate(obj.free) if i != j]
+    return [np.array(c) for c in itertools.product(*axes)]
+
+
+class _Memo:
+    """``prof(xj)``, each value's refit made once (the check's refit at a Wald end is the
+    profile's first point there)."""
+
+    def __init__(self, prof):
+        self.prof, self.done = prof, {}
+
+    def __call__(self, xj: float) -> float:
+        if xj not in self.done:
+            self.done[xj] = self.prof(xj)
+        return self.done[xj]
+
+
+def _wald_holds(obj, x, j, a, chi2_min, delta, lo, hi, refit=None) -> bool:
+    """Whether χ² at both Wald ends of parameter j has risen by at least
+    :data:`WALD_RISE_MIN` times ``delta``: with the others at their conditional mean (one
+    solve) and, given ``refit`` (the profile at a value of parameter j), refitted too (an
+    end at a bound is not checked)."""
     cov = a.cov
     slope = cov[:, j] / cov[j, j] if cov[j, j] > 0 else np.eye(x.size)[j]
     for sign in (-1.0, 1.0):
@@ -581,27 +637,45 @@ def _wald_holds(obj, x, j, a, chi2_min, delta, lo, hi) -> bool:
         rise = float(r @ r) - chi2_min
         if rise < WALD_RISE_MIN * delta:
             return False
+        if refit is not None and refit(end) - chi2_min < WALD_RISE_MIN * delta:
+            return False
+    if refit is not None and obj.free[j] != "t0":  # a ridge may dip again farther out
+        return all(refit(far) - chi2_min >= delta for far in _far_ends(x[j], j, lo, hi))
     return True
 
 
+def _far_ends(x_hat: float, j: int, lo, hi) -> list[float]:
+    """The ends of a profile's search for a log parameter: a factor :data:`PROFILE_SPAN`
+    either side of the estimate, or the bound (none for the onset)."""
+    d = math.log(PROFILE_SPAN)
+    return [max(x_hat - d, float(lo[j])), min(x_hat + d, float(hi[j]))]
+
+
 def profile_ends(prof, x_hat: float, chi2_min: float, delta: float, d_wald: float,
-                 linear: bool) -> list:
+                 linear: bool, at=None, far_probe: bool = False) -> list:
     """The 95 % profile interval of ``prof``'s parameter (None for an open end).
 
     Per side: a refit at the Wald end; where the profile has not risen by ``delta`` there,
     one at :data:`PROFILE_SPAN` (a factor, or the bound); an end beyond that is open.
     The crossing is then narrowed by :data:`PROFILE_REFITS` refits (interpolation in the
-    square root of the rise, geometric bisection in a wide bracket).
+    square root of the rise, geometric bisection in a wide bracket). ``at``: the profile as
+    a function of the parameter (default ``prof`` itself; a :class:`_Memo` of it).
+    ``far_probe`` (a profile along a ridge): an end whose profile falls below the
+    threshold again at the search's end is open, the hull of a confidence set in pieces.
     """
     j = prof.j
+    at = prof if at is None else at
     ends = []
     for sign, bound in ((-1.0, float(prof.lo[j])), (1.0, float(prof.hi[j]))):
         d_max = abs(bound - x_hat)
         if not linear:
             d_max = min(d_max, math.log(PROFILE_SPAN))
         prof.y = prof.best_found[1][prof.others].copy()
-        d = _profile_side(lambda dd, s=sign: prof(x_hat + s * dd) - chi2_min, delta,
+        d = _profile_side(lambda dd, s=sign: at(x_hat + s * dd) - chi2_min, delta,
                           min(d_wald, d_max), d_max)
+        if (far_probe and not linear and d is not None and d < d_max
+                and at(x_hat + sign * d_max) - chi2_min < delta):
+            d = None  # the profile dips below the threshold again farther out: open
         ends.append(None if d is None else x_hat + sign * d)
     lo, hi = ends
     if linear:  # the onset's lower bound 0 is physical: reaching it is an answer

@@ -283,8 +283,11 @@ class Profile:
     move far, and the conditional mean follows the valley.
     """
 
-    def __init__(self, obj, x_best, j, lo, hi, cov=None, max_nfev: int = 30):
+    def __init__(self, obj, x_best, j, lo, hi, cov=None, max_nfev: int = 30, starts=()):
         self.obj, self.j, self.lo, self.hi = obj, j, lo, hi
+        #: Further starts of the other parameters (each refit tries them too, one solve
+        #: each); the discrete candidates' search along a ridge (``discrete_case``).
+        self.starts = [np.asarray(y, dtype=float) for y in starts]
         self.others = [i for i in range(x_best.size) if i != j]
         self.x_best = x_best.copy()
         self.y = x_best[self.others].copy()
@@ -300,7 +303,15 @@ class Profile:
                         lo + 1e-9, hi - 1e-9)
         prev = np.clip(self.y, lo + 1e-9, hi - 1e-9)
         r_g, r_p = self.obj(self.full(xj, guess)), self.obj(self.full(xj, prev))
-        return guess if r_g @ r_g < r_p @ r_p else prev
+        best = guess if r_g @ r_g < r_p @ r_p else prev
+        if self.starts:
+            chi2_best = float(min(r_g @ r_g, r_p @ r_p))
+            for y in self.starts:
+                y = np.clip(y, lo + 1e-9, hi - 1e-9)
+                r = self.obj(self.full(xj, y))
+                if float(r @ r) < chi2_best:
+                    best, chi2_best = y, float(r @ r)
+        return best
 
     def full(self, xj, y):
         x = np.empty(len(self.others) + 1)
