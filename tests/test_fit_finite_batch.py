@@ -170,3 +170,89 @@ def test_corner_fit_of_kmc_data_gets_the_profile_interval_of_beta():
     r = coverage_trial(0.0, 1.0, 4)["discrete"]["params"]
     value, lo, hi, ident = r["beta_eff"]
     assert r["alpha"][0] < 1e-4 and lo is None and hi > value and not ident
+
+
+class _RidgeObjective:
+    """χ²(u, v) = ((u - e^v)/0.1)² + (0.01 e^v)², u = ln τ, v = ln α: the fit sits at α's
+    lower bound, where α has no effect (its column vanishes), and τ's Wald interval is
+    ±0.196 in ln τ with the conditional path rising by exactly the threshold there. Yet the
+    valley u = e^v is a ridge to any larger τ, at almost no cost in χ²: the profile of τ
+    never reaches the threshold above its estimate."""
+
+    free = ["tau", "alpha"]
+
+    def __init__(self):
+        self.series = type("S", (), {"t": np.array([0.0, 1.0])})()
+
+    def __call__(self, x):
+        u, v = x
+        return np.array([(u - np.exp(v)) / 0.1, 0.01 * np.exp(v)])
+
+    def jacobian(self, x, central=False, skip=()):
+        u, v = x
+        J = np.array([[1 / 0.1, -np.exp(v) / 0.1], [0.0, 0.01 * np.exp(v)]])
+        for name in skip:
+            J[:, self.free.index(name)] = 0.0
+        return J
+
+
+def _ridge_fit():
+    from types import SimpleNamespace
+
+    from granmix.fit.core import Estimate
+
+    obj = _RidgeObjective()
+    lo, hi = np.log([1e-3, 1e-8]), np.log([1e3, 1e8])
+    x = np.array([0.0, lo[1]])
+    se = np.array([0.1, np.inf])
+    cov = np.diag([0.01, 0.0])
+    params = {"tau": Estimate(1.0, 0.1, [np.exp(-0.196), np.exp(0.196)], True),
+              "alpha": Estimate(1e-8, np.inf, [None, None], False)}
+    a = SimpleNamespace(params=params, cov=cov, se_x=se, s2=1.0, z95=1.96)
+    return SimpleNamespace(obj=obj, x=x, lo=lo, hi=hi), a
+
+
+def test_wald_end_on_a_ridge_is_refitted_and_the_interval_opens():
+    """The one-solve check alone keeps τ's Wald interval (the conditional path, α held at
+    its bound, rises by the threshold); the refit from the ridge starts finds the valley,
+    and τ's interval becomes its profile: open above, the Wald end below."""
+    from granmix.fit.discrete_case import _wald_holds, checked_intervals
+
+    fitted, a = _ridge_fit()
+    delta = a.s2 * a.z95 ** 2
+    assert _wald_holds(fitted.obj, fitted.x, 0, a, 0.0, delta, fitted.lo, fitted.hi)
+    checked_intervals(fitted, a)
+    lo, hi = a.params["tau"].ci95
+    assert hi is None and not a.params["tau"].identified
+    assert np.log(lo) == pytest.approx(-0.196, abs=0.01)
+    assert a.params["alpha"].ci95 == [None, None]
+
+
+def test_unidentified_wald_interval_is_reported_open():
+    from types import SimpleNamespace
+
+    from granmix.fit.core import Estimate
+    from granmix.fit.discrete_case import checked_intervals
+
+    fitted, a = _ridge_fit()
+    a.params["alpha"] = Estimate(1e-8, 10.0, [4.47e-32, 3.14e29], False)
+    checked_intervals(SimpleNamespace(**vars(fitted)), a, skip=("tau",))
+    assert a.params["alpha"].ci95 == [None, None]
+    assert a.params["tau"].ci95[1] == pytest.approx(np.exp(0.196))  # skipped: as given
+
+
+def test_profile_that_dips_again_far_out_is_open_with_the_far_probe():
+    """A profile in pieces (a second valley below the threshold a factor 100 out): the
+    bracketed end holds without the probe, and the end is open with it."""
+    from granmix.fit.discrete_case import PROFILE_SPAN, profile_ends
+
+    far = np.log(PROFILE_SPAN)
+
+    def chi2(x):
+        return 10.0 + min((x / 0.3) ** 2, ((x - far) / 0.3) ** 2 + 1.0)
+
+    closed = profile_ends(_FakeProfile(chi2, 0.0), 0.0, 10.0, 4.0, 0.6, linear=False)
+    assert closed[1] is not None and np.log(closed[1]) == pytest.approx(0.6, rel=0.05)
+    opened = profile_ends(_FakeProfile(chi2, 0.0), 0.0, 10.0, 4.0, 0.6, linear=False,
+                          far_probe=True)
+    assert opened[1] is None and np.log(opened[0]) == pytest.approx(-0.6, rel=0.05)

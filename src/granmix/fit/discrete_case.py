@@ -543,9 +543,10 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     at a bound (:func:`_loose`), that solve proves nothing (the profile may follow a ridge
     the conditional path leaves): each end is also checked by a refit of the others from
     the ridge starts (:func:`_ridge_starts`), and the profile's refits try them too.
-    ``skip``: parameters already profiled. An interval that does not identify its parameter
-    is reported open (None, None): its finite Wald ends, taken along a direction the data
-    do not fix, would say more than the data do.
+    ``skip``: parameters already profiled. A Wald interval that does not identify its
+    parameter is reported open (None, None): its finite ends, taken along a direction the
+    data do not fix, would say more than the data do (a profile interval keeps the end it
+    found).
     """
     from . import uncertainty as unc
     from .core import Estimate
@@ -556,11 +557,13 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     chi2_min = float(r0 @ r0)
     delta = a.s2 * a.z95 ** 2
     notes: list[str] = []
+    wald_unidentified = [n for n, e in a.params.items() if n not in skip and n not in LINEAR
+                         and not unc.identified(e.ci95, False)]
     for j, name in enumerate(obj.free):
         est = a.params[name]
         linear = name in LINEAR
         if name in skip or not unc.identified(est.ci95, linear):
-            continue  # open, or wider than a factor IDENTIFIED_SPAN: no coverage at stake
+            continue  # open, or wider than a factor IDENTIFIED_SPAN: reported open
         ridge = any(_loose(a, x, i, fitted.lo, fitted.hi) for i in range(x.size) if i != j)
         prof = unc.Profile(_HeldObjective(obj, name), x, j, fitted.lo, fitted.hi, a.cov,
                            max_nfev=PROFILE_NFEV,
@@ -576,9 +579,9 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
             notes.append(f"the profile of {name} found a better fit (chi2 "
                          f"{prof.best_found[0]:.6g} < {chi2_min:.6g}): the optimum may be "
                          "local")
-    for name, est in a.params.items():
-        if not est.identified and name not in LINEAR:
-            a.params[name] = Estimate(est.value, est.stderr, [None, None], False)
+    for name in wald_unidentified:
+        est = a.params[name]
+        a.params[name] = Estimate(est.value, est.stderr, [None, None], False)
     return notes
 
 
