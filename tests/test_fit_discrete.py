@@ -136,3 +136,25 @@ def test_lump_400_noise_free_recovery(nu, lam):
                           start={"tau": 1.5, "alpha": 5.0, "beta_eff": 0.1})
     for name, v in TRUTH.items():
         assert f.params[name].value == pytest.approx(v, rel=1e-4), name
+
+
+def test_onset_column_is_the_derivative_of_the_residuals():
+    """The onset's column, from the shifted copy of the base solve, against a central
+    difference of step 1e-4 τ (two more solves): within 2 %, where the old step of a
+    hundredth of the data's span (0.3 τ here) was 10 % off."""
+    from granmix.fit.discrete_case import FD_STEP, DiscreteObjective, discrete_candidate
+
+    t = np.linspace(0.0, 60.0, 61)
+    truth = dict(TRUTH, t0=3.5)
+    p = predict_discrete(0.0, 1.0, truth, np.maximum(t - truth["t0"], 0.0), ["S"], 20)
+    s = series_from_arrays(t, {"S": 1 - p.z["S"]}, {"S": np.full(t.size, 0.05)})
+    cand = discrete_candidate(s, 0.0, 1.0, n0=20, onset="fit")
+    obj = DiscreteObjective(s, cand, FD_STEP)
+    x = cand.to_x(truth)
+    col = obj.jacobian(x)[:, cand.free.index("t0")]
+    h = 1e-4 * truth["tau"]
+    xp, xm = x.copy(), x.copy()
+    xp[-1] += h
+    xm[-1] -= h
+    central = (obj(xp) - obj(xm)) / (2 * h)
+    assert np.linalg.norm(col - central) < 0.02 * np.linalg.norm(central)

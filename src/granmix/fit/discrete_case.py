@@ -68,14 +68,30 @@ the Wald end is too close, and the parameter's interval is its profile,
 :math:`\{p: \min_\text{others}\chi^2 \le \chi^2_\min + q^2 s^2\}`, each
 point a refit of the others (:func:`profile_ends`; a profile that does not reach the
 threshold within a factor :data:`PROFILE_SPAN` of the estimate leaves that end open, and
-the parameter unidentified). Only intervals that identify their parameter are checked:
-an open one, or one wider than a factor
-:data:`~granmix.fit.uncertainty.IDENTIFIED_SPAN`, puts no coverage at stake. What the check
-cannot see is a rise above the threshold along that path that the others' refit would bring
-below it; it does not look for that, since it would cost a profile of every parameter (some
-tens of refits each, several times the fit). A well-determined fit (the 200-point drum-like
-series of the benchmark) keeps its Wald intervals at the cost of the check's few solves; a
-fit in a corner pays the profile of the parameter concerned.
+the parameter unidentified). Only intervals that identify their parameter are checked;
+a Wald interval that does not (an open one, or one wider than a factor
+:data:`~granmix.fit.uncertainty.IDENTIFIED_SPAN`) is reported open: its finite ends lie
+along a direction the data do not fix.
+
+Ridges. A large rise along the conditional path proves nothing where another parameter is
+not identified or sits at a bound (:func:`_loose`): the Jacobian then sees that parameter
+on one side only, or not at all, and the profile can follow a curved ridge that the
+straight conditional path leaves at once. On kmc data at P = 400 (1:0, S only) this was
+every miss: fits at τ ≈ 0.1 with α at its bound or unidentified, τ's Wald interval narrow
+(seed 2: [0.033, 0.44]), while refitting α and β_eff at the true τ = 2 (from twenty
+starts, all to the same point, α ≈ 1000, β_eff ≈ 0.66) raised χ² by only 0.15 against a
+threshold of 10.2 (at seed 20 it lowered it: the fit was a local optimum). There, each Wald
+end is also checked by a refit of the others from the fit's generic grid of starts
+(:func:`_ridge_starts`, one solve each, the best refitted), and so are the search's far
+ends, a factor :data:`PROFILE_SPAN` out (a confidence set in pieces: the profile may rise
+past the threshold and fall below it again). An end whose refit has risen by less than the
+fraction (or, far out, the threshold itself) sends the parameter to its profile, whose
+refits try the same starts; an end beyond which the profile dips below the threshold again
+is open (the interval is the hull of the pieces within the search). What this cannot see is
+a valley that no start of the grid reaches. A well-determined fit (the 200-point
+drum-like series of the benchmark: every parameter identified and inside its bounds) keeps
+its Wald intervals at the cost of the one-solve check; a fit in a corner pays the profile
+of the parameters concerned.
 """
 
 from __future__ import annotations
@@ -336,7 +352,7 @@ class DiscreteObjective(Objective):
             return super()._shifted_pair(x)
         values = self.values(x)
         key = np.asarray(x, dtype=float).tobytes()
-        step = self._steps[self.free.index("t0")]
+        step = self._onset_step(values)
         te = np.maximum(self.series.t - values["t0"], 0.0)
         grids = np.concatenate([te, te * math.exp(self.h),
                                 np.maximum(self.series.t - values["t0"] - step, 0.0)])
@@ -355,6 +371,13 @@ class DiscreteObjective(Objective):
                  for k in range(3)]
         self._onset_shifted[key] = parts[2]
         return parts[0], parts[1]
+
+    def _onset_step(self, values: dict) -> float:
+        """The onset's difference step: :data:`FD_STEP` τ, a shift of θ by the step of ln τ
+        (a step of the data's span, 0.6 time units on the benchmark's series, is a third of
+        τ there: its secant put the onset's Wald interval off by a factor, and every
+        parameter was then profiled)."""
+        return FD_STEP * values["tau"]
 
     def jacobian(self, x, central: bool = False, skip=()) -> np.ndarray:
         """Forward differences; τ and t0 from the shifted copies of the base solve.
@@ -381,7 +404,7 @@ class DiscreteObjective(Objective):
             if name == "tau":
                 J[:, j] = (base - tau_shifted) / h  # tau_shifted: residuals at ln τ - h
             elif name == "t0":
-                J[:, j] = (onset_shifted - base) / h
+                J[:, j] = (onset_shifted - base) / self._onset_step(self.values(x))
             else:
                 xp = x.copy()
                 xp[j] += h
