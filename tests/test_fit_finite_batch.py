@@ -256,3 +256,43 @@ def test_profile_that_dips_again_far_out_is_open_with_the_far_probe():
     opened = profile_ends(_FakeProfile(chi2, 0.0), 0.0, 10.0, 4.0, 0.6, linear=False,
                           far_probe=True)
     assert opened[1] is None and np.log(opened[0]) == pytest.approx(-0.6, rel=0.05)
+
+
+@pytest.mark.slow
+def test_ridge_fit_of_1_0_kmc_data_holds_the_true_tau():
+    """Seed 2 of 1:0 at P = 400 (S, kinetic term): the fit ends at τ ≈ 0.12 with α at its
+    bound, and τ's Wald interval [0.033, 0.44] leaves out τ = 2. Refitting α and β_eff at
+    τ = 2 from the truth raises χ² by far less than the threshold: the profile follows a
+    ridge to the truth, and the checked interval holds it."""
+    from scipy.optimize import least_squares
+
+    from granmix.fit.discrete_case import (
+        FD_STEP,
+        CandidateSpec,
+        DiscreteObjective,
+        discrete_candidate,
+        fit_discrete_case,
+        fit_spec,
+        warm_start,
+    )
+    from granmix.fit.starts import bounds
+
+    s = kmc_series(1.0, 0.0, seed=2)
+    first = fit_spec(s, CandidateSpec("discrete", 1.0, 0.0), {}, c00=1 / 400, lump_size=400,
+                     fit_c00=False, onset=0.0, rtol=1e-9, check_intervals=False)
+    total, _ = with_kinetic_noise(s, 1.0, 0.0, first.values, 400)
+    kw = dict(n0=400, onset=0.0, start=warm_start(first, total, 0.0), generic_starts=False)
+    wald = fit_discrete_case(total, 1.0, 0.0, check_intervals=False, **kw)
+    checked = fit_discrete_case(total, 1.0, 0.0, **kw)
+    assert wald.params["alpha"].value < 1e-6 and wald.params["tau"].ci95[1] < 1.0
+    lo, hi = checked.params["tau"].ci95
+    assert (lo is None or lo < 2.0) and (hi is None or hi > 2.0)
+    cand = discrete_candidate(total, 1.0, 0.0, n0=400, onset=0.0)
+    obj = DiscreteObjective(total, cand, FD_STEP)
+    b_lo, b_hi = bounds(cand.free, float(total.t.max()))
+    x_true = cand.to_x(TRUTH)
+    res = least_squares(lambda y: obj(np.concatenate([x_true[:1], y])), x_true[1:],
+                        bounds=(b_lo[1:], b_hi[1:]), x_scale="jac", diff_step=1e-2,
+                        max_nfev=60)
+    delta = checked.gof["s2"] * 1.96 ** 2
+    assert 2.0 * res.cost - checked.gof["chi2"] < 0.25 * delta
