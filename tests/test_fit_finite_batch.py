@@ -296,3 +296,21 @@ def test_ridge_fit_of_1_0_kmc_data_holds_the_true_tau():
                         max_nfev=60)
     delta = checked.gof["s2"] * 1.96 ** 2
     assert 2.0 * res.cost - checked.gof["chi2"] < 0.25 * delta
+
+
+def test_unverified_secant_end_falls_back_to_stepping_out():
+    """A profile quadratic out to its first trial, then flat below the threshold up to a
+    wall at 3: the secant steps stall on the flat part, where the profile has not risen by
+    delta (that unverified point was the end). Stepping out and bisecting find the wall."""
+    from granmix.fit.uncertainty import _profile_end
+
+    delta = 4.0
+
+    def chi2(x):
+        x = abs(x)
+        if x <= 1.0:
+            return 10.0 + 0.6 * delta * x * x
+        return 10.0 + (0.6 * delta if x < 3.0 else 2.0 * delta)
+
+    end = _profile_end(chi2, 0.0, 10.0, delta, 1.0, 1, 20.0)
+    assert end is not None and 2.9 <= end <= 3.0 + 1e-9

@@ -356,9 +356,11 @@ def _profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound):
         if k == 0 and trial != bound and 0.5 * delta <= rise <= 2.0 * delta:
             d_max = abs(bound - x_hat)
             d = _secant_end(profile, x_hat, chi2_min, delta, sign, step, rise, d_max)
-            # a last secant step at or past the bound: the profile has not risen by delta
-            # within it, so the end is open (as where stepping out reaches the bound)
-            return None if not d < d_max else x_hat + sign * d
+            if d is not None:
+                # an end verified at the bound: the profile has not risen by delta within
+                # it, so the end is open (as where stepping out reaches the bound)
+                return None if not d < d_max else x_hat + sign * d
+            # no secant step verified: step out and bisect from the first trial
         if rise >= delta:
             outside = (trial, rise)
             break
@@ -381,13 +383,16 @@ def _profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound):
     return xa + w * (xb - xa)
 
 
-def _secant_end(profile, x_hat, chi2_min, delta, sign, d1, rise1, d_max) -> float:
-    """Distance from the estimate to where the profile rises by ``delta``.
+def _secant_end(profile, x_hat, chi2_min, delta, sign, d1, rise1, d_max) -> float | None:
+    """Distance from the estimate to where the profile rises by ``delta``, or None where
+    no secant step is verified.
 
     Secant steps on the square root of the rise, which is linear in the distance where the
     profile is quadratic; each is checked with a refit and accepted within
     :data:`PROFILE_RTOL` of ``delta`` (a skewed profile, along a curved valley of the
-    parameters, would otherwise put the end too close and the interval under-cover).
+    parameters, would otherwise put the end too close and the interval under-cover). Where
+    none is accepted (the steps stall, or run out), None: the caller steps out and bisects
+    instead of taking an end at which the profile may not have risen.
     """
     pts = [(0.0, 0.0), (d1, math.sqrt(rise1))]
     d = d1 * math.sqrt(delta / rise1)
@@ -395,7 +400,7 @@ def _secant_end(profile, x_hat, chi2_min, delta, sign, d1, rise1, d_max) -> floa
         d = min(d, d_max)
         rise = profile(x_hat + sign * d) - chi2_min
         if abs(rise - delta) <= PROFILE_RTOL * delta:
-            break
+            return d
         pts.append((d, math.sqrt(max(rise, 0.0))))
         (da, ya), (db, yb) = pts[-2], pts[-1]
         if yb == ya:
@@ -404,7 +409,7 @@ def _secant_end(profile, x_hat, chi2_min, delta, sign, d1, rise1, d_max) -> floa
         if not d_new > 0.0:
             break
         d = d_new
-    return d
+    return None
 
 
 def profile_interval(profile: Profile, x_hat: float, chi2_min: float, delta: float,
