@@ -107,6 +107,7 @@ from .cases import Prediction, case_label, parse_cases
 from .core import CaseFit, assess, case_warnings, fit_candidate, split
 from .data import MeasuredSeries
 from .objective import FAIL_RESIDUAL, Candidate, Objective
+from .uncertainty import Profile
 
 #: The model prefixes of ``--cases`` and the JSON's ``model``.
 MODELS = {"m": "moments", "d": "discrete", "k": "kmc"}
@@ -588,9 +589,9 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
         if name in skip or not unc.identified(est.ci95, linear):
             continue  # open, or wider than a factor IDENTIFIED_SPAN: reported open
         ridge = any(_loose(a, x, i, fitted.lo, fitted.hi) for i in range(x.size) if i != j)
-        prof = unc.Profile(_HeldObjective(obj, name), x, j, fitted.lo, fitted.hi, a.cov,
-                           max_nfev=PROFILE_NFEV,
-                           starts=_ridge_starts(obj, x, j) if ridge else ())
+        prof = _RidgeProfile(_HeldObjective(obj, name), x, j, fitted.lo, fitted.hi, a.cov,
+                             max_nfev=PROFILE_NFEV,
+                             ridge_starts=_ridge_starts(obj, x, j) if ridge else ())
         at = _Memo(prof)
         if _wald_holds(obj, x, j, a, chi2_min, delta, fitted.lo, fitted.hi,
                        at if ridge else None):
@@ -632,6 +633,39 @@ def _ridge_starts(obj, x, j) -> list[np.ndarray]:
              "beta_eff": tuple(math.log(v) for v in GENERIC_BETA)}
     axes = [grids.get(n, (x[i],)) for i, n in enumerate(obj.free) if i != j]
     return [np.array(c) for c in itertools.product(*axes)]
+
+
+class _RidgeProfile(Profile):
+    """:class:`~granmix.fit.uncertainty.Profile` whose refits also start from the ridge
+    starts.
+
+    Each point is refitted twice: from the profile's own start (the better of the
+    conditional mean and the previous refit) and from the ridge start of lowest χ² there
+    (one solve each); the lower refit is kept, and the next refit starts from it. So no
+    point is above what either refit alone gives. (Refitting from the start of lowest χ²
+    only, the first version, can end higher than the profile's own refit: it closed an end
+    of a 0:1 trial that was open; a start can also be high and still lead down the ridge.)
+    """
+
+    def __init__(self, obj, x_best, j, lo, hi, cov=None, max_nfev: int = 30, ridge_starts=()):
+        super().__init__(obj, x_best, j, lo, hi, cov, max_nfev=max_nfev)
+        self.ridge = [np.asarray(y, dtype=float) for y in ridge_starts]
+
+    def __call__(self, xj: float) -> float:
+        chi2 = super().__call__(xj)
+        if not self.ridge:
+            return chi2
+        lo, hi = self.lo[self.others], self.hi[self.others]
+        first, best_y, best = self.y.copy(), None, math.inf
+        for y in self.ridge:
+            y = np.clip(y, lo + 1e-9, hi - 1e-9)
+            r = self.obj(self.full(xj, y))
+            if float(r @ r) < best:
+                best_y, best = y, float(r @ r)
+        again = self.refit(xj, best_y)
+        if again >= chi2:
+            self.y = first
+        return min(chi2, again)
 
 
 class _Memo:

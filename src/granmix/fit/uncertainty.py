@@ -283,11 +283,8 @@ class Profile:
     move far, and the conditional mean follows the valley.
     """
 
-    def __init__(self, obj, x_best, j, lo, hi, cov=None, max_nfev: int = 30, starts=()):
+    def __init__(self, obj, x_best, j, lo, hi, cov=None, max_nfev: int = 30):
         self.obj, self.j, self.lo, self.hi = obj, j, lo, hi
-        #: Further starts of the other parameters (each refit tries them too, one solve
-        #: each); the discrete candidates' search along a ridge (``discrete_case``).
-        self.starts = [np.asarray(y, dtype=float) for y in starts]
         self.others = [i for i in range(x_best.size) if i != j]
         self.x_best = x_best.copy()
         self.y = x_best[self.others].copy()
@@ -303,15 +300,7 @@ class Profile:
                         lo + 1e-9, hi - 1e-9)
         prev = np.clip(self.y, lo + 1e-9, hi - 1e-9)
         r_g, r_p = self.obj(self.full(xj, guess)), self.obj(self.full(xj, prev))
-        best = guess if r_g @ r_g < r_p @ r_p else prev
-        if self.starts:
-            chi2_best = float(min(r_g @ r_g, r_p @ r_p))
-            for y in self.starts:
-                y = np.clip(y, lo + 1e-9, hi - 1e-9)
-                r = self.obj(self.full(xj, y))
-                if float(r @ r) < chi2_best:
-                    best, chi2_best = y, float(r @ r)
-        return best
+        return guess if r_g @ r_g < r_p @ r_p else prev
 
     def full(self, xj, y):
         x = np.empty(len(self.others) + 1)
@@ -320,7 +309,11 @@ class Profile:
         return x
 
     def __call__(self, xj: float) -> float:
-        if not self.others:
+        return self.refit(xj, self._start(xj) if self.others else None)
+
+    def refit(self, xj: float, y0) -> float:
+        """χ² at ``xj`` with the other parameters refitted from ``y0`` (None: no others)."""
+        if y0 is None:
             x = self.full(xj, self.y)
             r = self.obj(x)
             chi2 = float(r @ r)
@@ -328,7 +321,7 @@ class Profile:
             from scipy.optimize import least_squares
 
             lo, hi = self.lo[self.others], self.hi[self.others]
-            res = least_squares(lambda y: self.obj(self.full(xj, y)), self._start(xj),
+            res = least_squares(lambda y: self.obj(self.full(xj, y)), y0,
                                 jac=lambda y: self.obj.jacobian(self.full(xj, y))[:, self.others],
                                 bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-8,
                                 xtol=1e-10, max_nfev=self.max_nfev)
