@@ -81,12 +81,13 @@ every miss: fits at τ ≈ 0.1 with α at its bound or unidentified, τ's Wald i
 (seed 2: [0.033, 0.44]), while refitting α and β_eff at the true τ = 2 (from twenty
 starts, all to the same point, α ≈ 1000, β_eff ≈ 0.66) raised χ² by only 0.15 against a
 threshold of 10.2 (at seed 20 it lowered it: the fit was a local optimum). There, each Wald
-end is also checked by a refit of the others from the fit's generic grid of starts
-(:func:`_ridge_starts`, one solve each, the best refitted), and so are the search's far
+end is also checked by refits of the others, from the profile's own start and from the
+best of the fit's generic grid of starts (:func:`_ridge_starts`, one solve each; the lower
+refit kept, :class:`_RidgeProfile`), and so are the search's far
 ends, a factor :data:`PROFILE_SPAN` out (a confidence set in pieces: the profile may rise
 past the threshold and fall below it again). An end whose refit has risen by less than the
 fraction (or, far out, the threshold itself) sends the parameter to its profile, whose
-refits try the same starts; an end beyond which the profile dips below the threshold again
+refits are made the same way; an end beyond which the profile dips below the threshold again
 is open (the interval is the hull of the pieces within the search). What this cannot see is
 a valley that no start of the grid reaches. A well-determined fit (the 200-point
 drum-like series of the benchmark: every parameter identified and inside its bounds) keeps
@@ -566,7 +567,8 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     is its profile (:func:`profile_ends`). Where another parameter is not identified or sits
     at a bound (:func:`_loose`), that solve proves nothing (the profile may follow a ridge
     the conditional path leaves): each end is also checked by a refit of the others from
-    the ridge starts (:func:`_ridge_starts`), and the profile's refits try them too.
+    the ridge starts too (:func:`_ridge_starts`, :class:`_RidgeProfile`), and so is each
+    point of the profile.
     ``skip``: parameters already profiled. A Wald interval that does not identify its
     parameter is reported open (None, None): its finite ends, taken along a direction the
     data do not fix, would say more than the data do (a profile interval keeps the end it
