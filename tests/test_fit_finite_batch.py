@@ -314,3 +314,21 @@ def test_unverified_secant_end_falls_back_to_stepping_out():
 
     end = _profile_end(chi2, 0.0, 10.0, delta, 1.0, 1, 20.0)
     assert end is not None and 2.9 <= end <= 3.0 + 1e-9
+
+
+def test_ridge_profile_is_never_above_its_own_refit():
+    """Each point of the ridge profile is the lower of the profile's own refit and the
+    refit from the best ridge start: on the closed-form ridge, never above the plain
+    profile's refit from the same state, and on the valley (χ² ≈ 0) where that one stays
+    stuck at α's bound."""
+    from granmix.fit.discrete_case import _ridge_starts, _RidgeProfile
+    from granmix.fit.uncertainty import Profile
+
+    fitted, a = _ridge_fit()
+    obj, x = fitted.obj, fitted.x
+    for u in (0.196, 1.5, 4.0):
+        plain = Profile(obj, x, 0, fitted.lo, fitted.hi, a.cov, max_nfev=5)(u)
+        ridge = _RidgeProfile(obj, x, 0, fitted.lo, fitted.hi, a.cov, max_nfev=5,
+                              ridge_starts=_ridge_starts(obj, x, 0))(u)
+        assert ridge <= plain + 1e-12
+    assert plain > 100.0 and ridge < 1.0  # at u = 4: stuck at the bound, on the valley
