@@ -86,7 +86,7 @@ def test_noise_free_discrete_data_are_recovered():
         lo, hi = f.params[name].ci95
         assert lo < v < hi
     # unchecked intervals (compare's starting fits): the same values and chi2
-    g = fit_discrete_case(s, 1.0, 0.0, n0=5, onset=0.0, check_intervals=False,
+    g = fit_discrete_case(s, 1.0, 0.0, n0=5, onset=0.0, intervals=False,
                           start={"tau": 2.5, "alpha": 7.0, "beta_eff": 0.07})
     assert g.gof["chi2"] == f.gof["chi2"]
     assert all(g.params[n].value == f.params[n].value for n in TRUTH)

@@ -279,10 +279,10 @@ def test_ridge_fit_of_1_0_kmc_data_holds_the_true_tau():
 
     s = kmc_series(1.0, 0.0, seed=2)
     first = fit_spec(s, CandidateSpec("discrete", 1.0, 0.0), {}, c00=1 / 400, lump_size=400,
-                     fit_c00=False, onset=0.0, rtol=1e-9, check_intervals=False)
+                     fit_c00=False, onset=0.0, rtol=1e-9, intervals=False)
     total, _ = with_kinetic_noise(s, 1.0, 0.0, first.values, 400)
     kw = dict(n0=400, onset=0.0, start=warm_start(first, total, 0.0), generic_starts=False)
-    wald = fit_discrete_case(total, 1.0, 0.0, check_intervals=False, **kw)
+    wald = fit_discrete_case(total, 1.0, 0.0, intervals=False, **kw)
     checked = fit_discrete_case(total, 1.0, 0.0, **kw)
     assert wald.params["alpha"].value < 1e-6 and wald.params["tau"].ci95[1] < 1.0
     lo, hi = checked.params["tau"].ci95

@@ -481,7 +481,7 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
                       onset=0.0, start: dict | None = None, rtol: float = RTOL,
                       max_nfev: int = MAX_NFEV, options: dict | None = None,
                       generic_starts: bool = True, profiled=(),
-                      check_intervals: bool = True) -> CaseFit:
+                      intervals: bool = True) -> CaseFit:
     r"""Fit the discrete integer-size model (ν, λ) at a lump of ``n0`` particles.
 
     Parameters
@@ -516,10 +516,10 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
         interval; some tens of solves each. The others keep the Wald interval in ln p where
         the likelihood bears it out, and get their profile where it does not
         (:func:`checked_intervals`, the module docstring's "Intervals").
-    check_intervals : bool
+    intervals : bool
         False keeps every Wald interval unchecked, for a fit whose intervals nobody reads
         (the replicates' single fits that only start compare's joint fits); the values and
-        χ² are the same either way.
+        χ² are the same either way (the setting of :func:`fit_spec`, for both models).
 
     Returns
     -------
@@ -536,7 +536,7 @@ def fit_discrete_case(series: MeasuredSeries, nu: float, lam: float, *, n0: int,
     starts = _starts(obj, start or warm_start(None, series, onset), generic_starts)
     fitted = _multistart(series, cand, obj, starts, k=k, max_nfev=max_nfev)
     a = assess(series, fitted, k, None, profiled=tuple(profiled))
-    notes = checked_intervals(fitted, a, skip=tuple(profiled)) if check_intervals else []
+    notes = checked_intervals(fitted, a, skip=tuple(profiled)) if intervals else []
     fixed = {key: (float(v) if key != "daughters" else v) for key, v in cand.fixed.items()}
     warnings = case_warnings(fitted, a, [], None, series.quantities, None) + notes
     if series.metadata and not cand.extra["baseline"] and any(
@@ -792,11 +792,14 @@ def _tail(series: MeasuredSeries, fit: CaseFit) -> list[dict]:
 
 def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, c00: float,
              lump_size, fit_c00: bool, onset, rtol: float, n_starts=None,
-             options: dict | None = None, check_intervals: bool = True) -> CaseFit:
+             options: dict | None = None, intervals: bool = True) -> CaseFit:
     """Fit one entry of ``--cases``; a discrete one starts from the moment fit of its (ν, λ).
 
     ``options``: solver options of the moment fits (validated ones, as ``fit_case`` takes).
-    ``check_intervals``: as for :func:`fit_discrete_case`.
+    ``intervals``: False for a fit whose intervals nobody reads (the single fits that only
+    start compare's joint fits): a moment case then takes Wald intervals (no profile of τ
+    and t0), a discrete one leaves its Wald intervals unchecked; values and χ² are the
+    same either way.
 
     ``moment_fits`` maps (ν, λ) to the moment fits made so far (filled here); where the
     same (ν, λ) has no moment fit yet, one is made as the warm start and not reported.
@@ -806,7 +809,8 @@ def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, 
     key = (spec.nu, spec.lam)
     if spec.model == "moments":
         f = fit_case(series, spec.nu, spec.lam, c00=c00, fit_c00=fit_c00, onset=onset,
-                     rtol=rtol, n_starts=n_starts, options=options)
+                     rtol=rtol, n_starts=n_starts, options=options,
+                     **({} if intervals else {"profiled": ()}))
         moment_fits[key] = f
         return f
     n0 = lump_particles(lump_size)
@@ -819,7 +823,7 @@ def fit_spec(series: MeasuredSeries, spec: CandidateSpec, moment_fits: dict, *, 
             moment_fits[key] = None
     return fit_discrete_case(series, spec.nu, spec.lam, n0=n0, onset=onset,
                              start=warm_start(moment_fits[key], series, onset),
-                             options=options, check_intervals=check_intervals)
+                             options=options, intervals=intervals)
 
 
 def fit_each(specs, fit_one, *, desc: str, progress: bool | None = None) -> tuple[list, list]:

@@ -118,7 +118,7 @@ def fit_both(series, nu: float, lam: float, n0: int, onset=0.0, kinetic: bool = 
     # intervals go unchecked (its values are the same either way)
     out = {model: fit_spec(series, CandidateSpec(model, nu, lam), moment_fits, c00=1.0 / n0,
                            lump_size=n0, fit_c00=False, onset=onset, rtol=1e-9,
-                           check_intervals=not kinetic)
+                           intervals=not kinetic)
            for model in ("moments", "discrete")}
     if kinetic:  # the second stage, each model from its first fit
         total, sd = with_kinetic_noise(series, nu, lam, out["discrete"].values, n0)

@@ -411,16 +411,8 @@ def fit_replicates(series_list, cases=None, *, c00: float | None = None,
     warm: list[dict] = [{} for _ in series_list]
 
     def fit_single(k, s, spec):
-        if spec.model == "moments" and not single_profiles:
-            from . import fit_case  # the package's name, as fit_spec calls it
-
-            warm[k][(spec.nu, spec.lam)] = f = fit_case(
-                s, spec.nu, spec.lam, c00=c00s[k], onset=onset, rtol=rtol, options=options,
-                profiled=())
-            return f
         return fit_spec(s, spec, warm[k], c00=c00s[k], lump_size=lumps[k], fit_c00=False,
-                        onset=onset, rtol=rtol, options=options,
-                        check_intervals=single_profiles)
+                        onset=onset, rtol=rtol, options=options, intervals=single_profiles)
 
     def fit_one(spec):
         n0s = [lump_particles(n) if spec.model == "discrete" else None for n in lumps]
