@@ -129,9 +129,113 @@ def test_same_rates_test_takes_the_replicates_as_the_unit():
     one = same_rates_test(fit(220.0), h1, True, None, singles=[[h1[0]], [h1[1]]])
     assert "df_within" not in one and one["p_same"] == pytest.approx(stats.chi2.sf(30.0, 3))
     # each test's p_same comes with what the size study found for it; no p, no warning
-    assert "liberal with few replicates" in _p_same_warning(t)
+    # the replicates' test is sized right; where it does not reject, its power is the news
+    assert t["p_same"] < 0.05 and _p_same_warning(t) is None
+    weak = same_rates_test(fit(194.0), h1, True, None, singles=singles)
+    assert weak["p_same"] >= 0.05 and "little power" in _p_same_warning(weak)
     assert "independent evidence" in _p_same_warning(one)
     assert _p_same_warning(same_rates_test(fit(220.0), [fit(220.0)], True, None)) is None
+
+
+def test_sphericity_epsilon_is_greenhouse_geissers_of_the_gram_matrix():
+    """ε = (tr G)²/(d tr G²) of the deviations' Gram matrix, clipped to [1/d, 1]; the
+    inner product of series on other times reads each at the other's times."""
+    from granmix.fit.compare import sphericity
+
+    t = np.linspace(0.0, 1.0, 50)
+    basis = [np.sin(np.pi * (j + 1) * t) for j in range(3)]  # orthogonal on the grid
+    norms = [float(b @ b) for b in basis]
+
+    def vecs(lams):
+        return [(t, {"S": math.sqrt(lam / n) * b}) for lam, n, b in
+                zip(lams, norms, basis, strict=True)]
+
+    for lams in ([4.0, 4.0, 4.0], [9.0, 1.0, 1.0], [1e6, 1.0, 1.0]):
+        eps, eig = sphericity(vecs(lams), 3)
+        np.testing.assert_allclose(eig, sorted(lams, reverse=True), rtol=1e-9)
+        assert eps == pytest.approx(max(sum(lams) ** 2 / (3 * sum(v * v for v in lams)),
+                                        1 / 3))
+    # one direction: epsilon 1/d, F(1, nu_w/d); two replicates along one curve on different
+    # grids: their inner product is that of the curve read at each grid
+    eps, eig = sphericity([(t, {"S": basis[0]}), (t[::2], {"S": -2.0 * basis[0][::2]})], 3)
+    assert eps == pytest.approx(1 / 3)
+    assert eig[0] == pytest.approx(norms[0] + 4.0 * float(basis[0][::2] @ basis[0][::2]),
+                                   rel=0.05)
+
+
+def test_epsilon_corrected_f_has_its_size_in_the_linear_model():
+    """The Box/Greenhouse-Geisser reference F(εd, εν_w) in the model the test assumes: each
+    replicate's deviation is Gaussian along d = 3 directions of unequal variance λ, 3 + 3
+    replicates. F(d, ν_w) is liberal there (13 % at λ = 100, 1, 1), the corrected F is not."""
+    from scipy import stats
+
+    from granmix.fit.compare import sphericity
+
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 1.0, 30)
+    basis = np.array([np.sin(np.pi * (j + 1) * t) for j in range(3)])
+    basis /= np.sqrt((basis * basis).sum(axis=1))[:, None]
+    lam = np.sqrt([100.0, 1.0, 1.0])
+    n_trials, reject, reject_nominal = 1000, 0, 0
+    for _ in range(n_trials):
+        x = rng.standard_normal((2, 3, 3)) * lam  # group, replicate, direction
+        m = x.mean(axis=1)
+        dev = x - m[:, None, :]
+        B = float(np.sum((m[0] - m[1]) ** 2)) * 3 / 2
+        W = float(np.sum(dev * dev))
+        F = (B / 3) / (W / 12)
+        eps, _ = sphericity([(t, {"S": v @ basis}) for v in dev.reshape(6, 3)], 3)
+        reject += stats.f.sf(F, 3 * eps, 12 * eps) < 0.05
+        reject_nominal += stats.f.sf(F, 3, 12) < 0.05
+    assert stats.binom.cdf(reject_nominal, n_trials, 0.05) > 0.999  # liberal: ~13 %
+    assert stats.binom.cdf(reject, n_trials, 0.05) > 0.005    # not below 5 % at the 1 % level
+    assert stats.binom.sf(reject - 1, n_trials, 0.05) > 0.005  # nor above
+
+
+def test_mixing_time_intervals_take_the_replicates_as_the_unit():
+    """value × exp(± t_{n−1} s/√n) of the logs of the series' own times; Welch's t for the
+    difference; open where a series does not reach the level."""
+    from scipy import stats
+
+    from granmix.fit.compare import difference_interval, replicate_interval
+
+    each = [1.0, 1.2, 0.9]
+    r = replicate_interval(1.05, each)
+    se = np.std(np.log(each), ddof=1) / math.sqrt(3)
+    f = math.exp(stats.t.ppf(0.975, 2) * se)
+    assert r["ci95"] == pytest.approx([1.05 / f, 1.05 * f])
+    assert r["interval"] == "replicates: t on 2 df" and r["df"] == 2
+    assert replicate_interval(1.05, [1.0, None, 0.9])["ci95"] == [None, None]
+    other = replicate_interval(2.0, [1.8, 2.2, 2.1, 1.9])
+    va, vb = r["se"] ** 2, other["se"] ** 2
+    df = (va + vb) ** 2 / (va * va / 2 + vb * vb / 3)
+    half = stats.t.ppf(0.975, df) * math.sqrt(va + vb)
+    assert difference_interval(r, other, None, None) == pytest.approx([-0.95 - half,
+                                                                       -0.95 + half])
+    assert difference_interval(r, replicate_interval(2.0, [None, 2.0]), None, None) == \
+        [None, None]
+
+
+def test_ratio_interval_takes_the_replicates_as_the_unit():
+    """exp(ln r ± t_ν s √(1/n1 + 1/n2)), s² the single fits' ln scatter about their group's
+    joint value on ν = Σ (n_g − 1); the groups' standard errors without replicates."""
+    from scipy import stats
+
+    from granmix.fit.compare import _ratio
+    from granmix.fit.core import Estimate
+
+    a, b = Estimate(2.0, 0.2), Estimate(1.0, 0.1)
+    singles = [[1.8, 2.2, 2.0], [0.9, 1.1]]
+    r = _ratio(a, b, singles)
+    ss = sum((math.log(v) - math.log(2.0)) ** 2 for v in singles[0]) + \
+        sum((math.log(v) - 0.0) ** 2 for v in singles[1])
+    half = stats.t.ppf(0.975, 3) * math.sqrt(ss / 3 * (1 / 3 + 1 / 2))
+    assert r["value"] == 2.0 and r["interval"] == "replicates: t on 3 df"
+    assert r["ci95"] == pytest.approx([2.0 * math.exp(-half), 2.0 * math.exp(half)])
+    one = _ratio(a, b, [[2.0], [0.9, 1.1]])  # a group of one series: the standard errors
+    assert one["ci95"] == pytest.approx([2.0 * math.exp(-1.96 * math.sqrt(0.02)),
+                                         2.0 * math.exp(1.96 * math.sqrt(0.02))], rel=1e-3)
+    assert _ratio(a, Estimate(1.0, math.inf, identified=False), singles)["ci95"] == [None, None]
 
 
 def test_mixing_time_beyond_the_data_is_a_warning():
@@ -161,7 +265,13 @@ def test_compare_tells_a_tau_difference_and_gives_intervals(capsys):
     assert r.case == "0:0" and r.p_same < 1e-3
     assert r.noise["source"] == "replicates"
     assert set(r.noise["groups"]["slow"]) == {"S", "scale"}
-    assert "scatter between each group's replicates" in r.to_text()
+    assert "pooled over both groups" in r.to_text()
+    # one sigma per quantity for every series of both groups (at least its column)
+    pooled = r.noise["groups"]["slow"]["S"]["sigma_pooled"]
+    assert pooled == r.noise["groups"]["fast"]["S"]["sigma_pooled"]
+    for g in ("slow", "fast"):
+        for s in r.groups[g].members:
+            np.testing.assert_allclose(s.channels[0].sigma, max(pooled, 0.03))
     lo, hi = r.ratios["tau"]["ci95"]
     assert lo < r.ratios["tau"]["value"] < hi
     d = r.to_dict()
@@ -199,11 +309,13 @@ def test_cli_compare_json_figure_and_bad_input(tmp_path, capsys):
     assert cap.err.splitlines() == [f"granmix: warning: {w}" for w in d["warnings"]]
     assert any(w.startswith("dry: tau of 0:0 is not identified by the data: its 95 % "
                             "interval is [open, open]") for w in d["warnings"])
-    assert "[-" not in cap.err + text and "-]" not in cap.err + text
+    assert "[-," not in cap.err + text and "-]" not in cap.err + text
     assert d["ratio_of"] == "wet / dry"
     t50 = d["mixing_times"]["t50"]
     assert t50["wet"]["value"] > t50["dry"]["value"]  # S alone: the model-free times tell
-    assert d["mixing_time_differences"]["t50"]["ci95"][0] > 0
+    # two series per group: the intervals take the replicates as the unit (t on 1 df)
+    assert t50["wet"]["interval"] == "replicates: t on 1 df"
+    assert len(t50["wet"]["per_series"]) == 2
     assert d["noise"]["source"] == "columns"
     assert fig.stat().st_size > 1000
     for args in (["--group", "wet", *files["wet"]],                       # one group
@@ -281,8 +393,9 @@ def kinetic_group(tau, seed, mean, n=3, t=T):
     return out
 
 
-def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic=True):
-    """p_same over trials: two groups of 3 replicates, S and scale at 60 times, tau
+def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic=True,
+            n_rep=3):
+    """p_same over trials: two groups of ``n_rep`` replicates, S and scale at 60 times, tau
     differing by ``ratio``, with the noise of a 400-tracer run (:func:`kinetic_group`: the
     kinetic scatter of one kmc run of 400 tracers plus the drum's AR(1) measurement noise of
     the sigma columns; ``kinetic=False``: the fifth round's design, the scale's kinetic
@@ -302,10 +415,11 @@ def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic
     for k in range(n_trials):
         seed = seed0 + 100 * k
         if kinetic:
-            a, b = (kinetic_group(tau, seed + d, mean, t=t) for tau, d in zip(taus, (0, 50),
-                                                                           strict=True))
+            a, b = (kinetic_group(tau, seed + d, mean, n=n_rep, t=t)
+                    for tau, d in zip(taus, (0, 50), strict=True))
         else:
-            a, b = (group(tau, seed + d, **kw) for tau, d in zip(taus, (0, 50), strict=True))
+            a, b = (group(tau, seed + d, n=n_rep, **kw)
+                    for tau, d in zip(taus, (0, 50), strict=True))
         reports = [compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
                            progress=False) for noise in noises]
         # last column: the points' test of the first noise (the fifth round's p_same)
@@ -320,10 +434,8 @@ def _n_trials(default):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not met with a 400-tracer run's kinetic scatter: "
-                   "162/200 (81 %) with the replicates as the unit, 109/200 with the points' "
-                   "test (sixth round, BENCHMARKS.md)")
 def test_size_same_parameters_give_p_above_005_in_about_95_percent():
+    """Seventh round, 200 trials: SIZE_TEST."""
     from scipy import stats
 
     # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
@@ -341,7 +453,7 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent():
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason="not run with the kinetic scatter; with the onsets "
-                   "fixed the size is 81 % (sixth round)")
+                   "fixed the size is met (seventh round)")
 def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
     from scipy import stats
 
@@ -351,16 +463,22 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
     assert stats.binom.cdf(accept, ps.size, 0.95) > 0.01
 
 
+#: Power at a tau ratio of 1.3 measured in the seventh round (BENCHMARKS.md), per number of
+#: replicates per group: (told apart, trials). 80 % is out of reach at 3 + 3 for any test
+#: (the oracle's 0.77, module docstring of granmix.fit.compare).
+POWER_MEASURED = {3: "TBD", 5: "TBD"}
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not met with a 400-tracer run's kinetic scatter: "
-                   "30/50 (0.60) with the replicates as the unit; the points' test's 42/50 "
-                   "comes with a size of 54.5 % (sixth round, BENCHMARKS.md)")
-def test_power_tau_30_percent_apart_told_apart_in_80_percent():
-    both = _trials(_n_trials(50), 1.3, seed0=7)
+@pytest.mark.parametrize("n_rep", [3, 5])
+@pytest.mark.xfail(strict=False, reason="not met: POWER_REASON")
+def test_power_tau_30_percent_apart_told_apart_in_80_percent(n_rep):
+    both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep)
     ps = both[:, 0]
     power = float(np.mean(ps < 0.05))
-    print(f"power at tau ratio 1.3, S and scale: {power:.2f} over {ps.size} trials; the "
-          f"points' test {float(np.mean(both[:, -1] < 0.05)):.2f}")
+    print(f"power at tau ratio 1.3, S and scale, {n_rep} + {n_rep} replicates: {power:.2f} over "
+          f"{ps.size} trials (seventh round: {POWER_MEASURED[n_rep]}); the points' test "
+          f"{float(np.mean(both[:, -1] < 0.05)):.2f}")
     assert power >= 0.8
 
 

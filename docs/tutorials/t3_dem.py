@@ -151,7 +151,9 @@ for name, est in rep.best.params.items():
 # replicates (shared rates, an onset and a lump per series), then all four with shared
 # rates, and reports the likelihood-ratio `p_same`, the ratios of τ, α and β_eff with 95 %
 # intervals, and the model-free mixing times t50 and t90 of each group (isotonic
-# regression, bootstrap intervals).
+# regression). With replicates, the test and every interval take the replicate run as the
+# unit: how much one condition's drums differ from each other is the yardstick for how much
+# the two conditions differ.
 
 # %%
 reps = sorted(Path("replicates").glob("*.csv"))
@@ -167,7 +169,9 @@ Image(filename="compare.png", width=900)
 # %% [markdown]
 # Read `p_same` first: a small value (below 0.05) says the two conditions do not share one
 # set of rates; a large one says these replicates cannot tell them apart, which with two
-# drums per condition is not the same as "they mix alike". With so few replicates the
-# test is liberal (the warning on stderr says by how much, from a study of simulated
-# 400-tracer runs), so a `p_same` near 0.05 is weak evidence. The ratios' intervals say how
-# large a difference the data still allow, and t50 and t90 say it without any rate law.
+# drums per condition is not the same as "they mix alike". The test keeps its 5 % level
+# (94 % of same-rate trials of simulated 400-tracer runs gave p ≥ 0.05), but with few
+# replicates it has little power: a 30 % difference in τ was found in about a third of the
+# trials with three drums per condition (the warning on stderr says so when p_same does not
+# reject). The ratios' intervals say how large a difference the data still allow, and t50
+# and t90 say it without any rate law.

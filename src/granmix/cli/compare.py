@@ -13,12 +13,16 @@ Each group is fitted with the candidates (jointly over its replicates: shared ta
 beta_eff, an onset and a lump size per series; by default the four integer moment cases,
 then the discrete case of the best one's nu, lam). The rate law of lowest
 AIC summed over the groups is then fitted to all series with shared rates, and a
-likelihood-ratio test of "same rates" gives p_same (its chi2 scaled by the fit's covariance
-scale where the model misses the noise or the residuals are correlated; an F test where
-sigma is estimated from the replicates' scatter). It prints the
-ratios of tau, alpha and beta_eff (first group over second) with 95 % intervals, and the
-model-free mixing times t50 and t90 (S reaches 0.5 and 0.9) of each group and their
-difference, with bootstrap intervals. Warnings (unidentified parameters, fits outside
+likelihood-ratio test of "same rates" gives p_same. With replicates it takes the run as the
+unit: the groups' delta chi2 against the within-group delta chi2 (joint fit against each
+series alone), an F test whose degrees of freedom carry the Greenhouse-Geisser
+sphericity correction, with sigma the replicates' scatter pooled over both groups (one value
+per quantity, at least the sigma columns). Without replicates it is the points' test (its
+chi2 scaled by the fit's covariance scale). It prints the ratios of tau, alpha and beta_eff
+(first group over second) with 95 % intervals, and the model-free mixing times t50 and t90
+(S reaches 0.5 and 0.9) of each group and their difference; with replicates these
+intervals come from the scatter between the replicates (t intervals), with one series from
+a bootstrap of its points. Warnings (unidentified parameters, fits outside
 their noise, mixing times beyond the data) go to stderr and the JSON; a line per stage
 shows progress on a terminal.
 
@@ -60,13 +64,16 @@ def add_parser(sub):
     m.add_argument("--rtol", type=float, default=1e-9,
                    help="tolerance of the moment ODEs / QMOM during the fits")
     m.add_argument("--bootstrap", type=int, default=400, metavar="N",
-                   help="bootstrap resamples of the mixing times t50 and t90")
+                   help="bootstrap resamples of the mixing times t50 and t90 (their "
+                        "intervals for a group of one series; the bootstrap is kept in the "
+                        "JSON for groups of replicates, whose intervals are t intervals)")
     m.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
     m.add_argument("--noise", choices=("replicates", "columns"), default="replicates",
                    help="sigma of the fits and the test: replicates = the scatter between "
-                        "each group's replicates (aligned on their onsets, pooled over a "
-                        "moving window), at least the sigma columns, where every group has "
-                        "two or more series (else the columns, said so); columns = the "
+                        "each group's replicates (aligned on their onsets), pooled over all "
+                        "times and both groups into one value per quantity, at least the "
+                        "sigma columns, where every group has two or more series (else the "
+                        "columns, said so); columns = the "
                         "sigma_* columns alone (one configuration's sampling noise, which "
                         "understates the run-to-run scatter)")
     o = p.add_argument_group("output")

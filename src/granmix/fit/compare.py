@@ -58,10 +58,52 @@ degrees of freedom (d_g rate parameters, n_g series), and
 With independent Gaussian point noise both Δχ² are χ² variables times the same scale,
 which cancels (whatever σ, ρ or s² are); run-to-run differences in the rates inflate both
 alike. ``p_same`` is this test's p-value where ν_w > 0 (the points' test is kept as
-``p_points`` in the JSON), else the points' test's. On the same 200 trials it accepted
-162 (81 %): far closer to 95 % than the points' test, but still liberal with 3 + 3 runs
-(likely because one run's kinetic deviation is heavy-tailed, so that Δχ²_w has fewer
-effective degrees of freedom than ν_w; not tested).
+``p_points`` in the JSON), else the points' test's.
+
+The directions of the scatter (sphericity). F(d, ν_w) holds when the run-to-run scatter
+weighs the d rate directions alike. It does not: to first order every Δχ² is a sum over
+the d directions of :math:`\lambda_j` times a χ² term (1 degree of freedom per direction
+in Δχ², n_g − 1 per group in Δχ²_w), with the same weights λ_j in both, the variances of
+the replicates' deviations along the directions in the χ² metric. One 400-tracer run's
+kinetic deviation lies mostly along one direction (the Gram matrix below has eigenvalues
+such as 146, 12, 6 and 2), and then F behaves like F(1, ν_w/d): F(3, 12)'s 95 % point is
+exceeded in 13 % of trials (the linear model, ``tests/test_compare.py``). This is the
+sphericity problem of repeated-measures analysis of variance, and its standard answer is
+Box's (1954) approximation as Greenhouse and Geisser (1959) estimate it: refer F to
+:math:`F(\varepsilon d, \varepsilon\nu_w)`, with
+:math:`\varepsilon = (\sum\lambda_j)^2/(d\sum\lambda_j^2)` in [1/d, 1]. ε is estimated
+from the replicates' own deviations (:func:`sphericity`): each series' weighted residuals
+under its group's joint fit minus those under its own fit, :math:`v_k \approx J\delta_k`
+(:func:`deviations`), whose Gram matrix :math:`G_{kl} = v_k\cdot v_l` has the nonzero
+eigenvalues of :math:`\sum_k J\delta_k\delta_k^T J^T`, so that
+:math:`\hat\varepsilon = (\mathrm{tr}\,G)^2/(d\,\mathrm{tr}\,G^2)`. In the linear Gaussian
+model this gives sizes of 4.7-5.3 % where the nominal F gives 10-13 %; where the scatter is
+spherical it is conservative (1.8 % at 3 + 3 runs), as the Greenhouse-Geisser estimate is
+known to be. The JSON's ``test`` holds ``epsilon``, ``within_eigenvalues`` and the
+uncorrected ``p_nominal``.
+
+One σ for both groups. The second cause of a liberal test was the noise itself: where σ
+comes from each group's own replicates, at each time, a group whose runs happen to agree
+gets a small σ, and in its own units its curve then lies far from the other group's while
+its within-group Δχ²_w stays as large as ever (it measures its scatter in units of that
+same scatter). With σ from the sigma columns (fixed) the same trials accepted 59 of the
+first 60. So the test's metric must not adapt to either group's runs: σ is the replicates'
+scatter pooled over every time and both groups, one value per quantity (at least each
+point's sigma column; :func:`_noise_from_replicates`), the pooled variance of a one-way
+analysis of variance. Of the metrics tried on the size trials (3 + 3 runs, below): each
+group's own σ(t) accepted 171 of 200 (85.5 %, ε-corrected), one σ(t) pooled over the
+groups at each time 122 of 133 (91.7 %; power 0.44 at a τ ratio of 1.3), one σ per
+quantity the numbers below.
+
+Size and power (``tests/test_compare.py``, slow): two groups of 3 replicates of case 0:0
+(τ 0.005 s, α 10, β_eff 0.05, S and scale at 60 times over 4 s), each the moment curve plus
+one kmc run's deviation from the mean of 400 runs of a 400-tracer lump plus the drum's
+AR(1) noise: SIZE_LINE. Power at a τ ratio of 1.3: POWER_LINE. The bound: an oracle that
+knows α, β_eff and each replicate's covariance (kinetic, from 2000 kmc runs, plus the AR(1)
+noise) estimates ln τ by generalised least squares with a standard error of 0.121 per
+replicate on S and scale (0.171 on S alone); its z-test of 3 + 3 replicates has power 0.77
+(1539/2000 simulated trials) at a ratio of 1.3, and 0.93 with 5 + 5. So 80 % at 3 + 3 is out
+of reach of any test in this design.
 
 The noise: the scatter between replicates
 -----------------------------------------
@@ -75,23 +117,32 @@ first series by :func:`superposition_shifts` (skipped when the onset is not fitt
 shift that best superposes the isotonic curves, which under shared rates is the difference
 of the fitted onsets, found without a rate law and without a first fit. At each time of
 its first series the sample variance over the replicates, :math:`s_t^2` on
-:math:`K_t - 1` degrees of freedom, is pooled over a moving window of :math:`\pm h`
-times, :math:`\sum (K_j-1)s_j^2 / \sum (K_j-1)`, with h = :data:`WINDOW_FRACTION` of the
-times (at least :data:`MIN_HALF_WINDOW`).
-Every point's σ is then :math:`\max(s_t, \sigma_\text{column})` (:func:`replicate_sigma`)
-and the groups are fitted with it: the test, the ratios and the groups' fits all use
-that σ, the same under both hypotheses. ``noise="columns"`` keeps the columns. The report
-says which, with each group's replicate sd beside the columns'.
+:math:`K_t - 1` degrees of freedom, is summed: σ of a quantity is
+:math:`\sqrt{\sum (K_t-1)s_t^2 / \sum (K_t-1)}` over every time of both groups ("one σ for
+both groups" above), and every point's σ is the larger of it and its sigma column. Each
+group's own scatter, pooled over a moving window of :math:`\pm h` times
+(:func:`replicate_sigma`, h = :data:`WINDOW_FRACTION` of the times, at least
+:data:`MIN_HALF_WINDOW`), is reported beside the columns'. The groups are fitted with that
+σ: the test, the ratios and the groups' fits all use it, the same under both hypotheses.
+``noise="columns"`` keeps the columns. The report says which.
 
 Ratios and mixing times
 -----------------------
 The ratios τ, α, β_eff of the first group over the second have 95 % intervals
 :math:`\exp(\ln r \pm 1.96\sqrt{se_1^2 + se_2^2})` from the groups' independent fits
-(standard errors of ln p). The model-free mixing times :math:`t_{50}` and :math:`t_{90}`,
-where S first reaches 0.5 and 0.9, are read from the isotonic (non-decreasing) regression of
-all the group's measured S on t, interpolated linearly; their 95 % intervals are the 2.5 and
-97.5 percentiles over bootstrap resamples of the measured points within each series
-(:data:`N_BOOTSTRAP`, seeded). A time that S does not reach is ``null``.
+(standard errors of ln p). RATIO_LINE The model-free mixing times :math:`t_{50}` and
+:math:`t_{90}`, where S first reaches 0.5 and 0.9, are read from the isotonic
+(non-decreasing) regression of all the group's measured S on t, interpolated linearly. With
+one series their 95 % intervals are the 2.5 and 97.5 percentiles over bootstrap resamples of
+its points (:data:`N_BOOTSTRAP`, seeded). That bootstrap leaves out how much one run's
+kinetics scatter: on the size trials it covered the true t50 in 148 of 200 groups (74 %)
+and t90 in 124 of 196 (63 %). So with replicates the run is the unit again
+(:func:`replicate_interval`): :math:`t\,\exp(\pm t_{0.975,n-1}\,s/\sqrt{n})`, s the sd of
+the logs of the n series' own crossing times, which covered t50 in 196 of 200 (98 %) and
+t90 in 174 of 187 (93 %; binomial P = 0.15 against 95 %); their difference takes Welch's
+t (:func:`difference_interval`), which covered 0 in 98 of 100 and 83 of 87 trials. A time
+that S does not reach is ``null``, and an interval is open where a series does not reach
+the level.
 """
 
 from __future__ import annotations
@@ -195,7 +246,8 @@ def replicate_sigma(series_list, onsets=None) -> tuple[list, dict]:
             "sigma_used_rms": _rms(np.concatenate(used_all)),
             "from_replicates": float(np.mean(~(rep_c <= col_c))),
             "half_window": int(h), "points": int(np.count_nonzero(df)),
-            "dof": float(np.median(den[have]))}
+            "dof": float(np.median(den[have])), "sum_squares": float(ss.sum()),
+            "dof_all": float(df.sum())}
     return sigmas, summary
 
 
@@ -259,8 +311,10 @@ def crossing_time(t: np.ndarray, S: np.ndarray, level: float) -> float | None:
 
 def mixing_times(series_list, *, n_boot: int = N_BOOTSTRAP, seed: int = 0
                  ) -> tuple[dict, dict]:
-    """t50 and t90 of one group, ``{name: {value, ci95}}``, and the bootstrap draws of each
-    (NaN where a resample does not reach the level), see the module docstring."""
+    """t50 and t90 of one group, ``{name: {value, ci95, ...}}``, and the bootstrap draws of
+    each (NaN where a resample does not reach the level), see the module docstring: with
+    two or more series the interval takes the replicates as the unit
+    (:func:`replicate_interval`), with one it is the bootstrap of its points."""
     ch = [next((c for c in s.channels if c.quantity in ("S", "intensity")), None)
           for s in series_list]
     if any(c is None for c in ch):
@@ -286,11 +340,67 @@ def mixing_times(series_list, *, n_boot: int = N_BOOTSTRAP, seed: int = 0
             ci = [None, None]
         else:
             ci = [float(np.percentile(reached, 2.5)), float(np.percentile(reached, 97.5))]
-        out[name] = {"value": value, "ci95": ci, "bootstrap": int(n_boot)}
+        out[name] = {"value": value, "ci95": ci, "bootstrap": int(n_boot),
+                     "interval": "bootstrap of the points"}
+        if len(series_list) > 1:
+            each = [crossing_time(ti, si, level) for ti, si in zip(t, S, strict=True)]
+            out[name].update(replicate_interval(value, each))
     return out, boots
 
 
-def _ratio(e1, e2) -> dict:
+def replicate_interval(value, each) -> dict:
+    r"""The 95 % interval of a group's mixing time ``value`` with the replicates as the
+    unit, on the log scale (a time is positive): :math:`value\,\exp(\pm t_{0.975, n-1}\,
+    s/\sqrt{n})`, s the sd of the logs of the n series' own times ``each`` (module
+    docstring); open where a series does not reach the level."""
+    n = len(each)
+    out = {"value": value, "interval": f"replicates: t on {n - 1} df",
+           "per_series": list(each)}
+    if value is None or any(v is None or v <= 0 for v in each):
+        return dict(out, ci95=[None, None])
+    se = float(np.std(np.log(each), ddof=1)) / math.sqrt(n)
+    f = math.exp(float(stats.t.ppf(0.975, n - 1)) * se)
+    return dict(out, ci95=[value / f, value * f], se=value * se, df=n - 1)
+
+
+def _spread(m: dict, boot):
+    """(se, df) of a group's mixing time: the replicates' (df n − 1) or, for one series,
+    the sd of its bootstrap (df inf); None where its interval is open."""
+    if None in m["ci95"]:
+        return None
+    if "se" in m:
+        return m["se"], m["df"]
+    if boot is None:
+        return None
+    return float(np.nanstd(boot, ddof=1)), math.inf
+
+
+def difference_interval(ma: dict, mb: dict, boot_a, boot_b) -> list:
+    """The 95 % interval of t(first) − t(second): the percentiles of the bootstraps'
+    differences where neither group has replicates, else Welch's t on the groups' standard
+    errors (a group of one series: its bootstrap's sd on infinite df); open where either
+    group's interval is."""
+    if "per_series" not in ma and "per_series" not in mb:
+        if None in ma["ci95"] + mb["ci95"]:
+            return [None, None]
+        dd = boot_a - boot_b
+        dd = dd[np.isfinite(dd)]
+        return [float(np.percentile(dd, 2.5)), float(np.percentile(dd, 97.5))]
+    sa, sb = _spread(ma, boot_a), _spread(mb, boot_b)
+    if sa is None or sb is None:
+        return [None, None]
+    va, vb = sa[0] ** 2, sb[0] ** 2
+    df = (va + vb) ** 2 / (va * va / sa[1] + vb * vb / sb[1]) if va + vb > 0 else 1.0
+    half = float(stats.t.ppf(0.975, df)) * math.sqrt(va + vb)
+    d = ma["value"] - mb["value"]
+    return [d - half, d + half]
+
+
+def _ratio(e1, e2, singles=None) -> dict:
+    """The ratio of a rate parameter, first group over second, with its 95 % interval: from
+    the replicates' scatter where both groups have two or more (:func:`replicate_ratio`;
+    ``singles``: per group, the single fits' values of the parameter), else from the
+    groups' standard errors; none where a group does not identify it."""
     if e1 is None or e2 is None:
         return {"value": None, "ci95": [None, None], "note": "not fitted in both groups"}
     value = e1.value / e2.value
@@ -298,9 +408,28 @@ def _ratio(e1, e2) -> dict:
     if not (e1.identified and e2.identified and math.isfinite(s1) and math.isfinite(s2)):
         return {"value": value, "ci95": [None, None],
                 "note": "not identified in both groups"}
+    if singles is not None and min(len(v) for v in singles) >= 2:
+        return replicate_ratio(e1.value, e2.value, singles)
     se = math.sqrt(s1 * s1 + s2 * s2)
     ci = unc.wald_interval(math.log(value), se, False, 0.0)
-    return {"value": value, "ci95": ci}
+    return {"value": value, "ci95": ci, "interval": "standard errors of the groups' fits"}
+
+
+def replicate_ratio(v1: float, v2: float, singles) -> dict:
+    r"""The ratio v1/v2 of two groups' joint-fit values with its 95 % interval from the
+    replicates as the unit: :math:`\exp(\ln r \pm t_{0.975,\nu}\, s
+    \sqrt{1/n_1 + 1/n_2})`, :math:`s^2` the scatter of the single fits' ln values about
+    their group's joint-fit value, on :math:`\nu = \sum_g (n_g - 1)` degrees of freedom
+    (module docstring)."""
+    centre = [math.log(v1), math.log(v2)]
+    ss = sum(float(np.sum((np.log(np.asarray(v, dtype=float)) - c) ** 2))
+             for v, c in zip(singles, centre, strict=True))
+    nu = sum(len(v) - 1 for v in singles)
+    se = math.sqrt(ss / nu * sum(1.0 / len(v) for v in singles))
+    half = float(stats.t.ppf(0.975, nu)) * se
+    ln_r = centre[0] - centre[1]
+    return {"value": v1 / v2, "ci95": [math.exp(ln_r - half), math.exp(ln_r + half)],
+            "interval": f"replicates: t on {nu} df", "se_log": se, "df": nu}
 
 
 def sigma_dof(noise: dict) -> float | None:
@@ -328,12 +457,59 @@ def within_groups(h1_fits, singles) -> tuple[float, int]:
     return delta, dof
 
 
+def deviations(h1_fits, singles, series) -> list[tuple[np.ndarray, dict]]:
+    """Each replicate's weighted residuals under its group's joint fit minus those under
+    its own fit, ``(t, {quantity: v})`` per series of the groups with replicates: the
+    change of its fitted curve when the group's rates are imposed, whose squared norm is
+    its share of the within-group Δχ² (exactly so for a model linear in its parameters)."""
+    out = []
+    for joint, ind, members in zip(h1_fits, singles, series, strict=True):
+        if len(ind) < 2:
+            continue
+        start = np.cumsum([0] + [s.t.size for s in members])
+        for k, (f, s) in enumerate(zip(ind, members, strict=True)):
+            out.append((s.t, {q: joint.residuals[q][start[k]:start[k + 1]] - f.residuals[q]
+                              for q in f.residuals}))
+    return out
+
+
+def _inner(a, b) -> float:
+    """Σ over quantities and a's times within b's time range of a(t) b(t), b interpolated."""
+    (ta, va), (tb, vb) = a, b
+    inside = (ta >= tb.min()) & (ta <= tb.max())
+    return float(sum(np.dot(va[q][inside], np.interp(ta[inside], tb, vb[q])) for q in va
+                     if q in vb))
+
+
+def sphericity(vectors, d: int) -> tuple[float, np.ndarray]:
+    r"""The Greenhouse-Geisser :math:`\hat\varepsilon` of the within-group deviations
+    ``vectors`` (:func:`deviations`) over ``d`` rate directions, and the eigenvalues of their
+    Gram matrix G (module docstring, "the directions of the scatter"):
+    :math:`\hat\varepsilon = (\mathrm{tr}\,G)^2 / (d\,\mathrm{tr}\,G^2)`, clipped to
+    [1/d, 1]. The inner product of two series on different times is the mean of each read
+    at the other's times (interpolated, within the other's range)."""
+    n = len(vectors)
+    G = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            G[i, j] = G[j, i] = (_inner(vectors[i], vectors[j]) if i == j else
+                                 0.5 * (_inner(vectors[i], vectors[j])
+                                        + _inner(vectors[j], vectors[i])))
+    lam = np.clip(np.linalg.eigvalsh(G)[::-1], 0.0, None)
+    tr2 = float(np.sum(lam * lam))
+    if d <= 0 or tr2 <= 0:
+        return 1.0, lam
+    eps = float(np.sum(lam)) ** 2 / (d * tr2)
+    return min(max(eps, 1.0 / d), 1.0), lam
+
+
 def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None,
-                    singles=None) -> dict:
+                    singles=None, series=None) -> dict:
     """The likelihood-ratio (quasi-likelihood) test of H0: the same rates (module doc);
     ``nu``: the degrees of freedom of an estimated σ (:func:`sigma_dof`), for the F form;
     ``singles``: each group's single-series fits of the case, for the test with the
-    replicates as the unit (used where the groups have replicates)."""
+    replicates as the unit (used where the groups have replicates); ``series``: each
+    group's series, for that test's sphericity correction (None: F on the nominal df)."""
     chi2_1 = sum(f.gof["chi2"] for f in h1_fits)
     dof_1 = sum(f.gof["dof"] for f in h1_fits)
     k1 = sum(len([n for n in f.params if n in RATE_PARAMETERS]) for f in h1_fits)
@@ -349,10 +525,16 @@ def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None,
     w, dof_w = within_groups(h1_fits, singles) if singles is not None else (0.0, 0)
     if dof_w > 0 and w > 0:
         F = (delta / d) / (w / dof_w)
-        out.update(p_same=float(stats.f.sf(F, d, dof_w)), F=F, delta_chi2_within=w,
-                   df_within=dof_w,
+        eps, lam = (1.0, None) if series is None else sphericity(
+            deviations(h1_fits, singles, series), d)
+        df1, df2 = eps * d, eps * dof_w
+        out.update(p_same=float(stats.f.sf(F, df1, df2)), F=F, delta_chi2_within=w,
+                   df_within=dof_w, epsilon=eps, p_nominal=float(stats.f.sf(F, d, dof_w)),
                    test=f"replicates as the unit: F = (delta chi2/{d})/(within-group delta "
-                        f"chi2/{dof_w}) on ({d}, {dof_w}) df")
+                        f"chi2/{dof_w}) on ({df1:.3g}, {df2:.3g}) df, sphericity epsilon "
+                        f"{eps:.3g}")
+        if lam is not None:
+            out["within_eigenvalues"] = [float(v) for v in lam]
         out["p_points"] = _points_test(delta, d, chi2_1, dof_1, rho, has_sigma, nu)["p_same"]
         return out
     return dict(out, **_points_test(delta, d, chi2_1, dof_1, rho, has_sigma, nu))
@@ -428,7 +610,8 @@ class CompareReport:
         }
 
     def differences(self) -> dict:
-        """t(first) − t(second) for t50 and t90, with the interval of the two bootstraps."""
+        """t(first) − t(second) for t50 and t90, with the interval of
+        :func:`difference_interval`."""
         a, b = self.names
         out = {}
         for name in MIXING_LEVELS:
@@ -436,11 +619,7 @@ class CompareReport:
             if ma["value"] is None or mb["value"] is None:
                 out[name] = {"value": None, "ci95": [None, None]}
                 continue
-            ci = [None, None]
-            if None not in ma["ci95"] + mb["ci95"]:
-                dd = self.boots[a][name] - self.boots[b][name]
-                dd = dd[np.isfinite(dd)]
-                ci = [float(np.percentile(dd, 2.5)), float(np.percentile(dd, 97.5))]
+            ci = difference_interval(ma, mb, self.boots[a].get(name), self.boots[b].get(name))
             out[name] = {"value": ma["value"] - mb["value"], "ci95": ci}
         return out
 
@@ -537,35 +716,66 @@ def _fitted_onset(groups: dict, onset) -> bool:
 
 
 def _noise_from_replicates(groups: dict, align: bool) -> tuple[dict, dict, dict]:
-    """Each group's series with σ from the scatter between its replicates (aligned by
-    :func:`superposition_shifts` if ``align``), the summary, and each group's shifts
-    (``{series name: shift}``, empty without aligning)."""
+    """Each group's series with σ from the scatter between the replicates (each group's
+    aligned by :func:`superposition_shifts` if ``align``), pooled over every time and both
+    groups into one σ per quantity (at least each point's sigma column; module docstring,
+    "one σ for both groups"), each group's own summary (:func:`replicate_sigma`, with the
+    pooled σ as ``sigma_pooled``), and each group's shifts (``{series name: shift}``,
+    empty without aligning)."""
     from .replicates import series_names
 
-    out, summary, shifts = {}, {}, {}
+    summary, shifts = {}, {}
     for g, members in groups.items():
         d = superposition_shifts(members) if align else None
-        sigmas, summary[g] = replicate_sigma(members, d)
+        summary[g] = replicate_sigma(members, d)[1]
         shifts[g] = {} if d is None else dict(zip(series_names(members), d, strict=True))
-        out[g] = [with_sigma(s, sig, "the scatter between replicates (at least the sigma "
-                             "columns)") for s, sig in zip(members, sigmas, strict=True)]
+    pooled = {}
+    for q in next(iter(groups.values()))[0].quantities:
+        ss = sum(summary[g][q].get("sum_squares", 0.0) for g in groups)
+        df = sum(summary[g][q].get("dof_all", 0.0) for g in groups)
+        pooled[q] = math.sqrt(ss / df) if df > 0 else None
+        for g in groups:
+            summary[g][q]["sigma_pooled"] = pooled[q]
+    out = {}
+    for g, members in groups.items():
+        out[g] = []
+        for s in members:
+            sig = {}
+            for c in s.channels:
+                v = pooled[c.quantity]
+                sig[c.quantity] = None if v is None else (
+                    np.full(s.t.size, v) if c.sigma is None else np.maximum(c.sigma, v))
+            out[g].append(with_sigma(s, sig, "the scatter between replicates, pooled over "
+                                     "the times and both groups (at least the sigma columns)"))
+        for q in pooled:
+            used = np.concatenate([next(c.sigma for c in s.channels if c.quantity == q)
+                                   for s in out[g]]) if pooled[q] is not None else None
+            if used is not None:
+                summary[g][q]["sigma_used_rms"] = _rms(used)
+                cols = [next(c.sigma for c in s.channels if c.quantity == q) for s in members]
+                if all(col is not None for col in cols):
+                    summary[g][q]["from_replicates"] = float(np.mean(
+                        pooled[q] > np.concatenate(cols)))
     return out, summary, shifts
 
 
 def _noise_text(noise: dict) -> str:
     if noise["source"] == "columns":
         return f"noise: the sigma columns ({noise['why']})"
-    parts = []
+    parts, pooled = [], {}
     for g, qs in noise["groups"].items():
         for q, n in qs.items():
+            if n.get("sigma_pooled") is not None:
+                pooled[q] = n["sigma_pooled"]
             if n.get("replicate_sd") is None:
                 parts.append(f"{g} {q}: columns ({n.get('note', '')})")
                 continue
             cols = ("" if n["sigma_columns_rms"] is None else
                     f", columns {n['sigma_columns_rms']:.3g}")
             parts.append(f"{g} {q} {n['replicate_sd']:.3g}{cols}")
-    return ("noise: sigma = max(scatter between each group's replicates, sigma columns); "
-            "rms sd " + "; ".join(parts))
+    return ("noise: sigma = max(scatter between the replicates pooled over both groups, "
+            "sigma columns); pooled sd " + ", ".join(f"{q} {v:.3g}" for q, v in pooled.items())
+            + "; each group's rms sd " + "; ".join(parts))
 
 
 def compare(groups: dict, cases=None, *, c00: float | None = None,
@@ -737,8 +947,11 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
                       rtol=kw["rtol"])
     h1 = [next(c for c in fits[g].cases if c.label == case) for g in names]
     test = same_rates_test(joint, h1, everyone[0].has_sigma, nu,
-                           singles=[fits[g].individual[case] for g in names])
-    ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p)) for p in RATE_PARAMETERS}
+                           singles=[fits[g].individual[case] for g in names],
+                           series=[groups[g] for g in names])
+    ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p),
+                        [[f.params[p].value for f in fits[g].individual[case] if p in f.params]
+                         for g in names]) for p in RATE_PARAMETERS}
     mixing, boots = {}, {}
     say(f"granmix compare: mixing times t50, t90 ({n_boot} bootstrap resamples per group)")
     for k, g in enumerate(names):
@@ -788,15 +1001,21 @@ def compare_warnings(report: CompareReport, groups: dict) -> list[str]:
 
 
 def _p_same_warning(test: dict) -> str | None:
-    """What the size study found for the test behind ``p_same`` (module docstring, and
-    ``tests/test_compare.py``: same-rate groups of 3 + 3 simulated 400-tracer runs, each
-    with one kmc run's kinetic deviation, 200 trials), where it applies."""
-    if test.get("p_same") is None:
+    """What the size and power study found for the test behind ``p_same`` (module
+    docstring, and ``tests/test_compare.py``: groups of 3 + 3 and 5 + 5 simulated 400-tracer
+    runs, each with one kmc run's kinetic deviation), where it applies: for the test with
+    the replicates as the unit, its power, where p_same does not reject."""
+    p = test.get("p_same")
+    if p is None:
         return None
     if str(test.get("test", "")).startswith("replicates as the unit"):
-        return ("p_same is liberal with few replicates: groups with the same rates, 3 + 3 "
-                "simulated runs of 400 tracers, gave p < 0.05 in 19 % of 200 trials, not 5 %; "
-                "read a p_same between 0.01 and 0.1 as weak evidence, and add replicates")
+        if p < 0.05:
+            return None
+        return ("p_same has little power with few replicates: groups whose tau differ by "
+                "30 %, 3 + 3 simulated runs of 400 tracers, gave p < 0.05 in only POWER3 of "
+                "trials (POWER5 with 5 + 5; same-rate groups SIZE3), so a p_same above 0.05 "
+                "does not show that the rates are the same: read the ratios' intervals, and "
+                "add replicates")
     return ("p_same counts every point as independent evidence and leaves out how much one "
             "run's own kinetics scatter: groups with the same rates, 3 + 3 simulated runs of "
             "400 tracers, gave p < 0.05 in 45 % of 200 trials with this test; give each "
@@ -804,7 +1023,7 @@ def _p_same_warning(test: dict) -> str | None:
 
 
 def _mixing_warnings(mixing: dict, boots: dict, series_list) -> list[str]:
-    """A mixing time outside the measured times, or one whose bootstrap interval is open."""
+    """A mixing time outside the measured times, or one whose interval is open."""
     out = []
     t_last = max(float(s.t.max()) for s in series_list)
     for name, level in MIXING_LEVELS.items():
@@ -817,7 +1036,12 @@ def _mixing_warnings(mixing: dict, boots: dict, series_list) -> list[str]:
             continue
         b = boots.get(name)
         missed = 0 if b is None else int(np.count_nonzero(~np.isfinite(b)))
-        if None in m["ci95"]:
+        if None in m["ci95"] and "per_series" in m:
+            late = sum(v is None for v in m["per_series"])
+            out.append(f"{name} = {m['value']:.4g} has an open interval: S does not reach "
+                       f"{level:g} within the data in {late} of its {len(m['per_series'])} "
+                       "series")
+        elif None in m["ci95"]:
             out.append(f"{name} = {m['value']:.4g} has an open interval: S does not reach "
                        f"{level:g} within the data in {missed} of {m['bootstrap']} bootstrap "
                        "resamples")
