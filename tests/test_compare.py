@@ -435,7 +435,8 @@ def _n_trials(default):
 
 @pytest.mark.slow
 def test_size_same_parameters_give_p_above_005_in_about_95_percent():
-    """Seventh round, 200 trials: SIZE_TEST."""
+    """Seventh round, 200 trials: p >= 0.05 in 188 (94 %, binomial P = 0.30); 95/100 with
+    5 + 5 replicates (BENCHMARKS.md)."""
     from scipy import stats
 
     # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
@@ -466,12 +467,15 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
 #: Power at a tau ratio of 1.3 measured in the seventh round (BENCHMARKS.md), per number of
 #: replicates per group: (told apart, trials). 80 % is out of reach at 3 + 3 for any test
 #: (the oracle's 0.77, module docstring of granmix.fit.compare).
-POWER_MEASURED = {3: "TBD", 5: "TBD"}
+POWER_MEASURED = {3: "31/100", 5: "45/100"}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("n_rep", [3, 5])
-@pytest.mark.xfail(strict=False, reason="not met: POWER_REASON")
+@pytest.mark.xfail(strict=False, reason="not met: 31/100 (3 + 3) and 45/100 (5 + 5) with "
+                   "the replicates as the unit at a correct size; an oracle that knows alpha, "
+                   "beta_eff and the covariance reaches 0.77 at 3 + 3 (seventh round, "
+                   "BENCHMARKS.md)")
 def test_power_tau_30_percent_apart_told_apart_in_80_percent(n_rep):
     both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep)
     ps = both[:, 0]

@@ -98,7 +98,10 @@ quantity the numbers below.
 Size and power (``tests/test_compare.py``, slow): two groups of 3 replicates of case 0:0
 (τ 0.005 s, α 10, β_eff 0.05, S and scale at 60 times over 4 s), each the moment curve plus
 one kmc run's deviation from the mean of 400 runs of a 400-tracer lump plus the drum's
-AR(1) noise: SIZE_LINE. Power at a τ ratio of 1.3: POWER_LINE. The bound: an oracle that
+AR(1) noise: p ≥ 0.05 in 188 of 200 same-parameter trials (94 %, binomial P = 0.30
+against 95 %; without the ε correction 179, P = 0.001), and in 95 of 100 with 5 + 5
+replicates. Power at a τ ratio of 1.3: 31 of 100 trials with 3 + 3, 45 of 100 with 5 + 5.
+The bound: an oracle that
 knows α, β_eff and each replicate's covariance (kinetic, from 2000 kmc runs, plus the AR(1)
 noise) estimates ln τ by generalised least squares with a standard error of 0.121 per
 replicate on S and scale (0.171 on S alone); its z-test of 3 + 3 replicates has power 0.77
@@ -130,8 +133,16 @@ Ratios and mixing times
 -----------------------
 The ratios τ, α, β_eff of the first group over the second have 95 % intervals
 :math:`\exp(\ln r \pm 1.96\sqrt{se_1^2 + se_2^2})` from the groups' independent fits
-(standard errors of ln p). RATIO_LINE The model-free mixing times :math:`t_{50}` and
-:math:`t_{90}`, where S first reaches 0.5 and 0.9, are read from the isotonic
+(standard errors of ln p) where a group has one series. With replicates in both, the run is
+the unit (:func:`replicate_ratio`): :math:`\exp(\ln r \pm t_{0.975,\nu}\, s\sqrt{1/n_1 +
+1/n_2})`, :math:`s^2` the scatter of the single fits' ln values about their group's joint
+value on :math:`\nu = \sum (n_g - 1)`. On the 200 size trials (3 + 3) the standard errors'
+interval covered the true ratio 1 of τ in 198 of 199 trials, of α in only 121 of 134 and of
+β_eff in 115 of 134 where both groups identify them (binomial P = 0.017 and 4e-5 against
+95 %); the replicates' covered 197/199, 133/134 and 131/134, at ln-widths for α and β_eff
+of about 18 instead of 2.8 (three runs barely identify them). The model-free mixing
+times :math:`t_{50}` and :math:`t_{90}`, where S first reaches 0.5 and 0.9, are read
+from the isotonic
 (non-decreasing) regression of all the group's measured S on t, interpolated linearly. With
 one series their 95 % intervals are the 2.5 and 97.5 percentiles over bootstrap resamples of
 its points (:data:`N_BOOTSTRAP`, seeded). That bootstrap leaves out how much one run's
@@ -457,19 +468,25 @@ def within_groups(h1_fits, singles) -> tuple[float, int]:
     return delta, dof
 
 
-def deviations(h1_fits, singles, series) -> list[tuple[np.ndarray, dict]]:
+def deviations(h1_fits, singles, series) -> list[tuple[np.ndarray, dict]] | None:
     """Each replicate's weighted residuals under its group's joint fit minus those under
     its own fit, ``(t, {quantity: v})`` per series of the groups with replicates: the
     change of its fitted curve when the group's rates are imposed, whose squared norm is
-    its share of the within-group Δχ² (exactly so for a model linear in its parameters)."""
+    its share of the within-group Δχ² (exactly so for a model linear in its parameters);
+    None where the fits' residuals are not one per point of each series."""
     out = []
     for joint, ind, members in zip(h1_fits, singles, series, strict=True):
         if len(ind) < 2:
             continue
         start = np.cumsum([0] + [s.t.size for s in members])
         for k, (f, s) in enumerate(zip(ind, members, strict=True)):
-            out.append((s.t, {q: joint.residuals[q][start[k]:start[k + 1]] - f.residuals[q]
-                              for q in f.residuals}))
+            v = {}
+            for q, r in f.residuals.items():
+                rj = joint.residuals.get(q)
+                if rj is None or rj.size != start[-1] or r.size != s.t.size:
+                    return None  # not one residual per point and series: no estimate
+                v[q] = rj[start[k]:start[k + 1]] - r
+            out.append((s.t, v))
     return out
 
 
@@ -525,8 +542,8 @@ def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None,
     w, dof_w = within_groups(h1_fits, singles) if singles is not None else (0.0, 0)
     if dof_w > 0 and w > 0:
         F = (delta / d) / (w / dof_w)
-        eps, lam = (1.0, None) if series is None else sphericity(
-            deviations(h1_fits, singles, series), d)
+        vectors = None if series is None else deviations(h1_fits, singles, series)
+        eps, lam = (1.0, None) if vectors is None else sphericity(vectors, d)
         df1, df2 = eps * d, eps * dof_w
         out.update(p_same=float(stats.f.sf(F, df1, df2)), F=F, delta_chi2_within=w,
                    df_within=dof_w, epsilon=eps, p_nominal=float(stats.f.sf(F, d, dof_w)),
@@ -1012,8 +1029,8 @@ def _p_same_warning(test: dict) -> str | None:
         if p < 0.05:
             return None
         return ("p_same has little power with few replicates: groups whose tau differ by "
-                "30 %, 3 + 3 simulated runs of 400 tracers, gave p < 0.05 in only POWER3 of "
-                "trials (POWER5 with 5 + 5; same-rate groups SIZE3), so a p_same above 0.05 "
+                "30 %, 3 + 3 simulated runs of 400 tracers, gave p < 0.05 in only 31 % of "
+                "trials (45 % with 5 + 5; same-rate groups in 6 %), so a p_same above 0.05 "
                 "does not show that the rates are the same: read the ratios' intervals, and "
                 "add replicates")
     return ("p_same counts every point as independent evidence and leaves out how much one "
