@@ -5,6 +5,7 @@ import json
 import math
 import os
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -25,13 +26,14 @@ TRUTH = {"alpha": 10.0, "beta_eff": 0.05, "c00": 1 / 400}
 T = np.linspace(0.0, 4.0, 40)
 
 
-def group(tau, seed, n=3, t=T, sigma=None, rho=0.0, quantities=("S",), columns=None):
-    """n replicates of case 0:0 with AR(1) noise of sd ``sigma``; their sigma columns say
-    ``columns`` (default: the true sd)."""
+def group(tau, seed, n=3, t=T, sigma=None, rho=0.0, quantities=("S",), columns=None,
+          case=(0.0, 0.0), truth=None):
+    """n replicates of ``case`` (default 0:0, TRUTH) with AR(1) noise of sd ``sigma``; their
+    sigma columns say ``columns`` (default: the true sd)."""
     sigma = sigma or {"S": 0.03}
     out = []
     for k in range(n):
-        s = synthetic_series(0.0, 0.0, tau=tau, **TRUTH, t=t, quantities=quantities,
+        s = synthetic_series(*case, tau=tau, **(truth or TRUTH), t=t, quantities=quantities,
                              sigma=sigma, rho=rho, seed=seed + k)
         if columns is not None:
             s = series_from_arrays(s.t, {c.quantity: c.measured for c in s.channels},
@@ -232,6 +234,9 @@ def test_ratio_interval_takes_the_replicates_as_the_unit():
     half = stats.t.ppf(0.975, 3) * math.sqrt(ss / 3 * (1 / 3 + 1 / 2))
     assert r["value"] == 2.0 and r["interval"] == "replicates: t on 3 df"
     assert r["ci95"] == pytest.approx([2.0 * math.exp(-half), 2.0 * math.exp(half)])
+    se = half / stats.t.ppf(0.975, 3)  # its t test of ln r = 0 excludes 1 at p < 0.05 only
+    assert r["p_equal"] == pytest.approx(2 * stats.t.sf(math.log(2.0) / se, 3))
+    assert (r["p_equal"] < 0.05) == (r["ci95"][0] > 1.0)
     one = _ratio(a, b, [[2.0], [0.9, 1.1]])  # a group of one series: the standard errors
     assert one["ci95"] == pytest.approx([2.0 * math.exp(-1.96 * math.sqrt(0.02)),
                                          2.0 * math.exp(1.96 * math.sqrt(0.02))], rel=1e-3)
@@ -351,37 +356,72 @@ KINETIC_MEAN_RUNS = 400
 KINETIC_MEAN_SEED = 90_400
 
 
-def kinetic_mean(theta, runs=KINETIC_MEAN_RUNS):
+@dataclass(frozen=True)
+class Design:
+    """A size and power design: the case, its alpha, beta_eff and C0_0, the first group's
+    tau and the times (60 over ``t_end``)."""
+
+    nu: float = 0.0
+    lam: float = 0.0
+    truth: tuple = tuple(TRUTH.items())
+    tau: float = 0.005
+    t_end: float = 4.0
+
+    @property
+    def case(self):
+        return (self.nu, self.lam)
+
+    @property
+    def values(self) -> dict:
+        return dict(self.truth)
+
+    @property
+    def label(self) -> str:
+        return f"{self.nu:g}:{self.lam:g}"
+
+
+#: The trials' design since the fifth round: case 0:0, tau 0.005 s, 4 s.
+D00 = Design()
+#: Case 0:1 at the example drum's cohesive fit with S and scale (README: tau 1.76 s,
+#: alpha 32.6, beta_eff 2.17; 8 revolutions, 8 s), a lump of 400.
+D01 = Design(0.0, 1.0, (("alpha", 32.56), ("beta_eff", 2.168), ("c00", 1 / 400)), 1.764, 8.0)
+
+
+def kinetic_mean(theta, runs=KINETIC_MEAN_RUNS, design=D00):
     """Ensemble mean of S and of the scale C1/(C0 n0) over ``runs`` kmc runs of one lump of
-    400 tracers (case 0:0, TRUTH's alpha and beta_eff) at the sorted ``theta``; the scale's
+    400 tracers (the design's case, alpha and beta_eff) at the sorted ``theta``; the scale's
     mean over the runs that still have a cluster."""
     from granmix.fit.kinetic import batch_runs
 
-    S, C0, C1 = batch_runs(0.0, 0.0, TRUTH, theta, 400, runs=runs, seed=KINETIC_MEAN_SEED)
+    S, C0, C1 = batch_runs(*design.case, design.values, theta, 400, runs=runs,
+                           seed=KINETIC_MEAN_SEED)
     alive = C0 > 0
     scale = np.where(alive, C1 / np.where(alive, C0, 1.0) / 400, 0.0)
     return S.mean(axis=0), scale.sum(axis=0) / np.maximum(alive.sum(axis=0), 1)
 
 
-def kinetic_group(tau, seed, mean, n=3, t=T):
+def kinetic_group(tau, seed, mean, n=3, t=T, design=D00):
     """n replicates with the noise of a 400-tracer run: the moment model's S and scale of
-    case 0:0 (tau, TRUTH), plus one kmc run's deviation from the ensemble mean (the kinetic
-    scatter of granmix.fit.kinetic, here drawn whole: a run's deviation persists in time),
-    plus the drum's measurement noise (AR(1), lag-1 0.42, the sigma columns σ_S 0.063,
-    σ_scale 4e-4, which the series carry). ``mean``: (theta grid, mean S, mean scale) of
-    :func:`kinetic_mean`, holding t/tau. A run's times after its last cluster dissolved
-    are dropped (it has no mean cluster size), as a measured series would have no scale."""
+    the design's case (tau, its alpha and beta_eff), plus one kmc run's deviation from the
+    ensemble mean (the kinetic scatter of granmix.fit.kinetic, here drawn whole: a run's
+    deviation persists in time), plus the drum's measurement noise (AR(1), lag-1 0.42, the
+    sigma columns σ_S 0.063, σ_scale 4e-4, which the series carry). ``mean``: (theta grid,
+    mean S, mean scale) of :func:`kinetic_mean`, holding t/tau. A run's times after its
+    last cluster dissolved are dropped (it has no mean cluster size), as a measured series
+    would have no scale."""
     from granmix.fit.kinetic import batch_runs
 
     theta = t / tau
     grid, mean_S, mean_scale = mean
     at = np.searchsorted(grid, theta)
     assert np.allclose(grid[at], theta, rtol=1e-12, atol=0.0)
-    S, C0, C1 = batch_runs(0.0, 0.0, TRUTH, theta, 400, runs=n, seed=10**6 + int(seed))
+    S, C0, C1 = batch_runs(*design.case, design.values, theta, 400, runs=n,
+                           seed=10**6 + int(seed))
     cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
     out = []
     for k, base in enumerate(group(tau, seed, n=n, t=t, sigma=cols, rho=DRUM_NOISE["rho"],
-                                   quantities=("S", "scale"))):
+                                   quantities=("S", "scale"), case=design.case,
+                                   truth=design.values)):
         keep = C0[k] > 0
         dev = {"S": S[k] - mean_S[at], "scale": C1[k] / np.where(keep, C0[k], 1.0) / 400
                - mean_scale[at]}
@@ -394,7 +434,7 @@ def kinetic_group(tau, seed, mean, n=3, t=T):
 
 
 def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic=True,
-            n_rep=3):
+            n_rep=3, design=D00):
     """p_same over trials: two groups of ``n_rep`` replicates, S and scale at 60 times, tau
     differing by ``ratio``, with the noise of a 400-tracer run (:func:`kinetic_group`: the
     kinetic scatter of one kmc run of 400 tracers plus the drum's AR(1) measurement noise of
@@ -402,26 +442,26 @@ def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic
     part stood in for by AR(1) noise SCALE_FACTOR times its column, S's by nothing).
     One column of p per noise source of compare; ``onset="fit"`` fits each series' onset
     (compare then aligns the replicates on them before it measures their scatter)."""
-    t = np.linspace(0.0, 4.0, 60)
+    t = np.linspace(0.0, design.t_end, 60)
     cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
     true = {"S": cols["S"], "scale": SCALE_FACTOR * cols["scale"]}
     kw = {"t": t, "sigma": true, "rho": DRUM_NOISE["rho"], "quantities": ("S", "scale"),
-          "columns": cols}
-    taus = (0.005, 0.005 * ratio)
+          "columns": cols, "case": design.case, "truth": design.values}
+    taus = (design.tau, design.tau * ratio)
     if kinetic:
         grid = np.unique(np.concatenate([t / tau for tau in taus]))
-        mean = (grid, *kinetic_mean(grid))
+        mean = (grid, *kinetic_mean(grid, design=design))
     ps = []
     for k in range(n_trials):
         seed = seed0 + 100 * k
         if kinetic:
-            a, b = (kinetic_group(tau, seed + d, mean, n=n_rep, t=t)
+            a, b = (kinetic_group(tau, seed + d, mean, n=n_rep, t=t, design=design)
                     for tau, d in zip(taus, (0, 50), strict=True))
         else:
             a, b = (group(tau, seed + d, n=n_rep, **kw)
                     for tau, d in zip(taus, (0, 50), strict=True))
-        reports = [compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
-                           progress=False) for noise in noises]
+        reports = [compare({"a": a, "b": b}, design.label, onset=onset, n_boot=20,
+                           noise=noise, progress=False) for noise in noises]
         # last column: the points' test of the first noise (the fifth round's p_same)
         ps.append([r.p_same for r in reports] + [reports[0].test.get("p_points", math.nan)])
         print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1][:-1])
@@ -434,18 +474,21 @@ def _n_trials(default):
 
 
 @pytest.mark.slow
-def test_size_same_parameters_give_p_above_005_in_about_95_percent():
-    """Seventh round, 200 trials: p >= 0.05 in 188 (94 %, binomial P = 0.30); 95/100 with
-    5 + 5 replicates (BENCHMARKS.md)."""
+@pytest.mark.parametrize("design", [D00, D01], ids=["0:0", "0:1"])
+def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
+    """Seventh round (BENCHMARKS.md), p >= 0.05: 0:0 in 188 of 200 trials (94 %, binomial
+    P = 0.30), 95/100 with 5 + 5 replicates; 0:1 at the drum's point in 186/200 (93 %,
+    P = 0.13)."""
     from scipy import stats
 
     # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
     contrast = os.environ.get("GRANMIX_COMPARE_CONTRAST") == "1"
-    ps = _trials(_n_trials(100), 1.0,
+    ps = _trials(_n_trials(100), 1.0, design=design,
                  noises=("replicates", "columns") if contrast else ("replicates",))
     accepted = [int(v) for v in np.sum(ps >= 0.05, axis=0)]
     accept = accepted[0]
-    print(f"size, S and scale: p >= 0.05 in {accept}/{len(ps)} with the replicates' noise"
+    print(f"size, {design.label}, S and scale: p >= 0.05 in {accept}/{len(ps)} with the "
+          "replicates' noise"
           + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else "")
           + f"; the points' test {accepted[-1]}/{len(ps)}")
     # not fewer acceptances than a 95 % test allows at the 1 % level
@@ -464,24 +507,32 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
     assert stats.binom.cdf(accept, ps.size, 0.95) > 0.01
 
 
-#: Power at a tau ratio of 1.3 measured in the seventh round (BENCHMARKS.md), per number of
-#: replicates per group: (told apart, trials). 80 % is out of reach at 3 + 3 for any test
-#: (the oracle's 0.77, module docstring of granmix.fit.compare).
-POWER_MEASURED = {3: "31/100", 5: "45/100"}
+#: Power at a tau ratio of 1.3 measured in the seventh round (BENCHMARKS.md): (design,
+#: replicates per group) -> told apart / trials. For 0:0, 80 % is out of reach at 3 + 3 for
+#: any test (the oracle's 0.77, module docstring of granmix.fit.compare).
+POWER_MEASURED = {("0:0", 3): "31/100", ("0:0", 5): "45/100", ("0:0", 8): "31/40",
+                  ("0:1", 3): "13/100"}
+_NOT_MET = pytest.mark.xfail(strict=False, reason="not met: 0:0 gives 31/100 (3 + 3) and "
+                             "45/100 (5 + 5) at a correct size; an oracle that knows alpha, "
+                             "beta_eff and the covariance reaches 0.77 at 3 + 3 (seventh "
+                             "round, BENCHMARKS.md)")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n_rep", [3, 5])
-@pytest.mark.xfail(strict=False, reason="not met: 31/100 (3 + 3) and 45/100 (5 + 5) with "
-                   "the replicates as the unit at a correct size; an oracle that knows alpha, "
-                   "beta_eff and the covariance reaches 0.77 at 3 + 3 (seventh round, "
-                   "BENCHMARKS.md)")
-def test_power_tau_30_percent_apart_told_apart_in_80_percent(n_rep):
-    both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep)
+@pytest.mark.parametrize("design, n_rep", [
+    pytest.param(D00, 3, marks=_NOT_MET, id="0:0-3"),
+    pytest.param(D00, 5, marks=_NOT_MET, id="0:0-5"),
+    pytest.param(D01, 3, marks=pytest.mark.xfail(
+        strict=False, reason="not met: 13/100 at 0:1 (the drum's point, 3 + 3), where alpha "
+        "is barely identified; the tau ratio's own t test found 49/100 (seventh round)"),
+        id="0:1-3")])
+def test_power_tau_30_percent_apart_told_apart_in_80_percent(design, n_rep):
+    both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep, design=design)
     ps = both[:, 0]
     power = float(np.mean(ps < 0.05))
-    print(f"power at tau ratio 1.3, S and scale, {n_rep} + {n_rep} replicates: {power:.2f} over "
-          f"{ps.size} trials (seventh round: {POWER_MEASURED[n_rep]}); the points' test "
+    print(f"power at tau ratio 1.3, {design.label}, S and scale, {n_rep} + {n_rep} replicates: "
+          f"{power:.2f} over {ps.size} trials (seventh round: "
+          f"{POWER_MEASURED[design.label, n_rep]}); the points' test "
           f"{float(np.mean(both[:, -1] < 0.05)):.2f}")
     assert power >= 0.8
 

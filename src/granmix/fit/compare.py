@@ -106,7 +106,11 @@ knows α, β_eff and each replicate's covariance (kinetic, from 2000 kmc runs, p
 noise) estimates ln τ by generalised least squares with a standard error of 0.121 per
 replicate on S and scale (0.171 on S alone); its z-test of 3 + 3 replicates has power 0.77
 (1539/2000 simulated trials) at a ratio of 1.3, and 0.93 with 5 + 5. So 80 % at 3 + 3 is out
-of reach of any test in this design.
+of reach of any test in this design; compare reaches 31 of 40 with 8 + 8. At case 0:1 (the
+example drum's point, ``tests/test_compare.py::D01``) the size was 186 of 200 and the power 13 of 100, though
+the oracle would reach 0.85: α is barely identified there, and the test spends degrees of
+freedom on it. The τ ratio's own t test (``p_equal`` of :func:`replicate_ratio`, printed as
+"same tau alone?") found 49 of 100 there, at a size of 10 in 200.
 
 The noise: the scatter between replicates
 -----------------------------------------
@@ -431,7 +435,8 @@ def replicate_ratio(v1: float, v2: float, singles) -> dict:
     replicates as the unit: :math:`\exp(\ln r \pm t_{0.975,\nu}\, s
     \sqrt{1/n_1 + 1/n_2})`, :math:`s^2` the scatter of the single fits' ln values about
     their group's joint-fit value, on :math:`\nu = \sum_g (n_g - 1)` degrees of freedom
-    (module docstring)."""
+    (module docstring); ``p_equal`` is the two-sided t test of ln r = 0, the interval's own
+    test of "the same value"."""
     centre = [math.log(v1), math.log(v2)]
     ss = sum(float(np.sum((np.log(np.asarray(v, dtype=float)) - c) ** 2))
              for v, c in zip(singles, centre, strict=True))
@@ -439,8 +444,10 @@ def replicate_ratio(v1: float, v2: float, singles) -> dict:
     se = math.sqrt(ss / nu * sum(1.0 / len(v) for v in singles))
     half = float(stats.t.ppf(0.975, nu)) * se
     ln_r = centre[0] - centre[1]
+    p_equal = float(2.0 * stats.t.sf(abs(ln_r) / se, nu)) if se > 0 else None
     return {"value": v1 / v2, "ci95": [math.exp(ln_r - half), math.exp(ln_r + half)],
-            "interval": f"replicates: t on {nu} df", "se_log": se, "df": nu}
+            "interval": f"replicates: t on {nu} df", "se_log": se, "df": nu,
+            "p_equal": p_equal}
 
 
 def sigma_dof(noise: dict) -> float | None:
@@ -647,6 +654,10 @@ class CompareReport:
                  f"same rates? {self.p_same_text} ({self.test.get('test', '')}; "
                  "delta chi2 = "
                  f"{self.test['delta_chi2']:.4g} on {self.test['df']} df)"]
+        tau = self.ratios.get("tau", {})
+        if tau.get("p_equal") is not None:
+            lines.append(f"same tau alone? p = {tau['p_equal']:.3g} (the tau ratio's t test on "
+                         f"{tau['df']} df, replicates as the unit)")
         if self.noise:
             lines.append(_noise_text(self.noise))
         lines.append("")
@@ -1031,8 +1042,9 @@ def _p_same_warning(test: dict) -> str | None:
         return ("p_same has little power with few replicates: groups whose tau differ by "
                 "30 %, 3 + 3 simulated runs of 400 tracers, gave p < 0.05 in only 31 % of "
                 "trials (45 % with 5 + 5; same-rate groups in 6 %), so a p_same above 0.05 "
-                "does not show that the rates are the same: read the ratios' intervals, and "
-                "add replicates")
+                "does not show that the rates are the same: read the ratios' intervals (the "
+                "tau ratio's own t test has more power where alpha and beta_eff are poorly "
+                "identified), and add replicates")
     return ("p_same counts every point as independent evidence and leaves out how much one "
             "run's own kinetics scatter: groups with the same rates, 3 + 3 simulated runs of "
             "400 tracers, gave p < 0.05 in 45 % of 200 trials with this test; give each "
