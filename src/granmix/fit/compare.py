@@ -106,11 +106,12 @@ knows α, β_eff and each replicate's covariance (kinetic, from 2000 kmc runs, p
 noise) estimates ln τ by generalised least squares with a standard error of 0.121 per
 replicate on S and scale (0.171 on S alone); its z-test of 3 + 3 replicates has power 0.77
 (1539/2000 simulated trials) at a ratio of 1.3, and 0.93 with 5 + 5. So 80 % at 3 + 3 is out
-of reach of any test in this design; compare reaches 31 of 40 with 8 + 8. At case 0:1 (the
-example drum's point, ``tests/test_compare.py::D01``) the size was 186 of 200 and the power 13 of 100, though
-the oracle would reach 0.85: α is barely identified there, and the test spends degrees of
-freedom on it. The τ ratio's own t test (``p_equal`` of :func:`replicate_ratio`, printed as
-"same tau alone?") found 49 of 100 there, at a size of 10 in 200.
+of reach of any test in this design; compare reaches 31 of 40 with 8 + 8. At case 0:1
+(the example drum's point, ``tests/test_compare.py::D01``) the size was 186 of 200 and
+the power 13 of 100, though the oracle would reach 0.85: α is barely identified there, and
+the test spends degrees of freedom on it. The τ ratio's own t test (``p_equal`` of
+:func:`replicate_ratio`, printed as "same tau alone?") found 49 of 100 there, at a size of
+10 in 200.
 
 The noise: the scatter between replicates
 -----------------------------------------
