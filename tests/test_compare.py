@@ -133,6 +133,8 @@ def test_same_rates_test_takes_the_replicates_as_the_unit():
     # each test's p_same comes with what the size study found for it; no p, no warning
     # the replicates' test is sized right; where it does not reject, its power is the news
     assert t["p_same"] < 0.05 and _p_same_warning(t) is None
+    # with fitted onsets its size study found it somewhat liberal
+    assert "liberal with fitted onsets" in _p_same_warning(dict(t, onsets_fitted=True))
     weak = same_rates_test(fit(194.0), h1, True, None, singles=singles)
     assert weak["p_same"] >= 0.05 and "little power" in _p_same_warning(weak)
     assert "independent evidence" in _p_same_warning(one)
@@ -496,8 +498,8 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not run with the kinetic scatter; with the onsets "
-                   "fixed the size is met (seventh round)")
+@pytest.mark.xfail(strict=False, reason="not met with the onsets fitted: 176/200 (88 %, "
+                   "seventh round); with the onsets fixed 188/200 (BENCHMARKS.md)")
 def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
     from scipy import stats
 

@@ -100,7 +100,11 @@ Size and power (``tests/test_compare.py``, slow): two groups of 3 replicates of 
 one kmc run's deviation from the mean of 400 runs of a 400-tracer lump plus the drum's
 AR(1) noise: p ≥ 0.05 in 188 of 200 same-parameter trials (94 %, binomial P = 0.30
 against 95 %; without the ε correction 179, P = 0.001), and in 95 of 100 with 5 + 5
-replicates. Power at a τ ratio of 1.3: 31 of 100 trials with 3 + 3, 45 of 100 with 5 + 5.
+replicates. With each series' onset fitted (the default for ``granmix particles`` series)
+the same trials accepted only 176 of 200 (88 %): ε̂ is larger there (median 0.69 against
+0.52), the onsets spreading the deviations over more directions, and the correction falls
+short; :func:`_p_same_warning` says so where such a p_same rejects. Power at a τ ratio of
+1.3: 31 of 100 trials with 3 + 3, 45 of 100 with 5 + 5.
 The bound: an oracle that
 knows α, β_eff and each replicate's covariance (kinetic, from 2000 kmc runs, plus the AR(1)
 noise) estimates ln τ by generalised least squares with a standard error of 0.121 per
@@ -978,6 +982,7 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
     test = same_rates_test(joint, h1, everyone[0].has_sigma, nu,
                            singles=[fits[g].individual[case] for g in names],
                            series=[groups[g] for g in names])
+    test["onsets_fitted"] = on == "fit"
     ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p),
                         [[f.params[p].value for f in fits[g].individual[case] if p in f.params]
                          for g in names]) for p in RATE_PARAMETERS}
@@ -1033,13 +1038,19 @@ def _p_same_warning(test: dict) -> str | None:
     """What the size and power study found for the test behind ``p_same`` (module
     docstring, and ``tests/test_compare.py``: groups of 3 + 3 and 5 + 5 simulated 400-tracer
     runs, each with one kmc run's kinetic deviation), where it applies: for the test with
-    the replicates as the unit, its power, where p_same does not reject."""
+    the replicates as the unit, its size with fitted onsets where it rejects, and its power
+    where it does not."""
     p = test.get("p_same")
     if p is None:
         return None
     if str(test.get("test", "")).startswith("replicates as the unit"):
         if p < 0.05:
-            return None
+            if not test.get("onsets_fitted"):
+                return None
+            return ("p_same is somewhat liberal with fitted onsets: groups with the same "
+                    "rates, 3 + 3 simulated runs of 400 tracers, each with its onset fitted, "
+                    "gave p < 0.05 in 12 % of 200 trials, not 5 % (6 % with the onsets "
+                    "fixed); read a p_same between 0.01 and 0.05 as weak evidence")
         return ("p_same has little power with few replicates: groups whose tau differ by "
                 "30 %, 3 + 3 simulated runs of 400 tracers, gave p < 0.05 in only 31 % of "
                 "trials (45 % with 5 + 5; same-rate groups in 6 %), so a p_same above 0.05 "
