@@ -133,10 +133,14 @@ def test_same_rates_test_takes_the_replicates_as_the_unit():
     # each test's p_same comes with what the size study found for it; no p, no warning
     # the replicates' test is sized right; where it does not reject, its power is the news
     assert t["p_same"] < 0.05 and _p_same_warning(t) is None
-    # with fitted onsets its size study found it somewhat liberal
-    assert "liberal with fitted onsets" in _p_same_warning(dict(t, onsets_fitted=True))
+    # with fitted onsets epsilon is its lower bound 1/d: F on (1, 9/3) df
+    fitted = same_rates_test(fit(260.0), h1, True, None, singles=singles, onsets_fitted=True)
+    assert fitted["epsilon"] == pytest.approx(1 / 3) and fitted["epsilon_estimate"] == 1.0
+    assert fitted["p_same"] == pytest.approx(stats.f.sf((70.0 / 3) / (12.0 / 9), 1, 3))
+    assert "lower bound" in fitted["test"] and _p_same_warning(fitted) is None
     weak = same_rates_test(fit(194.0), h1, True, None, singles=singles)
     assert weak["p_same"] >= 0.05 and "little power" in _p_same_warning(weak)
+    assert "onset fitted" in _p_same_warning(dict(weak, onsets_fitted=True))
     assert "independent evidence" in _p_same_warning(one)
     assert _p_same_warning(same_rates_test(fit(220.0), [fit(220.0)], True, None)) is None
 
@@ -498,9 +502,10 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not met with the onsets fitted: 176/200 (88 %, "
-                   "seventh round); with the onsets fixed 188/200 (BENCHMARKS.md)")
 def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
+    """Seventh round (BENCHMARKS.md): with each series' onset fitted the test takes epsilon
+    at its lower bound 1/d; p >= 0.05 in 192 of 200 trials (96 %, binomial P = 0.79) (with the estimated
+    epsilon it had accepted 176/200, 88 %)."""
     from scipy import stats
 
     ps = _trials(_n_trials(40), 1.0, onset="fit")[:, 0]
@@ -513,7 +518,7 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
 #: replicates per group) -> told apart / trials. For 0:0, 80 % is out of reach at 3 + 3 for
 #: any test (the oracle's 0.77, module docstring of granmix.fit.compare).
 POWER_MEASURED = {("0:0", 3): "31/100", ("0:0", 5): "45/100", ("0:0", 8): "31/40",
-                  ("0:1", 3): "13/100"}
+                  ("0:1", 3): "13/100", ("0:0", 3, "fit"): "14/50"}
 _NOT_MET = pytest.mark.xfail(strict=False, reason="not met: 0:0 gives 31/100 (3 + 3) and "
                              "45/100 (5 + 5) at a correct size; an oracle that knows alpha, "
                              "beta_eff and the covariance reaches 0.77 at 3 + 3 (seventh "
@@ -521,20 +526,25 @@ _NOT_MET = pytest.mark.xfail(strict=False, reason="not met: 0:0 gives 31/100 (3 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("design, n_rep", [
-    pytest.param(D00, 3, marks=_NOT_MET, id="0:0-3"),
-    pytest.param(D00, 5, marks=_NOT_MET, id="0:0-5"),
-    pytest.param(D01, 3, marks=pytest.mark.xfail(
+@pytest.mark.parametrize("design, n_rep, onset", [
+    pytest.param(D00, 3, 0.0, marks=_NOT_MET, id="0:0-3"),
+    pytest.param(D00, 5, 0.0, marks=_NOT_MET, id="0:0-5"),
+    pytest.param(D01, 3, 0.0, marks=pytest.mark.xfail(
         strict=False, reason="not met: 13/100 at 0:1 (the drum's point, 3 + 3), where alpha "
         "is barely identified; the tau ratio's own t test found 49/100 (seventh round)"),
-        id="0:1-3")])
-def test_power_tau_30_percent_apart_told_apart_in_80_percent(design, n_rep):
-    both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep, design=design)
+        id="0:1-3"),
+    pytest.param(D00, 3, "fit", marks=pytest.mark.xfail(
+        strict=False, reason="not met: 14/50 with each series' onset fitted, where "
+        "epsilon is its lower bound 1/d (seventh round)"), id="0:0-3-onsets-fitted")])
+def test_power_tau_30_percent_apart_told_apart_in_80_percent(design, n_rep, onset):
+    both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep, design=design, onset=onset)
     ps = both[:, 0]
     power = float(np.mean(ps < 0.05))
-    print(f"power at tau ratio 1.3, {design.label}, S and scale, {n_rep} + {n_rep} replicates: "
-          f"{power:.2f} over {ps.size} trials (seventh round: "
-          f"{POWER_MEASURED[design.label, n_rep]}); the points' test "
+    key = (design.label, n_rep) + (("fit",) if onset == "fit" else ())
+    print(f"power at tau ratio 1.3, {design.label}, S and scale, {n_rep} + {n_rep} replicates"
+          f"{', onsets fitted' if onset == 'fit' else ''}: "
+          f"{power:.2f} over {ps.size} trials (seventh round: {POWER_MEASURED[key]}); the "
+          "points' test "
           f"{float(np.mean(both[:, -1] < 0.05)):.2f}")
     assert power >= 0.8
 

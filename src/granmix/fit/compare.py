@@ -100,11 +100,7 @@ Size and power (``tests/test_compare.py``, slow): two groups of 3 replicates of 
 one kmc run's deviation from the mean of 400 runs of a 400-tracer lump plus the drum's
 AR(1) noise: p ≥ 0.05 in 188 of 200 same-parameter trials (94 %, binomial P = 0.30
 against 95 %; without the ε correction 179, P = 0.001), and in 95 of 100 with 5 + 5
-replicates. With each series' onset fitted (the default for ``granmix particles`` series)
-the same trials accepted only 176 of 200 (88 %): ε̂ is larger there (median 0.69 against
-0.52), the onsets spreading the deviations over more directions, and the correction falls
-short; :func:`_p_same_warning` says so where such a p_same rejects. Power at a τ ratio of
-1.3: 31 of 100 trials with 3 + 3, 45 of 100 with 5 + 5.
+replicates. Power at a τ ratio of 1.3: 31 of 100 trials with 3 + 3, 45 of 100 with 5 + 5.
 The bound: an oracle that
 knows α, β_eff and each replicate's covariance (kinetic, from 2000 kmc runs, plus the AR(1)
 noise) estimates ln τ by generalised least squares with a standard error of 0.121 per
@@ -116,6 +112,24 @@ the power 13 of 100, though the oracle would reach 0.85: α is barely identified
 the test spends degrees of freedom on it. The τ ratio's own t test (``p_equal`` of
 :func:`replicate_ratio`, printed as "same tau alone?") found 49 of 100 there, at a size of
 10 in 200.
+
+Fitted onsets: ε at its lower bound. With each series' onset fitted (the default for
+``granmix particles`` series) the estimated ε̂ falls short: the same trials accepted only
+176 of 200 (88 %, binomial P = 7e-5). Two reasons were found. Each series' own onset
+column is projected out of its deviation :math:`v_k`, and the onsets differ, so the
+:math:`v_k` no longer lie in one d-dimensional space: the Gram matrix has five or six
+nonzero eigenvalues instead of at most d, and ε̂ (median 0.70 against 0.52 with the
+onsets fixed) counts directions that are not rate directions (keeping only its d largest
+eigenvalues gave the same 176). And the fits with onsets stop in local minima: the fitted
+onsets gather at the sampling times (multiples of 0.0678 s) and at the bound 0, where χ²
+as a function of an onset has a kink (the curve starts there), and in 24 of the 200
+trials the shared-rates fit had a lower χ² than the groups' own fits (by 23 in one), which
+cannot both be optima, so the linear theory behind ε does not hold. So with fitted onsets
+the test takes the conservative Greenhouse-Geisser lower bound :math:`\varepsilon = 1/d`,
+F referred to :math:`F(1, \nu_w/d)`, which holds whatever the directions' weights: it
+accepted 192 of 200 same-rate trials (96 %, binomial P = 0.79), and its power at a τ ratio
+of 1.3 (3 + 3) is 14 of 50 trials (28 %; 21 with ε̂, at its liberal size). ε̂ is kept
+in the JSON as ``epsilon_estimate``.
 
 The noise: the scatter between replicates
 -----------------------------------------
@@ -186,6 +200,9 @@ RATE_PARAMETERS = ("tau", "alpha", "beta_eff")
 #: Where compare's σ comes from: the scatter between replicates (at least the sigma
 #: columns), or the sigma columns alone (module docstring).
 NOISE_SOURCES = ("replicates", "columns")
+#: The power of p_same at a tau ratio of 1.3 (3 + 3 simulated 400-tracer runs, 0:0) with
+#: each series' onset fitted, where ε is its lower bound 1/d (module docstring).
+POWER_ONSETS_FITTED = "28 %"
 #: Half-width of the window over which the replicates' variance is pooled, as a fraction
 #: of the number of times (at least :data:`MIN_HALF_WINDOW` times each side).
 WINDOW_FRACTION = 0.1
@@ -533,12 +550,15 @@ def sphericity(vectors, d: int) -> tuple[float, np.ndarray]:
 
 
 def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None,
-                    singles=None, series=None) -> dict:
+                    singles=None, series=None, onsets_fitted: bool = False) -> dict:
     """The likelihood-ratio (quasi-likelihood) test of H0: the same rates (module doc);
     ``nu``: the degrees of freedom of an estimated σ (:func:`sigma_dof`), for the F form;
     ``singles``: each group's single-series fits of the case, for the test with the
     replicates as the unit (used where the groups have replicates); ``series``: each
-    group's series, for that test's sphericity correction (None: F on the nominal df)."""
+    group's series, for that test's sphericity correction (None: F on the nominal df);
+    ``onsets_fitted``: each series' onset is fitted, and ε is then the Greenhouse-Geisser
+    lower bound 1/d (module docstring, "fitted onsets"), its estimate kept as
+    ``epsilon_estimate``."""
     chi2_1 = sum(f.gof["chi2"] for f in h1_fits)
     dof_1 = sum(f.gof["dof"] for f in h1_fits)
     k1 = sum(len([n for n in f.params if n in RATE_PARAMETERS]) for f in h1_fits)
@@ -556,12 +576,15 @@ def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None,
         F = (delta / d) / (w / dof_w)
         vectors = None if series is None else deviations(h1_fits, singles, series)
         eps, lam = (1.0, None) if vectors is None else sphericity(vectors, d)
+        out["epsilon_estimate"] = eps
+        kind = "sphericity epsilon"
+        if onsets_fitted:
+            eps, kind = 1.0 / d, "the onsets fitted: epsilon at its lower bound 1/d,"
         df1, df2 = eps * d, eps * dof_w
         out.update(p_same=float(stats.f.sf(F, df1, df2)), F=F, delta_chi2_within=w,
                    df_within=dof_w, epsilon=eps, p_nominal=float(stats.f.sf(F, d, dof_w)),
                    test=f"replicates as the unit: F = (delta chi2/{d})/(within-group delta "
-                        f"chi2/{dof_w}) on ({df1:.3g}, {df2:.3g}) df, sphericity epsilon "
-                        f"{eps:.3g}")
+                        f"chi2/{dof_w}) on ({df1:.3g}, {df2:.3g}) df, {kind} {eps:.3g}")
         if lam is not None:
             out["within_eigenvalues"] = [float(v) for v in lam]
         out["p_points"] = _points_test(delta, d, chi2_1, dof_1, rho, has_sigma, nu)["p_same"]
@@ -981,7 +1004,7 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
     h1 = [next(c for c in fits[g].cases if c.label == case) for g in names]
     test = same_rates_test(joint, h1, everyone[0].has_sigma, nu,
                            singles=[fits[g].individual[case] for g in names],
-                           series=[groups[g] for g in names])
+                           series=[groups[g] for g in names], onsets_fitted=on == "fit")
     test["onsets_fitted"] = on == "fit"
     ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p),
                         [[f.params[p].value for f in fits[g].individual[case] if p in f.params]
@@ -1038,25 +1061,23 @@ def _p_same_warning(test: dict) -> str | None:
     """What the size and power study found for the test behind ``p_same`` (module
     docstring, and ``tests/test_compare.py``: groups of 3 + 3 and 5 + 5 simulated 400-tracer
     runs, each with one kmc run's kinetic deviation), where it applies: for the test with
-    the replicates as the unit, its size with fitted onsets where it rejects, and its power
-    where it does not."""
+    the replicates as the unit, its power where it does not reject (with fitted onsets, the
+    power of its conservative ε = 1/d); it is sized right where it rejects."""
     p = test.get("p_same")
     if p is None:
         return None
     if str(test.get("test", "")).startswith("replicates as the unit"):
         if p < 0.05:
-            if not test.get("onsets_fitted"):
-                return None
-            return ("p_same is somewhat liberal with fitted onsets: groups with the same "
-                    "rates, 3 + 3 simulated runs of 400 tracers, each with its onset fitted, "
-                    "gave p < 0.05 in 12 % of 200 trials, not 5 % (6 % with the onsets "
-                    "fixed); read a p_same between 0.01 and 0.05 as weak evidence")
+            return None
+        found = (f"{POWER_ONSETS_FITTED} of trials with each series' onset fitted, where the "
+                 "test takes the conservative epsilon = 1/d (31 % with the onsets fixed)"
+                 if test.get("onsets_fitted") else
+                 "31 % of trials (45 % with 5 + 5; same-rate groups in 6 %)")
         return ("p_same has little power with few replicates: groups whose tau differ by "
-                "30 %, 3 + 3 simulated runs of 400 tracers, gave p < 0.05 in only 31 % of "
-                "trials (45 % with 5 + 5; same-rate groups in 6 %), so a p_same above 0.05 "
-                "does not show that the rates are the same: read the ratios' intervals (the "
-                "tau ratio's own t test has more power where alpha and beta_eff are poorly "
-                "identified), and add replicates")
+                f"30 %, 3 + 3 simulated runs of 400 tracers, gave p < 0.05 in only {found}, "
+                "so a p_same above 0.05 does not show that the rates are the same: read the "
+                "ratios' intervals (the tau ratio's own t test has more power where alpha and "
+                "beta_eff are poorly identified), and add replicates")
     return ("p_same counts every point as independent evidence and leaves out how much one "
             "run's own kinetics scatter: groups with the same rates, 3 + 3 simulated runs of "
             "400 tracers, gave p < 0.05 in 45 % of 200 trials with this test; give each "
