@@ -171,8 +171,8 @@ Image(filename="compare.png", width=900)
 # set of rates; a large one says these replicates cannot tell them apart, which with two
 # drums per condition is not the same as "they mix alike". With the onsets fixed the test
 # keeps its 5 % level (94 % of same-rate trials of simulated 400-tracer runs gave p ≥ 0.05);
-# with each series' onset fitted, as here, it is somewhat liberal (88 %), and a warning
-# says so when it rejects. With few replicates it also has little power: a 30 % difference
-# in τ was found in about a third of the trials with three drums per condition (the warning
-# on stderr says so when p_same does not reject). The ratios' intervals say how large a
+# with each series' onset fitted, as here, it takes a conservative correction (96 %). With
+# few replicates it has little power: a 30 % difference in τ was found in about a third of
+# the trials with three drums per condition (28 % with the onsets fitted; the warning on
+# stderr says so when p_same does not reject). The ratios' intervals say how large a
 # difference the data still allow, and t50 and t90 say it without any rate law.
