@@ -5,6 +5,7 @@ import json
 import math
 import os
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -25,13 +26,14 @@ TRUTH = {"alpha": 10.0, "beta_eff": 0.05, "c00": 1 / 400}
 T = np.linspace(0.0, 4.0, 40)
 
 
-def group(tau, seed, n=3, t=T, sigma=None, rho=0.0, quantities=("S",), columns=None):
-    """n replicates of case 0:0 with AR(1) noise of sd ``sigma``; their sigma columns say
-    ``columns`` (default: the true sd)."""
+def group(tau, seed, n=3, t=T, sigma=None, rho=0.0, quantities=("S",), columns=None,
+          case=(0.0, 0.0), truth=None):
+    """n replicates of ``case`` (default 0:0, TRUTH) with AR(1) noise of sd ``sigma``; their
+    sigma columns say ``columns`` (default: the true sd)."""
     sigma = sigma or {"S": 0.03}
     out = []
     for k in range(n):
-        s = synthetic_series(0.0, 0.0, tau=tau, **TRUTH, t=t, quantities=quantities,
+        s = synthetic_series(*case, tau=tau, **(truth or TRUTH), t=t, quantities=quantities,
                              sigma=sigma, rho=rho, seed=seed + k)
         if columns is not None:
             s = series_from_arrays(s.t, {c.quantity: c.measured for c in s.channels},
@@ -129,9 +131,122 @@ def test_same_rates_test_takes_the_replicates_as_the_unit():
     one = same_rates_test(fit(220.0), h1, True, None, singles=[[h1[0]], [h1[1]]])
     assert "df_within" not in one and one["p_same"] == pytest.approx(stats.chi2.sf(30.0, 3))
     # each test's p_same comes with what the size study found for it; no p, no warning
-    assert "liberal with few replicates" in _p_same_warning(t)
+    # the replicates' test is sized right; where it does not reject, its power is the news
+    assert t["p_same"] < 0.05 and _p_same_warning(t) is None
+    # with fitted onsets epsilon is its lower bound 1/d: F on (1, 9/3) df
+    fitted = same_rates_test(fit(260.0), h1, True, None, singles=singles, onsets_fitted=True)
+    assert fitted["epsilon"] == pytest.approx(1 / 3) and fitted["epsilon_estimate"] == 1.0
+    assert fitted["p_same"] == pytest.approx(stats.f.sf((70.0 / 3) / (12.0 / 9), 1, 3))
+    assert "lower bound" in fitted["test"] and _p_same_warning(fitted) is None
+    weak = same_rates_test(fit(194.0), h1, True, None, singles=singles)
+    assert weak["p_same"] >= 0.05 and "little power" in _p_same_warning(weak)
+    assert "onset fitted" in _p_same_warning(dict(weak, onsets_fitted=True))
     assert "independent evidence" in _p_same_warning(one)
     assert _p_same_warning(same_rates_test(fit(220.0), [fit(220.0)], True, None)) is None
+
+
+def test_sphericity_epsilon_is_greenhouse_geissers_of_the_gram_matrix():
+    """ε = (tr G)²/(d tr G²) of the deviations' Gram matrix, clipped to [1/d, 1]; the
+    inner product of series on other times reads each at the other's times."""
+    from granmix.fit.compare import sphericity
+
+    t = np.linspace(0.0, 1.0, 50)
+    basis = [np.sin(np.pi * (j + 1) * t) for j in range(3)]  # orthogonal on the grid
+    norms = [float(b @ b) for b in basis]
+
+    def vecs(lams):
+        return [(t, {"S": math.sqrt(lam / n) * b}) for lam, n, b in
+                zip(lams, norms, basis, strict=True)]
+
+    for lams in ([4.0, 4.0, 4.0], [9.0, 1.0, 1.0], [1e6, 1.0, 1.0]):
+        eps, eig = sphericity(vecs(lams), 3)
+        np.testing.assert_allclose(eig, sorted(lams, reverse=True), rtol=1e-9)
+        assert eps == pytest.approx(max(sum(lams) ** 2 / (3 * sum(v * v for v in lams)),
+                                        1 / 3))
+    # one direction: epsilon 1/d, F(1, nu_w/d); two replicates along one curve on different
+    # grids: their inner product is that of the curve read at each grid
+    eps, eig = sphericity([(t, {"S": basis[0]}), (t[::2], {"S": -2.0 * basis[0][::2]})], 3)
+    assert eps == pytest.approx(1 / 3)
+    assert eig[0] == pytest.approx(norms[0] + 4.0 * float(basis[0][::2] @ basis[0][::2]),
+                                   rel=0.05)
+
+
+def test_epsilon_corrected_f_has_its_size_in_the_linear_model():
+    """The Box/Greenhouse-Geisser reference F(εd, εν_w) in the model the test assumes: each
+    replicate's deviation is Gaussian along d = 3 directions of unequal variance λ, 3 + 3
+    replicates. F(d, ν_w) is liberal there (13 % at λ = 100, 1, 1), the corrected F is not."""
+    from scipy import stats
+
+    from granmix.fit.compare import sphericity
+
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 1.0, 30)
+    basis = np.array([np.sin(np.pi * (j + 1) * t) for j in range(3)])
+    basis /= np.sqrt((basis * basis).sum(axis=1))[:, None]
+    lam = np.sqrt([100.0, 1.0, 1.0])
+    n_trials, reject, reject_nominal = 1000, 0, 0
+    for _ in range(n_trials):
+        x = rng.standard_normal((2, 3, 3)) * lam  # group, replicate, direction
+        m = x.mean(axis=1)
+        dev = x - m[:, None, :]
+        B = float(np.sum((m[0] - m[1]) ** 2)) * 3 / 2
+        W = float(np.sum(dev * dev))
+        F = (B / 3) / (W / 12)
+        eps, _ = sphericity([(t, {"S": v @ basis}) for v in dev.reshape(6, 3)], 3)
+        reject += stats.f.sf(F, 3 * eps, 12 * eps) < 0.05
+        reject_nominal += stats.f.sf(F, 3, 12) < 0.05
+    assert stats.binom.cdf(reject_nominal, n_trials, 0.05) > 0.999  # liberal: ~13 %
+    assert stats.binom.cdf(reject, n_trials, 0.05) > 0.005    # not below 5 % at the 1 % level
+    assert stats.binom.sf(reject - 1, n_trials, 0.05) > 0.005  # nor above
+
+
+def test_mixing_time_intervals_take_the_replicates_as_the_unit():
+    """value × exp(± t_{n−1} s/√n) of the logs of the series' own times; Welch's t for the
+    difference; open where a series does not reach the level."""
+    from scipy import stats
+
+    from granmix.fit.compare import difference_interval, replicate_interval
+
+    each = [1.0, 1.2, 0.9]
+    r = replicate_interval(1.05, each)
+    se = np.std(np.log(each), ddof=1) / math.sqrt(3)
+    f = math.exp(stats.t.ppf(0.975, 2) * se)
+    assert r["ci95"] == pytest.approx([1.05 / f, 1.05 * f])
+    assert r["interval"] == "replicates: t on 2 df" and r["df"] == 2
+    assert replicate_interval(1.05, [1.0, None, 0.9])["ci95"] == [None, None]
+    other = replicate_interval(2.0, [1.8, 2.2, 2.1, 1.9])
+    va, vb = r["se"] ** 2, other["se"] ** 2
+    df = (va + vb) ** 2 / (va * va / 2 + vb * vb / 3)
+    half = stats.t.ppf(0.975, df) * math.sqrt(va + vb)
+    assert difference_interval(r, other, None, None) == pytest.approx([-0.95 - half,
+                                                                       -0.95 + half])
+    assert difference_interval(r, replicate_interval(2.0, [None, 2.0]), None, None) == \
+        [None, None]
+
+
+def test_ratio_interval_takes_the_replicates_as_the_unit():
+    """exp(ln r ± t_ν s √(1/n1 + 1/n2)), s² the single fits' ln scatter about their group's
+    joint value on ν = Σ (n_g − 1); the groups' standard errors without replicates."""
+    from scipy import stats
+
+    from granmix.fit.compare import _ratio
+    from granmix.fit.core import Estimate
+
+    a, b = Estimate(2.0, 0.2), Estimate(1.0, 0.1)
+    singles = [[1.8, 2.2, 2.0], [0.9, 1.1]]
+    r = _ratio(a, b, singles)
+    ss = sum((math.log(v) - math.log(2.0)) ** 2 for v in singles[0]) + \
+        sum((math.log(v) - 0.0) ** 2 for v in singles[1])
+    half = stats.t.ppf(0.975, 3) * math.sqrt(ss / 3 * (1 / 3 + 1 / 2))
+    assert r["value"] == 2.0 and r["interval"] == "replicates: t on 3 df"
+    assert r["ci95"] == pytest.approx([2.0 * math.exp(-half), 2.0 * math.exp(half)])
+    se = half / stats.t.ppf(0.975, 3)  # its t test of ln r = 0 excludes 1 at p < 0.05 only
+    assert r["p_equal"] == pytest.approx(2 * stats.t.sf(math.log(2.0) / se, 3))
+    assert (r["p_equal"] < 0.05) == (r["ci95"][0] > 1.0)
+    one = _ratio(a, b, [[2.0], [0.9, 1.1]])  # a group of one series: the standard errors
+    assert one["ci95"] == pytest.approx([2.0 * math.exp(-1.96 * math.sqrt(0.02)),
+                                         2.0 * math.exp(1.96 * math.sqrt(0.02))], rel=1e-3)
+    assert _ratio(a, Estimate(1.0, math.inf, identified=False), singles)["ci95"] == [None, None]
 
 
 def test_mixing_time_beyond_the_data_is_a_warning():
@@ -161,7 +276,13 @@ def test_compare_tells_a_tau_difference_and_gives_intervals(capsys):
     assert r.case == "0:0" and r.p_same < 1e-3
     assert r.noise["source"] == "replicates"
     assert set(r.noise["groups"]["slow"]) == {"S", "scale"}
-    assert "scatter between each group's replicates" in r.to_text()
+    assert "pooled over both groups" in r.to_text()
+    # one sigma per quantity for every series of both groups (at least its column)
+    pooled = r.noise["groups"]["slow"]["S"]["sigma_pooled"]
+    assert pooled == r.noise["groups"]["fast"]["S"]["sigma_pooled"]
+    for g in ("slow", "fast"):
+        for s in r.groups[g].members:
+            np.testing.assert_allclose(s.channels[0].sigma, max(pooled, 0.03))
     lo, hi = r.ratios["tau"]["ci95"]
     assert lo < r.ratios["tau"]["value"] < hi
     d = r.to_dict()
@@ -199,11 +320,13 @@ def test_cli_compare_json_figure_and_bad_input(tmp_path, capsys):
     assert cap.err.splitlines() == [f"granmix: warning: {w}" for w in d["warnings"]]
     assert any(w.startswith("dry: tau of 0:0 is not identified by the data: its 95 % "
                             "interval is [open, open]") for w in d["warnings"])
-    assert "[-" not in cap.err + text and "-]" not in cap.err + text
+    assert "[-," not in cap.err + text and "-]" not in cap.err + text
     assert d["ratio_of"] == "wet / dry"
     t50 = d["mixing_times"]["t50"]
     assert t50["wet"]["value"] > t50["dry"]["value"]  # S alone: the model-free times tell
-    assert d["mixing_time_differences"]["t50"]["ci95"][0] > 0
+    # two series per group: the intervals take the replicates as the unit (t on 1 df)
+    assert t50["wet"]["interval"] == "replicates: t on 1 df"
+    assert len(t50["wet"]["per_series"]) == 2
     assert d["noise"]["source"] == "columns"
     assert fig.stat().st_size > 1000
     for args in (["--group", "wet", *files["wet"]],                       # one group
@@ -239,37 +362,72 @@ KINETIC_MEAN_RUNS = 400
 KINETIC_MEAN_SEED = 90_400
 
 
-def kinetic_mean(theta, runs=KINETIC_MEAN_RUNS):
+@dataclass(frozen=True)
+class Design:
+    """A size and power design: the case, its alpha, beta_eff and C0_0, the first group's
+    tau and the times (60 over ``t_end``)."""
+
+    nu: float = 0.0
+    lam: float = 0.0
+    truth: tuple = tuple(TRUTH.items())
+    tau: float = 0.005
+    t_end: float = 4.0
+
+    @property
+    def case(self):
+        return (self.nu, self.lam)
+
+    @property
+    def values(self) -> dict:
+        return dict(self.truth)
+
+    @property
+    def label(self) -> str:
+        return f"{self.nu:g}:{self.lam:g}"
+
+
+#: The trials' design since the fifth round: case 0:0, tau 0.005 s, 4 s.
+D00 = Design()
+#: Case 0:1 at the example drum's cohesive fit with S and scale (README: tau 1.76 s,
+#: alpha 32.6, beta_eff 2.17; 8 revolutions, 8 s), a lump of 400.
+D01 = Design(0.0, 1.0, (("alpha", 32.56), ("beta_eff", 2.168), ("c00", 1 / 400)), 1.764, 8.0)
+
+
+def kinetic_mean(theta, runs=KINETIC_MEAN_RUNS, design=D00):
     """Ensemble mean of S and of the scale C1/(C0 n0) over ``runs`` kmc runs of one lump of
-    400 tracers (case 0:0, TRUTH's alpha and beta_eff) at the sorted ``theta``; the scale's
+    400 tracers (the design's case, alpha and beta_eff) at the sorted ``theta``; the scale's
     mean over the runs that still have a cluster."""
     from granmix.fit.kinetic import batch_runs
 
-    S, C0, C1 = batch_runs(0.0, 0.0, TRUTH, theta, 400, runs=runs, seed=KINETIC_MEAN_SEED)
+    S, C0, C1 = batch_runs(*design.case, design.values, theta, 400, runs=runs,
+                           seed=KINETIC_MEAN_SEED)
     alive = C0 > 0
     scale = np.where(alive, C1 / np.where(alive, C0, 1.0) / 400, 0.0)
     return S.mean(axis=0), scale.sum(axis=0) / np.maximum(alive.sum(axis=0), 1)
 
 
-def kinetic_group(tau, seed, mean, n=3, t=T):
+def kinetic_group(tau, seed, mean, n=3, t=T, design=D00):
     """n replicates with the noise of a 400-tracer run: the moment model's S and scale of
-    case 0:0 (tau, TRUTH), plus one kmc run's deviation from the ensemble mean (the kinetic
-    scatter of granmix.fit.kinetic, here drawn whole: a run's deviation persists in time),
-    plus the drum's measurement noise (AR(1), lag-1 0.42, the sigma columns σ_S 0.063,
-    σ_scale 4e-4, which the series carry). ``mean``: (theta grid, mean S, mean scale) of
-    :func:`kinetic_mean`, holding t/tau. A run's times after its last cluster dissolved
-    are dropped (it has no mean cluster size), as a measured series would have no scale."""
+    the design's case (tau, its alpha and beta_eff), plus one kmc run's deviation from the
+    ensemble mean (the kinetic scatter of granmix.fit.kinetic, here drawn whole: a run's
+    deviation persists in time), plus the drum's measurement noise (AR(1), lag-1 0.42, the
+    sigma columns σ_S 0.063, σ_scale 4e-4, which the series carry). ``mean``: (theta grid,
+    mean S, mean scale) of :func:`kinetic_mean`, holding t/tau. A run's times after its
+    last cluster dissolved are dropped (it has no mean cluster size), as a measured series
+    would have no scale."""
     from granmix.fit.kinetic import batch_runs
 
     theta = t / tau
     grid, mean_S, mean_scale = mean
     at = np.searchsorted(grid, theta)
     assert np.allclose(grid[at], theta, rtol=1e-12, atol=0.0)
-    S, C0, C1 = batch_runs(0.0, 0.0, TRUTH, theta, 400, runs=n, seed=10**6 + int(seed))
+    S, C0, C1 = batch_runs(*design.case, design.values, theta, 400, runs=n,
+                           seed=10**6 + int(seed))
     cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
     out = []
     for k, base in enumerate(group(tau, seed, n=n, t=t, sigma=cols, rho=DRUM_NOISE["rho"],
-                                   quantities=("S", "scale"))):
+                                   quantities=("S", "scale"), case=design.case,
+                                   truth=design.values)):
         keep = C0[k] > 0
         dev = {"S": S[k] - mean_S[at], "scale": C1[k] / np.where(keep, C0[k], 1.0) / 400
                - mean_scale[at]}
@@ -281,33 +439,35 @@ def kinetic_group(tau, seed, mean, n=3, t=T):
     return out
 
 
-def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic=True):
-    """p_same over trials: two groups of 3 replicates, S and scale at 60 times, tau
+def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic=True,
+            n_rep=3, design=D00):
+    """p_same over trials: two groups of ``n_rep`` replicates, S and scale at 60 times, tau
     differing by ``ratio``, with the noise of a 400-tracer run (:func:`kinetic_group`: the
     kinetic scatter of one kmc run of 400 tracers plus the drum's AR(1) measurement noise of
     the sigma columns; ``kinetic=False``: the fifth round's design, the scale's kinetic
     part stood in for by AR(1) noise SCALE_FACTOR times its column, S's by nothing).
     One column of p per noise source of compare; ``onset="fit"`` fits each series' onset
     (compare then aligns the replicates on them before it measures their scatter)."""
-    t = np.linspace(0.0, 4.0, 60)
+    t = np.linspace(0.0, design.t_end, 60)
     cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
     true = {"S": cols["S"], "scale": SCALE_FACTOR * cols["scale"]}
     kw = {"t": t, "sigma": true, "rho": DRUM_NOISE["rho"], "quantities": ("S", "scale"),
-          "columns": cols}
-    taus = (0.005, 0.005 * ratio)
+          "columns": cols, "case": design.case, "truth": design.values}
+    taus = (design.tau, design.tau * ratio)
     if kinetic:
         grid = np.unique(np.concatenate([t / tau for tau in taus]))
-        mean = (grid, *kinetic_mean(grid))
+        mean = (grid, *kinetic_mean(grid, design=design))
     ps = []
     for k in range(n_trials):
         seed = seed0 + 100 * k
         if kinetic:
-            a, b = (kinetic_group(tau, seed + d, mean, t=t) for tau, d in zip(taus, (0, 50),
-                                                                           strict=True))
+            a, b = (kinetic_group(tau, seed + d, mean, n=n_rep, t=t, design=design)
+                    for tau, d in zip(taus, (0, 50), strict=True))
         else:
-            a, b = (group(tau, seed + d, **kw) for tau, d in zip(taus, (0, 50), strict=True))
-        reports = [compare({"a": a, "b": b}, "0:0", onset=onset, n_boot=20, noise=noise,
-                           progress=False) for noise in noises]
+            a, b = (group(tau, seed + d, n=n_rep, **kw)
+                    for tau, d in zip(taus, (0, 50), strict=True))
+        reports = [compare({"a": a, "b": b}, design.label, onset=onset, n_boot=20,
+                           noise=noise, progress=False) for noise in noises]
         # last column: the points' test of the first noise (the fifth round's p_same)
         ps.append([r.p_same for r in reports] + [reports[0].test.get("p_points", math.nan)])
         print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1][:-1])
@@ -320,19 +480,21 @@ def _n_trials(default):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not met with a 400-tracer run's kinetic scatter: "
-                   "162/200 (81 %) with the replicates as the unit, 109/200 with the points' "
-                   "test (sixth round, BENCHMARKS.md)")
-def test_size_same_parameters_give_p_above_005_in_about_95_percent():
+@pytest.mark.parametrize("design", [D00, D01], ids=["0:0", "0:1"])
+def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
+    """Seventh round (BENCHMARKS.md), p >= 0.05: 0:0 in 188 of 200 trials (94 %, binomial
+    P = 0.30), 95/100 with 5 + 5 replicates; 0:1 at the drum's point in 186/200 (93 %,
+    P = 0.13)."""
     from scipy import stats
 
     # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
     contrast = os.environ.get("GRANMIX_COMPARE_CONTRAST") == "1"
-    ps = _trials(_n_trials(100), 1.0,
+    ps = _trials(_n_trials(100), 1.0, design=design,
                  noises=("replicates", "columns") if contrast else ("replicates",))
     accepted = [int(v) for v in np.sum(ps >= 0.05, axis=0)]
     accept = accepted[0]
-    print(f"size, S and scale: p >= 0.05 in {accept}/{len(ps)} with the replicates' noise"
+    print(f"size, {design.label}, S and scale: p >= 0.05 in {accept}/{len(ps)} with the "
+          "replicates' noise"
           + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else "")
           + f"; the points' test {accepted[-1]}/{len(ps)}")
     # not fewer acceptances than a 95 % test allows at the 1 % level
@@ -340,9 +502,10 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not run with the kinetic scatter; with the onsets "
-                   "fixed the size is 81 % (sixth round)")
 def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
+    """Seventh round (BENCHMARKS.md): with each series' onset fitted the test takes epsilon
+    at its lower bound 1/d; p >= 0.05 in 192 of 200 trials (96 %, binomial P = 0.79) (with the estimated
+    epsilon it had accepted 176/200, 88 %)."""
     from scipy import stats
 
     ps = _trials(_n_trials(40), 1.0, onset="fit")[:, 0]
@@ -351,16 +514,38 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
     assert stats.binom.cdf(accept, ps.size, 0.95) > 0.01
 
 
+#: Power at a tau ratio of 1.3 measured in the seventh round (BENCHMARKS.md): (design,
+#: replicates per group) -> told apart / trials. For 0:0, 80 % is out of reach at 3 + 3 for
+#: any test (the oracle's 0.77, module docstring of granmix.fit.compare).
+POWER_MEASURED = {("0:0", 3): "31/100", ("0:0", 5): "45/100", ("0:0", 8): "31/40",
+                  ("0:1", 3): "13/100", ("0:0", 3, "fit"): "14/50"}
+_NOT_MET = pytest.mark.xfail(strict=False, reason="not met: 0:0 gives 31/100 (3 + 3) and "
+                             "45/100 (5 + 5) at a correct size; an oracle that knows alpha, "
+                             "beta_eff and the covariance reaches 0.77 at 3 + 3 (seventh "
+                             "round, BENCHMARKS.md)")
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not met with a 400-tracer run's kinetic scatter: "
-                   "30/50 (0.60) with the replicates as the unit; the points' test's 42/50 "
-                   "comes with a size of 54.5 % (sixth round, BENCHMARKS.md)")
-def test_power_tau_30_percent_apart_told_apart_in_80_percent():
-    both = _trials(_n_trials(50), 1.3, seed0=7)
+@pytest.mark.parametrize("design, n_rep, onset", [
+    pytest.param(D00, 3, 0.0, marks=_NOT_MET, id="0:0-3"),
+    pytest.param(D00, 5, 0.0, marks=_NOT_MET, id="0:0-5"),
+    pytest.param(D01, 3, 0.0, marks=pytest.mark.xfail(
+        strict=False, reason="not met: 13/100 at 0:1 (the drum's point, 3 + 3), where alpha "
+        "is barely identified; the tau ratio's own t test found 49/100 (seventh round)"),
+        id="0:1-3"),
+    pytest.param(D00, 3, "fit", marks=pytest.mark.xfail(
+        strict=False, reason="not met: 14/50 with each series' onset fitted, where "
+        "epsilon is its lower bound 1/d (seventh round)"), id="0:0-3-onsets-fitted")])
+def test_power_tau_30_percent_apart_told_apart_in_80_percent(design, n_rep, onset):
+    both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep, design=design, onset=onset)
     ps = both[:, 0]
     power = float(np.mean(ps < 0.05))
-    print(f"power at tau ratio 1.3, S and scale: {power:.2f} over {ps.size} trials; the "
-          f"points' test {float(np.mean(both[:, -1] < 0.05)):.2f}")
+    key = (design.label, n_rep) + (("fit",) if onset == "fit" else ())
+    print(f"power at tau ratio 1.3, {design.label}, S and scale, {n_rep} + {n_rep} replicates"
+          f"{', onsets fitted' if onset == 'fit' else ''}: "
+          f"{power:.2f} over {ps.size} trials (seventh round: {POWER_MEASURED[key]}); the "
+          "points' test "
+          f"{float(np.mean(both[:, -1] < 0.05)):.2f}")
     assert power >= 0.8
 
 
