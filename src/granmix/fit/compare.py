@@ -956,8 +956,11 @@ def _add_case(report, spec, *, c00, lump_size, onset, rtol, progress):
     warm = [{(spec.nu, spec.lam): f} for f in report.individual.get(moment, [])]
     warm += [{} for _ in range(len(members) - len(warm))]
     try:
+        # with replicates the single fits only start the joint fit: their intervals are
+        # not read, so they are left unchecked (as fit_replicates leaves the moment ones)
         ind = [fit_spec(s, spec, warm[k], c00=c00s[k], lump_size=lumps[k], fit_c00=False,
-                        onset=on, rtol=rtol) for k, s in enumerate(members)]
+                        onset=on, rtol=rtol, intervals=len(members) == 1)
+               for k, s in enumerate(members)]
         case = ind[0] if len(members) == 1 else fit_joint(
             members, spec, ind, c00s=c00s, lumps=[lump_particles(n) for n in lumps],
             onset=on, rtol=rtol)
