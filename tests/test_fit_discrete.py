@@ -158,3 +158,43 @@ def test_onset_column_is_the_derivative_of_the_residuals():
     xm[-1] -= h
     central = (obj(xp) - obj(xm)) / (2 * h)
     assert np.linalg.norm(col - central) < 0.02 * np.linalg.norm(central)
+
+
+def test_fit_and_ridge_profiles_start_from_one_generic_grid():
+    """The fit's starts (after its three around the warm start) and a ridge profile's
+    starts are the same generic grid, written out here by hand for a 50-time-unit series
+    with a fitted onset: τ at the reference point's and at 0.1 × 50, α of 1, 10, 100,
+    β_eff of 1e-3, 1e-2, 0.1, the onset at the reference point's; τ outermost. No solve:
+    the objective is replaced by one of equal χ² everywhere (the sort is stable)."""
+    from granmix.fit.discrete_case import _starts, discrete_candidate, generic_grid
+
+    t = np.linspace(0.0, 50.0, 11)
+    s = series_from_arrays(t, {"S": 1.0 - np.exp(-t / 10.0)}, {"S": np.full(t.size, 0.05)})
+    cand = discrete_candidate(s, 0.0, 1.0, n0=20, onset="fit")
+
+    class Flat:  # the objective's interface that the starts use, χ² = 0 everywhere
+        candidate, series, free = cand, s, cand.free
+
+        def __call__(self, x):
+            return np.zeros(1)
+
+    start = {"tau": 3.0, "alpha": 2.0, "beta_eff": 0.02, "t0": 1.5}
+    ln = math.log
+
+    def by_hand(tau, t0, alphas=(1.0, 10.0, 100.0)):  # alphas=(): α held by the profile
+        return [[ln(tu), *(ln(a) for a in alpha), ln(b), t0]
+                for tu in (tau, 5.0) for alpha in ([(a,) for a in alphas] or [()])
+                for b in (1e-3, 1e-2, 1e-1)]
+
+    fit = _starts(Flat(), start)
+    assert len(fit) == 3 + 18
+    around = [(2.0, 0.02), (0.2, 0.02), (2.0, 0.002)]
+    assert [list(x) for x in fit[:3]] == [[ln(3.0), ln(a), ln(b), 1.5] for a, b in around]
+    assert [list(x) for x in fit[3:]] == by_hand(3.0, 1.5)
+    assert len(_starts(Flat(), start, generic=False)) == 3
+
+    estimate = cand.to_x({"tau": 4.0, "alpha": 30.0, "beta_eff": 0.07, "t0": 2.5})
+    ridge = generic_grid(Flat(), estimate, held=1)  # a profile of α: the others' starts
+    assert [list(y) for y in ridge] == by_hand(4.0, 2.5, alphas=())
+    assert [list(x) for x in generic_grid(Flat(), estimate)] == by_hand(4.0, 2.5)
+

@@ -321,7 +321,7 @@ def test_ridge_profile_is_never_above_its_own_refit():
     refit from the best ridge start: on the closed-form ridge, never above the plain
     profile's refit from the same state, and on the valley (χ² ≈ 0) where that one stays
     stuck at α's bound."""
-    from granmix.fit.discrete_case import _ridge_starts, _RidgeProfile
+    from granmix.fit.discrete_case import _RidgeProfile, generic_grid
     from granmix.fit.uncertainty import Profile
 
     fitted, a = _ridge_fit()
@@ -329,6 +329,6 @@ def test_ridge_profile_is_never_above_its_own_refit():
     for u in (0.196, 1.5, 4.0):
         plain = Profile(obj, x, 0, fitted.lo, fitted.hi, a.cov, max_nfev=5)(u)
         ridge = _RidgeProfile(obj, x, 0, fitted.lo, fitted.hi, a.cov, max_nfev=5,
-                              ridge_starts=_ridge_starts(obj, x, 0))(u)
+                              ridge_starts=generic_grid(obj, x, held=0))(u)
         assert ridge <= plain + 1e-12
     assert plain > 100.0 and ridge < 1.0  # at u = 4: stuck at the bound, on the valley

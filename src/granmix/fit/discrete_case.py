@@ -82,7 +82,7 @@ every miss: fits at τ ≈ 0.1 with α at its bound or unidentified, τ's Wald i
 starts, all to the same point, α ≈ 1000, β_eff ≈ 0.66) raised χ² by only 0.15 against a
 threshold of 10.2 (at seed 20 it lowered it: the fit was a local optimum). There, each Wald
 end is also checked by refits of the others, from the profile's own start and from the
-best of the fit's generic grid of starts (:func:`_ridge_starts`, one solve each; the lower
+best of the fit's generic grid of starts (:func:`generic_grid`, one solve each; the lower
 refit kept, :class:`_RidgeProfile`), and so are the search's far
 ends, a factor :data:`PROFILE_SPAN` out (a confidence set in pieces: the profile may rise
 past the threshold and fall below it again). An end whose refit has risen by less than the
@@ -428,18 +428,15 @@ class _HeldObjective:
 
 
 def _starts(obj: Objective, start: dict, generic: bool = True) -> list[np.ndarray]:
-    """The warm start, a few (α, β_eff) around it and (``generic``) a generic grid, best
-    first by χ²."""
+    """The warm start, a few (α, β_eff) around it and (``generic``) the generic grid
+    (:func:`generic_grid`, with τ also at the warm start's), best first by χ²."""
     cand = obj.candidate
-    t_max = float(obj.series.t.max()) or 1.0
-    points = [dict(start, alpha=start["alpha"] * fa, beta_eff=start["beta_eff"] * fb)
-              for fa, fb in START_FACTORS]
-    points += [dict(start, tau=tau, alpha=a, beta_eff=b)
-               for tau in (start["tau"], *(f * t_max for f in GENERIC_TAU))
-               for a in GENERIC_ALPHA for b in GENERIC_BETA] if generic else []
+    points = [cand.to_x({k: v[k] for k in cand.free})
+              for v in (dict(start, alpha=start["alpha"] * fa, beta_eff=start["beta_eff"] * fb)
+                        for fa, fb in START_FACTORS)]
+    points += generic_grid(obj, points[0]) if generic else []
     trials = []
-    for v in points:
-        x = cand.to_x({k: v[k] for k in cand.free})
+    for x in points:
         r = obj(x)
         trials.append((float(r @ r), x))
     trials.sort(key=lambda c: c[0])
@@ -567,7 +564,7 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     is its profile (:func:`profile_ends`). Where another parameter is not identified or sits
     at a bound (:func:`_loose`), that solve proves nothing (the profile may follow a ridge
     the conditional path leaves): each end is also checked by a refit of the others from
-    the ridge starts too (:func:`_ridge_starts`, :class:`_RidgeProfile`), and so is each
+    the fit's generic grid too (:func:`generic_grid`, :class:`_RidgeProfile`), and so is each
     point of the profile.
     ``skip``: parameters already profiled. A Wald interval that does not identify its
     parameter is reported open (None, None): its finite ends, taken along a direction the
@@ -593,7 +590,7 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
         ridge = any(_loose(a, x, i, fitted.lo, fitted.hi) for i in range(x.size) if i != j)
         prof = _RidgeProfile(_HeldObjective(obj, name), x, j, fitted.lo, fitted.hi, a.cov,
                              max_nfev=PROFILE_NFEV,
-                             ridge_starts=_ridge_starts(obj, x, j) if ridge else ())
+                             ridge_starts=generic_grid(obj, x, held=j) if ridge else ())
         at = _Memo(prof)
         if _wald_holds(obj, x, j, a, chi2_min, delta, fitted.lo, fitted.hi,
                        at if ridge else None):
@@ -622,19 +619,26 @@ def _loose(a, x, i, lo, hi) -> bool:
     return near or not unc.identified(a.params[name].ci95, name in LINEAR)
 
 
-def _ridge_starts(obj, x, j) -> list[np.ndarray]:
-    """Starts of the other parameters for a profile of parameter j along a ridge: the grid
-    of the fit's generic starts (:data:`GENERIC_TAU`, :data:`GENERIC_ALPHA`,
-    :data:`GENERIC_BETA`, with τ and the onset also at the estimate)."""
+def generic_grid(obj, x, held: int | None = None) -> list[np.ndarray]:
+    """The fit's generic grid of starts, in ln p (the onset as itself): τ at ``x``'s value
+    and at :data:`GENERIC_TAU` times the last measured time, α over :data:`GENERIC_ALPHA`,
+    β_eff over :data:`GENERIC_BETA`, any other parameter (the onset) at ``x``'s value;
+    τ outermost, in the order of ``obj.free``.
+
+    The fit's starts (:func:`_starts`, ``x`` the warm start) and a ridge profile's
+    (:class:`_RidgeProfile`, ``x`` the estimate) are both this grid; ``held``: the index
+    of the parameter a profile holds, left out of each point (the points are then starts
+    of the others).
+    """
     import itertools
 
     t_max = float(obj.series.t.max()) or 1.0
-    grids = {"tau": (x[obj.free.index("tau")],
-                     *(math.log(f * t_max) for f in GENERIC_TAU)),
-             "alpha": tuple(math.log(v) for v in GENERIC_ALPHA),
-             "beta_eff": tuple(math.log(v) for v in GENERIC_BETA)}
-    axes = [grids.get(n, (x[i],)) for i, n in enumerate(obj.free) if i != j]
-    return [np.array(c) for c in itertools.product(*axes)]
+    axes = {"tau": (x[obj.free.index("tau")],
+                    *(math.log(f * t_max) for f in GENERIC_TAU)),
+            "alpha": tuple(math.log(v) for v in GENERIC_ALPHA),
+            "beta_eff": tuple(math.log(v) for v in GENERIC_BETA)}
+    return [np.array(c) for c in itertools.product(
+        *(axes.get(n, (x[i],)) for i, n in enumerate(obj.free) if i != held))]
 
 
 class _RidgeProfile(Profile):
