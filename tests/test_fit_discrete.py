@@ -198,3 +198,31 @@ def test_fit_and_ridge_profiles_start_from_one_generic_grid():
     assert [list(y) for y in ridge] == by_hand(4.0, 2.5, alphas=())
     assert [list(x) for x in generic_grid(Flat(), estimate)] == by_hand(4.0, 2.5)
 
+
+def test_unidentified_moment_interval_is_reported_open_as_a_discrete_one(tmp_path, capsys):
+    """The moment model reports an unidentified Wald interval open, on screen and in JSON,
+    by the discrete candidates' rule: S alone over θ <= 10 of case 0:0 (truth α = 1,
+    β_eff = 0.5, τ = 2) identifies τ and β_eff but not α, whose Wald interval in ln α
+    (finite: its standard error is) spans a factor of about 1e5 (it was printed as
+    [0.00196, 211]). The identified ones keep their finite ends."""
+    t = np.linspace(0.0, 20.0, 20)
+    m = MixingModel(alpha=1.0, beta=0.5, daughters=2, nu=0, lam=0, c00=1 / 400, c10=1.0)
+    S = 1.0 - solve(m, t / 2.0, method="analytic").C1
+    S = S + 0.02 * np.random.default_rng(1).standard_normal(t.size)
+    path, out = tmp_path / "m.csv", tmp_path / "m.json"
+    path.write_text("t,S,sigma_S\n" + "".join(f"{a:.6g},{b:.6g},0.02\n"
+                                              for a, b in zip(t, S, strict=True)))
+    assert main(["fit", str(path), "--cases", "0:0", "--lump-size", "400", "--onset", "0",
+                 "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    p = json.loads(out.read_text())["cases"][0]["params"]
+    alpha = p["alpha"]
+    assert alpha["ci95"] == [None, None] and alpha["identified"] is False
+    assert 0 < alpha["stderr"] / alpha["value"] < 10  # finite Wald ends, a factor > 1e4 apart
+    assert 2 * 1.96 * alpha["stderr"] / alpha["value"] > math.log(1e4)
+    for name, truth in (("tau", 2.0), ("beta_eff", 0.5)):
+        lo, hi = p[name]["ci95"]
+        assert p[name]["identified"] and lo < truth < hi
+    row = next(line for line in text.splitlines() if line.startswith("0:0 "))
+    assert row.count("[open, open]") == 1
+    assert "alpha is not identified by the data: its 95 % interval is [open, open]" in text

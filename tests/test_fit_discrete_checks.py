@@ -49,6 +49,24 @@ def test_binomial_acceptance_rule():
     assert binomial_p(183, 200) == pytest.approx(stats.binom.cdf(183, 200, 0.95))
 
 
+def test_coverage_counts_an_open_end_as_covering():
+    """An open end is -inf or +inf: an interval open at both ends (an unidentified Wald
+    interval, as both models report it) and one open on the side of the truth hold it; a
+    closed interval beside the truth, or one open on the other side, does not."""
+    from granmix.fit.finite_batch import summarise
+
+    tau = TRUTH["tau"]
+    intervals = [[None, None], [None, 2 * tau], [tau / 2, None], [tau / 4, tau / 2],
+                 [None, tau / 2], [2 * tau, None]]
+    records = [{m: {"params": {"tau": [tau, lo, hi, lo is not None and hi is not None]},
+                    "chi2_dof": 1.0} for m in ("discrete", "moments")}
+               for lo, hi in intervals]
+    out = summarise(records, truth={"tau": tau})
+    for m in ("discrete", "moments"):
+        assert out[m]["inside"] == {"tau": 3} and out[m]["identified"] == {"tau": 1}
+    assert out["trials"] == 6
+
+
 def test_discrete_fit_takes_its_solver_options_and_refuses_the_others(tmp_path, capsys):
     cfg = fit_settings({"sections_per_doubling": 16, "rtol": 1e-7, "nodes": 4})
     assert cfg["sections_per_doubling"] == 16 and cfg["rtol"] == 1e-7  # nodes: QMOM's

@@ -449,8 +449,10 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
         uses those its method declares, over the fit's own.
     profiled : sequence of str
         Parameters whose 95 % interval is the profile likelihood's (default
-        :data:`PROFILED`); the others get Wald intervals. ``()``: Wald intervals only, for
-        a fit whose intervals are not used (the replicates' single fits in compare).
+        :data:`PROFILED`); the others get Wald intervals, reported open where they do not
+        identify their parameter (:func:`~granmix.fit.uncertainty.open_unidentified`, the
+        discrete candidates' rule). ``()``: Wald intervals only, for a fit whose intervals
+        are not used (the replicates' single fits in compare).
 
     Returns
     -------
@@ -481,6 +483,7 @@ def fit_case(series: MeasuredSeries, nu: float, lam: float, *, c00: float,
                                max_nfev=max_nfev, obj=obj)
         a = assess(series, fitted, k_eff, null, central=method == "analytic",
                    profiled=profiled)
+    unc.open_unidentified(a.params, [n for n in free if n not in profiled], LINEAR)
     fixed = {k: v for k, v in cand.fixed.items() if k not in ("alpha", "beta_eff")}
     fixed = {k: (float(v) if k != "daughters" else v) for k, v in fixed.items()}
     fit = CaseFit(nu=nu, lam=lam, method=method, params=a.params, fixed=fixed,

@@ -580,8 +580,7 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
     chi2_min = float(r0 @ r0)
     delta = a.s2 * a.z95 ** 2
     notes: list[str] = []
-    wald_unidentified = [n for n, e in a.params.items() if n not in skip and n not in LINEAR
-                         and not unc.identified(e.ci95, False)]
+    unc.open_unidentified(a.params, [n for n in a.params if n not in skip], LINEAR)
     for j, name in enumerate(obj.free):
         est = a.params[name]
         linear = name in LINEAR
@@ -602,9 +601,6 @@ def checked_intervals(fitted, a, skip=()) -> list[str]:
             notes.append(f"the profile of {name} found a better fit (chi2 "
                          f"{prof.best_found[0]:.6g} < {chi2_min:.6g}): the optimum may be "
                          "local")
-    for name in wald_unidentified:
-        est = a.params[name]
-        a.params[name] = Estimate(est.value, est.stderr, [None, None], False)
     return notes
 
 

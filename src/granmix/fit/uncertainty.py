@@ -52,7 +52,9 @@ identified, and the search would spend its refits in corners of the parameter sp
 the moment ODEs are stiff. It stays right where the parameters are
 nearly degenerate, where the Jacobian's standard error does not. Other parameters:
 :math:`\exp(\ln p \pm q\,\mathrm{se}(\ln p))`. A parameter is ``identified: false`` when
-its interval has an open end or spans more than a factor :data:`IDENTIFIED_SPAN`.
+its interval has an open end or spans more than a factor :data:`IDENTIFIED_SPAN`; such a
+Wald interval is reported open (:func:`open_unidentified`), its finite ends lying along a
+direction the data do not fix.
 """
 
 from __future__ import annotations
@@ -272,6 +274,26 @@ def identified(ci: list, linear: bool) -> bool:
     if linear:
         return True
     return lo > 0 and hi / lo <= IDENTIFIED_SPAN
+
+
+def open_unidentified(params: dict, names, linear=frozenset()) -> None:
+    """Report each Wald interval of ``names`` that does not identify its parameter as open.
+
+    In place: the :class:`~granmix.fit.core.Estimate` of each log parameter of ``names``
+    (those not in ``linear``) whose interval has an open end or spans more than
+    :data:`IDENTIFIED_SPAN` gets ci95 (None, None). Its finite ends were taken along a
+    direction the data do not fix, and would say more than the data do (e.g.
+    [4.47e-32, 3.14e+29]). ``names`` are the parameters whose interval is still the Wald
+    one: a profile interval keeps the ends it found. One rule for the moment and the
+    discrete candidates (:func:`~granmix.fit.core.fit_case`,
+    :func:`~granmix.fit.discrete_case.checked_intervals`).
+    """
+    from dataclasses import replace
+
+    for name in names:
+        est = params[name]
+        if name not in linear and not identified(est.ci95, False):
+            params[name] = replace(est, ci95=[None, None], identified=False)
 
 
 class Profile:
