@@ -724,25 +724,32 @@ def profile_ends(prof, x_hat: float, chi2_min: float, delta: float, d_wald: floa
     a function of the parameter (default ``prof`` itself; a :class:`_Memo` of it).
     ``far_probe`` (a profile along a ridge): an end whose profile falls below the
     threshold again at the search's end is open, the hull of a confidence set in pieces.
+
+    The interval around the search is the moment cases'
+    (:func:`~granmix.fit.uncertainty.profile_interval`: each side from the best point
+    found, the back-transform, the onset's bound); the search is not. Each refit here is
+    a discrete solve, so it spends at most five refits a side, within a factor 100, to 5 %
+    of the threshold, where the moment cases' search tries secant steps, then steps out by
+    doubling from a clamped first step and bisects (up to 14 refits, a factor 1e4, 2 %).
+    Each refit starts from the previous one, so the ends depend on the points tried: one
+    search for both would move every profiled interval of one model or the other.
     """
-    j = prof.j
+    from .uncertainty import profile_interval
+
     at = prof if at is None else at
-    ends = []
-    for sign, bound in ((-1.0, float(prof.lo[j])), (1.0, float(prof.hi[j]))):
+
+    def end(sign, bound):
         d_max = abs(bound - x_hat)
         if not linear:
             d_max = min(d_max, math.log(PROFILE_SPAN))
-        prof.y = prof.best_found[1][prof.others].copy()
-        d = _profile_side(lambda dd, s=sign: at(x_hat + s * dd) - chi2_min, delta,
+        d = _profile_side(lambda dd: at(x_hat + sign * dd) - chi2_min, delta,
                           min(d_wald, d_max), d_max)
         if (far_probe and not linear and d is not None and d < d_max
                 and at(x_hat + sign * d_max) - chi2_min < delta):
             d = None  # the profile dips below the threshold again farther out: open
-        ends.append(None if d is None else x_hat + sign * d)
-    lo, hi = ends
-    if linear:  # the onset's lower bound 0 is physical: reaching it is an answer
-        return [lo if lo is not None else float(prof.lo[j]), hi]
-    return [None if lo is None else math.exp(lo), None if hi is None else math.exp(hi)]
+        return None if d is None else x_hat + sign * d
+
+    return profile_interval(prof, x_hat, chi2_min, delta, d_wald, linear, end=end)
 
 
 def _profile_side(rise, delta: float, d1: float, d_max: float) -> float | None:
@@ -771,11 +778,12 @@ def _profile_side(rise, delta: float, d1: float, d_max: float) -> float | None:
 
 def _crossing(inside, outside, delta: float) -> float:
     """Next trial distance in the bracket (inside, outside) of (distance, rise)."""
-    (da, ra), (db, rb) = inside, outside
+    from .uncertainty import sqrt_crossing
+
+    (da, _), (db, _) = inside, outside
     if da > 0.0 and db > 4.0 * da:
         return math.sqrt(da * db)
-    w = (math.sqrt(delta) - math.sqrt(ra)) / (math.sqrt(rb) - math.sqrt(ra))
-    return da + w * (db - da)
+    return sqrt_crossing(inside, outside, delta)
 
 
 def _tail(series: MeasuredSeries, fit: CaseFit) -> list[dict]:

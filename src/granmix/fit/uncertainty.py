@@ -392,7 +392,14 @@ def _profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound):
             outside = (mid, rise)
         else:
             inside = (mid, max(rise, 0.0))
-    # the crossing, interpolated in the square root of the rise (linear where quadratic)
+    return sqrt_crossing(inside, outside, delta)
+
+
+def sqrt_crossing(inside, outside, delta: float) -> float:
+    """Where the rise reaches ``delta`` in a bracket of (point, rise) pairs, ``inside``
+    below it and ``outside`` above: interpolated in the square root of the rise, which is
+    linear in the parameter where the profile is quadratic (points may be positions or
+    distances from the estimate)."""
     (xa, ra), (xb, rb) = inside, outside
     w = (math.sqrt(delta) - math.sqrt(ra)) / (math.sqrt(rb) - math.sqrt(ra))
     return xa + w * (xb - xa)
@@ -428,15 +435,30 @@ def _secant_end(profile, x_hat, chi2_min, delta, sign, d1, rise1, d_max) -> floa
 
 
 def profile_interval(profile: Profile, x_hat: float, chi2_min: float, delta: float,
-                     step0: float, linear: bool) -> list:
-    """The 95 % profile-likelihood interval of one parameter (``None`` for an open end)."""
+                     step0: float, linear: bool, end=None) -> list:
+    """The 95 % profile-likelihood interval of one parameter (``None`` for an open end).
+
+    Each side is searched from the best point found so far, up to the parameter's bound
+    and, for a log parameter, no farther than a factor :data:`IDENTIFIED_SPAN` from the
+    estimate (an end beyond it leaves the parameter unidentified anyway). ``end(sign,
+    bound)`` finds one side's end, the parameter's value where the profile has risen by
+    ``delta`` (None: open); the default steps out from ``step0`` (:func:`_profile_end`),
+    the discrete candidates pass their own search
+    (:func:`~granmix.fit.discrete_case.profile_ends`). A log parameter's ends are
+    back-transformed; the onset's lower bound 0 is physical: reaching it is an answer, not
+    open.
+    """
+    if end is None:
+        def end(sign, bound):
+            return _profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound)
+
     ends = []
     for sign, bound in ((-1, profile.lo[profile.j]), (1, profile.hi[profile.j])):
-        if not linear:  # an end beyond this factor leaves the parameter unidentified anyway
+        if not linear:
             bound = sign * min(sign * bound, sign * x_hat + math.log(IDENTIFIED_SPAN))
         profile.y = profile.best_found[1][profile.others].copy()
-        ends.append(_profile_end(profile, x_hat, chi2_min, delta, step0, sign, bound))
+        ends.append(end(sign, bound))
     lo, hi = ends
-    if linear:  # the onset's lower bound 0 is physical: reaching it is an answer, not open
+    if linear:
         return [lo if lo is not None else float(profile.lo[profile.j]), hi]
     return [None if lo is None else math.exp(lo), None if hi is None else math.exp(hi)]
