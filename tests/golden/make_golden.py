@@ -199,6 +199,9 @@ def update(case: Case) -> None:
         dest.mkdir(parents=True, exist_ok=True)
         for name, path in files.items():
             shutil.copyfile(path, dest / name)
+            if name.endswith(".json"):  # an input's path relative to the repository
+                text = (dest / name).read_text()
+                (dest / name).write_text(text.replace(f"{ROOT}/", ""))
 
 
 def main(argv=None) -> int:
