@@ -226,3 +226,29 @@ def test_unidentified_moment_interval_is_reported_open_as_a_discrete_one(tmp_pat
     row = next(line for line in text.splitlines() if line.startswith("0:0 "))
     assert row.count("[open, open]") == 1
     assert "alpha is not identified by the data: its 95 % interval is [open, open]" in text
+
+
+def test_joint_fit_of_replicates_reports_an_unidentified_interval_open():
+    """The joint fit of replicates (granmix fit A1.csv A2.csv, compare's groups) follows the
+    single fits' rule: two series of S from 0:0 (α = 1, β_eff = 0.5, τ = 2, σ = 0.08)
+    identify τ and β_eff but not α, whose finite Wald ends (its standard error is 11 times
+    α) are reported open."""
+    from granmix.fit.replicates import fit_replicates
+
+    t = np.linspace(0.0, 20.0, 20)
+    m = MixingModel(alpha=1.0, beta=0.5, daughters=2, nu=0, lam=0, c00=1 / 400, c10=1.0)
+    S = 1.0 - solve(m, t / 2.0, method="analytic").C1
+    reps = []
+    for k in (1, 2):
+        noise = 0.08 * np.random.default_rng(k).standard_normal(t.size)
+        reps.append(series_from_arrays(t, {"S": S + noise}, {"S": np.full(t.size, 0.08)}))
+        reps[-1].source = f"A{k}.csv"
+    joint = fit_replicates(reps, "0:0", onset=0, c00=1 / 400, progress=False).cases[0]
+    alpha = joint.params["alpha"]
+    assert alpha.ci95 == [None, None] and not alpha.identified
+    assert 2 * 1.96 * alpha.stderr / alpha.value > math.log(1e4)  # finite, but > 1e4 apart
+    assert math.isfinite(alpha.stderr)
+    for name in ("tau", "beta_eff"):
+        assert joint.params[name].identified and None not in joint.params[name].ci95
+    assert ("alpha is not identified by the joint data: its 95 % interval is [open, open]"
+            in joint.warnings)

@@ -232,9 +232,10 @@ def _joint_casefit(pooled, spec, joint, res, lo, absent, series_list, obj0) -> C
             value = math.exp(x[j])
             ci = unc.wald_interval(float(x[j]), float(se[j]), False, 0.0)
             params[name] = Estimate(value, value * float(se[j]), ci, unc.identified(ci, False))
+            unc.open_unidentified(params, [name])  # as a single fit reports it
             if not params[name].identified:
                 warnings.append(f"{name} is not identified by the joint data: its 95 % "
-                                f"interval is [{_end(ci[0])}, {_end(ci[1])}]")
+                                "interval is [open, open]")
     warnings += _correlation_warnings(list(params), _Cov(cov, unc.correlation(cov, undetermined)))
     if absent:
         warnings.append(f"{', '.join(absent)} do not enter the measured quantities for lam = 1 "
@@ -271,10 +272,6 @@ class _Cov:
 
     cov: np.ndarray
     corr: np.ndarray
-
-
-def _end(v) -> str:
-    return "open" if v is None else f"{v:.3g}"
 
 
 def _nearest(tk: np.ndarray, t_ref: np.ndarray):
