@@ -467,12 +467,17 @@ def _trials(n_trials, ratio, seed0=0, noises=("replicates",), onset=0.0, kinetic
             a, b = (group(tau, seed + d, n=n_rep, **kw)
                     for tau, d in zip(taus, (0, 50), strict=True))
         reports = [compare({"a": a, "b": b}, design.label, onset=onset, n_boot=20,
-                           noise=noise, progress=False) for noise in noises]
-        # last column: the points' test of the first noise (the fifth round's p_same)
-        ps.append([r.p_same for r in reports] + [reports[0].test.get("p_points", math.nan)])
-        print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1][:-1])
-              + f"; points' test {ps[-1][-1]:.3g}", file=sys.stderr, flush=True)
-    return np.array(ps)
+                           noise=noise, progress=False, lump_size=400) for noise in noises]
+        # then the first noise's replicate test (the seventh round's p_same), the kinetic
+        # covariance's test of tau alone, and the points' test (the fifth round's p_same)
+        t0 = reports[0].test
+        ps.append([r.p_same for r in reports] + [
+            t0.get("p_replicates", t0["p_same"]), t0.get("kinetic", {}).get("p_tau"),
+            t0.get("p_points", math.nan)])
+        print(f"trial {k + 1}/{n_trials}: p_same " + ", ".join(f"{p:.3g}" for p in ps[-1][:-3])
+              + f"; replicates' test {ps[-1][-3]:.3g}; kinetic tau test {ps[-1][-2]}; "
+              f"points' test {ps[-1][-1]:.3g}", file=sys.stderr, flush=True)
+    return np.array(ps, dtype=float)
 
 
 def _n_trials(default):
@@ -493,12 +498,15 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
                  noises=("replicates", "columns") if contrast else ("replicates",))
     accepted = [int(v) for v in np.sum(ps >= 0.05, axis=0)]
     accept = accepted[0]
-    print(f"size, {design.label}, S and scale: p >= 0.05 in {accept}/{len(ps)} with the "
-          "replicates' noise"
+    print(f"size, {design.label}, S and scale: p_same >= 0.05 in {accept}/{len(ps)} with "
+          "the replicates' noise"
           + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else "")
-          + f"; the points' test {accepted[-1]}/{len(ps)}")
-    # not fewer acceptances than a 95 % test allows at the 1 % level
+          + f"; the replicates' test {accepted[-3]}/{len(ps)}, the kinetic tau test "
+          f"{accepted[-2]}/{len(ps)}, the points' test {accepted[-1]}/{len(ps)}")
+    # not fewer acceptances than a 95 % test allows at the 1 % level: p_same (the kinetic
+    # covariance's test) and the kinetic test of tau alone
     assert stats.binom.cdf(accept, len(ps), 0.95) > 0.01
+    assert stats.binom.cdf(accepted[-2], len(ps), 0.95) > 0.01
 
 
 @pytest.mark.slow
@@ -543,8 +551,9 @@ def test_power_tau_30_percent_apart_told_apart_in_80_percent(design, n_rep, onse
     key = (design.label, n_rep) + (("fit",) if onset == "fit" else ())
     print(f"power at tau ratio 1.3, {design.label}, S and scale, {n_rep} + {n_rep} replicates"
           f"{', onsets fitted' if onset == 'fit' else ''}: "
-          f"{power:.2f} over {ps.size} trials (seventh round: {POWER_MEASURED[key]}); the "
-          "points' test "
+          f"{power:.2f} over {ps.size} trials (measured: {POWER_MEASURED[key]}); the "
+          f"replicates' test {float(np.mean(both[:, -3] < 0.05)):.2f}, the kinetic tau test "
+          f"{float(np.mean(both[:, -2] < 0.05)):.2f}, the points' test "
           f"{float(np.mean(both[:, -1] < 0.05)):.2f}")
     assert power >= 0.8
 

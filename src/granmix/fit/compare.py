@@ -15,6 +15,17 @@ together. Where the two models differ at all, they differ at the same (ν, λ) f
 the rate law the test uses is the best of these five. The other discrete cases are not
 fitted, and the notes say so: ``cases`` fits exactly the candidates given.
 
+Same rates? The kinetic covariance's test first
+-----------------------------------------------
+Where every series carries sigma columns, the lump size is known and the onsets are fixed,
+``p_same`` is the test of :mod:`granmix.fit.kinetic_test`: generalised least squares in the
+covariance that the kmc model of the finite batch gives a run of the lump (plus the sigma
+columns' noise), three nested fits (shared rates, each group's, each series'), the
+replicates' scatter as a check of that covariance; and the same with τ alone free to
+differ, for "same tau alone?" (``test.kinetic``). The tests below stay beside it:
+``test.p_replicates`` is the replicate test's p-value. Its size and power are in that
+module's docstring; where it is not run the JSON's ``test.kinetic.why`` says why.
+
 Same rates? A likelihood-ratio test
 -----------------------------------
 Under H0 the two groups share τ, α and β_eff (every series keeps its own onset and lump):
@@ -203,6 +214,14 @@ NOISE_SOURCES = ("replicates", "columns")
 #: The power of p_same at a tau ratio of 1.3 (3 + 3 simulated 400-tracer runs, 0:0) with
 #: each series' onset fitted, where ε is its lower bound 1/d (module docstring).
 POWER_ONSETS_FITTED = "28 %"
+#: The power of the kinetic covariance's p_same at a tau ratio of 1.3 (3 + 3 simulated
+#: 400-tracer runs; module docstring of granmix.fit.kinetic_test).
+KINETIC_POWER = "TBD"
+#: Why the kinetic covariance's test is not run where each series' onset is fitted.
+KINETIC_ONSETS_FITTED = (
+    "needs fixed onsets (give --onset, e.g. 0): with each series' onset fitted, the points "
+    "before an onset carry no kinetic scatter and the sigma columns' small noise, and the "
+    "test rejected 3 of its first 3 same-rate trials")
 #: Half-width of the window over which the replicates' variance is pooled, as a fraction
 #: of the number of times (at least :data:`MIN_HALF_WINDOW` times each side).
 WINDOW_FRACTION = 0.1
@@ -577,14 +596,16 @@ def same_rates_test(h0, h1_fits, has_sigma: bool, nu: float | None = None,
         vectors = None if series is None else deviations(h1_fits, singles, series)
         eps, lam = (1.0, None) if vectors is None else sphericity(vectors, d)
         out["epsilon_estimate"] = eps
-        kind = "sphericity epsilon"
-        if onsets_fitted:
-            eps, kind = 1.0 / d, "the onsets fitted: epsilon at its lower bound 1/d,"
+        kind = f"sphericity epsilon {eps:.3g}"
+        if onsets_fitted and d > 1:
+            eps, kind = 1.0 / d, f"the onsets fitted: epsilon at its lower bound 1/{d}"
+        elif d == 1:
+            kind = "one rate parameter: no sphericity correction"
         df1, df2 = eps * d, eps * dof_w
         out.update(p_same=float(stats.f.sf(F, df1, df2)), F=F, delta_chi2_within=w,
                    df_within=dof_w, epsilon=eps, p_nominal=float(stats.f.sf(F, d, dof_w)),
                    test=f"replicates as the unit: F = (delta chi2/{d})/(within-group delta "
-                        f"chi2/{dof_w}) on ({df1:.3g}, {df2:.3g}) df, {kind} {eps:.3g}")
+                        f"chi2/{dof_w}) on ({df1:.3g}, {df2:.3g}) df, {kind}")
         if lam is not None:
             out["within_eigenvalues"] = [float(v) for v in lam]
         out["p_points"] = _points_test(delta, d, chi2_1, dof_1, rho, has_sigma, nu)["p_same"]
@@ -678,14 +699,8 @@ class CompareReport:
     def to_text(self) -> str:
         a, b = self.names
         lines = [f"granmix compare: {a} ({len(self.groups[a].members or [0])} series) vs "
-                 f"{b} ({len(self.groups[b].members or [0])} series); case {self.case}",
-                 f"same rates? {self.p_same_text} ({self.test.get('test', '')}; "
-                 "delta chi2 = "
-                 f"{self.test['delta_chi2']:.4g} on {self.test['df']} df)"]
-        tau = self.ratios.get("tau", {})
-        if tau.get("p_equal") is not None:
-            lines.append(f"same tau alone? p = {tau['p_equal']:.3g} (the tau ratio's t test on "
-                         f"{tau['df']} df, replicates as the unit)")
+                 f"{b} ({len(self.groups[b].members or [0])} series); case {self.case}"]
+        lines += _test_lines(self.test, self.p_same_text, self.ratios.get("tau", {}))
         if self.noise:
             lines.append(_noise_text(self.noise))
         lines.append("")
@@ -714,6 +729,45 @@ class CompareReport:
             lines.append(f"{g}: verdict: {self.groups[g].verdict}")
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines) + "\n"
+
+
+def _p_text(p) -> str:
+    return "n/a" if p is None else ("< 1e-6" if p < 1e-6 else f"= {p:.3g}")
+
+
+def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
+    """The table's lines on the tests: same rates, and same τ alone."""
+    kin = test.get("kinetic") or {}
+    rates, tau_k = kin.get("rates") or {}, kin.get("tau") or {}
+    if kin.get("p_kinetic") is not None:
+        out = [f"same rates? {p_same_text} (the finite batch's kinetic covariance, "
+               f"{kin['runs']} kmc runs per series: T = {rates['T']:.4g} on {rates['df']} df; "
+               f"the replicates scatter {rates['c_hat']:.3g} times the model's variance, on "
+               f"{rates['df_within']} df" + (", so T is divided by that"
+                                             if rates["c_hat"] > 1 else "") + ")",
+               f"  with the replicates as the unit instead: p "
+               f"{_p_text(test.get('p_replicates'))} ("
+               + str(test.get("test_replicates", "")).removeprefix("replicates as the unit: ")
+               + ")"]
+    else:
+        out = [f"same rates? {p_same_text} ({test.get('test', '')}; delta chi2 = "
+               f"{test['delta_chi2']:.4g} on {test['df']} df)"]
+        if kin.get("why"):
+            out.append(f"  the kinetic covariance's test was not run: it {kin['why']}")
+    parts = []
+    if tau_k is rates and kin.get("p_tau") is not None:
+        parts.append("the test above (tau is the only rate parameter fitted)")
+    elif kin.get("p_tau") is not None:
+        parts.append(f"p {_p_text(kin['p_tau'])} (kinetic covariance, alpha and beta_eff "
+                     f"shared: T = {tau_k['T']:.4g} on 1 df"
+                     + (f", divided by {tau_k['c_hat']:.3g}" if tau_k["c_hat"] > 1 else "")
+                     + ")")
+    if tau.get("p_equal") is not None:
+        parts.append(f"the tau ratio's t test on {tau['df']} df, replicates as the unit: "
+                     f"p {_p_text(tau['p_equal'])}")
+    if parts:
+        out.append("same tau alone? " + "; ".join(parts))
+    return out
 
 
 def _end(v) -> str:
@@ -866,6 +920,7 @@ def compare(groups: dict, cases=None, *, c00: float | None = None,
     kw = {"c00": c00, "lump_size": lump_size, "onset": onset, "rtol": rtol,
           "progress": progress}
     noise_info = columns_noise(groups, noise)
+    measured = groups  # the series as read: their sigma columns are the measurement's noise
     if noise_info is None:
         groups, summary, shifts = _noise_from_replicates(groups, _fitted_onset(groups, onset))
         noise_info = {"source": "replicates", "groups": summary,
@@ -887,7 +942,7 @@ def compare(groups: dict, cases=None, *, c00: float | None = None,
                 fits[g] = _add_case(fits[g], twin, **kw)
             notes.append(_staged_note(twin))
     report = _test_groups(groups, fits, kw, n_boot=n_boot, seed=seed,
-                          nu=sigma_dof(noise_info), say=say)
+                          nu=sigma_dof(noise_info), say=say, measured=measured)
     report.noise = noise_info
     report.notes = notes + report.notes
     return report
@@ -980,7 +1035,7 @@ def _add_case(report, spec, *, c00, lump_size, onset, rtol, progress):
 
 
 def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
-                 say=lambda text: None) -> CompareReport:
+                 say=lambda text: None, measured=None) -> CompareReport:
     """The shared-rates fit, the test, ratios and mixing times of fitted groups (``say``:
     a progress line per stage)."""
     from . import default_onset, parse_onset
@@ -1009,6 +1064,11 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
                            singles=[fits[g].individual[case] for g in names],
                            series=[groups[g] for g in names], onsets_fitted=on == "fit")
     test["onsets_fitted"] = on == "fit"
+    test["kinetic"] = kin = _kinetic(everyone, measured or groups, fits, case, spec, joint,
+                                     lumps, c00s, on, kw["rtol"], say)
+    if kin.get("p_kinetic") is not None:  # the kinetic covariance's test is p_same
+        test.update(p_replicates=test.get("p_same"), test_replicates=test.get("test"),
+                    p_same=kin["p_kinetic"], test="kinetic covariance")
     ratios = {p: _ratio(h1[0].params.get(p), h1[1].params.get(p),
                         [[f.params[p].value for f in fits[g].individual[case] if p in f.params]
                          for g in names]) for p in RATE_PARAMETERS}
@@ -1025,6 +1085,51 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
         report.notes.append("the case does not describe every group within its noise: the "
                             "test is a quasi-likelihood test, its chi2 scaled by s2")
     return report
+
+
+def kinetic_runs() -> int:
+    """kmc runs per series of the kinetic covariance's test (read when it runs)."""
+    from . import kinetic_test
+
+    return kinetic_test.RUNS
+
+
+def _kinetic(everyone, measured, fits, case, spec, joint, lumps, c00s, on, rtol,
+             say) -> dict:
+    """The same-rates test with the finite batch's kinetic covariance
+    (:mod:`granmix.fit.kinetic_test`), or why it cannot run."""
+    from .discrete_case import lump_particles
+    from .kinetic_test import kinetic_test, measurement_lag1
+    from .replicates import joint_bounds, joint_objective
+
+    raw = [s for g in measured for s in measured[g]]
+    if spec.model not in ("moments", "discrete"):
+        return {"p_kinetic": None, "why": f"has no kmc simulation of a {spec.model} candidate"}
+    if not all(s.has_sigma for s in raw):
+        return {"p_kinetic": None, "why": "needs the sigma columns (the measurement's noise)"}
+    if any(s.objective != "linear" for s in everyone):
+        return {"p_kinetic": None, "why": "needs the linear objective"}
+    try:
+        n0s = [lump_particles(n) for n in lumps]
+    except ParameterError as exc:
+        return {"p_kinetic": None, "why": f"needs the lump size ({exc})"}
+    say(f"granmix compare: the kinetic covariance of {case} ({kinetic_runs()} kmc runs of "
+        f"{n0s[0]} tracers per series)")
+    obj, _, _ = joint_objective(everyone, spec, c00s=c00s,
+                                lumps=n0s if spec.model == "discrete" else [None] * len(n0s),
+                                onset=on, rtol=rtol)
+    names = list(measured)
+    groups_of = [k for k, g in enumerate(names) for _ in measured[g]]
+    columns = [{c.quantity: c.sigma for c in s.channels} for s in raw]
+    rho = measurement_lag1([r for g in names for f in fits[g].individual[case]
+                            for r in f.residuals.values()])
+    # each group's own fit of the case: its rates (ln) start H1
+    own = [next(c for c in fits[g].cases if c.label == case).params for g in names]
+    group_x = [np.log([p[n].value for n in obj.shared]) for p in own] if all(
+        n in p for p in own for n in obj.shared) else None
+    return kinetic_test(obj, joint.x, everyone, columns, groups_of, spec, n0s, rho=rho,
+                        bounds=joint_bounds(obj, everyone), group_x=group_x,
+                        hold_onsets=on == "fit")
 
 
 def compare_warnings(report: CompareReport, groups: dict) -> list[str]:
@@ -1069,6 +1174,8 @@ def _p_same_warning(test: dict) -> str | None:
     p = test.get("p_same")
     if p is None:
         return None
+    if test.get("test") == "kinetic covariance":
+        return _kinetic_warning(test)
     if str(test.get("test", "")).startswith("replicates as the unit"):
         if p < 0.05:
             return None
@@ -1085,6 +1192,24 @@ def _p_same_warning(test: dict) -> str | None:
             "run's own kinetics scatter: groups with the same rates, 3 + 3 simulated runs of "
             "400 tracers, gave p < 0.05 in 45 % of 200 trials with this test; give each "
             "group two or more replicate series")
+
+
+def _kinetic_warning(test: dict) -> str | None:
+    """Where the kinetic covariance's p_same may mislead: the replicates scatter more than
+    the kmc model says, or it does not reject (its power in the size and power study)."""
+    rates = test["kinetic"]["rates"]
+    if rates.get("p_scatter") is not None and rates["p_scatter"] < 0.05:
+        return (f"the replicates scatter {rates['c_hat']:.3g} times as much as the kmc model "
+                f"of the finite batch says (P = {rates['p_scatter']:.2g} on "
+                f"{rates['df_within']} df): p_same divides by that, but the model's kinetic "
+                "covariance may not describe these runs; with the replicates as the unit "
+                f"p = {_p_text(test.get('p_replicates'))[2:]}")
+    if test["p_same"] < 0.05:
+        return None
+    return ("p_same has limited power with few replicates: groups whose tau differ by 30 %, "
+            f"3 + 3 simulated runs of 400 tracers, gave p < 0.05 in {KINETIC_POWER} of "
+            "trials, so a p_same above 0.05 does not show that the rates are the same: read "
+            "the ratios' intervals and the line 'same tau alone?', and add replicates")
 
 
 def _mixing_warnings(mixing: dict, boots: dict, series_list) -> list[str]:

@@ -79,9 +79,11 @@ def batch_runs(nu: float, lam: float, values: dict, theta, n0: int, *, runs: int
     return 1.0 - C1, C0, C1
 
 
-def kinetic_sd(series, nu: float, lam: float, values: dict, n0: int, *, runs: int = RUNS,
-               seed: int = SEED) -> dict[str, np.ndarray]:
-    """σ_kin of each quantity of ``series`` at its times (module docstring).
+def kinetic_deviations(series, nu: float, lam: float, values: dict, n0: int, *,
+                       runs: int = RUNS, seed: int = SEED) -> dict[str, np.ndarray]:
+    """Each of ``runs`` kmc runs' deviation from their mean, per quantity of ``series`` at
+    its times, of shape (runs, times); NaN where a run has no value (a scale after its
+    last cluster dissolved), 0 where no run has one (module docstring).
 
     ``values``: tau, alpha, beta_eff and, if any, t0 (:math:`t = t_0 + \\tau\\theta`; the
     times before the onset are the initial lump, with no scatter).
@@ -104,9 +106,22 @@ def kinetic_sd(series, nu: float, lam: float, values: dict, n0: int, *, runs: in
         ok = np.isfinite(v)
         n_ok = ok.sum(axis=0)
         mean = np.where(n_ok > 0, np.where(ok, v, 0.0).sum(axis=0) / np.maximum(n_ok, 1), 0.0)
-        dev2 = np.where(ok, (v - mean) ** 2, 0.0).sum(axis=0)
-        sd = np.where(n_ok >= 2, np.sqrt(dev2 / np.maximum(n_ok - 1, 1)), 0.0)
-        out[q] = sd[inv]
+        out[q] = np.where(n_ok > 0, v - mean, 0.0)[:, inv]
+    return out
+
+
+def kinetic_sd(series, nu: float, lam: float, values: dict, n0: int, *, runs: int = RUNS,
+               seed: int = SEED) -> dict[str, np.ndarray]:
+    """σ_kin of each quantity of ``series`` at its times (module docstring): the sample
+    standard deviation of :func:`kinetic_deviations` over the runs that have a value (0
+    where fewer than two have)."""
+    out = {}
+    for q, dev in kinetic_deviations(series, nu, lam, values, n0, runs=runs,
+                                     seed=seed).items():
+        ok = np.isfinite(dev)
+        n_ok = ok.sum(axis=0)
+        dev2 = np.where(ok, dev, 0.0) ** 2
+        out[q] = np.where(n_ok >= 2, np.sqrt(dev2.sum(axis=0) / np.maximum(n_ok - 1, 1)), 0.0)
     return out
 
 

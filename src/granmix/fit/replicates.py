@@ -176,28 +176,41 @@ def _candidate(series, spec: CandidateSpec, *, c00, n0, onset, rtol, options=Non
     return cand, absent, h
 
 
-def fit_joint(series_list, spec: CandidateSpec, individual: list[CaseFit], *, c00s, lumps,
-              onset, rtol: float = 1e-9, max_nfev: int = 60,
-              options: dict | None = None) -> CaseFit:
-    """The joint fit of one candidate to every replicate, started from the ``individual``
-    fits (shared parameters at their geometric mean, each onset at its own value).
-    ``options``: validated solver options, as :func:`granmix.fit.fit` takes them."""
+def joint_objective(series_list, spec: CandidateSpec, *, c00s, lumps, onset,
+                    rtol: float = 1e-9, options: dict | None = None):
+    """The :class:`JointObjective` of one candidate over every replicate, with the first
+    series' candidate and the parameters it cannot fit: ``(joint, candidate, absent)``."""
     built = [_candidate(s, spec, c00=c, n0=n, onset=onset, rtol=rtol, options=options)
              for s, c, n in zip(series_list, c00s, lumps, strict=True)]
     # a discrete case's onset column comes from its base solve, as in its single fits
     kind = DiscreteObjective if spec.model == "discrete" else Objective
     objs = [kind(s, cand, h) for s, (cand, _, h) in zip(series_list, built, strict=True)]
     cand0, absent, _ = built[0]
-    fit_onset = "t0" in cand0.free
     shared = [n for n in cand0.free if n != "t0"]
-    joint = JointObjective(objs, shared, fit_onset)
+    return JointObjective(objs, shared, "t0" in cand0.free), cand0, absent
+
+
+def joint_bounds(joint: JointObjective, series_list) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the joint objective's x: the shared rates', then each series' onset."""
+    lo_s, hi_s = bounds(joint.shared, max(float(s.t.max()) for s in series_list))
+    ends = [bounds(["t0"], float(s.t.max())) for s in series_list] if joint.onset else []
+    return (np.concatenate([lo_s, [e[0][0] for e in ends]]),
+            np.concatenate([hi_s, [e[1][0] for e in ends]]))
+
+
+def fit_joint(series_list, spec: CandidateSpec, individual: list[CaseFit], *, c00s, lumps,
+              onset, rtol: float = 1e-9, max_nfev: int = 60,
+              options: dict | None = None) -> CaseFit:
+    """The joint fit of one candidate to every replicate, started from the ``individual``
+    fits (shared parameters at their geometric mean, each onset at its own value).
+    ``options``: validated solver options, as :func:`granmix.fit.fit` takes them."""
+    joint, cand0, absent = joint_objective(series_list, spec, c00s=c00s, lumps=lumps,
+                                           onset=onset, rtol=rtol, options=options)
+    objs, shared, fit_onset = joint.objectives, joint.shared, joint.onset
     x_ind = np.array([cand0.to_x({n: f.values[n] for n in cand0.free}) for f in individual])
     x0 = np.concatenate([x_ind[:, :len(shared)].mean(axis=0),
                          x_ind[:, len(shared)] if fit_onset else []])
-    lo_s, hi_s = bounds(shared, max(float(s.t.max()) for s in series_list))
-    lo_t = [bounds(["t0"], float(s.t.max()))[0][0] for s in series_list] if fit_onset else []
-    hi_t = [bounds(["t0"], float(s.t.max()))[1][0] for s in series_list] if fit_onset else []
-    lo, hi = np.concatenate([lo_s, lo_t]), np.concatenate([hi_s, hi_t])
+    lo, hi = joint_bounds(joint, series_list)
     res = least_squares(joint, np.clip(x0, lo + 1e-9, hi - 1e-9), jac=joint.jacobian,
                         bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-6, xtol=1e-10,
                         gtol=1e-13, max_nfev=max_nfev)
@@ -255,6 +268,7 @@ def _joint_casefit(pooled, spec, joint, res, lo, absent, series_list, obj0) -> C
                  "replicates"} for q in pooled.quantities]
     fit.onsets = {names[int(n[3:])]: float(x[j]) for j, n in enumerate(joint.free)
                   if n.startswith("t0:")}
+    fit.x = np.array(x, dtype=float)  # the joint objective's solution, for compare's tests
     return fit
 
 

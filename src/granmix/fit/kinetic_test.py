@@ -1,0 +1,305 @@
+r"""The same-rates test with the finite batch's own kinetic covariance.
+
+Why another test
+----------------
+Compare's test with the replicates as the unit (:mod:`granmix.fit.compare`) measures the
+difference between the groups against the differences between the replicates of each
+group. With three replicates a group has two degrees of freedom for that, so the test
+knows the noise poorly: at a τ ratio of 1.3 (3 + 3 simulated runs of a 400-tracer lump,
+case 0:0) it told the groups apart in 31 % of trials, where a test that knew the noise
+would reach 77 %.
+
+The model knows the noise. A run of a lump of :math:`n_0` tracers is one realisation of the
+finite batch (Eqs. 3-4 and 9 of McCoy & Madras 2005 in whole particles,
+:mod:`granmix.solvers.kmc`), so the covariance over time of its kinetic deviation from the
+mean follows from the rates (:func:`granmix.fit.kinetic.kinetic_deviations`; a plug-in, or
+parametric-bootstrap, estimate at the shared-rates fit). With each series' measurement
+noise (its sigma columns) series k has the covariance
+
+.. math::
+
+    V_k = \frac{1}{R-1}\sum_{r=1}^{R} d_{kr} d_{kr}^T + M_k,
+
+:math:`d_{kr}` the deviation of kmc run r from the runs' mean at the series' times (R =
+:data:`RUNS` runs at the shared-rates fit's τ, α, β_eff and the series' onset, common
+random numbers; each entry over the runs that have both values, since a run has no scale
+after its last cluster dissolved: :func:`pairwise_covariance`), :math:`M_k` the sigma
+columns' noise, correlated in time as AR(1) with the
+lag-1 correlation :math:`\hat\rho` of the residuals' first differences
+(:func:`measurement_lag1`: the kinetic part is smooth and the measurement's is not; for
+AR(1) noise the first differences have lag-1 correlation :math:`-(1-\rho)/2`).
+
+The tests
+---------
+Generalised least squares in the metric :math:`V_k^{-1}` (:class:`WhitenedFit`: the
+residuals :math:`L_k^{-1} r_k`, :math:`V_k = L_k L_k^T`, :math:`V_k` held fixed) gives three
+nested fits: the rates shared by every series (H0), one set per group (H1), one set per
+series; every series keeps its own onset in all three. Their differences
+
+.. math::
+
+    T = Q_{H0} - Q_{H1} \sim \chi^2_d, \qquad T_w = Q_{H1} - Q_\mathrm{series} \sim
+    \chi^2_{\nu_w},\quad \nu_w = d\sum_g (n_g - 1),
+
+hold when the covariance is right (d: the rate parameters; :func:`nested_test`).
+:math:`\hat c = T_w/\nu_w` checks the model's covariance against the replicates, which may
+scatter more than the kmc model of the batch says. ``p_kinetic`` refers
+:math:`T/\max(1,\hat c)` to :math:`\chi^2_d` (a quasi-likelihood scale that never takes
+the noise below the model's), and :math:`P(\chi^2_{\nu_w} > T_w)` is ``p_scatter``. The
+same three fits with only τ free to differ (α and β_eff shared by every series) test τ
+alone: ``p_tau``, on 1 and :math:`\sum_g (n_g - 1)` degrees of freedom.
+
+Where it is not run (no sigma columns, no lump size, the log objective, a candidate the kmc
+solver does not simulate, or each series' onset fitted), compare says why.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import linalg, stats
+
+#: kmc runs of the lump behind each series' kinetic covariance (the inverse of a sample
+#: covariance of R runs over p points is biased by about (R - 1)/(R - p - 2): 1.07 for 120
+#: points, where 400 runs gave 1.44).
+RUNS = 2000
+#: Their seed (common random numbers: the same fit gives the same test).
+SEED = 31_400
+#: Largest lag-1 correlation of the measurement noise taken (its estimate is clipped).
+MAX_LAG1 = 0.9
+
+
+def measurement_lag1(residuals: list[np.ndarray]) -> float:
+    r"""The lag-1 correlation ρ of AR(1) measurement noise from residual blocks (one per
+    series and quantity): the pooled lag-1 correlation c of their first differences is
+    :math:`-(1-\rho)/2`, so :math:`\rho = 1 + 2c`, clipped to [0, :data:`MAX_LAG1`] (a
+    smooth kinetic deviation adds little to the differences)."""
+    num = den = 0.0
+    for r in residuals:
+        d = np.diff(np.asarray(r, dtype=float))
+        if d.size < 3:
+            continue
+        d = d - d.mean()
+        num += float(d[1:] @ d[:-1])
+        den += float(d @ d)
+    if den <= 0.0:
+        return 0.0
+    return float(min(max(1.0 + 2.0 * num / den, 0.0), MAX_LAG1))
+
+
+def ar1_covariance(sd: np.ndarray, rho: float) -> np.ndarray:
+    """The covariance of AR(1) noise of standard deviations ``sd`` and lag-1 correlation
+    ``rho`` at consecutive points."""
+    i = np.arange(sd.size)
+    return np.outer(sd, sd) * rho ** np.abs(i[:, None] - i[None, :])
+
+
+class WhitenedFit:
+    """Generalised least squares of every series: residuals :math:`L_k^{-1} r_k` stacked,
+    ``L_k`` each series' Cholesky factor of V_k (:func:`whitening`). The rate parameters
+    listed in ``varying`` (indices into the shared rates) take one value per unit, series k
+    having unit ``unit_of[k]``; the others one value for all; each series has its own
+    onset. p = [rates shared by all, then each unit's varying rates, then the onsets]."""
+
+    def __init__(self, joint, factors, unit_of, varying=None, held_onsets=None):
+        self.joint, self.factors, self.unit_of = joint, factors, list(unit_of)
+        self.d = joint.n_shared
+        self.varying = list(range(self.d)) if varying is None else list(varying)
+        self.fixed = [j for j in range(self.d) if j not in self.varying]
+        self.units = max(self.unit_of) + 1
+        self.n_rates = len(self.fixed) + self.units * len(self.varying)
+        #: onsets held at these values (one per series; None: each fitted)
+        self.held = None if held_onsets is None else np.asarray(held_onsets, dtype=float)
+        self.free_onset = joint.onset and self.held is None
+        self.n_on = len(self.unit_of) if self.free_onset else 0
+
+    def _index(self, k) -> np.ndarray:
+        """Where each of series k's parameters (rates, then its onset) sits in p."""
+        v, u = len(self.varying), self.unit_of[k]
+        idx = np.empty(self.d + (1 if self.joint.onset else 0), dtype=int)
+        for i, j in enumerate(self.fixed):
+            idx[j] = i
+        for i, j in enumerate(self.varying):
+            idx[j] = len(self.fixed) + u * v + i
+        if self.joint.onset:
+            idx[self.d] = self.n_rates + k  # past the end of p where the onsets are held
+        return idx
+
+    def part(self, p, k) -> np.ndarray:
+        p = np.asarray(p, dtype=float)
+        if self.held is not None:
+            p = np.concatenate([p, self.held])
+        return p[self._index(k)]
+
+    def expand(self, x_joint, rates=None) -> np.ndarray:
+        """p from the joint objective's x (shared rates, then onsets), unit u's rates from
+        ``rates[u]`` (a full rate vector) where given."""
+        x = np.asarray(x_joint, dtype=float)
+        p = np.empty(self.n_rates + (len(self.unit_of) if self.joint.onset else 0))
+        for k in range(len(self.unit_of)):
+            r = (rates or {}).get(self.unit_of[k], x[:self.d])
+            p[self._index(k)] = np.concatenate([r, x[self.d + k:self.d + k + 1]
+                                                if self.joint.onset else []])
+        return p[:self.n_rates + self.n_on]
+
+    def bounds(self, lo, hi):
+        """(lo, hi) of p from those of the joint objective's x."""
+        return tuple(self.expand(b, {u: np.asarray(b)[:self.d] for u in range(self.units)})
+                     for b in (lo, hi))
+
+    def onsets(self, p) -> np.ndarray:
+        """The onset part of p as the joint objective orders it (empty without onsets)."""
+        if not self.joint.onset:
+            return np.zeros(0)
+        return self.held if self.held is not None else np.asarray(p)[self.n_rates:]
+
+    def __call__(self, p) -> np.ndarray:
+        return np.concatenate([linalg.solve_triangular(L, o(self.part(p, k)), lower=True)
+                               for k, (o, L) in enumerate(zip(self.joint.objectives,
+                                                              self.factors, strict=True))])
+
+    def jacobian(self, p) -> np.ndarray:
+        rows = sum(o.n for o in self.joint.objectives)
+        J = np.zeros((rows, self.n_rates + self.n_on))
+        row = 0
+        for k, (o, L) in enumerate(zip(self.joint.objectives, self.factors, strict=True)):
+            Jk = linalg.solve_triangular(L, o.jacobian(self.part(p, k)), lower=True)
+            idx = self._index(k)
+            keep = idx < J.shape[1]  # a held onset has no column
+            J[row:row + o.n, idx[keep]] += Jk[:, keep]
+            row += o.n
+        return J
+
+    def rates(self, p, unit) -> np.ndarray:
+        """The full rate vector of ``unit``."""
+        k = self.unit_of.index(unit)
+        return self.part(p, k)[:self.d]
+
+    def fit(self, starts, lo, hi) -> tuple[float, np.ndarray]:
+        """The lowest Q = |whitened residuals|^2 from ``starts``: (Q, p)."""
+        from scipy.optimize import least_squares
+
+        best = None
+        for p0 in starts:
+            res = least_squares(self, np.clip(p0, lo + 1e-9, hi - 1e-9), jac=self.jacobian,
+                                bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-8,
+                                xtol=1e-10, gtol=1e-12, max_nfev=60)
+            q = 2.0 * float(res.cost)
+            if best is None or q < best[0]:
+                best = (q, res.x)
+        return best
+
+
+def pairwise_covariance(D: np.ndarray) -> np.ndarray:
+    """The covariance over runs (rows) of deviations D from their mean, each entry over the
+    runs that have both values (a run has no scale after its last cluster dissolved: NaN),
+    so that the runs still holding clusters set the scale's late variance."""
+    ok = np.isfinite(D)
+    X = np.where(ok, D, 0.0)
+    n = ok.T.astype(float) @ ok.astype(float)
+    return (X.T @ X) / np.maximum(n - 1.0, 1.0)
+
+
+def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs=RUNS, seed=SEED):
+    """The lower Cholesky factor of one series' covariance V_k in its weighted residuals'
+    units (module docstring), the kinetic part from ``runs`` kmc runs at the series'
+    parameters ``x_k``."""
+    from .kinetic import kinetic_deviations
+
+    values = obj.values(x_k)
+    dev = kinetic_deviations(series, spec.nu, spec.lam, values, n0, runs=runs, seed=seed)
+    w = obj.row_weights
+    m = series.t.size
+    D = np.hstack([dev[c.quantity] / c.lin_sigma for c in series.channels]) * w
+    V = pairwise_covariance(D)
+    for i, c in enumerate(series.channels):
+        sl = slice(i * m, (i + 1) * m)
+        sd = columns[c.quantity] / c.lin_sigma * w[sl]
+        V[sl, sl] += ar1_covariance(sd, rho)
+    V[np.diag_indices_from(V)] += 1e-12 * max(float(np.max(np.diag(V))), 1e-300)
+    try:
+        return linalg.cholesky(V, lower=True)
+    except linalg.LinAlgError:  # a pairwise covariance need not be positive definite
+        lam, U = np.linalg.eigh(V)
+        floor = 1e-12 * max(float(lam.max()), 1e-300)
+        return linalg.cholesky((U * np.maximum(lam, floor)) @ U.T, lower=True)
+
+
+def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None,
+                h0_fit=None, held_onsets=None) -> dict:
+    """Three nested generalised least-squares fits (module docstring): the rates in
+    ``varying`` (None: all) shared by every series (H0), one value per group (H1), one per
+    series; every other rate shared by all, every series' onset its own. T = Q_H0 - Q_H1
+    on df, T_w = Q_H1 - Q_series on df_w (the varying rates' count times the groups less
+    one, and times the series less the groups), the scale
+    ĉ = T_w/df_w, p = P(χ²_df > T/max(1, ĉ)), and the H1 fit's ln τ ratio (p_0 - p_1)."""
+    n = len(groups_of)
+    h0, h1, each = (WhitenedFit(joint, factors, u, varying, held_onsets)
+                    for u in ([0] * n, groups_of, range(n)))
+    q0, p0 = h0_fit if h0_fit is not None else h0.fit([h0.expand(x)], *h0.bounds(lo, hi))
+    x0 = np.concatenate([h0.rates(p0, 0), h0.onsets(p0)])
+    starts = [h1.expand(x0)]
+    if group_x is not None:
+        starts.append(h1.expand(x0, dict(enumerate(group_x))))
+    q1, p1 = h1.fit(starts, *h1.bounds(lo, hi))
+    rates1 = {k: h1.rates(p1, g) for k, g in enumerate(groups_of)}
+    qs, _ = each.fit([each.expand(np.concatenate([x0[:joint.n_shared], h1.onsets(p1)]),
+                                  rates1)], *each.bounds(lo, hi))
+    J1 = h1.jacobian(p1)
+    # nominal degrees of freedom: the varying rates once more per group, and per series
+    df, df_w = len(h1.varying) * (h1.units - 1), len(h1.varying) * (n - h1.units)
+    T, T_w = max(q0 - q1, 0.0), max(q1 - min(qs, q1), 0.0)
+    out = {"T": T, "df": df, "T_within": T_w, "df_within": df_w, "h0_fit": (q0, p0)}
+    if df <= 0:
+        return dict(out, p=None, why="no rate parameter the data identify")
+    c_hat = T_w / df_w if df_w > 0 else 1.0
+    scale = max(1.0, c_hat)
+    out.update(c_hat=c_hat, scale=scale, p=float(stats.chi2.sf(T / scale, df)),
+               p_scatter=float(stats.chi2.sf(T_w, df_w)) if df_w > 0 else None)
+    if "tau" in joint.shared:
+        j = joint.shared.index("tau")
+        ia, ib = (h1._index(groups_of.index(g))[j] for g in (0, 1))
+        cov = np.linalg.pinv(J1.T @ J1)
+        var = cov[ia, ia] + cov[ib, ib] - 2.0 * cov[ia, ib]
+        if var > 0:
+            out.update(ln_tau_ratio=float(p1[ia] - p1[ib]),
+                       se_ln_tau_ratio=math.sqrt(var * scale))
+    return out
+
+
+def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds,
+                 group_x=None, runs=None, seed=SEED, hold_onsets=False) -> dict:
+    """The tests of the module docstring: of all rates (``p_kinetic``) and of τ alone, α
+    and β_eff shared (``p_tau``). ``joint``: the shared-rates fit's
+    :class:`~granmix.fit.replicates.JointObjective` and ``x`` its solution; ``series``:
+    every series of both groups (σ as fitted), ``columns`` their sigma columns (per series,
+    ``{quantity: σ}``), ``groups_of`` each series' group (0 or 1), ``n0s`` their lumps in
+    particles; ``rho``: the measurement noise's lag-1 correlation; ``bounds``: (lo, hi) of
+    the joint objective's x; ``group_x``: each group's own fit's rates (ln), as starts;
+    ``runs``: kmc runs per series (None: :data:`RUNS`); ``hold_onsets``: keep each
+    series' onset at the shared-rates fit's (module docstring, "fitted onsets")."""
+    runs = RUNS if runs is None else runs
+    groups_of = list(groups_of)
+    # at the shared-rates fit (under H0 the plug-in; at each group's own fit the all-rates
+    # test was worse calibrated: its scale ĉ had a median of 2.8, against 1.7)
+    factors = [whitening(o, joint.part(x, k), s, columns[k], spec, n0s[k], rho=rho,
+                         runs=runs, seed=seed)
+               for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
+    lo, hi = (np.asarray(b, dtype=float) for b in bounds)
+    held = np.asarray(x[joint.n_shared:]) if hold_onsets and joint.onset else None
+    rates = nested_test(joint, factors, groups_of, x, lo, hi, group_x=group_x,
+                        held_onsets=held)
+    out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates,
+           "onsets_held": held is not None}
+    h0_fit = rates.pop("h0_fit")
+    if joint.shared == ["tau"]:  # τ is the only rate: its test is the rates' test
+        out.update(p_tau=out["p_kinetic"], tau=rates)
+    elif "tau" in joint.shared:
+        tau = nested_test(joint, factors, groups_of, x, lo, hi,
+                          varying=[joint.shared.index("tau")], group_x=group_x,
+                          h0_fit=h0_fit, held_onsets=held)  # H0: every rate shared
+        tau.pop("h0_fit")
+        out["p_tau"] = tau.pop("p")
+        out["tau"] = tau
+    return out

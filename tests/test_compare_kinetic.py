@@ -1,0 +1,129 @@
+"""compare's same-rates test with the finite batch's kinetic covariance
+(granmix.fit.kinetic_test): its pieces against closed forms and known distributions."""
+
+import numpy as np
+import pytest
+from scipy import linalg
+
+from granmix.fit.kinetic_test import (
+    WhitenedFit,
+    ar1_covariance,
+    measurement_lag1,
+    pairwise_covariance,
+)
+from granmix.fit.synthetic import ar1_noise
+
+
+def test_ar1_covariance_is_that_of_the_ar1_generator():
+    # the sample covariance of 4000 draws of synthetic.ar1_noise (an independent generator)
+    rng = np.random.default_rng(0)
+    draws = np.array([ar1_noise(rng, 6, 0.42) for _ in range(4000)]) * 0.5
+    want = ar1_covariance(np.full(6, 0.5), 0.42)
+    np.testing.assert_allclose(np.cov(draws.T), want, atol=0.02)  # ~4 se of a covariance
+
+
+def test_pairwise_covariance_counts_only_the_runs_that_have_both_values():
+    rng = np.random.default_rng(4)
+    D = rng.normal(size=(50, 3))
+    D -= D.mean(axis=0)
+    np.testing.assert_allclose(pairwise_covariance(D), np.cov(D.T), rtol=1e-12)
+    D[30:, 2] = np.nan  # 20 runs without the third value (their scale ended)
+    V = pairwise_covariance(D)
+    assert V[2, 2] == pytest.approx(np.sum(D[:30, 2] ** 2) / 29)
+    assert V[0, 2] == pytest.approx(np.sum(D[:30, 0] * D[:30, 2]) / 29)
+    assert V[0, 0] == pytest.approx(np.sum(D[:, 0] ** 2) / 49)
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.42, 0.8])
+def test_measurement_lag1_recovers_rho_under_a_smooth_deviation(rho):
+    # AR(1) noise plus a smooth (kinetic-like) drift: the first differences' lag-1
+    # correlation is -(1 - rho)/2, so rho = 1 + 2c; 40 blocks of 60 points
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 1.0, 60)
+    blocks = [ar1_noise(rng, 60, rho) + 0.3 * np.sin(2 * t + rng.uniform(0, 6))
+              for _ in range(40)]
+    assert measurement_lag1(blocks) == pytest.approx(rho, abs=0.06)
+
+
+class _Linear:
+    """A series' objective linear in x = (3 rates, onset): residuals A x - y."""
+
+    def __init__(self, A, y):
+        self.A, self.y, self.n = A, y, y.size
+
+    def __call__(self, x):
+        return self.A @ x - self.y
+
+    def jacobian(self, x):
+        return self.A
+
+
+class _Joint:
+    def __init__(self, objectives):
+        self.objectives, self.n_shared, self.onset = objectives, 3, True
+
+
+def _linear_case(rng, V_factor, n=30, groups_of=(0, 0, 0, 1, 1, 1)):
+    A = [rng.normal(size=(n, 4)) for _ in groups_of]
+    y = [V_factor @ rng.standard_normal(n) for _ in groups_of]  # H0 true: every x = 0
+    joint = _Joint([_Linear(a, b) for a, b in zip(A, y, strict=True)])
+    return joint, A, y
+
+
+def _closed_form_q(A, y, L, unit_of, units):
+    """min over the grouping of sum_k |L^-1 (A_k x_k - y_k)|^2 by one linear least squares."""
+    rows, cols = [], units * 3 + len(A)
+    for k, (a, b) in enumerate(zip(A, y, strict=True)):
+        X = np.zeros((a.shape[0], cols))
+        X[:, unit_of[k] * 3:unit_of[k] * 3 + 3] = a[:, :3]
+        X[:, units * 3 + k] = a[:, 3]
+        rows.append((linalg.solve_triangular(L, X, lower=True),
+                     linalg.solve_triangular(L, b, lower=True)))
+    X = np.vstack([r[0] for r in rows])
+    z = np.concatenate([r[1] for r in rows])
+    beta, *_ = np.linalg.lstsq(X, z, rcond=None)
+    return float(np.sum((z - X @ beta) ** 2))
+
+
+def test_whitened_fits_are_generalised_least_squares_in_a_linear_model():
+    """Each nested fit's Q equals the closed-form GLS residual sum in the metric V^-1 (an
+    AR(1) plus rank-one covariance): shared rates, each group's, each series'."""
+    rng = np.random.default_rng(2)
+    n = 30
+    u = rng.normal(size=n)
+    V = ar1_covariance(np.full(n, 0.5), 0.6) + np.outer(u, u)
+    L = linalg.cholesky(V, lower=True)
+    joint, A, y = _linear_case(rng, L, n)
+    lo, hi = np.full(9, -1e3), np.full(9, 1e3)
+    for unit_of, units in (([0] * 6, 1), ([0, 0, 0, 1, 1, 1], 2), (list(range(6)), 6)):
+        fit = WhitenedFit(joint, [L] * 6, unit_of)
+        q, _ = fit.fit([fit.expand(np.zeros(9))], *fit.bounds(lo, hi))
+        assert q == pytest.approx(_closed_form_q(A, y, L, unit_of, units), rel=1e-6)
+
+
+def test_compare_runs_it_with_fixed_onsets_and_a_lump_and_identical_groups_give_t_0(
+        monkeypatch):
+    """End to end in compare: two groups holding the same two series share every fit, so
+    T = 0 and p_same = 1 (the nested fits start each from the one before); the replicate
+    test stays beside it; without a lump size the test says why it is not run."""
+    from granmix.fit import compare as cmp
+    from granmix.fit import kinetic_test
+    from granmix.fit.synthetic import synthetic_series
+
+    monkeypatch.setattr(kinetic_test, "RUNS", 300)  # the default's 2000, fewer for speed
+    a = [synthetic_series(0.0, 0.0, tau=0.006, alpha=10.0, beta_eff=0.05, c00=1 / 40,
+                          t=np.linspace(0.0, 4.0, 25), quantities=("S", "scale"),
+                          sigma={"S": 0.03, "scale": 0.004}, seed=k) for k in range(2)]
+    r = cmp.compare({"a": a, "b": list(a)}, "0:0", onset=0.0, lump_size=40, n_boot=10,
+                    progress=False)
+    kin = r.test["kinetic"]
+    assert r.test["test"] == "kinetic covariance" and r.p_same == kin["p_kinetic"]
+    assert kin["runs"] == 300
+    assert kin["rates"]["T"] < 1e-3 and r.p_same > 0.99  # to the fits' tolerance (ftol 1e-8)
+    assert kin["tau"]["T"] < 1e-3
+    assert r.test["p_replicates"] is not None
+    text = r.to_text()
+    assert "the finite batch's kinetic covariance" in text and "same tau alone?" in text
+    skipped = cmp._kinetic(a, {"a": a, "b": a}, None, "0:0", cmp.case_spec(r.groups["a"], "0:0"),
+                           None, [None] * 4, None, 0.0, 1e-9, print)  # no lump size
+    assert skipped["p_kinetic"] is None and "lump size" in skipped["why"]
