@@ -12,13 +12,20 @@ describe both, and if not, by how much do they differ?
 Each group is fitted with the candidates (jointly over its replicates: shared tau, alpha,
 beta_eff, an onset and a lump size per series; by default the four integer moment cases,
 then the discrete case of the best one's nu, lam). The rate law of lowest
-AIC summed over the groups is then fitted to all series with shared rates, and a
-likelihood-ratio test of "same rates" gives p_same. With replicates it takes the run as the
-unit: the groups' delta chi2 against the within-group delta chi2 (joint fit against each
-series alone), an F test whose degrees of freedom carry the Greenhouse-Geisser
-sphericity correction, with sigma the replicates' scatter pooled over both groups (one value
-per quantity, at least the sigma columns). Without replicates it is the points' test (its
-chi2 scaled by the fit's covariance scale). It prints the ratios of tau, alpha and beta_eff
+AIC summed over the groups is then fitted to all series with shared rates, and a test of
+"same rates" gives p_same. Where the series carry sigma columns and the lump size is known
+(their metadata, or --lump-size), it uses the finite batch's own kinetic covariance: 2000
+kmc runs of the lump at the shared-rates fit say how much one run scatters and how long
+that lasts; generalised least squares in that covariance (plus the columns' noise) fits
+shared rates, each group's and each series', the replicates' scatter checking the model's
+(a scale on the test where they scatter more), and the same with tau alone free to differ
+("same tau alone?"); it needs fixed onsets (--onset).
+Beside it, or where it cannot run, the replicates as the unit: the groups' delta chi2
+against the within-group delta chi2 (joint fit against each series alone), an F test whose
+degrees of freedom carry the Greenhouse-Geisser sphericity correction, with sigma the
+replicates' scatter pooled over both groups (one value per quantity, at least the sigma
+columns). Without replicates it is the points' test (its chi2 scaled by the fit's
+covariance scale). It prints the ratios of tau, alpha and beta_eff
 (first group over second) with 95 % intervals, and the model-free mixing times t50 and t90
 (S reaches 0.5 and 0.9) of each group and their difference; with replicates these
 intervals come from the scatter between the replicates (t intervals), with one series from

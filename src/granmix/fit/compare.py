@@ -219,9 +219,11 @@ POWER_ONSETS_FITTED = "28 %"
 KINETIC_POWER = "TBD"
 #: Why the kinetic covariance's test is not run where each series' onset is fitted.
 KINETIC_ONSETS_FITTED = (
-    "needs fixed onsets (give --onset, e.g. 0): with each series' onset fitted, the points "
-    "before an onset carry no kinetic scatter and the sigma columns' small noise, and the "
-    "test rejected 3 of its first 3 same-rate trials")
+    "needs fixed onsets (give --onset, e.g. 0): with each series' onset fitted, an onset "
+    "fitted late leaves early points that the kinetic covariance says are nearly certain, "
+    "and on simulated same-rate groups the replicates then scattered 1e5 times the model's "
+    "variance (fitted freely, the test rejected its first 3 same-rate trials; held at the "
+    "shared fit's, it could not reject)")
 #: Half-width of the window over which the replicates' variance is pooled, as a fraction
 #: of the number of times (at least :data:`MIN_HALF_WINDOW` times each side).
 WINDOW_FRACTION = 0.1
@@ -1109,6 +1111,8 @@ def _kinetic(everyone, measured, fits, case, spec, joint, lumps, c00s, on, rtol,
         return {"p_kinetic": None, "why": "needs the sigma columns (the measurement's noise)"}
     if any(s.objective != "linear" for s in everyone):
         return {"p_kinetic": None, "why": "needs the linear objective"}
+    if on == "fit":
+        return {"p_kinetic": None, "why": KINETIC_ONSETS_FITTED}
     try:
         n0s = [lump_particles(n) for n in lumps]
     except ParameterError as exc:
@@ -1128,8 +1132,7 @@ def _kinetic(everyone, measured, fits, case, spec, joint, lumps, c00s, on, rtol,
     group_x = [np.log([p[n].value for n in obj.shared]) for p in own] if all(
         n in p for p in own for n in obj.shared) else None
     return kinetic_test(obj, joint.x, everyone, columns, groups_of, spec, n0s, rho=rho,
-                        bounds=joint_bounds(obj, everyone), group_x=group_x,
-                        hold_onsets=on == "fit")
+                        bounds=joint_bounds(obj, everyone), group_x=group_x)
 
 
 def compare_warnings(report: CompareReport, groups: dict) -> list[str]:

@@ -102,17 +102,14 @@ class WhitenedFit:
     having unit ``unit_of[k]``; the others one value for all; each series has its own
     onset. p = [rates shared by all, then each unit's varying rates, then the onsets]."""
 
-    def __init__(self, joint, factors, unit_of, varying=None, held_onsets=None):
+    def __init__(self, joint, factors, unit_of, varying=None):
         self.joint, self.factors, self.unit_of = joint, factors, list(unit_of)
         self.d = joint.n_shared
         self.varying = list(range(self.d)) if varying is None else list(varying)
         self.fixed = [j for j in range(self.d) if j not in self.varying]
         self.units = max(self.unit_of) + 1
         self.n_rates = len(self.fixed) + self.units * len(self.varying)
-        #: onsets held at these values (one per series; None: each fitted)
-        self.held = None if held_onsets is None else np.asarray(held_onsets, dtype=float)
-        self.free_onset = joint.onset and self.held is None
-        self.n_on = len(self.unit_of) if self.free_onset else 0
+        self.n_on = len(self.unit_of) if joint.onset else 0
 
     def _index(self, k) -> np.ndarray:
         """Where each of series k's parameters (rates, then its onset) sits in p."""
@@ -123,25 +120,22 @@ class WhitenedFit:
         for i, j in enumerate(self.varying):
             idx[j] = len(self.fixed) + u * v + i
         if self.joint.onset:
-            idx[self.d] = self.n_rates + k  # past the end of p where the onsets are held
+            idx[self.d] = self.n_rates + k
         return idx
 
     def part(self, p, k) -> np.ndarray:
-        p = np.asarray(p, dtype=float)
-        if self.held is not None:
-            p = np.concatenate([p, self.held])
-        return p[self._index(k)]
+        return np.asarray(p, dtype=float)[self._index(k)]
 
     def expand(self, x_joint, rates=None) -> np.ndarray:
         """p from the joint objective's x (shared rates, then onsets), unit u's rates from
         ``rates[u]`` (a full rate vector) where given."""
         x = np.asarray(x_joint, dtype=float)
-        p = np.empty(self.n_rates + (len(self.unit_of) if self.joint.onset else 0))
+        p = np.empty(self.n_rates + self.n_on)
         for k in range(len(self.unit_of)):
             r = (rates or {}).get(self.unit_of[k], x[:self.d])
             p[self._index(k)] = np.concatenate([r, x[self.d + k:self.d + k + 1]
                                                 if self.joint.onset else []])
-        return p[:self.n_rates + self.n_on]
+        return p
 
     def bounds(self, lo, hi):
         """(lo, hi) of p from those of the joint objective's x."""
@@ -152,7 +146,7 @@ class WhitenedFit:
         """The onset part of p as the joint objective orders it (empty without onsets)."""
         if not self.joint.onset:
             return np.zeros(0)
-        return self.held if self.held is not None else np.asarray(p)[self.n_rates:]
+        return np.asarray(p)[self.n_rates:]
 
     def __call__(self, p) -> np.ndarray:
         return np.concatenate([linalg.solve_triangular(L, o(self.part(p, k)), lower=True)
@@ -165,9 +159,7 @@ class WhitenedFit:
         row = 0
         for k, (o, L) in enumerate(zip(self.joint.objectives, self.factors, strict=True)):
             Jk = linalg.solve_triangular(L, o.jacobian(self.part(p, k)), lower=True)
-            idx = self._index(k)
-            keep = idx < J.shape[1]  # a held onset has no column
-            J[row:row + o.n, idx[keep]] += Jk[:, keep]
+            J[row:row + o.n, self._index(k)] += Jk
             row += o.n
         return J
 
@@ -227,7 +219,7 @@ def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs=RUNS, seed=SEED)
 
 
 def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None,
-                h0_fit=None, held_onsets=None) -> dict:
+                h0_fit=None) -> dict:
     """Three nested generalised least-squares fits (module docstring): the rates in
     ``varying`` (None: all) shared by every series (H0), one value per group (H1), one per
     series; every other rate shared by all, every series' onset its own. T = Q_H0 - Q_H1
@@ -235,7 +227,7 @@ def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None
     one, and times the series less the groups), the scale
     ĉ = T_w/df_w, p = P(χ²_df > T/max(1, ĉ)), and the H1 fit's ln τ ratio (p_0 - p_1)."""
     n = len(groups_of)
-    h0, h1, each = (WhitenedFit(joint, factors, u, varying, held_onsets)
+    h0, h1, each = (WhitenedFit(joint, factors, u, varying)
                     for u in ([0] * n, groups_of, range(n)))
     q0, p0 = h0_fit if h0_fit is not None else h0.fit([h0.expand(x)], *h0.bounds(lo, hi))
     x0 = np.concatenate([h0.rates(p0, 0), h0.onsets(p0)])
@@ -269,7 +261,7 @@ def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None
 
 
 def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds,
-                 group_x=None, runs=None, seed=SEED, hold_onsets=False) -> dict:
+                 group_x=None, runs=None, seed=SEED) -> dict:
     """The tests of the module docstring: of all rates (``p_kinetic``) and of τ alone, α
     and β_eff shared (``p_tau``). ``joint``: the shared-rates fit's
     :class:`~granmix.fit.replicates.JointObjective` and ``x`` its solution; ``series``:
@@ -277,8 +269,7 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
     ``{quantity: σ}``), ``groups_of`` each series' group (0 or 1), ``n0s`` their lumps in
     particles; ``rho``: the measurement noise's lag-1 correlation; ``bounds``: (lo, hi) of
     the joint objective's x; ``group_x``: each group's own fit's rates (ln), as starts;
-    ``runs``: kmc runs per series (None: :data:`RUNS`); ``hold_onsets``: keep each
-    series' onset at the shared-rates fit's (module docstring, "fitted onsets")."""
+    ``runs``: kmc runs per series (None: :data:`RUNS`)."""
     runs = RUNS if runs is None else runs
     groups_of = list(groups_of)
     # at the shared-rates fit (under H0 the plug-in; at each group's own fit the all-rates
@@ -287,18 +278,15 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
                          runs=runs, seed=seed)
                for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
-    held = np.asarray(x[joint.n_shared:]) if hold_onsets and joint.onset else None
-    rates = nested_test(joint, factors, groups_of, x, lo, hi, group_x=group_x,
-                        held_onsets=held)
-    out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates,
-           "onsets_held": held is not None}
+    rates = nested_test(joint, factors, groups_of, x, lo, hi, group_x=group_x)
+    out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates}
     h0_fit = rates.pop("h0_fit")
     if joint.shared == ["tau"]:  # τ is the only rate: its test is the rates' test
         out.update(p_tau=out["p_kinetic"], tau=rates)
     elif "tau" in joint.shared:
         tau = nested_test(joint, factors, groups_of, x, lo, hi,
                           varying=[joint.shared.index("tau")], group_x=group_x,
-                          h0_fit=h0_fit, held_onsets=held)  # H0: every rate shared
+                          h0_fit=h0_fit)  # H0 is the same fit: every rate shared
         tau.pop("h0_fit")
         out["p_tau"] = tau.pop("p")
         out["tau"] = tau
