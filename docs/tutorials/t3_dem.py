@@ -176,3 +176,10 @@ Image(filename="compare.png", width=900)
 # the trials with three drums per condition (28 % with the onsets fitted; the warning on
 # stderr says so when p_same does not reject). The ratios' intervals say how large a
 # difference the data still allow, and t50 and t90 say it without any rate law.
+#
+# Where the onsets are fixed (`--onset 0`: the lump starts each run at t = 0) and the lump
+# size is known, `p_same` is instead the test with the finite batch's own kinetic
+# covariance: the kmc model of a lump of that many tracers says how much one run scatters
+# and for how long, so three replicates no longer have to estimate their noise themselves
+# (the table's second line keeps the replicate test beside it). Here the onsets are fitted
+# (these drums' lumps start to break 0.6-0.9 s in), so the table says why it was not run.

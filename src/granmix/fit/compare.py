@@ -219,11 +219,8 @@ POWER_ONSETS_FITTED = "28 %"
 KINETIC_POWER = "TBD"
 #: Why the kinetic covariance's test is not run where each series' onset is fitted.
 KINETIC_ONSETS_FITTED = (
-    "needs fixed onsets (give --onset, e.g. 0): with each series' onset fitted, an onset "
-    "fitted late leaves early points that the kinetic covariance says are nearly certain, "
-    "and on simulated same-rate groups the replicates then scattered 1e5 times the model's "
-    "variance (fitted freely, the test rejected its first 3 same-rate trials; held at the "
-    "shared fit's, it could not reject)")
+    "needs fixed onsets (--onset, e.g. 0): with each series' onset fitted an onset fitted "
+    "late reads as a large difference (README, granmix.fit.kinetic_test)")
 #: Half-width of the window over which the replicates' variance is pooled, as a fraction
 #: of the number of times (at least :data:`MIN_HALF_WINDOW` times each side).
 WINDOW_FRACTION = 0.1
@@ -737,16 +734,22 @@ def _p_text(p) -> str:
     return "n/a" if p is None else ("< 1e-6" if p < 1e-6 else f"= {p:.3g}")
 
 
+def _scale_text(rates: dict) -> str:
+    """How the kinetic test's T is referred: to F with the replicates' scatter, or χ²."""
+    if rates.get("c_hat") is None:
+        return f"referred to {rates['reference']}: no replicates to check the covariance"
+    return (f"the replicates scatter {rates['c_hat']:.3g} times the model's variance on "
+            f"{rates['df_within']} df: referred to {rates['reference']}")
+
+
 def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
     """The table's lines on the tests: same rates, and same τ alone."""
     kin = test.get("kinetic") or {}
     rates, tau_k = kin.get("rates") or {}, kin.get("tau") or {}
     if kin.get("p_kinetic") is not None:
         out = [f"same rates? {p_same_text} (the finite batch's kinetic covariance, "
-               f"{kin['runs']} kmc runs per series: T = {rates['T']:.4g} on {rates['df']} df; "
-               f"the replicates scatter {rates['c_hat']:.3g} times the model's variance, on "
-               f"{rates['df_within']} df" + (", so T is divided by that"
-                                             if rates["c_hat"] > 1 else "") + ")",
+               f"{kin['runs']} kmc runs per series: T = {rates['T']:.4g} on {rates['df']} df, "
+               + _scale_text(rates) + ")",
                f"  with the replicates as the unit instead: p "
                f"{_p_text(test.get('p_replicates'))} ("
                + str(test.get("test_replicates", "")).removeprefix("replicates as the unit: ")
@@ -761,9 +764,8 @@ def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
         parts.append("the test above (tau is the only rate parameter fitted)")
     elif kin.get("p_tau") is not None:
         parts.append(f"p {_p_text(kin['p_tau'])} (kinetic covariance, alpha and beta_eff "
-                     f"shared: T = {tau_k['T']:.4g} on 1 df"
-                     + (f", divided by {tau_k['c_hat']:.3g}" if tau_k["c_hat"] > 1 else "")
-                     + ")")
+                     f"shared: T = {tau_k['T']:.4g} on 1 df, referred to {tau_k['reference']} "
+                     "with every rate's scatter)")
     if tau.get("p_equal") is not None:
         parts.append(f"the tau ratio's t test on {tau['df']} df, replicates as the unit: "
                      f"p {_p_text(tau['p_equal'])}")
@@ -1201,12 +1203,12 @@ def _kinetic_warning(test: dict) -> str | None:
     """Where the kinetic covariance's p_same may mislead: the replicates scatter more than
     the kmc model says, or it does not reject (its power in the size and power study)."""
     rates = test["kinetic"]["rates"]
-    if rates.get("p_scatter") is not None and rates["p_scatter"] < 0.05:
+    if rates.get("p_scatter") is not None and rates["p_scatter"] < 0.01:
         return (f"the replicates scatter {rates['c_hat']:.3g} times as much as the kmc model "
                 f"of the finite batch says (P = {rates['p_scatter']:.2g} on "
-                f"{rates['df_within']} df): p_same divides by that, but the model's kinetic "
-                "covariance may not describe these runs; with the replicates as the unit "
-                f"p = {_p_text(test.get('p_replicates'))[2:]}")
+                f"{rates['df_within']} df): p_same's F reference allows for a scale, but the "
+                "model's kinetic covariance may not describe these runs; with the "
+                f"replicates as the unit p {_p_text(test.get('p_replicates'))}")
     if test["p_same"] < 0.05:
         return None
     return ("p_same has limited power with few replicates: groups whose tau differ by 30 %, "

@@ -42,12 +42,18 @@ series; every series keeps its own onset in all three. Their differences
     \chi^2_{\nu_w},\quad \nu_w = d\sum_g (n_g - 1),
 
 hold when the covariance is right (d: the rate parameters; :func:`nested_test`).
-:math:`\hat c = T_w/\nu_w` checks the model's covariance against the replicates, which may
-scatter more than the kmc model of the batch says. ``p_kinetic`` refers
-:math:`T/\max(1,\hat c)` to :math:`\chi^2_d` (a quasi-likelihood scale that never takes
-the noise below the model's), and :math:`P(\chi^2_{\nu_w} > T_w)` is ``p_scatter``. The
-same three fits with only τ free to differ (α and β_eff shared by every series) test τ
-alone: ``p_tau``, on 1 and :math:`\sum_g (n_g - 1)` degrees of freedom.
+:math:`\hat c = T_w/\nu_w` measures the replicates' scatter against the model's: the kmc
+model of the batch may be right up to a scale (real runs may scatter more; and the
+plug-in covariance at fitted α and β_eff that the data barely identify tends to be too
+small, :math:`\hat c` of 1.2-1.5 on simulated same-rate groups). So ``p_kinetic`` refers
+:math:`(T/d)/\hat c` to :math:`F(d, \nu_w)`, exact in the linear Gaussian model whatever
+that scale, where :math:`\chi^2_d` would trust it; :math:`P(\chi^2_{\nu_w} > T_w)` is
+``p_scatter``. The same three fits with only τ free to differ (α and β_eff shared by every
+series) test τ alone: ``p_tau``, :math:`T_\tau/\hat c` on :math:`F(1, \nu_w)`, with the
+:math:`\hat c` of every rate (τ's own within-group scatter would miss an excess along α
+and β_eff, which τ then absorbs: scaled by its own, the test rejected 7 of 37 same-rate
+trials at case 0:1). Without replicates (ν_w = 0) the model's covariance is taken as it
+is, on :math:`\chi^2`.
 
 Where it is not run (no sigma columns, no lump size, the log objective, a candidate the kmc
 solver does not simulate, or each series' onset fitted), compare says why.
@@ -219,13 +225,14 @@ def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs=RUNS, seed=SEED)
 
 
 def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None,
-                h0_fit=None) -> dict:
+                h0_fit=None, within=None) -> dict:
     """Three nested generalised least-squares fits (module docstring): the rates in
     ``varying`` (None: all) shared by every series (H0), one value per group (H1), one per
     series; every other rate shared by all, every series' onset its own. T = Q_H0 - Q_H1
     on df, T_w = Q_H1 - Q_series on df_w (the varying rates' count times the groups less
-    one, and times the series less the groups), the scale
-    ĉ = T_w/df_w, p = P(χ²_df > T/max(1, ĉ)), and the H1 fit's ln τ ratio (p_0 - p_1)."""
+    one, and times the series less the groups), ĉ = T_w/df_w, and p = P(F(df, df_w) >
+    (T/df)/ĉ) (P(χ²_df > T) where df_w = 0); ``within``: (T_w, df_w) to use instead (those
+    of every rate, for the test of τ alone); and the H1 fit's ln τ ratio (p_0 - p_1)."""
     n = len(groups_of)
     h0, h1, each = (WhitenedFit(joint, factors, u, varying)
                     for u in ([0] * n, groups_of, range(n)))
@@ -244,11 +251,18 @@ def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None
     T, T_w = max(q0 - q1, 0.0), max(q1 - min(qs, q1), 0.0)
     out = {"T": T, "df": df, "T_within": T_w, "df_within": df_w, "h0_fit": (q0, p0)}
     if df <= 0:
-        return dict(out, p=None, why="no rate parameter the data identify")
-    c_hat = T_w / df_w if df_w > 0 else 1.0
-    scale = max(1.0, c_hat)
-    out.update(c_hat=c_hat, scale=scale, p=float(stats.chi2.sf(T / scale, df)),
-               p_scatter=float(stats.chi2.sf(T_w, df_w)) if df_w > 0 else None)
+        return dict(out, p=None, why="no rate parameter to compare")
+    out["p_scatter"] = float(stats.chi2.sf(T_w, df_w)) if df_w > 0 else None
+    out["c_hat"] = T_w / df_w if df_w > 0 else None
+    if within is not None:
+        T_w, df_w = within
+    if df_w > 0 and T_w > 0:
+        scale = T_w / df_w
+        out.update(scale=scale, reference=f"F({df}, {df_w})",
+                   p=float(stats.f.sf(T / df / scale, df, df_w)))
+    else:  # no replicates: the model's covariance taken as it is
+        scale = 1.0
+        out.update(scale=scale, reference=f"chi2({df})", p=float(stats.chi2.sf(T, df)))
     if "tau" in joint.shared:
         j = joint.shared.index("tau")
         ia, ib = (h1._index(groups_of.index(g))[j] for g in (0, 1))
@@ -284,9 +298,11 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
     if joint.shared == ["tau"]:  # τ is the only rate: its test is the rates' test
         out.update(p_tau=out["p_kinetic"], tau=rates)
     elif "tau" in joint.shared:
+        # H0 is the same fit (every rate shared); the scale is every rate's within-group
+        # scatter (its T_w on d (n - 2) df): τ alone would miss an excess along α, β_eff
         tau = nested_test(joint, factors, groups_of, x, lo, hi,
                           varying=[joint.shared.index("tau")], group_x=group_x,
-                          h0_fit=h0_fit)  # H0 is the same fit: every rate shared
+                          h0_fit=h0_fit, within=(rates["T_within"], rates["df_within"]))
         tau.pop("h0_fit")
         out["p_tau"] = tau.pop("p")
         out["tau"] = tau
