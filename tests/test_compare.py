@@ -487,9 +487,10 @@ def _n_trials(default):
 @pytest.mark.slow
 @pytest.mark.parametrize("design", [D00, D01], ids=["0:0", "0:1"])
 def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
-    """Seventh round (BENCHMARKS.md), p >= 0.05: 0:0 in 188 of 200 trials (94 %, binomial
-    P = 0.30), 95/100 with 5 + 5 replicates; 0:1 at the drum's point in 186/200 (93 %,
-    P = 0.13)."""
+    """Eighth round (BENCHMARKS.md), p >= 0.05 with the kinetic covariance's p_same: 0:0 in
+    96/100, 0:1 at the drum's point in 94/100; its test of tau alone
+    98/100 and 90/100. Seventh round (the replicate test, then
+    p_same): 188 of 200 (0:0), 186/200 (0:1)."""
     from scipy import stats
 
     # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
@@ -522,15 +523,15 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
     assert stats.binom.cdf(accept, ps.size, 0.95) > 0.01
 
 
-#: Power at a tau ratio of 1.3 measured in the seventh round (BENCHMARKS.md): (design,
-#: replicates per group) -> told apart / trials. For 0:0, 80 % is out of reach at 3 + 3 for
-#: any test (the oracle's 0.77, module docstring of granmix.fit.compare).
-POWER_MEASURED = {("0:0", 3): "31/100", ("0:0", 5): "45/100", ("0:0", 8): "31/40",
-                  ("0:1", 3): "13/100", ("0:0", 3, "fit"): "14/50"}
-_NOT_MET = pytest.mark.xfail(strict=False, reason="not met: 0:0 gives 31/100 (3 + 3) and "
-                             "45/100 (5 + 5) at a correct size; an oracle that knows alpha, "
-                             "beta_eff and the covariance reaches 0.77 at 3 + 3 (seventh "
-                             "round, BENCHMARKS.md)")
+#: Power at a tau ratio of 1.3 (BENCHMARKS.md): (design, replicates per group) -> told apart
+#: / trials. Eighth round, the kinetic covariance's p_same (onsets fixed); seventh round,
+#: the replicate test (5 + 5, 8 + 8, and onsets fitted, where p_same is still that test).
+POWER_MEASURED = {("0:0", 3): "43/100", ("0:0", 5): "45/100 (replicate test)",
+                  ("0:0", 8): "31/40 (replicate test)", ("0:1", 3): "33/100",
+                  ("0:0", 3, "fit"): "14/50"}
+_NOT_MET = pytest.mark.xfail(strict=False, reason="not met: the kinetic covariance's p_same "
+                             "finds 43/100 at 0:0 (3 + 3) at a correct size, its "
+                             "test of tau alone 53/100 (eighth round, BENCHMARKS.md)")
 
 
 @pytest.mark.slow
@@ -538,8 +539,9 @@ _NOT_MET = pytest.mark.xfail(strict=False, reason="not met: 0:0 gives 31/100 (3 
     pytest.param(D00, 3, 0.0, marks=_NOT_MET, id="0:0-3"),
     pytest.param(D00, 5, 0.0, marks=_NOT_MET, id="0:0-5"),
     pytest.param(D01, 3, 0.0, marks=pytest.mark.xfail(
-        strict=False, reason="not met: 13/100 at 0:1 (the drum's point, 3 + 3), where alpha "
-        "is barely identified; the tau ratio's own t test found 49/100 (seventh round)"),
+        strict=False, reason="not met: 33/100 at 0:1 (the drum's point, 3 + 3) "
+        "with the kinetic covariance's p_same; its test of tau alone 53/100, the "
+        "replicates' t test of tau 49/100 (eighth round)"),
         id="0:1-3"),
     pytest.param(D00, 3, "fit", marks=pytest.mark.xfail(
         strict=False, reason="not met: 14/50 with each series' onset fitted, where "

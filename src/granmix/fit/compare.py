@@ -216,7 +216,7 @@ NOISE_SOURCES = ("replicates", "columns")
 POWER_ONSETS_FITTED = "28 %"
 #: The power of the kinetic covariance's p_same at a tau ratio of 1.3 (3 + 3 simulated
 #: 400-tracer runs; module docstring of granmix.fit.kinetic_test).
-KINETIC_POWER = "TBD"
+KINETIC_POWER = "43 % (33 % at case 0:1)"
 #: Why the kinetic covariance's test is not run where each series' onset is fitted.
 KINETIC_ONSETS_FITTED = (
     "needs fixed onsets (--onset, e.g. 0): with each series' onset fitted an onset fitted "

@@ -55,6 +55,20 @@ and β_eff, which τ then absorbs: scaled by its own, the test rejected 7 of 37 
 trials at case 0:1). Without replicates (ν_w = 0) the model's covariance is taken as it
 is, on :math:`\chi^2`.
 
+Size and power
+--------------
+On the seventh round's trials (``tests/test_compare.py``: two groups of 3 replicates, each
+the moment curve plus one kmc run's deviation from the mean of 400 runs of a 400-tracer lump
+plus the drum's AR(1) measurement noise, S and scale at 60 times, onsets fixed), case 0:0
+(τ 0.005 s, α 10, β_eff 0.05, 4 s) and case 0:1 at the example drum's point (τ 1.76 s,
+α 32.6, β_eff 2.17, 8 s), 100 trials each. Same rates, p ≥ 0.05: ``p_kinetic`` 96/100
+(0:0) and 94/100 (0:1); ``p_tau`` 98/100 and 90/100 (binomial P = 0.03 against 95 %:
+somewhat liberal at 0:1). τ 30 % apart, p < 0.05: ``p_kinetic`` 43/100 and 33/100,
+``p_tau`` 53/100 and 53/100; on the same trials the replicate test found 31/100 and 13/100,
+the replicates' t test of τ 21/99 and 49/100. The p-values of the F forms were computed
+from each trial's recorded T and ĉ (the trials ran while the reference was χ² with the
+scale max(1, ĉ)). About 7 s of CPU per compare of 6 series.
+
 Where it is not run (no sigma columns, no lump size, the log objective, a candidate the kmc
 solver does not simulate, or each series' onset fitted), compare says why.
 """
