@@ -158,3 +158,97 @@ def test_onset_column_is_the_derivative_of_the_residuals():
     xm[-1] -= h
     central = (obj(xp) - obj(xm)) / (2 * h)
     assert np.linalg.norm(col - central) < 0.02 * np.linalg.norm(central)
+
+
+def test_fit_and_ridge_profiles_start_from_one_generic_grid():
+    """The fit's starts (after its three around the warm start) and a ridge profile's
+    starts are the same generic grid, written out here by hand for a 50-time-unit series
+    with a fitted onset: τ at the reference point's and at 0.1 × 50, α of 1, 10, 100,
+    β_eff of 1e-3, 1e-2, 0.1, the onset at the reference point's; τ outermost. No solve:
+    the objective is replaced by one of equal χ² everywhere (the sort is stable)."""
+    from granmix.fit.discrete_case import _starts, discrete_candidate, generic_grid
+
+    t = np.linspace(0.0, 50.0, 11)
+    s = series_from_arrays(t, {"S": 1.0 - np.exp(-t / 10.0)}, {"S": np.full(t.size, 0.05)})
+    cand = discrete_candidate(s, 0.0, 1.0, n0=20, onset="fit")
+
+    class Flat:  # the objective's interface that the starts use, χ² = 0 everywhere
+        candidate, series, free = cand, s, cand.free
+
+        def __call__(self, x):
+            return np.zeros(1)
+
+    start = {"tau": 3.0, "alpha": 2.0, "beta_eff": 0.02, "t0": 1.5}
+    ln = math.log
+
+    def by_hand(tau, t0, alphas=(1.0, 10.0, 100.0)):  # alphas=(): α held by the profile
+        return [[ln(tu), *(ln(a) for a in alpha), ln(b), t0]
+                for tu in (tau, 5.0) for alpha in ([(a,) for a in alphas] or [()])
+                for b in (1e-3, 1e-2, 1e-1)]
+
+    fit = _starts(Flat(), start)
+    assert len(fit) == 3 + 18
+    around = [(2.0, 0.02), (0.2, 0.02), (2.0, 0.002)]
+    assert [list(x) for x in fit[:3]] == [[ln(3.0), ln(a), ln(b), 1.5] for a, b in around]
+    assert [list(x) for x in fit[3:]] == by_hand(3.0, 1.5)
+    assert len(_starts(Flat(), start, generic=False)) == 3
+
+    estimate = cand.to_x({"tau": 4.0, "alpha": 30.0, "beta_eff": 0.07, "t0": 2.5})
+    ridge = generic_grid(Flat(), estimate, held=1)  # a profile of α: the others' starts
+    assert [list(y) for y in ridge] == by_hand(4.0, 2.5, alphas=())
+    assert [list(x) for x in generic_grid(Flat(), estimate)] == by_hand(4.0, 2.5)
+
+
+def test_unidentified_moment_interval_is_reported_open_as_a_discrete_one(tmp_path, capsys):
+    """The moment model reports an unidentified Wald interval open, on screen and in JSON,
+    by the discrete candidates' rule: S alone over θ <= 10 of case 0:0 (truth α = 1,
+    β_eff = 0.5, τ = 2) identifies τ and β_eff but not α, whose Wald interval in ln α
+    (finite: its standard error is) spans a factor of about 1e5 (it was printed as
+    [0.00196, 211]). The identified ones keep their finite ends."""
+    t = np.linspace(0.0, 20.0, 20)
+    m = MixingModel(alpha=1.0, beta=0.5, daughters=2, nu=0, lam=0, c00=1 / 400, c10=1.0)
+    S = 1.0 - solve(m, t / 2.0, method="analytic").C1
+    S = S + 0.02 * np.random.default_rng(1).standard_normal(t.size)
+    path, out = tmp_path / "m.csv", tmp_path / "m.json"
+    path.write_text("t,S,sigma_S\n" + "".join(f"{a:.6g},{b:.6g},0.02\n"
+                                              for a, b in zip(t, S, strict=True)))
+    assert main(["fit", str(path), "--cases", "0:0", "--lump-size", "400", "--onset", "0",
+                 "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    p = json.loads(out.read_text())["cases"][0]["params"]
+    alpha = p["alpha"]
+    assert alpha["ci95"] == [None, None] and alpha["identified"] is False
+    assert 0 < alpha["stderr"] / alpha["value"] < 10  # finite Wald ends, a factor > 1e4 apart
+    assert 2 * 1.96 * alpha["stderr"] / alpha["value"] > math.log(1e4)
+    for name, truth in (("tau", 2.0), ("beta_eff", 0.5)):
+        lo, hi = p[name]["ci95"]
+        assert p[name]["identified"] and lo < truth < hi
+    row = next(line for line in text.splitlines() if line.startswith("0:0 "))
+    assert row.count("[open, open]") == 1
+    assert "alpha is not identified by the data: its 95 % interval is [open, open]" in text
+
+
+def test_joint_fit_of_replicates_reports_an_unidentified_interval_open():
+    """The joint fit of replicates (granmix fit A1.csv A2.csv, compare's groups) follows the
+    single fits' rule: two series of S from 0:0 (α = 1, β_eff = 0.5, τ = 2, σ = 0.08)
+    identify τ and β_eff but not α, whose finite Wald ends (its standard error is 11 times
+    α) are reported open."""
+    from granmix.fit.replicates import fit_replicates
+
+    t = np.linspace(0.0, 20.0, 20)
+    m = MixingModel(alpha=1.0, beta=0.5, daughters=2, nu=0, lam=0, c00=1 / 400, c10=1.0)
+    S = 1.0 - solve(m, t / 2.0, method="analytic").C1
+    reps = []
+    for k in (1, 2):
+        noise = 0.08 * np.random.default_rng(k).standard_normal(t.size)
+        reps.append(series_from_arrays(t, {"S": S + noise}, {"S": np.full(t.size, 0.08)}))
+        reps[-1].source = f"A{k}.csv"
+    joint = fit_replicates(reps, "0:0", onset=0, c00=1 / 400, progress=False).cases[0]
+    alpha = joint.params["alpha"]
+    assert alpha.ci95 == [None, None] and not alpha.identified
+    assert 2 * 1.96 * alpha.stderr / alpha.value > math.log(1e4)  # finite, but > 1e4 apart
+    assert math.isfinite(alpha.stderr)
+    for name in ("tau", "beta_eff"):
+        assert joint.params[name].identified and None not in joint.params[name].ci95
+    assert ("alpha is not identified by the joint data: its 95 % interval is [open, open]"
+            in joint.warnings)
