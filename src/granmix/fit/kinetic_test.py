@@ -213,7 +213,7 @@ def pairwise_covariance(D: np.ndarray) -> np.ndarray:
     return (X.T @ X) / np.maximum(n - 1.0, 1.0)
 
 
-def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs=RUNS, seed=SEED):
+def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs, seed=SEED):
     """The lower Cholesky factor of one series' covariance V_k in its weighted residuals'
     units (module docstring), the kinetic part from ``runs`` kmc runs at the series'
     parameters ``x_k``."""
