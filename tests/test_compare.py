@@ -1,6 +1,7 @@
 """granmix compare: two conditions' replicates, the test of "same rates", ratios with
 intervals, model-free mixing times, JSON, table and figure; its size and power."""
 
+import dataclasses
 import json
 import math
 import os
@@ -365,13 +366,16 @@ KINETIC_MEAN_SEED = 90_400
 @dataclass(frozen=True)
 class Design:
     """A size and power design: the case, its alpha, beta_eff and C0_0, the first group's
-    tau and the times (60 over ``t_end``)."""
+    tau, the times (60 over ``t_end``) and the measurement noise added to a run's kinetic
+    scatter, as a multiple of the drum's (DRUM_NOISE: its sd, which the sigma columns say,
+    and its lag-1 correlation 0.42)."""
 
     nu: float = 0.0
     lam: float = 0.0
     truth: tuple = tuple(TRUTH.items())
     tau: float = 0.005
     t_end: float = 4.0
+    measurement: float = 1.0
 
     @property
     def case(self):
@@ -385,12 +389,26 @@ class Design:
     def label(self) -> str:
         return f"{self.nu:g}:{self.lam:g}"
 
+    @property
+    def columns(self) -> dict:
+        """The measurement noise's sd per quantity (the series' sigma columns)."""
+        return {q: self.measurement * DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
+
+    @property
+    def id(self) -> str:
+        return self.label + ("" if self.measurement == 1.0 else f"-m{self.measurement:g}")
+
 
 #: The trials' design since the fifth round: case 0:0, tau 0.005 s, 4 s.
 D00 = Design()
 #: Case 0:1 at the example drum's cohesive fit with S and scale (README: tau 1.76 s,
 #: alpha 32.6, beta_eff 2.17; 8 revolutions, 8 s), a lump of 400.
 D01 = Design(0.0, 1.0, (("alpha", 32.56), ("beta_eff", 2.168), ("c00", 1 / 400)), 1.764, 8.0)
+#: The same two with the noise of the 400-tracer run itself: its kinetic scatter, and a
+#: measurement noise a tenth of the drum's (whose sigma_S overstates a snapshot's own noise
+#: before full mixing 1.6-5 times: granmix.particles.noise).
+D00K = dataclasses.replace(D00, measurement=0.1)
+D01K = dataclasses.replace(D01, measurement=0.1)
 
 
 def kinetic_mean(theta, runs=KINETIC_MEAN_RUNS, design=D00):
@@ -411,7 +429,8 @@ def kinetic_group(tau, seed, mean, n=3, t=T, design=D00):
     the design's case (tau, its alpha and beta_eff), plus one kmc run's deviation from the
     ensemble mean (the kinetic scatter of granmix.fit.kinetic, here drawn whole: a run's
     deviation persists in time), plus the drum's measurement noise (AR(1), lag-1 0.42, the
-    sigma columns σ_S 0.063, σ_scale 4e-4, which the series carry). ``mean``: (theta grid,
+    sigma columns σ_S 0.063, σ_scale 4e-4, which the series carry; times the design's
+    ``measurement``). ``mean``: (theta grid,
     mean S, mean scale) of :func:`kinetic_mean`, holding t/tau. A run's times after its
     last cluster dissolved are dropped (it has no mean cluster size), as a measured series
     would have no scale."""
@@ -423,7 +442,7 @@ def kinetic_group(tau, seed, mean, n=3, t=T, design=D00):
     assert np.allclose(grid[at], theta, rtol=1e-12, atol=0.0)
     S, C0, C1 = batch_runs(*design.case, design.values, theta, 400, runs=n,
                            seed=10**6 + int(seed))
-    cols = {q: DRUM_NOISE["sigma"][q] for q in ("S", "scale")}
+    cols = design.columns
     out = []
     for k, base in enumerate(group(tau, seed, n=n, t=t, sigma=cols, rho=DRUM_NOISE["rho"],
                                    quantities=("S", "scale"), case=design.case,

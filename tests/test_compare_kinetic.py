@@ -1,11 +1,16 @@
 """compare's same-rates test with the finite batch's kinetic covariance
 (granmix.fit.kinetic_test): its pieces against closed forms and known distributions."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy import linalg
 
+from granmix import io
 from granmix.fit.kinetic_test import (
+    MIN_ALIVE,
+    Factor,
     WhitenedFit,
     ar1_covariance,
     measurement_lag1,
@@ -96,9 +101,47 @@ def test_whitened_fits_are_generalised_least_squares_in_a_linear_model():
     joint, A, y = _linear_case(rng, L, n)
     lo, hi = np.full(9, -1e3), np.full(9, 1e3)
     for unit_of, units in (([0] * 6, 1), ([0, 0, 0, 1, 1, 1], 2), (list(range(6)), 6)):
-        fit = WhitenedFit(joint, [L] * 6, unit_of)
+        fit = WhitenedFit(joint, [Factor(L)] * 6, unit_of)
         q, _ = fit.fit([fit.expand(np.zeros(9))], *fit.bounds(lo, hi))
         assert q == pytest.approx(_closed_form_q(A, y, L, unit_of, units), rel=1e-6)
+
+
+def test_whitening_leaves_out_the_points_where_most_runs_have_dissolved(monkeypatch):
+    """A scale point where fewer than MIN_ALIVE of the kmc runs still hold a cluster has a
+    variance set by the few left (none left: only the sigma column's), so it is left out;
+    on the points kept the factor is the Cholesky factor of the pairwise covariance plus
+    the AR(1) columns, computed here independently with numpy."""
+    from types import SimpleNamespace
+
+    from granmix.fit import kinetic, kinetic_test
+
+    rng = np.random.default_rng(3)
+    runs, m = 400, 6
+    dev_S = rng.normal(size=(runs, m)) * 0.05
+    dev_scale = rng.normal(size=(runs, m)) * 0.1
+    alive = np.array([1.0, 1.0, 1.0, 0.95, 0.5, 0.0])  # share of runs with a scale left
+    for j, share in enumerate(alive):
+        dev_scale[int(share * runs):, j] = np.nan
+    monkeypatch.setattr(kinetic, "kinetic_deviations",
+                        lambda *a, **k: {"S": dev_S, "scale": dev_scale})
+    channels = [SimpleNamespace(quantity="S", lin_sigma=np.full(m, 0.02)),
+                SimpleNamespace(quantity="scale", lin_sigma=np.full(m, 0.01))]
+    series = SimpleNamespace(t=np.arange(m, dtype=float), channels=channels)
+    obj = SimpleNamespace(values=lambda x: {}, row_weights=np.ones(2 * m))
+    spec = SimpleNamespace(nu=0.0, lam=0.0)
+    f = kinetic_test.whitening(obj, None, series, {"S": 0.02, "scale": 0.01}, spec, 400,
+                               rho=0.4, runs=runs)
+    keep = np.r_[np.ones(m, bool), alive >= MIN_ALIVE]
+    np.testing.assert_array_equal(f.keep, keep)
+    assert f.left_out == 2 and f.n == 10
+    D = np.hstack([dev_S / 0.02, dev_scale / 0.01])[:, keep]
+    X = np.where(np.isfinite(D), D, 0.0)
+    n = np.isfinite(D).T.astype(float) @ np.isfinite(D).astype(float)
+    V = X.T @ X / (n - 1) + linalg.block_diag(ar1_covariance(np.ones(m), 0.4),
+                                              ar1_covariance(np.ones(4), 0.4))
+    np.testing.assert_allclose(f.L @ f.L.T, V, rtol=1e-9)
+    r = rng.normal(size=2 * m)
+    np.testing.assert_allclose(f(r), np.linalg.solve(f.L, r[keep]), rtol=1e-10)
 
 
 def test_compare_runs_it_with_fixed_onsets_and_a_lump_and_identical_groups_give_t_0(
@@ -124,6 +167,34 @@ def test_compare_runs_it_with_fixed_onsets_and_a_lump_and_identical_groups_give_
     assert r.test["p_replicates"] is not None
     text = r.to_text()
     assert "the finite batch's kinetic covariance" in text and "same tau alone?" in text
+    d = kin["detectable_tau_ratio"]
+    assert d["ratio"] > 1 and f"a tau ratio of {d['ratio']:.3g}" in text
+    assert json.loads(io.to_json(r.to_dict()))["test"]["kinetic"]["detectable_tau_ratio"] == d
     skipped = cmp._kinetic(a, {"a": a, "b": a}, None, "0:0", cmp.case_spec(r.groups["a"], "0:0"),
                            None, [None] * 4, None, 0.0, 1e-9, print)  # no lump size
     assert skipped["p_kinetic"] is None and "lump size" in skipped["why"]
+
+
+@pytest.mark.parametrize("df", [0, 4, 12])
+def test_detectable_ratio_is_found_with_its_power_by_simulation(df):
+    """The ratio detectable_ratio gives is rejected by the two-sided t test on df (normal
+    for df = 0) in 80 % of 40 000 simulated estimates, each ln r + se Z with its own se
+    estimate scaled by chi2_df/df: numpy draws, no noncentral t."""
+    from scipy import stats
+
+    from granmix.fit.kinetic_test import detectable_ratio
+
+    se = 0.1
+    r = detectable_ratio(se, df)
+    rng = np.random.default_rng(5)
+    z = np.log(r) / se + rng.standard_normal(40_000)
+    if df:
+        z /= np.sqrt(rng.chisquare(df, z.size) / df)
+        crit = stats.t.isf(0.025, df)
+    else:
+        crit = stats.norm.isf(0.025)
+    assert np.mean(np.abs(z) > crit) == pytest.approx(0.8, abs=0.006)  # ~3 se of 40 000
+    # the normal's closed form, and more degrees of freedom ask less of the data
+    if df == 0:
+        assert np.log(r) / se == pytest.approx(1.959964 + 0.841621, rel=1e-6)
+    assert detectable_ratio(se, 40) < detectable_ratio(se, 12) < detectable_ratio(se, 4)

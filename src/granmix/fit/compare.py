@@ -750,6 +750,10 @@ def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
         out = [f"same rates? {p_same_text} (the finite batch's kinetic covariance, "
                f"{kin['runs']} kmc runs per series: T = {rates['T']:.4g} on {rates['df']} df, "
                + _scale_text(rates) + ")",
+               *([f"  it leaves out {kin['left_out']} of {kin['left_out'] + kin['points']} "
+                  f"points: those where fewer than {kin['min_alive']:.0%} of the kmc runs "
+                  "still hold a cluster (a scale with no kinetic variance to weigh it)"]
+                 if kin.get("left_out") else []),
                f"  with the replicates as the unit instead: p "
                f"{_p_text(test.get('p_replicates'))} ("
                + str(test.get("test_replicates", "")).removeprefix("replicates as the unit: ")
@@ -771,6 +775,12 @@ def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
                      f"p {_p_text(tau['p_equal'])}")
     if parts:
         out.append("same tau alone? " + "; ".join(parts))
+    if kin.get("detectable_tau_ratio"):
+        d = kin["detectable_tau_ratio"]
+        out.append(f"  a tau ratio of {d['ratio']:.3g} (or 1/{d['ratio']:.3g}) would be found "
+                   f"by that test in {d['power']:.0%} of such experiments at the "
+                   f"{d['level']:.0%} level (its standard error here; smaller ratios could "
+                   "be missed)")
     return out
 
 

@@ -83,7 +83,7 @@ def kinetic_deviations(series, nu: float, lam: float, values: dict, n0: int, *,
                        runs: int = RUNS, seed: int = SEED) -> dict[str, np.ndarray]:
     """Each of ``runs`` kmc runs' deviation from their mean, per quantity of ``series`` at
     its times, of shape (runs, times); NaN where a run has no value (a scale after its
-    last cluster dissolved), 0 where no run has one (module docstring).
+    last cluster dissolved), so NaN for every run where none has one (module docstring).
 
     ``values``: tau, alpha, beta_eff and, if any, t0 (:math:`t = t_0 + \\tau\\theta`; the
     times before the onset are the initial lump, with no scatter).
@@ -105,8 +105,8 @@ def kinetic_deviations(series, nu: float, lam: float, values: dict, n0: int, *,
             v = np.where(C0 > 0, v, np.nan)
         ok = np.isfinite(v)
         n_ok = ok.sum(axis=0)
-        mean = np.where(n_ok > 0, np.where(ok, v, 0.0).sum(axis=0) / np.maximum(n_ok, 1), 0.0)
-        out[q] = np.where(n_ok > 0, v - mean, 0.0)[:, inv]
+        mean = np.where(ok, v, 0.0).sum(axis=0) / np.maximum(n_ok, 1)
+        out[q] = (v - mean)[:, inv]
     return out
 
 

@@ -55,6 +55,22 @@ and β_eff, which τ then absorbs: scaled by its own, the test rejected 7 of 37 
 trials at case 0:1). Without replicates (ν_w = 0) the model's covariance is taken as it
 is, on :math:`\chi^2`.
 
+Points left out
+---------------
+A scale point enters only where at least :data:`MIN_ALIVE` of the R runs still hold a
+cluster. Later the few runs left set its variance (none left: only the sigma column's),
+while a measured run that still has clusters there deviates by far more; with the drum's
+measurement noise cut tenfold a single such point gave a trial's Q of 1e9. The count left
+out is reported (``left_out``, of ``points`` kept).
+
+What the test could have missed
+-------------------------------
+``detectable_tau_ratio``: the τ ratio that the test of τ alone would find in
+:data:`POWER` of such experiments at :data:`LEVEL`, from its standard error of the ln τ
+ratio (scaled by ĉ) and its F(1, ν_w), i.e. the two-sided t test on ν_w degrees of freedom
+(:func:`detectable_ratio`). A p above 0.05 says the data did not show a difference; this
+says how large a difference they could have shown.
+
 Size and power
 --------------
 On the seventh round's trials (``tests/test_compare.py``: two groups of 3 replicates, each
@@ -76,9 +92,10 @@ solver does not simulate, or each series' onset fitted), compare says why.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg, stats
+from scipy import linalg, optimize, stats
 
 #: kmc runs of the lump behind each series' kinetic covariance (the inverse of a sample
 #: covariance of R runs over p points is biased by about (R - 1)/(R - p - 2): 1.07 for 120
@@ -88,6 +105,33 @@ RUNS = 2000
 SEED = 31_400
 #: Largest lag-1 correlation of the measurement noise taken (its estimate is clipped).
 MAX_LAG1 = 0.9
+#: Least share of the kmc runs that must still have a value (a scale: a cluster left) at a
+#: point for it to enter the test. Where most runs have dissolved the few left set a
+#: variance near 0 (none left: only the sigma column's), while the measured run that still
+#: has clusters there deviates by far more: one such point gave a trial's Q of 1e9.
+MIN_ALIVE = 0.9
+
+
+@dataclass(frozen=True)
+class Factor:
+    """One series' whitening: the lower Cholesky factor ``L`` of V_k over the points
+    ``keep`` (a boolean mask over its weighted residuals; None: all of them)."""
+
+    L: np.ndarray
+    keep: np.ndarray | None = None
+
+    def __call__(self, r: np.ndarray) -> np.ndarray:
+        """L^-1 r over the kept points (r: residuals, or a Jacobian's rows)."""
+        return linalg.solve_triangular(self.L, r if self.keep is None else r[self.keep],
+                                       lower=True)
+
+    @property
+    def n(self) -> int:
+        return self.L.shape[0]
+
+    @property
+    def left_out(self) -> int:
+        return 0 if self.keep is None else int(self.keep.size - self.keep.sum())
 
 
 def measurement_lag1(residuals: list[np.ndarray]) -> float:
@@ -169,18 +213,17 @@ class WhitenedFit:
         return np.asarray(p)[self.n_rates:]
 
     def __call__(self, p) -> np.ndarray:
-        return np.concatenate([linalg.solve_triangular(L, o(self.part(p, k)), lower=True)
-                               for k, (o, L) in enumerate(zip(self.joint.objectives,
+        return np.concatenate([f(o(self.part(p, k)))
+                               for k, (o, f) in enumerate(zip(self.joint.objectives,
                                                               self.factors, strict=True))])
 
     def jacobian(self, p) -> np.ndarray:
-        rows = sum(o.n for o in self.joint.objectives)
+        rows = sum(f.n for f in self.factors)
         J = np.zeros((rows, self.n_rates + self.n_on))
         row = 0
-        for k, (o, L) in enumerate(zip(self.joint.objectives, self.factors, strict=True)):
-            Jk = linalg.solve_triangular(L, o.jacobian(self.part(p, k)), lower=True)
-            J[row:row + o.n, self._index(k)] += Jk
-            row += o.n
+        for k, (o, f) in enumerate(zip(self.joint.objectives, self.factors, strict=True)):
+            J[row:row + f.n, self._index(k)] += f(o.jacobian(self.part(p, k)))
+            row += f.n
         return J
 
     def rates(self, p, unit) -> np.ndarray:
@@ -213,10 +256,10 @@ def pairwise_covariance(D: np.ndarray) -> np.ndarray:
     return (X.T @ X) / np.maximum(n - 1.0, 1.0)
 
 
-def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs, seed=SEED):
-    """The lower Cholesky factor of one series' covariance V_k in its weighted residuals'
-    units (module docstring), the kinetic part from ``runs`` kmc runs at the series'
-    parameters ``x_k``."""
+def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs, seed=SEED) -> Factor:
+    """The :class:`Factor` of one series' covariance V_k in its weighted residuals' units
+    (module docstring), the kinetic part from ``runs`` kmc runs at the series' parameters
+    ``x_k``, over the points where at least :data:`MIN_ALIVE` of the runs have a value."""
     from .kinetic import kinetic_deviations
 
     values = obj.values(x_k)
@@ -229,13 +272,16 @@ def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs, seed=SEED):
         sl = slice(i * m, (i + 1) * m)
         sd = columns[c.quantity] / c.lin_sigma * w[sl]
         V[sl, sl] += ar1_covariance(sd, rho)
+    keep = np.isfinite(D).sum(axis=0) >= MIN_ALIVE * D.shape[0]
+    V = V[np.ix_(keep, keep)]
     V[np.diag_indices_from(V)] += 1e-12 * max(float(np.max(np.diag(V))), 1e-300)
+    keep = None if keep.all() else keep
     try:
-        return linalg.cholesky(V, lower=True)
+        return Factor(linalg.cholesky(V, lower=True), keep)
     except linalg.LinAlgError:  # a pairwise covariance need not be positive definite
         lam, U = np.linalg.eigh(V)
         floor = 1e-12 * max(float(lam.max()), 1e-300)
-        return linalg.cholesky((U * np.maximum(lam, floor)) @ U.T, lower=True)
+        return Factor(linalg.cholesky((U * np.maximum(lam, floor)) @ U.T, lower=True), keep)
 
 
 def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None,
@@ -272,11 +318,12 @@ def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None
         T_w, df_w = within
     if df_w > 0 and T_w > 0:
         scale = T_w / df_w
-        out.update(scale=scale, reference=f"F({df}, {df_w})",
+        out.update(scale=scale, reference=f"F({df}, {df_w})", df_reference=df_w,
                    p=float(stats.f.sf(T / df / scale, df, df_w)))
     else:  # no replicates: the model's covariance taken as it is
         scale = 1.0
-        out.update(scale=scale, reference=f"chi2({df})", p=float(stats.chi2.sf(T, df)))
+        out.update(scale=scale, reference=f"chi2({df})", df_reference=0,
+                   p=float(stats.chi2.sf(T, df)))
     if "tau" in joint.shared:
         j = joint.shared.index("tau")
         ia, ib = (h1._index(groups_of.index(g))[j] for g in (0, 1))
@@ -286,6 +333,29 @@ def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None
             out.update(ln_tau_ratio=float(p1[ia] - p1[ib]),
                        se_ln_tau_ratio=math.sqrt(var * scale))
     return out
+
+
+#: Power and level of the detectable τ ratio compare reports (:func:`detectable_ratio`).
+POWER, LEVEL = 0.8, 0.05
+
+
+def detectable_ratio(se: float, df: int, power: float = POWER, level: float = LEVEL) -> float:
+    r"""The τ ratio r (> 1; 1/r alike) that the test of τ alone finds with probability
+    ``power`` at ``level``, for a standard error ``se`` of :math:`\ln \hat r`: the test is
+    the two-sided t test on ``df`` degrees of freedom (:math:`T_\tau/\hat c` on F(1, df) is
+    its square), so :math:`\ln r = \delta\,` se with δ the noncentrality at which the
+    noncentral t exceeds the critical value with that probability; df = 0 (the model's
+    covariance taken as it is): the normal, :math:`\delta = z_{1-\alpha/2} + z_{power}`."""
+    if df <= 0:
+        return math.exp(se * (stats.norm.isf(level / 2) + stats.norm.ppf(power)))
+    crit = stats.t.isf(level / 2, df)
+
+    def short(ncp):
+        # the far tail: below 1e-5 once ncp > 3, and NaN in scipy's nct at a large ncp
+        far = float(np.nan_to_num(stats.nct.cdf(-crit, df, ncp)))
+        return float(stats.nct.sf(crit, df, ncp)) + far - power
+
+    return math.exp(se * optimize.brentq(short, 0.0, 25.0, xtol=1e-10))
 
 
 def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds,
@@ -307,7 +377,9 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
                for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
     rates = nested_test(joint, factors, groups_of, x, lo, hi, group_x=group_x)
-    out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates}
+    out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates,
+           "points": sum(f.n for f in factors),
+           "left_out": sum(f.left_out for f in factors), "min_alive": MIN_ALIVE}
     h0_fit = rates.pop("h0_fit")
     if joint.shared == ["tau"]:  # τ is the only rate: its test is the rates' test
         out.update(p_tau=out["p_kinetic"], tau=rates)
@@ -320,4 +392,9 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
         tau.pop("h0_fit")
         out["p_tau"] = tau.pop("p")
         out["tau"] = tau
+    tau = out.get("tau") or {}
+    if tau.get("se_ln_tau_ratio") is not None:
+        out["detectable_tau_ratio"] = {
+            "ratio": detectable_ratio(tau["se_ln_tau_ratio"], tau["df_reference"]),
+            "power": POWER, "level": LEVEL}
     return out
