@@ -208,6 +208,30 @@ def test_exponential_baseline_recovers_exact_exponential_data():
     assert b.criteria.k == 2 and b.criteria.n_points == 50
 
 
+def test_baseline_reports_an_unidentified_rate_open_as_the_candidates_do():
+    """S barely moves over the record (k t <= 1e-3, far below sigma = 0.05): M0 is fixed, k
+    is not. Its Wald interval in ln k is finite (so is its standard error) but spans far
+    more than 1e4; like a model candidate's (``uncertainty.open_unidentified``), it is
+    reported open in the fit, the JSON and the table's baseline row (it was printed as
+    [2.86e-192, 3.5e+185])."""
+    t = np.linspace(0.0, 1.0, 30)
+    S = 1.0 - 0.5 * np.exp(-1e-3 * t)
+    s = gf.series_from_arrays(t, {"S": S}, {"S": np.full(t.size, 0.05)})
+    plain, delayed = gf.fit_baseline(s), gf.fit_baseline(s, onset=True)
+    for b in (plain, delayed):
+        k, M0 = b.params["k"], b.params["M0"]
+        assert k.ci95 == [None, None] and not k.identified
+        assert 2 * 1.96 * k.stderr / k.value > math.log(1e4)  # finite, a factor > 1e4 apart
+        lo, hi = M0.ci95
+        assert M0.identified and lo < 0.5 < hi
+        assert "k is not identified by the data: its 95 % interval is [open, open]" in b.warnings
+    report = gf.FitReport(series=s, cases=[], baselines=[plain, delayed], failed=[])
+    assert report.to_dict(arrays=False)["baseline"]["params"]["k"]["ci95"] == [None, None]
+    rows = [line for line in report.to_text().splitlines() if line.startswith("exp")]
+    assert len(rows) == 2 and all("k = 0.001 ± " in r and "[open, open]" in r for r in rows)
+    assert all(r.count("[open, open]") == 1 for r in rows)
+
+
 def test_tail_slopes_against_table1():
     t = np.geomspace(1.0, 2e4, 80)
     s = synthetic_series(0.0, 1.0, t=t, quantities=("S", "scale"), **BASE_TRUTH)

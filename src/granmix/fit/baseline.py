@@ -5,7 +5,9 @@ own :math:`z_0` and k (for S, :math:`z = 1 - M` and :math:`z_0 = 1 - M_0`). Its 
 form waits an onset :math:`t_0` (one for all quantities):
 :math:`z = z_0 e^{-k\max(t - t_0, 0)}`. Both are fitted like any candidate
 (:func:`granmix.fit.core.fit_candidate`: the same objective, noise, goodness of fit and
-intervals), so that they stand in the same ranked table.
+intervals, a Wald interval that does not identify its parameter reported open by
+:func:`granmix.fit.uncertainty.open_unidentified`), so that they stand in the same ranked
+table.
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ import math
 import numpy as np
 
 from ..errors import ParameterError
+from . import uncertainty as unc
 from .cases import Prediction
 from .core import CaseFit as BaselineFit
 from .core import Estimate, assess, case_warnings, fit_candidate, split
 from .data import MeasuredSeries
-from .objective import Candidate
+from .objective import LINEAR, Candidate
 from .starts import ONSET_GRID
 
 FORMULA = "M(t) = 1 - (1 - M0) exp(-k t); z = z0 exp(-k t) for scale and clusters"
@@ -79,6 +82,7 @@ def fit_baseline(series: MeasuredSeries, onset: bool = False) -> BaselineFit:
     starts = [cand.to_x(_start(series, t0)) for t0 in onsets]
     fitted = fit_candidate(series, cand, starts, h=1e-7, k_eff=k, max_nfev=200)
     a = assess(series, fitted, k, central=True)
+    unc.open_unidentified(a.params, cand.free, LINEAR)  # the candidates' rule: open, not raw
     params = {}
     for q in series.quantities:
         n0, nk = _names(q)

@@ -285,8 +285,9 @@ def open_unidentified(params: dict, names, linear=frozenset()) -> None:
     direction the data do not fix, and would say more than the data do (e.g.
     [4.47e-32, 3.14e+29]). ``names`` are the parameters whose interval is still the Wald
     one: a profile interval keeps the ends it found. One rule for the moment and the
-    discrete candidates (:func:`~granmix.fit.core.fit_case`,
-    :func:`~granmix.fit.discrete_case.checked_intervals`).
+    discrete candidates and the exponential baselines (:func:`~granmix.fit.core.fit_case`,
+    :func:`~granmix.fit.discrete_case.checked_intervals`,
+    :func:`~granmix.fit.baseline.fit_baseline`).
     """
     from dataclasses import replace
 
