@@ -54,6 +54,18 @@ def test_a_condition_names_its_cohesion(capsys):
     assert "NAME=COHESION" in capsys.readouterr().err
 
 
+def test_cohesion_acts_between_particles_only():
+    """The cohesive-vs-dry example compares particle cohesion alone: in.drum's hull and end
+    caps (``wall/gran``) declare no cohesion model, so no particle sticks to a wall in
+    either condition (examples/drum/README.md; a run with the walls given a type of their
+    own with zero cohesion gave byte-identical dumps). Adding one changes the example."""
+    lines = [line.split("#")[0] for line in (DRUM / "in.drum").read_text().splitlines()]
+    pair = [line for line in lines if line.startswith("pair_style")]
+    walls = [line for line in lines if "wall/gran" in line]
+    assert len(pair) == 1 and "cohesion sjkr" in pair[0]
+    assert len(walls) == 3 and not any("cohesion" in line for line in walls)
+
+
 @pytest.mark.system
 def test_replicates_run_fit_and_compare(tmp_path):
     mod = _script()
