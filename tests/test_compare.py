@@ -401,8 +401,9 @@ class Design:
 
 #: The trials' design since the fifth round: case 0:0, tau 0.005 s, 4 s.
 D00 = Design()
-#: Case 0:1 at the example drum's cohesive fit with S and scale (README: tau 1.76 s,
-#: alpha 32.6, beta_eff 2.17; 8 revolutions, 8 s), a lump of 400.
+#: Case 0:1 at the example drum's cohesive fit with S and scale by the fourth round's
+#: compare (tau 1.76 s, alpha 32.6, beta_eff 2.17; 8 revolutions, 8 s; the current compare
+#: prefers 0:0 on those drums: examples/drum/README.md), a lump of 400.
 D01 = Design(0.0, 1.0, (("alpha", 32.56), ("beta_eff", 2.168), ("c00", 1 / 400)), 1.764, 8.0)
 #: The same two with the noise of the 400-tracer run itself: its kinetic scatter, and a
 #: measurement noise a tenth of the drum's (whose sigma_S overstates a snapshot's own noise
@@ -504,12 +505,17 @@ def _n_trials(default):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("design", [D00, D01], ids=["0:0", "0:1"])
+@pytest.mark.parametrize("design", [
+    D00, D01, D00K, pytest.param(D01K, marks=pytest.mark.xfail(
+        strict=False, reason="not met by the test of tau alone: 181/200 (binomial P = "
+        "0.006 against 95 %; p_same 187/200, ninth round, BENCHMARKS.md)"))],
+    ids=lambda d: d.id)
 def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
-    """Eighth round (BENCHMARKS.md), p >= 0.05 with the kinetic covariance's p_same: 0:0 in
-    96/100, 0:1 at the drum's point in 94/100; its test of tau alone
-    98/100 and 90/100. Seventh round (the replicate test, then
-    p_same): 188 of 200 (0:0), 186/200 (0:1)."""
+    """Ninth round (BENCHMARKS.md), p >= 0.05 with the kinetic covariance's p_same, then
+    its test of tau alone: 0:0 49/50 and 49/50, 0:1 at the drum's point 48/50 and 46/50;
+    with a tenth of the drum's measurement noise 95/100 and 100/100 (0:0), 187/200 and
+    181/200 (0:1). Seventh round (the replicate test, then p_same): 188 of 200 (0:0),
+    186/200 (0:1)."""
     from scipy import stats
 
     # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
@@ -518,7 +524,7 @@ def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
                  noises=("replicates", "columns") if contrast else ("replicates",))
     accepted = [int(v) for v in np.sum(ps >= 0.05, axis=0)]
     accept = accepted[0]
-    print(f"size, {design.label}, S and scale: p_same >= 0.05 in {accept}/{len(ps)} with "
+    print(f"size, {design.id}, S and scale: p_same >= 0.05 in {accept}/{len(ps)} with "
           "the replicates' noise"
           + (f", {accepted[1]}/{len(ps)} with the sigma columns" if contrast else "")
           + f"; the replicates' test {accepted[-3]}/{len(ps)}, the kinetic tau test "
@@ -543,39 +549,48 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
 
 
 #: Power at a tau ratio of 1.3 (BENCHMARKS.md): (design, replicates per group) -> told apart
-#: / trials. Eighth round, the kinetic covariance's p_same (onsets fixed); seventh round,
-#: the replicate test (5 + 5, 8 + 8, and onsets fitted, where p_same is still that test).
-POWER_MEASURED = {("0:0", 3): "43/100", ("0:0", 5): "45/100 (replicate test)",
-                  ("0:0", 8): "31/40 (replicate test)", ("0:1", 3): "33/100",
-                  ("0:0", 3, "fit"): "14/50"}
-_NOT_MET = pytest.mark.xfail(strict=False, reason="not met: the kinetic covariance's p_same "
-                             "finds 43/100 at 0:0 (3 + 3) at a correct size, its "
-                             "test of tau alone 53/100 (eighth round, BENCHMARKS.md)")
+#: / trials by the test of tau alone with the kinetic covariance (ninth round, onsets fixed;
+#: p_same, every rate on F(3, 12), in brackets); the seventh round's replicate test for
+#: 5 + 5 and with the onsets fitted, where p_same is still that test.
+POWER_MEASURED = {("0:0", 3): "31/50 (p_same 23/50)", ("0:1", 3): "28/50 (p_same 20/50)",
+                  ("0:0-m0.1", 3): "162/200 (p_same 114/200)", ("0:1-m0.1", 3): "166/200 (p_same 117/200)",
+                  ("0:0", 5): "45/100 (replicate test, seventh round)",
+                  ("0:0", 3, "fit"): "14/50 (replicate test, seventh round)"}
+
+
+def _not_met(why):
+    return pytest.mark.xfail(strict=False, reason="not met: " + why + " (BENCHMARKS.md)")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("design, n_rep, onset", [
-    pytest.param(D00, 3, 0.0, marks=_NOT_MET, id="0:0-3"),
-    pytest.param(D00, 5, 0.0, marks=_NOT_MET, id="0:0-5"),
-    pytest.param(D01, 3, 0.0, marks=pytest.mark.xfail(
-        strict=False, reason="not met: 33/100 at 0:1 (the drum's point, 3 + 3) "
-        "with the kinetic covariance's p_same; its test of tau alone 53/100, the "
-        "replicates' t test of tau 49/100 (eighth round)"),
-        id="0:1-3"),
-    pytest.param(D00, 3, "fit", marks=pytest.mark.xfail(
-        strict=False, reason="not met: 14/50 with each series' onset fitted, where "
+    pytest.param(D00K, 3, 0.0, id="0:0-m0.1-3"),
+    pytest.param(D01K, 3, 0.0, id="0:1-m0.1-3"),
+    pytest.param(D00, 3, 0.0, marks=_not_met(
+        "the kinetic test of tau alone finds 31/50 at 0:0 with the drum's measurement noise (p_same 23/50); an oracle that knows alpha, beta_eff and the covariance "
+        "finds 0.77"), id="0:0-3"),
+    pytest.param(D01, 3, 0.0, marks=_not_met(
+        "28/50 at 0:1 with the drum's measurement noise (p_same 20/50); the oracle 0.85"), id="0:1-3"),
+    pytest.param(D00, 5, 0.0, marks=_not_met("the replicate test found 45/100 (seventh "
+                                             "round); the kinetic test was not run at 5 + 5"),
+                 id="0:0-5"),
+    pytest.param(D00, 3, "fit", marks=_not_met(
+        "14/50 with each series' onset fitted, where the kinetic test is not run and "
         "epsilon is its lower bound 1/d (seventh round)"), id="0:0-3-onsets-fitted")])
 def test_power_tau_30_percent_apart_told_apart_in_80_percent(design, n_rep, onset):
-    both = _trials(_n_trials(50), 1.3, seed0=7, n_rep=n_rep, design=design, onset=onset)
-    ps = both[:, 0]
-    power = float(np.mean(ps < 0.05))
-    key = (design.label, n_rep) + (("fit",) if onset == "fit" else ())
-    print(f"power at tau ratio 1.3, {design.label}, S and scale, {n_rep} + {n_rep} replicates"
-          f"{', onsets fitted' if onset == 'fit' else ''}: "
-          f"{power:.2f} over {ps.size} trials (measured: {POWER_MEASURED[key]}); the "
-          f"replicates' test {float(np.mean(both[:, -3] < 0.05)):.2f}, the kinetic tau test "
-          f"{float(np.mean(both[:, -2] < 0.05)):.2f}, the points' test "
-          f"{float(np.mean(both[:, -1] < 0.05)):.2f}")
+    """The groups differ in tau alone, so the test that asks that question is the one
+    held to 80 %: the kinetic covariance's test of tau alone where it runs (onsets fixed),
+    else p_same (the replicate test)."""
+    both = _trials(_n_trials(100), 1.3, seed0=7, n_rep=n_rep, design=design, onset=onset)
+    same, tau = both[:, 0], both[:, -2]
+    told = tau if np.all(np.isfinite(tau)) else same
+    power = float(np.mean(told < 0.05))
+    key = (design.id, n_rep) + (("fit",) if onset == "fit" else ())
+    print(f"power at tau ratio 1.3, {design.id}, S and scale, {n_rep} + {n_rep} replicates"
+          f"{', onsets fitted' if onset == 'fit' else ''}: {power:.2f} over {told.size} "
+          f"trials (measured: {POWER_MEASURED[key]}); p_same {float(np.mean(same < 0.05)):.2f}"
+          f", the replicates' test {float(np.mean(both[:, -3] < 0.05)):.2f}, the points' "
+          f"test {float(np.mean(both[:, -1] < 0.05)):.2f}")
     assert power >= 0.8
 
 

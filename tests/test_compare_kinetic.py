@@ -167,9 +167,12 @@ def test_compare_runs_it_with_fixed_onsets_and_a_lump_and_identical_groups_give_
     assert r.test["p_replicates"] is not None
     text = r.to_text()
     assert "the finite batch's kinetic covariance" in text and "same tau alone?" in text
+    assert "every series' onset is held at 0 (--onset)" in text
     d = kin["detectable_tau_ratio"]
     assert d["ratio"] > 1 and f"a tau ratio of {d['ratio']:.3g}" in text
     assert json.loads(io.to_json(r.to_dict()))["test"]["kinetic"]["detectable_tau_ratio"] == d
+    # p_same does not reject: the warning says what these series' noise could have shown
+    assert any(f"finds a tau ratio of {d['ratio']:.3g} in 80 %" in w for w in r.user_warnings)
     skipped = cmp._kinetic(a, {"a": a, "b": a}, None, "0:0", cmp.case_spec(r.groups["a"], "0:0"),
                            None, [None] * 4, None, 0.0, 1e-9, print)  # no lump size
     assert skipped["p_kinetic"] is None and "lump size" in skipped["why"]

@@ -215,8 +215,9 @@ NOISE_SOURCES = ("replicates", "columns")
 #: each series' onset fitted, where ε is its lower bound 1/d (module docstring).
 POWER_ONSETS_FITTED = "28 %"
 #: The power of the kinetic covariance's p_same at a tau ratio of 1.3 (3 + 3 simulated
-#: 400-tracer runs; module docstring of granmix.fit.kinetic_test).
-KINETIC_POWER = "43 % (33 % at case 0:1)"
+#: 400-tracer runs, cases 0:0 and 0:1, the drum's measurement noise and a tenth of it;
+#: ninth round, module docstring of granmix.fit.kinetic_test).
+KINETIC_POWER = "40-58 %"
 #: Why the kinetic covariance's test is not run where each series' onset is fitted.
 KINETIC_ONSETS_FITTED = (
     "needs fixed onsets (--onset, e.g. 0): with each series' onset fitted an onset fitted "
@@ -751,7 +752,7 @@ def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
                f"{kin['runs']} kmc runs per series: T = {rates['T']:.4g} on {rates['df']} df, "
                + _scale_text(rates) + ")",
                *([f"  it leaves out {kin['left_out']} of {kin['left_out'] + kin['points']} "
-                  f"points: those where fewer than {kin['min_alive']:.0%} of the kmc runs "
+                  f"points: those where fewer than {100 * kin['min_alive']:.0f} % of the kmc runs "
                   "still hold a cluster (a scale with no kinetic variance to weigh it)"]
                  if kin.get("left_out") else []),
                f"  with the replicates as the unit instead: p "
@@ -778,8 +779,8 @@ def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
     if kin.get("detectable_tau_ratio"):
         d = kin["detectable_tau_ratio"]
         out.append(f"  a tau ratio of {d['ratio']:.3g} (or 1/{d['ratio']:.3g}) would be found "
-                   f"by that test in {d['power']:.0%} of such experiments at the "
-                   f"{d['level']:.0%} level (its standard error here; smaller ratios could "
+                   f"by that test in {100 * d['power']:.0f} % of such experiments at the "
+                   f"{100 * d['level']:.0f} % level (its standard error here; smaller ratios could "
                    "be missed)")
     return out
 
@@ -1094,7 +1095,9 @@ def _test_groups(groups, fits, kw, *, n_boot, seed, nu=None,
                            ratios=ratios, mixing=mixing, boots=boots)
     report.user_warnings = compare_warnings(report, groups)
     report.notes.append(f"the test uses {case}, the rate law of lowest QAIC summed over the "
-                        "groups; each series keeps its own onset under both hypotheses")
+                        "groups; " + ("each series keeps its own onset under both hypotheses"
+                                      if on == "fit" else
+                                      f"every series' onset is held at {on:g} (--onset)"))
     if not all(f.gof.get("within_noise") for f in h1):
         report.notes.append("the case does not describe every group within its noise: the "
                             "test is a quasi-likelihood test, its chi2 scaled by s2")
@@ -1221,10 +1224,16 @@ def _kinetic_warning(test: dict) -> str | None:
                 f"replicates as the unit p {_p_text(test.get('p_replicates'))}")
     if test["p_same"] < 0.05:
         return None
-    return ("p_same has limited power with few replicates: groups whose tau differ by 30 %, "
-            f"3 + 3 simulated runs of 400 tracers, gave p < 0.05 in {KINETIC_POWER} of "
-            "trials, so a p_same above 0.05 does not show that the rates are the same: read "
-            "the ratios' intervals and the line 'same tau alone?', and add replicates")
+    d = test["kinetic"].get("detectable_tau_ratio")
+    here = (f"with these series' noise the test of tau alone finds a tau ratio of "
+            f"{d['ratio']:.3g} in {100 * d['power']:.0f} % of experiments, and smaller ones "
+            "less often; "
+            if d else "")
+    return ("p_same has limited power with few replicates: " + here + "groups whose tau "
+            f"differ by 30 %, 3 + 3 simulated runs of 400 tracers, gave p_same < 0.05 in "
+            f"{KINETIC_POWER} of trials, so a p_same above 0.05 does not show that the rates "
+            "are the same: read the ratios' intervals and the line 'same tau alone?', and add "
+            "replicates")
 
 
 def _mixing_warnings(mixing: dict, boots: dict, series_list) -> list[str]:

@@ -73,17 +73,18 @@ says how large a difference they could have shown.
 
 Size and power
 --------------
-On the seventh round's trials (``tests/test_compare.py``: two groups of 3 replicates, each
-the moment curve plus one kmc run's deviation from the mean of 400 runs of a 400-tracer lump
-plus the drum's AR(1) measurement noise, S and scale at 60 times, onsets fixed), case 0:0
-(τ 0.005 s, α 10, β_eff 0.05, 4 s) and case 0:1 at the example drum's point (τ 1.76 s,
-α 32.6, β_eff 2.17, 8 s), 100 trials each. Same rates, p ≥ 0.05: ``p_kinetic`` 96/100
-(0:0) and 94/100 (0:1); ``p_tau`` 98/100 and 90/100 (binomial P = 0.03 against 95 %:
-somewhat liberal at 0:1). τ 30 % apart, p < 0.05: ``p_kinetic`` 43/100 and 33/100,
-``p_tau`` 53/100 and 53/100; on the same trials the replicate test found 31/100 and 13/100,
-the replicates' t test of τ 21/99 and 49/100. The p-values of the F forms were computed
-from each trial's recorded T and ĉ (the trials ran while the reference was χ² with the
-scale max(1, ĉ)). About 7 s of CPU per compare of 6 series.
+On the trials of ``tests/test_compare.py`` (two groups of 3 replicates, each the moment
+curve plus one kmc run's deviation from the mean of 400 runs of a 400-tracer lump plus
+AR(1) measurement noise, S and scale at 60 times, onsets fixed), case 0:0 (τ 0.005 s,
+α 10, β_eff 0.05, 4 s) and case 0:1 at the example drum's point (τ 1.76 s, α 32.6,
+β_eff 2.17, 8 s); ninth round, BENCHMARKS.md. With the drum's measurement noise (σ_S 0.063),
+same rates, p ≥ 0.05: ``p_kinetic`` 49/50 (0:0) and 48/50 (0:1), ``p_tau`` 49/50 and
+46/50; τ 30 % apart, p < 0.05: ``p_kinetic`` 0.46 and 0.40, ``p_tau`` 0.62 and 0.56 (an
+oracle that knows α, β_eff and the covariance: 0.77 and 0.85). With a tenth of that noise
+(a run's own kinetic scatter): same rates ``p_kinetic`` 95/100 and 187/200, ``p_tau``
+100/100 and 181/200 (binomial P = 0.006: liberal at 0:1); power ``p_kinetic`` 0.57 and
+0.58, ``p_tau`` 0.81 and 0.83 over 200 trials (the oracle 0.94 and 0.98). About 8 s of
+CPU per compare of 6 series.
 
 Where it is not run (no sigma columns, no lump size, the log objective, a candidate the kmc
 solver does not simulate, or each series' onset fitted), compare says why.
