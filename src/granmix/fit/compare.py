@@ -217,7 +217,7 @@ POWER_ONSETS_FITTED = "28 %"
 #: The power of the kinetic covariance's p_same at a tau ratio of 1.3 (3 + 3 simulated
 #: 400-tracer runs, cases 0:0 and 0:1, the drum's measurement noise and a tenth of it;
 #: ninth round, module docstring of granmix.fit.kinetic_test).
-KINETIC_POWER = "40-58 %"
+KINETIC_POWER = "40-65 %"
 #: Why the kinetic covariance's test is not run where each series' onset is fitted.
 KINETIC_ONSETS_FITTED = (
     "needs fixed onsets (--onset, e.g. 0): with each series' onset fitted an onset fitted "

@@ -29,6 +29,16 @@ lag-1 correlation :math:`\hat\rho` of the residuals' first differences
 (:func:`measurement_lag1`: the kinetic part is smooth and the measurement's is not; for
 AR(1) noise the first differences have lag-1 correlation :math:`-(1-\rho)/2`).
 
+The first covariance is taken at the shared-rates fit by weighted least squares (the sigma
+columns' weights). The rates shared by every series are then fitted again by generalised
+least squares in it, and the covariance is computed once more at that solution
+(:data:`COVARIANCE_STEPS`), from which the nested fits start. The weighted fit can lie
+far from the generalised one, and a covariance at rates that make the runs scatter less
+than the data's own is too small. At case 0:1, on 100 same-rate trials with a tenth of the
+drum's measurement noise, this second step brought ĉ's median from 1.48 to 1.19. It also
+brought the test of τ alone from 88 to 95 acceptances, at a power of 0.83 (BENCHMARKS.md,
+ninth round).
+
 The tests
 ---------
 Generalised least squares in the metric :math:`V_k^{-1}` (:class:`WhitenedFit`: the
@@ -77,14 +87,15 @@ On the trials of ``tests/test_compare.py`` (two groups of 3 replicates, each the
 curve plus one kmc run's deviation from the mean of 400 runs of a 400-tracer lump plus
 AR(1) measurement noise, S and scale at 60 times, onsets fixed), case 0:0 (τ 0.005 s,
 α 10, β_eff 0.05, 4 s) and case 0:1 at the example drum's point (τ 1.76 s, α 32.6,
-β_eff 2.17, 8 s); ninth round, BENCHMARKS.md. With the drum's measurement noise (σ_S 0.063),
-same rates, p ≥ 0.05: ``p_kinetic`` 49/50 (0:0) and 48/50 (0:1), ``p_tau`` 49/50 and
-46/50; τ 30 % apart, p < 0.05: ``p_kinetic`` 0.46 and 0.40, ``p_tau`` 0.62 and 0.56 (an
-oracle that knows α, β_eff and the covariance: 0.77 and 0.85). With a tenth of that noise
-(a run's own kinetic scatter): same rates ``p_kinetic`` 95/100 and 187/200, ``p_tau``
-100/100 and 181/200 (binomial P = 0.006: liberal at 0:1); power ``p_kinetic`` 0.57 and
-0.58, ``p_tau`` 0.81 and 0.83 over 200 trials (the oracle 0.94 and 0.98). About 8 s of
-CPU per compare of 6 series.
+β_eff 2.17, 8 s); ninth round, BENCHMARKS.md, with the covariance step. With the drum's
+measurement noise (σ_S 0.063), same rates, p ≥ 0.05: ``p_kinetic`` 24/25 (0:0) and
+25/25 (0:1), ``p_tau`` 24/25 and 24/25; τ 30 % apart, p < 0.05:
+``p_kinetic`` 0.44 and 0.40, ``p_tau`` 0.68 and 0.60 (an oracle
+that knows α, β_eff and the covariance: 0.77 and 0.85). With a tenth of that noise (a
+run's own kinetic scatter): same rates ``p_kinetic`` 91/92 and 94/100,
+``p_tau`` 89/92 and 95/100; power ``p_kinetic`` 0.63 and
+0.65, ``p_tau`` 0.78 (0.68-0.86) and 0.83 (0.74-0.90) (the
+oracle 0.94 and 0.98). About 7.9-11.2 s of CPU per compare of 6 series.
 
 Where it is not run (no sigma columns, no lump size, the log objective, a candidate the kmc
 solver does not simulate, or each series' onset fitted), compare says why.
@@ -106,6 +117,9 @@ RUNS = 2000
 SEED = 31_400
 #: Largest lag-1 correlation of the measurement noise taken (its estimate is clipped).
 MAX_LAG1 = 0.9
+#: Times the covariance is computed again at the shared-rates generalised least-squares
+#: solution, after the first at the weighted least-squares fit (module docstring).
+COVARIANCE_STEPS = 1
 #: Least share of the kmc runs that must still have a value (a scale: a cluster left) at a
 #: point for it to enter the test. Where most runs have dissolved the few left set a
 #: variance near 0 (none left: only the sigma column's), while the measured run that still
@@ -377,6 +391,13 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
                          runs=runs, seed=seed)
                for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
+    for _ in range(COVARIANCE_STEPS):  # the covariance again, at the shared GLS solution
+        h0 = WhitenedFit(joint, factors, [0] * len(groups_of))
+        _, p0 = h0.fit([h0.expand(x)], *h0.bounds(lo, hi))
+        x = np.concatenate([h0.rates(p0, 0), h0.onsets(p0)])
+        factors = [whitening(o, joint.part(x, k), s, columns[k], spec, n0s[k], rho=rho,
+                             runs=runs, seed=seed)
+                   for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
     rates = nested_test(joint, factors, groups_of, x, lo, hi, group_x=group_x)
     out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates,
            "points": sum(f.n for f in factors),
