@@ -385,19 +385,20 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
     ``runs``: kmc runs per series (None: :data:`RUNS`)."""
     runs = RUNS if runs is None else runs
     groups_of = list(groups_of)
+    def covariance_at(x):
+        return [whitening(o, joint.part(x, k), s, columns[k], spec, n0s[k], rho=rho,
+                          runs=runs, seed=seed)
+                for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
+
     # at the shared-rates fit (under H0 the plug-in; at each group's own fit the all-rates
     # test was worse calibrated: its scale ĉ had a median of 2.8, against 1.7)
-    factors = [whitening(o, joint.part(x, k), s, columns[k], spec, n0s[k], rho=rho,
-                         runs=runs, seed=seed)
-               for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
+    factors = covariance_at(x)
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
     for _ in range(COVARIANCE_STEPS):  # the covariance again, at the shared GLS solution
         h0 = WhitenedFit(joint, factors, [0] * len(groups_of))
         _, p0 = h0.fit([h0.expand(x)], *h0.bounds(lo, hi))
         x = np.concatenate([h0.rates(p0, 0), h0.onsets(p0)])
-        factors = [whitening(o, joint.part(x, k), s, columns[k], spec, n0s[k], rho=rho,
-                             runs=runs, seed=seed)
-                   for k, (o, s) in enumerate(zip(joint.objectives, series, strict=True))]
+        factors = covariance_at(x)
     rates = nested_test(joint, factors, groups_of, x, lo, hi, group_x=group_x)
     out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates,
            "points": sum(f.n for f in factors),
