@@ -201,3 +201,81 @@ def test_detectable_ratio_is_found_with_its_power_by_simulation(df):
     if df == 0:
         assert np.log(r) / se == pytest.approx(1.959964 + 0.841621, rel=1e-6)
     assert detectable_ratio(se, 40) < detectable_ratio(se, 12) < detectable_ratio(se, 4)
+
+
+def test_scatter_point_finds_the_variance_the_residuals_have_along_a_flat_direction(
+        monkeypatch):
+    """Two rates whose sum alone sets the curve (the flat direction v = (1, -1)/√2, as α and
+    β_eff scaled together at case 0:0), while the runs' variance along v is e^(2u), u =
+    (x_0 - x_1)/√2: the independence deviance Σ r²/e^(2u) + 2u is least at e^(2u) = the
+    mean of r², a closed form the search must reach from 2.6 ln units away; a point within
+    the deviance's tolerance of it, a curve that fixes both rates at their fit, and a
+    plateau, are kept."""
+    from types import SimpleNamespace
+
+    from granmix.fit import kinetic_test
+
+    rng = np.random.default_rng(5)
+    m, runs = 40, 50
+    Z = rng.normal(size=(runs, m))
+    Z *= np.sqrt((runs - 1) / np.sum(Z ** 2, axis=0))  # each point's variance exactly 1
+    monkeypatch.setattr(kinetic_test, "_deviations", lambda o, xk, *a, **k: (
+        np.exp((xk[0] - xk[1]) / np.sqrt(2.0)) * Z, np.zeros(m)))
+
+    class Obj:
+        def __init__(self, coef, y):
+            self.coef, self.y = coef, y
+
+        def __call__(self, xk):
+            return self.y - self.coef @ xk
+
+    def case(coefs, x):
+        objs = [Obj(c, c @ x + 0.3 * rng.normal(size=m)) for c in coefs]
+        jac = np.vstack([np.tile(-c, (m, 1)) for c in coefs])
+        joint = SimpleNamespace(n_shared=2, shared=["tau", "alpha"], objectives=objs,
+                                part=lambda x, k: np.asarray(x[:2], dtype=float),
+                                jacobian=lambda x: jac)
+        return joint, np.concatenate([o(x) for o in objs])
+
+    def search(joint, x):
+        return kinetic_test.scatter_point(joint, x, [SimpleNamespace(t=np.arange(m))] * 2,
+                                          [{}] * 2, None, [400] * 2, np.full(2, -10.0),
+                                          np.full(2, 10.0))
+
+    x = np.array([2.5, 0.5])
+    joint, r = case([np.array([1.0, 1.0])] * 2, x)  # the curve depends on x_0 + x_1 only
+    u_best = 0.5 * np.log(np.mean(r ** 2))  # about ln 0.3; at x, u = 1.41
+    xs, rec = search(joint, x)
+    assert (xs[0] - xs[1]) / np.sqrt(2.0) == pytest.approx(u_best, abs=0.05)
+    assert xs.sum() == pytest.approx(3.0, abs=1e-9)  # the curve is left as it was
+    assert rec["eigenvalue"] < 1e-9 and rec["points"] == 2 * m
+    assert rec["moved"] == pytest.approx(u_best - 2.0 / np.sqrt(2.0), abs=0.05)
+    # on the line, 0.05 from the best: the deviance 4·80·0.05²/2 = 0.4 above it, less than
+    # DEVIANCE_GAIN: kept
+    near = 1.5 + np.array([1.0, -1.0]) * (u_best + 0.05) / np.sqrt(2.0)
+    xs, rec = search(joint, near)
+    assert rec is None and np.array_equal(xs, near)
+    joint, _ = case([np.array([3.0, -1.0]), np.array([1.0, 2.0])], x)
+    xs, rec = search(joint, x)  # both rates fixed by the curves, at their fit: kept
+    assert rec is None and np.array_equal(xs, x)
+    # a plateau: neither the curve nor the scatter depends on the direction, the deviance
+    # differs by rounding only (a rate that does nothing, as α near 0 at case 0:1): kept
+    monkeypatch.setattr(kinetic_test, "_deviations", lambda o, xk, *a, **k: (
+        (1.0 + 1e-13 * xk[0]) * Z, np.zeros(m)))
+    joint, _ = case([np.array([1.0, 1.0])] * 2, x)
+    xs, rec = search(joint, x)
+    assert rec is None and np.array_equal(xs, x)
+
+
+def test_compare_says_where_the_scatter_moved_the_covariance_point():
+    from granmix.fit.compare import _scatter_point_lines
+
+    rec = {"direction": {"tau": 3e-5, "alpha": 0.7071, "beta_eff": 0.7071},
+           "from": {"tau": 0.0058, "alpha": 7048.0, "beta_eff": 31.4},
+           "to": {"tau": 0.0058, "alpha": 9.2, "beta_eff": 0.041}}
+    (line,) = _scatter_point_lines(rec)
+    assert "do not fix alpha and beta_eff together" in line
+    assert "alpha 7.05e+03 -> 9.2, beta_eff 31.4 -> 0.041" in line and "tau" not in line
+    rec["direction"] = {"tau": 0.01, "alpha": 1.0, "beta_eff": 0.0}
+    assert "do not fix alpha (its fit moves it freely)" in _scatter_point_lines(rec)[0]
+    assert _scatter_point_lines(None) == []

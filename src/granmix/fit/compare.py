@@ -216,8 +216,8 @@ NOISE_SOURCES = ("replicates", "columns")
 POWER_ONSETS_FITTED = "28 %"
 #: The power of the kinetic covariance's p_same at a tau ratio of 1.3 (3 + 3 simulated
 #: 400-tracer runs, cases 0:0 and 0:1, the drum's measurement noise and a tenth of it;
-#: ninth round, module docstring of granmix.fit.kinetic_test).
-KINETIC_POWER = "40-65 %"
+#: tenth round, module docstring of granmix.fit.kinetic_test).
+KINETIC_POWER = "44-64 %"
 #: Why the kinetic covariance's test is not run where each series' onset is fitted.
 KINETIC_ONSETS_FITTED = (
     "needs fixed onsets (--onset, e.g. 0): with each series' onset fitted an onset fitted "
@@ -743,6 +743,19 @@ def _scale_text(rates: dict) -> str:
             f"{rates['df_within']} df: referred to {rates['reference']}")
 
 
+def _scatter_point_lines(point: dict | None) -> list[str]:
+    """The kinetic test's line on a direction the mean curves leave free
+    (:func:`granmix.fit.kinetic_test.scatter_point`), if it searched one."""
+    if not point:
+        return []
+    names = [n for n, w in point["direction"].items() if abs(w) > 0.1]
+    moved = ", ".join(f"{n} {point['from'][n]:.3g} -> {point['to'][n]:.3g}" for n in names)
+    what = (f"{names[0]} (its fit moves it freely)" if len(names) == 1 else
+            f"{' and '.join(names)} together (their fit moves them freely)")
+    return [f"  the curves do not fix {what}; the covariance is taken where the kmc scatter "
+            f"fits the replicates' best along that line: {moved}"]
+
+
 def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
     """The table's lines on the tests: same rates, and same τ alone."""
     kin = test.get("kinetic") or {}
@@ -755,6 +768,7 @@ def _test_lines(test: dict, p_same_text: str, tau: dict) -> list[str]:
                   f"points: those where fewer than {100 * kin['min_alive']:.0f} % of the kmc runs "
                   "still hold a cluster (a scale with no kinetic variance to weigh it)"]
                  if kin.get("left_out") else []),
+               *_scatter_point_lines(kin.get("scatter_point")),
                f"  with the replicates as the unit instead: p "
                f"{_p_text(test.get('p_replicates'))} ("
                + str(test.get("test_replicates", "")).removeprefix("replicates as the unit: ")

@@ -65,6 +65,23 @@ and β_eff, which τ then absorbs: scaled by its own, the test rejected 7 of 37 
 trials at case 0:1). Without replicates (ν_w = 0) the model's covariance is taken as it
 is, on :math:`\chi^2`.
 
+A direction the curves leave free
+---------------------------------
+At case 0:0, α and β_eff scaled together barely move the moment and discrete curves, the
+more so the larger they are (the smallest eigenvalue of the weighted fit's JᵀJ, along
+that line, is 20-30 per ln unit squared near the true α = 10, 1.2 at α = 41 and 3e-5 at
+α = 7000), so the fit stops where its optimiser tires. The finite batch scatters very
+differently along the line: at α = 7000 a run's S hardly varies and its clusters
+dissolve early. A covariance taken there is far from the data's: it gave ĉ of 160-2500
+on 9 of 82 power trials and 5 of 92 same-rates trials with a tenth of the drum's noise,
+and those trials could not reject. So the covariance's point along the least-determined
+direction is checked against the replicates' scatter (:func:`scatter_point`, an
+independence deviance of mean and kmc variance together, over a grid along the whole
+line). Where another point of the line fits them better, the covariance is taken at the
+best, and the generalised least-squares step then keeps that coordinate. On a power trial
+the point went from α 7048, β_eff 31.4 to 9.2 and 0.041 (truth 10 and 0.05), and ĉ from
+677 to 1.5. The scatter knows what the mean does not.
+
 Points left out
 ---------------
 A scale point enters only where at least :data:`MIN_ALIVE` of the R runs still hold a
@@ -87,15 +104,15 @@ On the trials of ``tests/test_compare.py`` (two groups of 3 replicates, each the
 curve plus one kmc run's deviation from the mean of 400 runs of a 400-tracer lump plus
 AR(1) measurement noise, S and scale at 60 times, onsets fixed), case 0:0 (τ 0.005 s,
 α 10, β_eff 0.05, 4 s) and case 0:1 at the example drum's point (τ 1.76 s, α 32.6,
-β_eff 2.17, 8 s); ninth round, BENCHMARKS.md, with the covariance step. With the drum's
-measurement noise (σ_S 0.063), same rates, p ≥ 0.05: ``p_kinetic`` 24/25 (0:0) and
-25/25 (0:1), ``p_tau`` 24/25 and 24/25; τ 30 % apart, p < 0.05:
-``p_kinetic`` 0.44 and 0.40, ``p_tau`` 0.68 and 0.60 (an oracle
-that knows α, β_eff and the covariance: 0.77 and 0.85). With a tenth of that noise (a
-run's own kinetic scatter): same rates ``p_kinetic`` 91/92 and 94/100,
-``p_tau`` 89/92 and 95/100; power ``p_kinetic`` 0.63 and
-0.65, ``p_tau`` 0.78 (0.68-0.86) and 0.83 (0.74-0.90) (the
-oracle 0.94 and 0.98). About 7.9-11.2 s of CPU per compare of 6 series.
+β_eff 2.17, 8 s); tenth round, BENCHMARKS.md, with the covariance's point searched along
+the least-determined line. With a tenth of the drum's measurement noise (a run's own
+kinetic scatter), same rates, p ≥ 0.05: ``p_tau`` 199/200 (0:0) and 91/100 (0:1),
+``p_kinetic`` 191/200 and 94/100; τ 30 % apart, p < 0.05: ``p_tau`` 0.845 (0.79-0.89) and
+0.84 (0.75-0.91), ``p_kinetic`` 0.62 and 0.64 (an oracle that knows α, β_eff and the
+covariance: 0.94 and 0.98). With the drum's measurement noise (σ_S 0.063), over 25
+trials each: same rates ``p_tau`` 24/25 and 25/25, ``p_kinetic`` 24/25 and 25/25; power
+``p_tau`` 0.68 and 0.68, ``p_kinetic`` 0.44 and 0.52 (the oracle 0.77 and 0.85). About
+10-14 s of CPU per compare of 6 series.
 
 Where it is not run (no sigma columns, no lump size, the log objective, a candidate the kmc
 solver does not simulate, or each series' onset fitted), compare says why.
@@ -125,6 +142,14 @@ COVARIANCE_STEPS = 1
 #: variance near 0 (none left: only the sigma column's), while the measured run that still
 #: has clusters there deviates by far more: one such point gave a trial's Q of 1e9.
 MIN_ALIVE = 0.9
+#: kmc runs per point of that search (it needs each point's variance only, not the
+#: covariance's inverse), and the step of its grid (ln units along the direction; with
+#: half a step either way of the fit's point).
+SEARCH_RUNS, SEARCH_STEP = 200, 3.0
+#: The least fall of that search's deviance, from the fit's point, for the point to move
+#: (2: a composite likelihood ratio of e); along a plateau where a rate does nothing (α
+#: near 0 at case 0:1) the deviance differs only by rounding.
+DEVIANCE_GAIN = 2.0
 
 
 @dataclass(frozen=True)
@@ -271,22 +296,30 @@ def pairwise_covariance(D: np.ndarray) -> np.ndarray:
     return (X.T @ X) / np.maximum(n - 1.0, 1.0)
 
 
+def _deviations(obj, x_k, series, columns, spec, n0, *, runs, seed):
+    """The kmc runs' deviations D (runs x points, NaN where a run has no value) from their
+    mean at series parameters ``x_k``, and the sigma columns' sd, both in the series'
+    weighted residuals' units (the channels stacked as its residuals are)."""
+    from .kinetic import kinetic_deviations
+
+    dev = kinetic_deviations(series, spec.nu, spec.lam, obj.values(x_k), n0, runs=runs,
+                             seed=seed)
+    w = obj.row_weights
+    D = np.hstack([dev[c.quantity] / c.lin_sigma for c in series.channels]) * w
+    sd = np.concatenate([columns[c.quantity] / c.lin_sigma for c in series.channels]) * w
+    return D, sd
+
+
 def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs, seed=SEED) -> Factor:
     """The :class:`Factor` of one series' covariance V_k in its weighted residuals' units
     (module docstring), the kinetic part from ``runs`` kmc runs at the series' parameters
     ``x_k``, over the points where at least :data:`MIN_ALIVE` of the runs have a value."""
-    from .kinetic import kinetic_deviations
-
-    values = obj.values(x_k)
-    dev = kinetic_deviations(series, spec.nu, spec.lam, values, n0, runs=runs, seed=seed)
-    w = obj.row_weights
-    m = series.t.size
-    D = np.hstack([dev[c.quantity] / c.lin_sigma for c in series.channels]) * w
+    D, sd = _deviations(obj, x_k, series, columns, spec, n0, runs=runs, seed=seed)
     V = pairwise_covariance(D)
-    for i, c in enumerate(series.channels):
+    m = series.t.size
+    for i in range(len(series.channels)):
         sl = slice(i * m, (i + 1) * m)
-        sd = columns[c.quantity] / c.lin_sigma * w[sl]
-        V[sl, sl] += ar1_covariance(sd, rho)
+        V[sl, sl] += ar1_covariance(sd[sl], rho)
     keep = np.isfinite(D).sum(axis=0) >= MIN_ALIVE * D.shape[0]
     V = V[np.ix_(keep, keep)]
     V[np.diag_indices_from(V)] += 1e-12 * max(float(np.max(np.diag(V))), 1e-300)
@@ -297,6 +330,100 @@ def whitening(obj, x_k, series, columns, spec, n0, *, rho, runs, seed=SEED) -> F
         lam, U = np.linalg.eigh(V)
         floor = 1e-12 * max(float(lam.max()), 1e-300)
         return Factor(linalg.cholesky((U * np.maximum(lam, floor)) @ U.T, lower=True), keep)
+
+
+def least_determined(joint, x) -> tuple[float, np.ndarray]:
+    """The shared rates' direction that the mean curves determine least at the weighted
+    fit ``x``: (λ, v), the smallest eigenvalue of JᵀJ over the rate columns (χ² per ln unit
+    squared along v) and its unit eigenvector (ln τ, ln α, ...; the sign fixed so that its
+    largest entry is positive)."""
+    J = joint.jacobian(x)[:, :joint.n_shared]
+    lam, U = np.linalg.eigh(J.T @ J)
+    v = U[:, 0]
+    return float(max(lam[0], 0.0)), v * np.sign(v[np.argmax(np.abs(v))])
+
+
+def scatter_point(joint, x, series, columns, spec, n0s, lo, hi, *, seed=SEED) -> tuple:
+    r"""Where the replicates' scatter puts the shared rates along the direction the mean
+    curves determine least (:func:`least_determined`, v): (x, None) unless a point of the
+    line fits the scatter better than the fit's point ``x`` (lowers the deviance below by
+    more than :data:`DEVIANCE_GAIN`), else (the best point, a record of the search).
+
+    The criterion is the independence (composite) deviance
+
+    .. math::
+
+        \sum_{k,i} r_{ki}(x_s)^2 / v_{ki}(x_s) + \ln v_{ki}(x_s), \qquad x_s = x + s\,v,
+
+    :math:`r_{ki}` series k's weighted residual at point i and :math:`v_{ki}` its variance
+    there (the diagonal of :func:`pairwise_covariance` over :data:`SEARCH_RUNS` kmc runs,
+    common random numbers, plus the sigma column's), over the points that keep
+    :data:`MIN_ALIVE` of the runs at every s evaluated. Its mean term keeps s near 0 where
+    the curves do fix the direction. The search: a grid of :data:`SEARCH_STEP` over the
+    segment within the bounds (the whole line: a plateau far from the truth, where the
+    runs' scatter no longer changes, looks flat near x), with half a step either way of
+    x; then a bounded scalar minimisation within a step of the best grid point. Module
+    docstring: why (case 0:0, α and β_eff scaled together)."""
+    lam, v = least_determined(joint, x)
+    d = joint.n_shared
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ends = np.stack([(lo[:d] - x[:d]) / v, (hi[:d] - x[:d]) / v])
+    ends = np.where(np.isfinite(ends), ends, np.nan)
+    s_lo = float(np.nanmax(np.min(ends, axis=0))) + 1e-6
+    s_hi = float(np.nanmin(np.max(ends, axis=0))) - 1e-6
+    grid = np.unique(np.concatenate([np.arange(0.0, s_lo, -SEARCH_STEP),
+                                     np.arange(0.0, s_hi, SEARCH_STEP), [s_lo, s_hi],
+                                     np.clip([-SEARCH_STEP / 2, SEARCH_STEP / 2], s_lo,
+                                             s_hi)]))
+
+    def at(s):
+        xs = np.array(x, dtype=float)
+        xs[:d] = x[:d] + s * v
+        out = []
+        for k, (o, ser) in enumerate(zip(joint.objectives, series, strict=True)):
+            D, sd = _deviations(o, joint.part(xs, k), ser, columns[k], spec, n0s[k],
+                                runs=SEARCH_RUNS, seed=seed)
+            ok = np.isfinite(D)
+            # the diagonal of pairwise_covariance, plus the sigma column's variance
+            var = (np.where(ok, D, 0.0) ** 2).sum(axis=0) / np.maximum(
+                ok.sum(axis=0) - 1.0, 1.0) + sd ** 2
+            out.append((o(joint.part(xs, k)), var, ok.mean(axis=0) >= MIN_ALIVE))
+        return out
+
+    def deviances(evaluated):
+        """Each evaluated point's deviance over the points every one of them keeps."""
+        common = [np.logical_and.reduce([e[k][2] for e in evaluated.values()])
+                  for k in range(len(series))]
+
+        def deviance(parts):
+            return float(sum(np.sum((r ** 2 / var + np.log(var))[c])
+                             for (r, var, _), c in zip(parts, common, strict=True)))
+
+        return {s: deviance(e) for s, e in evaluated.items()}, deviance, common
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a point no run still reaches
+        evaluated = {float(s): at(s) for s in grid}
+        dev, deviance, common = deviances(evaluated)
+        best = min(dev, key=dev.get)
+        if dev[best] > dev[0.0] - DEVIANCE_GAIN:  # the scatter agrees with the fit's point
+            return x, None
+        a, b = max(best - SEARCH_STEP, s_lo), min(best + SEARCH_STEP, s_hi)
+        res = optimize.minimize_scalar(lambda s: deviance(at(s)), bounds=(a, b),
+                                       method="bounded", options={"xatol": 0.05})
+        if res.fun < dev[best]:
+            best, dev[best] = float(res.x), float(res.fun)
+        gain = dev[0.0] - dev[best]
+    xs = np.array(x, dtype=float)
+    xs[:d] = x[:d] + best * v
+    names = list(joint.shared)
+    return xs, {"direction": dict(zip(names, v.tolist(), strict=True)),
+                "eigenvalue": lam, "moved": best, "deviance_gain": gain,
+                "from": dict(zip(names, np.exp(x[:d]).tolist(), strict=True)),
+                "to": dict(zip(names, np.exp(xs[:d]).tolist(), strict=True)),
+                "points": int(sum(c.sum() for c in common)), "runs": SEARCH_RUNS}
 
 
 def nested_test(joint, factors, groups_of, x, lo, hi, varying=None, group_x=None,
@@ -392,17 +519,25 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
 
     # at the shared-rates fit (under H0 the plug-in; at each group's own fit the all-rates
     # test was worse calibrated: its scale ĉ had a median of 2.8, against 1.7)
-    factors = covariance_at(x)
     lo, hi = (np.asarray(b, dtype=float) for b in bounds)
+    # along a direction the mean curves leave free, the replicates' scatter sets the point
+    x, along = scatter_point(joint, np.asarray(x, dtype=float), series, columns, spec, n0s,
+                             lo, hi, seed=seed)
+    factors = covariance_at(x)
     for _ in range(COVARIANCE_STEPS):  # the covariance again, at the shared GLS solution
         h0 = WhitenedFit(joint, factors, [0] * len(groups_of))
         _, p0 = h0.fit([h0.expand(x)], *h0.bounds(lo, hi))
-        x = np.concatenate([h0.rates(p0, 0), h0.onsets(p0)])
+        x_gls = np.concatenate([h0.rates(p0, 0), h0.onsets(p0)])
+        if along is not None:  # the mean does not move the point along the free direction
+            v = np.array(list(along["direction"].values()))
+            x_gls[:v.size] -= ((x_gls[:v.size] - x[:v.size]) @ v) * v
+        x = x_gls
         factors = covariance_at(x)
     rates = nested_test(joint, factors, groups_of, x, lo, hi, group_x=group_x)
     out = {"rho": rho, "runs": runs, "p_kinetic": rates.pop("p"), "rates": rates,
            "points": sum(f.n for f in factors),
-           "left_out": sum(f.left_out for f in factors), "min_alive": MIN_ALIVE}
+           "left_out": sum(f.left_out for f in factors), "min_alive": MIN_ALIVE,
+           "scatter_point": along}
     h0_fit = rates.pop("h0_fit")
     if joint.shared == ["tau"]:  # τ is the only rate: its test is the rates' test
         out.update(p_tau=out["p_kinetic"], tau=rates)
