@@ -509,11 +509,11 @@ def _n_trials(default):
     D00, D01, D00K, D01K],
     ids=lambda d: d.id)
 def test_size_same_parameters_give_p_above_005_in_about_95_percent(design):
-    """Ninth round (BENCHMARKS.md), p >= 0.05 with the kinetic covariance's p_same, then
-    its test of tau alone: 0:0 24/25 and 24/25, 0:1 at the drum's point
-    25/25 and 24/25; with a tenth of the drum's measurement noise 91/92
-    and 89/92 (0:0), 94/100 and 95/100 (0:1). Seventh round (the
-    replicate test, then p_same): 188 of 200 (0:0), 186/200 (0:1)."""
+    """Tenth round (BENCHMARKS.md), p >= 0.05 with the kinetic covariance's p_same, then
+    its test of tau alone, with a tenth of the drum's measurement noise: 191/200 and
+    199/200 (0:0), 94/100 and 91/100 (0:1 at the drum's point); with the drum's noise
+    24/25 and 24/25 (0:0), 25/25 and 25/25 (0:1). Seventh round (the replicate test, then p_same): 188 of 200 (0:0), 186/200
+    (0:1)."""
     from scipy import stats
 
     # GRANMIX_COMPARE_CONTRAST=1: also the same trials with the sigma columns as the noise
@@ -550,11 +550,11 @@ def test_size_with_the_onsets_fitted_and_the_replicates_aligned():
 #: / trials by the test of tau alone with the kinetic covariance (ninth round, onsets fixed;
 #: p_same, every rate on F(3, 12), in brackets); the seventh round's replicate test for
 #: 5 + 5 and with the onsets fitted, where p_same is still that test.
-POWER_MEASURED = {("0:0", 3): "17/25 (p_same 11/25)",
-                  ("0:1", 3): "15/25 (p_same 10/25)",
-                  ("0:0-m0.1", 3): "64/82 (p_same 52/82)",
-                  ("0:1-m0.1", 3): "83/100 (p_same 65/100)",
-                  ("0:0", 5): "45/100 (replicate test, seventh round)",
+POWER_MEASURED = {("0:0", 3): "17/25 (p_same 11/25; tenth round)",
+                  ("0:1", 3): "17/25 (p_same 13/25; tenth round)",
+                  ("0:0-m0.1", 3): "169/200 (p_same 125/200; tenth round)",
+                  ("0:1-m0.1", 3): "84/100 (p_same 64/100; tenth round)",
+                  ("0:0", 5): "27/30 (p_same 24/30, the replicate test 13/30; tenth round)",
                   ("0:0", 3, "fit"): "14/50 (replicate test, seventh round)"}
 
 
@@ -564,18 +564,14 @@ def _not_met(why):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("design, n_rep, onset", [
-    pytest.param(D00K, 3, 0.0, marks=_not_met(
-        "64/82 = 0.78 (0.68-0.86) by the test of tau alone with a tenth of the drum's "
-        "measurement noise (p_same 52/82); the oracle 0.94"), id="0:0-m0.1-3"),
+    pytest.param(D00K, 3, 0.0, id="0:0-m0.1-3"),
     pytest.param(D01K, 3, 0.0, id="0:1-m0.1-3"),
     pytest.param(D00, 3, 0.0, marks=_not_met(
         "the kinetic test of tau alone finds 17/25 at 0:0 with the drum's measurement noise (p_same 11/25); an oracle that knows alpha, beta_eff and the covariance "
         "finds 0.77"), id="0:0-3"),
     pytest.param(D01, 3, 0.0, marks=_not_met(
-        "15/25 at 0:1 with the drum's measurement noise (p_same 10/25); the oracle 0.85"), id="0:1-3"),
-    pytest.param(D00, 5, 0.0, marks=_not_met("the replicate test found 45/100 (seventh "
-                                             "round); the kinetic test was not run at 5 + 5"),
-                 id="0:0-5"),
+        "17/25 at 0:1 with the drum's measurement noise (p_same 13/25); the oracle 0.85"), id="0:1-3"),
+    pytest.param(D00, 5, 0.0, id="0:0-5"),
     pytest.param(D00, 3, "fit", marks=_not_met(
         "14/50 with each series' onset fitted, where the kinetic test is not run and "
         "epsilon is its lower bound 1/d (seventh round)"), id="0:0-3-onsets-fitted")])

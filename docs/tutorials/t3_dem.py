@@ -183,8 +183,9 @@ Image(filename="compare.png", width=900)
 # and for how long, so three replicates no longer have to estimate their noise themselves
 # (the table's second line keeps the replicate test beside it). It has more power: with
 # three simulated 400-tracer runs per condition its test of τ alone found a 30 % difference
-# in 78 % (case 0:0) and 83 % (0:1) of trials where a run's noise is its own kinetic
-# scatter, and in 60-68 % with the drum's larger measurement noise. Below its tests it
+# in 84 % of trials at both cases 0:0 and 0:1 where a run's noise is its own kinetic
+# scatter, and in 68 % with the drum's larger measurement noise (90 % with five drums per
+# condition). Below its tests it
 # prints the τ ratio it would find in 80 % of such experiments with your series' noise:
 # smaller differences can hide behind a p above 0.05. Here the onsets are fitted (these
 # drums' lumps start to break 0.6-0.9 s in), so the table says why it was not run.
