@@ -79,8 +79,9 @@ direction is checked against the replicates' scatter (:func:`scatter_point`, an
 independence deviance of mean and kmc variance together, over a grid along the whole
 line). Where another point of the line fits them better, the covariance is taken at the
 best, and the generalised least-squares step then keeps that coordinate. On a power trial
-the point went from α 7048, β_eff 31.4 to 9.2 and 0.041 (truth 10 and 0.05), and ĉ from
-677 to 1.5. The scatter knows what the mean does not.
+the point went from α 7048, β_eff 31.4 to 11.0 and 0.049 (truth 10 and 0.05), and ĉ from
+677 to 1.5; over the 30 trials of 400 that began beyond α 800, it put α at 5-38 (median
+17). The scatter knows what the mean does not.
 
 Points left out
 ---------------
