@@ -69,7 +69,7 @@ A direction the curves leave free
 ---------------------------------
 At case 0:0, α and β_eff scaled together barely move the moment and discrete curves, the
 more so the larger they are (the smallest eigenvalue of the weighted fit's JᵀJ, along
-that line, is 20-30 per ln unit squared near the true α = 10, 1.2 at α = 41 and 3e-5 at
+that line, is 20-32 per ln unit squared near the true α = 10, 1.2 at α = 41 and 3e-5 at
 α = 7000), so the fit stops where its optimiser tires. The finite batch scatters very
 differently along the line: at α = 7000 a run's S hardly varies and its clusters
 dissolve early. A covariance taken there is far from the data's: it gave ĉ of 160-2500
@@ -122,6 +122,7 @@ solver does not simulate, or each series' onset fitted), compare says why.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -402,8 +403,6 @@ def scatter_point(joint, x, series, columns, spec, n0s, lo, hi, *, seed=SEED) ->
 
         return {s: deviance(e) for s, e in evaluated.items()}, deviance, common
 
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a point no run still reaches
         evaluated = {float(s): at(s) for s in grid}
@@ -513,6 +512,7 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
     ``runs``: kmc runs per series (None: :data:`RUNS`)."""
     runs = RUNS if runs is None else runs
     groups_of = list(groups_of)
+
     def covariance_at(x):
         return [whitening(o, joint.part(x, k), s, columns[k], spec, n0s[k], rho=rho,
                           runs=runs, seed=seed)
@@ -530,7 +530,7 @@ def kinetic_test(joint, x, series, columns, groups_of, spec, n0s, *, rho, bounds
         _, p0 = h0.fit([h0.expand(x)], *h0.bounds(lo, hi))
         x_gls = np.concatenate([h0.rates(p0, 0), h0.onsets(p0)])
         if along is not None:  # the mean does not move the point along the free direction
-            v = np.array(list(along["direction"].values()))
+            v = np.array([along["direction"][n] for n in joint.shared])
             x_gls[:v.size] -= ((x_gls[:v.size] - x[:v.size]) @ v) * v
         x = x_gls
         factors = covariance_at(x)
